@@ -1,0 +1,19 @@
+"""geomech: optimal control of nonholonomic mechanical systems with geometric integrators.
+
+The data flow: Pinocchio model -> :class:`NonholonomicSystem` (metric, constraints, basis of D,
+Hamel equations) -> :class:`OptimalControlProblem` (Pontryagin Hamiltonian on T*D) ->
+discretization maps -> integrators -> :class:`Trajectory` -> figures, replays, shooting.
+"""
+
+from . import constraints, integrators, models
+from .constraints import KnifeEdge, LinearConstraint, RollingWheel
+from .errors import (BasisError, ConstraintError, CostError, GeomechInputError, GeomechWarning,
+                     ModelFileError, NewtonConvergenceError, SolverError, UnsupportedJointError)
+from .control import OptimalControlProblem
+from .discretization import ChartMap, DiscretizationMap, ProjectedMap
+from .integrate import integrate
+from .model import RobotModel
+from .system import NonholonomicSystem
+from .trajectory import Trajectory
+
+__version__ = "0.1.0"

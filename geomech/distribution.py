@@ -1,0 +1,173 @@
+"""The constraint distribution ``D = ker A(q)``: its basis, coefficient map and projector.
+
+With ``G = M(q)`` the kinetic metric, ``A(q)`` the ``(c, n)`` constraint matrix and ``rho(q)``
+an ``(n, k)`` basis of ``ker A``::
+
+    G_D(q) = rho^T G rho                   (k, k)   metric restricted to D
+    Pi(q)  = G_D^{-1} rho^T G              (k, n)   coefficients of the G-orthogonal projection
+    P(q)   = rho Pi                        (n, n)   G-orthogonal projector onto D
+
+so that ``Pi rho = I_k``, ``P^2 = P``, ``G P = P^T G``, ``P rho = rho`` and ``A P = 0``.
+Adapted coordinates on ``D``: ``v = rho(q) y``, ``y = Pi(q) v``.
+"""
+
+from __future__ import annotations
+
+import warnings
+
+import casadi as ca
+import numpy as np
+
+from .constraints import Constraint, as_sx_matrix
+from .errors import BasisError, ConstraintError, GeomechWarning
+
+#: relative singular-value threshold under which rows / bases count as dependent
+RANK_TOLERANCE = 1e-9
+#: condition number of G_D above which a basis counts as degenerate
+DEGENERACY_CONDITION = 1e12
+
+
+def _rank(A: np.ndarray) -> int:
+    if A.size == 0:
+        return 0
+    s = np.linalg.svd(A, compute_uv=False)
+    return int(np.sum(s > RANK_TOLERANCE * max(1.0, s[0])))
+
+
+def assemble_constraints(robot, constraints, samples, on_redundant="warn"):
+    """Stack the rows of ``constraints`` and keep an independent subset.
+
+    A row is dropped when, at every sample configuration, it lies in the span of the rows kept
+    before it (two wheels on one axle repeat the same lateral constraint; a rolling constraint's
+    row can vanish identically). ``on_redundant``: ``"warn"`` (drop, and say which rows were
+    dropped, as a :class:`GeomechWarning`), ``"drop"`` (silently) or ``"error"`` (raise).
+
+    Returns ``(names, A)`` with ``A`` the SX ``(c, n)`` of the kept rows.
+    """
+    if on_redundant not in ("warn", "drop", "error"):
+        raise ConstraintError(f"on_redundant must be 'warn', 'drop' or 'error', got {on_redundant!r}")
+    if isinstance(constraints, Constraint):
+        constraints = [constraints]
+    names, rows = [], []
+    for con in constraints:
+        if not isinstance(con, Constraint):
+            raise ConstraintError(
+                f"constraints must be geomech Constraint objects (KnifeEdge, RollingWheel, "
+                f"LinearConstraint), got {con!r}")
+        row_names, A = con.rows(robot)
+        for i, name in enumerate(row_names):
+            names.append(name)
+            rows.append(A[i, :])
+    if not rows:
+        return [], ca.SX.zeros(0, robot.n)
+    A_all = ca.vertcat(*rows)
+    values = [np.array(ca.Function("A", [robot.q], [A_all])(q)) for q in samples]
+    kept, dropped = [], []
+    for i in range(len(names)):
+        trial = kept + [i]
+        independent = any(_rank(Ai[trial, :]) == len(trial) for Ai in values)
+        (kept if independent else dropped).append(i)
+    if dropped:
+        message = (f"constraint rows {[names[i] for i in dropped]} are dependent on the rows "
+                   f"{[names[i] for i in kept]} at every sampled configuration")
+        if on_redundant == "error":
+            raise ConstraintError(message + "; remove them (or pass on_redundant='warn' to drop them)")
+        if on_redundant == "warn":
+            warnings.warn(message + "; keeping the independent rows and dropping these", GeomechWarning, stacklevel=3)
+    A = ca.vertcat(*[rows[i] for i in kept])
+    if len(kept) >= robot.n:
+        raise ConstraintError(
+            f"the {len(kept)} independent constraint rows leave no admissible motion in an "
+            f"n = {robot.n} configuration space (D would have rank {robot.n - len(kept)})")
+    return [names[i] for i in kept], A
+
+
+def automatic_basis(robot, A: ca.SX, q_ref: np.ndarray) -> ca.SX:
+    """A basis of ``ker A(q)``: the Euclidean projection onto ``ker A(q)`` of an orthonormal
+    basis ``N0`` of ``ker A(q_ref)``: ``rho(q) = (I - A^T (A A^T)^{-1} A) N0``.
+
+    Smooth wherever ``A`` has full rank, equal to ``N0`` at ``q_ref``; it is a local basis and
+    degenerates where ``ker A(q)`` turns orthogonal to a direction of ``ker A(q_ref)``.
+    """
+    A_ref = np.array(ca.Function("A", [robot.q], [A])(q_ref))
+    k = robot.n - A.shape[0]
+    if A.shape[0] == 0:
+        return ca.SX.eye(robot.n)
+    _, _, Vt = np.linalg.svd(A_ref)
+    N0 = ca.DM(Vt[A.shape[0]:, :].T)
+    assert N0.shape == (robot.n, k)
+    proj = ca.SX.eye(robot.n) - A.T @ ca.solve(A @ A.T, A)
+    return proj @ N0
+
+
+class Distribution:
+    """``D = ker A(q)`` with basis ``rho``, coefficient map ``Pi`` and projector ``P``.
+
+    Parameters
+    ----------
+    robot : RobotModel
+    A : casadi.SX
+        ``(c, n)`` independent constraint rows in ``robot.q``.
+    basis : callable or None
+        ``q -> rho(q)``, an ``(n, k)`` casadi expression (or nested lists) written with casadi
+        operations on the symbol ``q``; None builds :func:`automatic_basis`.
+    samples : list of (n,) arrays
+        Configurations at which the basis is checked (``A rho = 0``, rank ``k``).
+    """
+
+    def __init__(self, robot, A: ca.SX, basis=None, samples=(), basis_reference=None):
+        self.robot = robot
+        q = robot.q
+        n = robot.n
+        self.A = A
+        self.c = A.shape[0]
+        self.k = n - self.c
+        if basis is None:
+            q_ref = np.zeros(n) if basis_reference is None else np.asarray(basis_reference, float)
+            self.rho = automatic_basis(robot, A, q_ref)
+            self.automatic = True
+        else:
+            if not callable(basis):
+                raise BasisError(f"basis must be a callable q -> rho(q) (an (n, k) casadi expression), got {basis!r}")
+            self.rho = as_sx_matrix(basis(q), "basis")
+            self.automatic = False
+        if self.rho.shape != (n, self.k):
+            raise BasisError(
+                f"basis has shape {self.rho.shape}, but D has rank k = {self.k} in n = {n} "
+                f"coordinates ({self.c} independent constraint rows): give an (n, k) = ({n}, {self.k}) matrix")
+        G = robot.M
+        self.G_D = self.rho.T @ G @ self.rho
+        self.Pi = ca.solve(self.G_D, self.rho.T @ G)
+        self.P = self.rho @ self.Pi
+        self._fn = ca.Function("distribution", [q], [A, self.rho, self.Pi, self.P, self.G_D],
+                               ["q"], ["A", "rho", "Pi", "P", "G_D"])
+        for qs in samples:
+            self._check_basis(qs)
+
+    def _check_basis(self, q):
+        A, rho, _, _, G_D = (np.array(v) for v in self._fn(q))
+        scale = max(1.0, np.abs(rho).max()) * max(1.0, np.abs(A).max())
+        if A.size and np.abs(A @ rho).max() > 1e-9 * scale:
+            raise BasisError(
+                f"the basis is not in ker A: at q = {np.round(q, 6).tolist()}, max |A rho| = "
+                f"{np.abs(A @ rho).max():.3e}; every column of rho(q) must satisfy the constraints")
+        if _rank(rho) < self.k:
+            raise BasisError(
+                f"the basis has rank {_rank(rho)} < k = {self.k} at q = {np.round(q, 6).tolist()}: "
+                "its columns must be independent")
+        self._check_condition(q, G_D)
+
+    def _check_condition(self, q, G_D):
+        s = np.linalg.svd(G_D, compute_uv=False) if self.k else np.ones(1)
+        if s[-1] <= s[0] / DEGENERACY_CONDITION:
+            kind = "automatic basis" if self.automatic else "basis"
+            raise BasisError(
+                f"the {kind} of D degenerates at q = {np.round(q, 6).tolist()} "
+                f"(det G_D = {np.prod(s):.3e}, cond G_D = {s[0] / max(s[-1], 1e-300):.3e}): "
+                "choose another basis (pass basis=...)")
+
+    def evaluate(self, q):
+        """``(A, rho, Pi, P, G_D)`` as numpy arrays at ``q``; raises if the basis degenerates."""
+        values = [np.array(v) for v in self._fn(q)]
+        self._check_condition(q, values[4])
+        return values

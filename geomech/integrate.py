@@ -1,0 +1,66 @@
+"""The one time loop: ``integrate(ocp, z0, T, h, method) -> Trajectory``."""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from . import integrators
+from .errors import GeomechInputError, NewtonConvergenceError, SolverError
+from .integrators.base import NEWTON_MAX_ITER, NEWTON_TOL, NewtonFailure
+from .trajectory import Trajectory
+
+
+def time_grid(T, h) -> np.ndarray:
+    """``(N+1,)`` times ``0, h, 2h, ..., T``; the last step is shortened if ``T / h`` is not whole."""
+    for name, value in (("T", T), ("h", h)):
+        if not np.isscalar(value) or not np.isfinite(value):
+            raise GeomechInputError(f"{name} must be a finite number, got {value!r}")
+    if h <= 0:
+        raise GeomechInputError(f"the step h must be positive, got h = {h}")
+    if T < 0:
+        raise GeomechInputError(f"the final time T must be >= 0, got T = {T}")
+    steps = int(np.ceil(T / h - 1e-9))
+    t = np.minimum(np.arange(steps + 1) * float(h), float(T))
+    if steps:
+        t[-1] = float(T)
+    return t
+
+
+def integrate(ocp, z0, T, h, method="midpoint", *, tol=NEWTON_TOL, max_iter=NEWTON_MAX_ITER,
+              progress=None) -> Trajectory:
+    """Integrate Hamilton's equations of ``ocp`` from ``z0`` ``(2N,)`` over ``[0, T]`` with step ``h``.
+
+    ``method``: a registered name (``geomech.integrators.available()``) or an Integrator.
+    ``tol``, ``max_iter``: Newton's relative residual tolerance and iteration cap for implicit
+    steps; a step that does not converge raises :class:`NewtonConvergenceError` naming the step,
+    the time and the residual. ``progress``: optional callable ``(steps_done, steps_total)``.
+    """
+    integrator = integrators.get(method)
+    z = ocp.check_state(z0)
+    t = time_grid(T, h)
+    if not (np.isfinite(tol) and tol > 0) or int(max_iter) < 1:
+        raise GeomechInputError(f"tol must be positive and max_iter >= 1, got tol = {tol}, max_iter = {max_iter}")
+    steps = t.size - 1
+    Z = np.empty((steps + 1, z.size))
+    Z[0] = z
+    iterations = np.zeros(steps, dtype=int)
+    start = time.perf_counter()
+    report = max(1, steps // 100)
+    for i in range(steps):
+        hi = t[i + 1] - t[i]
+        try:
+            Z[i + 1], iterations[i] = integrators.step(integrator, ocp, Z[i], hi, tol, max_iter)
+        except NewtonFailure as failure:
+            raise NewtonConvergenceError(
+                f"{integrator.name}: Newton did not converge at step {i} (t = {t[i]:.6g}, h = {hi:.3g}): "
+                f"residual {failure.residual:.3e} after {failure.iterations} iterations; try a smaller h "
+                "or a larger max_iter", step=i, time=float(t[i]), residual=failure.residual,
+                iterations=failure.iterations) from None
+        if not np.all(np.isfinite(Z[i + 1])):
+            raise SolverError(f"{integrator.name}: non-finite state at step {i + 1} (t = {t[i + 1]:.6g}); "
+                              "try a smaller h")
+        if progress is not None and ((i + 1) % report == 0 or i + 1 == steps):
+            progress(i + 1, steps)
+    return Trajectory(ocp, t, Z, integrator.name, iterations, time.perf_counter() - start)

@@ -1,0 +1,172 @@
+"""The integrator interface: a step is a pure function built from casadi kernels.
+
+An :class:`Integrator` declares ``order``, ``symplectic``, ``implicit`` and ``symmetric`` and,
+for an optimal control problem, builds a list of :class:`Kernel` s with step fractions: one
+kernel for a plain method, several for a composition. A kernel with ``nw`` unknowns ``w`` is
+the implicit system ``r(w; z0, h) = 0`` (solved by Newton with the exact Jacobian from AD)
+followed by the explicit output ``z1 = out(w; z0, h)``; an explicit kernel has ``nw = 0``.
+
+:func:`newton_step` is the reference Python path (one casadi call per Newton iteration);
+:func:`step_jacobian` is the derivative ``dz1/dz0`` of a whole step by the implicit function
+theorem, used by the symplecticity checks and by shooting.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import casadi as ca
+import numpy as np
+
+#: residual tolerance of Newton, relative to max(1, |z0|_inf)
+NEWTON_TOL = 1e-15
+#: above this (relative) residual a stagnating Newton iteration is a failure, below it round-off
+NEWTON_FLOOR = 1e-9
+NEWTON_MAX_ITER = 50
+
+
+class NewtonFailure(Exception):
+    """Raised by a kernel solve; :func:`geomech.integrate` turns it into a NewtonConvergenceError."""
+
+    def __init__(self, residual, iterations):
+        super().__init__(f"residual {residual:.3e} after {iterations} iterations")
+        self.residual = residual
+        self.iterations = iterations
+
+
+@dataclass
+class Kernel:
+    """One (implicit or explicit) step kernel, built for one problem.
+
+    ``newton(w, z0, h) -> (r (nw,), dr/dw (nw, nw))``; ``guess(z0, h) -> w (nw,)``;
+    ``output(w, z0, h) -> z1 (2N,)``. For ``nw = 0`` the ``w`` argument is an empty vector.
+    ``build(w, z0, h) -> (w_guess, r, z1)`` writes the same step as casadi expressions of any
+    symbols, for compiled paths.
+    """
+
+    nw: int
+    guess: ca.Function
+    newton: ca.Function
+    output: ca.Function
+    residual: ca.Function
+    build: object = field(repr=False, default=None)
+    _sens: ca.Function | None = field(default=None, repr=False)
+
+    def sensitivities(self) -> ca.Function:
+        """``(w, z0, h) -> (dr/dw, dr/dz0, dz1/dw, dz1/dz0)``."""
+        if self._sens is None:
+            w, z0, h = (ca.MX.sym(s, *self.residual.size_in(i)) for i, s in enumerate(("w", "z0", "h")))
+            r = self.residual(w, z0, h)
+            z1 = self.output(w, z0, h)
+            self._sens = ca.Function("sens", [w, z0, h], [
+                ca.jacobian(r, w), ca.jacobian(r, z0), ca.jacobian(z1, w), ca.jacobian(z1, z0)])
+        return self._sens
+
+
+def make_kernel(symbol, N2: int, nw: int, build) -> Kernel:
+    """Build a kernel from ``build(w, z0, h) -> (w_guess, r, z1)`` written with casadi ops.
+
+    ``symbol`` is ``casadi.SX`` or ``casadi.MX`` (the problem's), ``N2 = 2N`` the state size.
+    """
+    w, z0, h = symbol.sym("w", nw), symbol.sym("z0", N2), symbol.sym("h")
+    w_guess, r, z1 = build(w, z0, h)
+    guess = ca.Function("guess", [z0, h], [w_guess])
+    residual = ca.Function("residual", [w, z0, h], [r])
+    newton = ca.Function("newton", [w, z0, h], [r, ca.jacobian(r, w)])
+    output = ca.Function("output", [w, z0, h], [z1])
+    return Kernel(nw, guess, newton, output, residual, build)
+
+
+class Integrator:
+    """A one-step method for Hamilton's equations of an :class:`OptimalControlProblem`.
+
+    Subclasses set ``name``, ``order``, ``symplectic``, ``implicit``, ``symmetric`` and
+    implement ``_kernels(ocp) -> [(Kernel, fraction), ...]``: the step of size ``h`` applies
+    each kernel in turn with step ``fraction * h``.
+    """
+
+    name = "integrator"
+    order = 1
+    symplectic = False
+    implicit = False
+    symmetric = False
+    description = ""
+
+    def kernels(self, ocp):
+        """The kernels of this method for ``ocp`` (cached on the problem)."""
+        cache = ocp.__dict__.setdefault("_kernel_cache", {})
+        key = self.cache_key()
+        if key not in cache:
+            cache[key] = self._kernels(ocp)
+        return cache[key]
+
+    def cache_key(self):
+        return (type(self).__name__, self.name, repr(self))
+
+    def _kernels(self, ocp):
+        raise NotImplementedError  # abstract
+
+    def __repr__(self):
+        return f"<{type(self).__name__} {self.name!r} order={self.order}>"
+
+
+def newton_solve(kernel: Kernel, z0: np.ndarray, h: float, tol=NEWTON_TOL, max_iter=NEWTON_MAX_ITER):
+    """Solve one kernel by Newton from its predictor; return ``(z1, iterations)``."""
+    w, its = solve_unknowns(kernel, z0, h, tol, max_iter)
+    return np.array(kernel.output(w, z0, h)).ravel(), its
+
+
+def solve_unknowns(kernel: Kernel, z0: np.ndarray, h: float, tol=NEWTON_TOL, max_iter=NEWTON_MAX_ITER):
+    """The unknowns ``w`` of a kernel by Newton from its predictor: ``(w (nw,), iterations)``.
+
+    Converged when ``|r|_inf <= tol * max(1, |z0|_inf)``, or when the residual stops
+    decreasing below ``NEWTON_FLOOR * max(1, |z0|_inf)`` (round-off reached). Raises
+    :class:`NewtonFailure` (residual, iterations) otherwise.
+    """
+    if kernel.nw == 0:
+        return np.zeros(0), 0
+    scale = max(1.0, float(np.max(np.abs(z0))))
+    w = np.array(kernel.guess(z0, h)).ravel()
+    previous = np.inf
+    for it in range(max_iter + 1):
+        r, J = kernel.newton(w, z0, h)
+        r = np.array(r).ravel()
+        rn = float(np.max(np.abs(r)))
+        if not np.isfinite(rn):
+            raise NewtonFailure(rn, it)
+        if rn <= tol * scale or (rn <= NEWTON_FLOOR * scale and rn > 0.5 * previous):
+            return w, it
+        if it == max_iter:
+            break
+        try:
+            w = w - np.linalg.solve(np.array(J), r)
+        except np.linalg.LinAlgError:
+            raise NewtonFailure(rn, it) from None
+        previous = rn
+    raise NewtonFailure(rn, max_iter)
+
+
+def step(integrator: Integrator, ocp, z0, h, tol=NEWTON_TOL, max_iter=NEWTON_MAX_ITER):
+    """One step of ``integrator`` of size ``h`` from ``z0`` ``(2N,)``: ``(z1 (2N,), iterations)``."""
+    z = np.asarray(z0, dtype=float)
+    total = 0
+    for kernel, fraction in integrator.kernels(ocp):
+        z, its = newton_solve(kernel, z, fraction * h, tol, max_iter)
+        total += its
+    return z, total
+
+
+def step_jacobian(integrator: Integrator, ocp, z0, h, tol=NEWTON_TOL, max_iter=NEWTON_MAX_ITER):
+    """``(z1, dz1/dz0)`` of one step, ``(2N,)`` and ``(2N, 2N)``, by the implicit function theorem:
+    ``dz1/dz0 = dout/dz0 - dout/dw (dr/dw)^{-1} dr/dz0`` per kernel, chained over the kernels."""
+    z = np.asarray(z0, dtype=float)
+    Jac = np.eye(z.size)
+    for kernel, fraction in integrator.kernels(ocp):
+        hk = fraction * h
+        w, _ = solve_unknowns(kernel, z, hk, tol, max_iter)
+        z1 = np.array(kernel.output(w, z, hk)).ravel()
+        rw, rz, ow, oz = (np.array(v) for v in kernel.sensitivities()(w, z, hk))
+        D = oz - ow @ np.linalg.solve(rw, rz) if kernel.nw else oz
+        Jac = D @ Jac
+        z = z1
+    return z, Jac

@@ -1,0 +1,71 @@
+"""The symplectic integrator induced by a discretization map (paper Prop. 4, MATH.md section 5).
+
+Cotangent lift: ``R^{T*}(xi, pi, xidot, pidot) = (xi0, p0; xi1, p1)`` with
+``(xi0, xi1) = R_d(xi, xidot)`` and ``(-p0, p1)`` solving ``DR_d^T (-p0; p1) = (pidot; pi)``.
+The integrator sets ``xidot = h dH/dpi(xi, pi)``, ``pidot = -h dH/dxi(xi, pi)``. Given
+``z0 = (xi0, p0)`` it solves for ``w = (xi, pi, p1)`` (``3N`` unknowns)::
+
+    R1(xi, xidot) = xi0
+    -(dR1/dxi)^T p0 + (dR2/dxi)^T p1 = -h dH/dxi(xi, pi)
+    -(dR1/dxidot)^T p0 + (dR2/dxidot)^T p1 = pi
+
+with the Jacobians of ``R_d`` at ``(xi, xidot)``, then ``xi1 = R2(xi, xidot)``:
+``z1 = (xi1, p1)`` ``(2N,)``. For the chart delta-map this is ``xi = xi0 + delta (xi1 - xi0)``,
+``pi = (1 - delta) p1 + delta p0``: implicit midpoint (delta = 1/2) and the two symplectic
+Euler methods (delta = 0, 1). Any new discretization map gives a new integrator, no algebra.
+"""
+
+from __future__ import annotations
+
+import casadi as ca
+
+from ..discretization import DiscretizationMap
+from .base import Integrator, make_kernel
+
+
+class LiftedIntegrator(Integrator):
+    """Symplectic integrator from the cotangent lift of ``discretization_map``.
+
+    ``order``: 2 for a symmetric map (``delta = 1/2``), else 1 (pass ``order=`` to override).
+    """
+
+    symplectic = True
+    implicit = True
+
+    def __init__(self, discretization_map: DiscretizationMap, name=None, order=None, description=""):
+        self.discretization_map = discretization_map
+        delta = discretization_map.delta
+        self.symmetric = delta == 0.5
+        self.order = order if order is not None else (2 if self.symmetric else 1)
+        self.name = name or f"{discretization_map.name}-lift-{delta:g}"
+        self.description = description
+
+    def cache_key(self):
+        return ("lifted", type(self.discretization_map).__name__, self.discretization_map.delta)
+
+    def _kernels(self, ocp):
+        N = ocp.N
+        R = self.discretization_map.function(ocp.system)
+        a, b = ca.SX.sym("a", N), ca.SX.sym("b", N)
+        R1, R2 = R(a, b)
+        DR = ca.Function("DR", [a, b], [ca.jacobian(R1, a), ca.jacobian(R1, b),
+                                        ca.jacobian(R2, a), ca.jacobian(R2, b)])
+        dH = ocp.gradient_fn
+        X_H = ocp.vector_field_fn
+        delta = self.discretization_map.delta
+
+        def build(w, z0, h):
+            xi, pi, p1 = w[:N], w[N:2 * N], w[2 * N:]
+            xi0, p0 = z0[:N], z0[N:]
+            dH_dxi, dH_dpi = dH(ca.vertcat(xi, pi))
+            xidot = h * dH_dpi
+            R1, R2 = R(xi, xidot)
+            R1_x, R1_v, R2_x, R2_v = DR(xi, xidot)
+            r = ca.vertcat(R1 - xi0,
+                           -R1_x.T @ p0 + R2_x.T @ p1 + h * dH_dxi,
+                           -R1_v.T @ p0 + R2_v.T @ p1 - pi)
+            f = X_H(z0)
+            guess = ca.vertcat(xi0 + delta * h * f[:N], p0 + delta * h * f[N:], p0 + h * f[N:])
+            return guess, r, ca.vertcat(R2, p1)
+
+        return [(make_kernel(ocp.symbol, 2 * N, 3 * N, build), 1.0)]

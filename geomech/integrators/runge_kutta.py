@@ -1,0 +1,145 @@
+"""Runge-Kutta methods from validated Butcher tableaus, for comparison.
+
+For ``zdot = f(z)`` (``f = X_H``, ``z`` of size ``2N``) with tableau ``(A (s, s), b (s,), c (s,))``::
+
+    K_i = f(z0 + h sum_j a_ij K_j),   i = 1..s        (explicit if A is strictly lower triangular)
+    z1  = z0 + h sum_i b_i K_i
+
+Implicit tableaus (Gauss-Legendre) are solved for the ``s * 2N`` stage values ``K`` by Newton
+with the exact Jacobian from AD, from the predictor ``K_i = f(z0)``. Gauss-Legendre with ``s``
+stages has order ``2s`` and is symplectic (it preserves quadratic invariants).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import casadi as ca
+import numpy as np
+
+from ..errors import GeomechInputError
+from .base import Integrator, make_kernel
+
+
+def _order_conditions(A, b, c):
+    """Residuals of the order conditions up to order 4 (the 8 rooted trees), by order."""
+    e = np.ones_like(b)
+    return {
+        1: [b @ e - 1],
+        2: [b @ c - 1 / 2],
+        3: [b @ c**2 - 1 / 3, b @ A @ c - 1 / 6],
+        4: [b @ c**3 - 1 / 4, b @ (c * (A @ c)) - 1 / 8, b @ A @ c**2 - 1 / 12, b @ A @ A @ c - 1 / 24],
+    }
+
+
+@dataclass(frozen=True)
+class ButcherTableau:
+    """A validated Butcher tableau: ``A (s, s)``, ``b (s,)``, ``c (s,)`` and its declared order.
+
+    Validation: shapes, ``A 1 = c`` (row sums), the order conditions of every rooted tree up to
+    ``min(order, 4)``, and the quadrature conditions ``b . c^(j-1) = 1/j`` for ``j <= order``.
+    """
+
+    A: np.ndarray
+    b: np.ndarray
+    c: np.ndarray
+    order: int
+
+    def __post_init__(self):
+        A, b, c = (np.asarray(x, dtype=float) for x in (self.A, self.b, self.c))
+        object.__setattr__(self, "A", A)
+        object.__setattr__(self, "b", b)
+        object.__setattr__(self, "c", c)
+        s = b.size
+        if A.shape != (s, s) or c.shape != (s,):
+            raise GeomechInputError(f"Butcher tableau shapes A {A.shape}, b {b.shape}, c {c.shape} do not match")
+        tol = 1e-12
+        if np.abs(A.sum(axis=1) - c).max() > tol:
+            raise GeomechInputError(f"Butcher tableau rows of A must sum to c: {A.sum(axis=1)} != {c}")
+        conditions = _order_conditions(A, b, c)
+        for p in range(1, min(self.order, 4) + 1):
+            bad = max(abs(x) for x in conditions[p])
+            if bad > tol:
+                raise GeomechInputError(f"Butcher tableau fails an order-{p} condition (residual {bad:.2e})")
+        for j in range(1, self.order + 1):
+            if abs(b @ c ** (j - 1) - 1 / j) > 1e-11:
+                raise GeomechInputError(f"Butcher tableau fails the quadrature condition B({j})")
+
+    @property
+    def stages(self) -> int:
+        return self.b.size
+
+    @property
+    def explicit(self) -> bool:
+        return bool(np.all(np.triu(self.A) == 0))
+
+
+def gauss_legendre(s: int) -> ButcherTableau:
+    """The ``s``-stage Gauss-Legendre tableau (order ``2s``): ``c`` the roots of the shifted
+    Legendre polynomial, ``A`` from the collocation conditions ``sum_j a_ij c_j^(k-1) = c_i^k / k``
+    (``k = 1..s``), ``b`` from ``sum_j b_j c_j^(k-1) = 1 / k``."""
+    if not isinstance(s, (int, np.integer)) or s < 1:
+        raise GeomechInputError(f"Gauss-Legendre needs a positive integer number of stages, got {s!r}")
+    x, _ = np.polynomial.legendre.leggauss(s)
+    c = (x + 1) / 2
+    V = np.vander(c, s, increasing=True).T  # V[k, j] = c_j^k
+    k = np.arange(1, s + 1)
+    b = np.linalg.solve(V, 1 / k)
+    A = np.linalg.solve(V, (c[None, :] ** k[:, None] / k[:, None])).T
+    tableau = ButcherTableau(A, b, c, order=2 * s)
+    # the simplifying assumption C(s) of collocation methods, checked on the result
+    for kk in range(1, s + 1):
+        if np.abs(A @ c ** (kk - 1) - c**kk / kk).max() > 1e-11:
+            raise GeomechInputError(f"Gauss-Legendre tableau with s = {s} is inaccurate (C({kk}) fails)")
+    return tableau
+
+
+RK2_MIDPOINT = ButcherTableau([[0, 0], [0.5, 0]], [0, 1], [0, 0.5], order=2)
+HEUN = ButcherTableau([[0, 0], [1, 0]], [0.5, 0.5], [0, 1], order=2)
+RK4 = ButcherTableau([[0, 0, 0, 0], [0.5, 0, 0, 0], [0, 0.5, 0, 0], [0, 0, 1, 0]],
+                     [1 / 6, 1 / 3, 1 / 3, 1 / 6], [0, 0.5, 0.5, 1], order=4)
+
+
+class RungeKutta(Integrator):
+    """A Runge-Kutta method for Hamilton's equations (see the module docstring)."""
+
+    def __init__(self, tableau: ButcherTableau, name: str, symplectic=False, symmetric=False, description=""):
+        self.tableau = tableau
+        self.name = name
+        self.order = tableau.order
+        self.implicit = not tableau.explicit
+        self.symplectic = symplectic
+        self.symmetric = symmetric
+        self.description = description
+
+    def cache_key(self):
+        t = self.tableau
+        return ("rk", t.A.tobytes(), t.b.tobytes())
+
+    def _kernels(self, ocp):
+        f = ocp.vector_field_fn
+        A, b = self.tableau.A, self.tableau.b
+        s, N2 = self.tableau.stages, 2 * ocp.N
+
+        if not self.implicit:
+            def build(w, z0, h):
+                K = []
+                for i in range(s):
+                    zi = z0 + h * sum((A[i, j] * K[j] for j in range(i) if A[i, j] != 0), ca.DM.zeros(N2))
+                    K.append(f(zi))
+                z1 = z0 + h * sum((b[i] * K[i] for i in range(s) if b[i] != 0), ca.DM.zeros(N2))
+                return w, w, z1
+
+            return [(make_kernel(ocp.symbol, N2, 0, build), 1.0)]
+
+        def build(w, z0, h):
+            K = [w[i * N2:(i + 1) * N2] for i in range(s)]
+            r = []
+            for i in range(s):
+                zi = z0 + h * sum((A[i, j] * K[j] for j in range(s)), ca.DM.zeros(N2))
+                r.append(K[i] - f(zi))
+            z1 = z0 + h * sum((b[i] * K[i] for i in range(s)), ca.DM.zeros(N2))
+            f0 = f(z0)
+            return ca.vertcat(*[f0] * s), ca.vertcat(*r), z1
+
+        return [(make_kernel(ocp.symbol, N2, s * N2, build), 1.0)]
