@@ -15,8 +15,7 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-umsgpack = pytest.importorskip("umsgpack")
-pytest.importorskip("meshcat")
+import umsgpack  # meshcat's own dependency: a missing one is a broken install, not a skip
 
 from geomech.viz import replay_html  # noqa: E402
 from geomech.viz import replay as rp  # noqa: E402
@@ -173,11 +172,13 @@ def test_file_is_standalone_and_animates_every_geometry(case, fps, times, reques
         for tr in tracks.values():
             assert len(tr["keys"]) == len(times)
             np.testing.assert_allclose([k["time"] for k in tr["keys"]], times * fps, atol=1e-9)
-        for k, (kp, kq) in enumerate(zip(tracks[".position"]["keys"], tracks[".quaternion"]["keys"])):
+        keys = zip(tracks[".position"]["keys"], tracks[".quaternion"]["keys"])
+        for k, (kp, kq) in enumerate(keys):
             np.testing.assert_allclose(kp["value"], expected[k, i, :3, 3], atol=1e-9)
             np.testing.assert_allclose(quat_matrix(kq["value"]), expected[k, i, :3, :3], atol=1e-9)
         # initial pose, column-major as three.js reads it
-        np.testing.assert_allclose(np.reshape(first[p], (4, 4), order="F"), expected[0, i], atol=1e-12)
+        initial = np.reshape(first[p], (4, 4), order="F")
+        np.testing.assert_allclose(initial, expected[0, i], atol=1e-12)
 
     # the trail: a line through the trail frame's positions at the replay times
     trail = objects[rp.TRAIL_PATH]
@@ -193,11 +194,13 @@ def test_cylinder_axis_is_coal_z_axis(disk, tmp_path):
     system, traj = disk
     commands = decode_commands(replay_html(system, traj, tmp_path / "d.html").read_text())
     gmodel = system.robot.visual_model
-    (idx,) = [i for i, g in enumerate(gmodel.geometryObjects) if type(g.geometry).__name__ == "Cylinder"]
+    kinds = [type(g.geometry).__name__ for g in gmodel.geometryObjects]
+    (idx,) = [i for i, kind in enumerate(kinds) if kind == "Cylinder"]
     path = rp.visual_path(gmodel.geometryObjects[idx].name)
     obj = {c["path"]: c["object"] for c in by_type(commands, "set_object")}[path]
     intrinsic = np.reshape(obj["object"]["matrix"], (4, 4), order="F")  # three.js: column-major
-    node = np.reshape({c["path"]: c["matrix"] for c in by_type(commands, "set_transform")}[path], (4, 4), order="F")
+    transforms = {c["path"]: c["matrix"] for c in by_type(commands, "set_transform")}
+    node = np.reshape(transforms[path], (4, 4), order="F")
     expected = expected_placements(system, traj, traj.t[:1])[0, idx]
     threejs_axis = (node @ intrinsic)[:3, :3] @ np.array([0.0, 1.0, 0.0])
     coal_axis = expected[:3, :3] @ np.array([0.0, 0.0, 1.0])
@@ -246,14 +249,20 @@ def _bad(sleigh, **change):
     [
         (dict(q=np.zeros((41, 2))), r"trajectory\.q has 2 columns .* nq = 3"),
         (dict(q=np.zeros((40, 3))), r"trajectory\.q must have shape \(N\+1, nq\) = \(41, 3\)"),
-        (dict(q=np.where(np.arange(123).reshape(41, 3) == 7, np.nan, 0.0)), r"trajectory\.q .*non-finite.*sample 2"),
+        (
+            dict(q=np.where(np.arange(123).reshape(41, 3) == 7, np.nan, 0.0)),
+            r"trajectory\.q .*non-finite.*sample 2",
+        ),
         (dict(t=np.array([]), q=np.zeros((0, 3))), r"no samples"),
         (dict(t=np.linspace(0, 1, 41)[::-1]), r"trajectory\.t must be strictly increasing"),
         (dict(t=np.full(41, np.inf)), r"trajectory\.t .*non-finite"),
         (dict(fps=0), r"fps must be a positive"),
         (dict(fps=-5.0), r"fps must be a positive"),
         (dict(fps=float("nan")), r"fps must be a positive"),
-        (dict(trail_frame="sled"), r"trail_frame 'sled' is not a frame of model 'chaplygin_sleigh'.*blade"),
+        (
+            dict(trail_frame="sled"),
+            r"trail_frame 'sled' is not a frame of model 'chaplygin_sleigh'.*blade",
+        ),
     ],
 )
 def test_bad_inputs_raise_value_error(sleigh, tmp_path, change, match):
@@ -335,7 +344,9 @@ def color_of(system, name):
     return np.asarray(gmodel.geometryObjects[gmodel.getGeometryId(name)].meshColor)
 
 
-needs_chromium = pytest.mark.skipif(not os.path.exists(CHROMIUM), reason="no /usr/bin/chromium")
+# In CI (CI=true) .ci/run installs chromium, so a missing browser fails instead of skipping.
+needs_chromium = pytest.mark.skipif(not os.path.exists(CHROMIUM) and os.environ.get("CI") != "true",
+                                    reason="no /usr/bin/chromium")
 
 
 @needs_chromium
@@ -346,6 +357,8 @@ def test_screenshot_shows_the_sleigh_moving(sleigh, tmp_path):
     centroids = []
     for img in shots:
         assert img.std() > 5.0, "uniform image: nothing rendered"
+        top_left = img[10:40, 10:200].mean(axis=(0, 1))  # background, above the horizon
+        assert np.abs(top_left - 255 * np.asarray(rp._BACKGROUND_TOP)).max() < 20, top_left
         hull = near(img, color_of(system, "body_0"))
         nose = near(img, color_of(system, "body_1"))
         trail = near(img, [((rp.TRAIL_COLOR >> s) & 255) / 255 for s in (16, 8, 0)])

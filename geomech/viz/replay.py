@@ -97,7 +97,7 @@ def _meshcat_shape(geom):
 
 
 def _set_object_command(geom_obj, path):
-    """The lowered ``set_object`` dict for one GeometryObject, or None if its shape is unsupported."""
+    """The lowered ``set_object`` dict of a GeometryObject, or None if its shape is unsupported."""
     shape = _meshcat_shape(geom_obj.geometry)
     if shape is None:
         return None
@@ -148,7 +148,9 @@ def _validate(system, trajectory, fps, trail_frame):
             f"trajectory must have arrays trajectory.t (N+1,) and trajectory.q (N+1, nq): {exc}"
         ) from None
     except (TypeError, ValueError) as exc:
-        raise GeomechInputError(f"trajectory.t and trajectory.q must be numeric arrays: {exc}") from None
+        raise GeomechInputError(
+            f"trajectory.t and trajectory.q must be numeric arrays: {exc}"
+        ) from None
     if t.ndim != 1:
         raise GeomechInputError(f"trajectory.t must have shape (N+1,), got {t.shape}")
     if t.size < 1:

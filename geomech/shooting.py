@@ -1,0 +1,542 @@
+r"""Single and multiple shooting for the two-point boundary value problem on ``D``.
+
+Problem (MATH.md section 7). Given the optimal control problem of a system, a start and a goal
+``xi = (q, y)`` of ``D`` (``(N,)`` each, ``N = n + k``) and a horizon ``T > 0``, find the initial
+costate ``pi_0 = (p_q, p_y)(0)`` ``(N,)`` whose discrete Hamiltonian flow reaches the goal::
+
+    z_0 = (start, pi_0),    z_{i+1} = Phi_{h_i}(z_i)  (one step of the chosen integrator),
+    r(pi_0) = xi(z_M) - goal = 0                       ((N,) boundary residual)
+
+with ``t_0 = 0, ..., t_M = T`` the grid of :func:`geomech.integrate.time_grid`. The heading and
+every other coordinate of the goal are compared as given (no angle wrapping): a goal heading
+``pi`` and ``-pi`` are different problems.
+
+Multiple shooting (``segments = S > 1``) cuts the grid at step indices ``b_0 = 0 < b_1 < ... <
+b_S = M`` (as equal as possible) and adds the states ``w_s`` ``(2N,)`` at ``t_{b_s}``,
+``s = 1..S-1``, as unknowns; ``Phi^s`` is the flow over segment ``s``::
+
+    x = (pi_0, w_1, ..., w_{S-1})                       (N + 2N (S - 1),)
+    r(x) = (Phi^0(start, pi_0) - w_1, ..., Phi^{S-2}(w_{S-2}) - w_{S-1},
+            xi(Phi^{S-1}(w_{S-1})) - goal)              (N + 2N (S - 1),)
+
+The Jacobian is exact for the discrete flow: the product of the step Jacobians
+``dz_{i+1}/dz_i`` (:func:`geomech.integrators.step_jacobian`: automatic differentiation and, for
+implicit steps, the implicit function theorem), never finite differences.
+
+Globalisation: Levenberg-Marquardt with Nielsen's damping update on ``1/2 |r|^2`` (each step the
+least-squares solution of ``[J; sqrt(mu) I] dx = [-r; 0]``, so a singular ``J`` is harmless).
+Where the gradient ``J^T r`` vanishes with ``r != 0`` - for example a maneuver with mirror-image
+optima and the guess on the symmetry plane between them - the iterate is moved by a small
+deterministic perturbation (fixed seed) and the iteration goes on; whatever it finds is checked by
+its residual like any other iterate. If that fails, a continuation (Newton homotopy) solves
+``r(x) - (1 - lambda) r(x_b) = 0`` for ``lambda`` from 0 to 1, from the best iterate ``x_b``
+found; for single shooting this is a continuation in the goal, from the point the best iterate
+reaches to the given goal.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from . import integrators
+from .control import OptimalControlProblem
+from .errors import ConstraintError, GeomechInputError, NewtonConvergenceError, SolverError
+from .integrate import integrate, time_grid
+from .integrators.base import NEWTON_MAX_ITER, NEWTON_TOL, NewtonFailure
+from .model import as_vector
+from .trajectory import Trajectory
+
+__all__ = ["BoundaryValueProblem", "ShootingResult", "shoot"]
+
+#: relative size of the deterministic perturbation applied at a stationary point of |r|^2
+PERTURBATION = 1e-2
+#: seed of the perturbation directions
+PERTURBATION_SEED = 0
+
+
+class BoundaryValueProblem:
+    """The two-point boundary value problem on ``D``: rest or motion at ``start`` to ``goal``.
+
+    Parameters
+    ----------
+    ocp : OptimalControlProblem
+    start, goal
+        Points of ``D``: an ``(N,)`` array ``(q, y)``; a pair ``(q, y)``; or a mapping with
+        ``"q"`` and exactly one of ``"y"`` (adapted coordinates) and ``"qdot"`` (refused unless
+        ``A(q) qdot = 0``).
+    T : float
+        Horizon, finite and ``> 0``.
+
+    Attributes ``start``, ``goal`` ``(N,)`` (q then y), ``T``, ``ocp``, ``system``.
+    """
+
+    def __init__(self, ocp: OptimalControlProblem, start, goal, T):
+        if not isinstance(ocp, OptimalControlProblem):
+            raise GeomechInputError(f"ocp must be an OptimalControlProblem, got {type(ocp).__name__}")
+        if isinstance(T, bool) or not np.isscalar(T) or not np.isfinite(T) or T <= 0:
+            raise GeomechInputError(f"T must be a finite number > 0 (the horizon), got T = {T!r}")
+        self.ocp = ocp
+        self.system = ocp.system
+        self.start = _point(ocp, start, "start")
+        self.goal = _point(ocp, goal, "goal")
+        self.T = float(T)
+        for a in (self.start, self.goal):
+            a.setflags(write=False)
+
+    def __repr__(self):
+        return (f"BoundaryValueProblem({self.system.name!r}, start={np.round(self.start, 6).tolist()}, "
+                f"goal={np.round(self.goal, 6).tolist()}, T={self.T:g})")
+
+
+def _point(ocp, value, name) -> np.ndarray:
+    """A point ``(q, y)`` of ``D`` as an ``(N,)`` array, from any of the accepted forms."""
+    n, k = ocp.n, ocp.k
+    if isinstance(value, Mapping):
+        unknown = set(value) - {"q", "y", "qdot"}
+        if unknown:
+            raise GeomechInputError(f"{name}: unknown keys {sorted(unknown)}; give q and y (or q and qdot)")
+        if "q" not in value:
+            raise GeomechInputError(f"{name}: the configuration q is missing")
+        if ("y" in value) == ("qdot" in value):
+            raise GeomechInputError(f"{name}: give the velocity exactly once, as y (adapted coordinates) or qdot")
+        q = as_vector(value["q"], n, f"{name}.q")
+        if "y" in value:
+            y = as_vector(value["y"], k, f"{name}.y")
+        else:
+            qdot = as_vector(value["qdot"], n, f"{name}.qdot")
+            try:
+                y = ocp.system.adapted_velocity(q, qdot)
+            except ConstraintError as error:
+                raise ConstraintError(f"{name}: {error}") from None
+    elif (isinstance(value, (tuple, list)) and len(value) == 2
+          and all(np.ndim(v) == 1 for v in value)):
+        q, y = as_vector(value[0], n, f"{name}.q"), as_vector(value[1], k, f"{name}.y")
+    else:
+        xi = as_vector(value, n + k, f"{name} (q then y)")
+        q, y = xi[:n], xi[n:]
+    try:
+        ocp.system.check_state(q, y)
+    except GeomechInputError as error:
+        raise type(error)(f"{name}: {error}") from None
+    return np.concatenate([q, y])
+
+
+@dataclass(eq=False)
+class ShootingResult:
+    """The outcome of :func:`shoot`; ``success = False`` comes with the best iterate found.
+
+    Attributes
+    ----------
+    success, message
+    p0 : (N,) costates ``(p_q, p_y)`` at ``t = 0``.
+    trajectory : Trajectory or None
+        The discrete extremal ``z = (q, y, p_q, p_y)`` on the whole grid (multiple shooting:
+        the segments joined); None if even the best iterate's flow could not be computed.
+    t : (M+1,) times;  u : (M+1, m) optimal control ``u*(z_k)``;  costates : (M+1, N).
+    cost : ``int_0^T C dt`` by the trapezoidal rule on the grid (nan without a trajectory).
+    residual : inf-norm of the residual (boundary and, for ``segments > 1``, continuity).
+    boundary_residual : (N,) ``xi(T) - goal`` of the trajectory.
+    iterations : Levenberg-Marquardt iterations in all (accepted and rejected trial steps).
+    evaluations : flows (with Jacobian) computed;  perturbations, continuation_steps : counts.
+    history : inf-norm of the residual after each accepted step.
+    """
+
+    bvp: BoundaryValueProblem
+    success: bool
+    message: str
+    p0: np.ndarray
+    trajectory: Trajectory | None
+    residual: float
+    boundary_residual: np.ndarray
+    iterations: int
+    evaluations: int
+    method: str
+    h: float
+    segments: int
+    perturbations: int = 0
+    continuation_steps: int = 0
+    seconds: float = 0.0
+    history: list = field(default_factory=list, repr=False)
+
+    @property
+    def t(self) -> np.ndarray:
+        return self.trajectory.t if self.trajectory is not None else np.zeros(0)
+
+    @property
+    def u(self) -> np.ndarray:
+        """``(M+1, m)`` optimal control at the grid times."""
+        if self.trajectory is None:
+            return np.zeros((0, self.bvp.ocp.m))
+        return self.trajectory.controls()
+
+    @property
+    def costates(self) -> np.ndarray:
+        """``(M+1, N)`` costates ``(p_q, p_y)`` at the grid times."""
+        if self.trajectory is None:
+            return np.zeros((0, self.bvp.ocp.N))
+        return self.trajectory.z[:, self.bvp.ocp.N:]
+
+    @property
+    def cost(self) -> float:
+        return self.trajectory.cost() if self.trajectory is not None else float("nan")
+
+    def control(self, t) -> np.ndarray:
+        """``u*`` at times ``t`` (scalar -> ``(m,)``, array ``(K,)`` -> ``(K, m)``), linear
+        interpolation between grid times."""
+        u, grid = self.u, self.t
+        tt = np.asarray(t, dtype=float)
+        out = np.stack([np.interp(tt, grid, u[:, j]) for j in range(u.shape[1])], axis=-1)
+        return out
+
+
+# -- the discrete flow and the residual ---------------------------------------------------
+
+class _FlowFailure(Exception):
+    """An evaluation of the flow failed (Newton of a step, non-finite values)."""
+
+
+class _Shooting:
+    """The residual map ``x -> (r, J)`` of single/multiple shooting for one problem and grid."""
+
+    def __init__(self, bvp, integrator, h, segments, tol, max_iter):
+        self.bvp, self.ocp, self.integrator = bvp, bvp.ocp, integrator
+        self.tol, self.max_iter = tol, max_iter
+        self.N = N = bvp.ocp.N
+        t = time_grid(bvp.T, h)
+        steps = t.size - 1
+        if segments > steps:
+            raise GeomechInputError(f"segments = {segments} exceeds the {steps} steps of the grid "
+                                    f"(T = {bvp.T:g}, h = {h:g}); use at most {steps} segments or a smaller h")
+        bounds = np.rint(np.linspace(0, steps, segments + 1)).astype(int)
+        # each segment is integrated on its own grid time_grid(T_s, h), exactly as integrate() does
+        self.starts, self.durations, self.steps = [], [], []
+        for a, b in zip(bounds[:-1], bounds[1:]):
+            duration = float(t[b] - t[a])
+            local = time_grid(duration, h)
+            if local.size - 1 != b - a:  # cannot happen for b - a whole steps; guard the invariant
+                local = t[a:b + 1] - t[a]
+            self.starts.append(float(t[a]))
+            self.durations.append(duration)
+            self.steps.append(np.diff(local))
+        self.S = segments
+        self.size = N + 2 * N * (segments - 1)
+
+    def initial_states(self, x):
+        """The segment initial states ``(S, 2N)`` of the unknowns ``x``."""
+        N = self.N
+        W = np.empty((self.S, 2 * N))
+        W[0, :N], W[0, N:] = self.bvp.start, x[:N]
+        if self.S > 1:
+            W[1:] = x[N:].reshape(self.S - 1, 2 * N)
+        return W
+
+    def unknowns(self, p0, W=None):
+        """``x`` from ``p0`` and (for multiple shooting) the states ``W[1:]``."""
+        return np.concatenate([p0] + ([] if W is None else [W[1:].ravel()]))
+
+    def guess_states(self, p0):
+        """Segment states for a costate guess: the flow of ``p0`` where it can be computed, else
+        ``(q, y)`` on the straight line from start to goal with costates ``p0``."""
+        W = np.empty((self.S, 2 * self.N))
+        z = np.concatenate([self.bvp.start, p0])
+        for s in range(self.S):
+            if z is None or not np.all(np.isfinite(z)) or np.abs(z).max() > 1e6:
+                lam = self.starts[s] / self.bvp.T
+                z = np.concatenate([(1 - lam) * self.bvp.start + lam * self.bvp.goal, p0])
+            W[s] = z
+            try:
+                z = self._flow(s, z, jacobian=False)[0]
+            except _FlowFailure:
+                z = None
+        return W
+
+    def _flow(self, s, z, jacobian=True):
+        """End state of segment ``s`` from ``z`` and (optionally) its Jacobian ``(2N, 2N)``."""
+        method = self.integrator
+        Jac = np.eye(z.size) if jacobian else None
+        t = self.starts[s]
+        for i, hi in enumerate(self.steps[s]):
+            try:
+                if jacobian:
+                    z, D = integrators.step_jacobian(method, self.ocp, z, hi, self.tol, self.max_iter)
+                    Jac = D @ Jac
+                else:
+                    z, _ = integrators.step(method, self.ocp, z, hi, self.tol, self.max_iter)
+            except NewtonFailure as failure:
+                raise _FlowFailure(f"Newton of the implicit step at t = {t:.6g} did not converge "
+                                   f"(residual {failure.residual:.2e})") from None
+            except (np.linalg.LinAlgError, RuntimeError) as error:
+                raise _FlowFailure(f"the step at t = {t:.6g} failed ({error})") from None
+            if not np.all(np.isfinite(z)) or (jacobian and not np.all(np.isfinite(Jac))):
+                raise _FlowFailure(f"non-finite state or Jacobian at t = {t + hi:.6g}")
+            t += hi
+        return z, Jac
+
+    def __call__(self, x):
+        """Residual ``(size,)`` and Jacobian ``(size, size)`` at ``x``; raises _FlowFailure."""
+        N, S = self.N, self.S
+        W = self.initial_states(x)
+        r = np.empty(self.size)
+        Jr = np.zeros((self.size, self.size))
+        for s in range(S):
+            z1, M = self._flow(s, W[s])
+            row = 2 * N * s
+            col = 0 if s == 0 else N + 2 * N * (s - 1)
+            Ms = M[:, N:] if s == 0 else M
+            if s < S - 1:
+                r[row:row + 2 * N] = z1 - W[s + 1]
+                Jr[row:row + 2 * N, col:col + Ms.shape[1]] = Ms
+                nxt = N + 2 * N * s
+                Jr[row:row + 2 * N, nxt:nxt + 2 * N] -= np.eye(2 * N)
+            else:
+                r[row:] = z1[:N] - self.bvp.goal
+                Jr[row:, col:col + Ms.shape[1]] = Ms[:N]
+        return r, Jr
+
+
+# -- Levenberg-Marquardt -------------------------------------------------------------------
+
+@dataclass
+class _Solve:
+    x: np.ndarray
+    r: np.ndarray | None
+    converged: bool
+    status: str
+    iterations: int = 0
+    evaluations: int = 0
+    perturbations: int = 0
+    history: list = field(default_factory=list)
+
+
+def _norm(r):
+    return float(np.max(np.abs(r))) if r is not None and r.size else float("inf")
+
+
+def _levenberg_marquardt(evaluate, x, tol, max_iter, max_perturbations, shift=None):
+    """Solve ``evaluate(x)[0] - shift = 0`` (``shift`` default 0) by Levenberg-Marquardt.
+
+    ``evaluate(x) -> (r, J)`` or raises _FlowFailure. Returns a _Solve with the best iterate.
+    """
+    shift = 0.0 if shift is None else shift
+    out = _Solve(x=np.array(x, float), r=None, converged=False, status="")
+    try:
+        r, J = evaluate(out.x)
+    except _FlowFailure as failure:
+        out.status = f"the flow from the initial guess fails: {failure}"
+        out.evaluations = 1
+        return out
+    out.evaluations = 1
+    r = r - shift
+    out.r = r
+    x = out.x
+    mu = None
+    nu = 2.0
+    rng = np.random.default_rng(PERTURBATION_SEED)
+    n = x.size
+    while True:
+        rn = _norm(r)
+        if rn <= tol:
+            out.converged, out.status = True, f"converged: |r| = {rn:.2e}"
+            return out
+        if out.iterations >= max_iter:
+            out.status = f"no convergence in {max_iter} iterations (best |r| = {rn:.2e})"
+            return out
+        g = J.T @ r
+        scale = max(np.linalg.norm(J), 1e-300) * np.linalg.norm(r)
+        if mu is None:
+            mu = 1e-3 * max(float(np.max(np.sum(J * J, axis=0))), 1e-12)
+        if np.linalg.norm(g) <= 1e-10 * scale:
+            # stationary point of |r|^2 that is no root: leave it along a fixed direction
+            if out.perturbations >= max_perturbations:
+                out.status = (f"stopped at a stationary point of |r|^2 with |r| = {rn:.2e} "
+                              f"after {out.perturbations} perturbations")
+                return out
+            v = rng.standard_normal(n)
+            trial = x + PERTURBATION * max(1.0, _norm(x)) * v / _norm(v)
+            out.perturbations += 1
+            out.iterations += 1
+            try:
+                r_new, J_new = evaluate(trial)
+                out.evaluations += 1
+            except _FlowFailure:
+                out.evaluations += 1
+                continue
+            x, r, J = trial, r_new - shift, J_new
+            out.x, out.r = x, r  # the perturbed point is the new iterate (and checked like any)
+            mu, nu = None, 2.0
+            continue
+        A = np.vstack([J, np.sqrt(mu) * np.eye(n)])
+        b = np.concatenate([-r, np.zeros(n)])
+        dx = np.linalg.lstsq(A, b, rcond=None)[0]
+        out.iterations += 1
+        predicted = 0.5 * float(dx @ (mu * dx - g))
+        trial = x + dx
+        try:
+            r_new, J_new = evaluate(trial)
+            r_new = r_new - shift
+            actual = 0.5 * (float(r @ r) - float(r_new @ r_new))
+        except _FlowFailure:
+            r_new = None
+            actual = -np.inf
+        out.evaluations += 1
+        rho = actual / predicted if predicted > 0 else -np.inf
+        if rho > 0:
+            x, r, J = trial, r_new, J_new
+            out.x, out.r = x, r
+            out.history.append(_norm(r))
+            mu *= max(1.0 / 3.0, 1.0 - (2.0 * rho - 1.0) ** 3)
+            nu = 2.0
+        else:
+            if np.linalg.norm(dx) <= 1e-15 * (np.linalg.norm(x) + 1e-15):
+                out.status = f"the step became negligible at |r| = {rn:.2e}"
+                return out
+            mu *= nu
+            nu *= 2.0
+
+
+def _continuation(evaluate, x_b, r_b, tol, max_iter, max_perturbations, budget):
+    """Newton homotopy ``r(x) - (1 - lam) r_b = 0``, ``lam: 0 -> 1``, from ``r(x_b) = r_b``."""
+    lam, dlam = 0.0, 0.25
+    x, x_prev, lam_prev = np.array(x_b, float), None, None
+    total = _Solve(x=x, r=r_b, converged=False, status="")
+    steps = 0
+    while total.iterations < budget:
+        target = min(1.0, lam + dlam)
+        final = target >= 1.0
+        guess = x
+        if x_prev is not None:  # secant predictor
+            guess = x + (target - lam) / (lam - lam_prev) * (x - x_prev)
+        sub = _levenberg_marquardt(evaluate, guess, tol if final else max(tol, 1e-8), max_iter,
+                                   max_perturbations, shift=(1.0 - target) * r_b)
+        if not sub.converged and x_prev is not None:  # retry without the predictor
+            sub = _levenberg_marquardt(evaluate, x, tol if final else max(tol, 1e-8), max_iter,
+                                       max_perturbations, shift=(1.0 - target) * r_b)
+        total.iterations += sub.iterations
+        total.evaluations += sub.evaluations
+        total.perturbations += sub.perturbations
+        steps += 1
+        if sub.converged:
+            x_prev, lam_prev, x, lam = x, lam, sub.x, target
+            total.x, total.r = sub.x, sub.r
+            total.history.extend(sub.history)
+            if final:
+                total.converged = True
+                total.status = f"converged by continuation in the goal ({steps} steps)"
+                total.steps = steps
+                return total
+            dlam = min(2.0 * dlam, 1.0)
+        else:
+            dlam /= 2.0
+            if dlam < 1.0 / 256:
+                break
+    total.status = f"the continuation in the goal stalled at lambda = {lam:.4g}"
+    total.steps = steps
+    return total
+
+
+# -- the driver ------------------------------------------------------------------------------
+
+def shoot(bvp: BoundaryValueProblem, method="midpoint", h=0.05, segments: int = 1, p0=None, *,
+          tol: float = 1e-11, max_iter: int = 100, continuation: bool = True,
+          max_perturbations: int = 4, newton_tol=NEWTON_TOL, newton_max_iter=NEWTON_MAX_ITER) -> ShootingResult:
+    """Solve ``bvp`` by single (``segments = 1``) or multiple shooting with ``method`` and step ``h``.
+
+    Parameters
+    ----------
+    bvp : BoundaryValueProblem
+    method : a registered integrator name or an Integrator (default ``"midpoint"``).
+    h : step of the grid ``time_grid(T, h)``.
+    segments : number of shooting segments, ``1 <= segments <= steps``.
+    p0 : ``(N,)`` guess of ``(p_q, p_y)(0)``; default zero.
+    tol : the residual's inf-norm at which the solve stops (default ``1e-11``).
+    max_iter : Levenberg-Marquardt iterations per solve (the continuation gets 4 x this in all).
+    continuation : try the continuation in the goal when the direct solve fails.
+    max_perturbations : deterministic perturbations allowed at stationary points of ``|r|^2``.
+    newton_tol, newton_max_iter : tolerance and cap of Newton inside implicit steps.
+
+    Returns
+    -------
+    ShootingResult
+        Never raises for a failure to converge or a flow that breaks down: ``success = False``
+        with the best iterate, its residual and a message. Bad input raises
+        :class:`~geomech.errors.GeomechInputError`.
+    """
+    if not isinstance(bvp, BoundaryValueProblem):
+        raise GeomechInputError(f"bvp must be a BoundaryValueProblem, got {type(bvp).__name__}")
+    integrator = integrators.get(method)
+    for name, value in (("h", h), ("tol", tol)):
+        if isinstance(value, bool) or not np.isscalar(value) or not np.isfinite(value) or value <= 0:
+            raise GeomechInputError(f"{name} must be a finite number > 0, got {name} = {value!r}")
+    for name, value in (("segments", segments), ("max_iter", max_iter), ("max_perturbations", max_perturbations)):
+        if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < (0 if name == "max_perturbations" else 1):
+            raise GeomechInputError(f"{name} must be an integer >= {0 if name == 'max_perturbations' else 1}, got {value!r}")
+    ocp, N = bvp.ocp, bvp.ocp.N
+    p0 = np.zeros(N) if p0 is None else as_vector(p0, N, "p0")
+    clock = time.perf_counter()
+    problem = _Shooting(bvp, integrator, float(h), int(segments), newton_tol, newton_max_iter)
+    x0 = problem.unknowns(p0, problem.guess_states(p0) if segments > 1 else None)
+
+    solve = _levenberg_marquardt(problem, x0, tol, max_iter, max_perturbations)
+    iterations, evaluations, perturbations, steps = solve.iterations, solve.evaluations, solve.perturbations, 0
+    history = list(solve.history)
+    message = solve.status
+    if not solve.converged and continuation and solve.r is not None:
+        cont = _continuation(problem, solve.x, solve.r, tol, max_iter, max_perturbations, 4 * max_iter)
+        iterations += cont.iterations
+        evaluations += cont.evaluations
+        perturbations += cont.perturbations
+        steps = cont.steps
+        history += cont.history
+        message = f"{solve.status}; {cont.status}"
+        if cont.converged or _norm(cont.r) < _norm(solve.r):
+            solve = _Solve(x=cont.x, r=cont.r, converged=cont.converged, status=message)
+    best = solve.x
+    W = problem.initial_states(best)
+    trajectory, residual, boundary = _assemble(problem, W, integrator, float(h), newton_tol, newton_max_iter)
+    if trajectory is None:
+        success = False
+        message = f"{message}; {residual}" if isinstance(residual, str) else message
+        residual, boundary = _norm(solve.r), np.full(N, np.nan)
+    else:
+        success = bool(solve.converged and residual <= max(tol, 1e-9))
+        if solve.converged and not success:
+            message = f"{message}; but the assembled trajectory misses the goal by {residual:.2e}"
+    prefix = "success" if success else "FAILED"
+    return ShootingResult(bvp=bvp, success=success, message=f"{prefix}: {message}", p0=W[0, N:].copy(),
+                          trajectory=trajectory, residual=float(residual), boundary_residual=boundary,
+                          iterations=iterations, evaluations=evaluations, method=integrator.name,
+                          h=float(h), segments=int(segments), perturbations=perturbations,
+                          continuation_steps=steps, seconds=time.perf_counter() - clock, history=history)
+
+
+def _assemble(problem, W, integrator, h, newton_tol, newton_max_iter):
+    """The whole trajectory from segment states ``W`` by :func:`geomech.integrate`, with its
+    residual (inf-norm, continuity and boundary) and boundary residual; ``(None, reason, None)``
+    if a segment cannot be integrated."""
+    ocp, N = problem.ocp, problem.N
+    ts, zs, its = [], [], []
+    gap = 0.0
+    seconds = 0.0
+    for s in range(problem.S):
+        try:
+            seg = integrate(ocp, W[s], problem.durations[s], h, integrator, tol=newton_tol, max_iter=newton_max_iter)
+        except (NewtonConvergenceError, SolverError, GeomechInputError) as error:
+            return None, f"the best iterate's flow fails on segment {s}: {error}", None
+        if s + 1 < problem.S:
+            gap = max(gap, _norm(seg.z[-1] - W[s + 1]))
+        first = 0 if s == 0 else 1
+        ts.append(seg.t[first:] + problem.starts[s])
+        zs.append(seg.z[first:] if s + 1 == problem.S or True else seg.z)
+        its.append(seg.newton_iterations)
+        seconds += seg.seconds
+        last = seg.z[-1]
+    t = np.concatenate(ts)
+    t[-1] = problem.bvp.T
+    Z = np.concatenate(zs)
+    boundary = last[:N] - problem.bvp.goal
+    trajectory = Trajectory(ocp, t, Z, integrator.name, np.concatenate(its), seconds)
+    return trajectory, max(gap, _norm(boundary)), boundary
