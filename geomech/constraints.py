@@ -127,3 +127,42 @@ def as_sx_matrix(value, what: str) -> ca.SX:
         return ca.vertcat(*[ca.horzcat(*row) for row in rows])
     except (TypeError, NotImplementedError, RuntimeError) as exc:
         raise GeomechInputError(f"{what}: could not read the returned value as a matrix ({exc})") from None
+
+
+def constraints_from_spec(entries, where: str = "constraints") -> list[Constraint]:
+    """Constraints from plain data (e.g. a TOML file's ``[[constraint]]`` tables)::
+
+        {"type": "knife_edge", "frame": "blade", "axis": "-y"}
+        {"type": "rolling", "frame": "wheel", "radius": 0.5, "axle": "y", "normal": [0, 0, 1]}
+
+    Errors name the entry and the field.
+    """
+    if not isinstance(entries, list) or not entries:
+        raise ConstraintError(f"{where}: expected a non-empty list of constraint tables")
+    out = []
+    for i, entry in enumerate(entries):
+        label = f"{where}[{i}]"
+        if not isinstance(entry, dict):
+            raise ConstraintError(f"{label}: expected a table with a 'type' field, got {entry!r}")
+        kind = entry.get("type")
+        fields = dict(entry)
+        fields.pop("type", None)
+        allowed = {"knife_edge": {"frame", "axis", "name"},
+                   "rolling": {"frame", "radius", "axle", "normal", "name"}}
+        if kind not in allowed:
+            raise ConstraintError(f"{label}.type: must be 'knife_edge' or 'rolling', got {kind!r}")
+        unknown = set(fields) - allowed[kind]
+        if unknown:
+            raise ConstraintError(f"{label}: unknown field(s) {sorted(unknown)} for type {kind!r}")
+        if not isinstance(fields.get("frame"), str):
+            raise ConstraintError(f"{label}.frame: the name of a frame of the model is required")
+        try:
+            if kind == "knife_edge":
+                out.append(KnifeEdge(**fields))
+            else:
+                if "radius" not in fields:
+                    raise ConstraintError(f"{label}.radius: required for a rolling constraint")
+                out.append(RollingWheel(**fields))
+        except ConstraintError as exc:
+            raise ConstraintError(f"{label}: {exc}") from None
+    return out

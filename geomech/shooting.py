@@ -52,8 +52,11 @@ from .trajectory import Trajectory
 
 __all__ = ["BoundaryValueProblem", "ShootingResult", "shoot"]
 
-#: relative size of the deterministic perturbation applied at a stationary point of |r|^2
-PERTURBATION = 1e-2
+#: inf-norm (relative to max(1, |x|)) of the successive deterministic perturbations applied
+#: where Levenberg-Marquardt stops at a stationary point of |r|^2 that is no root, or stalls
+PERTURBATIONS = (0.1, 0.3, 1.0, 3.0)
+#: iterations without a 10 % decrease of |r|_2 that count as a stall
+STALL_ITERATIONS = 12
 #: seed of the perturbation directions
 PERTURBATION_SEED = 0
 
@@ -319,7 +322,14 @@ def _norm(r):
 def _levenberg_marquardt(evaluate, x, tol, max_iter, max_perturbations, shift=None):
     """Solve ``evaluate(x)[0] - shift = 0`` (``shift`` default 0) by Levenberg-Marquardt.
 
-    ``evaluate(x) -> (r, J)`` or raises _FlowFailure. Returns a _Solve with the best iterate.
+    ``evaluate(x) -> (r, J)`` or raises _FlowFailure. Each step solves the damped least-squares
+    problem ``min |J dx + r|^2 + mu |dx|^2``; ``mu`` follows Nielsen's update from the gain ratio
+    of actual to predicted decrease of ``1/2 |r|^2``. A trial whose flow fails is a rejected step.
+    At a stationary point of ``|r|^2`` that is no root (``|J^T r|`` negligible), or when ``|r|``
+    stalls (no 10 % decrease in ``STALL_ITERATIONS`` iterations), the best iterate is perturbed
+    along a fixed pseudo-random direction of inf-norm ``PERTURBATIONS[j] max(1, |x|)`` and the
+    iteration restarts from there (at most ``max_perturbations`` times). Returns a _Solve with
+    the best iterate (least ``|r|``).
     """
     shift = 0.0 if shift is None else shift
     out = _Solve(x=np.array(x, float), r=None, converged=False, status="")
@@ -330,49 +340,52 @@ def _levenberg_marquardt(evaluate, x, tol, max_iter, max_perturbations, shift=No
         out.evaluations = 1
         return out
     out.evaluations = 1
-    r = r - shift
+    x, r = out.x, r - shift
     out.r = r
-    x = out.x
-    mu = None
-    nu = 2.0
     rng = np.random.default_rng(PERTURBATION_SEED)
     n = x.size
+    mu, nu = None, 2.0
+    reference, since = float(r @ r), 0
     while True:
         rn = _norm(r)
         if rn <= tol:
+            out.x, out.r = x, r
             out.converged, out.status = True, f"converged: |r| = {rn:.2e}"
             return out
         if out.iterations >= max_iter:
-            out.status = f"no convergence in {max_iter} iterations (best |r| = {rn:.2e})"
+            out.status = f"no convergence in {max_iter} iterations (best |r| = {_norm(out.r):.2e})"
             return out
         g = J.T @ r
-        scale = max(np.linalg.norm(J), 1e-300) * np.linalg.norm(r)
         if mu is None:
             mu = 1e-3 * max(float(np.max(np.sum(J * J, axis=0))), 1e-12)
-        if np.linalg.norm(g) <= 1e-10 * scale:
-            # stationary point of |r|^2 that is no root: leave it along a fixed direction
-            if out.perturbations >= max_perturbations:
-                out.status = (f"stopped at a stationary point of |r|^2 with |r| = {rn:.2e} "
-                              f"after {out.perturbations} perturbations")
+        stationary = np.linalg.norm(g) <= 1e-10 * max(np.linalg.norm(J), 1e-300) * np.linalg.norm(r)
+        if stationary or since >= STALL_ITERATIONS:
+            # a stationary point of |r|^2 that is no root, or no progress: leave it along a fixed
+            # direction, farther each time; the new point is then judged by its residual alone
+            why = "a stationary point of |r|^2" if stationary else "a stall"
+            if out.perturbations >= min(max_perturbations, len(PERTURBATIONS)):
+                out.status = (f"stopped at {why} with |r| = {rn:.2e} after {out.perturbations} "
+                              "perturbations")
                 return out
             v = rng.standard_normal(n)
-            trial = x + PERTURBATION * max(1.0, _norm(x)) * v / _norm(v)
+            base = out.x
+            trial = base + PERTURBATIONS[out.perturbations] * max(1.0, _norm(base)) * v / _norm(v)
             out.perturbations += 1
             out.iterations += 1
+            out.evaluations += 1
             try:
                 r_new, J_new = evaluate(trial)
-                out.evaluations += 1
             except _FlowFailure:
-                out.evaluations += 1
                 continue
             x, r, J = trial, r_new - shift, J_new
-            out.x, out.r = x, r  # the perturbed point is the new iterate (and checked like any)
             mu, nu = None, 2.0
+            reference, since = float(r @ r), 0
             continue
         A = np.vstack([J, np.sqrt(mu) * np.eye(n)])
         b = np.concatenate([-r, np.zeros(n)])
         dx = np.linalg.lstsq(A, b, rcond=None)[0]
         out.iterations += 1
+        out.evaluations += 1
         predicted = 0.5 * float(dx @ (mu * dx - g))
         trial = x + dx
         try:
@@ -380,20 +393,21 @@ def _levenberg_marquardt(evaluate, x, tol, max_iter, max_perturbations, shift=No
             r_new = r_new - shift
             actual = 0.5 * (float(r @ r) - float(r_new @ r_new))
         except _FlowFailure:
-            r_new = None
             actual = -np.inf
-        out.evaluations += 1
         rho = actual / predicted if predicted > 0 else -np.inf
+        since += 1
         if rho > 0:
             x, r, J = trial, r_new, J_new
-            out.x, out.r = x, r
+            if float(r @ r) < float(out.r @ out.r):
+                out.x, out.r = x, r
             out.history.append(_norm(r))
             mu *= max(1.0 / 3.0, 1.0 - (2.0 * rho - 1.0) ** 3)
             nu = 2.0
+            if float(r @ r) < 0.81 * reference:
+                reference, since = float(r @ r), 0
         else:
             if np.linalg.norm(dx) <= 1e-15 * (np.linalg.norm(x) + 1e-15):
-                out.status = f"the step became negligible at |r| = {rn:.2e}"
-                return out
+                since = STALL_ITERATIONS  # negligible steps: treat as a stall
             mu *= nu
             nu *= 2.0
 
