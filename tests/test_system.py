@@ -204,3 +204,11 @@ def test_generic_linear_constraint_reproduces_the_knife_edge(sleigh):
         lambda q: ca.horzcat(ca.sin(q[2]), -ca.cos(q[2]), 0), "lateral")], basis=None)
     for th in (0.1, -0.5, 1.0):
         np.testing.assert_allclose(generic.constraint_matrix([0, 0, th]), sleigh.constraint_matrix([0, 0, th]))
+
+
+def test_distribution_identities_generic_chain():
+    system = _chain_system()
+    assert (system.n, system.k) == (8, 6)
+    rng = np.random.default_rng(6)
+    for _ in range(10):
+        testing.check_distribution(system, 0.3 * system.robot.random_configuration(rng, scale=0.3))
