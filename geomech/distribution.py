@@ -166,6 +166,27 @@ class Distribution:
                 f"(det G_D = {np.prod(s):.3e}, cond G_D = {s[0] / max(s[-1], 1e-300):.3e}): "
                 "choose another basis (pass basis=...)")
 
+    def check_along(self, Q, times=None):
+        """Raise :class:`BasisError` at the first row of ``Q`` ``(M, n)`` where ``G_D`` degenerates
+        (condition number above ``DEGENERACY_CONDITION``), naming the step and time."""
+        if self.k == 0 or len(Q) == 0:
+            return
+        G = np.array(self._G_D_map(len(Q))(np.asarray(Q).T)).T.reshape(len(Q), self.k, self.k, order="F")
+        s = np.linalg.svd(G, compute_uv=False)
+        bad = np.flatnonzero(~(s[:, -1] > s[:, 0] / DEGENERACY_CONDITION))
+        if bad.size:
+            i = int(bad[0])
+            when = "" if times is None else f" (t = {times[i]:.6g})"
+            raise BasisError(
+                f"the {'automatic ' if self.automatic else ''}basis of D degenerates at step {i}{when}, "
+                f"q = {np.round(Q[i], 6).tolist()} (cond G_D = {s[i, 0] / max(s[i, -1], 1e-300):.3e}): "
+                "choose another basis (pass basis=...)")
+
+    def _G_D_map(self, count):
+        if getattr(self, "_G_D_fn", None) is None:
+            self._G_D_fn = ca.Function("G_D", [self.robot.q], [ca.vec(self.G_D)])
+        return self._G_D_fn.map(count)
+
     def evaluate(self, q):
         """``(A, rho, Pi, P, G_D)`` as numpy arrays at ``q``; raises if the basis degenerates."""
         values = [np.array(v) for v in self._fn(q)]

@@ -63,4 +63,6 @@ def integrate(ocp, z0, T, h, method="midpoint", *, tol=NEWTON_TOL, max_iter=NEWT
                               "try a smaller h")
         if progress is not None and ((i + 1) % report == 0 or i + 1 == steps):
             progress(i + 1, steps)
-    return Trajectory(ocp, t, Z, integrator.name, iterations, time.perf_counter() - start)
+    seconds = time.perf_counter() - start
+    ocp.system.distribution.check_along(Z[:, :ocp.n], t)
+    return Trajectory(ocp, t, Z, integrator.name, iterations, seconds)

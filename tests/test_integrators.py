@@ -214,3 +214,14 @@ def test_newton_failure_names_the_step(paper_ocp):
         gm.integrate(paper_ocp, z0, 1.0, 0.5, "midpoint", max_iter=2)
     assert info.value.step == 0 and info.value.residual > 0
     assert isinstance(info.value, RuntimeError)
+
+
+def test_integration_into_a_degenerate_automatic_basis_is_reported():
+    # the automatic basis of the sleigh is built around th = 0 and degenerates at th = pi/2,
+    # where this turn in place ends
+    ocp = gm.OptimalControlProblem(gm.models.chaplygin_sleigh(basis=None))
+    z0 = ocp.state([0.0, 0.0, 0.0], qdot=[0.0, 0.0, 1.0])
+    with pytest.raises(gm.BasisError, match=r"degenerates at step 50 \(t = 1.5708"):
+        gm.integrate(ocp, z0, np.pi / 2, np.pi / 100, "rk4")
+    with pytest.raises(gm.BasisError, match="degenerates at q"):
+        ocp.state([0.0, 0.0, np.pi / 2], y=[1.0, 0.0])
