@@ -13,6 +13,7 @@ from .control import OptimalControlProblem
 from .discretization import ChartMap, DiscretizationMap, ProjectedMap
 from .integrate import integrate
 from .model import RobotModel
+from .shooting import BoundaryValueProblem, ShootingResult, shoot
 from .system import NonholonomicSystem
 from .trajectory import Trajectory
 

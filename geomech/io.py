@@ -32,6 +32,13 @@ def atomic_path(path):
         raise
 
 
+def write_with(path, writer, binary: bool = True) -> Path:
+    """Write ``path`` whole: ``writer(file)`` into a temporary file beside it, then rename."""
+    with atomic_path(path) as tmp, open(tmp, "wb" if binary else "w", newline=None if binary else "") as fh:
+        writer(fh)
+    return Path(path)
+
+
 def write_json(path, data) -> Path:
     with atomic_path(path) as tmp:
         tmp.write_text(json.dumps(data, indent=2, sort_keys=False) + "\n")

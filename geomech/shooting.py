@@ -25,13 +25,25 @@ implicit steps, the implicit function theorem), never finite differences.
 
 Globalisation: Levenberg-Marquardt with Nielsen's damping update on ``1/2 |r|^2`` (each step the
 least-squares solution of ``[J; sqrt(mu) I] dx = [-r; 0]``, so a singular ``J`` is harmless).
-Where the gradient ``J^T r`` vanishes with ``r != 0`` - for example a maneuver with mirror-image
-optima and the guess on the symmetry plane between them - the iterate is moved by a small
-deterministic perturbation (fixed seed) and the iteration goes on; whatever it finds is checked by
-its residual like any other iterate. If that fails, a continuation (Newton homotopy) solves
-``r(x) - (1 - lambda) r(x_b) = 0`` for ``lambda`` from 0 to 1, from the best iterate ``x_b``
-found; for single shooting this is a continuation in the goal, from the point the best iterate
-reaches to the given goal.
+Where the gradient ``J^T r`` vanishes with ``r != 0``, or the iteration stalls, the best iterate
+is moved by a deterministic perturbation (fixed seed, growing sizes ``PERTURBATIONS``) and the
+iteration goes on from there; whatever it finds is judged by its residual like any other iterate.
+This is what a maneuver with mirror-image optima needs: at rest the linearisation of a
+nonholonomic system does not see the sideways direction, so with the zero guess on the symmetry
+plane between the two optima ``J`` is singular and ``|r|^2`` is flat to second order there
+(a degenerate minimum, no negative curvature to follow); a perturbation of finite size puts the
+iterate in the basin of one of the two optima, which one depends only on the seed.
+
+If the direct solve fails, a continuation in the horizon solves the same problem on ``alpha T``
+(step ``alpha h``, the same number of steps) for ``alpha`` in ``HORIZON_LADDER`` and walks
+``log alpha`` back to 0 from the first horizon solved, with the time-scaled previous solution as
+predictor (:func:`_time_scaled`). It helps where the costates the goal needs are far larger than
+the perturbations (a short horizon), or where the flow over the whole horizon is too sensitive
+(a long one).
+
+A step whose Newton solve fails, or a non-finite state or Jacobian, makes that trial point a
+rejected step; a failure to converge is a :class:`ShootingResult` with ``success = False``, the
+best residual found and a message, never an exception.
 """
 
 from __future__ import annotations
@@ -57,6 +69,10 @@ __all__ = ["BoundaryValueProblem", "ShootingResult", "shoot"]
 PERTURBATIONS = (0.1, 0.3, 1.0, 3.0)
 #: iterations without a 10 % decrease of |r|_2 that count as a stall
 STALL_ITERATIONS = 12
+#: horizons alpha T tried, in this order, by the continuation in T
+HORIZON_LADDER = (2.0, 4.0, 8.0, 0.5, 0.25)
+#: smallest step in log(T) of the continuation
+MIN_LOG_STEP = float(np.log(2.0)) / 16
 #: seed of the perturbation directions
 PERTURBATION_SEED = 0
 
@@ -144,8 +160,10 @@ class ShootingResult:
     residual : inf-norm of the residual (boundary and, for ``segments > 1``, continuity).
     boundary_residual : (N,) ``xi(T) - goal`` of the trajectory.
     iterations : Levenberg-Marquardt iterations in all (accepted and rejected trial steps).
-    evaluations : flows (with Jacobian) computed;  perturbations, continuation_steps : counts.
+    evaluations : flows (with Jacobian) computed;  perturbations : perturbations applied;
+    continuation_steps : solves of the continuation in T (0 if not needed).
     history : inf-norm of the residual after each accepted step.
+    outputs : files written by :func:`geomech.problem.solve_problem` (name -> path or note).
     """
 
     bvp: BoundaryValueProblem
@@ -164,6 +182,7 @@ class ShootingResult:
     continuation_steps: int = 0
     seconds: float = 0.0
     history: list = field(default_factory=list, repr=False)
+    outputs: dict = field(default_factory=dict, repr=False)
 
     @property
     def t(self) -> np.ndarray:
@@ -206,7 +225,7 @@ class _Shooting:
     """The residual map ``x -> (r, J)`` of single/multiple shooting for one problem and grid."""
 
     def __init__(self, bvp, integrator, h, segments, tol, max_iter):
-        self.bvp, self.ocp, self.integrator = bvp, bvp.ocp, integrator
+        self.bvp, self.ocp, self.integrator, self.h = bvp, bvp.ocp, integrator, h
         self.tol, self.max_iter = tol, max_iter
         self.N = N = bvp.ocp.N
         t = time_grid(bvp.T, h)
@@ -215,16 +234,14 @@ class _Shooting:
             raise GeomechInputError(f"segments = {segments} exceeds the {steps} steps of the grid "
                                     f"(T = {bvp.T:g}, h = {h:g}); use at most {steps} segments or a smaller h")
         bounds = np.rint(np.linspace(0, steps, segments + 1)).astype(int)
-        # each segment is integrated on its own grid time_grid(T_s, h), exactly as integrate() does
+        # segment s runs on time_grid(T_s, h) from t[b_s], the grid integrate() gives it (the
+        # steps of t[b_s:b_s+1] up to round-off), so the checked trajectory is the shot one
         self.starts, self.durations, self.steps = [], [], []
         for a, b in zip(bounds[:-1], bounds[1:]):
             duration = float(t[b] - t[a])
-            local = time_grid(duration, h)
-            if local.size - 1 != b - a:  # cannot happen for b - a whole steps; guard the invariant
-                local = t[a:b + 1] - t[a]
             self.starts.append(float(t[a]))
             self.durations.append(duration)
-            self.steps.append(np.diff(local))
+            self.steps.append(np.diff(time_grid(duration, h)))
         self.S = segments
         self.size = N + 2 * N * (segments - 1)
 
@@ -242,39 +259,31 @@ class _Shooting:
         return np.concatenate([p0] + ([] if W is None else [W[1:].ravel()]))
 
     def guess_states(self, p0):
-        """Segment states for a costate guess: the flow of ``p0`` where it can be computed, else
-        ``(q, y)`` on the straight line from start to goal with costates ``p0``."""
+        """Segment states ``(S, 2N)`` for a costate guess ``p0``: ``(q, y)`` on the straight line
+        from start to goal (at the segment start times), costates ``p0``."""
         W = np.empty((self.S, 2 * self.N))
-        z = np.concatenate([self.bvp.start, p0])
         for s in range(self.S):
-            if z is None or not np.all(np.isfinite(z)) or np.abs(z).max() > 1e6:
-                lam = self.starts[s] / self.bvp.T
-                z = np.concatenate([(1 - lam) * self.bvp.start + lam * self.bvp.goal, p0])
-            W[s] = z
-            try:
-                z = self._flow(s, z, jacobian=False)[0]
-            except _FlowFailure:
-                z = None
+            lam = self.starts[s] / self.bvp.T
+            W[s] = np.concatenate([(1 - lam) * self.bvp.start + lam * self.bvp.goal, p0])
         return W
 
-    def _flow(self, s, z, jacobian=True):
-        """End state of segment ``s`` from ``z`` and (optionally) its Jacobian ``(2N, 2N)``."""
+    def _flow(self, s, z):
+        """End state ``(2N,)`` of segment ``s`` from ``z`` and its Jacobian ``(2N, 2N)``: the
+        product of the step Jacobians. Raises _FlowFailure naming the step that failed."""
         method = self.integrator
-        Jac = np.eye(z.size) if jacobian else None
+        Jac = np.eye(z.size)
         t = self.starts[s]
-        for i, hi in enumerate(self.steps[s]):
+        for hi in self.steps[s]:
             try:
-                if jacobian:
+                with np.errstate(over="ignore", invalid="ignore"):
                     z, D = integrators.step_jacobian(method, self.ocp, z, hi, self.tol, self.max_iter)
                     Jac = D @ Jac
-                else:
-                    z, _ = integrators.step(method, self.ocp, z, hi, self.tol, self.max_iter)
             except NewtonFailure as failure:
                 raise _FlowFailure(f"Newton of the implicit step at t = {t:.6g} did not converge "
                                    f"(residual {failure.residual:.2e})") from None
             except (np.linalg.LinAlgError, RuntimeError) as error:
                 raise _FlowFailure(f"the step at t = {t:.6g} failed ({error})") from None
-            if not np.all(np.isfinite(z)) or (jacobian and not np.all(np.isfinite(Jac))):
+            if not (np.all(np.isfinite(z)) and np.all(np.isfinite(Jac))):
                 raise _FlowFailure(f"non-finite state or Jacobian at t = {t + hi:.6g}")
             t += hi
         return z, Jac
@@ -312,6 +321,7 @@ class _Solve:
     iterations: int = 0
     evaluations: int = 0
     perturbations: int = 0
+    steps: int = 0
     history: list = field(default_factory=list)
 
 
@@ -319,8 +329,8 @@ def _norm(r):
     return float(np.max(np.abs(r))) if r is not None and r.size else float("inf")
 
 
-def _levenberg_marquardt(evaluate, x, tol, max_iter, max_perturbations, shift=None):
-    """Solve ``evaluate(x)[0] - shift = 0`` (``shift`` default 0) by Levenberg-Marquardt.
+def _levenberg_marquardt(evaluate, x, tol, max_iter, max_perturbations):
+    """Solve ``evaluate(x)[0] = 0`` by Levenberg-Marquardt.
 
     ``evaluate(x) -> (r, J)`` or raises _FlowFailure. Each step solves the damped least-squares
     problem ``min |J dx + r|^2 + mu |dx|^2``; ``mu`` follows Nielsen's update from the gain ratio
@@ -331,16 +341,16 @@ def _levenberg_marquardt(evaluate, x, tol, max_iter, max_perturbations, shift=No
     iteration restarts from there (at most ``max_perturbations`` times). Returns a _Solve with
     the best iterate (least ``|r|``).
     """
-    shift = 0.0 if shift is None else shift
     out = _Solve(x=np.array(x, float), r=None, converged=False, status="")
     try:
         r, J = evaluate(out.x)
     except _FlowFailure as failure:
-        out.status = f"the flow from the initial guess fails: {failure}"
+        out.status = (f"the flow from the initial guess fails: {failure}; try a smaller |p0|, a "
+                      "smaller h or more segments")
         out.evaluations = 1
         return out
     out.evaluations = 1
-    x, r = out.x, r - shift
+    x = out.x
     out.r = r
     rng = np.random.default_rng(PERTURBATION_SEED)
     n = x.size
@@ -364,8 +374,8 @@ def _levenberg_marquardt(evaluate, x, tol, max_iter, max_perturbations, shift=No
             # direction, farther each time; the new point is then judged by its residual alone
             why = "a stationary point of |r|^2" if stationary else "a stall"
             if out.perturbations >= min(max_perturbations, len(PERTURBATIONS)):
-                out.status = (f"stopped at {why} with |r| = {rn:.2e} after {out.perturbations} "
-                              "perturbations")
+                out.status = (f"stopped at {why} (best |r| = {_norm(out.r):.2e}) after "
+                              f"{out.perturbations} perturbations")
                 return out
             v = rng.standard_normal(n)
             base = out.x
@@ -377,7 +387,7 @@ def _levenberg_marquardt(evaluate, x, tol, max_iter, max_perturbations, shift=No
                 r_new, J_new = evaluate(trial)
             except _FlowFailure:
                 continue
-            x, r, J = trial, r_new - shift, J_new
+            x, r, J = trial, r_new, J_new
             mu, nu = None, 2.0
             reference, since = float(r @ r), 0
             continue
@@ -390,7 +400,6 @@ def _levenberg_marquardt(evaluate, x, tol, max_iter, max_perturbations, shift=No
         trial = x + dx
         try:
             r_new, J_new = evaluate(trial)
-            r_new = r_new - shift
             actual = 0.5 * (float(r @ r) - float(r_new @ r_new))
         except _FlowFailure:
             actual = -np.inf
@@ -412,43 +421,93 @@ def _levenberg_marquardt(evaluate, x, tol, max_iter, max_perturbations, shift=No
             nu *= 2.0
 
 
-def _continuation(evaluate, x_b, r_b, tol, max_iter, max_perturbations, budget):
-    """Newton homotopy ``r(x) - (1 - lam) r_b = 0``, ``lam: 0 -> 1``, from ``r(x_b) = r_b``."""
-    lam, dlam = 0.0, 0.25
-    x, x_prev, lam_prev = np.array(x_b, float), None, None
-    total = _Solve(x=x, r=r_b, converged=False, status="")
-    steps = 0
-    while total.iterations < budget:
-        target = min(1.0, lam + dlam)
-        final = target >= 1.0
-        guess = x
-        if x_prev is not None:  # secant predictor
-            guess = x + (target - lam) / (lam - lam_prev) * (x - x_prev)
-        sub = _levenberg_marquardt(evaluate, guess, tol if final else max(tol, 1e-8), max_iter,
-                                   max_perturbations, shift=(1.0 - target) * r_b)
-        if not sub.converged and x_prev is not None:  # retry without the predictor
-            sub = _levenberg_marquardt(evaluate, x, tol if final else max(tol, 1e-8), max_iter,
-                                       max_perturbations, shift=(1.0 - target) * r_b)
+# -- continuation in the horizon ---------------------------------------------------------------
+
+def _time_scaled(problem, x, alpha):
+    """The unknowns ``x`` mapped from horizon ``T`` to ``alpha T`` by the time scaling
+    ``t -> alpha t``: ``y -> y / alpha``, ``p_q -> p_q / alpha^3``, ``p_y -> p_y / alpha^2``.
+
+    For a drift quadratic in ``y``, no potential, the cost ``1/2 |u|^2`` and rest at both ends the
+    scaled extremal is exactly the extremal of the scaled problem (and of its discrete flow with
+    step ``alpha h``); otherwise it is only a predictor."""
+    n, k, N = problem.ocp.n, problem.ocp.k, problem.N
+    x = np.array(x, float)
+    x[:n] /= alpha ** 3
+    x[n:N] /= alpha ** 2
+    for s in range(problem.S - 1):
+        w = x[N + 2 * N * s:N + 2 * N * (s + 1)]  # a view: (q, y, p_q, p_y)
+        w[n:N] /= alpha
+        w[N:N + n] /= alpha ** 3
+        w[N + n:] /= alpha ** 2
+    return x
+
+
+class _Horizons:
+    """Shooting problems of the same ``bvp`` on horizons ``T_c = alpha T`` with step
+    ``alpha h`` (the same grid in units of the horizon), built on demand."""
+
+    def __init__(self, bvp, integrator, h, segments, newton_tol, newton_max_iter):
+        self.bvp, self.args = bvp, (integrator, h, segments, newton_tol, newton_max_iter)
+        self.cache = {}
+
+    def __call__(self, alpha):
+        if alpha not in self.cache:
+            integrator, h, segments, newton_tol, newton_max_iter = self.args
+            bvp = self.bvp if alpha == 1.0 else BoundaryValueProblem(
+                self.bvp.ocp, self.bvp.start, self.bvp.goal, alpha * self.bvp.T)
+            self.cache[alpha] = _Shooting(bvp, integrator, alpha * h, segments, newton_tol, newton_max_iter)
+        return self.cache[alpha]
+
+
+def _continuation(horizons, x0, tol, max_iter, max_perturbations, budget):
+    """Continuation in the horizon: solve the problem on ``alpha T`` for ``alpha`` in
+    ``HORIZON_LADDER`` (from the initial guess, time-scaled), and from the first one solved walk
+    ``log alpha`` to 0 (step halved on failure, the time-scaled last solution as predictor)."""
+    total = _Solve(x=x0, r=None, converged=False, status="")
+    target = horizons(1.0)
+
+    def run(alpha, guess, tolerance):
+        sub = _levenberg_marquardt(horizons(alpha), guess, tolerance,
+                                   max(1, min(max_iter, budget - total.iterations)), max_perturbations)
         total.iterations += sub.iterations
         total.evaluations += sub.evaluations
         total.perturbations += sub.perturbations
-        steps += 1
+        total.steps += 1
+        return sub
+
+    solved = None
+    for alpha in HORIZON_LADDER:
+        if total.iterations >= budget:
+            break
+        sub = run(alpha, _time_scaled(target, x0, alpha), max(tol, 1e-9))
         if sub.converged:
-            x_prev, lam_prev, x, lam = x, lam, sub.x, target
-            total.x, total.r = sub.x, sub.r
-            total.history.extend(sub.history)
-            if final:
-                total.converged = True
-                total.status = f"converged by continuation in the goal ({steps} steps)"
-                total.steps = steps
+            solved = (alpha, sub.x)
+            break
+    if solved is None:
+        total.status = (f"the continuation in T found no horizon in "
+                        f"{', '.join(f'{a:g} T' for a in HORIZON_LADDER)} that it could solve")
+        return total
+    alpha, x = solved
+    position = float(np.log(alpha))  # log of the current horizon factor; the target is 0
+    stride = -position  # try the whole way back first
+    while total.iterations < budget and abs(stride) >= MIN_LOG_STEP:
+        following = position + stride
+        if following * position <= 0 or abs(following) < 1e-12:  # do not overshoot T
+            following = 0.0
+        nxt = float(np.exp(following)) if following else 1.0
+        sub = run(nxt, _time_scaled(target, x, nxt / alpha), tol if following == 0.0 else max(tol, 1e-9))
+        if sub.converged:
+            position, alpha, x = following, nxt, sub.x
+            if following == 0.0:
+                total.x, total.r, total.converged = sub.x, sub.r, True
+                total.history.extend(sub.history)
+                total.status = f"converged by continuation in T (from {solved[0]:g} T, {total.steps} solves)"
                 return total
-            dlam = min(2.0 * dlam, 1.0)
+            stride *= 2
         else:
-            dlam /= 2.0
-            if dlam < 1.0 / 256:
-                break
-    total.status = f"the continuation in the goal stalled at lambda = {lam:.4g}"
-    total.steps = steps
+            stride /= 2
+    total.status = (f"the continuation in T stalled at T = {alpha * target.bvp.T:.6g} "
+                    f"(started from {solved[0]:g} T)")
     return total
 
 
@@ -465,11 +524,13 @@ def shoot(bvp: BoundaryValueProblem, method="midpoint", h=0.05, segments: int = 
     method : a registered integrator name or an Integrator (default ``"midpoint"``).
     h : step of the grid ``time_grid(T, h)``.
     segments : number of shooting segments, ``1 <= segments <= steps``.
-    p0 : ``(N,)`` guess of ``(p_q, p_y)(0)``; default zero.
-    tol : the residual's inf-norm at which the solve stops (default ``1e-11``).
-    max_iter : Levenberg-Marquardt iterations per solve (the continuation gets 4 x this in all).
-    continuation : try the continuation in the goal when the direct solve fails.
-    max_perturbations : deterministic perturbations allowed at stationary points of ``|r|^2``.
+    p0 : ``(N,)`` guess of ``(p_q, p_y)(0)``; default zero. For multiple shooting the segment
+        states start with ``(q, y)`` on the straight line from start to goal and costates ``p0``.
+    tol : the inf-norm of the residual at which the solve stops (default ``1e-11``).
+    max_iter : Levenberg-Marquardt iterations of the direct solve; the continuation in ``T``
+        gets ``3 max_iter`` more in all.
+    continuation : try the continuation in ``T`` when the direct solve fails.
+    max_perturbations : deterministic perturbations allowed per solve (see the module text).
     newton_tol, newton_max_iter : tolerance and cap of Newton inside implicit steps.
 
     Returns
@@ -485,72 +546,77 @@ def shoot(bvp: BoundaryValueProblem, method="midpoint", h=0.05, segments: int = 
     for name, value in (("h", h), ("tol", tol)):
         if isinstance(value, bool) or not np.isscalar(value) or not np.isfinite(value) or value <= 0:
             raise GeomechInputError(f"{name} must be a finite number > 0, got {name} = {value!r}")
-    for name, value in (("segments", segments), ("max_iter", max_iter), ("max_perturbations", max_perturbations)):
-        if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < (0 if name == "max_perturbations" else 1):
-            raise GeomechInputError(f"{name} must be an integer >= {0 if name == 'max_perturbations' else 1}, got {value!r}")
-    ocp, N = bvp.ocp, bvp.ocp.N
+    for name, value, low in (("segments", segments, 1), ("max_iter", max_iter, 1),
+                             ("max_perturbations", max_perturbations, 0)):
+        if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < low:
+            raise GeomechInputError(f"{name} must be an integer >= {low}, got {name} = {value!r}")
+    N = bvp.ocp.N
     p0 = np.zeros(N) if p0 is None else as_vector(p0, N, "p0")
     clock = time.perf_counter()
-    problem = _Shooting(bvp, integrator, float(h), int(segments), newton_tol, newton_max_iter)
+    horizons = _Horizons(bvp, integrator, float(h), int(segments), newton_tol, newton_max_iter)
+    problem = horizons(1.0)
     x0 = problem.unknowns(p0, problem.guess_states(p0) if segments > 1 else None)
 
     solve = _levenberg_marquardt(problem, x0, tol, max_iter, max_perturbations)
     iterations, evaluations, perturbations, steps = solve.iterations, solve.evaluations, solve.perturbations, 0
-    history = list(solve.history)
-    message = solve.status
-    if not solve.converged and continuation and solve.r is not None:
-        cont = _continuation(problem, solve.x, solve.r, tol, max_iter, max_perturbations, 4 * max_iter)
+    history, message = list(solve.history), solve.status
+    if not solve.converged and continuation:
+        cont = _continuation(horizons, x0, tol, max_iter, max_perturbations, 3 * max_iter)
         iterations += cont.iterations
         evaluations += cont.evaluations
         perturbations += cont.perturbations
         steps = cont.steps
-        history += cont.history
         message = f"{solve.status}; {cont.status}"
-        if cont.converged or _norm(cont.r) < _norm(solve.r):
-            solve = _Solve(x=cont.x, r=cont.r, converged=cont.converged, status=message)
-    best = solve.x
-    W = problem.initial_states(best)
-    trajectory, residual, boundary = _assemble(problem, W, integrator, float(h), newton_tol, newton_max_iter)
-    if trajectory is None:
-        success = False
-        message = f"{message}; {residual}" if isinstance(residual, str) else message
+        if cont.converged:
+            message = f"{cont.status}; the direct solve had {solve.status}"
+            history += cont.history
+            solve = cont
+    if solve.r is None:  # the flow of the initial guess itself failed, nothing better was found
+        return ShootingResult(bvp=bvp, success=False, message=f"FAILED: {message}", p0=p0,
+                              trajectory=None, residual=float("inf"), boundary_residual=np.full(N, np.nan),
+                              iterations=iterations, evaluations=evaluations, method=integrator.name,
+                              h=float(h), segments=int(segments), perturbations=perturbations,
+                              continuation_steps=steps, seconds=time.perf_counter() - clock, history=history)
+    W = problem.initial_states(solve.x)
+    trajectory, residual, boundary = _assemble(problem, W, newton_tol, newton_max_iter)
+    if trajectory is None:  # cannot happen for an iterate whose flow was computed; kept as a check
+        success, message = False, f"{message}; {residual}"
         residual, boundary = _norm(solve.r), np.full(N, np.nan)
     else:
         success = bool(solve.converged and residual <= max(tol, 1e-9))
         if solve.converged and not success:
-            message = f"{message}; but the assembled trajectory misses the goal by {residual:.2e}"
-    prefix = "success" if success else "FAILED"
-    return ShootingResult(bvp=bvp, success=success, message=f"{prefix}: {message}", p0=W[0, N:].copy(),
-                          trajectory=trajectory, residual=float(residual), boundary_residual=boundary,
-                          iterations=iterations, evaluations=evaluations, method=integrator.name,
-                          h=float(h), segments=int(segments), perturbations=perturbations,
-                          continuation_steps=steps, seconds=time.perf_counter() - clock, history=history)
+            message = f"{message}; but the integrated trajectory misses by {residual:.2e}"
+    return ShootingResult(bvp=bvp, success=success, message=f"{'success' if success else 'FAILED'}: {message}",
+                          p0=W[0, N:].copy(), trajectory=trajectory, residual=float(residual),
+                          boundary_residual=boundary, iterations=iterations, evaluations=evaluations,
+                          method=integrator.name, h=float(h), segments=int(segments),
+                          perturbations=perturbations, continuation_steps=steps,
+                          seconds=time.perf_counter() - clock, history=history)
 
 
-def _assemble(problem, W, integrator, h, newton_tol, newton_max_iter):
-    """The whole trajectory from segment states ``W`` by :func:`geomech.integrate`, with its
-    residual (inf-norm, continuity and boundary) and boundary residual; ``(None, reason, None)``
-    if a segment cannot be integrated."""
+def _assemble(problem, W, newton_tol, newton_max_iter):
+    """The whole trajectory from the segment states ``W`` ``(S, 2N)``, each segment by
+    :func:`geomech.integrate` on the grid the residual used, joined at the segment ends; with
+    its residual (inf-norm of continuity gaps and boundary) and boundary residual ``(N,)``.
+    ``(None, reason, None)`` if a segment cannot be integrated."""
     ocp, N = problem.ocp, problem.N
-    ts, zs, its = [], [], []
+    ts, zs, its, seconds = [], [], [], 0.0
     gap = 0.0
-    seconds = 0.0
     for s in range(problem.S):
         try:
-            seg = integrate(ocp, W[s], problem.durations[s], h, integrator, tol=newton_tol, max_iter=newton_max_iter)
+            seg = integrate(ocp, W[s], problem.durations[s], problem.h, problem.integrator,
+                            tol=newton_tol, max_iter=newton_max_iter)
         except (NewtonConvergenceError, SolverError, GeomechInputError) as error:
-            return None, f"the best iterate's flow fails on segment {s}: {error}", None
+            return None, f"the flow fails on segment {s}: {error}", None
         if s + 1 < problem.S:
             gap = max(gap, _norm(seg.z[-1] - W[s + 1]))
-        first = 0 if s == 0 else 1
+        first = 0 if s == 0 else 1  # a segment's first node is the previous segment's last
         ts.append(seg.t[first:] + problem.starts[s])
-        zs.append(seg.z[first:] if s + 1 == problem.S or True else seg.z)
+        zs.append(seg.z[first:])
         its.append(seg.newton_iterations)
         seconds += seg.seconds
-        last = seg.z[-1]
-    t = np.concatenate(ts)
+    t, Z = np.concatenate(ts), np.concatenate(zs)
     t[-1] = problem.bvp.T
-    Z = np.concatenate(zs)
-    boundary = last[:N] - problem.bvp.goal
-    trajectory = Trajectory(ocp, t, Z, integrator.name, np.concatenate(its), seconds)
+    boundary = Z[-1, :N] - problem.bvp.goal
+    trajectory = Trajectory(ocp, t, Z, problem.integrator.name, np.concatenate(its), seconds)
     return trajectory, max(gap, _norm(boundary)), boundary

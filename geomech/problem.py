@@ -1,0 +1,308 @@
+"""Problem files: a two-point maneuver in TOML, solved by shooting, with its outputs.
+
+A problem file (see ``examples/park.toml``)::
+
+    model = "sleigh"            # or "rolling-disk"
+    T = 4.0                     # horizon, > 0
+    method = "midpoint"         # optional: any name of geomech.integrators.available()
+    h = 0.05                    # optional (default 0.05): step
+    segments = 1                # optional (default 1): shooting segments
+    tol = 1e-11                 # optional: residual tolerance of shooting
+    max_iter = 100              # optional: Levenberg-Marquardt iterations
+
+    [parameters]                # optional model parameters
+    m = 1.0                     # sleigh: m, J, a;  rolling-disk: m, r
+    J = 1.0
+
+    [start]                     # a point of D: q and y (adapted coordinates) ...
+    q = [0.0, 0.0, 0.0]
+    y = [0.0, 0.0]
+
+    [goal]                      # ... or q and qdot (refused unless A(q) qdot = 0)
+    q = [0.0, 1.0, 0.0]
+    qdot = [0.0, 0.0, 0.0]
+
+Numbers may be written as strings with ``pi`` (``"pi"``, ``"-pi/2"``, ``"0.5*pi"``). Every
+malformed, missing or inconsistent field raises :class:`~geomech.errors.GeomechInputError` with a
+one-line message that starts with the field's name.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+import tomllib
+from pathlib import Path
+
+import numpy as np
+
+from . import integrators, models
+from .control import OptimalControlProblem
+from .errors import ConstraintError, GeomechInputError
+from .integrate import time_grid
+from .io import write_csv, write_with
+from .shooting import BoundaryValueProblem, ShootingResult, shoot
+
+__all__ = ["load_problem", "solve_problem", "summary", "MODELS"]
+
+#: model name -> (builder, allowed parameters)
+MODELS = {
+    "sleigh": (models.chaplygin_sleigh, ("m", "J", "a")),
+    "rolling-disk": (models.rolling_disk, ("m", "r")),
+}
+_TOP_LEVEL = ("model", "parameters", "start", "goal", "T", "method", "h", "segments", "tol", "max_iter")
+_PI_NUMBER = re.compile(r"^\s*([+-]?)\s*(\d+(?:\.\d*)?(?:[eE][+-]?\d+)?)?\s*\*?\s*pi\s*(?:/\s*(\d+(?:\.\d*)?))?\s*$")
+
+
+def _fail(field, message):
+    raise GeomechInputError(f"{field}: {' '.join(str(message).split())}")
+
+
+def _number(value, field):
+    """A float from a TOML number or a string like ``"pi/2"``."""
+    if isinstance(value, bool):
+        _fail(field, f"must be a number, got {value!r}")
+    if isinstance(value, (int, float)):
+        return float(value)
+    if isinstance(value, str):
+        match = _PI_NUMBER.match(value)
+        if match:
+            sign, factor, divisor = match.groups()
+            x = (float(factor) if factor else 1.0) * math.pi / (float(divisor) if divisor else 1.0)
+            if divisor is not None and float(divisor) == 0:
+                _fail(field, f"divides by zero: {value!r}")
+            return -x if sign == "-" else x
+    _fail(field, f"must be a number (or a multiple of pi such as \"pi/2\"), got {value!r}")
+
+
+def _finite(value, field, positive=False):
+    x = _number(value, field)
+    if not math.isfinite(x) or (positive and x <= 0):
+        _fail(field, f"must be a finite number{' > 0' if positive else ''}, got {value!r}")
+    return x
+
+
+def _integer(value, field, low=1):
+    if isinstance(value, bool) or not isinstance(value, int) or value < low:
+        _fail(field, f"must be an integer >= {low}, got {value!r}")
+    return value
+
+
+def _vector(value, size, field, names):
+    if not isinstance(value, list):
+        _fail(field, f"must be a list of {size} numbers ({', '.join(names)}), got {value!r}")
+    if len(value) != size:
+        _fail(field, f"must have {size} entries ({', '.join(names)}), got {len(value)}")
+    return [_finite(v, f"{field}[{i}]") for i, v in enumerate(value)]
+
+
+def _point(table, ocp, field):
+    """The mapping ``{"q": ..., "y" or "qdot": ...}`` of a start or goal table, checked."""
+    system = ocp.system
+    if not isinstance(table, dict):
+        _fail(field, f"must be a table with q and y (or q and qdot), got {table!r}")
+    unknown = sorted(set(table) - {"q", "y", "qdot"})
+    if unknown:
+        _fail(f"{field}.{unknown[0]}", "unknown field; a point of D has q and y (or q and qdot)")
+    if "q" not in table:
+        _fail(f"{field}.q", "missing (the configuration)")
+    if ("y" in table) == ("qdot" in table):
+        _fail(field, "give the velocity exactly once: y (adapted coordinates) or qdot")
+    point = {"q": _vector(table["q"], system.n, f"{field}.q", system.coordinate_names)}
+    if "y" in table:
+        point["y"] = _vector(table["y"], system.k, f"{field}.y", system.velocity_names)
+    else:
+        point["qdot"] = _vector(table["qdot"], system.n, f"{field}.qdot", system.coordinate_names)
+    return point
+
+
+def load_problem(path) -> tuple[BoundaryValueProblem, dict]:
+    """Read a problem file: ``(bvp, options)``, ``options`` the keyword arguments of
+    :func:`geomech.shooting.shoot` (``method``, ``h``, ``segments`` and, if given, ``tol``,
+    ``max_iter``). Raises GeomechInputError naming the field for any bad input."""
+    path = Path(path)
+    try:
+        with open(path, "rb") as file:
+            data = tomllib.load(file)
+    except FileNotFoundError:
+        _fail("file", f"no problem file {str(path)!r}")
+    except OSError as error:
+        _fail("file", f"cannot read {str(path)!r}: {error.strerror or error}")
+    except tomllib.TOMLDecodeError as error:
+        _fail("file", f"{path.name} is not valid TOML: {error}")
+
+    unknown = sorted(set(data) - set(_TOP_LEVEL))
+    if unknown:
+        _fail(unknown[0], f"unknown field; the fields are {', '.join(_TOP_LEVEL)}")
+    if "model" not in data:
+        _fail("model", f"missing; one of {', '.join(repr(m) for m in MODELS)}")
+    name = data["model"]
+    if not isinstance(name, str) or name not in MODELS:
+        _fail("model", f"must be one of {', '.join(repr(m) for m in MODELS)}, got {name!r}")
+    builder, allowed = MODELS[name]
+    parameters = data.get("parameters", {})
+    if not isinstance(parameters, dict):
+        _fail("parameters", f"must be a table of model parameters ({', '.join(allowed)}), got {parameters!r}")
+    kwargs = {}
+    for key, value in parameters.items():
+        if key not in allowed:
+            _fail(f"parameters.{key}", f"not a parameter of the {name} model; its parameters: {', '.join(allowed)}")
+        kwargs[key] = _finite(value, f"parameters.{key}")
+    try:
+        system = builder(**kwargs)
+    except GeomechInputError as error:  # e.g. "m must be a positive number": name the parameter
+        first = str(error).split()[0]
+        _fail(f"parameters.{first}" if first in kwargs else "parameters", error)
+    ocp = OptimalControlProblem(system)
+
+    for field in ("start", "goal", "T"):
+        if field not in data:
+            _fail(field, "missing")
+    T = _finite(data["T"], "T", positive=True)
+    start = _point(data["start"], ocp, "start")
+    goal = _point(data["goal"], ocp, "goal")
+    method = data.get("method", "midpoint")
+    if not isinstance(method, str) or method not in integrators.available():
+        _fail("method", f"must be one of {', '.join(integrators.available())}, got {method!r}")
+    h = _finite(data.get("h", 0.05), "h", positive=True)
+    segments = _integer(data.get("segments", 1), "segments")
+    steps = time_grid(T, h).size - 1
+    if segments > steps:
+        _fail("segments", f"{segments} segments exceed the {steps} steps of T = {T:g} with h = {h:g}")
+    options = {"method": method, "h": h, "segments": segments}
+    if "tol" in data:
+        options["tol"] = _finite(data["tol"], "tol", positive=True)
+    if "max_iter" in data:
+        options["max_iter"] = _integer(data["max_iter"], "max_iter")
+
+    try:
+        bvp = BoundaryValueProblem(ocp, start, goal, T)
+    except GeomechInputError as error:  # qdot not in D, a degenerate basis: the point is named
+        which, _, detail = str(error).partition(": ")
+        point = {"start": start, "goal": goal}.get(which)
+        if point is None:
+            _fail("start", error)
+        _fail(f"{which}.qdot" if isinstance(error, ConstraintError) and "qdot" in point else f"{which}.q", detail)
+    return bvp, options
+
+
+# -- solving and writing ----------------------------------------------------------------------
+
+def _columns(system):
+    coordinates = list(system.coordinate_names)
+    velocities = list(system.velocity_names)
+    costates = [f"p_{c}" for c in coordinates] + [f"p_{v}" for v in velocities]
+    return coordinates, velocities, costates
+
+
+def _figure(result: ShootingResult, path: Path):
+    """The path in the plane ``(q_1, q_2)`` beside ``u(t)``, ``q(t)`` and ``y(t)`` (matplotlib's
+    Agg canvas, no pyplot)."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    system = result.bvp.system
+    traj = result.trajectory
+    t, u = traj.t, result.u
+    coordinates, velocities, _ = _columns(system)
+    fig = Figure(figsize=(12, 7), layout="constrained")
+    FigureCanvasAgg(fig)
+    grid = fig.add_gridspec(3, 2, width_ratios=(1, 1.4))
+    ax_path = fig.add_subplot(grid[:, 0])
+    ax_path.plot(traj.q[:, 0], traj.q[:, 1], "k-", lw=1.2)
+    ax_path.plot(*traj.q[0, :2], "o", color="tab:green", label="start")
+    ax_path.plot(*result.bvp.goal[:2], "s", color="tab:red", label="goal")
+    ax_path.set_xlabel(coordinates[0])
+    ax_path.set_ylabel(coordinates[1])
+    ax_path.set_aspect("equal", adjustable="datalim")
+    ax_path.set_title("path")
+    ax_path.legend(loc="best", fontsize="small")
+    ax_path.grid(True, alpha=0.3)
+    axes = [fig.add_subplot(grid[i, 1]) for i in range(3)]
+    for j in range(u.shape[1]):
+        axes[0].plot(t, u[:, j], label=f"u{j + 1}")
+    for j, name in enumerate(coordinates):
+        axes[1].plot(t, traj.q[:, j], label=name)
+    for j, name in enumerate(velocities):
+        axes[2].plot(t, traj.y[:, j], label=name)
+    for ax, label in zip(axes, ("control u*", "configuration q", "velocity y (adapted)")):
+        ax.set_ylabel(label)
+        ax.legend(loc="best", fontsize="small")
+        ax.grid(True, alpha=0.3)
+    axes[2].set_xlabel("t")
+    status = "solved" if result.success else "NOT CONVERGED"
+    fig.suptitle(f"{system.name}: {result.method}, h = {result.h:g}, cost {result.cost:.6g} ({status})")
+    write_with(path, lambda file: fig.savefig(file, format="png", dpi=100))
+
+
+def solve_problem(path, out_dir, replay: bool = True) -> ShootingResult:
+    """Solve the problem file ``path`` and write its outputs into ``out_dir`` (created if needed).
+
+    Written (each whole, through a temporary file and ``os.replace``), if shooting produced a
+    trajectory (also for ``success = False``: the best iterate, to look at):
+    ``trajectory.npz`` (``t``, ``z``, ``q``, ``y``, ``p_q``, ``p_y``, ``u``, ``p0``, ``cost``,
+    ``residual``, ``success``), ``trajectory.csv`` (t, q, y, costates), ``control.csv``
+    (t, u), ``solution.png`` (u, q and y against t) and, if ``replay``, ``replay.html`` (a
+    meshcat replay by :func:`geomech.viz.replay_html`, skipped with a note if that is not
+    available or fails). ``result.outputs`` maps each file name to its path, or to
+    ``"skipped: reason"``. Bad input raises GeomechInputError (see :func:`load_problem`).
+    """
+    bvp, options = load_problem(path)
+    out = Path(out_dir)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as error:
+        _fail("out_dir", f"cannot create {str(out)!r}: {error.strerror or error}")
+    result = shoot(bvp, **options)
+    outputs = result.outputs
+    if result.trajectory is None:
+        for name in ("trajectory.npz", "trajectory.csv", "control.csv", "solution.png", "replay.html"):
+            outputs[name] = "skipped: no trajectory (the flow of every iterate failed)"
+        return result
+    traj, system = result.trajectory, bvp.system
+    u = result.u
+    coordinates, velocities, costates = _columns(system)
+    arrays = dict(t=traj.t, z=traj.z, q=traj.q, y=traj.y, p_q=traj.p_q, p_y=traj.p_y, u=u, p0=result.p0,
+                  cost=result.cost, residual=result.residual, success=result.success,
+                  method=result.method, h=result.h, segments=result.segments,
+                  start=bvp.start, goal=bvp.goal, T=bvp.T)
+    outputs["trajectory.npz"] = write_with(out / "trajectory.npz", lambda f: np.savez(f, **arrays))
+    outputs["trajectory.csv"] = write_csv(out / "trajectory.csv", ["t"] + coordinates + velocities + costates,
+                                          np.column_stack([traj.t, traj.z]))
+    outputs["control.csv"] = write_csv(out / "control.csv", ["t"] + [f"u{j + 1}" for j in range(u.shape[1])],
+                                       np.column_stack([traj.t, u]))
+    _figure(result, out / "solution.png")
+    outputs["solution.png"] = out / "solution.png"
+    if replay:
+        from .viz import replay_html
+
+        try:
+            outputs["replay.html"] = Path(replay_html(system, traj, out / "replay.html"))
+        except Exception as error:  # a replay is a by-product: never lose the solution over it
+            outputs["replay.html"] = f"skipped: the replay failed ({type(error).__name__}: {error})"
+    return result
+
+
+def summary(result: ShootingResult) -> str:
+    """A few lines for the terminal: the problem, the outcome, the numbers that matter."""
+    bvp, system = result.bvp, result.bvp.system
+    fmt = lambda a: "[" + ", ".join(f"{v:.6g}" for v in a) + "]"  # noqa: E731
+    n = system.n
+    lines = [
+        f"{system.name}: (q, y) {fmt(bvp.start[:n])}, {fmt(bvp.start[n:])} -> {fmt(bvp.goal[:n])}, "
+        f"{fmt(bvp.goal[n:])} in T = {bvp.T:g}",
+        f"shooting: {result.method}, h = {result.h:g}, {result.segments} segment(s)",
+        result.message,
+        f"iterations {result.iterations} ({result.perturbations} perturbations, "
+        f"{result.continuation_steps} continuation solves), {result.evaluations} flows, {result.seconds:.2f} s",
+        f"residual |r|_inf = {result.residual:.3e}",
+        f"p0 = (p_q, p_y)(0) = {fmt(result.p0)}",
+    ]
+    if result.trajectory is not None:
+        metrics = result.trajectory.metrics()
+        lines.append(f"cost int C dt = {result.cost:.10g}")
+        lines.append(f"max |u| = {np.abs(result.u).max():.6g}, max |phi_d| = {metrics['max_abs_phi_d']:.3e}, "
+                     f"max |H - H0| = {metrics['max_abs_energy_error']:.3e}")
+    for name, where in result.outputs.items():
+        lines.append(f"{name}: {where}")
+    return "\n".join(lines)

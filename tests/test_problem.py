@@ -1,0 +1,163 @@
+"""Tests of geomech.problem: problem files (TOML), their errors, solving and the written outputs."""
+
+import csv
+import math
+import subprocess
+import sys
+import textwrap
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from geomech.errors import GeomechInputError
+from geomech.problem import load_problem, solve_problem, summary
+
+ROOT = Path(__file__).resolve().parent.parent
+EXAMPLES = ROOT / "examples"
+
+FORWARD = """
+model = "sleigh"
+T = 2.0
+h = 0.1
+
+[start]
+q = [0.0, 0.0, 0.0]
+y = [0.0, 0.0]
+
+[goal]
+q = [2.0, 0.0, 0.0]
+y = [0.0, 0.0]
+"""
+
+OUTPUTS = {"trajectory.npz", "trajectory.csv", "control.csv", "solution.png", "replay.html"}
+
+
+def write(tmp_path, text, name="problem.toml"):
+    path = tmp_path / name
+    path.write_text(textwrap.dedent(text))
+    return path
+
+
+def replace(text, old, new):
+    assert old in text
+    return text.replace(old, new)
+
+
+def test_load_examples():
+    bvp, options = load_problem(EXAMPLES / "park.toml")
+    assert bvp.system.name == "chaplygin_sleigh" and bvp.T == 4.0
+    np.testing.assert_array_equal(bvp.start, np.zeros(5))
+    np.testing.assert_array_equal(bvp.goal, [0, 1, 0, 0, 0])
+    assert options == {"method": "midpoint", "h": 0.05, "segments": 1}
+    bvp, options = load_problem(EXAMPLES / "disk_turn.toml")
+    assert bvp.system.name == "rolling_disk" and bvp.T == 2.0
+    np.testing.assert_allclose(bvp.goal, [1, 1, math.pi / 2, math.pi, 0, 0], atol=0)
+    assert options["segments"] == 2
+
+
+def test_defaults_and_pi_strings(tmp_path):
+    text = replace(FORWARD, "q = [2.0, 0.0, 0.0]", 'q = [2.0, "-pi/2", "0.5*pi"]')
+    bvp, options = load_problem(write(tmp_path, replace(text, "h = 0.1\n", "")))
+    np.testing.assert_allclose(bvp.goal[:3], [2.0, -math.pi / 2, math.pi / 2], atol=0)
+    assert options == {"method": "midpoint", "h": 0.05, "segments": 1}
+
+
+@pytest.mark.parametrize("old, new, field", [
+    ('model = "sleigh"', 'model = "unicycle"', "model"),
+    ('model = "sleigh"', "", "model"),
+    ('model = "sleigh"', 'model = "sleigh"\nspeed = 3', "speed"),
+    ("[start]", "[parameters]\nm = -1.0\n[start]", "parameters.m"),
+    ("[start]", "[parameters]\nr = 1.0\n[start]", "parameters.r"),
+    ("[start]", '[parameters]\nm = "heavy"\n[start]', "parameters.m"),
+    ("[start]", "parameters = 1\n[start]", "parameters"),
+    ("T = 2.0", "T = -2.0", "T"),
+    ("T = 2.0", "T = 0", "T"),
+    ("T = 2.0", 'T = "two"', "T"),
+    ("T = 2.0", "", "T"),
+    ("T = 2.0", "T = inf", "T"),
+    ("h = 0.1", "h = 0.0", "h"),
+    ("h = 0.1", "h = 0.1\nsegments = 0", "segments"),
+    ("h = 0.1", "h = 0.1\nsegments = 2.5", "segments"),
+    ("h = 0.1", "h = 0.1\nsegments = 50", "segments"),
+    ("h = 0.1", 'h = 0.1\nmethod = "leapfrog"', "method"),
+    ("h = 0.1", "h = 0.1\nmax_iter = 0", "max_iter"),
+    ("h = 0.1", "h = 0.1\ntol = -1", "tol"),
+    ("[start]\nq = [0.0, 0.0, 0.0]\ny = [0.0, 0.0]\n", "", "start"),
+    ("[start]\nq = [0.0, 0.0, 0.0]", "[start]\nq = [0.0, 0.0]", "start.q"),
+    ("[start]\nq = [0.0, 0.0, 0.0]", '[start]\nq = [0.0, "x", 0.0]', "start.q[1]"),
+    ("[start]\nq = [0.0, 0.0, 0.0]\ny = [0.0, 0.0]", "[start]\nq = [0.0, 0.0, 0.0]", "start"),
+    ("[start]\nq = [0.0, 0.0, 0.0]\ny = [0.0, 0.0]", "[start]\ny = [0.0, 0.0]", "start.q"),
+    ("[start]\nq = [0.0, 0.0, 0.0]\ny = [0.0, 0.0]", "[start]\nq = [0.0, 0.0, 0.0]\nv = [0.0, 0.0]", "start.v"),
+    ("[goal]\nq = [2.0, 0.0, 0.0]\ny = [0.0, 0.0]", "[goal]\nq = [2.0, 0.0, 0.0]\ny = [0.0]", "goal.y"),
+    ("[goal]\nq = [2.0, 0.0, 0.0]\ny = [0.0, 0.0]", "[goal]\nq = [2.0, 0.0, 0.0]\nqdot = [0.0, 1.0, 0.0]",
+     "goal.qdot"),  # sideways: not in D
+    ("[goal]\nq = [2.0, 0.0, 0.0]\ny = [0.0, 0.0]", "goal = 3", "goal"),
+    ("T = 2.0", "T = = 2.0", "file"),  # not TOML
+])
+def test_malformed_files_name_the_field(tmp_path, old, new, field):
+    path = write(tmp_path, replace(FORWARD, old, new))
+    with pytest.raises(GeomechInputError) as info:
+        load_problem(path)
+    message = str(info.value)
+    assert message.startswith(f"{field}: "), message
+    assert "\n" not in message
+
+
+def test_missing_file(tmp_path):
+    with pytest.raises(GeomechInputError, match="^file: no problem file"):
+        load_problem(tmp_path / "nowhere.toml")
+
+
+def test_solve_problem_writes_the_outputs(tmp_path):
+    out = tmp_path / "out"
+    result = solve_problem(write(tmp_path, FORWARD), out)
+    assert result.success and result.residual < 1e-9
+    written = {p.name for p in out.iterdir()}
+    replay = result.outputs["replay.html"]
+    if isinstance(replay, str):  # geomech.viz.replay_html missing or failing is reported, not fatal
+        assert replay.startswith("skipped")
+        assert written == OUTPUTS - {"replay.html"}
+    else:
+        assert written == OUTPUTS  # and no temporary files left behind
+        assert "<html" in (out / "replay.html").read_text()[:2000].lower()
+    data = np.load(out / "trajectory.npz")
+    traj = result.trajectory
+    np.testing.assert_array_equal(data["z"], traj.z)
+    np.testing.assert_array_equal(data["u"], result.u)
+    assert float(data["cost"]) == result.cost and bool(data["success"])
+    with open(out / "trajectory.csv", newline="") as file:
+        rows = list(csv.reader(file))
+    assert rows[0] == ["t", "x", "y", "theta", "z1", "z2", "p_x", "p_y", "p_theta", "p_z1", "p_z2"]
+    np.testing.assert_array_equal(np.array(rows[1:], float), np.column_stack([traj.t, traj.z]))
+    with open(out / "control.csv", newline="") as file:
+        rows = list(csv.reader(file))
+    assert rows[0] == ["t", "u1", "u2"]
+    np.testing.assert_array_equal(np.array(rows[1:], float), np.column_stack([traj.t, result.u]))
+    assert (out / "solution.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    text = summary(result)
+    assert "success" in text and "cost int C dt = 3.0" in text and "trajectory.npz" in text
+
+
+def test_a_failed_solve_still_writes_the_best_iterate(tmp_path):
+    text = replace(FORWARD, "[goal]\nq = [2.0, 0.0, 0.0]", "[goal]\nq = [0.0, 1.0, 0.0]")
+    text = replace(text, "T = 2.0", "T = 4.0\nmax_iter = 2")
+    result = solve_problem(write(tmp_path, text), tmp_path / "out", replay=False)
+    assert not result.success and result.message.startswith("FAILED")
+    assert {p.name for p in (tmp_path / "out").iterdir()} == OUTPUTS - {"replay.html"}
+    assert "FAILED" in summary(result)
+
+
+@pytest.mark.parametrize("name", ["park.toml", "disk_turn.toml"])
+def test_examples_solve(tmp_path, name):
+    result = solve_problem(EXAMPLES / name, tmp_path, replay=False)
+    assert result.success, result.message
+    assert result.residual < 1e-9
+
+
+def test_import_geomech_imports_neither_matplotlib_nor_meshcat():
+    code = ("import sys, geomech, geomech.shooting, geomech.problem; "
+            "bad = [m for m in ('matplotlib', 'meshcat') if m in sys.modules]; "
+            "assert not bad, bad")
+    subprocess.run([sys.executable, "-c", code], check=True, cwd=ROOT,
+                   env={"PYTHONPATH": str(ROOT), "PATH": ""})

@@ -1,0 +1,285 @@
+"""Tests of geomech.shooting: the two-point problem on D by single and multiple shooting.
+
+Maneuvers (sleigh m = J = 1, a = 0; rolling disk m = 1, r = 0.5; at rest at both ends), each
+solved from p0 = 0 and checked against an independent direct solution (Hermite-Simpson
+collocation + IPOPT, geomech.direct, 80 intervals: its cost is exact to ~1e-7 here, far below the
+shooting discretisation error). The shooting cost carries the O(h^2) error of the midpoint
+method (and of the trapezoidal quadrature of C on its grid); measured at h = 0.05:
+
+    maneuver   direct J     shooting J(h)   J(h)/J - 1   (J(h) - J)/(J(h/2) - J)   Richardson rel.
+    forward    3.0000000    3.0075082       2.5e-3       4.003                     6.8e-7
+    park       4.3612028    4.3791995       4.1e-3       4.007                     2.4e-6
+    u-turn     1.1465142    1.1472417       6.3e-4       4.001                     3.3e-8
+    rotate    14.8044066   14.9531007       1.0e-2       4.013                     1.1e-5
+    disk turn  9.2527541    9.2759219       2.5e-3       4.005                     9.7e-7
+
+so the tests assert the error ratio between h and h/2 is 4 within 5 % (the difference is the
+second-order discretisation error, not a different optimum), the relative difference at h is
+below 1.5 %, and the Richardson extrapolation (4 J(h/2) - J(h)) / 3 agrees with the direct cost
+to 3e-5 relative.
+"""
+
+import math
+
+import numpy as np
+import pytest
+
+import geomech as gm
+from geomech import integrators
+from geomech.direct import solve_direct
+from geomech.errors import ConstraintError, GeomechInputError
+from geomech.integrate import time_grid
+from geomech.shooting import BoundaryValueProblem, ShootingResult, _Shooting, shoot
+
+H = 0.05
+
+
+def turning_guess(T):
+    """A direct-method guess that turns and moves: the straight line is a critical point of the
+    constraint violation for a sideways move (see tests/test_direct.py)."""
+    def guess(t):
+        s = t / T
+        return ([0.0, s, math.sin(math.pi * s)],
+                [math.pi / T * math.cos(math.pi * s), math.sin(math.pi * s)], [0.0, 0.0])
+    return guess
+
+
+#: name -> (system fixture, goal (q, y), T, guess for the direct method)
+MANEUVERS = {
+    "forward": ("sleigh", [2.0, 0.0, 0.0, 0.0, 0.0], 2.0, None),
+    "park": ("sleigh", [0.0, 1.0, 0.0, 0.0, 0.0], 4.0, turning_guess(4.0)),
+    "u-turn": ("sleigh", [0.0, 1.0, math.pi, 0.0, 0.0], 4.0, None),
+    "rotate": ("sleigh", [0.0, 0.0, math.pi / 2, 0.0, 0.0], 1.0, None),
+    "disk-turn": ("disk", [1.0, 1.0, math.pi / 2, math.pi, 0.0, 0.0], 2.0, None),
+}
+
+
+@pytest.fixture(scope="module")
+def problems(paper_ocp):
+    disk = gm.OptimalControlProblem(gm.models.rolling_disk(m=1.0, r=0.5))
+    ocps = {"sleigh": paper_ocp, "disk": disk}
+    return {name: BoundaryValueProblem(ocps[system], np.zeros(ocps[system].N), goal, T)
+            for name, (system, goal, T, _) in MANEUVERS.items()}
+
+
+@pytest.fixture(scope="module")
+def solved(problems):
+    """``solved(name, h, segments=1)``: the shooting result from p0 = 0, computed once."""
+    cache = {}
+
+    def get(name, h=H, segments=1):
+        key = (name, h, segments)
+        if key not in cache:
+            cache[key] = shoot(problems[name], "midpoint", h=h, segments=segments)
+        return cache[key]
+    return get
+
+
+# -- the maneuvers ---------------------------------------------------------------------------
+
+@pytest.mark.parametrize("name", MANEUVERS)
+def test_maneuver_converges_from_zero(name, problems, solved):
+    bvp, result = problems[name], solved(name)
+    assert result.success, result.message
+    assert result.residual < 1e-9
+    traj = result.trajectory
+    N = bvp.ocp.N
+    np.testing.assert_allclose(traj.z[0, :N], bvp.start, atol=0)
+    assert np.abs(traj.z[-1, :N] - bvp.goal).max() < 1e-9
+    np.testing.assert_allclose(result.boundary_residual, traj.z[-1, :N] - bvp.goal, atol=0)
+    np.testing.assert_allclose(traj.t, time_grid(bvp.T, H), atol=1e-14)
+    assert result.iterations <= 60
+
+
+@pytest.mark.parametrize("name", MANEUVERS)
+def test_cost_agrees_with_direct_method(name, problems, solved):
+    bvp = problems[name]
+    guess = MANEUVERS[name][3]
+    ocp = bvp.ocp
+    direct = solve_direct(ocp.dynamics_fn, ocp.cost_fn, bvp.start, bvp.goal, bvp.T, 80,
+                          "hermite-simpson", guess=guess)
+    assert direct.success, direct.message
+    coarse, fine = solved(name, H), solved(name, H / 2)
+    assert fine.success, fine.message
+    e1, e2 = coarse.cost - direct.cost, fine.cost - direct.cost
+    assert abs(e1) / direct.cost < 0.015
+    assert 3.8 < e1 / e2 < 4.2, (e1, e2)  # second order: the gap is the discretisation error
+    richardson = (4 * fine.cost - coarse.cost) / 3
+    assert abs(richardson - direct.cost) / direct.cost < 3e-5
+
+
+def test_forward_is_the_double_integrator(solved):
+    """Along th = 0 the sleigh is a double integrator: the continuous optimum costs 6 d^2 / T^3
+    with d = 2, T = 2, and its costate is affine, p_x constant."""
+    result = solved("forward")
+    assert abs(result.cost - 3.0) < 3.1 * H ** 2
+    np.testing.assert_allclose(result.trajectory.p_q[:, 0], result.p0[0], rtol=1e-9)
+    assert np.abs(result.trajectory.q[:, 1:]).max() < 1e-12  # no sideways motion, no turn
+
+
+def test_park_leaves_the_symmetric_guess_and_finds_a_mirror_optimum(problems, solved, paper_ocp):
+    """p0 = 0 lies between two mirror-image optima (reflection x -> -x, th -> -th): the
+    residual's Jacobian there is singular (the sideways row vanishes), shooting leaves it by a
+    perturbation, and starting from the reflected costate gives the reflected optimum."""
+    bvp = problems["park"]
+    problem = _Shooting(bvp, integrators.get("midpoint"), 0.1, 1, 1e-15, 50)
+    r, J = problem(np.zeros(5))
+    assert np.abs(J[1]).max() < 1e-14 and abs(r[1] + 1) < 1e-15
+    result = solved("park")
+    assert result.perturbations >= 1
+    mirror = np.array([-1.0, 1.0, -1.0, -1.0, -1.0])  # (p_x, p_y, p_th, p_z1, p_z2)
+    other = shoot(bvp, h=H, p0=mirror * result.p0)
+    assert other.success and other.iterations <= 3
+    np.testing.assert_allclose(other.p0, mirror * result.p0, atol=1e-9)
+    assert abs(other.cost - result.cost) < 1e-10
+    # and the two differ: x first goes one way, then the other
+    assert np.sign(other.trajectory.q[10, 0]) == -np.sign(result.trajectory.q[10, 0]) != 0
+
+
+@pytest.mark.parametrize("name, segments", [("u-turn", 4), ("park", 3), ("disk-turn", 2)])
+def test_multiple_shooting_solves_the_same_discrete_problem(name, segments, solved):
+    single, multiple = solved(name), solved(name, segments=segments)
+    assert multiple.success, multiple.message
+    assert multiple.residual < 1e-9
+    assert abs(multiple.cost - single.cost) < 1e-9  # the same optimum or its mirror image
+    np.testing.assert_allclose(multiple.trajectory.t, single.trajectory.t, atol=1e-14)
+    assert np.all(np.diff(multiple.trajectory.t) > 0)
+
+
+def test_grid_with_a_short_last_step(problems):
+    """T / h not whole: the last step is shortened, in single and multiple shooting alike."""
+    single = shoot(problems["rotate"], h=0.3)
+    multiple = shoot(problems["rotate"], h=0.3, segments=3)
+    for result in (single, multiple):
+        assert result.success, result.message
+        np.testing.assert_allclose(result.trajectory.t, [0.0, 0.3, 0.6, 0.9, 1.0], atol=1e-15)
+    assert abs(single.cost - multiple.cost) < 1e-10
+
+
+# -- the Jacobian ------------------------------------------------------------------------------
+
+@pytest.mark.parametrize("method, segments", [("midpoint", 1), ("midpoint", 3), ("rk4", 2),
+                                              ("stormer-verlet", 2)])
+def test_jacobian_is_the_derivative_of_the_discrete_flow(method, segments, paper_ocp):
+    bvp = BoundaryValueProblem(paper_ocp, [0.1, -0.2, 0.3, 0.2, -0.1], [1.0, 0.5, 0.4, 0.0, 0.0], 1.0)
+    problem = _Shooting(bvp, integrators.get(method), 0.1, segments, 1e-15, 50)
+    rng = np.random.default_rng(1)
+    x = 0.5 * rng.standard_normal(problem.size)
+    r, J = problem(x)
+    eps = 1e-6
+    fd = np.column_stack([(problem(x + eps * e)[0] - problem(x - eps * e)[0]) / (2 * eps)
+                          for e in np.eye(x.size)])
+    assert np.abs(J - fd).max() < 1e-7 * max(1.0, np.abs(J).max())
+
+
+@pytest.mark.parametrize("method", ["rk4", "stormer-verlet", "gauss2"])
+def test_other_integrators(method, problems):
+    result = shoot(problems["forward"], method, h=0.1)
+    assert result.success, result.message
+    assert result.method == method
+    assert abs(result.cost - 3.0) < 0.05
+
+
+# -- continuation and failures -----------------------------------------------------------------
+
+def test_continuation_in_T_rescues_a_short_horizon(paper_ocp):
+    """Parking in T = 0.5 needs costates ~1000 times those of T = 4: the perturbations do not
+    reach them, the continuation in T does. The discrete problem on T = 0.5 with h = 0.025 is
+    the time-scaled one on T = 4 with h = 0.2: costates scale by (4 / 0.5)^(3, 2), cost by 8^3."""
+    goal = [0.0, 1.0, 0.0, 0.0, 0.0]
+    short = BoundaryValueProblem(paper_ocp, np.zeros(5), goal, 0.5)
+    direct = shoot(short, h=0.025, continuation=False)
+    assert not direct.success and "FAILED" in direct.message
+    result = shoot(short, h=0.025)
+    assert result.success, result.message
+    assert result.continuation_steps > 0 and "continuation in T" in result.message
+    assert result.residual < 1e-9
+    long = shoot(BoundaryValueProblem(paper_ocp, np.zeros(5), goal, 4.0), h=0.2)
+    assert long.success
+    scale = np.array([8.0 ** 3] * 3 + [8.0 ** 2] * 2)
+    mirror = np.array([-1.0, 1.0, -1.0, -1.0, -1.0])
+    assert (np.allclose(result.p0, scale * long.p0, rtol=1e-8)
+            or np.allclose(result.p0, scale * mirror * long.p0, rtol=1e-8))
+    assert abs(result.cost / 8.0 ** 3 - long.cost) < 1e-9 * long.cost
+
+
+def test_failure_to_converge_is_a_result(problems):
+    result = shoot(problems["park"], h=0.1, max_iter=5, continuation=False)
+    assert isinstance(result, ShootingResult)
+    assert not result.success
+    assert result.message.startswith("FAILED") and "5 iterations" in result.message
+    assert np.isfinite(result.residual) and result.residual > 0.5  # the best found, reported
+    assert result.trajectory is not None
+    assert abs(np.abs(result.boundary_residual).max() - result.residual) < 1e-12
+
+
+def test_non_finite_flow_is_a_result(problems):
+    result = shoot(problems["forward"], h=0.1, p0=[1e150] * 5)
+    assert not result.success
+    assert "flow from the initial guess fails" in result.message
+    assert result.trajectory is None and result.residual == np.inf
+    assert np.isnan(result.cost) and result.u.shape == (0, 2)
+
+
+def test_result_api(solved, problems):
+    result = solved("forward")
+    traj = result.trajectory
+    M = traj.t.size
+    assert result.u.shape == (M, 2) and result.costates.shape == (M, 5)
+    np.testing.assert_allclose(result.u, traj.p_y, atol=1e-14)  # u* = B^T p_y with B = W = I
+    np.testing.assert_allclose(result.control(traj.t), result.u, atol=1e-14)
+    assert result.control(0.5 * (traj.t[3] + traj.t[4])).shape == (2,)
+    np.testing.assert_allclose(result.p0, traj.z[0, 5:], atol=0)
+    assert result.cost == traj.cost()
+    assert result.evaluations >= result.iterations
+
+
+# -- bad input -----------------------------------------------------------------------------------
+
+def test_start_and_goal_forms(paper_ocp):
+    a = BoundaryValueProblem(paper_ocp, np.zeros(5), [0.0, 1.0, 0.0, 0.0, 0.0], 4.0)
+    b = BoundaryValueProblem(paper_ocp, ([0, 0, 0], [0, 0]), {"q": [0, 1, 0], "qdot": [0, 0, 0]}, 4)
+    c = BoundaryValueProblem(paper_ocp, {"q": [0, 0, 0], "y": [0, 0]}, {"q": [0, 1, 0], "y": [0, 0]}, 4)
+    for other in (b, c):
+        np.testing.assert_array_equal(other.start, a.start)
+        np.testing.assert_array_equal(other.goal, a.goal)
+    moving = BoundaryValueProblem(paper_ocp, {"q": [0, 0, 0.5], "qdot": [math.cos(0.5), math.sin(0.5), 0.2]},
+                                  np.zeros(5), 1.0)
+    np.testing.assert_allclose(moving.start[3:], [0.2, 1.0], atol=1e-14)  # (z1, z2) = (J thdot, m v)
+
+
+@pytest.mark.parametrize("start, goal, T, match", [
+    ({"q": [0, 0, 0], "qdot": [0, 1, 0]}, np.zeros(5), 1.0, "start: qdot"),      # sideways: not in D
+    (np.zeros(5), {"q": [0, 0, 0], "qdot": [0.0, 1.0, 0.0]}, 1.0, "goal: qdot"),
+    (np.zeros(5), np.zeros(5), 0.0, "T must be"),
+    (np.zeros(5), np.zeros(5), -1.0, "T must be"),
+    (np.zeros(5), np.zeros(5), float("nan"), "T must be"),
+    (np.zeros(5), np.zeros(5), True, "T must be"),
+    (np.zeros(4), np.zeros(5), 1.0, "start"),
+    (np.zeros(5), [0, 0, float("inf"), 0, 0], 1.0, "goal"),
+    ({"q": [0, 0, 0]}, np.zeros(5), 1.0, "exactly once"),
+    ({"q": [0, 0, 0], "y": [0, 0], "qdot": [0, 0, 0]}, np.zeros(5), 1.0, "exactly once"),
+    ({"q": [0, 0, 0], "v": [0, 0]}, np.zeros(5), 1.0, "unknown keys"),
+])
+def test_bad_problems_are_refused(paper_ocp, start, goal, T, match):
+    with pytest.raises(GeomechInputError, match=match):
+        BoundaryValueProblem(paper_ocp, start, goal, T)
+
+
+def test_qdot_not_in_D_is_a_constraint_error(paper_ocp):
+    with pytest.raises(ConstraintError, match="not in D"):
+        BoundaryValueProblem(paper_ocp, np.zeros(5), {"q": [0, 0, 0], "qdot": [0, 1, 0]}, 1.0)
+
+
+@pytest.mark.parametrize("kwargs, match", [
+    ({"h": 0.0}, "h must be"), ({"h": -0.1}, "h must be"), ({"segments": 0}, "segments must be"),
+    ({"segments": 2.0}, "segments must be"), ({"segments": 100}, "exceeds the 10 steps"),
+    ({"p0": [0, 0]}, "p0 must have shape"), ({"method": "leapfrog"}, "unknown integration method"),
+    ({"max_iter": 0}, "max_iter must be"), ({"tol": float("nan")}, "tol must be"),
+])
+def test_bad_options_are_refused(problems, kwargs, match):
+    options = {"h": 0.1, **kwargs}
+    with pytest.raises(GeomechInputError, match=match):
+        shoot(problems["rotate"], **options)
+    with pytest.raises(GeomechInputError, match="BoundaryValueProblem"):
+        shoot("not a problem")
