@@ -28,15 +28,30 @@ def time_grid(T, h) -> np.ndarray:
     return t
 
 
+BACKENDS = ("auto", "compiled", "python")
+
+
 def integrate(ocp, z0, T, h, method="midpoint", *, tol=NEWTON_TOL, max_iter=NEWTON_MAX_ITER,
-              progress=None) -> Trajectory:
+              progress=None, backend="auto") -> Trajectory:
     """Integrate Hamilton's equations of ``ocp`` from ``z0`` ``(2N,)`` over ``[0, T]`` with step ``h``.
 
     ``method``: a registered name (``geomech.integrators.available()``) or an Integrator.
     ``tol``, ``max_iter``: Newton's relative residual tolerance and iteration cap for implicit
     steps; a step that does not converge raises :class:`NewtonConvergenceError` naming the step,
     the time and the residual. ``progress``: optional callable ``(steps_done, steps_total)``.
+    ``backend``: ``"auto"`` (default) runs the compiled path of :mod:`geomech.compiled` where it
+    applies (an SX Hamiltonian: costs quadratic in ``u``) and this Python loop elsewhere;
+    ``"compiled"`` insists on it; ``"python"`` is the reference loop, one casadi call per
+    Newton iteration.
     """
+    if backend not in BACKENDS:
+        raise GeomechInputError(f"backend must be one of {BACKENDS}, got {backend!r}")
+    if backend != "python":
+        from . import compiled  # lazy: geomech.compiled imports time_grid from this module
+
+        if backend == "compiled" or compiled.applies(ocp, method):
+            return compiled.integrate_compiled(ocp, z0, T, h, method, tol=tol, max_iter=max_iter,
+                                               progress=progress)
     integrator = integrators.get(method)
     z = ocp.check_state(z0)
     t = time_grid(T, h)

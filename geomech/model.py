@@ -141,19 +141,44 @@ class RobotModel:
         return placements
 
     def _mass_matrix(self):
-        """``M(q) = sum_i J_i^T I_i J_i`` with ``J_i`` the LOCAL Jacobian of joint frame i."""
-        M = ca.SX.zeros(self.n, self.n)
-        for i in range(1, self.model.njoints):
-            inertia = self.model.inertias[i]
+        """The composite-rigid-body recursion (Featherstone's CRBA) in world-frame spatial
+        vectors at the origin, ``(v_O, omega)``::
+
+            s_i   = (p_i x a_i, a_i) (revolute about the world axis a_i through p_i),  (a_i, 0) (prismatic)
+            I_b   = [[m 1, -m [c]x], [m [c]x, I_c - m [c]x [c]x]]   (body b, centre of mass c, world frame)
+            I^c_j = sum of I_b over the subtree of joint j
+            M_ij  = s_i^T I^c_j s_j   for i = j or i an ancestor of j (and symmetric), else 0
+
+        (Much smaller expressions than ``sum_i J_i^T I_i J_i``, which matters for long chains.)
+        """
+        model, n = self.model, self.n
+        twists = [None] * model.njoints
+        composite = [ca.SX.zeros(6, 6) for _ in range(model.njoints)]
+        for i in range(1, model.njoints):
+            X = self._joints[i]
+            kind, axis = self._motions[i - 1]
+            a = X.R @ ca.DM(axis)
+            twists[i] = ca.vertcat(ca.cross(X.p, a), a) if kind == "revolute" else ca.vertcat(a, ca.SX.zeros(3))
+            inertia = model.inertias[i]
             if inertia.mass == 0 and np.allclose(inertia.inertia, 0):
                 continue
-            J = self._local_jacobian(self._joints[i])
-            m, c, Ic = inertia.mass, np.asarray(inertia.lever), np.asarray(inertia.inertia)
-            S = ca.DM(skew(c))
-            I6 = ca.vertcat(ca.horzcat(m * ca.DM.eye(3), -m * S),
-                            ca.horzcat(m * S, ca.DM(Ic) - m * (S @ S)))
-            M += J.T @ I6 @ J
-        return 0.5 * (M + M.T)
+            m = inertia.mass
+            Cx = skew(X.p + X.R @ ca.DM(np.asarray(inertia.lever)))
+            I_c = X.R @ ca.DM(np.asarray(inertia.inertia)) @ X.R.T
+            composite[i] = ca.vertcat(ca.horzcat(m * ca.SX.eye(3), -m * Cx),
+                                      ca.horzcat(m * Cx, I_c - m * (Cx @ Cx)))
+        for i in range(model.njoints - 1, 0, -1):
+            if model.parents[i] > 0:
+                composite[model.parents[i]] += composite[i]
+        M = ca.SX.zeros(n, n)
+        for j in range(1, model.njoints):
+            f = composite[j] @ twists[j]
+            i, col = j, model.joints[j].idx_v
+            while i > 0:
+                row = model.joints[i].idx_v
+                M[row, col] = M[col, row] = ca.dot(twists[i], f)
+                i = model.parents[i]
+        return M
 
     def _potential(self):
         g = ca.DM(np.asarray(self.model.gravity.linear))
@@ -177,10 +202,6 @@ class RobotModel:
             cols.append(ca.vertcat(W[2, 1], W[0, 2], W[1, 0]))
         Jang = ca.horzcat(*cols) if cols else ca.SX.zeros(3, 0)
         return Jlin, Jang
-
-    def _local_jacobian(self, X):
-        Jlin, Jang = self._world_aligned_jacobian(X)
-        return ca.vertcat(X.R.T @ Jlin, X.R.T @ Jang)
 
     # -- frames -------------------------------------------------------------------------
     def frame_id(self, name: str) -> int:

@@ -2,6 +2,8 @@
 
 - :func:`chaplygin_sleigh`: the paper's example, ``q = (x, y, theta)``, ``y = (z1, z2)``.
 - :func:`rolling_disk`: a vertical disk rolling without slipping, ``q = (x, y, phi, psi)``.
+- :func:`trailer_chain`: a sleigh pulling ``N`` knife-edge trailers, ``n = 3 + N``, ``k = 2``
+  (a Pinocchio model generated in code, :mod:`geomech.trailers`).
 """
 
 from __future__ import annotations
@@ -17,6 +19,7 @@ from .constraints import KnifeEdge, RollingWheel
 from .errors import GeomechInputError
 from .model import RobotModel
 from .system import NonholonomicSystem
+from .trailers import trailer_chain  # noqa: F401  (re-exported)
 
 
 def model_path(name: str) -> Path:

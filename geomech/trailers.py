@@ -21,6 +21,9 @@ forward speed, as the sleigh's ``(z1, z2)`` with ``m = J = 1``::
               (the thetadot_i of the recursion above with v_0 = 1, omega = 0)
 
 With no trailer (``N = 0``) and the default masses this is the paper's sleigh.
+
+The mass matrix is :class:`~geomech.model.RobotModel`'s composite-rigid-body recursion, an
+``O(n^2)`` expression that keeps the Hamiltonian and its derivatives small as the chain grows.
 """
 
 from __future__ import annotations

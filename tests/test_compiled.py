@@ -1,0 +1,201 @@
+"""The compiled path against the Python reference: every method, two robots, the disk cache,
+errors, batches, the casadi backend and the block-triangular solve."""
+
+import inspect
+
+import casadi as ca
+import numpy as np
+import pytest
+
+import geomech as gm
+from geomech import compiled, integrators
+from geomech.trailers import trailer_chain
+
+from conftest import PAPER_Z0
+
+METHODS = integrators.available()
+STEPS = 30
+#: the Python reference loop, also once integrate() defaults to the compiled path
+_PYTHON = {"backend": "python"} if "backend" in inspect.signature(gm.integrate).parameters else {}
+
+
+def reference(ocp, z0, T, h, method, **options):
+    return gm.integrate(ocp, z0, T, h, method, **_PYTHON, **options)
+
+
+@pytest.fixture(autouse=True)
+def _cache(tmp_path_factory, monkeypatch):
+    monkeypatch.setenv("GEOMECH_CACHE", str(tmp_path_factory.getbasetemp() / "geomech-cache"))
+
+
+@pytest.fixture(scope="module")
+def robots():
+    sleigh = gm.OptimalControlProblem(gm.models.chaplygin_sleigh(m=2.0, J=0.5, a=0.3))
+    chain = gm.OptimalControlProblem(trailer_chain(1, trailer_length=0.8))
+    rng = np.random.default_rng(7)
+    return {
+        "sleigh": (sleigh, PAPER_Z0 + 0.3 * rng.standard_normal(10), 0.02),
+        "trailer_chain": (chain, 0.5 * rng.standard_normal(2 * chain.N), 0.02),
+    }
+
+
+def _relative_difference(a, b):
+    return np.abs(a - b).max() / max(1.0, np.abs(b).max())
+
+
+@pytest.mark.parametrize("robot", ["sleigh", "trailer_chain"])
+@pytest.mark.parametrize("name", METHODS)
+def test_compiled_agrees_with_the_reference(robots, robot, name):
+    ocp, z0, h = robots[robot]
+    expected = reference(ocp, z0, STEPS * h, h, name)
+    run = compiled.integrate_compiled(ocp, z0, STEPS * h, h, name, backend="c")
+    assert run.method == expected.method and run.z.shape == expected.z.shape
+    np.testing.assert_array_equal(run.t, expected.t)
+    assert _relative_difference(run.z, expected.z) < 1e-12
+    if integrators.get(name).implicit:
+        assert run.newton_iterations.min() >= 1
+    else:
+        assert not run.newton_iterations.any()
+
+
+@pytest.mark.parametrize("name, newton", [(name, "chord") for name in ("midpoint", "projected-midpoint",
+                                                                      "stormer-verlet", "gauss2", "rk4")]
+                         + [("midpoint", "newton"), ("projected-midpoint", "newton")])
+def test_casadi_backend_and_newton_modes_agree_with_the_reference(robots, name, newton):
+    ocp, z0, h = robots["sleigh"]
+    expected = reference(ocp, z0, STEPS * h, h, name)
+    for backend in ("casadi", "c"):
+        run = compiled.integrate_compiled(ocp, z0, STEPS * h, h, name, newton=newton, backend=backend)
+        assert _relative_difference(run.z, expected.z) < 1e-12, backend
+
+
+def test_uneven_final_step_and_progress(robots):
+    ocp, z0, _ = robots["sleigh"]
+    calls = []
+    run = compiled.integrate_compiled(ocp, z0, 0.25, 0.1, "gauss2", progress=lambda i, n: calls.append((i, n)))
+    np.testing.assert_allclose(run.t, [0, 0.1, 0.2, 0.25])
+    assert calls[-1] == (3, 3)
+    assert _relative_difference(run.z, reference(ocp, z0, 0.25, 0.1, "gauss2").z) < 1e-12
+
+
+def test_cache_is_reused_and_invalidated_when_the_model_changes(tmp_path, monkeypatch):
+    monkeypatch.setenv("GEOMECH_CACHE", str(tmp_path))
+    method = integrators.get("midpoint")
+
+    def build(m):  # a fresh problem: nothing cached in memory
+        return compiled.compiled_method(gm.OptimalControlProblem(gm.models.chaplygin_sleigh(m=m)), method, "chord", "c")
+
+    first = build(1.0)
+    assert first.compiled_now and first.path.parent == tmp_path and first.path.is_file()
+    stamp = first.path.stat().st_mtime_ns
+    again = build(1.0)
+    assert not again.compiled_now and again.path == first.path and first.path.stat().st_mtime_ns == stamp
+    changed = build(1.5)
+    assert changed.compiled_now and changed.path != first.path
+    assert sorted(p.name for p in tmp_path.iterdir()) == sorted([first.path.name, changed.path.name])
+
+
+def test_newton_failure_is_reported_like_the_reference(robots):
+    ocp, _, _ = robots["sleigh"]
+    z0 = PAPER_Z0.copy()
+    z0[5:] = [30.0, -40.0, 50.0, 20.0, 10.0]
+    with pytest.raises(gm.NewtonConvergenceError) as expected:
+        reference(ocp, z0, 1.0, 0.5, "midpoint", max_iter=2)
+    with pytest.raises(gm.NewtonConvergenceError, match=r"at step 0 \(t = 0.*residual") as info:
+        compiled.integrate_compiled(ocp, z0, 1.0, 0.5, "midpoint", max_iter=2)
+    assert str(info.value) == str(expected.value)
+    assert (info.value.step, info.value.time, info.value.residual) == \
+        (expected.value.step, expected.value.time, expected.value.residual)
+
+
+def test_a_step_the_chord_cannot_converge_is_redone_by_the_reference(robots):
+    ocp, z0, _ = robots["sleigh"]
+    # max_iter = 2 is too few for the chord iteration but enough for Newton: every step falls back
+    expected = reference(ocp, z0, 0.2, 0.02, "gauss2", max_iter=2)
+    run = compiled.integrate_compiled(ocp, z0, 0.2, 0.02, "gauss2", max_iter=2, newton="chord")
+    assert _relative_difference(run.z, expected.z) < 1e-12
+    np.testing.assert_array_equal(run.newton_iterations, expected.newton_iterations)
+
+
+def test_a_slowly_contracting_chord_is_not_taken_for_converged(paper_ocp):
+    # costates ~1e3 (a short-horizon park): the chord contracts by ~0.5 per iteration, where a
+    # stall test meant for Newton would accept residuals of 1e-9 (errors of 1e-5 here)
+    z0 = np.array([0, 0, 0, 0, 0, 1899.25, 1521.90, -949.63, -136.43, 97.97])
+    expected = reference(paper_ocp, z0, 0.5, 0.025, "midpoint")
+    for newton in ("chord", "auto"):
+        run = compiled.integrate_compiled(paper_ocp, z0, 0.5, 0.025, "midpoint", newton=newton)
+        assert _relative_difference(run.z, expected.z) < 1e-12, newton
+
+
+def test_non_finite_state_is_reported_like_the_reference(robots):
+    ocp, _, _ = robots["sleigh"]
+    z0 = PAPER_Z0.copy()
+    z0[5:] = [1e3, 1e3, 1e3, 1e3, 1e3]
+    with pytest.raises(gm.SolverError) as expected:
+        reference(ocp, z0, 50.0, 1.0, "rk4")
+    with pytest.raises(gm.SolverError) as info:
+        compiled.integrate_compiled(ocp, z0, 50.0, 1.0, "rk4")
+    assert str(info.value) == str(expected.value)
+
+
+def test_degenerate_basis_is_reported_like_the_reference():
+    ocp = gm.OptimalControlProblem(gm.models.chaplygin_sleigh(basis=None))
+    z0 = ocp.state([0.0, 0.0, 0.0], qdot=[0.0, 0.0, 1.0])
+    with pytest.raises(gm.BasisError, match=r"degenerates at step 50 \(t = 1.5708"):
+        compiled.integrate_compiled(ocp, z0, np.pi / 2, np.pi / 100, "rk4")
+
+
+def test_bad_input(robots):
+    ocp, z0, _ = robots["sleigh"]
+    with pytest.raises(ValueError, match="h must be positive"):
+        compiled.integrate_compiled(ocp, z0, 1.0, 0.0)
+    with pytest.raises(ValueError, match="unknown integration method"):
+        compiled.integrate_compiled(ocp, z0, 1.0, 0.1, "leapfrog")
+    with pytest.raises(ValueError, match="newton must be one of"):
+        compiled.integrate_compiled(ocp, z0, 1.0, 0.1, newton="broyden")
+    with pytest.raises(ValueError, match=r"shape \(B, 2N\)"):
+        compiled.integrate_batch(ocp, z0, 1.0, 0.1)
+    with pytest.raises(ValueError, match="threads"):
+        compiled.integrate_batch(ocp, z0[None, :], 1.0, 0.1, threads=0)
+
+
+def test_mx_problems_are_refused_with_the_way_out(robots):
+    ocp, z0, _ = robots["sleigh"]
+    quartic = gm.OptimalControlProblem(ocp.system, cost=lambda q, y, u: 0.5 * ca.dot(u, u) + 0.1 * u[0] ** 4)
+    assert not compiled.applies(quartic, "midpoint") and compiled.applies(ocp, "midpoint")
+    with pytest.raises(ValueError, match="backend='python'"):
+        compiled.integrate_compiled(quartic, z0, 0.1, 0.05)
+
+
+@pytest.mark.parametrize("threads", [1, 2])
+def test_batch_equals_separate_runs(robots, threads):
+    ocp, z0, h = robots["sleigh"]
+    Z0 = z0 + 0.05 * np.random.default_rng(3).standard_normal((5, z0.size))
+    runs = compiled.integrate_batch(ocp, Z0, STEPS * h, h, "stormer-verlet", threads=threads)
+    assert len(runs) == 5
+    for b, run in enumerate(runs):
+        alone = compiled.integrate_compiled(ocp, Z0[b], STEPS * h, h, "stormer-verlet")
+        np.testing.assert_array_equal(run.z, alone.z)
+        np.testing.assert_array_equal(run.newton_iterations, alone.newton_iterations)
+
+
+def test_block_triangular_solve():
+    rng = np.random.default_rng(0)
+    n = 7
+    for pattern in ("lower", "upper", "permuted", "dense"):
+        A = rng.standard_normal((n, n)) + n * np.eye(n)
+        if pattern == "lower":
+            A = np.tril(A)
+        elif pattern == "upper":
+            A = np.triu(A)
+        elif pattern == "permuted":
+            A = np.tril(A)
+            A[:3, :3] = rng.standard_normal((3, 3)) + 3 * np.eye(3)  # a 3x3 block on the diagonal
+            A = A[rng.permutation(n)][:, rng.permutation(n)]
+        S = ca.sparsify(ca.DM(A)).sparsity()
+        a, b = ca.SX.sym("a", S.nnz()), ca.SX.sym("b", n)
+        x = compiled.solve_block_triangular(ca.SX(S, a), b)
+        f = ca.Function("f", [a, b], [x])
+        rhs = rng.standard_normal(n)
+        np.testing.assert_allclose(np.array(f(ca.DM(ca.sparsify(ca.DM(A))).nonzeros(), rhs)).ravel(),
+                                   np.linalg.solve(A, rhs), rtol=1e-12, atol=1e-12)
