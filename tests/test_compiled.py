@@ -1,4 +1,4 @@
-"""The compiled path against the Python reference: every method, two robots, the disk cache,
+"""The compiled path against the Python reference: every method, three robots, the disk cache,
 errors, batches, the casadi backend and the block-triangular solve."""
 
 import inspect
@@ -32,9 +32,11 @@ def _cache(tmp_path_factory, monkeypatch):
 def robots():
     sleigh = gm.OptimalControlProblem(gm.models.chaplygin_sleigh(m=2.0, J=0.5, a=0.3))
     chain = gm.OptimalControlProblem(trailer_chain(1, trailer_length=0.8))
+    disk = gm.OptimalControlProblem(gm.models.rolling_disk(m=1.3, r=0.4))
     rng = np.random.default_rng(7)
     return {
         "sleigh": (sleigh, PAPER_Z0 + 0.3 * rng.standard_normal(10), 0.02),
+        "disk": (disk, rng.standard_normal(2 * disk.N), 0.02),
         "trailer_chain": (chain, 0.5 * rng.standard_normal(2 * chain.N), 0.02),
     }
 
@@ -43,7 +45,7 @@ def _relative_difference(a, b):
     return np.abs(a - b).max() / max(1.0, np.abs(b).max())
 
 
-@pytest.mark.parametrize("robot", ["sleigh", "trailer_chain"])
+@pytest.mark.parametrize("robot", ["sleigh", "disk", "trailer_chain"])
 @pytest.mark.parametrize("name", METHODS)
 def test_compiled_agrees_with_the_reference(robots, robot, name):
     ocp, z0, h = robots[robot]
