@@ -12,6 +12,8 @@ import numpy as np
 class Trajectory:
     """Times ``t`` ``(N+1,)``, states ``z`` ``(N+1, 2N_D)`` with ``z = (q, y, p_q, p_y)``,
     Newton iterations per step ``newton_iterations`` ``(N,)``, the problem and the method name.
+    ``seconds`` is the wall time of the integration call, including (on the compiled path) the
+    build or load of its compiled library: compilation happens once per model and method.
     """
 
     ocp: object
