@@ -8,6 +8,8 @@ a wheel radius, or a user's casadi expression) into named rows, written in the s
 
 from __future__ import annotations
 
+import abc
+
 import casadi as ca
 import numpy as np
 
@@ -31,11 +33,12 @@ def _unit(axis, name):
     return a / np.linalg.norm(a)
 
 
-class Constraint:
+class Constraint(abc.ABC):
     """Base class: ``rows(robot)`` returns ``(names, A_rows)`` with ``A_rows`` an SX ``(r, n)``."""
 
+    @abc.abstractmethod
     def rows(self, robot: RobotModel):
-        raise NotImplementedError  # abstract
+        """Implemented by every subclass."""
 
 
 class KnifeEdge(Constraint):

@@ -9,6 +9,8 @@ cotangent lift (:mod:`geomech.integrators.lifted`) builds a symplectic integrato
 
 from __future__ import annotations
 
+import abc
+
 import casadi as ca
 
 from .errors import GeomechInputError
@@ -22,7 +24,7 @@ def _delta(delta):
     return delta
 
 
-class DiscretizationMap:
+class DiscretizationMap(abc.ABC):
     """Base class. ``function(system)`` returns the casadi Function ``(xi, xidot) -> (R1, R2)``."""
 
     name = "map"
@@ -35,8 +37,9 @@ class DiscretizationMap:
         R1, R2 = self.expressions(system, xi, xidot)
         return ca.Function(self.name, [xi, xidot], [R1, R2], ["xi", "xidot"], ["R1", "R2"])
 
+    @abc.abstractmethod
     def expressions(self, system, xi, xidot):
-        raise NotImplementedError  # abstract
+        """Implemented by every subclass."""
 
     def __repr__(self):
         return f"{type(self).__name__}(delta={self.delta})"

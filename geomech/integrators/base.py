@@ -13,6 +13,8 @@ theorem, used by the symplecticity checks and by shooting.
 
 from __future__ import annotations
 
+import abc
+
 from dataclasses import dataclass, field
 
 import casadi as ca
@@ -77,7 +79,7 @@ def make_kernel(symbol, N2: int, nw: int, build) -> Kernel:
     return Kernel(nw, guess, newton, output, residual, build)
 
 
-class Integrator:
+class Integrator(abc.ABC):
     """A one-step method for Hamilton's equations of an :class:`OptimalControlProblem`.
 
     Subclasses set ``name``, ``order``, ``symplectic``, ``implicit``, ``symmetric`` and
@@ -103,8 +105,9 @@ class Integrator:
     def cache_key(self):
         return (type(self).__name__, self.name, repr(self))
 
+    @abc.abstractmethod
     def _kernels(self, ocp):
-        raise NotImplementedError  # abstract
+        """Implemented by every subclass."""
 
     def __repr__(self):
         return f"<{type(self).__name__} {self.name!r} order={self.order}>"
