@@ -125,6 +125,7 @@ class NonholonomicSystem:
         return float(self._energy_fn(self._q(q), self._y(y)))
 
     def potential(self, q) -> float:
+        """Gravity potential ``V(q)``."""
         return self.robot.potential(q)
 
     def adapted_velocity(self, q, qdot, tol: float = 1e-9) -> np.ndarray:

@@ -44,3 +44,15 @@ def test_import_geomech_stays_light():
     import subprocess
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
     assert out.strip() == "[]"
+
+
+def test_readme_code_blocks_run(monkeypatch):
+    text = (ROOT / "README.md").read_text()
+    blocks = re.findall(r"```python\n(.*?)```", text, flags=re.S)
+    assert len(blocks) >= 2
+    monkeypatch.chdir(ROOT)  # the snippets load models/... relative to the checkout
+    namespace = {}
+    for block in blocks:
+        exec(compile(block, "README.md", "exec"), namespace)
+    assert namespace["result"].success and namespace["result"].residual < 1e-9
+    assert namespace["robot"].k == 2 and namespace["run"].z.shape == (4001, 10)
