@@ -11,7 +11,7 @@ import time
 
 import numpy as np
 
-from common import HERE, IMPLICIT, PAPER_H, PAPER_T, PAPER_Z0, machine, paper_problem, table
+from common import HERE, IMPLICIT, PAPER_H, PAPER_T, PAPER_Z0, machine, paper_problem, pyplot, save_figure, table
 
 from geomech import compiled
 
@@ -50,9 +50,7 @@ def main(quick=False):
 
 
 def _figure(per_step):
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = pyplot()
     names = list(per_step)
     x = np.arange(len(names))
     fig, ax = plt.subplots(figsize=(7, 4))
@@ -63,8 +61,7 @@ def _figure(per_step):
     ax.set_ylabel("us per step per trajectory")
     ax.set_title("integrate_batch: 1000 sleighs, 4000 steps each")
     ax.legend()
-    fig.tight_layout()
-    fig.savefig(HERE / "batch.png", dpi=120)
+    save_figure(fig, HERE / "batch.png")
 
 
 if __name__ == "__main__":

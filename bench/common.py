@@ -87,3 +87,19 @@ def integrate_python(ocp, z0, T, h, method, **options):
     if "backend" in inspect.signature(gm.integrate).parameters:
         options["backend"] = "python"
     return gm.integrate(ocp, z0, T, h, method, **options)
+
+
+def pyplot():
+    """matplotlib's pyplot on the Agg backend (benchmarks write PNGs, no screen)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def save_figure(fig, path):
+    """Lay out ``fig`` and write it as a PNG at ``path``."""
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)

@@ -14,7 +14,7 @@ import sys
 import numpy as np
 from scipy.integrate import solve_ivp
 
-from common import HERE, IMPLICIT, PAPER_H, PAPER_T, PAPER_Z0, best_time, integrate_python, machine, paper_problem, sleigh_rhs, table, us
+from common import HERE, IMPLICIT, PAPER_H, PAPER_T, PAPER_Z0, best_time, integrate_python, machine, paper_problem, sleigh_rhs, pyplot, save_figure, table, us
 
 from geomech import compiled
 
@@ -50,9 +50,7 @@ def main(quick: bool = False):
 
 
 def _figure(results, t_dop, steps):
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = pyplot()
     names = list(results)
     x = np.arange(len(names))
     fig, ax = plt.subplots(figsize=(8, 4.2))
@@ -65,8 +63,7 @@ def _figure(results, t_dop, steps):
     ax.set_ylabel(f"whole run, {steps} steps [ms]")
     ax.set_title("The paper's experiment: sleigh, h = 0.005, T = 20")
     ax.legend(fontsize=8)
-    fig.tight_layout()
-    fig.savefig(HERE / "paper_experiment.png", dpi=120)
+    save_figure(fig, HERE / "paper_experiment.png")
 
 
 if __name__ == "__main__":

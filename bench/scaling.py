@@ -14,7 +14,7 @@ import time
 
 import numpy as np
 
-from common import HERE, PAPER_H, best_time, machine, table
+from common import HERE, PAPER_H, best_time, machine, pyplot, save_figure, table
 
 import geomech as gm
 from geomech import compiled
@@ -74,9 +74,7 @@ def main(quick=False):
 
 
 def _figure(ns, costs, slope):
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = pyplot()
     fig, ax = plt.subplots(figsize=(6.5, 4.5))
     ax.loglog(ns, costs * 1e6, "o-", label=f"compiled midpoint (fit: n^{slope:.2f})")
     ax.loglog(ns, costs[0] * 1e6 * (ns / ns[0]) ** 3, "k--", label="n^3 from N = 0")
@@ -85,8 +83,7 @@ def _figure(ns, costs, slope):
     ax.set_ylabel("cost per step [us]")
     ax.set_title("Sleigh pulling N trailers, N = 0..27")
     ax.legend()
-    fig.tight_layout()
-    fig.savefig(HERE / "scaling.png", dpi=120)
+    save_figure(fig, HERE / "scaling.png")
 
 
 if __name__ == "__main__":

@@ -19,7 +19,7 @@ import casadi as ca
 import numpy as np
 from scipy.integrate import solve_ivp
 
-from common import HERE, PAPER_T, PAPER_Z0, best_time, machine, paper_problem, sleigh_rhs, table
+from common import HERE, PAPER_T, PAPER_Z0, best_time, machine, paper_problem, sleigh_rhs, pyplot, save_figure, table
 
 from geomech import compiled, integrators
 
@@ -119,9 +119,7 @@ def main(quick=False):
 
 
 def _figure(curves, peers, T):
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = pyplot()
     fig, ax = plt.subplots(figsize=(8, 5.5))
     for name, curve in curves.items():
         t, e = zip(*curve)
@@ -135,8 +133,7 @@ def _figure(curves, peers, T):
     ax.set_ylabel("relative final-state error")
     ax.set_title(f"Work-precision, the paper's sleigh, T = {T:g}")
     ax.legend(fontsize=7, ncol=2)
-    fig.tight_layout()
-    fig.savefig(HERE / "work_precision.png", dpi=120)
+    save_figure(fig, HERE / "work_precision.png")
 
 
 if __name__ == "__main__":
