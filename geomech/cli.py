@@ -59,19 +59,19 @@ def _params(text):
 
 
 def _system(args):
-    from . import models
     from .constraints import constraints_from_spec
+    from .problem import MODELS
     from .system import NonholonomicSystem
 
     params = _params(args.params)
-    builders = {"sleigh": models.chaplygin_sleigh, "rolling-disk": models.rolling_disk}
-    if args.model in builders:
+    if args.model in MODELS:
+        builder, allowed = MODELS[args.model]
         if args.constraints:
             raise GeomechInputError(f"--constraints is only for a URDF model; '{args.model}' has its own")
-        try:
-            return builders[args.model](**params)
-        except TypeError as exc:
-            raise GeomechInputError(f"--params: {exc}") from None
+        unknown = sorted(set(params) - set(allowed))
+        if unknown:
+            raise GeomechInputError(f"--params: {unknown} are not parameters of '{args.model}' ({', '.join(allowed)})")
+        return builder(**params)
     path = Path(args.model)
     if path.suffix.lower() != ".urdf":
         raise GeomechInputError(f"--model must be 'sleigh', 'rolling-disk' or a path to a .urdf file, got {args.model!r}")

@@ -78,7 +78,7 @@ import numpy as np
 from . import integrators
 from .distribution import DEGENERACY_CONDITION
 from .errors import GeomechInputError, GeomechWarning, NewtonConvergenceError, SolverError
-from .integrate import time_grid
+from .integrate import check_newton_options, time_grid
 from .integrators.base import NEWTON_FLOOR, NEWTON_MAX_ITER, NEWTON_TOL, NewtonFailure
 from .trajectory import Trajectory
 
@@ -165,8 +165,7 @@ def _check(ocp, z0, T, h, method, tol, max_iter, newton, backend):
         raise GeomechInputError(f"backend must be one of {BACKENDS}, got {backend!r}")
     z = None if z0 is None else ocp.check_state(z0)
     t = time_grid(T, h)
-    if not (np.isfinite(tol) and tol > 0) or int(max_iter) < 1:
-        raise GeomechInputError(f"tol must be positive and max_iter >= 1, got tol = {tol}, max_iter = {max_iter}")
+    check_newton_options(tol, max_iter)
     return integrator, z, t
 
 

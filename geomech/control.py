@@ -21,10 +21,9 @@ from __future__ import annotations
 import casadi as ca
 import numpy as np
 
-from .constraints import as_sx_matrix
 from .errors import CostError, GeomechInputError
 from .model import as_vector
-from .system import NonholonomicSystem
+from .system import NonholonomicSystem, input_matrix_expr
 
 #: condition number of d2C/du2 above which a cost counts as not regular
 REGULARITY_CONDITION = 1e12
@@ -51,12 +50,7 @@ class OptimalControlProblem:
         n, k, N = system.n, system.k, system.N
         self.n, self.k, self.N = n, k, N
         q, y = system.robot.q, system.y
-        if input_matrix is None:
-            B = system.B
-        else:
-            B = as_sx_matrix(input_matrix(q), "input_matrix")
-            if B.shape[0] != k:
-                raise GeomechInputError(f"input_matrix must have k = {k} rows, got shape {B.shape}")
+        B = system.B if input_matrix is None else input_matrix_expr(input_matrix, q, k)
         self.B = B
         self.m = m = B.shape[1]
         u = ca.SX.sym("u", m)
@@ -68,9 +62,9 @@ class OptimalControlProblem:
         p_q, p_y = ca.SX.sym("p_q", n), ca.SX.sym("p_y", k)
         self.z = ca.vertcat(q, y, p_q, p_y)
         self._cost_fn = ca.Function("C", [q, y, u], [C])
-        self._check_regular(C, u, q, y, seed)
-
         Cuu = ca.hessian(C, u)[0]
+        self._check_regular(Cuu, u, q, y, seed)
+
         drift = ca.vertcat(system.distribution.rho @ y, system.F)
         self._dynamics_fn = ca.Function("f", [q, y, u], [drift[:n], drift[n:] + B @ u], ["q", "y", "u"], ["qdot", "ydot"])
         if not ca.depends_on(Cuu, u):
@@ -97,8 +91,8 @@ class OptimalControlProblem:
         self.vector_field_fn = ca.Function("X_H", [z], [ca.vertcat(grad[N:], -grad[:N])], ["z"], ["zdot"])
         self.control_fn = ca.Function("u_star", [z], [u_star], ["z"], ["u"])
 
-    def _check_regular(self, C, u, q, y, seed):
-        Cuu = ca.Function("Cuu", [q, y, u], [ca.hessian(C, u)[0]])
+    def _check_regular(self, Cuu, u, q, y, seed):
+        Cuu = ca.Function("Cuu", [q, y, u], [Cuu])
         rng = np.random.default_rng(seed)
         robot = self.system.robot
         for _ in range(5):

@@ -31,6 +31,12 @@ def time_grid(T, h) -> np.ndarray:
 BACKENDS = ("auto", "compiled", "python")
 
 
+def check_newton_options(tol, max_iter):
+    """Newton's tolerance must be positive and its iteration cap at least 1."""
+    if not (np.isfinite(tol) and tol > 0) or int(max_iter) < 1:
+        raise GeomechInputError(f"tol must be positive and max_iter >= 1, got tol = {tol}, max_iter = {max_iter}")
+
+
 def integrate(ocp, z0, T, h, method="midpoint", *, tol=NEWTON_TOL, max_iter=NEWTON_MAX_ITER,
               progress=None, backend="auto") -> Trajectory:
     """Integrate Hamilton's equations of ``ocp`` from ``z0`` ``(2N,)`` over ``[0, T]`` with step ``h``.
@@ -55,8 +61,7 @@ def integrate(ocp, z0, T, h, method="midpoint", *, tol=NEWTON_TOL, max_iter=NEWT
     integrator = integrators.get(method)
     z = ocp.check_state(z0)
     t = time_grid(T, h)
-    if not (np.isfinite(tol) and tol > 0) or int(max_iter) < 1:
-        raise GeomechInputError(f"tol must be positive and max_iter >= 1, got tol = {tol}, max_iter = {max_iter}")
+    check_newton_options(tol, max_iter)
     steps = t.size - 1
     Z = np.empty((steps + 1, z.size))
     Z[0] = z

@@ -13,6 +13,14 @@ from .errors import ConstraintError, GeomechInputError
 from .hamel import hamel_drift
 from .model import RobotModel, as_vector
 
+def input_matrix_expr(input_matrix, q, k) -> ca.SX:
+    """``B(q)`` ``(k, m)`` from a callable ``q -> B(q)`` written with casadi operations."""
+    B = as_sx_matrix(input_matrix(q), "input_matrix")
+    if B.shape[0] != k:
+        raise GeomechInputError(f"input_matrix must have k = {k} rows, got shape {B.shape}")
+    return B
+
+
 #: number of random configurations at which constraints and bases are checked on construction
 N_SAMPLES = 8
 
@@ -62,12 +70,7 @@ class NonholonomicSystem:
         q, d = robot.q, self.distribution
         self.y = ca.SX.sym("y", self.k)
         self.F = hamel_drift(q, self.y, d.rho, d.Pi, d.G_D, robot.V)
-        if input_matrix is None:
-            self.B = ca.SX.eye(self.k)
-        else:
-            self.B = as_sx_matrix(input_matrix(q), "input_matrix")
-            if self.B.shape[0] != self.k:
-                raise GeomechInputError(f"input_matrix must have k = {self.k} rows, got shape {self.B.shape}")
+        self.B = ca.SX.eye(self.k) if input_matrix is None else input_matrix_expr(input_matrix, q, self.k)
         self.m = self.B.shape[1]
         self.u = ca.SX.sym("u", self.m)
         self.energy_expr = 0.5 * ca.dot(self.y, d.G_D @ self.y) + robot.V
