@@ -8,8 +8,18 @@ load, a small script creates a ``MeshCat.Viewer``, feeds it every command throug
 ``viewer.handle_command_bytearray`` and the animation starts playing (looping). No server is
 started and nothing is fetched from the network: the file opens offline.
 
-Embedded data: ``<script type="application/json" id="geomech-replay-commands">`` holds a JSON list
-of base64 strings, one msgpack-packed command each, in the order they are replayed.
+Embedded data:
+
+- ``<script type="application/json" id="geomech-replay-meshes">`` (:data:`MESHES_ELEMENT_ID`): a
+  JSON list of base64 strings, one per distinct mesh file, each the msgpack encoding of the
+  ``data`` field of a meshcat mesh geometry (see :mod:`geomech.viz.meshes`). A file used by
+  several geometry objects (TIAGo's four casters) is embedded once.
+- ``<script type="application/json" id="geomech-replay-commands">``
+  (:data:`COMMANDS_ELEMENT_ID`): a JSON list, in replay order, of either a base64 string (one
+  msgpack-packed command) or ``[prefix, i, suffix]``: a ``set_object`` of a mesh whose packed
+  bytes are ``prefix + meshes[i] + suffix`` (base64-decoded). msgpack map headers count entries,
+  not bytes, so splicing a packed value in is exact; the page does it before
+  ``handle_command_bytearray``.
 """
 
 from __future__ import annotations
@@ -19,6 +29,7 @@ import html
 import json
 import os
 import tempfile
+import uuid
 import warnings
 from pathlib import Path as _FsPath
 
@@ -26,12 +37,12 @@ import numpy as np
 import pinocchio as pin
 import umsgpack
 
-import meshcat.animation as mc_anim
 import meshcat.commands as mc_cmd
 import meshcat.geometry as mc_geom
 from meshcat.path import Path as _McPath
 
 from ..errors import GeomechInputError, GeomechWarning
+from .meshes import MeshTable, is_mesh
 
 __all__ = [
     "replay_html",
@@ -41,6 +52,8 @@ __all__ = [
     "TRAIL_PATH",
     "TRAIL_COLOR",
     "COMMANDS_ELEMENT_ID",
+    "MESHES_ELEMENT_ID",
+    "MAX_FRAMES",
 ]
 
 #: meshcat path under which every visual geometry object is drawn.
@@ -49,6 +62,14 @@ ROOT_PATH = "/geomech/visuals"
 TRAIL_PATH = "/geomech/trail"
 #: id of the ``<script type="application/json">`` element that holds the packed commands.
 COMMANDS_ELEMENT_ID = "geomech-replay-commands"
+#: id of the ``<script type="application/json">`` element that holds the distinct mesh files.
+MESHES_ELEMENT_ID = "geomech-replay-meshes"
+#: most replay frames (keyframes per animated object) written; a longer or faster replay is
+#: resampled at a lower fps (with a GeomechWarning). Each frame costs about 100 bytes per drawn
+#: geometry object, so 20,000 frames of TIAGo's 65 visuals are ~170 MB of HTML at most.
+MAX_FRAMES = 20_000
+# Tolerance on |unit complex number| - 1 and |quaternion| - 1 of trajectory.q (pin.isNormalized).
+_NORMALIZED_TOL = 1e-6
 
 _VIEWER_JS = _FsPath(mc_geom.__file__).resolve().parent / "viewer" / "dist" / "main.min.js"
 
@@ -96,21 +117,41 @@ def _meshcat_shape(geom):
     return None
 
 
-def _set_object_command(geom_obj, path):
-    """The lowered ``set_object`` dict of a GeometryObject, or None if its shape is unsupported."""
-    shape = _meshcat_shape(geom_obj.geometry)
-    if shape is None:
-        return None
-    geometry, intrinsic = shape
+def _set_object_command(geom_obj, path, meshes):
+    """(lowered ``set_object`` dict, mesh index or None) of a GeometryObject, or None.
+
+    None if its shape is not drawn: an unsupported primitive, or a mesh whose file ``meshes``
+    (a :class:`~geomech.viz.meshes.MeshTable`) cannot use. For a mesh, the dict's geometry
+    ``data`` is left out (None): it is ``meshes.entries[index]``'s, spliced in when packing.
+    """
+    mesh_index = None
+    if is_mesh(geom_obj.geometry):
+        mesh_index = meshes.add(geom_obj.meshPath, geom_obj.name)
+        if mesh_index is None:
+            return None
+        # The file's contents are embedded once, in the mesh table: this command carries a
+        # placeholder of the same format.
+        geometry = mc_geom.MeshGeometry(None, meshes.entries[mesh_index].mesh_format)
+        scale = np.asarray(geom_obj.meshScale, dtype=float).ravel()
+        intrinsic = np.diag(np.hstack((scale, 1.0)))
+    else:
+        shape = _meshcat_shape(geom_obj.geometry)
+        if shape is None:
+            return None
+        geometry, intrinsic = shape
     rgba = np.asarray(geom_obj.meshColor, dtype=float).ravel()
     opacity = float(rgba[3]) if rgba.size > 3 else 1.0
     material = mc_geom.MeshPhongMaterial(color=_rgb_int(rgba), opacity=opacity)
     cmd = mc_cmd.SetObject(geometry, material, _McPath().append(path)).lower()
+    if mesh_index is not None:
+        # meshcat 0.3.2 lowers a mesh as "_meshfile", which its viewer still reads but logs as
+        # deprecated; "_meshfile_geometry" is the current name of the same thing.
+        cmd["object"]["geometries"][0]["type"] = "_meshfile_geometry"
     if intrinsic is not None:
         # meshcat's Object.lower() flattens its intrinsic transform row-major, while three.js reads
         # ``matrix`` column-major; write it column-major ourselves.
         cmd["object"]["object"]["matrix"] = [float(v) for v in intrinsic.flatten(order="F")]
-    return cmd
+    return cmd, mesh_index
 
 
 def _validate(system, trajectory, fps, trail_frame):
@@ -127,11 +168,6 @@ def _validate(system, trajectory, fps, trail_frame):
     if not isinstance(gmodel, pin.GeometryModel):
         raise GeomechInputError(
             f"system.robot.visual_model must be a pinocchio.GeometryModel, got {type(gmodel)}"
-        )
-    if model.nq != model.nv:
-        raise GeomechInputError(
-            f"replay_html interpolates q linearly, which needs nq == nv; the model has "
-            f"nq = {model.nq}, nv = {model.nv}"
         )
 
     if isinstance(fps, bool) or not isinstance(fps, (int, float, np.integer, np.floating)):
@@ -177,6 +213,8 @@ def _validate(system, trajectory, fps, trail_frame):
             f"trajectory.q contains non-finite values (first at sample {bad[0]}, "
             f"coordinate {bad[1]}: {q[tuple(bad)]})"
         )
+    if model.nq != model.nv:
+        q = _normalized(model, q)
 
     source = "trail_frame"
     if trail_frame is None:
@@ -194,15 +232,65 @@ def _validate(system, trajectory, fps, trail_frame):
     return model, gmodel, t, q, fps, frame_id
 
 
+def _normalized(model, q):
+    """``q`` (N+1, nq) with each sample normalised by Pinocchio, or GeomechInputError.
+
+    A sample whose unit complex numbers / quaternions are off by more than ``_NORMALIZED_TOL``
+    is refused (naming the sample and its joint); smaller round-off is normalised away.
+    """
+    out = q.copy()
+    for k, qk in enumerate(q):
+        if not pin.isNormalized(model, qk, _NORMALIZED_TOL):
+            fixed = pin.normalize(model, qk)
+            c = int(np.argmax(np.abs(fixed - qk)))
+            j = next(
+                j
+                for j in range(1, model.njoints)
+                if model.idx_qs[j] <= c < model.idx_qs[j] + model.nqs[j]
+            )
+            raise GeomechInputError(
+                f"trajectory.q[{k}] is not a normalised Pinocchio configuration of model "
+                f"'{model.name}': joint '{model.names[j]}' ({model.joints[j].shortname()}) has "
+                f"q[{model.idx_qs[j]}:{model.idx_qs[j] + model.nqs[j]}] = "
+                f"{qk[model.idx_qs[j]:model.idx_qs[j] + model.nqs[j]].tolist()}; continuous "
+                "joints and planar roots take a unit (cos, sin), spherical / free-flyer joints a "
+                "unit quaternion (build q with system.configuration or pinocchio.normalize)"
+            )
+        out[k] = pin.normalize(model, qk)
+    return out
+
+
+def _frame_count(t, fps):
+    """Number of replay frames :func:`sample_times` gives (a float, inf if it overflows)."""
+    last = float(t[-1] - t[0]) * fps
+    if not np.isfinite(last):
+        return float("inf")
+    whole = np.floor(last + 1e-9)
+    return whole + 1 + (1 if last - whole > 1e-6 else 0)
+
+
+def _capped_fps(t, fps):
+    """``fps``, or the largest rate whose replay of ``t`` has at most :data:`MAX_FRAMES` frames."""
+    if _frame_count(t, fps) <= MAX_FRAMES:
+        return fps
+    return (MAX_FRAMES - 1) / float(t[-1] - t[0])
+
+
 def sample_times(t, fps):
     """Replay times for sample times ``t`` (N+1,) at ``fps`` frames per second.
 
     Returns ``(times, frames)``, both ``(K,)``: ``times = t[0] + frames / fps`` with
     ``frames = 0, 1, ..., floor((t[-1] - t[0]) * fps)`` and, if that does not reach ``t[-1]``, a
     last fractional frame ``(t[-1] - t[0]) * fps`` (so the replay ends at ``t[-1]``).
-    ``K = 1`` for a single sample.
+    ``K = 1`` for a single sample. Raises GeomechInputError if ``K > MAX_FRAMES``.
     """
     t = np.asarray(t, dtype=float)
+    count = _frame_count(t, fps)
+    if count > MAX_FRAMES:
+        raise GeomechInputError(
+            f"fps = {fps!r} over {float(t[-1] - t[0])} s gives {count:.6g} replay frames, more "
+            f"than MAX_FRAMES = {MAX_FRAMES}; use fps <= {(MAX_FRAMES - 1) / float(t[-1] - t[0])}"
+        )
     last = float(t[-1] - t[0]) * fps
     frames = np.arange(int(np.floor(last + 1e-9)) + 1, dtype=float)
     if last - frames[-1] > 1e-6:
@@ -237,6 +325,9 @@ body {{ margin: 0; }}
 <script>
 {viewer_js}
 </script>
+<script type="application/json" id="{meshes_id}">
+{meshes}
+</script>
 <script type="application/json" id="{commands_id}">
 {commands}
 </script>
@@ -245,14 +336,32 @@ body {{ margin: 0; }}
 </script>
 <script>
 (function () {{
+  function bytes(b64) {{
+    var raw = atob(b64);
+    var out = new Uint8Array(raw.length);
+    for (var j = 0; j < raw.length; j++) out[j] = raw.charCodeAt(j);
+    return out;
+  }}
   var viewer = new MeshCat.Viewer(document.getElementById("meshcat-pane"));
   window.viewer = viewer;
+  var meshes = JSON.parse(document.getElementById("{meshes_id}").textContent).map(bytes);
   var commands = JSON.parse(document.getElementById("{commands_id}").textContent);
   for (var i = 0; i < commands.length; i++) {{
-    var raw = atob(commands[i]);
-    var bytes = new Uint8Array(raw.length);
-    for (var j = 0; j < raw.length; j++) bytes[j] = raw.charCodeAt(j);
-    viewer.handle_command_bytearray(bytes);
+    var packed;
+    if (typeof commands[i] === "string") {{
+      packed = bytes(commands[i]);
+    }} else {{  // [prefix, mesh index, suffix]: a mesh's set_object, its file spliced in
+      var head = bytes(commands[i][0]), mesh = meshes[commands[i][1]], tail = bytes(commands[i][2]);
+      packed = new Uint8Array(head.length + mesh.length + tail.length);
+      packed.set(head, 0);
+      packed.set(mesh, head.length);
+      packed.set(tail, head.length + mesh.length);
+    }}
+    try {{
+      viewer.handle_command_bytearray(packed);
+    }} catch (err) {{  // e.g. a mesh three.js cannot parse: draw the rest
+      console.error("geomech replay: command " + i + " failed:", err);
+    }}
   }}
   var cam = JSON.parse(document.getElementById("geomech-replay-camera").textContent);
   if (viewer.controls && viewer.camera) {{
@@ -268,25 +377,100 @@ body {{ margin: 0; }}
 """
 
 
+def _configurations(model, t, q, times):
+    """q (K, nq) at ``times`` (K,): ``pin.interpolate`` between the bracketing samples of ``t``.
+
+    ``q`` (N+1, nq) normalised samples at ``t`` (N+1,); a replay time equal to a sample time
+    gives that sample exactly.
+    """
+    if t.size == 1:
+        return np.repeat(q, times.size, axis=0)
+    i = np.clip(np.searchsorted(t, times, side="right") - 1, 0, t.size - 2)
+    s = (times - t[i]) / (t[i + 1] - t[i])
+    out = np.empty((times.size, q.shape[1]))
+    for k, (ik, sk) in enumerate(zip(i, s)):
+        if sk <= 0.0:
+            out[k] = q[ik]
+        elif sk >= 1.0:
+            out[k] = q[ik + 1]
+        else:
+            out[k] = pin.interpolate(model, q[ik], q[ik + 1], float(sk))
+    return out
+
+
+def _keys(frames, values):
+    return [{"time": f, "value": v} for f, v in zip(frames, values.tolist())]
+
+
+def _animation(drawn, frames, placements, fps):
+    """The lowered ``set_animation`` command: one looping clip per drawn object path.
+
+    ``placements`` (K, n_drawn, 4, 4) world placements at the K replay ``frames``. Quaternions are
+    (x, y, z, w), signs made continuous along each track.
+    """
+    numbers = [int(f) if float(f).is_integer() else float(f) for f in frames]
+    animations = []
+    for j, (_, p) in enumerate(drawn):
+        M = placements[:, j]
+        quats = np.array([pin.Quaternion(R).coeffs() for R in M[:, :3, :3]])
+        flips = np.cumprod(np.where(np.sum(quats[1:] * quats[:-1], axis=1) < 0, -1.0, 1.0))
+        quats[1:] *= flips[:, None]
+        clip = {
+            "fps": fps,
+            "name": "default",
+            "tracks": [
+                {"name": ".position", "type": "vector3", "keys": _keys(numbers, M[:, :3, 3])},
+                {"name": ".quaternion", "type": "quaternion", "keys": _keys(numbers, quats)},
+            ],
+        }
+        animations.append({"path": _McPath().append(p).lower(), "clip": clip})
+    return {
+        "type": "set_animation",
+        "animations": animations,
+        "options": {"play": True, "repetitions": float("inf")},
+        "path": "",
+    }
+
+
+def _pack(cmd, mesh_index):
+    """A JSON-able entry of the command list (see the module docstring)."""
+    b64 = lambda raw: base64.b64encode(raw).decode("ascii")  # noqa: E731
+    if mesh_index is None:
+        return b64(umsgpack.packb(cmd))
+    marker = f"geomech-mesh-{uuid.uuid4().hex}"
+    cmd["object"]["geometries"][0]["data"] = marker
+    raw, packed_marker = umsgpack.packb(cmd), umsgpack.packb(marker)
+    at = raw.index(packed_marker)
+    return [b64(raw[:at]), mesh_index, b64(raw[at + len(packed_marker):])]
+
+
 def replay_html(system, trajectory, path, fps=30, trail_frame=None, title=None):
     """Write a standalone HTML file that replays ``trajectory`` of ``system`` in meshcat's viewer.
 
     Parameters
     ----------
     system
-        ``system.robot.model`` (``pinocchio.Model``, ``nq == nv``, vector-space joints),
-        ``system.robot.visual_model`` (``pinocchio.GeometryModel``: boxes, spheres, ellipsoids,
-        cylinders and cones are drawn, other shapes are skipped with a ``GeomechWarning``) and
-        optionally ``system.trail_frame`` (frame name or None), the default trail frame.
+        ``system.robot.model`` (``pinocchio.Model``, any joints: Lie-group configurations are
+        interpolated by Pinocchio), ``system.robot.visual_model`` (``pinocchio.GeometryModel``:
+        meshes (coal ``BVHModel*`` with an STL / OBJ / DAE ``meshPath``), boxes, spheres,
+        ellipsoids, cylinders and cones are drawn, other shapes are skipped with a
+        ``GeomechWarning``) and optionally ``system.trail_frame`` (frame name or None), the
+        default trail frame.
     trajectory
         ``trajectory.t``: ``(N+1,)`` strictly increasing times (N >= 0);
-        ``trajectory.q``: ``(N+1, nq)`` finite configurations at those times.
+        ``trajectory.q``: ``(N+1, nq)`` finite Pinocchio configurations at those times (unit
+        (cos, sin) of continuous joints and planar roots, unit quaternions; round-off up to 1e-6
+        is normalised away, more is refused).
     path : str or os.PathLike
         The HTML file to write; its directory must exist. Written whole or not at all (via a
         temporary file in the same directory and ``os.replace``).
     fps : float
-        Replay frame rate. q is interpolated linearly at ``t[0] + k / fps`` (plus ``t[-1]``),
-        see :func:`sample_times`; the animation plays in real time and loops.
+        Replay frame rate: configurations at ``t[0] + k / fps`` (plus ``t[-1]``), see
+        :func:`sample_times`, each ``pin.interpolate(model, q[i], q[i + 1], s)`` between the
+        bracketing samples (the geodesic of Pinocchio's Lie group: a joint must turn by less
+        than pi between two samples). At most :data:`MAX_FRAMES` frames: a longer replay is
+        written at the fps that gives that many, with a ``GeomechWarning`` saying the fps used.
+        The animation plays in real time and loops.
     trail_frame : str, optional
         Frame whose world position is drawn as a line through all replay samples; overrides
         ``system.trail_frame``. No trail if both are None.
@@ -300,19 +484,22 @@ def replay_html(system, trajectory, path, fps=30, trail_frame=None, title=None):
 
     What is written: meshcat's inlined viewer script and the packed commands: a light grey
     background, one ``set_object`` per drawn geometry object at :func:`visual_path` (its
-    ``meshColor``; three.js cylinders / cones, built along y, get an intrinsic rotation onto coal's
-    z axis), its ``set_transform`` at the first sample, a ``Line`` at ``TRAIL_PATH`` through the
-    trail frame's K world positions and, if K > 1, one looping ``set_animation`` with a clip per
-    object path: K ``position`` and ``quaternion`` (x, y, z, w) keyframes at times ``frames``
-    (clip ``fps`` = ``fps``), Pinocchio's ``oMg`` placements (``forwardKinematics`` +
-    ``updateGeometryPlacements``) at the K replay times. The viewer's default ground grid is kept
-    and the camera frames the motion.
+    ``meshColor``; a mesh embeds its file's contents, once per distinct file, with ``meshScale``
+    as intrinsic scale; three.js cylinders / cones, built along y, get an intrinsic rotation onto
+    coal's z axis), its ``set_transform`` at the first sample, a ``Line`` at ``TRAIL_PATH``
+    through the trail frame's K world positions and, if K > 1, one looping ``set_animation``
+    with a clip per object path: K ``position`` and ``quaternion`` (x, y, z, w) keyframes at
+    times ``frames`` (clip ``fps`` = the fps used), Pinocchio's ``oMg`` placements
+    (``forwardKinematics`` + ``updateGeometryPlacements``) at the K replay times. The viewer's
+    default ground grid is kept and the camera frames the motion. Mesh files that cannot be read
+    (missing, unreadable, not a mesh of their suffix's format) are skipped with one
+    ``GeomechWarning`` naming them and their geometry objects.
 
     Raises
     ------
     ValueError (GeomechInputError)
-        Bad shapes, non-finite or non-increasing times, non-finite q, q width != nq,
-        fps <= 0, or an unknown trail frame.
+        Bad shapes, non-finite or non-increasing times, non-finite or non-normalised q, q width
+        != nq, fps not a positive finite number, or an unknown trail frame.
     """
     model, gmodel, t, q, fps, frame_id = _validate(system, trajectory, fps, trail_frame)
     path = _FsPath(os.fspath(path))
@@ -322,84 +509,85 @@ def replay_html(system, trajectory, path, fps=30, trail_frame=None, title=None):
     if title is None:
         title = f"geomech replay: {model.name}"
 
-    times, frames = sample_times(t, fps)
-    qs = np.column_stack([np.interp(times, t, q[:, j]) for j in range(model.nq)]).reshape(
-        times.size, model.nq
-    )
+    used_fps = _capped_fps(t, fps)
+    if used_fps != fps:
+        warnings.warn(
+            f"replay_html: fps = {fps:g} over {t[-1] - t[0]:g} s would give more than "
+            f"MAX_FRAMES = {MAX_FRAMES} frames; writing the replay at fps = {used_fps:.6g}",
+            GeomechWarning,
+            stacklevel=2,
+        )
+    times, frames = sample_times(t, used_fps)
+    qs = _configurations(model, t, q, times)
 
     data = model.createData()
     gdata = pin.GeometryData(gmodel)
-    commands = [
-        mc_cmd.SetProperty("top_color", _BACKGROUND_TOP, _McPath(("Background",))).lower(),
-        mc_cmd.SetProperty("bottom_color", _BACKGROUND_BOTTOM, _McPath(("Background",))).lower(),
+    background = _McPath(("Background",))
+    commands = [  # (lowered command, mesh index or None)
+        (mc_cmd.SetProperty("top_color", _BACKGROUND_TOP, background).lower(), None),
+        (mc_cmd.SetProperty("bottom_color", _BACKGROUND_BOTTOM, background).lower(), None),
     ]
+    meshes = MeshTable()
     drawn = []  # (geometry index, meshcat path)
     used = set()
     for i, gobj in enumerate(gmodel.geometryObjects):
         p = visual_path(gobj.name)
         while p in used:
             p = f"{p}_{i}"
-        cmd = _set_object_command(gobj, p)
-        if cmd is None:
-            warnings.warn(
-                f"geometry object '{gobj.name}' has shape {type(gobj.geometry).__name__}, which "
-                "replay_html does not draw (supported: Box, Sphere, Ellipsoid, Cylinder, Cone); "
-                "skipped",
-                GeomechWarning,
-                stacklevel=2,
-            )
+        made = _set_object_command(gobj, p, meshes)
+        if made is None:
+            if not is_mesh(gobj.geometry):
+                warnings.warn(
+                    f"geometry object '{gobj.name}' has shape {type(gobj.geometry).__name__}, "
+                    "which replay_html does not draw (supported: meshes (STL, OBJ, DAE), Box, "
+                    "Sphere, Ellipsoid, Cylinder, Cone); skipped",
+                    GeomechWarning,
+                    stacklevel=2,
+                )
             continue
         used.add(p)
         drawn.append((i, p))
-        commands.append(cmd)
+        commands.append(made)
+    message = meshes.failure_message()
+    if message is not None:
+        warnings.warn(message, GeomechWarning, stacklevel=2)
 
-    animation = mc_anim.Animation(default_framerate=fps)
+    placements = np.zeros((times.size, len(drawn), 4, 4))
     trail = np.zeros((times.size, 3))
-    first = {}
-    origins = []  # world positions of the drawn objects, for framing the camera
-    for k, (frame, qk) in enumerate(zip(frames, qs)):
+    for k, qk in enumerate(qs):
         pin.forwardKinematics(model, data, qk)
         pin.updateGeometryPlacements(model, data, gmodel, gdata)
-        number = int(frame) if float(frame).is_integer() else float(frame)
-        at = mc_anim.AnimationFrameVisualizer(animation, _McPath(), number)
-        for i, p in drawn:
-            M = np.array(gdata.oMg[i].homogeneous)
-            at[p].set_transform(M)
-            origins.append(M[None, :3, 3])
-            if k == 0:
-                first[p] = M
+        for j, (i, _) in enumerate(drawn):
+            placements[k, j] = gdata.oMg[i].homogeneous
         if frame_id is not None:
             trail[k] = pin.updateFramePlacement(model, data, frame_id).translation
-    # meshcat's js_position / js_quaternion give numpy scalars; msgpack wants plain floats.
-    for clip in animation.clips.values():
-        for track in clip.tracks.values():
-            track.values = [[float(v) for v in value] for value in track.values]
 
-    for _, p in drawn:
-        commands.append(mc_cmd.SetTransform(first[p], _McPath().append(p)).lower())
+    for j, (_, p) in enumerate(drawn):
+        first = mc_cmd.SetTransform(placements[0, j], _McPath().append(p)).lower()
+        first["matrix"] = [float(v) for v in first["matrix"]]
+        commands.append((first, None))
     if frame_id is not None:
         line = mc_geom.Line(
             mc_geom.PointsGeometry(trail.T.astype(np.float32)),
             mc_geom.LineBasicMaterial(color=TRAIL_COLOR, linewidth=2.0),
         )
-        commands.append(mc_cmd.SetObject(line, path=_McPath().append(TRAIL_PATH)).lower())
-    for cmd in commands:
-        if cmd["type"] == "set_transform":
-            cmd["matrix"] = [float(v) for v in cmd["matrix"]]
+        commands.append((mc_cmd.SetObject(line, path=_McPath().append(TRAIL_PATH)).lower(), None))
     if drawn and times.size > 1:  # a one-key clip has duration 0, which three.js cannot loop
-        commands.append(
-            mc_cmd.SetAnimation(animation, play=True, repetitions=float("inf")).lower()
-        )
+        commands.append((_animation(drawn, frames, placements, used_fps), None))
 
-    framed = origins + ([trail] if frame_id is not None else [])
-    eye, target = _camera(np.vstack(framed) if framed else np.zeros((1, 3)))
+    framed = [placements[:, :, :3, 3].reshape(-1, 3)] + ([trail] if frame_id is not None else [])
+    eye, target = _camera(np.vstack(framed) if drawn or frame_id is not None else np.zeros((1, 3)))
 
-    packed = [base64.b64encode(umsgpack.packb(cmd)).decode("ascii") for cmd in commands]
+    mesh_table = [
+        base64.b64encode(umsgpack.packb(m.contents)).decode("ascii") for m in meshes.entries
+    ]
     document = _HTML.format(
         title=html.escape(str(title)),
         viewer_js=_VIEWER_JS.read_text(encoding="utf-8"),
+        meshes_id=MESHES_ELEMENT_ID,
+        meshes=json.dumps(mesh_table, indent=0),
         commands_id=COMMANDS_ELEMENT_ID,
-        commands=json.dumps(packed, indent=0),
+        commands=json.dumps([_pack(cmd, m) for cmd, m in commands], indent=0),
         camera=json.dumps({"position": eye, "target": target}),
     )
     _write_atomically(path, document.encode("utf-8"))
