@@ -1,133 +1,249 @@
 """The ``geomech`` command line: ``reproduce``, ``simulate`` and ``solve``.
 
-Bad arguments give one line on stderr and exit code 2; a solver failure one line and code 1.
+Exit codes: 0 done; 1 a solver failed (for ``reproduce``: at least one method failed; the
+others are kept); 2 bad input (arguments, files, the output folder), one line on stderr and no
+traceback; 3 an internal error (a bug in geomech, one line); 130 interrupted (Ctrl-C, SIGINT);
+143 terminated (SIGTERM, handled like SIGINT).
+
+Output folders (``--out``) are checked before any work (a folder, or creatable, and writable)
+and published as a set: each run writes into a hidden staging folder beside ``--out``
+(``.NAME.RUNID.partial``) and swaps it in when every file is written, with ``manifest.json``
+(command, run id, time, and each file's size and SHA-256). ``--out`` therefore holds the files
+of one run only: two runs at once leave the complete set of the one that finished last; a run
+that is interrupted, or fails before it has a result, leaves ``--out`` as it was. Files in
+``--out`` that geomech does not write are kept; geomech files of an earlier run are replaced.
+``--out`` may not be the current folder or one containing it. See :mod:`geomech.io`.
+
+Bounds are checked before any work too: a grid of more than
+``geomech.integrate.MAX_STEPS`` steps, or a trajectory of more than
+``geomech.integrate.MAX_TRAJECTORY_BYTES``, is refused with the step count and the memory.
+
+The ``geomech`` logger's INFO records (e.g. "compiling METHOD for MODEL (first use)") and
+geomech's warnings are shown on stderr, one line each.
 """
 
 from __future__ import annotations
 
 import argparse
+import logging
+import signal
 import sys
+import threading
 import time
-import tomllib
+import warnings
 from pathlib import Path
 
-import numpy as np
-
 from .errors import GeomechInputError, SolverError
-
 
 class _Parser(argparse.ArgumentParser):
     def error(self, message):  # one line, exit code 2
         raise GeomechInputError(f"{self.prog}: {message}")
 
 
+class _Terminated(KeyboardInterrupt):
+    """SIGTERM, raised like Ctrl-C's KeyboardInterrupt so that every clean-up runs."""
+
+
 class _Progress:
     """A one-line progress indication on stderr (quiet when stderr is not a terminal: one
-    line per method)."""
+    line per method). ``progress(name, 0, total)`` starts the clock of ``name``."""
 
-    def __init__(self, stream=sys.stderr):
-        self.stream = stream
-        self.tty = stream.isatty()
+    def __init__(self, stream=None):
+        self.stream = sys.stderr if stream is None else stream
+        self.tty = self.stream.isatty()
         self.start = {}
+        self.open_line = False
 
     def __call__(self, name, done, total):
-        self.start.setdefault(name, time.perf_counter())
+        if done == 0 or name not in self.start:
+            self.start[name] = time.perf_counter()
         if self.tty:
-            self.stream.write(f"\r  {name:<26} {100 * done / total:5.1f}% ({done}/{total} steps)")
+            self.stream.write(f"\r  {name:<26} {100 * done / max(total, 1):5.1f}% ({done}/{total} steps)")
+            self.open_line = done != total
             if done == total:
                 self.stream.write("\n")
         elif done == total:
             self.stream.write(f"  {name:<26} done: {total} steps in {time.perf_counter() - self.start[name]:.2f} s\n")
         self.stream.flush()
 
+    def log(self, message):
+        """A line of its own (ending a progress line a failure interrupted)."""
+        if self.open_line:
+            self.stream.write("\n")
+            self.open_line = False
+        self.stream.write(f"  {message}\n")
+        self.stream.flush()
 
-def _floats(text, name):
-    try:
-        return [float(v) for v in text.replace(",", " ").split()]
-    except ValueError:
-        raise GeomechInputError(f"{name} must be numbers separated by commas or spaces, got {text!r}") from None
+
+class _OneLine(logging.Formatter):
+    """A record as one line: the message only, whitespace collapsed, never a traceback."""
+
+    def format(self, record):
+        return "geomech: " + " ".join(record.getMessage().split())
+
+
+def _numbers(text, flag, size=None):
+    """Numbers separated by commas or spaces; each may be a multiple of pi (``pi/2``, ``-0.5*pi``)."""
+    from .problem import _number
+
+    items = text.replace(",", " ").split()
+    if size is not None and len(items) != size:
+        raise GeomechInputError(f"{flag} must have {size} numbers, got {len(items)} ({text!r})")
+    out = []
+    for item in items:
+        try:
+            value = float(item)
+        except ValueError:
+            value = None
+        try:
+            value = _number(item, flag) if value is None else value
+        except GeomechInputError:
+            raise GeomechInputError(f"{flag} must be numbers separated by commas or spaces (or multiples of pi "
+                                    f"such as pi/2), got {item!r} in {text!r}") from None
+        if value != value or value in (float("inf"), float("-inf")):
+            raise GeomechInputError(f"{flag} must be finite numbers, got {item!r}")
+        out.append(value)
+    return out
 
 
 def _params(text):
     out = {}
     for item in filter(None, (text or "").split(",")):
         key, sep, value = item.partition("=")
-        if not sep:
+        key = key.strip()
+        if not sep or not key:
             raise GeomechInputError(f"--params: expected KEY=VALUE items separated by commas, got {item!r}")
-        out[key.strip()] = float(value)
+        if key in out:
+            raise GeomechInputError(f"--params: {key} is given twice")
+        out[key] = _numbers(value, f"--params {key}", size=1)[0]
     return out
 
 
+def _locks(items):
+    """``--lock NAME=VALUE`` (repeatable) as ``{joint name: value}``."""
+    out = {}
+    for item in items or ():
+        name, sep, value = item.partition("=")
+        name = name.strip()
+        if not sep or not name:
+            raise GeomechInputError(f"--lock: expected JOINT=VALUE (e.g. --lock caster=0), got {item!r}")
+        if name in out:
+            raise GeomechInputError(f"--lock: joint {name!r} is given twice")
+        out[name] = _numbers(value, f"--lock {name}", size=1)[0]
+    return out
+
+
+def _positive(value, flag):
+    if not (value == value and abs(value) != float("inf") and value > 0):
+        raise GeomechInputError(f"{flag} must be a positive number, got {value}")
+    return value
+
+
 def _system(args):
-    from .constraints import constraints_from_spec
-    from .problem import MODELS
-    from .system import NonholonomicSystem
+    from .problem import MODELS, read_toml, urdf_system
 
     params = _params(args.params)
+    urdf_options = {"root": args.root, "package_dirs": args.package_dir, "lock": _locks(args.lock)}
     if args.model in MODELS:
         builder, allowed = MODELS[args.model]
         if args.constraints:
             raise GeomechInputError(f"--constraints is only for a URDF model; '{args.model}' has its own")
+        used = [flag for flag, value in (("--root", args.root), ("--package-dir", args.package_dir),
+                                         ("--lock", args.lock)) if value]
+        if used:
+            raise GeomechInputError(f"{', '.join(used)} apply to a URDF model only; '{args.model}' is built in")
         unknown = sorted(set(params) - set(allowed))
         if unknown:
             raise GeomechInputError(f"--params: {unknown} are not parameters of '{args.model}' ({', '.join(allowed)})")
-        return builder(**params)
+        try:
+            return builder(**params)
+        except GeomechInputError as error:
+            raise GeomechInputError(f"--params: {error}") from None
     path = Path(args.model)
     if path.suffix.lower() != ".urdf":
-        raise GeomechInputError(f"--model must be 'sleigh', 'rolling-disk' or a path to a .urdf file, got {args.model!r}")
+        raise GeomechInputError(f"--model must be {' or '.join(repr(m) for m in MODELS)} or a path to a .urdf file, "
+                                f"got {args.model!r}")
     if not args.constraints:
         raise GeomechInputError("--constraints FILE.toml is required with a URDF model ([[constraint]] tables)")
     if params:
         raise GeomechInputError("--params applies to the built-in models only")
+    spec = read_toml(args.constraints, "--constraints", "constraints file")
+    unknown = sorted(set(spec) - {"constraint"})
+    if unknown:
+        raise GeomechInputError(f"--constraints: {args.constraints}: unknown field {unknown[0]!r}; "
+                                "the file holds [[constraint]] tables")
     try:
-        spec = tomllib.loads(Path(args.constraints).read_text())
-    except FileNotFoundError:
-        raise GeomechInputError(f"--constraints: file not found: {args.constraints}") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise GeomechInputError(f"--constraints: {args.constraints} is not valid TOML ({exc})") from None
-    return NonholonomicSystem.from_urdf(path, constraints_from_spec(spec.get("constraint"), "constraint"))
+        return urdf_system(path, spec.get("constraint"), "constraint", **urdf_options)
+    except GeomechInputError as error:
+        if str(error).startswith("constraint"):  # about the constraints file: name it
+            raise GeomechInputError(f"--constraints {args.constraints}: {error}") from None
+        raise GeomechInputError(f"--model {args.model}: {error}") from None
 
 
 def cmd_reproduce(args):
-    from .reproduce import check_settings, reproduce, summary_table
+    from .integrate import time_grid
+    from .io import check_output_folder
+    from .reproduce import PAPER_Z0, check_settings, reproduce, summary_table
 
     check_settings(args.h, args.T)
+    time_grid(args.T, args.h, state_size=len(PAPER_Z0))
+    check_output_folder(args.out)
     print(f"geomech reproduce: Chaplygin sleigh (m = J = 1, a = 0), T = {args.T:g}, h = {args.h:g}, "
           f"methods: {', '.join(args.methods)}", file=sys.stderr)
+    progress = _Progress()
     metrics = reproduce(args.out, h=args.h, T=args.T, methods=args.methods, replay_method=args.replay_method,
-                        replay=not args.no_replay, progress=_Progress(),
-                        log=lambda msg: print(f"  {msg}", file=sys.stderr))
+                        replay=not args.no_replay, progress=progress, log=progress.log)
     print(summary_table(metrics))
-    return 0
+    for failure in metrics["failures"]:
+        print(f"geomech: solver failed: {failure['error']}", file=sys.stderr)
+    if metrics["failures"] and not metrics["methods"]:
+        print(f"geomech: every method failed; {args.out} was left as it was", file=sys.stderr)
+    return 1 if metrics["failures"] else 0
 
 
 def cmd_simulate(args):
     from .control import OptimalControlProblem
-    from .integrate import integrate
-    from .io import write_json, write_trajectory
+    from .integrate import integrate, time_grid
+    from .io import OutputFolder, write_json, write_trajectory
+    from .problem import configuration
 
+    _positive(args.T, "--T")
+    _positive(args.h, "--h")
     system = _system(args)
-    ocp = OptimalControlProblem(system)
-    q0 = _floats(args.q0, "--q0")
     if (args.y0 is None) == (args.qdot0 is None):
         raise GeomechInputError("give the initial velocity once: --y0 (adapted coordinates) or --qdot0")
-    velocity = dict(y=_floats(args.y0, "--y0")) if args.y0 is not None else dict(qdot=_floats(args.qdot0, "--qdot0"))
-    p0 = _floats(args.p0, "--p0") if args.p0 else [0.0] * system.N
-    if len(p0) != system.N:
-        raise GeomechInputError(f"--p0 must have N = n + k = {system.N} numbers (p_q then p_y), got {len(p0)}")
+    ocp = OptimalControlProblem(system)
+    nq = getattr(system, "nq", system.n)
+    q0 = configuration(system, _numbers(args.q0, "--q0"), "--q0")
+    velocity = (dict(y=_numbers(args.y0, "--y0", size=system.k)) if args.y0 is not None
+                else dict(qdot=_numbers(args.qdot0, "--qdot0", size=system.n)))
+    p0 = _numbers(args.p0, "--p0", size=system.N) if args.p0 else [0.0] * system.N
     z0 = ocp.state(q0, **velocity, p_q=p0[:system.n], p_y=p0[system.n:])
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    trajectory = integrate(ocp, z0, args.T, args.h, args.method,
-                           progress=lambda i, n: _Progress()(args.method, i, n) if i == n else None)
-    files = write_trajectory(trajectory, out / "trajectory")
-    metrics = dict(trajectory.metrics(), model=args.model, method=trajectory.method, T=args.T, h=args.h,
-                   z0=z0.tolist())
-    files.append(write_json(out / "metrics.json", metrics))
-    if not args.no_replay:
-        from .viz import replay_html
+    try:
+        steps = time_grid(args.T, args.h, state_size=z0.size).size - 1
+    except GeomechInputError as error:
+        raise GeomechInputError(f"--T, --h: {error}") from None
+    progress = _Progress()
+    with OutputFolder(args.out, "simulate") as folder:
+        progress(args.method, 0, steps)
+        trajectory = integrate(ocp, z0, args.T, args.h, args.method,
+                               progress=lambda i, n: progress(args.method, i, n))
+        write_trajectory(trajectory, folder.file("trajectory.npz").with_suffix(""))
+        metrics = dict(trajectory.metrics(), model=args.model, method=trajectory.method, T=args.T, h=args.h,
+                       nq=nq, z0=z0.tolist(), outputs={})
+        if args.no_replay:
+            metrics["outputs"]["replay.html"] = "skipped: --no-replay"
+        else:
+            from .viz import replay_html
 
-        files.append(replay_html(system, trajectory, out / "replay.html"))
+            try:
+                replay_html(system, trajectory, folder.file("replay.html"))
+                metrics["outputs"]["replay.html"] = "written"
+            except Exception as error:  # a replay is a by-product: never lose the trajectory over it
+                metrics["outputs"]["replay.html"] = f"skipped: the replay failed ({type(error).__name__}: {error})"
+                progress.log(f"replay.html {metrics['outputs']['replay.html']}")
+        write_json(folder.file("metrics.json"), metrics)
+        files = folder.publish()
     for key in ("max_abs_phi_d", "max_abs_energy_error", "newton_iterations_mean", "seconds"):
         print(f"{key:<24} {metrics[key]:.3e}")
     for f in files:
@@ -145,17 +261,22 @@ def cmd_solve(args):
 
 def build_parser():
     from . import __version__, integrators
+    from .problem import ROOTS
     from .reproduce import PAPER_METHODS
 
     parser = _Parser(prog="geomech", description="Optimal control of nonholonomic systems with geometric integrators.")
     parser.add_argument("--version", action="version", version=f"geomech {__version__}")
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
     methods = integrators.available()
+    out_help = ("output folder (default ./{}); replaced as a whole when the run is complete, "
+                "files geomech does not write are kept")
 
     p = sub.add_parser("reproduce", help="run the paper's experiment: figures, metrics.json and a replay",
                        description="Run the paper's Chaplygin sleigh experiment (IC (1,1,pi,0.05,0.05,0,1,0,0,0), "
-                                   "m = J = 1) and write the four figures, metrics.json and sleigh.html into --out.")
-    p.add_argument("--out", default="geomech-out", help="output folder (default ./geomech-out)")
+                                   "m = J = 1) and write the four figures, metrics.json, sleigh.html and "
+                                   "manifest.json into --out. A method that fails is recorded in metrics.json "
+                                   "(the others are kept) and the exit code is 1.")
+    p.add_argument("--out", default="geomech-out", help=out_help.format("geomech-out"))
     p.add_argument("--h", type=float, default=0.005, help="time step (default 0.005)")
     p.add_argument("--T", type=float, default=20.0, help="final time (default 20)")
     p.add_argument("--methods", nargs="+", default=list(PAPER_METHODS), choices=methods, metavar="METHOD",
@@ -167,48 +288,100 @@ def build_parser():
 
     p = sub.add_parser("simulate", help="integrate a model from a given state",
                        description="Integrate the PMP equations of a model from a given state with a given method; "
-                                   "write trajectory.npz, trajectory.csv, metrics.json and replay.html into --out.")
+                                   "write trajectory.npz, trajectory.csv, metrics.json, replay.html and "
+                                   "manifest.json into --out. Numbers may be multiples of pi (pi/2, -0.5*pi).")
     p.add_argument("--model", required=True, help="'sleigh', 'rolling-disk' or PATH.urdf (then --constraints)")
     p.add_argument("--constraints", help="TOML file with [[constraint]] tables (type = 'knife_edge' | 'rolling')")
+    p.add_argument("--root", choices=ROOTS, help="root joint of a URDF model: 'planar' (x, y, heading) or "
+                                                 "'free-flyer' (default: the URDF's root is fixed)")
+    p.add_argument("--package-dir", action="append", metavar="DIR",
+                   help="folder where a URDF's package:// meshes are found (repeatable)")
+    p.add_argument("--lock", action="append", metavar="JOINT=VALUE",
+                   help="lock a URDF joint at a value, removing it from the model (repeatable)")
     p.add_argument("--params", help="built-in model parameters, e.g. 'm=2,J=0.5,a=0.3' or 'm=1,r=0.5'")
-    p.add_argument("--q0", required=True, help="initial configuration, comma-separated")
+    p.add_argument("--q0", required=True, help="initial configuration, comma-separated: nv coordinates "
+                                               "(angles for rotations) or Pinocchio's nq numbers")
     p.add_argument("--y0", help="initial velocity in adapted coordinates (k numbers)")
-    p.add_argument("--qdot0", help="initial velocity qdot (n numbers; must satisfy the constraints)")
+    p.add_argument("--qdot0", help="initial velocity qdot (nv numbers; must satisfy the constraints)")
     p.add_argument("--p0", help="initial costates p_q then p_y (N numbers; default zeros)")
-    p.add_argument("--T", type=float, default=1.0, help="final time (default 1)")
+    p.add_argument("--T", type=float, default=1.0, help="final time, > 0 (default 1)")
     p.add_argument("--h", type=float, default=0.01, help="time step (default 0.01)")
     p.add_argument("--method", default="midpoint", choices=methods, metavar="METHOD",
                    help=f"integration method (default midpoint); available: {', '.join(methods)}")
-    p.add_argument("--out", default="geomech-sim", help="output folder (default ./geomech-sim)")
+    p.add_argument("--out", default="geomech-sim", help=out_help.format("geomech-sim"))
     p.add_argument("--no-replay", action="store_true", help="do not write replay.html")
     p.set_defaults(func=cmd_simulate)
 
     p = sub.add_parser("solve", help="solve an optimal control problem file by shooting",
-                       description="Solve the two-point problem of PROBLEM.toml by shooting; write the trajectory, "
-                                   "the control, a plot and a replay into --out.")
+                       description="Solve the two-point problem of PROBLEM.toml (a built-in model or a URDF) by "
+                                   "shooting; write the trajectory, the control, a plot, a replay and "
+                                   "manifest.json into --out.")
     p.add_argument("problem", help="problem file (TOML), e.g. examples/park.toml")
-    p.add_argument("--out", default="geomech-solve", help="output folder (default ./geomech-solve)")
+    p.add_argument("--out", default="geomech-solve", help=out_help.format("geomech-solve"))
     p.add_argument("--no-replay", action="store_true", help="do not write replay.html")
     p.set_defaults(func=cmd_solve)
     return parser
 
 
-def main(argv=None) -> int:
+def _one_line(prefix, exc):
+    print(f"geomech: {prefix}{' '.join(str(exc).split()) or type(exc).__name__}", file=sys.stderr)
+
+
+def _raise_terminated(signum, frame):
+    raise _Terminated()
+
+
+def _run(argv):
     try:
         args = build_parser().parse_args(argv)
         return args.func(args)
     except GeomechInputError as exc:
-        print(f"geomech: error: {exc}".replace("\n", " "), file=sys.stderr)
-        return 2
-    except (ValueError, FileNotFoundError, OSError) as exc:
-        print(f"geomech: error: {exc}".replace("\n", " "), file=sys.stderr)
+        _one_line("error: ", exc)
         return 2
     except SolverError as exc:
-        print(f"geomech: solver failed: {exc}".replace("\n", " "), file=sys.stderr)
+        _one_line("solver failed: ", exc)
         return 1
+    except _Terminated:
+        print("geomech: terminated (SIGTERM)", file=sys.stderr)
+        return 143
     except KeyboardInterrupt:
         print("geomech: interrupted", file=sys.stderr)
         return 130
+    except (ValueError, OSError) as exc:
+        _one_line("error: ", exc)
+        return 2
+    except MemoryError:
+        print("geomech: out of memory; use a larger h or a shorter T", file=sys.stderr)
+        return 1
+    except Exception as exc:  # a bug: still one line, never a traceback
+        _one_line(f"internal error (a bug in geomech, please report it): {type(exc).__name__}: ", exc)
+        return 3
+
+
+def main(argv=None) -> int:
+    """Run the command line; returns the exit code. SIGTERM is handled like Ctrl-C while it
+    runs (in the main thread), the "geomech" logger's INFO records and warnings go to stderr
+    one line each."""
+    logger = logging.getLogger("geomech")
+    handler = logging.StreamHandler(sys.stderr)
+    handler.setFormatter(_OneLine())
+    handler.setLevel(logging.INFO)
+    level = logger.level
+    logger.addHandler(handler)
+    if logger.getEffectiveLevel() > logging.INFO:
+        logger.setLevel(logging.INFO)
+    main_thread = threading.current_thread() is threading.main_thread()
+    previous = signal.signal(signal.SIGTERM, _raise_terminated) if main_thread else None
+    try:
+        with warnings.catch_warnings():
+            warnings.showwarning = lambda message, category, *rest: print(
+                f"geomech: warning: {' '.join(str(message).split())}", file=sys.stderr)
+            return _run(argv)
+    finally:
+        if main_thread:
+            signal.signal(signal.SIGTERM, previous)
+        logger.removeHandler(handler)
+        logger.setLevel(level)
 
 
 if __name__ == "__main__":

@@ -12,8 +12,20 @@ from .integrators.base import NEWTON_MAX_ITER, NEWTON_TOL, NewtonFailure
 from .trajectory import Trajectory
 
 
-def time_grid(T, h) -> np.ndarray:
-    """``(N+1,)`` times ``0, h, 2h, ..., T``; the last step is shortened if ``T / h`` is not whole."""
+#: the most steps :func:`time_grid` makes: larger grids are refused up front (``T / h`` steps)
+MAX_STEPS = 10_000_000
+#: the most bytes a trajectory on the grid may take, ``(steps + 1) * state_size * 8``, where
+#: :func:`time_grid` is given the state size
+MAX_TRAJECTORY_BYTES = 2 * 1024 ** 3
+
+
+def time_grid(T, h, state_size=None) -> np.ndarray:
+    """``(N+1,)`` times ``0, h, 2h, ..., T``; the last step is shortened if ``T / h`` is not whole.
+
+    Refused up front (GeomechInputError naming the step count and the memory): grids of more
+    than :data:`MAX_STEPS` steps and, if ``state_size`` (the number of floats per sample, e.g.
+    ``ocp.nz``) is given, trajectories of more than :data:`MAX_TRAJECTORY_BYTES`.
+    """
     for name, value in (("T", T), ("h", h)):
         if not np.isscalar(value) or not np.isfinite(value):
             raise GeomechInputError(f"{name} must be a finite number, got {value!r}")
@@ -21,7 +33,23 @@ def time_grid(T, h) -> np.ndarray:
         raise GeomechInputError(f"the step h must be positive, got h = {h}")
     if T < 0:
         raise GeomechInputError(f"the final time T must be >= 0, got T = {T}")
-    steps = int(np.ceil(T / h - 1e-9))
+    if state_size is not None and (isinstance(state_size, bool) or not isinstance(state_size, (int, np.integer))
+                                   or state_size < 1):
+        raise GeomechInputError(f"state_size must be a positive integer, got {state_size!r}")
+    ratio = float(T) / float(h)  # inf, not an exception, for a subnormal h
+    count = f"{ratio:.3g}" if np.isfinite(ratio) else "more than 1e308"
+    if ratio - 1e-9 > MAX_STEPS:
+        raise GeomechInputError(
+            f"T = {T:g} with h = {h:g} is {count} steps, more than geomech.integrate.MAX_STEPS = "
+            f"{MAX_STEPS:,}" + (f" (a trajectory of {(ratio + 1) * state_size * 8 / 1e9:.3g} GB)"
+                                 if state_size and np.isfinite(ratio) else "")
+            + "; use a larger h or a shorter T")
+    if state_size is not None and (ratio + 1) * state_size * 8 > MAX_TRAJECTORY_BYTES:
+        raise GeomechInputError(
+            f"T = {T:g} with h = {h:g} is {ratio:.3g} steps, a trajectory of {(ratio + 1) * state_size * 8 / 1e9:.3g} "
+            f"GB ({state_size} floats per sample), more than geomech.integrate.MAX_TRAJECTORY_BYTES = "
+            f"{MAX_TRAJECTORY_BYTES / 1e9:.3g} GB; use a larger h or a shorter T")
+    steps = int(np.ceil(ratio - 1e-9))
     t = np.minimum(np.arange(steps + 1) * float(h), float(T))
     if steps:
         t[-1] = float(T)

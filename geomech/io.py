@@ -1,15 +1,46 @@
-"""Files written whole or not at all: write to a temporary name in the target folder, then rename."""
+"""Output files written whole or not at all, and output folders published as a set.
+
+A file is written to a temporary name beside it, then renamed (:func:`atomic_path`).
+
+A run's folder (:class:`OutputFolder`) is written into a hidden staging folder beside it,
+``.NAME.RUNID.partial``, and swapped in at the end, with ``manifest.json`` (the command, a run
+id, the time, and each file's size and SHA-256). The folder therefore always holds the files of
+exactly one run: two runs into the same folder at once leave one run's complete set (the one
+that finished last), an interrupted or failed run leaves the folder as it was. Files in the
+folder that no geomech command writes (see :data:`OUTPUT_NAMES`) are kept; geomech files of an
+earlier run that this run did not write are removed with it. Readers that may race a run can
+check each file against ``manifest.json``.
+"""
 
 from __future__ import annotations
 
 import contextlib
 import csv
+import datetime
+import fcntl
+import hashlib
 import json
 import os
+import re
+import shutil
+import signal
 import tempfile
+import threading
+import uuid
+import warnings
 from pathlib import Path
 
 import numpy as np
+
+from .errors import GeomechInputError, GeomechWarning
+
+MANIFEST = "manifest.json"
+#: every file name a geomech command writes into its output folder (reproduce, simulate, solve)
+OUTPUT_NAMES = frozenset({
+    MANIFEST, "metrics.json", "sleigh.html", "replay.html", "trajectory.npz", "trajectory.csv",
+    "control.csv", "solution.png", "fig1_phi_d_runge_kutta_vs_midpoint.png", "fig2_phi_d_symplectic.png",
+    "fig3_energy_midpoint_vs_rk4.png", "fig4_energy_order4.png"})
+_STALE = re.compile(r"^\.(.+)\.[^.]+\.tmp$")  # a temporary file of atomic_path left by a killed run
 
 
 @contextlib.contextmanager
@@ -70,3 +101,152 @@ def write_trajectory(trajectory, stem) -> list[Path]:
     csv_path = write_csv(stem.with_suffix(".csv"), ["t"] + names + [f"u{i + 1}" for i in range(ocp.m)],
                          np.column_stack([trajectory.t, trajectory.z, u]))
     return [npz, csv_path]
+
+
+def _is_geomech_file(name: str) -> bool:
+    stale = _STALE.match(name)
+    return name in OUTPUT_NAMES or bool(stale and stale.group(1) in OUTPUT_NAMES)
+
+
+def check_output_folder(out) -> Path:
+    """The absolute path of the output folder ``out``, checked before any work: it is a folder
+    (or does not exist yet) that this process may replace, and its parent folder (created if
+    missing) is writable. Raises GeomechInputError naming the folder."""
+    out = Path(out).expanduser().resolve()
+    if out == Path.cwd() or out in Path.cwd().parents:
+        raise GeomechInputError(f"output folder {str(out)!r} is the current folder or contains it; the run "
+                                "replaces its output folder: give a subfolder, e.g. geomech-out")
+    if out.exists() and not out.is_dir():
+        raise GeomechInputError(f"output folder {str(out)!r} exists and is not a folder")
+    if out.is_dir() and not os.access(out, os.W_OK | os.X_OK):
+        raise GeomechInputError(f"output folder {str(out)!r} is not writable")
+    try:
+        out.parent.mkdir(parents=True, exist_ok=True)
+    except OSError as error:
+        raise GeomechInputError(f"output folder {str(out)!r}: cannot create {str(out.parent)!r} "
+                                f"({error.strerror or error})") from None
+    try:  # the staging folder goes there: try it (a read-only file system passes os.access for root)
+        os.rmdir(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".probe", dir=out.parent))
+    except OSError as error:
+        raise GeomechInputError(f"output folder {str(out)!r}: cannot write into {str(out.parent)!r} "
+                                f"({error.strerror or error})") from None
+    return out
+
+
+@contextlib.contextmanager
+def _signals_deferred():
+    """SIGINT and SIGTERM that arrive inside the block are delivered at its end (main thread only:
+    elsewhere Python runs no signal handlers anyway)."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    pending = []
+    saved = {sig: signal.signal(sig, lambda signum, frame: pending.append(signum))
+             for sig in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        yield
+    finally:
+        for sig, handler in saved.items():
+            signal.signal(sig, handler)
+        for sig in dict.fromkeys(pending):
+            signal.raise_signal(sig)
+
+
+@contextlib.contextmanager
+def _folder_lock(folder: Path):
+    """An exclusive lock on ``folder`` itself (flock on its descriptor: no lock file left behind)."""
+    fd = os.open(folder, os.O_RDONLY)
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX)
+        yield
+    finally:
+        os.close(fd)
+
+
+def _sha256(path: Path) -> str:
+    digest = hashlib.sha256()
+    with open(path, "rb") as file:
+        for block in iter(lambda: file.read(1 << 20), b""):
+            digest.update(block)
+    return digest.hexdigest()
+
+
+class OutputFolder:
+    """The output folder of one run, published as a set (see the module docstring).
+
+    ``OutputFolder(out, command)`` checks ``out`` (:func:`check_output_folder`) and creates the
+    staging folder, so that a folder that cannot be written fails before the work. Write each
+    file to ``folder.file(name)`` (a name of :data:`OUTPUT_NAMES`), then call :meth:`publish`.
+    Used as a context manager, a folder that was not published (an exception, Ctrl-C,
+    SIGTERM handled by the CLI) is discarded on exit and ``out`` is left as it was.
+    """
+
+    def __init__(self, out, command: str):
+        self.path = check_output_folder(out)
+        self.command = command
+        self.run_id = uuid.uuid4().hex[:16]
+        try:
+            self.staging = Path(tempfile.mkdtemp(prefix=f".{self.path.name}.{self.run_id}.", suffix=".partial",
+                                                 dir=self.path.parent))
+        except OSError as error:
+            raise GeomechInputError(f"output folder {str(self.path)!r}: cannot write into {str(self.path.parent)!r} "
+                                    f"({error.strerror or error})") from None
+        self.published = False
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        if not self.published:
+            self.discard()
+        return False
+
+    def file(self, name: str) -> Path:
+        """Where to write the file ``name`` of this run (inside the staging folder)."""
+        if name not in OUTPUT_NAMES or name == MANIFEST:
+            raise GeomechInputError(f"{name!r} is not an output file name of geomech ({', '.join(sorted(OUTPUT_NAMES))})")
+        return self.staging / name
+
+    def discard(self):
+        """Delete the staging folder; ``out`` is not touched."""
+        shutil.rmtree(self.staging, ignore_errors=True)
+
+    def publish(self) -> list[Path]:
+        """Write ``manifest.json`` and swap the run's files in as ``out``; returns their final
+        paths (manifest last). Signals that arrive during the swap are delivered after it."""
+        from . import __version__
+
+        names = sorted(p.name for p in self.staging.iterdir() if _is_geomech_file(p.name) and not p.name.startswith("."))
+        manifest = {
+            "geomech": __version__, "command": self.command, "run_id": self.run_id,
+            "finished": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
+            "files": {name: {"bytes": (self.staging / name).stat().st_size, "sha256": _sha256(self.staging / name)}
+                      for name in names},
+        }
+        write_json(self.staging / MANIFEST, manifest)
+        out, aside = self.path, self.path.parent / f".{self.path.name}.{self.run_id}.old"
+        with _signals_deferred(), _folder_lock(out.parent):
+            moved = []
+            try:
+                if os.path.lexists(out):
+                    os.rename(out, aside)
+                    for entry in sorted(os.listdir(aside)):  # keep what geomech did not write
+                        if not _is_geomech_file(entry):
+                            os.rename(aside / entry, self.staging / entry)
+                            moved.append(entry)
+                os.rename(self.staging, out)
+            except BaseException:
+                for entry in moved:
+                    os.rename(self.staging / entry, aside / entry)
+                if os.path.isdir(aside) and not os.path.lexists(out):
+                    os.rename(aside, out)
+                raise
+            self.published = True
+        if os.path.isdir(aside):
+            left = [entry for entry in os.listdir(aside) if not _is_geomech_file(entry)]
+            if left:  # written into the folder by someone else during the swap: never deleted
+                warnings.warn(f"kept {str(aside)!r}: it holds {left}, which appeared in {str(out)!r} during the swap",
+                              GeomechWarning, stacklevel=2)
+            else:
+                shutil.rmtree(aside, ignore_errors=True)
+        return [out / name for name in names] + [out / MANIFEST]

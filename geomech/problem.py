@@ -31,25 +31,32 @@ from __future__ import annotations
 
 import math
 import re
-import tomllib
 from pathlib import Path
+
+try:
+    import tomllib
+except ModuleNotFoundError:  # Python 3.10: the same parser as the tomli package
+    import tomli as tomllib
 
 import numpy as np
 
 from . import integrators, models
 from .control import OptimalControlProblem
-from .errors import ConstraintError, GeomechInputError
+from .errors import ConstraintError, GeomechInputError, ModelFileError, UnsupportedJointError
 from .integrate import time_grid
-from .io import write_csv, write_with
+from .io import OutputFolder, write_csv, write_with
 from .shooting import BoundaryValueProblem, ShootingResult, shoot
 
-__all__ = ["load_problem", "solve_problem", "summary", "MODELS"]
+__all__ = ["load_problem", "read_toml", "configuration", "urdf_system", "solve_problem", "summary", "MODELS",
+           "ROOTS"]
 
 #: model name -> (builder, allowed parameters)
 MODELS = {
     "sleigh": (models.chaplygin_sleigh, ("m", "J", "a")),
     "rolling-disk": (models.rolling_disk, ("m", "r")),
 }
+#: root joints a URDF model may be given (``root`` in a problem file, ``--root`` of simulate)
+ROOTS = ("planar", "free-flyer")
 _TOP_LEVEL = ("model", "parameters", "start", "goal", "T", "method", "h", "segments", "tol", "max_iter")
 _PI_NUMBER = re.compile(r"^\s*([+-]?)\s*(\d+(?:\.\d*)?(?:[eE][+-]?\d+)?)?\s*\*?\s*pi\s*(?:/\s*(\d+(?:\.\d*)?))?\s*$")
 
@@ -68,9 +75,9 @@ def _number(value, field):
         match = _PI_NUMBER.match(value)
         if match:
             sign, factor, divisor = match.groups()
-            x = (float(factor) if factor else 1.0) * math.pi / (float(divisor) if divisor else 1.0)
             if divisor is not None and float(divisor) == 0:
                 _fail(field, f"divides by zero: {value!r}")
+            x = (float(factor) if factor else 1.0) * math.pi / (float(divisor) if divisor else 1.0)
             return -x if sign == "-" else x
     _fail(field, f"must be a number (or a multiple of pi such as \"pi/2\"), got {value!r}")
 
@@ -96,6 +103,61 @@ def _vector(value, size, field, names):
     return [_finite(v, f"{field}[{i}]") for i, v in enumerate(value)]
 
 
+def configuration(system, values, field) -> np.ndarray:
+    """Pinocchio's ``q`` ``(nq,)`` from a list of numbers: ``nq`` of them are ``q`` itself,
+    ``nv`` are coordinates (angles for rotations: ``system.configuration``)."""
+    nq, nv = getattr(system, "nq", system.n), system.n
+    if len(values) not in (nq, nv):
+        sizes = f"nq = {nq} (Pinocchio's q) or nv = {nv} (coordinates)" if nq != nv else f"{nq}"
+        _fail(field, f"must have {sizes} entries ({', '.join(system.coordinate_names)}), got {len(values)}")
+    if not hasattr(system, "configuration"):  # a system whose configuration space is R^n
+        return np.asarray(values, float)
+    try:
+        return np.asarray(system.configuration(values), float)
+    except GeomechInputError as error:  # e.g. a quaternion that is not normalised
+        _fail(field, error)
+
+
+def constraints(entries, field):
+    """:func:`geomech.constraints.constraints_from_spec` of ``entries``; whatever it raises is a
+    GeomechInputError starting with ``field``."""
+    from .constraints import constraints_from_spec
+
+    try:
+        return constraints_from_spec(entries, field)
+    except GeomechInputError as error:
+        message = str(error)
+        raise GeomechInputError(message if message.startswith(field) else f"{field}: {message}") from None
+    except (TypeError, ValueError, KeyError, AttributeError) as error:
+        _fail(field, f"cannot read the constraint tables: {error}")
+
+
+def urdf_system(urdf, entries, field="constraint", *, root=None, package_dirs=None, lock=None):
+    """A :class:`~geomech.system.NonholonomicSystem` from a URDF file and ``[[constraint]]``
+    tables ``entries``. Errors are GeomechInputError: about the tables they start with
+    ``field``, about the model with ``urdf``."""
+    from .system import NonholonomicSystem
+
+    found = constraints(entries, field)
+    options = {}
+    if root is not None:
+        if root not in ROOTS:
+            _fail("root", f"must be one of {', '.join(repr(r) for r in ROOTS)}, got {root!r}")
+        options["root_joint"] = root
+    if package_dirs:
+        options["package_dirs"] = [str(d) for d in package_dirs]
+    if lock:
+        options["lock"] = dict(lock)
+    try:
+        return NonholonomicSystem.from_urdf(Path(urdf), found, **options)
+    except (ModelFileError, UnsupportedJointError) as error:  # the URDF itself
+        _fail("urdf", error)
+    except GeomechInputError as error:  # the constraints do not fit the model (a frame, a rank)
+        _fail(f"{field} (on {Path(urdf).name})", error)
+    except (TypeError, ValueError, KeyError, AttributeError) as error:  # a value the tables let through
+        _fail(field, f"cannot build the constraints on {Path(urdf).name}: {type(error).__name__}: {error}")
+
+
 def _point(table, ocp, field):
     """The mapping ``{"q": ..., "y" or "qdot": ...}`` of a start or goal table, checked."""
     system = ocp.system
@@ -108,7 +170,10 @@ def _point(table, ocp, field):
         _fail(f"{field}.q", "missing (the configuration)")
     if ("y" in table) == ("qdot" in table):
         _fail(field, "give the velocity exactly once: y (adapted coordinates) or qdot")
-    point = {"q": _vector(table["q"], system.n, f"{field}.q", system.coordinate_names)}
+    if not isinstance(table["q"], list):
+        _fail(f"{field}.q", f"must be a list of numbers ({', '.join(system.coordinate_names)}), got {table['q']!r}")
+    point = {"q": configuration(system, [_finite(v, f"{field}.q[{i}]") for i, v in enumerate(table["q"])],
+                                f"{field}.q")}
     if "y" in table:
         point["y"] = _vector(table["y"], system.k, f"{field}.y", system.velocity_names)
     else:
@@ -116,20 +181,28 @@ def _point(table, ocp, field):
     return point
 
 
+def read_toml(path, field, what) -> dict:
+    """The TOML file ``path`` as a dict; a missing, unreadable, non-UTF-8 or malformed file raises
+    GeomechInputError ``"FIELD: ..."`` naming the file (``what``: e.g. "problem file")."""
+    path = Path(path)
+    try:
+        text = path.read_bytes().decode("utf-8")
+        return tomllib.loads(text)
+    except FileNotFoundError:
+        _fail(field, f"no {what} {str(path)!r}")
+    except OSError as error:
+        _fail(field, f"cannot read the {what} {str(path)!r}: {error.strerror or error}")
+    except UnicodeDecodeError as error:
+        _fail(field, f"the {what} {str(path)!r} is not UTF-8 text (byte {error.start}); TOML files are UTF-8")
+    except tomllib.TOMLDecodeError as error:
+        _fail(field, f"the {what} {str(path)!r} is not valid TOML: {error}")
+
+
 def load_problem(path) -> tuple[BoundaryValueProblem, dict]:
     """Read a problem file: ``(bvp, options)``, ``options`` the keyword arguments of
     :func:`geomech.shooting.shoot` (``method``, ``h``, ``segments`` and, if given, ``tol``,
     ``max_iter``). Raises GeomechInputError naming the field for any bad input."""
-    path = Path(path)
-    try:
-        with open(path, "rb") as file:
-            data = tomllib.load(file)
-    except FileNotFoundError:
-        _fail("file", f"no problem file {str(path)!r}")
-    except OSError as error:
-        _fail("file", f"cannot read {str(path)!r}: {error.strerror or error}")
-    except tomllib.TOMLDecodeError as error:
-        _fail("file", f"{path.name} is not valid TOML: {error}")
+    data = read_toml(path, "file", "problem file")
 
     unknown = sorted(set(data) - set(_TOP_LEVEL))
     if unknown:
@@ -166,7 +239,10 @@ def load_problem(path) -> tuple[BoundaryValueProblem, dict]:
         _fail("method", f"must be one of {', '.join(integrators.available())}, got {method!r}")
     h = _finite(data.get("h", 0.05), "h", positive=True)
     segments = _integer(data.get("segments", 1), "segments")
-    steps = time_grid(T, h).size - 1
+    try:
+        steps = time_grid(T, h, state_size=getattr(ocp, "nz", 2 * ocp.N)).size - 1
+    except GeomechInputError as error:  # too many steps for T: the step is what to change
+        _fail("h", error)
     if segments > steps:
         _fail("segments", f"{segments} segments exceed the {steps} steps of T = {T:g} with h = {h:g}")
     options = {"method": method, "h": h, "segments": segments}
@@ -236,50 +312,54 @@ def _figure(result: ShootingResult, path: Path):
 
 
 def solve_problem(path, out_dir, replay: bool = True) -> ShootingResult:
-    """Solve the problem file ``path`` and write its outputs into ``out_dir`` (created if needed).
+    """Solve the problem file ``path`` and write its outputs into ``out_dir``.
 
-    Written (each whole, through a temporary file and ``os.replace``), if shooting produced a
-    trajectory (also for ``success = False``: the best iterate, to look at):
-    ``trajectory.npz`` (``t``, ``z``, ``q``, ``y``, ``p_q``, ``p_y``, ``u``, ``p0``, ``cost``,
-    ``residual``, ``success``), ``trajectory.csv`` (t, q, y, costates), ``control.csv``
-    (t, u), ``solution.png`` (u, q and y against t) and, if ``replay``, ``replay.html`` (a
-    meshcat replay by :func:`geomech.viz.replay_html`, skipped with a note if that is not
-    available or fails). ``result.outputs`` maps each file name to its path, or to
+    The folder is checked (writable, see :func:`geomech.io.check_output_folder`) before the
+    solve, and the run's files are published as a set with ``manifest.json``
+    (:class:`geomech.io.OutputFolder`): ``out_dir`` holds this run's files only once all are
+    written, and an interrupted run leaves it as it was.
+
+    Written if shooting produced a trajectory (also for ``success = False``: the best iterate,
+    to look at): ``trajectory.npz`` (``t``, ``z``, ``q``, ``y``, ``p_q``, ``p_y``, ``u``,
+    ``p0``, ``cost``, ``residual``, ``success``), ``trajectory.csv`` (t, q, y, costates),
+    ``control.csv`` (t, u), ``solution.png`` (u, q and y against t) and, if ``replay``,
+    ``replay.html`` (a meshcat replay by :func:`geomech.viz.replay_html`, skipped with a note
+    if that is not available or fails). Without a trajectory nothing is written and ``out_dir``
+    is left as it was. ``result.outputs`` maps each file name to its path, or to
     ``"skipped: reason"``. Bad input raises GeomechInputError (see :func:`load_problem`).
     """
     bvp, options = load_problem(path)
-    out = Path(out_dir)
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-    except OSError as error:
-        _fail("out_dir", f"cannot create {str(out)!r}: {error.strerror or error}")
-    result = shoot(bvp, **options)
-    outputs = result.outputs
-    if result.trajectory is None:
-        for name in ("trajectory.npz", "trajectory.csv", "control.csv", "solution.png", "replay.html"):
-            outputs[name] = "skipped: no trajectory (the flow of every iterate failed)"
-        return result
-    traj, system = result.trajectory, bvp.system
-    u = result.u
-    coordinates, velocities, costates = _columns(system)
-    arrays = dict(t=traj.t, z=traj.z, q=traj.q, y=traj.y, p_q=traj.p_q, p_y=traj.p_y, u=u, p0=result.p0,
-                  cost=result.cost, residual=result.residual, success=result.success,
-                  method=result.method, h=result.h, segments=result.segments,
-                  start=bvp.start, goal=bvp.goal, T=bvp.T)
-    outputs["trajectory.npz"] = write_with(out / "trajectory.npz", lambda f: np.savez(f, **arrays))
-    outputs["trajectory.csv"] = write_csv(out / "trajectory.csv", ["t"] + coordinates + velocities + costates,
-                                          np.column_stack([traj.t, traj.z]))
-    outputs["control.csv"] = write_csv(out / "control.csv", ["t"] + [f"u{j + 1}" for j in range(u.shape[1])],
-                                       np.column_stack([traj.t, u]))
-    _figure(result, out / "solution.png")
-    outputs["solution.png"] = out / "solution.png"
-    if replay:
-        from .viz import replay_html
+    with OutputFolder(out_dir, "solve") as folder:
+        result = shoot(bvp, **options)
+        outputs = result.outputs
+        if result.trajectory is None:
+            for name in ("trajectory.npz", "trajectory.csv", "control.csv", "solution.png", "replay.html"):
+                outputs[name] = "skipped: no trajectory (the flow of every iterate failed); the folder is unchanged"
+            return result
+        traj, system = result.trajectory, bvp.system
+        u = result.u
+        coordinates, velocities, costates = _columns(system)
+        arrays = dict(t=traj.t, z=traj.z, q=traj.q, y=traj.y, p_q=traj.p_q, p_y=traj.p_y, u=u, p0=result.p0,
+                      cost=result.cost, residual=result.residual, success=result.success,
+                      method=result.method, h=result.h, segments=result.segments,
+                      start=bvp.start, goal=bvp.goal, T=bvp.T)
+        write_with(folder.file("trajectory.npz"), lambda f: np.savez(f, **arrays))
+        write_csv(folder.file("trajectory.csv"), ["t"] + coordinates + velocities + costates,
+                  np.column_stack([traj.t, traj.z]))
+        write_csv(folder.file("control.csv"), ["t"] + [f"u{j + 1}" for j in range(u.shape[1])],
+                  np.column_stack([traj.t, u]))
+        _figure(result, folder.file("solution.png"))
+        if replay:
+            from .viz import replay_html
 
-        try:
-            outputs["replay.html"] = Path(replay_html(system, traj, out / "replay.html"))
-        except Exception as error:  # a replay is a by-product: never lose the solution over it
-            outputs["replay.html"] = f"skipped: the replay failed ({type(error).__name__}: {error})"
+            try:
+                replay_html(system, traj, folder.file("replay.html"))
+            except Exception as error:  # a replay is a by-product: never lose the solution over it
+                outputs["replay.html"] = f"skipped: the replay failed ({type(error).__name__}: {error})"
+        published = {written.name: written for written in folder.publish()}
+        for name in ("trajectory.npz", "trajectory.csv", "control.csv", "solution.png", "replay.html", "manifest.json"):
+            if name in published:
+                outputs.setdefault(name, published[name])
     return result
 
 

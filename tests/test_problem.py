@@ -30,7 +30,7 @@ q = [2.0, 0.0, 0.0]
 y = [0.0, 0.0]
 """
 
-OUTPUTS = {"trajectory.npz", "trajectory.csv", "control.csv", "solution.png", "replay.html"}
+OUTPUTS = {"trajectory.npz", "trajectory.csv", "control.csv", "solution.png", "replay.html", "manifest.json"}
 
 
 def write(tmp_path, text, name="problem.toml"):
@@ -121,6 +121,7 @@ def test_solve_problem_writes_the_outputs(tmp_path):
     else:
         assert written == OUTPUTS  # and no temporary files left behind
         assert "<html" in (out / "replay.html").read_text()[:2000].lower()
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["out", "problem.toml"]  # no staging folder left
     data = np.load(out / "trajectory.npz")
     traj = result.trajectory
     np.testing.assert_array_equal(data["z"], traj.z)
