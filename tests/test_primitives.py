@@ -1,0 +1,313 @@
+"""Tests of geomech.primitives: lattice headings, candidates and symmetries, the solved library in
+Nav2's output.json format (read back), pruning, the dask runs (identical to the serial run, one
+problem build per worker, a worker killed mid-run) and the bad-input errors.
+
+The libraries are tiny (8 headings, reach 2-3 cells, h = 0.1) so the module runs in well under a
+minute; bench/primitives.py builds the 16-heading ones.
+"""
+
+import argparse
+import json
+import math
+import os
+import signal
+
+import numpy as np
+import pytest
+
+import geomech.primitives as P
+from geomech.errors import GeomechInputError
+
+RES = 0.05
+TINY = dict(model="sleigh", parameters=dict(m=1.0, J=1.0, a=0.0), grid_resolution=RES, num_of_headings=8,
+            reach=0.15, duration=dict(speed=0.5), boundary=dict(velocity="cruise"), h=0.1, prune_by="length")
+
+
+def config(**changes):
+    out = json.loads(json.dumps(TINY))
+    out.update(changes)
+    return out
+
+
+@pytest.fixture(scope="module")
+def serial():
+    return P.generate(config())
+
+
+@pytest.fixture(scope="module")
+def cluster():
+    client, cluster = P.connect(None, 2)
+    yield client
+    client.close()
+    cluster.close()
+
+
+# -- the lattice ------------------------------------------------------------------------------
+
+def test_heading_angles_are_the_lattice_convention():
+    H = P.heading_angles(16)
+    expected = [0, math.atan(0.5), math.pi / 4, math.atan(2), math.pi / 2]
+    np.testing.assert_allclose(H[:5], expected, atol=1e-15)
+    assert len(H) == 16 and all(0 <= a < 2 * math.pi for a in H) and np.all(np.diff(H) > 0)
+    np.testing.assert_allclose(P.heading_angles(8), np.arange(8) * math.pi / 4, atol=1e-15)
+    for n in (8, 16, 32):
+        for index, angle in enumerate(P.heading_angles(n)):
+            i, j = P._direction(n, index)  # a straight primitive along the heading ends on a grid point
+            assert math.gcd(i, j) == 1 and abs(math.atan2(j, i) % (2 * math.pi) - angle) < 1e-12
+
+
+def test_candidates_are_mapped_to_themselves_by_the_symmetries():
+    settings = P.load_config(config(num_of_headings=16, reach=0.5))
+    keys = P.candidates(settings)
+    assert 100 < len(keys) < 300  # the documented count of a 16-heading library (219)
+    present = set(keys)
+    for key in keys:
+        assert 0 <= key[0] < 4
+        for image, _ in P._images(key, 16, True):
+            rotated = next(P._rotate(image, 16, r) for r in range(4) if P._rotate(image, 16, r)[0] < 4)
+            assert rotated in present
+    reps, origin = P._orbits(keys, 16, True)
+    assert len(reps) < 0.6 * len(keys)
+    for key, (rep, (r, m)) in origin.items():
+        image = P._reflect(rep, 16) if m else rep
+        assert P._rotate(image, 16, r) == key
+
+
+def test_arc_and_line_is_tangent_and_ends_on_the_pose():
+    end = (0.15, 0.05, math.atan(0.5))
+    poses, kappa = P.arc_and_line(0.0, end, RES)
+    np.testing.assert_allclose(poses[-1], end, atol=1e-12)
+    step = np.hypot(*np.diff(poses[:, :2], axis=0).T)
+    heading = np.arctan2(*np.diff(poses[:, :2], axis=0).T[::-1])
+    assert np.abs(heading - 0.5 * (poses[1:, 2] + poses[:-1, 2])).max() < 1e-3  # knife edge kept
+    assert step.max() <= RES / 4 + 1e-12
+    assert set(np.round(kappa, 9)) - {0.0}  # an arc, and straight pieces (curvature jumps)
+    assert P.arc_and_line(0.0, (0.0, 0.1, 0.0), RES) is None  # a lateral offset: no arc and line
+
+
+# -- the library -----------------------------------------------------------------------------
+
+def test_output_file_has_every_field_the_planner_reads(serial, tmp_path):
+    paths = P.write(serial, tmp_path)
+    assert {p.name for p in paths} >= {"output.json", "all_trajectories.png"}
+    assert all(p.stat().st_size > 0 for p in paths)
+    doc = json.loads((tmp_path / "output.json").read_text())
+    assert doc["version"] == 1.0 and len(doc["date_generated"]) == 10
+    meta = doc["lattice_metadata"]
+    for field in ("motion_model", "turning_radius", "grid_resolution", "stopping_threshold", "num_of_headings",
+                  "heading_angles", "number_of_trajectories"):
+        assert field in meta
+    n = meta["num_of_headings"]
+    H = meta["heading_angles"]
+    assert n == 8 and len(H) == n and meta["grid_resolution"] == RES
+    assert meta["number_of_trajectories"] == len(doc["primitives"]) > 0
+    assert meta["turning_radius"] > 0
+    starts = [p["start_angle_index"] for p in doc["primitives"]]
+    assert starts == sorted(starts) and set(starts) == set(range(n))  # the planner groups by start
+    for tid, p in enumerate(doc["primitives"]):
+        assert p["trajectory_id"] == tid
+        s, e = p["start_angle_index"], p["end_angle_index"]
+        assert 0 <= s < n and 0 <= e < n and isinstance(p["left_turn"], bool)
+        for field in ("trajectory_radius", "trajectory_length", "arc_length", "straight_length"):
+            assert p[field] >= 0
+        assert abs(p["arc_length"] + p["straight_length"] - p["trajectory_length"]) < 1e-9
+        poses = np.array(p["poses"])
+        assert poses.shape[1] == 3 and np.all((poses[:, 2] >= 0) & (poses[:, 2] < 2 * math.pi))
+        i, j = p["geomech"]["end_cells"]
+        np.testing.assert_allclose(poses[-1], [i * RES, j * RES, H[e]], atol=1e-12)  # exactly the lattice pose
+        path = np.vstack([[0.0, 0.0], poses[:, :2]])
+        gaps = np.hypot(*np.diff(path, axis=0).T)
+        assert gaps.max() <= 1.5 * RES  # about one cell apart, from the start on
+        assert p["trajectory_length"] >= math.hypot(i, j) * RES - 1e-9
+        yaw = np.unwrap(np.concatenate([[H[s]], poses[:, 2]]))
+        assert np.abs(np.diff(yaw)).max() < math.pi / 2  # no jumps in heading along the path
+        turn = (H[e] - H[s] + math.pi) % (2 * math.pi) - math.pi
+        if abs(turn) > 1e-9:
+            assert p["left_turn"] == (turn > 0) and p["trajectory_radius"] > 0
+        g = p["geomech"]
+        for field in ("cost", "duration", "controls", "max_abs_phi_d", "integrator"):
+            assert field in g
+        assert g["max_abs_phi_d"] < 1e-12 and g["residual"] < 1e-9  # midpoint keeps the knife edge
+        assert len(g["controls"]["t"]) == len(g["controls"]["u"]) >= 2
+    top = doc["geomech"]
+    assert top["failed"] == [] and top["model"]["name"] == "chaplygin_sleigh" and top["settings"]["num_of_headings"] == 8
+    assert top["solves"] < top["candidates"]  # the reflection saved solves
+
+
+def test_rotated_primitives_are_the_rotations_of_the_solved_ones(serial):
+    n = 8
+    by_key = {(p["start_angle_index"], *p["geomech"]["end_cells"], p["end_angle_index"]): p for p in serial["primitives"]}
+    for key, p in by_key.items():
+        if key[0] >= n // 4:
+            continue
+        q = by_key[P._rotate(key, n, 1)]
+        a, b = np.array(p["poses"]), np.array(q["poses"])
+        np.testing.assert_allclose(b[:, 0], -a[:, 1], atol=1e-12)
+        np.testing.assert_allclose(b[:, 1], a[:, 0], atol=1e-12)
+        assert q["geomech"]["cost"] == p["geomech"]["cost"]
+
+
+def test_mirrored_primitive_is_the_solution_of_the_mirrored_problem(serial):
+    """The image by reflection equals a direct solve of the reflected maneuver."""
+    settings = P.load_config(config())
+    problem = P._problem(settings)
+    mirrored = [p for p in serial["primitives"] if p["geomech"]["source"] == "mirrored" and p["start_angle_index"] < 2]
+    assert mirrored
+    H = P.heading_angles(8)
+    for p in mirrored:
+        key = (p["start_angle_index"], *p["geomech"]["end_cells"], p["end_angle_index"])
+        direct = problem.solve(key)
+        assert direct["success"]
+        assert abs(direct["cost"] - p["geomech"]["cost"]) < 1e-8 * max(1.0, direct["cost"])
+        path = problem.poses(np.array(direct["z"])[:, :problem.nq])
+        assert np.abs(path[-1, :2] - np.array(p["poses"][-1][:2])).max() < 1e-9
+        assert abs(path[-1, 2] - (H[key[0]] + (H[key[3]] - H[key[0]] + math.pi) % (2 * math.pi) - math.pi)) < 1e-9
+
+
+def test_mirror_check_rejects_a_wrong_reflection(monkeypatch):
+    settings = P.load_config(config())
+    problem = P._problem(settings)
+    keys = P.candidates(settings)
+    assert P._mirror_check(problem, keys)[0]
+    # a "reflection" that keeps the heading is no symmetry of the sleigh: the check must see it
+    monkeypatch.setattr(P, "_mirror_maps", lambda problem: (np.diag([1.0, -1.0, 1.0]), np.diag([1.0, -1.0, 1.0])))
+    symmetric, note = P._mirror_check(problem, keys)
+    assert not symmetric and "not symmetric" in note
+
+
+def test_prune_drops_what_two_shorter_primitives_join():
+    def entry(length, cost):
+        return {"trajectory_length": length, "geomech": {"cost": cost}}
+    n = 8
+    entries = {(0, 1, 0, 0): entry(1.0, 1.0), (0, 2, 0, 0): entry(2.0, 2.0), (0, 3, 0, 0): entry(3.0, 3.0),
+               (0, 4, 0, 0): entry(4.0, 4.5), (0, 2, 1, 1): entry(2.3, 1.0)}
+    kept, dropped = P.prune(entries, n, 1.0)
+    assert (0, 1, 0, 0) in kept and (0, 2, 1, 1) in kept
+    assert dropped[(0, 2, 0, 0)] == ((0, 1, 0, 0), (0, 1, 0, 0))
+    assert (0, 3, 0, 0) in dropped  # a chain of three kept ones, through the dropped 2-cell one
+    assert (0, 4, 0, 0) in dropped  # joins cost 4 <= 4.5
+    cheap = dict(entries)
+    cheap[(0, 4, 0, 0)] = entry(4.0, 3.9)  # cheaper than any join: kept
+    assert (0, 4, 0, 0) in P.prune(cheap, n, 1.0)[0]
+    assert (0, 4, 0, 0) in P.prune(cheap, n, 1.0, by="length")[1]
+
+
+def test_failed_solves_are_listed_not_dropped():
+    doc = P.generate(config(max_iter=1))
+    failed = {tuple(f["key"]) for f in doc["geomech"]["failed"]}
+    assert failed  # one iteration cannot solve a turn
+    present = {(p["start_angle_index"], *p["geomech"]["end_cells"], p["end_angle_index"]) for p in doc["primitives"]}
+    assert not failed & present
+    assert all("FAILED" in f["message"] for f in doc["geomech"]["failed"])
+
+
+# -- dask ---------------------------------------------------------------------------------------
+
+def test_dask_run_is_the_serial_run_with_one_build_per_worker(serial, cluster):
+    doc = P.generate(config(), cluster)
+    assert json.dumps(doc["primitives"]) == json.dumps(serial["primitives"])
+    assert doc["geomech"] == serial["geomech"]
+    builds = cluster.run(lambda: P.BUILDS["count"])
+    assert len(builds) == 2 and all(v == 1 for v in builds.values())
+    again = P.generate(config(), cluster)  # a second library of the same config: no new build
+    assert json.dumps(again["primitives"]) == json.dumps(serial["primitives"])
+    assert cluster.run(lambda: P.BUILDS["count"]) == builds
+
+
+def test_a_worker_killed_mid_run_is_survived(cluster):
+    cfg = config(reach=0.2)
+    expected = P.generate(cfg)
+    pids = cluster.run(os.getpid)
+    killed = []
+
+    def progress(done, total):
+        if not killed:  # kill the worker with the most solves on it
+            processing = cluster.processing()
+            address = max(processing, key=lambda a: len(processing[a]))
+            os.kill(pids[address], signal.SIGKILL)
+            killed.append((done, total, len(processing[address])))
+    doc = P.generate(cfg, cluster, progress=progress)
+    assert killed and killed[0][0] < killed[0][1] and killed[0][2] > 0  # killed while solving
+    assert json.dumps(doc["primitives"]) == json.dumps(expected["primitives"])
+    assert doc["lattice_metadata"]["number_of_trajectories"] == expected["lattice_metadata"]["number_of_trajectories"]
+    cluster.wait_for_workers(2, timeout=60)  # the nanny restarted it
+    assert set(cluster.run(os.getpid).values()) - set(pids.values())
+
+
+# -- the command line and bad input ---------------------------------------------------------------
+
+def _parser():
+    parser = argparse.ArgumentParser(prog="geomech")
+    sub = parser.add_subparsers(dest="command", required=True)
+    P.configure_parser(sub.add_parser("primitives"))
+    return parser
+
+
+def _toml(tmp_path, **changes):
+    cfg = config(**changes)
+    lines = []
+    tables = {k: v for k, v in cfg.items() if isinstance(v, dict)}
+    for k, v in cfg.items():
+        if not isinstance(v, dict):
+            lines.append(f"{k} = {json.dumps(v)}")
+    for name, table in tables.items():
+        lines.append(f"[{name}]")
+        lines += [f"{k} = {json.dumps(v)}" for k, v in table.items()]
+    path = tmp_path / "lattice.toml"
+    path.write_text("\n".join(lines) + "\n")
+    return path
+
+
+def test_command_line_writes_the_library(tmp_path, capsys):
+    path = _toml(tmp_path)
+    args = _parser().parse_args(["primitives", str(path), "--out", str(tmp_path / "out"), "--workers", "1"])
+    assert args.func is P.cmd_primitives and args.workers == 1 and args.scheduler is None
+    assert args.func(args) == 0
+    doc = json.loads((tmp_path / "out" / "output.json").read_text())
+    assert doc["lattice_metadata"]["num_of_headings"] == 8
+    assert (tmp_path / "out" / "all_trajectories.png").is_file()
+    assert "primitives" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize("changes, match", [
+    (dict(num_of_headings=12), "num_of_headings: must be a multiple of 8"),
+    (dict(num_of_headings=4), "num_of_headings"),
+    (dict(reach=0.04), "reach: 0.04 m is below one grid cell"),
+    (dict(duration={}), "duration"),
+    (dict(duration=dict(T=1.0, speed=0.5)), "duration: give exactly one"),
+    (dict(boundary=dict(velocity="fast")), "boundary.velocity"),
+    (dict(prune_factor=0.5), "prune_factor"),
+    (dict(method="leapfrog"), "method"),
+    (dict(lattice=1), "lattice: unknown field"),
+])
+def test_bad_input_is_one_clear_error_before_any_work(tmp_path, changes, match):
+    path = _toml(tmp_path, **changes)
+    out = tmp_path / "out"
+    args = _parser().parse_args(["primitives", str(path), "--out", str(out)])
+    with pytest.raises(GeomechInputError, match=match):
+        args.func(args)
+    assert not out.exists()
+
+
+def test_a_model_without_a_planar_base_is_refused(tmp_path, monkeypatch):
+    from geomech.system import NonholonomicSystem
+
+    monkeypatch.setattr(NonholonomicSystem, "has_planar_base", property(lambda self: False))
+    out = tmp_path / "out"
+    path = _toml(tmp_path, parameters=dict(m=2.0, J=1.0, a=0.0))  # a new config: built afresh
+    args = _parser().parse_args(["primitives", str(path), "--out", str(out)])
+    with pytest.raises(GeomechInputError, match="model: 'chaplygin_sleigh' has no planar base"):
+        args.func(args)
+    assert not out.exists()
+
+
+def test_unreachable_scheduler_is_an_input_error(tmp_path, monkeypatch):
+    monkeypatch.setattr(P, "CONNECT_TIMEOUT", 1.0)
+    out = tmp_path / "out"
+    args = _parser().parse_args(["primitives", str(_toml(tmp_path)), "--out", str(out),
+                                 "--scheduler", "tcp://127.0.0.1:9"])
+    with pytest.raises(GeomechInputError, match="--scheduler: cannot reach a dask scheduler at tcp://127.0.0.1:9"):
+        args.func(args)
+    assert not out.exists()
+    with pytest.raises(GeomechInputError, match="--scheduler: expected an address"):
+        P.connect("localhost", 2)
