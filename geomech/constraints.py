@@ -9,11 +9,12 @@ a wheel radius, or a user's casadi expression) into named rows, written in the s
 from __future__ import annotations
 
 import abc
+import warnings
 
 import casadi as ca
 import numpy as np
 
-from .errors import ConstraintError, GeomechInputError
+from .errors import ConstraintError, GeomechInputError, GeomechWarning
 from .model import RobotModel, skew
 
 _NAMED_AXES = {
@@ -22,11 +23,22 @@ _NAMED_AXES = {
 }
 
 
+def _positive_number(value, name):
+    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
+        raise ConstraintError(f"{name} must be a positive number, got {value!r}")
+    if not np.isfinite(value) or value <= 0:
+        raise ConstraintError(f"{name} must be a positive finite number, got {value!r}")
+    return float(value)
+
+
 def _unit(axis, name):
     if isinstance(axis, str):
         if axis not in _NAMED_AXES:
             raise ConstraintError(f"{name} must be one of {sorted(_NAMED_AXES)} or a 3-vector, got {axis!r}")
         axis = _NAMED_AXES[axis]
+    if isinstance(axis, (dict, bool)) or not isinstance(axis, (list, tuple, np.ndarray)) or \
+            any(isinstance(x, (bool, str)) for x in np.ravel(np.asarray(axis, dtype=object))):
+        raise ConstraintError(f"{name} must be one of {sorted(_NAMED_AXES)} or a 3-vector of numbers, got {axis!r}")
     a = np.asarray(axis, dtype=float).reshape(-1)
     if a.shape != (3,) or not np.all(np.isfinite(a)) or np.linalg.norm(a) < 1e-12:
         raise ConstraintError(f"{name} must be a non-zero finite 3-vector, got {axis!r}")
@@ -60,46 +72,142 @@ class KnifeEdge(Constraint):
 
 
 class RollingWheel(Constraint):
-    """A wheel of radius ``radius`` rolling without slipping on a plane.
+    """A wheel rolling without slipping on a plane, in the wheel's own frame.
 
-    ``frame`` is the wheel centre, ``axle`` the wheel's axis in that frame, ``normal`` the
-    ground's unit normal in the world. The contact point is ``c = o - r e`` with
-    ``e = unit(n - (n.a) a)``, ``a`` the axle in the world; the material point of the wheel at
-    ``c`` has velocity ``v_o + w x (c - o)``. The rows are its two components along an
-    orthonormal basis ``(t1, t2)`` of the ground plane, ``(2, n)``. (The normal component is the
-    derivative of the holonomic contact-height constraint, not a nonholonomic one.)
+    ``frame`` is the wheel centre (usually the wheel link), ``axle`` the wheel's axis in that
+    frame, ``normal`` the ground's unit normal in the world, ``radius`` the wheel radius. With
+    ``a`` the axle in the world, the contact point is ``c = o - r e``, ``e = unit(n - (n.a) a)``,
+    and the material point of the wheel at ``c`` has velocity ``v_c = v_o + w x (c - o)``. The two
+    rows (``(2, nv)``) are its components along the wheel's forward direction ``unit(a x n)`` and
+    its sideways direction ``unit(a - (a.n) n)`` (the axle on the ground): so two wheels on one
+    axle repeat exactly one row, the sideways one, at every configuration. (The normal
+    component is the derivative of the holonomic contact-height constraint, not a nonholonomic
+    one.)
+
+    ``axle=None`` takes the axis of the revolute / continuous joint that moves ``frame``
+    (expressed in ``frame``); a given ``axle`` that disagrees with it gets a
+    :class:`GeomechWarning`. ``radius=None`` takes the radius of the link's collision cylinder
+    in the URDF (an error naming the link when it has none). ``rows="both"`` (default) or
+    ``"forward"`` (rolling only, no sideways row: the wheels of a skid-steer base, see
+    :class:`SkidSteer`).
     """
 
-    def __init__(self, frame: str, radius: float, axle="y", normal=(0.0, 0.0, 1.0), name: str | None = None):
+    def __init__(self, frame: str, radius=None, axle=None, normal=(0.0, 0.0, 1.0), name: str | None = None,
+                 rows: str = "both"):
+        if not isinstance(frame, str):
+            raise ConstraintError(f"RollingWheel frame must be a frame name (a string), got {frame!r}")
         self.frame = frame
-        if not np.isfinite(radius) or radius <= 0:
-            raise ConstraintError(f"RollingWheel radius must be a positive number, got {radius!r}")
-        self.radius = float(radius)
-        self.axle = _unit(axle, "RollingWheel axle")
+        self.radius = None if radius is None else _positive_number(radius, "RollingWheel radius")
+        self.axle = None if axle is None else _unit(axle, "RollingWheel axle")
         self.normal = _unit(normal, "RollingWheel normal")
+        if rows not in ("both", "forward"):
+            raise ConstraintError(f"RollingWheel rows must be 'both' or 'forward', got {rows!r}")
+        self.which = rows
         self.name = name or f"rolling[{frame}]"
 
+    def wheel_axle(self, robot) -> np.ndarray:
+        """The axle in the wheel frame: the given one, or the axis of the joint that moves it."""
+        joint = robot.frame_joint(self.frame)
+        joint_axle = None
+        if joint is not None and joint.kind in ("revolute", "continuous"):
+            placement = robot.model.frames[robot.frame_id(self.frame)].placement
+            joint_axle = np.asarray(placement.rotation).T @ joint.axis
+        if self.axle is None:
+            if joint_axle is None:
+                kind = "no joint" if joint is None else f"a {joint.kind} joint"
+                raise ConstraintError(
+                    f"{self.name}: frame '{self.frame}' is moved by {kind}, not a revolute or continuous "
+                    "joint, so its axle cannot be taken from the joint: give axle=... (in the frame)")
+            return joint_axle
+        if joint_axle is not None and abs(float(joint_axle @ self.axle)) < 1 - 1e-6:
+            warnings.warn(f"{self.name}: the given axle {self.axle.tolist()} differs from the axis "
+                          f"{np.round(joint_axle, 6).tolist()} of joint '{joint.name}' that spins the wheel "
+                          "(axle=None takes the joint's)", GeomechWarning, stacklevel=4)
+        return self.axle
+
+    def wheel_radius(self, robot) -> float:
+        """The given radius, or the link's collision cylinder in the URDF."""
+        if self.radius is not None:
+            return self.radius
+        return collision_cylinder_radius(robot, self.frame, self.name)
+
     def rows(self, robot):
+        r = self.wheel_radius(robot)
         X = robot.frame_placement_expr(self.frame)
         J = robot.frame_jacobian_expr(self.frame, "local_world_aligned")
         n = ca.DM(self.normal)
-        a = X.R @ ca.DM(self.axle)
+        a = X.R @ ca.DM(self.wheel_axle(robot))
         e = n - ca.dot(n, a) * a
         e = e / ca.norm_2(e)
         # v_contact = v_o + w x (-r e) = v_o + r [e]x w
-        Jc = J[:3, :] + self.radius * skew(e) @ J[3:, :]
-        t1 = np.cross(self.normal, [1.0, 0.0, 0.0])
-        if np.linalg.norm(t1) < 1e-6:
-            t1 = np.cross(self.normal, [0.0, 1.0, 0.0])
-        t1 /= np.linalg.norm(t1)
-        t2 = np.cross(self.normal, t1)
-        rows = ca.vertcat(ca.DM(t1).T @ Jc, ca.DM(t2).T @ Jc)
-        return [f"{self.name}.t1", f"{self.name}.t2"], rows
+        Jc = J[:3, :] + r * skew(e) @ J[3:, :]
+        forward = ca.cross(a, n)
+        forward = forward / ca.norm_2(forward)
+        sideways = a - ca.dot(a, n) * n
+        sideways = sideways / ca.norm_2(sideways)
+        rows = [forward.T @ Jc] + ([sideways.T @ Jc] if self.which == "both" else [])
+        names = [f"{self.name}.forward"] + ([f"{self.name}.sideways"] if self.which == "both" else [])
+        return names, ca.vertcat(*rows)
+
+
+class SkidSteer(Constraint):
+    """The kinematic skid-steer model of a base with fixed wheels: the base frame does not slip
+    sideways (a knife edge at ``base_frame`` along its ``lateral`` axis, default ``y``), and each
+    wheel in ``wheel_frames`` rolls forward without slipping (the forward row of a
+    :class:`RollingWheel`; its sideways slip is what skid steering is). Four wheels on a planar
+    base leave ``k = 2`` (forward speed and yaw rate); four plain RollingWheels would leave only
+    straight motion. ``radius`` / ``axle``: one value for every wheel, or None (from the URDF
+    and the joints)."""
+
+    def __init__(self, base_frame: str, wheel_frames, radius=None, axle=None, lateral="y",
+                 normal=(0.0, 0.0, 1.0), name: str = "skid_steer"):
+        if isinstance(wheel_frames, str) or not wheel_frames:
+            raise ConstraintError(f"SkidSteer wheel_frames must be a non-empty list of frame names, got {wheel_frames!r}")
+        self.base = KnifeEdge(base_frame, axis=lateral, name=f"{name}.no_side_slip[{base_frame}]")
+        self.wheels = [RollingWheel(f, radius=radius, axle=axle, normal=normal, rows="forward",
+                                    name=f"{name}.rolling[{f}]") for f in wheel_frames]
+
+    def rows(self, robot):
+        names, rows = [], []
+        for con in [self.base] + self.wheels:
+            row_names, A = con.rows(robot)
+            names += row_names
+            rows.append(A)
+        return names, ca.vertcat(*rows)
+
+
+def collision_cylinder_radius(robot, link: str, what: str) -> float:
+    """The radius of the collision cylinder of ``link`` in the robot's URDF (read from the XML,
+    so no mesh file is needed); a ConstraintError naming the link if there is none."""
+    import xml.etree.ElementTree as ET
+
+    if robot.urdf_path is None:
+        raise ConstraintError(f"{what}: radius=None needs a URDF with a collision cylinder on link "
+                              f"'{link}'; this model has no URDF: give radius=...")
+    try:
+        root = ET.parse(robot.urdf_path).getroot()
+    except (ET.ParseError, OSError) as exc:
+        raise ConstraintError(f"{what}: cannot read '{robot.urdf_path}' for the wheel radius ({exc})") from None
+    for element in root.iter("link"):
+        if element.get("name") != link:
+            continue
+        radii = [c.get("radius") for c in element.iterfind("collision/geometry/cylinder")]
+        if len(radii) == 1:
+            try:
+                return _positive_number(float(radii[0]), f"{what}: the collision cylinder radius of link '{link}'")
+            except (TypeError, ValueError):
+                raise ConstraintError(f"{what}: link '{link}' has a collision cylinder radius {radii[0]!r}, "
+                                      "not a number") from None
+        reason = "no collision cylinder" if not radii else f"{len(radii)} collision cylinders"
+        raise ConstraintError(f"{what}: link '{link}' of '{robot.urdf_path.name}' has {reason}; give radius=...")
+    raise ConstraintError(f"{what}: '{robot.urdf_path.name}' has no link named '{link}' (the wheel frame) to "
+                          "read the radius from; give radius=...")
 
 
 class LinearConstraint(Constraint):
-    """A user-given ``A(q)``: a callable taking the ``(n,)`` casadi symbol ``q`` and returning an
-    ``(r, n)`` casadi expression (or nested lists of them), written with casadi operations."""
+    """A user-given ``A(q)``: a callable taking the ``(nq,)`` casadi symbol ``q`` (Pinocchio's
+    configuration) and returning an ``(r, nv)`` casadi expression (or nested lists of them), written
+    with casadi operations: each row acts on the velocity ``v``."""
 
     def __init__(self, function, name: str = "A"):
         if not callable(function):
@@ -109,11 +217,11 @@ class LinearConstraint(Constraint):
 
     def rows(self, robot):
         A = as_sx_matrix(self.function(robot.q), f"LinearConstraint {self.name!r}")
-        if A.shape == (robot.n, 1):  # a single row given as a column
+        if A.shape == (robot.nv, 1) and robot.nv > 1:  # a single row given as a column
             A = A.T
-        if A.shape[1] != robot.n:
+        if A.shape[1] != robot.nv:
             raise ConstraintError(
-                f"LinearConstraint {self.name!r} returned shape {A.shape}; A(q) must have n = {robot.n} columns")
+                f"LinearConstraint {self.name!r} returned shape {A.shape}; A(q) must have nv = {robot.nv} columns")
         return [f"{self.name}[{i}]" for i in range(A.shape[0])], A
 
 
@@ -137,11 +245,19 @@ def constraints_from_spec(entries, where: str = "constraints") -> list[Constrain
 
         {"type": "knife_edge", "frame": "blade", "axis": "-y"}
         {"type": "rolling", "frame": "wheel", "radius": 0.5, "axle": "y", "normal": [0, 0, 1]}
+        {"type": "skid_steer", "base_frame": "base_link", "wheel_frames": ["w1", "w2", "w3", "w4"]}
 
-    Errors name the entry and the field.
+    ``radius`` and ``axle`` of a rolling wheel are optional (from the URDF's collision cylinder
+    and the wheel's joint). Numbers must be numbers (not strings or booleans), axes a name
+    (``"x"``, ``"-y"``, ...) or three numbers. An empty list is a holonomic system. Errors name
+    the entry and the field.
     """
-    if not isinstance(entries, list) or not entries:
-        raise ConstraintError(f"{where}: expected a non-empty list of constraint tables")
+    if not isinstance(entries, list):
+        raise ConstraintError(f"{where}: expected a list of constraint tables, got {entries!r}")
+    allowed = {"knife_edge": ({"frame"}, {"axis", "name"}),
+               "rolling": ({"frame"}, {"radius", "axle", "normal", "name"}),
+               "skid_steer": ({"base_frame", "wheel_frames"}, {"radius", "axle", "lateral", "normal", "name"})}
+    builders = {"knife_edge": KnifeEdge, "rolling": RollingWheel, "skid_steer": SkidSteer}
     out = []
     for i, entry in enumerate(entries):
         label = f"{where}[{i}]"
@@ -150,22 +266,22 @@ def constraints_from_spec(entries, where: str = "constraints") -> list[Constrain
         kind = entry.get("type")
         fields = dict(entry)
         fields.pop("type", None)
-        allowed = {"knife_edge": {"frame", "axis", "name"},
-                   "rolling": {"frame", "radius", "axle", "normal", "name"}}
         if kind not in allowed:
-            raise ConstraintError(f"{label}.type: must be 'knife_edge' or 'rolling', got {kind!r}")
-        unknown = set(fields) - allowed[kind]
+            raise ConstraintError(f"{label}.type: must be one of {sorted(allowed)}, got {kind!r}")
+        required, optional = allowed[kind]
+        unknown = set(fields) - required - optional
         if unknown:
             raise ConstraintError(f"{label}: unknown field(s) {sorted(unknown)} for type {kind!r}")
-        if not isinstance(fields.get("frame"), str):
-            raise ConstraintError(f"{label}.frame: the name of a frame of the model is required")
+        for key in sorted(required - set(fields)):
+            raise ConstraintError(f"{label}.{key}: required for a {kind} constraint")
+        for key in ("frame", "base_frame", "name", "lateral" if isinstance(fields.get("lateral"), str) else ""):
+            if key in fields and not isinstance(fields[key], str):
+                raise ConstraintError(f"{label}.{key}: must be a string, got {fields[key]!r}")
+        if "wheel_frames" in fields and (not isinstance(fields["wheel_frames"], list)
+                                         or not all(isinstance(f, str) for f in fields["wheel_frames"])):
+            raise ConstraintError(f"{label}.wheel_frames: must be a list of frame names, got {fields['wheel_frames']!r}")
         try:
-            if kind == "knife_edge":
-                out.append(KnifeEdge(**fields))
-            else:
-                if "radius" not in fields:
-                    raise ConstraintError(f"{label}.radius: required for a rolling constraint")
-                out.append(RollingWheel(**fields))
+            out.append(builders[kind](**fields))
         except ConstraintError as exc:
             raise ConstraintError(f"{label}: {exc}") from None
     return out

@@ -4,13 +4,17 @@ Controlled system on ``D`` in adapted coordinates ``xi = (q, y)``::
 
     qdot = rho(q) y,    ydot = F(q, y) + B(q) u
 
-Cost ``C(q, y, u)`` (default ``1/2 u^T u``), regular iff ``d2C/du2`` is invertible. With
-costates ``pi = (p_q, p_y)`` and the state ``z = (q, y, p_q, p_y)`` of size ``2N``
-(``N = n + k``), the (normal) Pontryagin Hamiltonian is::
+Cost ``C(q, y, u)`` (default ``1/2 u^T u``), regular iff ``d2C/du2`` is invertible. With the
+costates ``(mu, p_y)`` (``mu`` ``(nv,)`` pairs with velocities ``v``) and the state
+``z = (q, y, mu, p_y)`` of size ``nz = nq + k + nv + k``, the (normal) Pontryagin Hamiltonian is::
 
-    H(z) = p_q^T rho(q) y + p_y^T (F(q, y) + B u*) - C(q, y, u*),   dC/du (q, y, u*) = B^T p_y
+    H(z) = mu^T rho(q) y + p_y^T (F(q, y) + B u*) - C(q, y, u*),   dC/du (q, y, u*) = B^T p_y
 
-and the PMP equations are Hamilton's equations ``zdot = X_H(z) = (dH/dpi, -dH/dxi)``.
+and the PMP equations are Hamilton's equations, written in the canonical coordinates
+``x = (w, y, p_w, p_y)`` ``(2N,)``, ``N = nv + k``, of the retraction chart ``q (+) w`` at the
+current configuration: ``H~(q; x) = H(q (+) w, y, Jr(q, w)^-T p_w, p_y)``,
+``xdot = X_H~ = (dH~/dpi, -dH~/dxi)``; at ``w = 0``, ``p_w = mu``. On ``R^n`` the chart is
+``q + w``, ``Jr = I`` and ``mu = p_q``.
 For a cost quadratic in ``u`` (``C = 1/2 u^T W(q, y) u + g(q, y)^T u + c(q, y)``) the optimal
 control is closed form, ``u* = W^{-1} (B^T p_y - g)``; for any other regular cost ``u*`` is a
 casadi root finder (Newton), differentiable to any order through the implicit function theorem.
@@ -23,7 +27,7 @@ import numpy as np
 
 from .errors import CostError, GeomechInputError
 from .model import as_vector
-from .system import NonholonomicSystem, input_matrix_expr
+from .system import NonholonomicSystem
 
 #: condition number of d2C/du2 above which a cost counts as not regular
 REGULARITY_CONDITION = 1e12
@@ -36,60 +40,114 @@ class OptimalControlProblem:
     ----------
     system : NonholonomicSystem
     cost : callable or None
-        ``(q, y, u) -> C`` written with casadi operations (scalar); default ``1/2 u^T u``.
-    input_matrix : callable or None
-        ``q -> B(q)`` ``(k, m)``; default: the system's (``I_k`` unless it was given one).
+        ``(q, y, u) -> C`` written with casadi operations (scalar; ``q`` is the ``(nq,)``
+        configuration symbol); default ``1/2 u^T u``.
+    input_matrix : not accepted
+        ``B(q)`` belongs to the system (``NonholonomicSystem(..., input_matrix=...)``), so that
+        Hamel's equations and the optimal control problem cannot disagree.
 
-    State layout: ``z = (q, y, p_q, p_y)``, sizes ``(n, k, n, k)``, ``(2N,)`` in all.
+    State layout: ``z = (q, y, mu, p_y)`` with sizes ``(nq, k, nv, k)``, ``nz = nq + k + nv + k``
+    entries in all: ``mu`` is the costate of the velocity coordinates (the chart costate
+    ``p_w`` at ``w = 0``; on ``R^n`` simply ``p_q``). The phase space has dimension ``2N``,
+    ``N = nv + k``. In the chart ``psi_q(w) = q (+) w`` the canonical coordinates are
+    ``x = (w, y, p_w, p_y)`` ``(2N,)``: every integrator runs on them (see
+    :meth:`chart_gradient_fn`, :meth:`recentre_fn`).
     """
 
     def __init__(self, system: NonholonomicSystem, cost=None, input_matrix=None, seed: int = 0):
         if not isinstance(system, NonholonomicSystem):
             raise GeomechInputError(f"system must be a NonholonomicSystem, got {type(system).__name__}")
+        if input_matrix is not None:
+            raise GeomechInputError(
+                "input_matrix belongs to the system: build it with NonholonomicSystem(..., input_matrix=...) "
+                "so that Hamel's equations and the optimal control problem use the same B(q)")
+        if cost is not None and not callable(cost):
+            raise CostError(f"cost must be a callable (q, y, u) -> C written with casadi operations, got {cost!r}")
         self.system = system
-        n, k, N = system.n, system.k, system.N
-        self.n, self.k, self.N = n, k, N
+        nq, nv, k, N = system.nq, system.nv, system.k, system.N
+        self.nq, self.nv, self.n, self.k, self.N = nq, nv, nv, k, N
+        self.nz = nq + k + nv + k
         q, y = system.robot.q, system.y
-        B = system.B if input_matrix is None else input_matrix_expr(input_matrix, q, k)
+        B = system.B
         self.B = B
         self.m = m = B.shape[1]
         u = ca.SX.sym("u", m)
-        C = 0.5 * ca.dot(u, u) if cost is None else cost(q, y, u)
-        C = ca.SX(C)
+        try:
+            C = ca.SX(0.5 * ca.dot(u, u) if cost is None else cost(q, y, u))
+        except Exception as exc:  # a user's expression: name it, whatever it raised
+            raise CostError(f"the cost could not be evaluated on the symbols q ({nq},), y ({k},), u ({m},): "
+                            f"{type(exc).__name__}: {' '.join(str(exc).split())[:300]}") from None
         if C.shape != (1, 1):
             raise CostError(f"the cost must be a scalar expression, got shape {C.shape}")
         self.C = C
-        p_q, p_y = ca.SX.sym("p_q", n), ca.SX.sym("p_y", k)
-        self.z = ca.vertcat(q, y, p_q, p_y)
+        mu, p_y = ca.SX.sym("mu", nv), ca.SX.sym("p_y", k)
+        self.z = ca.vertcat(q, y, mu, p_y)
         self._cost_fn = ca.Function("C", [q, y, u], [C])
         Cuu = ca.hessian(C, u)[0]
         self._check_regular(Cuu, u, q, y, seed)
 
         drift = ca.vertcat(system.distribution.rho @ y, system.F)
-        self._dynamics_fn = ca.Function("f", [q, y, u], [drift[:n], drift[n:] + B @ u], ["q", "y", "u"], ["qdot", "ydot"])
+        self._dynamics_fn = ca.Function("f", [q, y, u], [drift[:nv], drift[nv:] + B @ u],
+                                        ["q", "y", "u"], ["qdot", "ydot"])
         if not ca.depends_on(Cuu, u):
             g = ca.substitute(ca.gradient(C, u), u, ca.SX.zeros(m))
             u_star = ca.solve(Cuu, B.T @ p_y - g)
             self.quadratic = True
             self.symbol = ca.SX
             z = self.z
-            H = ca.dot(p_q, drift[:n]) + ca.dot(p_y, drift[n:] + B @ u_star) - ca.substitute(C, u, u_star)
+            H = ca.dot(mu, drift[:nv]) + ca.dot(p_y, drift[nv:] + B @ u_star) - ca.substitute(C, u, u_star)
         else:
             self.quadratic = False
             self.symbol = ca.MX
             residual = ca.Function("dH_du", [u, ca.vertcat(q, y, p_y)], [ca.gradient(C, u) - B.T @ p_y])
             solver = ca.rootfinder("u_star", "newton", residual, {"abstol": 1e-14, "error_on_fail": False})
-            Hu = ca.Function("Hu", [self.z, u], [ca.dot(p_q, drift[:n]) + ca.dot(p_y, drift[n:] + B @ u) - C])
-            zm = ca.MX.sym("z", 2 * N)
-            u_guess = ca.mtimes(ca.Function("Bt", [q], [B.T])(zm[:n]), zm[N + n:])
-            u_star = solver(u_guess, ca.vertcat(zm[:N], zm[N + n:]))
+            Hu = ca.Function("Hu", [self.z, u], [ca.dot(mu, drift[:nv]) + ca.dot(p_y, drift[nv:] + B @ u) - C])
+            zm = ca.MX.sym("z", self.nz)
+            u_guess = ca.mtimes(ca.Function("Bt", [q], [B.T])(zm[:nq]), zm[nq + k + nv:])
+            u_star = solver(u_guess, ca.vertcat(zm[:nq + k], zm[nq + k + nv:]))
             z = zm
             H = Hu(zm, u_star)
         self.hamiltonian_fn = ca.Function("H", [z], [H], ["z"], ["H"])
-        grad = ca.gradient(H, z)
-        self.gradient_fn = ca.Function("dH", [z], [grad[:N], grad[N:]], ["z"], ["dH_dxi", "dH_dpi"])
-        self.vector_field_fn = ca.Function("X_H", [z], [ca.vertcat(grad[N:], -grad[:N])], ["z"], ["zdot"])
         self.control_fn = ca.Function("u_star", [z], [u_star], ["z"], ["u"])
+        self._build_chart()
+
+    def _build_chart(self):
+        """The chart Hamiltonian ``H~(q, x) = H(q (+) w, y, Jr(q, w)^-T p_w, p_y)`` of the
+        canonical coordinates ``x = (w, y, p_w, p_y)`` ``(2N,)`` around ``q`` ``(nq,)``, its
+        gradient, its vector field and the recentring map."""
+        S, space = self.symbol, self.system.space
+        nq, nv, k, N = self.nq, self.nv, self.k, self.N
+        qs, ws = ca.SX.sym("q", nq), ca.SX.sym("w", nv)
+        if space.vector_space:
+            psi, jr_inv = qs + ws, ca.SX.eye(nv)
+        else:
+            psi, jr_inv = space.integrate_expr(qs, ws), space.jr_inverse_expr(qs, ws)
+        chart = ca.Function("chart", [qs, ws], [psi, jr_inv.T])
+        qc, x = S.sym("q", nq), S.sym("x", 2 * N)
+        w, y, p_w, p_y = x[:nv], x[nv:N], x[N:N + nv], x[N + nv:]
+        psi_x, jr_inv_t = chart(qc, w)
+        z = ca.vertcat(psi_x, y, ca.mtimes(jr_inv_t, p_w), p_y)
+        H = self.hamiltonian_fn(z)
+        grad = ca.gradient(H, x)
+        self.chart_hamiltonian_fn = ca.Function("H_chart", [qc, x], [H], ["q", "x"], ["H"])
+        self.chart_gradient_fn = ca.Function("dH_chart", [qc, x], [grad[:N], grad[N:]],
+                                             ["q", "x"], ["dH_dxi", "dH_dpi"])
+        self.chart_vector_field_fn = ca.Function("X_H_chart", [qc, x], [ca.vertcat(grad[N:], -grad[:N])],
+                                                 ["q", "x"], ["xdot"])
+        self.recentre_fn = ca.Function("recentre", [qc, x], [z], ["q", "x"], ["z"])
+        zs = S.sym("z", self.nz)
+        q0, x0 = self.chart_point(zs)
+        g = self.chart_gradient_fn(q0, x0)
+        self.gradient_fn = ca.Function("dH", [zs], list(g), ["z"], ["dH_dxi", "dH_dpi"])
+        self.vector_field_fn = ca.Function("X_H", [zs], [self.chart_vector_field_fn(q0, x0)], ["z"], ["xdot"])
+
+    def chart_point(self, z):
+        """``(q, x0)`` for a state ``z`` ``(nz,)`` (numbers or symbols): the chart's centre
+        ``q = z[:nq]`` and the canonical coordinates ``x0 = (0, y, mu, p_y)`` ``(2N,)``."""
+        if isinstance(z, (ca.SX, ca.MX)):
+            return z[:self.nq], ca.vertcat(type(z).zeros(self.nv), z[self.nq:])
+        z = np.asarray(z, dtype=float)
+        return z[:self.nq], np.concatenate([np.zeros(self.nv), z[self.nq:]])
 
     def _check_regular(self, Cuu, u, q, y, seed):
         Cuu = ca.Function("Cuu", [q, y, u], [Cuu])
@@ -108,44 +166,50 @@ class OptimalControlProblem:
 
     # -- state helpers ---------------------------------------------------------------
     def check_state(self, z, name: str = "z0") -> np.ndarray:
-        """``z`` as a finite ``(2N,)`` array at which the basis of ``D`` does not degenerate."""
-        z = as_vector(z, 2 * self.N, name)
-        self.system.check_state(z[:self.n], z[self.n:self.N])
+        """``z`` as a finite ``(nz,)`` array ``(q, y, mu, p_y)`` with a valid configuration at
+        which the basis of ``D`` does not degenerate."""
+        z = as_vector(z, self.nz, name)
+        self.system.space.check(z[:self.nq], f"{name} (its configuration q)")
+        self.system.check_state(z[:self.nq], z[self.nq:self.nq + self.k])
         return z
 
     def state(self, q, y=None, *, qdot=None, p_q=None, p_y=None) -> np.ndarray:
-        """Assemble ``z = (q, y, p_q, p_y)``; the velocity as ``y`` (adapted) or ``qdot``
-        (refused unless it lies in ``D``). Costates default to zero."""
-        q = as_vector(q, self.n, "q")
+        """Assemble ``z = (q, y, mu, p_y)`` ``(nz,)``: ``q`` ``(nq,)``; the velocity as ``y``
+        ``(k,)`` (adapted) or as ``qdot`` ``(nv,)`` (Pinocchio's ``v``; projected onto ``D`` when
+        within :data:`~geomech.system.VELOCITY_TOLERANCE` of it, refused farther away);
+        ``p_q`` ``(nv,)`` is the chart costate ``mu``, ``p_y`` ``(k,)``. Costates default to zero."""
+        q = self.system.space.check(q, "q")
         if (y is None) == (qdot is None):
             raise GeomechInputError("give the velocity exactly once: as y (adapted coordinates) or as qdot")
         y = as_vector(y, self.k, "y") if y is not None else self.system.adapted_velocity(q, qdot)
-        p_q = np.zeros(self.n) if p_q is None else as_vector(p_q, self.n, "p_q")
+        p_q = np.zeros(self.nv) if p_q is None else as_vector(p_q, self.nv, "p_q")
         p_y = np.zeros(self.k) if p_y is None else as_vector(p_y, self.k, "p_y")
         return self.check_state(np.concatenate([q, y, p_q, p_y]))
 
     def split(self, z):
-        """``(q, y, p_q, p_y)`` views of a ``(..., 2N)`` array."""
+        """``(q, y, mu, p_y)`` views of a ``(..., nz)`` array (sizes ``nq, k, nv, k``)."""
         z = np.asarray(z)
-        n, N = self.n, self.N
-        return z[..., :n], z[..., n:N], z[..., N:N + n], z[..., N + n:]
+        a, b, c = self.nq, self.nq + self.k, self.nq + self.k + self.nv
+        return z[..., :a], z[..., a:b], z[..., b:c], z[..., c:]
 
     # -- numeric evaluation ----------------------------------------------------------
     def hamiltonian(self, z) -> float:
-        """``H(z)``."""
-        return float(self.hamiltonian_fn(as_vector(z, 2 * self.N, "z")))
+        """``H(z)`` for a state ``z`` ``(nz,)``."""
+        return float(self.hamiltonian_fn(as_vector(z, self.nz, "z")))
 
     def vector_field(self, z) -> np.ndarray:
-        """``(2N,)`` Hamiltonian vector field ``X_H(z) = (dH/dpi, -dH/dxi)``."""
-        return np.array(self.vector_field_fn(as_vector(z, 2 * self.N, "z"))).ravel()
+        """``(2N,)`` Hamiltonian vector field ``X_H = (dH/dpi, -dH/dxi)`` at ``z`` ``(nz,)``, in the
+        canonical coordinates of the chart at ``q`` (its first ``nv`` entries are ``v``)."""
+        return np.array(self.vector_field_fn(as_vector(z, self.nz, "z"))).ravel()
 
     def control(self, z) -> np.ndarray:
         """``(m,)`` optimal control ``u*(z)``."""
-        return np.array(self.control_fn(as_vector(z, 2 * self.N, "z"))).ravel()
+        return np.array(self.control_fn(as_vector(z, self.nz, "z"))).ravel()
 
     def cost(self, q, y, u) -> float:
-        """Running cost ``C(q, y, u)``."""
-        return float(self._cost_fn(q, y, u))
+        """Running cost ``C(q, y, u)`` (``q`` ``(nq,)``, ``y`` ``(k,)``, ``u`` ``(m,)``)."""
+        return float(self._cost_fn(self.system.space.check(q, "q"), as_vector(y, self.k, "y"),
+                                   as_vector(u, self.m, "u")))
 
     @property
     def dynamics_fn(self) -> ca.Function:

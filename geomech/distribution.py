@@ -59,9 +59,15 @@ def assemble_constraints(robot, constraints, samples, on_redundant="warn"):
             names.append(name)
             rows.append(A[i, :])
     if not rows:
-        return [], ca.SX.zeros(0, robot.n)
+        return [], ca.SX.zeros(0, robot.nv)
     A_all = ca.vertcat(*rows)
     values = [np.array(ca.Function("A", [robot.q], [A_all])(q)) for q in samples]
+    for q, Ai in zip(samples, values):
+        bad = sorted({names[i] for i in np.argwhere(~np.isfinite(Ai))[:, 0]})
+        if bad:
+            raise ConstraintError(
+                f"constraint rows {bad} are not finite at q = {np.round(q, 6).tolist()}: check their "
+                "axes, radii and expressions (an axle parallel to the ground normal, a zero axis, a NaN)")
     kept, dropped = [], []
     for i in range(len(names)):
         trial = kept + [i]
@@ -74,11 +80,11 @@ def assemble_constraints(robot, constraints, samples, on_redundant="warn"):
             raise ConstraintError(message + "; remove them (or pass on_redundant='warn' to drop them)")
         if on_redundant == "warn":
             warnings.warn(message + "; keeping the independent rows and dropping these", GeomechWarning, stacklevel=3)
-    A = ca.vertcat(*[rows[i] for i in kept])
-    if len(kept) >= robot.n:
+    A = ca.vertcat(*[rows[i] for i in kept]) if kept else ca.SX.zeros(0, robot.nv)
+    if len(kept) >= robot.nv:
         raise ConstraintError(
             f"the {len(kept)} independent constraint rows leave no admissible motion in an "
-            f"n = {robot.n} configuration space (D would have rank {robot.n - len(kept)})")
+            f"nv = {robot.nv} configuration space (D would have rank {robot.nv - len(kept)})")
     return [names[i] for i in kept], A
 
 
@@ -89,14 +95,12 @@ def automatic_basis(robot, A: ca.SX, q_ref: np.ndarray) -> ca.SX:
     Smooth wherever ``A`` has full rank, equal to ``N0`` at ``q_ref``; it is a local basis and
     degenerates where ``ker A(q)`` turns orthogonal to a direction of ``ker A(q_ref)``.
     """
-    A_ref = np.array(ca.Function("A", [robot.q], [A])(q_ref))
-    k = robot.n - A.shape[0]
     if A.shape[0] == 0:
-        return ca.SX.eye(robot.n)
+        return ca.SX.eye(robot.nv)
+    A_ref = np.array(ca.Function("A", [robot.q], [A])(q_ref))
     _, _, Vt = np.linalg.svd(A_ref)
     N0 = ca.DM(Vt[A.shape[0]:, :].T)
-    assert N0.shape == (robot.n, k)
-    proj = ca.SX.eye(robot.n) - A.T @ ca.solve(A @ A.T, A)
+    proj = ca.SX.eye(robot.nv) - A.T @ ca.solve(A @ A.T, A)
     return proj @ N0
 
 
@@ -107,23 +111,25 @@ class Distribution:
     ----------
     robot : RobotModel
     A : casadi.SX
-        ``(c, n)`` independent constraint rows in ``robot.q``.
+        ``(c, nv)`` independent constraint rows in ``robot.q`` (``(nq,)``).
     basis : callable or None
-        ``q -> rho(q)``, an ``(n, k)`` casadi expression (or nested lists) written with casadi
-        operations on the symbol ``q``; None builds :func:`automatic_basis`.
-    samples : list of (n,) arrays
+        ``q -> rho(q)``: given the ``(nq,)`` casadi symbol ``q``, an ``(nv, k)`` casadi
+        expression (or nested lists) written with casadi operations; None builds
+        :func:`automatic_basis` (from ``basis_reference``, default the neutral configuration).
+    samples : list of (nq,) arrays
         Configurations at which the basis is checked (``A rho = 0``, rank ``k``).
     """
 
     def __init__(self, robot, A: ca.SX, basis=None, samples=(), basis_reference=None):
         self.robot = robot
         q = robot.q
-        n = robot.n
+        n = robot.nv
         self.A = A
         self.c = A.shape[0]
         self.k = n - self.c
         if basis is None:
-            q_ref = np.zeros(n) if basis_reference is None else np.asarray(basis_reference, float)
+            q_ref = robot.space.neutral() if basis_reference is None else \
+                robot.check_configuration(basis_reference, "basis_reference")
             self.rho = automatic_basis(robot, A, q_ref)
             self.automatic = True
         else:
@@ -133,8 +139,8 @@ class Distribution:
             self.automatic = False
         if self.rho.shape != (n, self.k):
             raise BasisError(
-                f"basis has shape {self.rho.shape}, but D has rank k = {self.k} in n = {n} "
-                f"coordinates ({self.c} independent constraint rows): give an (n, k) = ({n}, {self.k}) matrix")
+                f"basis has shape {self.rho.shape}, but D has rank k = {self.k} in nv = {n} "
+                f"velocity coordinates ({self.c} independent constraint rows): give an (nv, k) = ({n}, {self.k}) matrix")
         G = robot.M
         self.G_D = self.rho.T @ G @ self.rho
         self.Pi = ca.solve(self.G_D, self.rho.T @ G)
@@ -167,7 +173,7 @@ class Distribution:
                 "choose another basis (pass basis=...)")
 
     def check_along(self, Q, times=None):
-        """Raise :class:`BasisError` at the first row of ``Q`` ``(M, n)`` where ``G_D`` degenerates
+        """Raise :class:`BasisError` at the first row of ``Q`` ``(M, nq)`` where ``G_D`` degenerates
         (condition number above ``DEGENERACY_CONDITION``), naming the step and time."""
         if self.k == 0 or len(Q) == 0:
             return
@@ -192,3 +198,38 @@ class Distribution:
         values = [np.array(v) for v in self._fn(q)]
         self._check_condition(q, values[4])
         return values
+
+
+class Chart:
+    """The system in the retraction chart ``psi_q(w) = q (+) w`` at a configuration ``q``.
+
+    Symbols: ``q`` (``(nq,)``, the chart's centre: ``robot.q``) and ``w`` (``(nv,)``). With
+    ``Jr = Jr(q, w)`` (:meth:`~geomech.space.ConfigurationSpace.jr_expr`) the chart's data are::
+
+        rho~(w) = Jr^-1 rho(psi(w))        (nv, k)   basis of D in the chart
+        G~(w)   = Jr^T M(psi(w)) Jr        (nv, nv)  metric in the chart
+        G~_D(w) = rho~^T G~ rho~ = G_D(psi(w))        (k, k)
+        Pi~(w)  = G~_D^-1 rho~^T G~ = Pi(psi(w)) Jr   (k, nv)
+        A~(w)   = A(psi(w)) Jr             (c, nv)
+        V~(w)   = V(psi(w))
+
+    so that the chart is an ordinary vector-space system, on which Hamel's equations and every
+    integrator are written. For ``R^n`` joints ``psi(w) = q + w`` and ``Jr = I``.
+    """
+
+    def __init__(self, robot, distribution):
+        space = robot.space
+        self.q = q = robot.q
+        self.w = w = ca.SX.sym("w", robot.nv)
+        self.psi = space.integrate_expr(q, w)
+        self.Jr = space.jr_expr(q, w)
+        self.Jr_inv = space.jr_inverse_expr(q, w)
+        at = lambda e: ca.substitute(e, q, self.psi)  # noqa: E731  (expression of q at psi(w))
+        d = distribution
+        self.rho = self.Jr_inv @ at(d.rho)
+        self.G_D = at(d.G_D)
+        self.Pi = at(d.Pi) @ self.Jr
+        self.A = at(d.A) @ self.Jr
+        self.V = at(robot.V)
+        self.functions = ca.Function("chart", [q, w], [self.psi, self.rho, self.Pi, self.A],
+                                     ["q", "w"], ["psi", "rho", "Pi", "A"])

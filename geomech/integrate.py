@@ -112,5 +112,5 @@ def integrate(ocp, z0, T, h, method="midpoint", *, tol=NEWTON_TOL, max_iter=NEWT
         if progress is not None and ((i + 1) % report == 0 or i + 1 == steps):
             progress(i + 1, steps)
     seconds = time.perf_counter() - start
-    ocp.system.distribution.check_along(Z[:, :ocp.n], t)
+    ocp.system.distribution.check_along(Z[:, :ocp.nq], t)
     return Trajectory(ocp, t, Z, integrator.name, iterations, seconds)

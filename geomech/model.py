@@ -6,13 +6,16 @@ the joint-space mass matrix ``M(q)`` and the gravity potential ``V(q)``. Pinocch
 algorithms (``crba``, ``computePotentialEnergy``, ``updateFramePlacements``,
 ``getFrameJacobian``) are the reference these expressions are tested against.
 
-Supported joints: ``PX, PY, PZ, RX, RY, RZ`` and the unaligned prismatic / revolute joints
-(all with ``nq == nv == 1``, so ``Q`` is a vector space in these coordinates). Every other joint
-type (planar, free-flyer, spherical, unbounded revolute, ...) is refused by name.
+Supported joints (see :mod:`geomech.space`): prismatic and revolute joints (aligned and
+unaligned), unbounded revolute joints (a URDF ``continuous``: SO(2)), planar (SE(2)), spherical
+(SO(3)) and free-flyer (SE(3)) joints. Other joint types are refused by name. Configurations are
+Pinocchio's ``q`` (``nq`` entries), velocities and every Jacobian column Pinocchio's ``v``
+(``nv``).
 """
 
 from __future__ import annotations
 
+import os
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -20,44 +23,10 @@ import casadi as ca
 import numpy as np
 import pinocchio as pin
 
-from .errors import GeomechInputError, ModelFileError, UnsupportedJointError
+from .errors import GeomechInputError, ModelFileError
+from .space import ConfigurationSpace, skew
 
-_AXES = {"X": np.array([1.0, 0.0, 0.0]), "Y": np.array([0.0, 1.0, 0.0]), "Z": np.array([0.0, 0.0, 1.0])}
 _REFERENCE_FRAMES = ("local", "world", "local_world_aligned")
-
-
-def skew(v):
-    """The 3x3 matrix ``[v]x`` with ``[v]x w = v x w`` (casadi or numpy input)."""
-    return ca.vertcat(
-        ca.horzcat(0, -v[2], v[1]),
-        ca.horzcat(v[2], 0, -v[0]),
-        ca.horzcat(-v[1], v[0], 0),
-    )
-
-
-def _rotation(axis, angle):
-    """Rodrigues' rotation by ``angle`` (SX) about the unit ``axis`` (numpy (3,))."""
-    K = ca.DM(skew(axis))
-    return ca.DM.eye(3) + ca.sin(angle) * K + (1 - ca.cos(angle)) * (K @ K)
-
-
-def _joint_motion(joint, name):
-    """('revolute' | 'prismatic', unit axis) of a supported 1-DoF joint, or raise."""
-    kind = joint.shortname()
-    if kind in ("JointModelPX", "JointModelPY", "JointModelPZ"):
-        return "prismatic", _AXES[kind[-1]]
-    if kind in ("JointModelRX", "JointModelRY", "JointModelRZ"):
-        return "revolute", _AXES[kind[-1]]
-    if kind in ("JointModelRevoluteUnaligned", "JointModelPrismaticUnaligned"):
-        axis = np.asarray(joint.extract().axis, dtype=float).reshape(3)
-        axis = axis / np.linalg.norm(axis)
-        return ("revolute" if "Revolute" in kind else "prismatic"), axis
-    raise UnsupportedJointError(
-        f"joint '{name}' has type {kind} (nq = {joint.nq}, nv = {joint.nv}), which geomech does "
-        "not support yet; supported: prismatic and revolute joints with one coordinate "
-        "(PX, PY, PZ, RX, RY, RZ, PrismaticUnaligned, RevoluteUnaligned). In a URDF, write a "
-        "'continuous' joint as 'revolute' with wide limits."
-    )
 
 
 def _se3(placement):
@@ -71,38 +40,47 @@ class _Placement:
 
 
 class RobotModel:
-    """Symbolic kinematics and dynamics of a Pinocchio model with 1-DoF joints.
+    """Symbolic kinematics and dynamics of a Pinocchio model.
 
     Parameters
     ----------
     model : pinocchio.Model
         The kinematic tree with its inertias and frames. It is copied.
     urdf_path : str or Path, optional
-        The URDF the model was built from; used for the visual geometry of replays.
+        The URDF the model was built from; used for the visual geometry of replays and for the
+        collision cylinders of wheels.
     gravity : bool
         Include the potential ``V(q)`` of ``model.gravity`` (default True).
+    geometry : dict, optional
+        How the URDF's geometry is built (set by :meth:`from_urdf`): ``root_joint``,
+        ``package_dirs`` and the locked joints.
 
     Attributes
     ----------
-    n : int
-        ``nv`` (== ``nq``), the dimension of ``Q``.
+    space : ConfigurationSpace
+        ``Q`` with its ``integrate``, ``difference``, ``Jr``, ``neutral``, ``random``.
+    nq, nv : int
+        Sizes of a configuration and of a velocity; ``n == nv`` is the dimension of ``Q``.
     q : casadi.SX
-        The ``(n,)`` configuration symbol every expression is written in.
+        The ``(nq,)`` configuration symbol every expression is written in.
     M : casadi.SX
-        The ``(n, n)`` mass matrix expression.
+        The ``(nv, nv)`` mass matrix expression.
     V : casadi.SX
         The potential energy expression.
     """
 
-    def __init__(self, model: pin.Model, urdf_path=None, gravity: bool = True):
+    def __init__(self, model: pin.Model, urdf_path=None, gravity: bool = True, geometry=None):
         self.model = model.copy()
         self.urdf_path = None if urdf_path is None else Path(urdf_path)
+        self._geometry = dict(geometry or {})
         self._visual_model = None
         self.joint_names = [self.model.names[i] for i in range(1, self.model.njoints)]
-        self._motions = [_joint_motion(self.model.joints[i], self.model.names[i])
-                         for i in range(1, self.model.njoints)]
-        self.n = self.model.nv  # == nq: every supported joint has one coordinate
-        self.q = ca.SX.sym("q", self.n)
+        self.space = ConfigurationSpace(self.model)
+        self.joints = self.space.joints
+        check_inertias(self.model)
+        self.nq, self.nv = self.model.nq, self.model.nv
+        self.n = self.nv
+        self.q = ca.SX.sym("q", self.nq)
         self._joints = self._forward_kinematics(self.q)
         self.M = self._mass_matrix()
         self.V = self._potential() if gravity else ca.SX(0)
@@ -112,53 +90,74 @@ class RobotModel:
 
     # -- construction -------------------------------------------------------------------
     @classmethod
-    def from_urdf(cls, path, gravity: bool = True) -> "RobotModel":
-        """Load a URDF with Pinocchio (``buildModelFromUrdf``) and translate it."""
-        path = Path(path)
+    def from_urdf(cls, path, gravity: bool = True, *, root_joint=None, package_dirs=None, lock=None) -> "RobotModel":
+        """Load a URDF with Pinocchio (``buildModelFromUrdf``) and translate it.
+
+        ``root_joint``: None (the URDF's own root, fixed to the world), ``"planar"``,
+        ``"free-flyer"`` or a Pinocchio joint model (e.g. ``pin.JointModelPlanar()``).
+        ``package_dirs``: folders that hold the packages of ``package://`` paths (default: the
+        folders of ``$ROS_PACKAGE_PATH``); only replays read meshes, so a model loads without
+        them. ``lock``: ``{joint name: value}``, joints held fixed at ``value`` (a number, an
+        angle for a continuous joint, or the joint's coordinates), built by Pinocchio's
+        ``buildReducedModel``, e.g. to let an arm ride along a mobile base.
+        """
+        path = Path(path) if isinstance(path, (str, Path)) else path
+        if not isinstance(path, Path):
+            raise ModelFileError(f"the URDF path must be a string or a Path, got {path!r}")
         if not path.is_file():
             raise ModelFileError(f"URDF file not found: '{path}' (give the path of an existing .urdf file)")
+        root = _root_joint(root_joint)
         try:
-            model = pin.buildModelFromUrdf(str(path))
+            model = pin.buildModelFromUrdf(str(path), root) if root is not None else pin.buildModelFromUrdf(str(path))
         except (ValueError, RuntimeError) as exc:
-            raise ModelFileError(f"could not parse URDF '{path}': {exc}") from None
-        return cls(model, urdf_path=path, gravity=gravity)
+            raise ModelFileError(f"could not parse URDF '{path}': {' '.join(str(exc).split())}") from None
+        geometry = {"root_joint": root, "package_dirs": _package_dirs(package_dirs), "full_model": model,
+                    "locked": [], "lock_q": None}
+        if lock:
+            model, geometry["locked"], geometry["lock_q"] = _reduce(model, lock)
+        return cls(model, urdf_path=path, gravity=gravity, geometry=geometry)
 
     def _forward_kinematics(self, q):
         """World placements of every joint frame (index 1..njoints-1), as SX."""
         placements = [_Placement(ca.SX.eye(3), ca.SX.zeros(3))]
-        for i in range(1, self.model.njoints):
+        for i, joint in enumerate(self.joints, start=1):
             parent = placements[self.model.parents[i]]
             Rj, pj = _se3(self.model.jointPlacements[i])
-            kind, axis = self._motions[i - 1]
-            qi = q[self.model.joints[i].idx_q]
-            if kind == "revolute":
-                Rm, pm = _rotation(axis, qi), ca.SX.zeros(3)
-            else:
-                Rm, pm = ca.SX.eye(3), ca.DM(axis) * qi
+            Rm, pm = joint.placement(q[joint.idx_q:joint.idx_q + joint.nq])
             R_local = Rj @ Rm
             p_local = pj + Rj @ pm
             placements.append(_Placement(parent.R @ R_local, parent.p + parent.R @ p_local))
         return placements
 
+    def _twists(self):
+        """``(6, nv_i)`` motion subspace of each joint in world spatial coordinates at the origin,
+        ``(v_O, omega)``: ``omega = R S_ang``, ``v_O = R S_lin + p x omega``."""
+        if getattr(self, "_twist_cache", None) is None:
+            twists = [None]
+            for i, joint in enumerate(self.joints, start=1):
+                X = self._joints[i]
+                S = ca.DM(joint.motion_subspace())
+                omega = X.R @ S[3:, :]
+                twists.append(ca.vertcat(X.R @ S[:3, :] + skew(X.p) @ omega, omega))
+            self._twist_cache = twists
+        return self._twist_cache
+
     def _mass_matrix(self):
         """The composite-rigid-body recursion (Featherstone's CRBA) in world-frame spatial
         vectors at the origin, ``(v_O, omega)``::
 
-            s_i   = (p_i x a_i, a_i) (revolute about the world axis a_i through p_i),  (a_i, 0) (prismatic)
+            S_i   = (6, nv_i) motion subspace of joint i (see _twists)
             I_b   = [[m 1, -m [c]x], [m [c]x, I_c - m [c]x [c]x]]   (body b, centre of mass c, world frame)
             I^c_j = sum of I_b over the subtree of joint j
-            M_ij  = s_i^T I^c_j s_j   for i = j or i an ancestor of j (and symmetric), else 0
+            M_ij  = S_i^T I^c_j S_j   for i = j or i an ancestor of j (and symmetric), else 0
 
         (Much smaller expressions than ``sum_i J_i^T I_i J_i``, which matters for long chains.)
         """
-        model, n = self.model, self.n
-        twists = [None] * model.njoints
+        model, n = self.model, self.nv
+        twists = self._twists()
         composite = [ca.SX.zeros(6, 6) for _ in range(model.njoints)]
         for i in range(1, model.njoints):
             X = self._joints[i]
-            kind, axis = self._motions[i - 1]
-            a = X.R @ ca.DM(axis)
-            twists[i] = ca.vertcat(ca.cross(X.p, a), a) if kind == "revolute" else ca.vertcat(a, ca.SX.zeros(3))
             inertia = model.inertias[i]
             if inertia.mass == 0 and np.allclose(inertia.inertia, 0):
                 continue
@@ -172,11 +171,14 @@ class RobotModel:
                 composite[model.parents[i]] += composite[i]
         M = ca.SX.zeros(n, n)
         for j in range(1, model.njoints):
-            f = composite[j] @ twists[j]
-            i, col = j, model.joints[j].idx_v
+            F = composite[j] @ twists[j]
+            cj = slice(model.joints[j].idx_v, model.joints[j].idx_v + model.joints[j].nv)
+            i = j
             while i > 0:
-                row = model.joints[i].idx_v
-                M[row, col] = M[col, row] = ca.dot(twists[i], f)
+                ci = slice(model.joints[i].idx_v, model.joints[i].idx_v + model.joints[i].nv)
+                block = twists[i].T @ F
+                M[ci, cj] = block
+                M[cj, ci] = block.T
                 i = model.parents[i]
         return M
 
@@ -192,17 +194,6 @@ class RobotModel:
             V -= inertia.mass * ca.dot(g, com)
         return V
 
-    def _world_aligned_jacobian(self, X):
-        """(6, n) Jacobian (linear; angular) of a placement's origin, world-aligned axes."""
-        Jlin = ca.jacobian(X.p, self.q)
-        cols = []
-        for j in range(self.n):
-            dR = ca.jacobian(ca.vec(X.R), self.q[j]).reshape((3, 3))
-            W = dR @ X.R.T  # skew(omega_j)
-            cols.append(ca.vertcat(W[2, 1], W[0, 2], W[1, 0]))
-        Jang = ca.horzcat(*cols) if cols else ca.SX.zeros(3, 0)
-        return Jlin, Jang
-
     # -- frames -------------------------------------------------------------------------
     def frame_id(self, name: str) -> int:
         """Index of the frame ``name`` in the Pinocchio model (raise if unknown)."""
@@ -210,6 +201,12 @@ class RobotModel:
             names = sorted({f.name for f in self.model.frames})
             raise GeomechInputError(f"unknown frame name {name!r}; the model's frames are {names}")
         return self.model.getFrameId(name)
+
+    def frame_joint(self, name: str):
+        """The :class:`~geomech.space.JointSpace` of the joint that moves frame ``name`` (None
+        for a frame fixed to the world)."""
+        parent = self.model.frames[self.frame_id(name)].parentJoint
+        return self.joints[parent - 1] if parent > 0 else None
 
     def frame_placement_expr(self, name: str):
         """Symbolic world placement ``(R (3,3), p (3,))`` of frame ``name``."""
@@ -219,20 +216,30 @@ class RobotModel:
         return _Placement(X.R @ Rf, X.p + X.R @ pf)
 
     def frame_jacobian_expr(self, name: str, reference: str = "local"):
-        """Symbolic ``(6, n)`` frame Jacobian (linear; angular), as Pinocchio's ``getFrameJacobian``.
+        """Symbolic ``(6, nv)`` frame Jacobian (linear; angular) w.r.t. the velocity ``v``, as
+        Pinocchio's ``getFrameJacobian``: the columns of the joints that support the frame are
+        their motion subspaces, moved to the frame.
 
         ``reference``: ``"local"``, ``"world"`` or ``"local_world_aligned"`` (Pinocchio's
         ``ReferenceFrame`` of the same names).
         """
         if reference not in _REFERENCE_FRAMES:
             raise GeomechInputError(f"reference must be one of {_REFERENCE_FRAMES}, got {reference!r}")
+        f = self.model.frames[self.frame_id(name)]
         X = self.frame_placement_expr(name)
-        Jlin, Jang = self._world_aligned_jacobian(X)
-        if reference == "local":
-            return ca.vertcat(X.R.T @ Jlin, X.R.T @ Jang)
+        twists = self._twists()
+        J = ca.SX.zeros(6, self.nv)
+        i = f.parentJoint
+        while i > 0:
+            joint = self.model.joints[i]
+            J[:, joint.idx_v:joint.idx_v + joint.nv] = twists[i]
+            i = self.model.parents[i]
         if reference == "world":
-            return ca.vertcat(Jlin + skew(X.p) @ Jang, Jang)
-        return ca.vertcat(Jlin, Jang)
+            return J
+        Jlin = J[:3, :] - skew(X.p) @ J[3:, :]  # velocity of the frame's origin
+        if reference == "local":
+            return ca.vertcat(X.R.T @ Jlin, X.R.T @ J[3:, :])
+        return ca.vertcat(Jlin, J[3:, :])
 
     def _frame_fn(self, name, reference):
         key = (name, reference)
@@ -244,11 +251,12 @@ class RobotModel:
 
     # -- numeric evaluation --------------------------------------------------------------
     def check_configuration(self, q, name: str = "q") -> np.ndarray:
-        """``q`` as a float ``(n,)`` array, or a ValueError naming what is wrong."""
-        return as_vector(q, self.n, name)
+        """``q`` as a float ``(nq,)`` array with unit complex numbers / quaternions normalised,
+        or a GeomechInputError naming what is wrong (see :meth:`ConfigurationSpace.check`)."""
+        return self.space.check(q, name)
 
     def mass_matrix(self, q) -> np.ndarray:
-        """``(n, n)`` joint-space mass matrix ``M(q)``."""
+        """``(nv, nv)`` joint-space mass matrix ``M(q)``."""
         return np.array(self._mass_fn(self.check_configuration(q)))
 
     def potential(self, q) -> float:
@@ -263,7 +271,7 @@ class RobotModel:
         return T
 
     def frame_jacobian(self, q, name: str, reference: str = "local") -> np.ndarray:
-        """``(6, n)`` frame Jacobian (linear; angular) in the given reference frame."""
+        """``(6, nv)`` frame Jacobian (linear; angular) in the given reference frame."""
         if reference not in _REFERENCE_FRAMES:
             raise GeomechInputError(f"reference must be one of {_REFERENCE_FRAMES}, got {reference!r}")
         return np.array(self._frame_fn(name, reference)(self.check_configuration(q))[2])
@@ -272,20 +280,113 @@ class RobotModel:
     def visual_model(self):
         """Pinocchio ``GeometryModel`` of the URDF's visual geometry (empty without a URDF)."""
         if self._visual_model is None:
-            if self.urdf_path is None:
-                self._visual_model = pin.GeometryModel()
-            else:
-                self._visual_model = pin.buildGeomFromUrdf(
-                    self.model, str(self.urdf_path), pin.GeometryType.VISUAL)
+            self._visual_model = self.geometry_model(pin.GeometryType.VISUAL)
         return self._visual_model
 
+    def geometry_model(self, kind=pin.GeometryType.VISUAL):
+        """The URDF's visual or collision ``GeometryModel`` for this (possibly reduced) model,
+        with ``package://`` paths resolved from the ``package_dirs`` of :meth:`from_urdf`.
+        Meshes that cannot be found are left for the replay to skip."""
+        if self.urdf_path is None:
+            return pin.GeometryModel()
+        g = self._geometry
+        full = g.get("full_model", self.model)
+        dirs = g.get("package_dirs") or []
+        geom = pin.buildGeomFromUrdf(full, str(self.urdf_path), kind, None, dirs) if dirs \
+            else pin.buildGeomFromUrdf(full, str(self.urdf_path), kind)
+        if g.get("locked"):
+            _, geom = pin.buildReducedModel(full, geom, g["locked"], g["lock_q"])
+        return geom
+
     def random_configuration(self, rng, scale: float = 1.0) -> np.ndarray:
-        """A random ``(n,)`` configuration: angles in ``[-pi, pi]``, lengths in ``[-scale, scale]``."""
-        q = np.empty(self.n)
-        for i, (kind, _) in enumerate(self._motions):
-            idx = self.model.joints[i + 1].idx_q
-            q[idx] = rng.uniform(-np.pi, np.pi) if kind == "revolute" else rng.uniform(-scale, scale)
-        return q
+        """A random ``(nq,)`` configuration: angles uniform in ``[-pi, pi]``, lengths in
+        ``[-scale, scale]``, rotations uniform (see :meth:`ConfigurationSpace.random`)."""
+        return self.space.random(rng, scale)
+
+
+_ROOTS = {"planar": pin.JointModelPlanar, "free-flyer": pin.JointModelFreeFlyer}
+
+
+def _root_joint(root):
+    if root is None:
+        return None
+    if isinstance(root, str):
+        if root not in _ROOTS:
+            raise GeomechInputError(f"root_joint must be None, one of {sorted(_ROOTS)} or a Pinocchio joint "
+                                    f"model, got {root!r}")
+        return _ROOTS[root]()
+    if type(root).__name__.startswith("JointModel"):
+        return root
+    raise GeomechInputError(f"root_joint must be None, one of {sorted(_ROOTS)} or a Pinocchio joint model, "
+                            f"got {root!r}")
+
+
+def _package_dirs(package_dirs):
+    if package_dirs is None:
+        env = os.environ.get("ROS_PACKAGE_PATH", "")
+        return [d for d in env.split(os.pathsep) if d]
+    if isinstance(package_dirs, (str, Path)):
+        package_dirs = [package_dirs]
+    dirs = []
+    for d in package_dirs:
+        if not isinstance(d, (str, Path)):
+            raise GeomechInputError(f"package_dirs must be folder paths, got {d!r}")
+        if not Path(d).is_dir():
+            raise GeomechInputError(f"package_dirs: {str(d)!r} is not a folder")
+        dirs.append(str(d))
+    return dirs
+
+
+def _reduce(model, lock):
+    """Pinocchio's reduced model with the joints of ``lock`` held at their values."""
+    if not isinstance(lock, dict):
+        raise GeomechInputError(f"lock must be a mapping {{joint name: value}}, got {lock!r}")
+    space = ConfigurationSpace(model)
+    q = space.neutral()
+    ids = []
+    for name, value in lock.items():
+        if not isinstance(name, str) or not model.existJointName(name):
+            names = [model.names[i] for i in range(1, model.njoints)]
+            raise GeomechInputError(f"lock: no joint named {name!r}; the model's joints are {names}")
+        jid = model.getJointId(name)
+        joint = space.joints[jid - 1]
+        values = np.atleast_1d(np.asarray(value, dtype=float)) if not isinstance(value, (str, bool)) else None
+        if values is None or values.shape != (joint.nv,) or not np.all(np.isfinite(values)):
+            raise GeomechInputError(f"lock[{name!r}] must be {joint.nv} finite number(s) (the coordinates of a "
+                                    f"{joint.kind} joint), got {value!r}")
+        q[joint.idx_q:joint.idx_q + joint.nq] = joint.from_coordinates(values)
+        ids.append(jid)
+    reduced = pin.buildReducedModel(model, sorted(ids), q)
+    return reduced, sorted(ids), q
+
+
+#: relative tolerance of the inertia checks (eigenvalues, triangle inequality)
+INERTIA_TOLERANCE = 1e-12
+
+
+def check_inertias(model: pin.Model):
+    """Refuse physically impossible inertias, naming the link: a negative or non-finite mass, a
+    rotational inertia that is not positive semi-definite, or principal moments that break the
+    triangle inequality ``I1 <= I2 + I3``."""
+    for i in range(1, model.njoints):
+        inertia = model.inertias[i]
+        m = float(inertia.mass)
+        I = np.asarray(inertia.inertia, dtype=float)
+        links = [f.name for f in model.frames if f.parentJoint == i and f.type == pin.FrameType.BODY] \
+            or [model.names[i]]
+        where = f"link {'/'.join(links)} (joint '{model.names[i]}')"
+        if not np.isfinite(m) or m < 0 or not np.all(np.isfinite(I)):
+            raise GeomechInputError(f"{where} has mass {m!r} and inertia {I.tolist()}: the mass must be a "
+                                    "finite number >= 0 and the inertia finite; fix the URDF's <inertial>")
+        if m == 0 and not np.any(I):
+            continue
+        eig = np.linalg.eigvalsh(0.5 * (I + I.T))
+        scale = max(float(np.abs(eig).max()), 1e-300)
+        if eig[0] < -INERTIA_TOLERANCE * scale or eig[2] > eig[0] + eig[1] + INERTIA_TOLERANCE * scale:
+            raise GeomechInputError(
+                f"{where} has a rotational inertia with principal moments {eig.tolist()}, which no rigid "
+                "body has (they must be >= 0 and satisfy the triangle inequality I1 <= I2 + I3); fix the "
+                "URDF's <inertia>")
 
 
 def as_vector(x, size: int, name: str) -> np.ndarray:

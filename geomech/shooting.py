@@ -1,27 +1,33 @@
 r"""Single and multiple shooting for the two-point boundary value problem on ``D``.
 
-Problem (MATH.md section 7). Given the optimal control problem of a system, a start and a goal
-``xi = (q, y)`` of ``D`` (``(N,)`` each, ``N = n + k``) and a horizon ``T > 0``, find the initial
-costate ``pi_0 = (p_q, p_y)(0)`` ``(N,)`` whose discrete Hamiltonian flow reaches the goal::
+Problem. Given the optimal control problem of a system, a start and a goal ``(q, y)`` of ``D``
+(``(nq + k,)`` each) and a horizon ``T > 0``, find the initial costate ``pi_0 = (mu, p_y)(0)``
+``(N,)``, ``N = nv + k``, whose discrete Hamiltonian flow reaches the goal::
 
     z_0 = (start, pi_0),    z_{i+1} = Phi_{h_i}(z_i)  (one step of the chosen integrator),
-    r(pi_0) = xi(z_M) - goal = 0                       ((N,) boundary residual)
+    r(pi_0) = (difference(q_goal, q_M), y_M - y_goal) = 0      ((N,) boundary residual)
 
-with ``t_0 = 0, ..., t_M = T`` the grid of :func:`geomech.integrate.time_grid`. The heading and
-every other coordinate of the goal are compared as given (no angle wrapping): a goal heading
-``pi`` and ``-pi`` are different problems.
+with ``t_0 = 0, ..., t_M = T`` the grid of :func:`geomech.integrate.time_grid`. On ``R^n``
+``difference(q_goal, q_M) = q_M - q_goal``: every coordinate of the goal is compared as given (a
+revolute heading ``pi`` and ``-pi`` are different problems); on a Lie group it is the group's
+logarithm: a continuous joint or a planar root needs no angle wrapping (a goal heading
+``2 pi`` is the start heading).
 
 Multiple shooting (``segments = S > 1``) cuts the grid at step indices ``b_0 = 0 < b_1 < ... <
-b_S = M`` (as equal as possible) and adds the states ``w_s`` ``(2N,)`` at ``t_{b_s}``,
-``s = 1..S-1``, as unknowns; ``Phi^s`` is the flow over segment ``s``::
+b_S = M`` (as equal as possible) and adds the states at ``t_{b_s}``, ``s = 1..S-1``, as unknowns,
+in local coordinates ``x_s = (d_s, y_s, mu_s, p_y,s)`` ``(2N,)`` around a reference configuration
+``qbar_s`` (the guess: the start-to-goal interpolation), ``q_s = qbar_s (+) d_s``; ``Phi^s`` is
+the flow over segment ``s`` and ``[z' - z]`` the local difference
+``(difference(q, q'), y' - y, mu' - mu, p_y' - p_y)``::
 
-    x = (pi_0, w_1, ..., w_{S-1})                       (N + 2N (S - 1),)
-    r(x) = (Phi^0(start, pi_0) - w_1, ..., Phi^{S-2}(w_{S-2}) - w_{S-1},
-            xi(Phi^{S-1}(w_{S-1})) - goal)              (N + 2N (S - 1),)
+    x = (pi_0, x_1, ..., x_{S-1})                       (N + 2N (S - 1),)
+    r(x) = ([Phi^0(start, pi_0) - z_1], ..., [Phi^{S-2}(z_{S-2}) - z_{S-1}],
+            boundary residual of Phi^{S-1}(z_{S-1}))    (N + 2N (S - 1),)
 
 The Jacobian is exact for the discrete flow: the product of the step Jacobians
 ``dz_{i+1}/dz_i`` (:func:`geomech.integrators.step_jacobian`: automatic differentiation and, for
-implicit steps, the implicit function theorem), never finite differences.
+implicit steps, the implicit function theorem), through the recentring of each step and the
+derivatives of ``difference`` and ``(+)`` (automatic differentiation), never finite differences.
 
 Globalisation: Levenberg-Marquardt with Nielsen's damping update on ``1/2 |r|^2`` (each step the
 least-squares solution of ``[J; sqrt(mu) I] dx = [-r; 0]``, so a singular ``J`` is harmless).
@@ -52,6 +58,7 @@ import time
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 
+import casadi as ca
 import numpy as np
 
 from . import integrators
@@ -84,13 +91,15 @@ class BoundaryValueProblem:
     ----------
     ocp : OptimalControlProblem
     start, goal
-        Points of ``D``: an ``(N,)`` array ``(q, y)``; a pair ``(q, y)``; or a mapping with
-        ``"q"`` and exactly one of ``"y"`` (adapted coordinates) and ``"qdot"`` (refused unless
-        ``A(q) qdot = 0``).
+        Points of ``D``: an ``(nq + k,)`` array ``(q, y)``; a pair ``(q, y)``; or a mapping with
+        ``"q"`` (``(nq,)``, Pinocchio's configuration: write angles with
+        ``system.configuration``) and exactly one of ``"y"`` (``(k,)``, adapted coordinates) and
+        ``"qdot"`` (``(nv,)``, projected onto ``D`` when within the tolerance of
+        :meth:`~geomech.system.NonholonomicSystem.adapted_velocity`, refused farther away).
     T : float
         Horizon, finite and ``> 0``.
 
-    Attributes ``start``, ``goal`` ``(N,)`` (q then y), ``T``, ``ocp``, ``system``.
+    Attributes ``start``, ``goal`` ``(nq + k,)`` (q then y), ``T``, ``ocp``, ``system``.
     """
 
     def __init__(self, ocp: OptimalControlProblem, start, goal, T):
@@ -112,8 +121,8 @@ class BoundaryValueProblem:
 
 
 def _point(ocp, value, name) -> np.ndarray:
-    """A point ``(q, y)`` of ``D`` as an ``(N,)`` array, from any of the accepted forms."""
-    n, k = ocp.n, ocp.k
+    """A point ``(q, y)`` of ``D`` as an ``(nq + k,)`` array, from any of the accepted forms."""
+    n, k = ocp.nq, ocp.k
     if isinstance(value, Mapping):
         unknown = set(value) - {"q", "y", "qdot"}
         if unknown:
@@ -122,21 +131,21 @@ def _point(ocp, value, name) -> np.ndarray:
             raise GeomechInputError(f"{name}: the configuration q is missing")
         if ("y" in value) == ("qdot" in value):
             raise GeomechInputError(f"{name}: give the velocity exactly once, as y (adapted coordinates) or qdot")
-        q = as_vector(value["q"], n, f"{name}.q")
+        q = ocp.system.space.check(value["q"], f"{name}.q")
         if "y" in value:
             y = as_vector(value["y"], k, f"{name}.y")
         else:
-            qdot = as_vector(value["qdot"], n, f"{name}.qdot")
+            qdot = as_vector(value["qdot"], ocp.nv, f"{name}.qdot")
             try:
                 y = ocp.system.adapted_velocity(q, qdot)
             except ConstraintError as error:
                 raise ConstraintError(f"{name}: {error}") from None
     elif (isinstance(value, (tuple, list)) and len(value) == 2
           and all(np.ndim(v) == 1 for v in value)):
-        q, y = as_vector(value[0], n, f"{name}.q"), as_vector(value[1], k, f"{name}.y")
+        q, y = ocp.system.space.check(value[0], f"{name}.q"), as_vector(value[1], k, f"{name}.y")
     else:
         xi = as_vector(value, n + k, f"{name} (q then y)")
-        q, y = xi[:n], xi[n:]
+        q, y = ocp.system.space.check(xi[:n], f"{name}.q"), xi[n:]
     try:
         ocp.system.check_state(q, y)
     except GeomechInputError as error:
@@ -151,14 +160,14 @@ class ShootingResult:
     Attributes
     ----------
     success, message
-    p0 : (N,) costates ``(p_q, p_y)`` at ``t = 0``.
+    p0 : (N,) costates ``(mu, p_y)`` at ``t = 0`` (``N = nv + k``).
     trajectory : Trajectory or None
         The discrete extremal ``z = (q, y, p_q, p_y)`` on the whole grid (multiple shooting:
         the segments joined); None if even the best iterate's flow could not be computed.
     t : (M+1,) times;  u : (M+1, m) optimal control ``u*(z_k)``;  costates : (M+1, N).
     cost : ``int_0^T C dt`` by the trapezoidal rule on the grid (nan without a trajectory).
     residual : inf-norm of the residual (boundary and, for ``segments > 1``, continuity).
-    boundary_residual : (N,) ``xi(T) - goal`` of the trajectory.
+    boundary_residual : (N,) ``(difference(q_goal, q(T)), y(T) - y_goal)`` of the trajectory.
     iterations : Levenberg-Marquardt iterations in all (accepted and rejected trial steps).
     evaluations : flows (with Jacobian) computed;  perturbations : perturbations applied;
     continuation_steps : solves of the continuation in T (0 if not needed).
@@ -244,31 +253,39 @@ class _Shooting:
             self.steps.append(np.diff(time_grid(duration, h)))
         self.S = segments
         self.size = N + 2 * N * (segments - 1)
+        self.geometry = _geometry(bvp.ocp)
+        nq, k = self.ocp.nq, self.ocp.k
+        # reference configurations and velocities of the segment states: start to goal
+        self.references = []
+        for s in range(self.S):
+            lam = self.starts[s] / bvp.T
+            q = self.geometry.interpolate(bvp.start[:nq], bvp.goal[:nq], lam)
+            self.references.append(np.concatenate([q, (1 - lam) * bvp.start[nq:] + lam * bvp.goal[nq:]]))
 
     def initial_states(self, x):
-        """The segment initial states ``(S, 2N)`` of the unknowns ``x``."""
-        N = self.N
-        W = np.empty((self.S, 2 * N))
-        W[0, :N], W[0, N:] = self.bvp.start, x[:N]
-        if self.S > 1:
-            W[1:] = x[N:].reshape(self.S - 1, 2 * N)
+        """The segment initial states ``(S, nz)`` of the unknowns ``x``."""
+        N, nq = self.N, self.ocp.nq
+        W = np.empty((self.S, self.ocp.nz))
+        W[0, :nq + self.ocp.k], W[0, nq + self.ocp.k:] = self.bvp.start, x[:N]
+        for s in range(1, self.S):
+            local = x[N + 2 * N * (s - 1):N + 2 * N * s]
+            W[s] = self.geometry.state(self.references[s][:nq], local)
         return W
 
     def unknowns(self, p0, W=None):
-        """``x`` from ``p0`` and (for multiple shooting) the states ``W[1:]``."""
-        return np.concatenate([p0] + ([] if W is None else [W[1:].ravel()]))
-
-    def guess_states(self, p0):
-        """Segment states ``(S, 2N)`` for a costate guess ``p0``: ``(q, y)`` on the straight line
-        from start to goal (at the segment start times), costates ``p0``."""
-        W = np.empty((self.S, 2 * self.N))
-        for s in range(self.S):
-            lam = self.starts[s] / self.bvp.T
-            W[s] = np.concatenate([(1 - lam) * self.bvp.start + lam * self.bvp.goal, p0])
-        return W
+        """``x`` from ``p0`` and (for multiple shooting) the segment states ``W[1:]`` ``(S-1, nz)``
+        (default: the reference states with costates ``p0``)."""
+        parts = [np.asarray(p0, float)]
+        nq = self.ocp.nq
+        for s in range(1, self.S):
+            if W is None:
+                parts.append(np.concatenate([np.zeros(self.ocp.nv), self.references[s][nq:], p0]))
+            else:
+                parts.append(self.geometry.local(self.references[s][:nq], W[s]))
+        return np.concatenate(parts)
 
     def _flow(self, s, z):
-        """End state ``(2N,)`` of segment ``s`` from ``z`` and its Jacobian ``(2N, 2N)``: the
+        """End state ``(nz,)`` of segment ``s`` from ``z`` and its Jacobian ``(nz, nz)``: the
         product of the step Jacobians. Raises _FlowFailure naming the step that failed."""
         method = self.integrator
         Jac = np.eye(z.size)
@@ -288,9 +305,19 @@ class _Shooting:
             t += hi
         return z, Jac
 
+    def boundary(self, z):
+        """``(difference(q_goal, q), y - y_goal)`` ``(N,)`` of a state ``z`` and its Jacobian in
+        ``z`` ``(N, nz)``."""
+        nq, k = self.ocp.nq, self.ocp.k
+        d, _, d_q = self.geometry.difference(self.bvp.goal[:nq], z[:nq])
+        J = np.zeros((self.N, self.ocp.nz))
+        J[:self.ocp.nv, :nq] = d_q
+        J[self.ocp.nv:, nq:nq + k] = np.eye(k)
+        return np.concatenate([d, z[nq:nq + k] - self.bvp.goal[nq:]]), J
+
     def __call__(self, x):
         """Residual ``(size,)`` and Jacobian ``(size, size)`` at ``x``; raises _FlowFailure."""
-        N, S = self.N, self.S
+        N, S, nq, nv = self.N, self.S, self.ocp.nq, self.ocp.nv
         W = self.initial_states(x)
         r = np.empty(self.size)
         Jr = np.zeros((self.size, self.size))
@@ -298,19 +325,77 @@ class _Shooting:
             z1, M = self._flow(s, W[s])
             row = 2 * N * s
             col = 0 if s == 0 else N + 2 * N * (s - 1)
-            Ms = M[:, N:] if s == 0 else M
+            # derivative of the segment's initial state in its unknowns
+            E = M[:, nq + self.ocp.k:] if s == 0 else M @ self.geometry.state_derivative(self.references[s][:nq], x[col:col + 2 * N])
             if s < S - 1:
-                r[row:row + 2 * N] = z1 - W[s + 1]
-                Jr[row:row + 2 * N, col:col + Ms.shape[1]] = Ms
                 nxt = N + 2 * N * s
-                Jr[row:row + 2 * N, nxt:nxt + 2 * N] -= np.eye(2 * N)
+                gap, d_next, d_end = self.geometry.local_difference(W[s + 1], z1)
+                r[row:row + 2 * N] = gap
+                Jr[row:row + 2 * N, col:col + E.shape[1]] = d_end @ E
+                Jr[row:row + 2 * N, nxt:nxt + 2 * N] = d_next @ self.geometry.state_derivative(
+                    self.references[s + 1][:nq], x[nxt:nxt + 2 * N])
             else:
-                r[row:] = z1[:N] - self.bvp.goal
-                Jr[row:, col:col + Ms.shape[1]] = Ms[:N]
+                r[row:], B = self.boundary(z1)
+                Jr[row:, col:col + E.shape[1]] = B @ E
         return r, Jr
 
 
-# -- Levenberg-Marquardt -------------------------------------------------------------------
+class _Geometry:
+    """The configuration-space maps shooting needs, as casadi Functions of one problem:
+    ``(+)``, ``difference`` and their derivatives (all exact, by AD)."""
+
+    def __init__(self, ocp):
+        space = ocp.system.space
+        self.ocp = ocp
+        nq, nv, nz, N = ocp.nq, ocp.nv, ocp.nz, ocp.N
+        qa, qb, d = ca.SX.sym("qa", nq), ca.SX.sym("qb", nq), ca.SX.sym("d", nv)
+        diff = space.difference_expr(qa, qb)
+        self._difference = ca.Function("difference", [qa, qb], [diff, ca.jacobian(diff, qa), ca.jacobian(diff, qb)])
+        moved = space.integrate_expr(qa, d)
+        self._integrate = ca.Function("integrate", [qa, d], [moved, ca.jacobian(moved, d)])
+        self.nq, self.nv, self.nz, self.N = nq, nv, nz, N
+
+    def difference(self, qa, qb):
+        """``difference(qa, qb)`` ``(nv,)`` and its derivatives in ``qa`` and ``qb`` ``(nv, nq)``."""
+        return tuple(np.array(v) if i else np.array(v).ravel() for i, v in enumerate(self._difference(qa, qb)))
+
+    def interpolate(self, qa, qb, lam):
+        """``qa (+) lam difference(qa, qb)`` ``(nq,)``."""
+        d = self.difference(qa, qb)[0]
+        return np.array(self._integrate(qa, lam * d)[0]).ravel()
+
+    def state(self, q_ref, local):
+        """The state ``(q_ref (+) d, y, mu, p_y)`` ``(nz,)`` of local coordinates ``(d, y, mu, p_y)``."""
+        q = np.array(self._integrate(q_ref, local[:self.nv])[0]).ravel()
+        return np.concatenate([q, local[self.nv:]])
+
+    def state_derivative(self, q_ref, local):
+        """``d state / d local`` ``(nz, 2N)``."""
+        D = np.zeros((self.nz, 2 * self.N))
+        D[:self.nq, :self.nv] = np.array(self._integrate(q_ref, local[:self.nv])[1])
+        D[self.nq:, self.nv:] = np.eye(self.nz - self.nq)
+        return D
+
+    def local(self, q_ref, z):
+        """The local coordinates ``(difference(q_ref, q), y, mu, p_y)`` ``(2N,)`` of a state."""
+        return np.concatenate([self.difference(q_ref, z[:self.nq])[0], z[self.nq:]])
+
+    def local_difference(self, za, zb):
+        """``[zb - za]`` ``(2N,)`` and its derivatives in ``za`` and ``zb`` ``(2N, nz)``."""
+        d, d_a, d_b = self.difference(za[:self.nq], zb[:self.nq])
+        rest = self.nz - self.nq
+        A, B = np.zeros((2 * self.N, self.nz)), np.zeros((2 * self.N, self.nz))
+        A[:self.nv, :self.nq], B[:self.nv, :self.nq] = d_a, d_b
+        A[self.nv:, self.nq:], B[self.nv:, self.nq:] = -np.eye(rest), np.eye(rest)
+        return np.concatenate([d, zb[self.nq:] - za[self.nq:]]), A, B
+
+
+def _geometry(ocp) -> _Geometry:
+    cache = ocp.__dict__.setdefault("_kernel_cache", {})
+    if "shooting_geometry" not in cache:
+        cache["shooting_geometry"] = _Geometry(ocp)
+    return cache["shooting_geometry"]
+
 
 @dataclass
 class _Solve:
@@ -425,17 +510,18 @@ def _levenberg_marquardt(evaluate, x, tol, max_iter, max_perturbations):
 
 def _time_scaled(problem, x, alpha):
     """The unknowns ``x`` mapped from horizon ``T`` to ``alpha T`` by the time scaling
-    ``t -> alpha t``: ``y -> y / alpha``, ``p_q -> p_q / alpha^3``, ``p_y -> p_y / alpha^2``.
+    ``t -> alpha t``: ``y -> y / alpha``, ``mu -> mu / alpha^3``, ``p_y -> p_y / alpha^2``
+    (configurations unchanged).
 
     For a drift quadratic in ``y``, no potential, the cost ``1/2 |u|^2`` and rest at both ends the
     scaled extremal is exactly the extremal of the scaled problem (and of its discrete flow with
     step ``alpha h``); otherwise it is only a predictor."""
-    n, k, N = problem.ocp.n, problem.ocp.k, problem.N
+    n, N = problem.ocp.nv, problem.N
     x = np.array(x, float)
     x[:n] /= alpha ** 3
     x[n:N] /= alpha ** 2
     for s in range(problem.S - 1):
-        w = x[N + 2 * N * s:N + 2 * N * (s + 1)]  # a view: (q, y, p_q, p_y)
+        w = x[N + 2 * N * s:N + 2 * N * (s + 1)]  # a view: (d, y, mu, p_y)
         w[n:N] /= alpha
         w[N:N + n] /= alpha ** 3
         w[N + n:] /= alpha ** 2
@@ -524,8 +610,9 @@ def shoot(bvp: BoundaryValueProblem, method="midpoint", h=0.05, segments: int = 
     method : a registered integrator name or an Integrator (default ``"midpoint"``).
     h : step of the grid ``time_grid(T, h)``.
     segments : number of shooting segments, ``1 <= segments <= steps``.
-    p0 : ``(N,)`` guess of ``(p_q, p_y)(0)``; default zero. For multiple shooting the segment
-        states start with ``(q, y)`` on the straight line from start to goal and costates ``p0``.
+    p0 : ``(N,)`` guess of ``(mu, p_y)(0)``; default zero. For multiple shooting the segment
+        states start with ``(q, y)`` on the interpolation from start to goal (``(+)`` and
+        ``difference``) and costates ``p0``.
     tol : the inf-norm of the residual at which the solve stops (default ``1e-11``).
     max_iter : Levenberg-Marquardt iterations of the direct solve; the continuation in ``T``
         gets ``3 max_iter`` more in all.
@@ -555,7 +642,7 @@ def shoot(bvp: BoundaryValueProblem, method="midpoint", h=0.05, segments: int = 
     clock = time.perf_counter()
     horizons = _Horizons(bvp, integrator, float(h), int(segments), newton_tol, newton_max_iter)
     problem = horizons(1.0)
-    x0 = problem.unknowns(p0, problem.guess_states(p0) if segments > 1 else None)
+    x0 = problem.unknowns(p0)
 
     solve = _levenberg_marquardt(problem, x0, tol, max_iter, max_perturbations)
     iterations, evaluations, perturbations, steps = solve.iterations, solve.evaluations, solve.perturbations, 0
@@ -587,7 +674,7 @@ def shoot(bvp: BoundaryValueProblem, method="midpoint", h=0.05, segments: int = 
         if solve.converged and not success:
             message = f"{message}; but the integrated trajectory misses by {residual:.2e}"
     return ShootingResult(bvp=bvp, success=success, message=f"{'success' if success else 'FAILED'}: {message}",
-                          p0=W[0, N:].copy(), trajectory=trajectory, residual=float(residual),
+                          p0=W[0, -N:].copy(), trajectory=trajectory, residual=float(residual),
                           boundary_residual=boundary, iterations=iterations, evaluations=evaluations,
                           method=integrator.name, h=float(h), segments=int(segments),
                           perturbations=perturbations, continuation_steps=steps,
@@ -609,7 +696,7 @@ def _assemble(problem, W, newton_tol, newton_max_iter):
         except (NewtonConvergenceError, SolverError, GeomechInputError) as error:
             return None, f"the flow fails on segment {s}: {error}", None
         if s + 1 < problem.S:
-            gap = max(gap, _norm(seg.z[-1] - W[s + 1]))
+            gap = max(gap, _norm(problem.geometry.local_difference(W[s + 1], seg.z[-1])[0]))
         first = 0 if s == 0 else 1  # a segment's first node is the previous segment's last
         ts.append(seg.t[first:] + problem.starts[s])
         zs.append(seg.z[first:])
@@ -617,6 +704,6 @@ def _assemble(problem, W, newton_tol, newton_max_iter):
         seconds += seg.seconds
     t, Z = np.concatenate(ts), np.concatenate(zs)
     t[-1] = problem.bvp.T
-    boundary = Z[-1, :N] - problem.bvp.goal
+    boundary = problem.boundary(Z[-1])[0]
     trajectory = Trajectory(ocp, t, Z, problem.integrator.name, np.concatenate(its), seconds)
     return trajectory, max(gap, _norm(boundary)), boundary

@@ -3,47 +3,60 @@ the Hamel equations, with a numeric API that reads like the mathematics."""
 
 from __future__ import annotations
 
+import warnings
+
 import casadi as ca
 import numpy as np
 import pinocchio as pin
 
 from .constraints import as_sx_matrix
-from .distribution import Distribution, assemble_constraints
-from .errors import ConstraintError, GeomechInputError
+from .distribution import Chart, Distribution, assemble_constraints
+from .errors import ConstraintError, GeomechInputError, GeomechWarning
 from .hamel import hamel_drift
 from .model import RobotModel, as_vector
 
+
 def input_matrix_expr(input_matrix, q, k) -> ca.SX:
     """``B(q)`` ``(k, m)`` from a callable ``q -> B(q)`` written with casadi operations."""
+    if not callable(input_matrix):
+        raise GeomechInputError(f"input_matrix must be a callable q -> B(q) (a (k, m) casadi expression), "
+                                f"got {input_matrix!r}")
     B = as_sx_matrix(input_matrix(q), "input_matrix")
-    if B.shape[0] != k:
-        raise GeomechInputError(f"input_matrix must have k = {k} rows, got shape {B.shape}")
+    if B.shape[0] != k or B.shape[1] < 1:
+        raise GeomechInputError(f"input_matrix must have k = {k} rows and at least one column, got shape {B.shape}")
     return B
 
 
 #: number of random configurations at which constraints and bases are checked on construction
 N_SAMPLES = 8
+#: relative distance (kinetic metric) of a velocity to D below which it is projected onto D
+VELOCITY_TOLERANCE = 1e-4
 
 
 class NonholonomicSystem:
-    """``Q`` with metric ``M(q)``, constraints ``A(q) qdot = 0``, basis ``rho(q)`` of ``D``.
+    """``Q`` with metric ``M(q)``, constraints ``A(q) v = 0``, basis ``rho(q)`` of ``D``.
 
     Parameters
     ----------
     robot : RobotModel or pinocchio.Model
     constraints : list of Constraint
-        Knife edges, rolling wheels, generic ``A(q)``. Dependent rows are dropped (and
-        named in a :class:`~geomech.errors.GeomechWarning`) unless ``on_redundant="error"``.
+        Knife edges, rolling wheels, skid steer, generic ``A(q)``; an empty list is a holonomic
+        system (``D = TQ``). Dependent rows are dropped (and named in a
+        :class:`~geomech.errors.GeomechWarning`) unless ``on_redundant="error"``.
     basis : callable or None
-        ``q -> rho(q)`` written with casadi operations, ``(n, k)``; None builds one
-        automatically (a local basis; a clear error where it degenerates).
+        ``q -> rho(q)``: given the ``(nq,)`` casadi symbol ``q``, an ``(nv, k)`` expression
+        written with casadi operations; None builds one automatically (a local basis; a clear
+        error where it degenerates).
     input_matrix : callable or None
-        ``q -> B(q)``, ``(k, m)``; default ``I_k`` (the paper's convention).
+        ``q -> B(q)``, ``(k, m)``; default ``I_k`` (the paper's convention). The system is its
+        only owner: Hamel's equations and every optimal control problem of the system use it.
     name, coordinate_names, velocity_names, trail_frame : optional labels; ``trail_frame`` is
         the frame whose path replays draw.
 
-    Dimensions: ``n`` (``Q``), ``c`` (independent constraints), ``k = n - c`` (rank of ``D``),
-    ``N = n + k`` (``D``), ``m`` (controls).
+    Dimensions: ``nq`` (a configuration ``q``, Pinocchio's), ``nv == n`` (a velocity ``v``, the
+    dimension of ``Q``), ``c`` (independent constraints), ``k = nv - c`` (rank of ``D``),
+    ``N = nv + k`` (the dimension of ``D``), ``m`` (controls). Every array named ``q`` has ``nq``
+    entries; ``qdot`` is Pinocchio's ``v`` and has ``nv``.
     """
 
     def __init__(self, robot, constraints, basis=None, *, input_matrix=None, name=None,
@@ -54,24 +67,37 @@ class NonholonomicSystem:
         if not isinstance(robot, RobotModel):
             raise GeomechInputError(f"robot must be a RobotModel or pinocchio.Model, got {type(robot).__name__}")
         self.robot = robot
+        self.space = robot.space
         self.name = name or robot.model.name or "system"
         rng = np.random.default_rng(seed)
         samples = [robot.random_configuration(rng) for _ in range(N_SAMPLES)]
+        _check_mass_matrix(robot, samples)
         self.constraint_names, A = assemble_constraints(robot, constraints, samples, on_redundant)
         self.distribution = Distribution(robot, A, basis, samples, basis_reference)
-        self.n, self.c, self.k = robot.n, self.distribution.c, self.distribution.k
+        self.nq, self.nv = robot.nq, robot.nv
+        self.n, self.c, self.k = robot.nv, self.distribution.c, self.distribution.k
         self.N = self.n + self.k
         if trail_frame is not None:
             robot.frame_id(trail_frame)
         self.trail_frame = trail_frame
-        self.coordinate_names = list(coordinate_names or robot.joint_names)
+        self.coordinate_names = list(coordinate_names or _coordinate_names(robot))
         self.velocity_names = list(velocity_names or [f"y{i + 1}" for i in range(self.k)])
+        self._base = _planar_base(robot)
+        self._check_mobility(samples, constraints)
 
         q, d = robot.q, self.distribution
+        self.chart = Chart(robot, d)
         self.y = ca.SX.sym("y", self.k)
-        self.F = hamel_drift(q, self.y, d.rho, d.Pi, d.G_D, robot.V)
+        # Hamel's drift in the chart at q, at w = 0 (intrinsic). On R^n the chart is psi = q + w and
+        # this is the coordinate formula, written directly in q (the same expression, smaller)
+        if self.space.vector_space:
+            self.F = hamel_drift(q, self.y, d.rho, d.Pi, d.G_D, robot.V)
+        else:
+            c = self.chart
+            self.F = ca.substitute(hamel_drift(c.w, self.y, c.rho, c.Pi, c.G_D, c.V), c.w, ca.DM.zeros(self.nv))
         self.B = ca.SX.eye(self.k) if input_matrix is None else input_matrix_expr(input_matrix, q, self.k)
         self.m = self.B.shape[1]
+        _check_input_matrix(self.B, q, samples)
         self.u = ca.SX.sym("u", self.m)
         self.energy_expr = 0.5 * ca.dot(self.y, d.G_D @ self.y) + robot.V
         self._hamel_fn = ca.Function("hamel", [q, self.y, self.u], [self.F + self.B @ self.u])
@@ -79,35 +105,125 @@ class NonholonomicSystem:
 
     # -- construction -----------------------------------------------------------------
     @classmethod
-    def from_urdf(cls, path, constraints, basis=None, gravity=True, **kwargs) -> "NonholonomicSystem":
-        """Build from a URDF file (see :class:`NonholonomicSystem` for the other arguments)."""
-        return cls(RobotModel.from_urdf(path, gravity=gravity), constraints, basis, **kwargs)
+    def from_urdf(cls, path, constraints, basis=None, *, root_joint=None, package_dirs=None, lock=None,
+                  gravity=True, **kwargs) -> "NonholonomicSystem":
+        """Build from a URDF file: ``root_joint`` (None, ``"planar"``, ``"free-flyer"`` or a
+        Pinocchio joint model), ``package_dirs`` and ``lock`` as in
+        :meth:`RobotModel.from_urdf` (no mesh file is needed); the other arguments as for
+        :class:`NonholonomicSystem`."""
+        robot = RobotModel.from_urdf(path, gravity=gravity, root_joint=root_joint, package_dirs=package_dirs,
+                                     lock=lock)
+        return cls(robot, constraints, basis, **kwargs)
+
+    def _check_mobility(self, samples, constraints):
+        """With a planar base, a D that cannot move the base at all is almost surely a modelling
+        error (four fixed wheels that all roll and do not slip, an Ackermann car with
+        independent steering): say so."""
+        d = self.distribution
+        if self._base is None or d.k == 0:
+            return
+        base = slice(self._base[1], self._base[1] + 3)
+        fn = ca.Function("rho", [self.robot.q], [d.rho])
+        moves = max(float(np.abs(np.array(fn(q))[base]).max()) for q in samples)
+        if moves <= 1e-9:
+            raise ConstraintError(
+                f"the constraints {self.constraint_names} leave the planar base of '{self.name}' unable to "
+                "move (D holds only joint motions): for fixed wheels that skid when turning use "
+                "gm.SkidSteer(base_frame, wheel_frames); for a car, a bicycle equivalent or steering "
+                "joints coupled by a LinearConstraint (README, 'Your robot from its URDF')")
+        wheels = [c for c in (constraints if isinstance(constraints, (list, tuple)) else [constraints])
+                  if type(c).__name__ == "RollingWheel"]
+        if len(wheels) >= 3 and _base_rank(fn, samples, base) == 1:
+            warnings.warn(
+                f"{len(wheels)} rolling wheels that may not slip sideways leave the base of '{self.name}' only "
+                "straight-line motion (its yaw rate is fixed by the rest): if the robot turns by skidding, "
+                "model it with gm.SkidSteer(base_frame, wheel_frames)", GeomechWarning, stacklevel=3)
+
+    # -- the configuration space ----------------------------------------------------------
+    def neutral(self) -> np.ndarray:
+        """Pinocchio's neutral configuration ``(nq,)``."""
+        return self.space.neutral()
+
+    def integrate(self, q, v) -> np.ndarray:
+        """``q (+) v`` ``(nq,)``: Pinocchio's ``integrate`` (``q`` ``(nq,)``, ``v`` ``(nv,)``)."""
+        return self.space.integrate(self._q(q), as_vector(v, self.nv, "v"))
+
+    def difference(self, q0, q1) -> np.ndarray:
+        """``log(q0^-1 q1)`` ``(nv,)``: Pinocchio's ``difference``, the ``v`` with ``q0 (+) v = q1``."""
+        return self.space.difference(self._q(q0, "q0"), self._q(q1, "q1"))
+
+    def random_configuration(self, seed=None) -> np.ndarray:
+        """A random configuration ``(nq,)`` (``seed``: an int or a numpy Generator)."""
+        rng = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
+        return self.robot.random_configuration(rng)
+
+    def configuration(self, values) -> np.ndarray:
+        """Pinocchio's ``q`` ``(nq,)`` from either ``nq`` values (checked: unit complex numbers
+        and quaternions normalised) or, when ``nq != nv``, ``nv`` coordinates with angles: a
+        value for each prismatic / revolute joint, the angle of a continuous joint, ``(x, y,
+        th)`` of a planar joint, a rotation vector for a spherical joint, position and rotation
+        vector for a free-flyer."""
+        size = np.size(values) if not isinstance(values, (str, bytes)) else -1
+        if size == self.nv and self.nv != self.nq:
+            return self.space.from_coordinates(values)
+        return self._q(values)
+
+    @property
+    def has_planar_base(self) -> bool:
+        """Whether the model's root moves in the plane: a planar root joint, or prismatic x,
+        prismatic y and revolute z joints in a chain (the sleigh's ``q = (x, y, theta)``)."""
+        return self._base is not None
+
+    def pose(self, q) -> np.ndarray:
+        """``(x, y, yaw)`` of the planar base at ``q`` ``(nq,)``."""
+        kind, _, iq = self._require_base()
+        q = self._q(q)
+        if kind == "planar":
+            return np.array([q[iq], q[iq + 1], np.arctan2(q[iq + 3], q[iq + 2])])
+        return np.array([q[iq], q[iq + 1], q[iq + 2]])
+
+    def configuration_at_pose(self, x, y, yaw, rest=None) -> np.ndarray:
+        """``q`` ``(nq,)`` with the planar base at ``(x, y, yaw)`` and the other joints as in
+        ``rest`` (``(nq,)``; default neutral)."""
+        kind, _, iq = self._require_base()
+        q = self.neutral() if rest is None else self._q(rest, "rest").copy()
+        x, y, yaw = (float(v) for v in (x, y, yaw))
+        q[iq:iq + (4 if kind == "planar" else 3)] = \
+            [x, y, np.cos(yaw), np.sin(yaw)] if kind == "planar" else [x, y, yaw]
+        return q
+
+    def _require_base(self):
+        if self._base is None:
+            raise GeomechInputError(
+                f"'{self.name}' has no planar base (a planar root joint, or x, y, theta joints): "
+                "build it with root_joint='planar'")
+        return self._base
 
     # -- numeric API ------------------------------------------------------------------
-    def _q(self, q):
-        return as_vector(q, self.n, "q")
+    def _q(self, q, name="q"):
+        return self.space.check(q, name)
 
     def _y(self, y):
         return as_vector(y, self.k, "y")
 
     def mass_matrix(self, q) -> np.ndarray:
-        """``(n, n)`` mass matrix ``M(q)``."""
+        """``(nv, nv)`` mass matrix ``M(q)``."""
         return self.robot.mass_matrix(q)
 
     def constraint_matrix(self, q) -> np.ndarray:
-        """``(c, n)`` constraint matrix ``A(q)``."""
+        """``(c, nv)`` constraint matrix ``A(q)``."""
         return self.distribution.evaluate(self._q(q))[0]
 
     def basis(self, q) -> np.ndarray:
-        """``(n, k)`` basis ``rho(q)`` of ``D_q``."""
+        """``(nv, k)`` basis ``rho(q)`` of ``D_q``."""
         return self.distribution.evaluate(self._q(q))[1]
 
     def coefficient_map(self, q) -> np.ndarray:
-        """``(k, n)`` coefficient map ``Pi(q)`` of the ``M``-orthogonal projector."""
+        """``(k, nv)`` coefficient map ``Pi(q)`` of the ``M``-orthogonal projector."""
         return self.distribution.evaluate(self._q(q))[2]
 
     def projector(self, q) -> np.ndarray:
-        """``(n, n)`` ``M``-orthogonal projector ``P(q)`` onto ``D_q``."""
+        """``(nv, nv)`` ``M``-orthogonal projector ``P(q)`` onto ``D_q``."""
         return self.distribution.evaluate(self._q(q))[3]
 
     def constrained_metric(self, q) -> np.ndarray:
@@ -120,7 +236,7 @@ class NonholonomicSystem:
         return np.array(self._hamel_fn(self._q(q), self._y(y), u)).ravel()
 
     def velocity(self, q, y) -> np.ndarray:
-        """``(n,)`` ``qdot = rho(q) y``."""
+        """``(nv,)`` ``v = rho(q) y``."""
         return self.basis(q) @ self._y(y)
 
     def energy(self, q, y) -> float:
@@ -131,25 +247,109 @@ class NonholonomicSystem:
         """Gravity potential ``V(q)``."""
         return self.robot.potential(q)
 
-    def adapted_velocity(self, q, qdot, tol: float = 1e-9) -> np.ndarray:
-        """``(k,)`` ``y = Pi(q) qdot`` for ``qdot`` in ``D_q``; raises if ``A(q) qdot != 0``."""
+    def project_velocity(self, q, qdot) -> np.ndarray:
+        """``P(q) qdot`` ``(nv,)``: the ``M``-orthogonal projection of a velocity onto ``D_q``."""
+        return self.projector(q) @ as_vector(qdot, self.nv, "qdot")
+
+    def adapted_velocity(self, q, qdot, tol: float = VELOCITY_TOLERANCE) -> np.ndarray:
+        """``(k,)`` ``y = Pi(q) qdot`` for a velocity ``qdot`` ``(nv,)`` in ``D_q``, or within
+        ``tol`` of it: relative to ``|qdot|``, ``|qdot - P qdot|_M / |qdot|_M <= tol`` (then
+        ``y = Pi qdot`` is the adapted velocity of the projection ``P qdot``; URDF numbers such
+        as ``rpy = 1.57`` put hand-made velocities ``1e-6`` off ``D``). Farther away it raises,
+        saying how far and how to project (:meth:`project_velocity`)."""
         q = self._q(q)
-        qdot = as_vector(qdot, self.n, "qdot")
-        A, _, Pi, _, _ = self.distribution.evaluate(q)
-        residual = np.abs(A @ qdot).max() if A.size else 0.0
-        if residual > tol * max(1.0, np.abs(qdot).max()):
+        qdot = as_vector(qdot, self.nv, "qdot")
+        A, _, Pi, P, _ = self.distribution.evaluate(q)
+        M = self.robot.mass_matrix(q)
+        off = qdot - P @ qdot
+        size = float(np.sqrt(max(qdot @ M @ qdot, 0.0)))
+        distance = float(np.sqrt(max(off @ M @ off, 0.0)))
+        if distance > tol * max(size, 1e-300) and distance > 1e-14:
+            residual = np.abs(A @ qdot).max() if A.size else 0.0
             raise ConstraintError(
-                f"qdot = {qdot.tolist()} is not in D at q = {q.tolist()}: max |A(q) qdot| = "
-                f"{residual:.3e}; give a velocity that satisfies the constraints "
-                f"({', '.join(self.constraint_names)})")
+                f"qdot = {qdot.tolist()} is not in D at q = {q.tolist()}: its distance to D is "
+                f"{distance:.3e} ({distance / max(size, 1e-300):.2e} of |qdot|, in the kinetic metric; "
+                f"max |A(q) qdot| = {residual:.3e}), above the tolerance {tol:g}; give a velocity that "
+                f"satisfies the constraints ({', '.join(self.constraint_names)}), or project it with "
+                "system.project_velocity(q, qdot)")
+        if distance > 1e-14 * max(size, 1.0):
+            warnings.warn(f"qdot is {distance / max(size, 1e-300):.2e} (relative) off D; using its projection "
+                          "P(q) qdot", GeomechWarning, stacklevel=3)
         return Pi @ qdot
 
     def check_state(self, q, y):
-        """Validate a point ``(q, y)`` of ``D``: shapes, finiteness, a non-degenerate basis."""
+        """Validate a point ``(q, y)`` of ``D``: shapes, finiteness, normalised unit complex
+        numbers / quaternions, a non-degenerate basis."""
         q, y = self._q(q), self._y(y)
         self.distribution.evaluate(q)
         return q, y
 
     def __repr__(self):
-        return (f"NonholonomicSystem({self.name!r}, n={self.n}, k={self.k}, "
+        return (f"NonholonomicSystem({self.name!r}, nq={self.nq}, nv={self.nv}, k={self.k}, "
                 f"constraints={self.constraint_names})")
+
+
+
+def _coordinate_names(robot):
+    """One name per entry of ``q`` ``(nq,)``: the joint's name, with a suffix for multi-entry joints."""
+    suffixes = {"continuous": ("cos", "sin"), "planar": ("x", "y", "cos", "sin"),
+                "spherical": ("qx", "qy", "qz", "qw"), "free_flyer": ("x", "y", "z", "qx", "qy", "qz", "qw")}
+    names = []
+    for j in robot.joints:
+        names += [j.name] if j.nq == 1 else [f"{j.name}.{s}" for s in suffixes[j.kind]]
+    return names
+
+
+def _planar_base(robot):
+    """``(kind, idx_v, idx_q)`` of a planar base, or None: a planar joint on the world with an
+    upright placement, or prismatic x, y and revolute z joints in a chain from the world with
+    identity placements."""
+    joints, model = robot.joints, robot.model
+    if not joints:
+        return None
+    upright = lambda i: np.allclose(np.asarray(model.jointPlacements[i].rotation), np.eye(3))  # noqa: E731
+    j0 = joints[0]
+    if j0.kind == "planar" and model.parents[1] == 0 and upright(1):
+        return ("planar", j0.idx_v, j0.idx_q)
+    if len(joints) >= 3 and [j.kind for j in joints[:3]] == ["prismatic", "prismatic", "revolute"]:
+        axes_ok = all(np.allclose(j.axis, e) for j, e in zip(joints[:3], np.eye(3)[[0, 1, 2]]))
+        chain = [model.parents[i] for i in (1, 2, 3)] == [0, 1, 2]
+        fixed = all(upright(i) and np.allclose(model.jointPlacements[i].translation, 0) for i in (1, 2, 3))
+        if axes_ok and chain and fixed:
+            return ("xy_theta", j0.idx_v, j0.idx_q)
+    return None
+
+
+def _base_rank(fn, samples, base):
+    ranks = []
+    for q in samples:
+        block = np.array(fn(q))[base]
+        s = np.linalg.svd(block, compute_uv=False)
+        ranks.append(int(np.sum(s > 1e-9 * max(1.0, s[0]))) if s.size else 0)
+    return max(ranks)
+
+
+def _check_mass_matrix(robot, samples):
+    """``M(q)`` positive definite at the sampled configurations, else name the coordinate."""
+    for q in samples:
+        M = robot.mass_matrix(q)
+        if not np.all(np.isfinite(M)):
+            raise GeomechInputError(f"the mass matrix of '{robot.model.name}' is not finite at q = {np.round(q, 6).tolist()}")
+        eig, vec = np.linalg.eigh(0.5 * (M + M.T))
+        if eig[0] <= 1e-12 * max(1.0, eig[-1]):
+            worst = int(np.argmax(np.abs(vec[:, 0])))
+            joint = next(j for j in robot.joints if j.idx_v <= worst < j.idx_v + j.nv)
+            raise GeomechInputError(
+                f"the mass matrix of '{robot.model.name}' is not positive definite (smallest eigenvalue "
+                f"{eig[0]:.3e}): a motion of joint '{joint.name}' carries no inertia; give the links it moves "
+                "positive masses and inertias in the URDF (a link with a missing or invalid <inertial> is "
+                "massless)")
+
+
+def _check_input_matrix(B, q, samples):
+    fn = ca.Function("B", [q], [B])
+    for qs in samples:
+        values = np.array(fn(qs))
+        if not np.all(np.isfinite(values)):
+            raise GeomechInputError(f"input_matrix has non-finite entries at q = {np.round(qs, 6).tolist()}: "
+                                    f"{values.tolist()}")

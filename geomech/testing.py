@@ -41,18 +41,21 @@ def check_distribution(system, q, tol: float = 1e-10) -> dict:
     return _fail_if(defects, tol, f"distribution of {system.name} at q = {np.round(q, 4).tolist()}")
 
 
-def check_discretization_map(dmap, system, xi, tol: float = 1e-10) -> dict:
-    """The axioms ``R(xi, 0) = (xi, xi)`` and ``dR2/dxidot - dR1/dxidot = I`` at ``xidot = 0``."""
+def check_discretization_map(dmap, system, xi, q=None, tol: float = 1e-10) -> dict:
+    """The axioms ``R(xi, 0) = (xi, xi)`` and ``dR2/dxidot - dR1/dxidot = I`` at ``xidot = 0``,
+    for ``xi = (w, y)`` ``(N,)`` in the chart at ``q`` ``(nq,)`` (default: the neutral
+    configuration)."""
     R = dmap.function(system)
-    a, b = ca.SX.sym("a", system.N), ca.SX.sym("b", system.N)
-    R1, R2 = R(a, b)
-    D = ca.Function("D", [a, b], [ca.jacobian(R2, b) - ca.jacobian(R1, b)])
+    q = system.neutral() if q is None else np.asarray(q, float)
+    c, a, b = ca.SX.sym("q", system.nq), ca.SX.sym("a", system.N), ca.SX.sym("b", system.N)
+    R1, R2 = R(c, a, b)
+    D = ca.Function("D", [c, a, b], [ca.jacobian(R2, b) - ca.jacobian(R1, b)])
     zero = np.zeros(system.N)
-    r1, r2 = (np.array(v).ravel() for v in R(xi, zero))
+    r1, r2 = (np.array(v).ravel() for v in R(q, xi, zero))
     defects = {
         "R1(xi, 0) - xi": np.abs(r1 - xi).max(),
         "R2(xi, 0) - xi": np.abs(r2 - xi).max(),
-        "dR2/dv - dR1/dv - I": np.abs(np.array(D(xi, zero)) - np.eye(system.N)).max(),
+        "dR2/dv - dR1/dv - I": np.abs(np.array(D(q, xi, zero)) - np.eye(system.N)).max(),
     }
     return _fail_if(defects, tol, f"{dmap!r} on {system.name}")
 
@@ -65,10 +68,15 @@ def symplectic_form(N: int) -> np.ndarray:
 
 
 def symplecticity_defect(method, ocp, z, h) -> float:
-    """``max |J^T Omega J - Omega|`` of the step Jacobian ``J = dz1/dz0`` at ``z``."""
-    _, J = integrators.step_jacobian(integrators.get(method), ocp, np.asarray(z, float), h)
+    """``max |J^T Omega J - Omega|`` of the step Jacobian at ``z`` ``(nz,)``, written between the
+    canonical coordinates of the retraction charts at the step's initial and final
+    configurations (:func:`geomech.integrators.canonical_jacobian`; on ``R^n`` it is
+    ``dz1/dz0``)."""
+    z = np.asarray(z, float)
+    z1, J = integrators.step_jacobian(integrators.get(method), ocp, z, h)
+    Jc = integrators.canonical_jacobian(ocp, z, z1, J)
     Om = symplectic_form(ocp.N)
-    return float(np.abs(J.T @ Om @ J - Om).max())
+    return float(np.abs(Jc.T @ Om @ Jc - Om).max())
 
 
 def check_symplectic(method, ocp, z, h, tol: float = 1e-10) -> dict:
@@ -85,12 +93,13 @@ def hamel_from_rnea(system, q, y, u=None) -> np.ndarray:
     q, y = np.asarray(q, float), np.asarray(y, float)
     model = system.robot.model
     data = model.createData()
-    rho_sym = system.distribution.rho
-    drho = ca.Function("drho", [system.robot.q, system.y],
-                       [ca.jacobian(rho_sym @ system.y, system.robot.q)])
+    # d rho[qdot] y in velocity coordinates: the derivative along q (+) t qdot at t = 0
+    w = system.chart.w
+    rho_w = ca.substitute(system.distribution.rho, system.robot.q, system.space.integrate_expr(system.robot.q, w))
+    drho = ca.Function("drho", [system.robot.q, w, system.y], [ca.jacobian(rho_w @ system.y, w)])
     rho = system.basis(q)
     qdot = rho @ y
-    bias = pin.rnea(model, data, q, qdot, np.array(drho(q, y)) @ qdot)
+    bias = pin.rnea(model, data, q, qdot, np.array(drho(q, np.zeros(system.nv), y)) @ qdot)
     G_D = rho.T @ system.mass_matrix(q) @ rho
     rhs = -rho.T @ bias
     if u is not None:

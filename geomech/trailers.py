@@ -73,7 +73,7 @@ def trailer_chain_model(n_trailers: int, *, mass=1.0, inertia=1.0, trailer_mass=
     jx = model.addJoint(0, pin.JointModelPX(), eye, "x")
     jy = model.addJoint(jx, pin.JointModelPY(), eye, "y")
     parent = model.addJoint(jy, pin.JointModelRZ(), eye, "theta")
-    model.appendBodyToJoint(parent, pin.Inertia(m0, np.zeros(3), np.diag([0.1, 0.1, J0])), eye)
+    model.appendBodyToJoint(parent, pin.Inertia(m0, np.zeros(3), np.diag([J0 / 2, J0 / 2, J0])), eye)
     model.addFrame(pin.Frame("blade", parent, eye, pin.FrameType.OP_FRAME))
     contact = eye  # the previous body's contact point, in that body's joint frame
     for i in range(N):

@@ -10,8 +10,9 @@ import numpy as np
 
 @dataclass
 class Trajectory:
-    """Times ``t`` ``(N+1,)``, states ``z`` ``(N+1, 2N_D)`` with ``z = (q, y, p_q, p_y)``,
-    Newton iterations per step ``newton_iterations`` ``(N,)``, the problem and the method name.
+    """Times ``t`` ``(M+1,)``, states ``z`` ``(M+1, nz)`` with ``z = (q, y, mu, p_y)`` (sizes
+    ``nq, k, nv, k``), Newton iterations per step ``newton_iterations`` ``(M,)``, the problem and
+    the method name.
     ``seconds`` is the wall time of the integration call, including (on the compiled path) the
     build or load of its compiled library: compilation happens once per model and method.
     """
@@ -26,16 +27,17 @@ class Trajectory:
 
     @property
     def q(self) -> np.ndarray:
-        """``(N+1, n)`` configurations."""
+        """``(M+1, nq)`` configurations (Pinocchio's ``q``)."""
         return self.ocp.split(self.z)[0]
 
     @property
     def y(self) -> np.ndarray:
-        """``(N+1, k)`` velocities in adapted coordinates."""
+        """``(M+1, k)`` velocities in adapted coordinates."""
         return self.ocp.split(self.z)[1]
 
     @property
     def p_q(self) -> np.ndarray:
+        """``(M+1, nv)`` costates ``mu`` of the velocity coordinates."""
         return self.ocp.split(self.z)[2]
 
     @property
@@ -47,54 +49,64 @@ class Trajectory:
         return self.t.size - 1
 
     def _map(self, fn, X) -> np.ndarray:
+        if X.shape[0] == 0:
+            return np.zeros((0, fn.size1_out(0)))
         return np.array(fn.map(X.shape[0])(X.T)).T
 
     def phi_d(self, squeeze: bool = True) -> np.ndarray:
-        """Discrete constraint ``phi_d(q_k, q_k+1) = A(q_mid) (q_k+1 - q_k)``, ``q_mid`` the
-        midpoint: ``(N, c)``, or ``(N,)`` when ``c = 1`` and ``squeeze``. For the sleigh this is
-        the paper's ``(x_k+1 - x_k) sin(th_mid) - (y_k+1 - y_k) cos(th_mid)``."""
+        """Discrete constraint ``phi_d(q_k, q_k+1) = A~(w/2) w`` with ``w = difference(q_k,
+        q_k+1)`` and ``A~(w) = A(q_k (+) w) Jr(q_k, w)`` the constraint in the chart at ``q_k``:
+        ``(M, c)``, or ``(M,)`` when ``c = 1`` and ``squeeze``. On ``R^n`` it is
+        ``A(q_mid) (q_k+1 - q_k)``; for the sleigh the paper's
+        ``(x_k+1 - x_k) sin(th_mid) - (y_k+1 - y_k) cos(th_mid)``."""
         if "phi_d" not in self._cache:
             system = self.ocp.system
-            q0, q1 = ca.SX.sym("q0", system.n), ca.SX.sym("q1", system.n)
+            space = system.space
+            q0, q1 = ca.SX.sym("q0", system.nq), ca.SX.sym("q1", system.nq)
             A = ca.Function("A", [system.robot.q], [system.distribution.A])
-            fn = ca.Function("phi_d", [ca.vertcat(q0, q1)], [A((q0 + q1) / 2) @ (q1 - q0)])
+            if space.vector_space:
+                value = A((q0 + q1) / 2) @ (q1 - q0)
+            else:
+                w = space.difference_expr(q0, q1)
+                value = A(space.integrate_expr(q0, w / 2)) @ (space.jr_expr(q0, w / 2) @ w)
+            fn = ca.Function("phi_d", [ca.vertcat(q0, q1)], [value])
             self._cache["phi_d"] = self._map(fn, np.hstack([self.q[:-1], self.q[1:]]))
         out = self._cache["phi_d"]
         return out[:, 0] if squeeze and out.shape[1] == 1 else out
 
     def energy(self) -> np.ndarray:
-        """``(N+1,)`` Hamiltonian ``H(z_k)``."""
+        """``(M+1,)`` Hamiltonian ``H(z_k)``."""
         if "energy" not in self._cache:
             self._cache["energy"] = self._map(self.ocp.hamiltonian_fn, self.z)[:, 0]
         return self._cache["energy"]
 
     def energy_error(self) -> np.ndarray:
-        """``(N+1,)`` ``H(z_k) - H(z_0)``."""
+        """``(M+1,)`` ``H(z_k) - H(z_0)``."""
         H = self.energy()
         return H - H[0]
 
     def constraint_residual(self) -> np.ndarray:
-        """``(N+1, c)`` continuous constraint of the velocity, ``A(q_k) rho(q_k) y_k``."""
+        """``(M+1, c)`` continuous constraint of the velocity, ``A(q_k) rho(q_k) y_k``."""
         system = self.ocp.system
         d = system.distribution
         fn = ca.Function("Arho_y", [ca.vertcat(system.robot.q, system.y)], [d.A @ d.rho @ system.y])
-        return self._map(fn, self.z[:, :system.N])
+        return self._map(fn, self.z[:, :system.nq + system.k])
 
     def controls(self) -> np.ndarray:
-        """``(N+1, m)`` optimal control ``u*(z_k)``."""
+        """``(M+1, m)`` optimal control ``u*(z_k)``."""
         return self._map(self.ocp.control_fn, self.z)
 
     def cost(self) -> float:
         """``int_0^T C(q, y, u*) dt`` by the trapezoidal rule on the grid."""
         u = self.controls()
-        n, N = self.ocp.n, self.ocp.N
+        q, y = self.q, self.y
         fn = self.ocp.cost_fn
-        C = np.array(fn.map(self.z.shape[0])(self.z[:, :n].T, self.z[:, n:N].T, u.T)).ravel()
+        C = np.array(fn.map(self.z.shape[0])(q.T, y.T, u.T)).ravel()
         return float(np.trapezoid(C, self.t)) if hasattr(np, "trapezoid") else float(np.trapz(C, self.t))
 
     def metrics(self) -> dict:
         """Summary numbers: max / final ``|phi_d|`` and ``|H - H0|``, mean Newton iterations."""
-        phi = np.abs(self.phi_d(squeeze=False)).max(axis=1) if self.steps else np.zeros(1)
+        phi = np.abs(self.phi_d(squeeze=False)).max(axis=1, initial=0.0) if self.steps else np.zeros(1)
         dH = np.abs(self.energy_error())
         return {
             "max_abs_phi_d": float(phi.max()),

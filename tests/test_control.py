@@ -59,9 +59,20 @@ def test_weighted_cost_and_input_matrix(sleigh_offset):
     ocp = gm.OptimalControlProblem(sleigh_offset, cost=lambda q, y, u: 0.5 * ca.dot(u, ca.mtimes(W, u)) + ca.dot(y, y))
     z = np.random.default_rng(2).standard_normal(10)
     np.testing.assert_allclose(ocp.control(z), np.linalg.solve(W, z[8:]), atol=1e-14)
-    forces = gm.OptimalControlProblem(sleigh_offset, input_matrix=lambda q: ca.inv(sleigh_offset.distribution.G_D))
+    s = sleigh_offset
+    with pytest.raises(gm.GeomechInputError, match="input_matrix belongs to the system"):
+        gm.OptimalControlProblem(s, input_matrix=lambda q: ca.inv(s.distribution.G_D))
+    forces_system = gm.NonholonomicSystem(s.robot, [gm.KnifeEdge("blade", axis="-y")], basis=lambda q: s.distribution.rho,
+                                          input_matrix=lambda q: ca.inv(s.distribution.G_D))
+    forces = gm.OptimalControlProblem(forces_system)
     assert forces.quadratic
     np.testing.assert_allclose(forces.vector_field(z), _fd_vector_field(forces, z), rtol=1e-6, atol=1e-7)
+    # one owner of B: Hamel's equations and the problem's dynamics agree
+    q, y, u = z[:3], z[3:5], np.array([0.7, -1.2])
+    ydot = np.array(forces.dynamics_fn(q, y, u)[1]).ravel()
+    np.testing.assert_allclose(ydot, forces_system.hamel(q, y, u), atol=1e-14)
+    np.testing.assert_allclose(forces_system.hamel(q, y, u) - forces_system.hamel(q, y),
+                               np.linalg.solve(s.constrained_metric(q), u), atol=1e-13)
 
 
 def test_non_quadratic_regular_cost(sleigh_offset):

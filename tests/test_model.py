@@ -12,9 +12,14 @@ from conftest import random_chain_model
 
 def _models():
     sleigh = gm.models.chaplygin_sleigh(m=2.0, J=0.5, a=0.3).robot
+    sleigh_se2 = gm.models.chaplygin_sleigh(m=2.0, J=0.5, a=0.3, root="planar").robot
     disk = gm.models.rolling_disk(m=1.3, r=0.4).robot
     chain = RobotModel(random_chain_model())
-    return {"sleigh": sleigh, "disk": disk, "chain": chain}
+    tree = RobotModel(random_chain_model(seed=5, lie_groups=True))
+    cart = gm.models.diff_drive().robot
+    suslov = gm.models.suslov().robot
+    return {"sleigh": sleigh, "sleigh_se2": sleigh_se2, "disk": disk, "chain": chain, "lie_tree": tree,
+            "diff_drive": cart, "suslov": suslov}
 
 
 MODELS = _models()
@@ -49,6 +54,95 @@ def test_casadi_model_matches_pinocchio(name):
     assert max(worst.values()) < 1e-12, worst
 
 
+def test_the_lie_tree_has_every_joint_type():
+    kinds = {j.kind for j in MODELS["lie_tree"].joints}
+    assert kinds == {"prismatic", "revolute", "continuous", "planar", "spherical", "free_flyer"}
+    shortnames = {MODELS["lie_tree"].model.joints[i].shortname() for i in range(1, MODELS["lie_tree"].model.njoints)}
+    assert {"JointModelRevoluteUnboundedUnaligned", "JointModelRUBX", "JointModelFreeFlyer"} <= shortnames
+
+
+def _jr_finite_difference(model, q, v):
+    """``Jr(q, v)`` from Pinocchio's integrate and difference by central differences with
+    Richardson extrapolation (accurate to about 1e-12 here)."""
+    qv = pin.integrate(model, q, v)
+
+    def central(eps):
+        J = np.zeros((model.nv, model.nv))
+        for i in range(model.nv):
+            d = np.zeros(model.nv)
+            d[i] = eps
+            J[:, i] = (pin.difference(model, qv, pin.integrate(model, q, v + d))
+                       - pin.difference(model, qv, pin.integrate(model, q, v - d))) / (2 * eps)
+        return J
+
+    return (4 * central(1e-4) - central(2e-4)) / 3
+
+
+def _same_configuration(model, a, b):
+    """Quaternions q and -q are one rotation: compare configurations through Pinocchio."""
+    return np.abs(pin.difference(model, a, b)).max()
+
+
+@pytest.mark.parametrize("name", sorted(MODELS))
+def test_group_operations_match_pinocchio(name):
+    """integrate, difference and Jr = dIntegrate(ARG1) against Pinocchio, at random q and v (large
+    and small v: the Taylor branches near 0 and the closed forms away from it)."""
+    robot = MODELS[name]
+    model, space = robot.model, robot.space
+    rng = np.random.default_rng(7)
+    worst = {"integrate": 0.0, "difference": 0.0, "Jr": 0.0, "round trip": 0.0, "tangent": 0.0}
+    for trial in range(40):
+        q, q1 = robot.random_configuration(rng), robot.random_configuration(rng)
+        v = rng.standard_normal(model.nv) * (1e-3, 0.3, 2.0)[trial % 3]
+        worst["integrate"] = max(worst["integrate"], _same_configuration(model, space.integrate(q, v),
+                                                                         pin.integrate(model, q, v)))
+        worst["difference"] = max(worst["difference"],
+                                  np.abs(space.difference(q, q1) - pin.difference(model, q, q1)).max())
+        if trial % 3:
+            worst["Jr"] = max(worst["Jr"], np.abs(space.jr(q, v) - pin.dIntegrate(model, q, v, pin.ARG1)).max())
+        else:  # small v: Pinocchio's SE(3) dIntegrate truncates its series there (3.6e-9 off at |w| ~ 1e-3)
+            worst["Jr"] = max(worst["Jr"], 0.01 * np.abs(space.jr(q, v) - _jr_finite_difference(model, q, v)).max())
+        small = v / max(1.0, np.abs(v).max())
+        worst["round trip"] = max(worst["round trip"],
+                                  np.abs(space.difference(q, space.integrate(q, small)) - small).max())
+    assert max(worst.values()) < 1e-12, worst
+
+
+def test_tangent_map_is_the_derivative_of_integrate():
+    robot = MODELS["lie_tree"]
+    import casadi as ca
+    q = ca.SX.sym("q", robot.nq)
+    T = ca.Function("T", [q], [robot.space.tangent_expr(q)])
+    rng = np.random.default_rng(2)
+    qv = robot.random_configuration(rng)
+    v = rng.standard_normal(robot.nv)
+    eps = 1e-6
+    fd = (robot.space.integrate(qv, eps * v) - robot.space.integrate(qv, -eps * v)) / (2 * eps)
+    np.testing.assert_allclose(np.array(T(qv)) @ v, fd, atol=1e-8)
+
+
+def test_configurations_are_checked_and_built_from_coordinates():
+    robot = MODELS["lie_tree"]
+    space = robot.space
+    q = space.neutral()
+    np.testing.assert_array_equal(q, pin.neutral(robot.model))
+    assert space.check(q).shape == (robot.nq,)
+    with pytest.raises(gm.GeomechInputError, match=rf"nq = {robot.nq}.*nv = {robot.nv} entries"):
+        space.check(np.zeros(robot.nv))
+    bad = q.copy()
+    bad[3:7] *= 1.001  # the free-flyer's quaternion
+    with pytest.raises(gm.GeomechInputError, match="quaternion of joint 'j0'.*norm 1.001"):
+        space.check(bad)
+    # coordinates with angles: planar (x, y, th) -> (x, y, cos, sin); a rotation vector -> quaternion
+    cart = MODELS["diff_drive"]
+    qc = cart.space.from_coordinates([1.0, 2.0, np.pi / 2, 0.3, -0.4])
+    np.testing.assert_allclose(qc, [1.0, 2.0, 0.0, 1.0, np.cos(0.3), np.sin(0.3), np.cos(0.4), -np.sin(0.4)], atol=1e-15)
+    ball = MODELS["suslov"]
+    r = np.array([0.3, -0.2, 0.5])
+    np.testing.assert_allclose(ball.space.from_coordinates(r), pin.integrate(ball.model, pin.neutral(ball.model), r),
+                               atol=1e-15)
+
+
 def test_potential_is_not_trivial_for_the_chain():
     # guards the V(q) comparison above against a model where V is constant
     robot = MODELS["chain"]
@@ -58,10 +152,9 @@ def test_potential_is_not_trivial_for_the_chain():
 
 
 @pytest.mark.parametrize("joint, label", [
-    (pin.JointModelPlanar(), "JointModelPlanar"),
-    (pin.JointModelFreeFlyer(), "JointModelFreeFlyer"),
-    (pin.JointModelRUBZ(), "JointModelRUBZ"),
-    (pin.JointModelSpherical(), "JointModelSpherical"),
+    (pin.JointModelSphericalZYX(), "JointModelSphericalZYX"),
+    (pin.JointModelTranslation(), "JointModelTranslation"),
+    (pin.JointModelHZ(), "JointModelHZ"),
 ])
 def test_unsupported_joint_is_refused_by_name(joint, label):
     model = pin.Model()
@@ -72,12 +165,29 @@ def test_unsupported_joint_is_refused_by_name(joint, label):
     assert isinstance(info.value, ValueError)
 
 
-def test_continuous_urdf_joint_is_refused(tmp_path):
+def test_continuous_urdf_joint_and_planar_root_load(tmp_path):
     text = gm.models.model_path("chaplygin_sleigh.urdf").read_text()
     path = tmp_path / "continuous.urdf"
     path.write_text(text.replace('type="revolute"', 'type="continuous"'))
-    with pytest.raises(gm.UnsupportedJointError, match="theta"):
-        RobotModel.from_urdf(path)
+    robot = RobotModel.from_urdf(path)
+    assert (robot.nq, robot.nv) == (4, 3) and robot.joints[2].kind == "continuous"
+    planar = RobotModel.from_urdf(gm.models.model_path("diff_drive.urdf"), root_joint="planar")
+    assert (planar.nq, planar.nv) == (8, 5)
+    free = RobotModel.from_urdf(gm.models.model_path("diff_drive.urdf"), root_joint="free-flyer")
+    assert (free.nq, free.nv) == (11, 8)
+    with pytest.raises(gm.GeomechInputError, match="root_joint must be"):
+        RobotModel.from_urdf(path, root_joint="floating")
+
+
+def test_bad_inertias_are_refused_naming_the_link(tmp_path):
+    text = gm.models.model_path("chaplygin_sleigh.urdf").read_text()
+    for old, new, what in (('<mass value="1.0"/>', '<mass value="-1"/>', "mass"),
+                           ('izz="1.0"', 'izz="3.0"', "triangle inequality"),
+                           ('ixx="0.5"', 'ixx="-0.5"', "triangle inequality|>= 0")):
+        path = tmp_path / "bad_inertia.urdf"
+        path.write_text(text.replace(old, new))
+        with pytest.raises(gm.GeomechInputError, match=f"link body.*({what})"):
+            RobotModel.from_urdf(path)
 
 
 def test_missing_and_malformed_urdf(tmp_path):
@@ -93,7 +203,7 @@ def test_unknown_frame_and_bad_configuration():
     robot = MODELS["sleigh"]
     with pytest.raises(gm.GeomechInputError, match="unknown frame name 'nose_tip'"):
         robot.frame_placement([0, 0, 0], "nose_tip")
-    with pytest.raises(ValueError, match=r"shape \(3,\)"):
+    with pytest.raises(ValueError, match=r"nq = 3 entries"):
         robot.mass_matrix([0.0, 1.0])
     with pytest.raises(ValueError, match="non-finite"):
         robot.mass_matrix([0.0, np.nan, 1.0])

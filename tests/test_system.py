@@ -190,7 +190,7 @@ def test_bad_constraints_and_bases(sleigh):
         gm.NonholonomicSystem(robot, full)
     with pytest.raises(gm.ConstraintError, match="Constraint objects"):
         gm.NonholonomicSystem(robot, ["knife"])
-    with pytest.raises(ValueError, match=r"shape \(3,\)"):
+    with pytest.raises(ValueError, match=r"nq = 3 entries"):
         sleigh.basis([1.0, 2.0])
     with pytest.raises(ValueError, match="non-finite"):
         sleigh.hamel([1.0, np.inf, 2.0], [0, 0])

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 from ..discretization import ChartMap, ProjectedMap
 from ..errors import GeomechInputError
-from .base import Integrator, Kernel, NewtonFailure, step, step_jacobian
+from .base import Integrator, Kernel, NewtonFailure, canonical_jacobian, step, step_jacobian, tangent_jacobian
 from .composition import Composition, compose, stormer_verlet, triple_jump
 from .lifted import LiftedIntegrator
 from .runge_kutta import HEUN, RK2_MIDPOINT, RK4, ButcherTableau, RungeKutta, gauss_legendre
@@ -62,4 +62,4 @@ _register_defaults()
 
 __all__ = ["Integrator", "Kernel", "NewtonFailure", "Composition", "LiftedIntegrator", "RungeKutta",
            "ButcherTableau", "gauss_legendre", "compose", "stormer_verlet", "triple_jump", "register",
-           "available", "get", "step", "step_jacobian"]
+           "available", "get", "step", "step_jacobian", "tangent_jacobian", "canonical_jacobian"]

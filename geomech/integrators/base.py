@@ -65,12 +65,13 @@ class Kernel:
         return self._sens
 
 
-def make_kernel(symbol, N2: int, nw: int, build) -> Kernel:
+def make_kernel(symbol, nz: int, nw: int, build) -> Kernel:
     """Build a kernel from ``build(w, z0, h) -> (w_guess, r, z1)`` written with casadi ops.
 
-    ``symbol`` is ``casadi.SX`` or ``casadi.MX`` (the problem's), ``N2 = 2N`` the state size.
+    ``symbol`` is ``casadi.SX`` or ``casadi.MX`` (the problem's), ``nz`` the state size
+    (``ocp.nz``: ``z = (q, y, mu, p_y)``).
     """
-    w, z0, h = symbol.sym("w", nw), symbol.sym("z0", N2), symbol.sym("h")
+    w, z0, h = symbol.sym("w", nw), symbol.sym("z0", nz), symbol.sym("h")
     w_guess, r, z1 = build(w, z0, h)
     guess = ca.Function("guess", [z0, h], [w_guess])
     residual = ca.Function("residual", [w, z0, h], [r])
@@ -150,7 +151,7 @@ def solve_unknowns(kernel: Kernel, z0: np.ndarray, h: float, tol=NEWTON_TOL, max
 
 
 def step(integrator: Integrator, ocp, z0, h, tol=NEWTON_TOL, max_iter=NEWTON_MAX_ITER):
-    """One step of ``integrator`` of size ``h`` from ``z0`` ``(2N,)``: ``(z1 (2N,), iterations)``."""
+    """One step of ``integrator`` of size ``h`` from ``z0`` ``(nz,)``: ``(z1 (nz,), iterations)``."""
     z = np.asarray(z0, dtype=float)
     total = 0
     for kernel, fraction in integrator.kernels(ocp):
@@ -160,8 +161,12 @@ def step(integrator: Integrator, ocp, z0, h, tol=NEWTON_TOL, max_iter=NEWTON_MAX
 
 
 def step_jacobian(integrator: Integrator, ocp, z0, h, tol=NEWTON_TOL, max_iter=NEWTON_MAX_ITER):
-    """``(z1, dz1/dz0)`` of one step, ``(2N,)`` and ``(2N, 2N)``, by the implicit function theorem:
-    ``dz1/dz0 = dout/dz0 - dout/dw (dr/dw)^{-1} dr/dz0`` per kernel, chained over the kernels."""
+    """``(z1, dz1/dz0)`` of one step, ``(nz,)`` and ``(nz, nz)``, by the implicit function theorem:
+    ``dz1/dz0 = dout/dz0 - dout/dw (dr/dw)^{-1} dr/dz0`` per kernel, chained over the kernels.
+
+    The derivative is taken in the coordinates ``z`` themselves (the step extended off the
+    manifold by its formula); :func:`tangent_jacobian` turns it into one between velocity
+    coordinates of the states, and :func:`canonical_jacobian` into one between canonical charts."""
     z = np.asarray(z0, dtype=float)
     Jac = np.eye(z.size)
     for kernel, fraction in integrator.kernels(ocp):
@@ -173,3 +178,42 @@ def step_jacobian(integrator: Integrator, ocp, z0, h, tol=NEWTON_TOL, max_iter=N
         Jac = D @ Jac
         z = z1
     return z, Jac
+
+
+def _embedding(ocp, z):
+    """``E(z)`` ``(nz, 2N)``: the derivative of ``(q (+) d, y, mu, p_y)`` in ``(d, y, mu, p_y)``
+    at ``d = 0``, and ``E^+(z)`` ``(2N, nz)``, its left inverse ``(E^T E)^-1 E^T``."""
+    cache = ocp.__dict__.setdefault("_kernel_cache", {})
+    if "embedding" not in cache:
+        space = ocp.system.space
+        q = ca.SX.sym("q", ocp.nq)
+        T = space.tangent_expr(q) if not space.vector_space else ca.SX.eye(ocp.nq)
+        cache["embedding"] = ca.Function("T", [q], [T, ca.solve(T.T @ T, T.T)])
+    T, T_plus = (np.array(v) for v in cache["embedding"](z[:ocp.nq]))
+    rest = ocp.nz - ocp.nq
+    E = np.block([[T, np.zeros((ocp.nq, rest))], [np.zeros((rest, ocp.nv)), np.eye(rest)]])
+    E_plus = np.block([[T_plus, np.zeros((ocp.nv, rest))], [np.zeros((rest, ocp.nq)), np.eye(rest)]])
+    return E, E_plus
+
+
+def tangent_jacobian(ocp, z0, z1, jacobian):
+    """``E^+(z1) J E(z0)`` ``(2N, 2N)``: a Jacobian ``J = dz1/dz0`` ``(nz, nz)`` in the velocity
+    coordinates ``z = (q (+) d, y, mu, p_y)`` of ``(d, y, mu, p_y)`` around ``z0`` and ``z1``
+    (on ``R^n`` it is ``J``)."""
+    return _embedding(ocp, z1)[1] @ jacobian @ _embedding(ocp, z0)[0]
+
+
+def canonical_jacobian(ocp, z0, z1, jacobian):
+    """``J`` ``(nz, nz)`` written between the canonical coordinates ``x = (w, y, p_w, p_y)`` of
+    the retraction charts at ``q(z0)`` and at ``q(z1)`` ``(2N, 2N)``: the chart map
+    ``x -> (q (+) w, y, Jr(q, w)^-T p_w, p_y)`` (:attr:`OptimalControlProblem.recentre_fn`)
+    before, its inverse after. A symplectic step gives ``J~^T Omega J~ = Omega``."""
+    cache = ocp.__dict__.setdefault("_kernel_cache", {})
+    if "chart_derivative" not in cache:
+        q, x = ca.SX.sym("q", ocp.nq), ca.SX.sym("x", 2 * ocp.N)
+        cache["chart_derivative"] = ca.Function("dchart", [q, x], [ca.jacobian(ocp.recentre_fn(q, x), x)])
+    chart = cache["chart_derivative"]
+    C0 = np.array(chart(*ocp.chart_point(z0)))
+    C1 = np.array(chart(*ocp.chart_point(z1)))
+    E_plus = _embedding(ocp, z1)[1]
+    return np.linalg.solve(E_plus @ C1, E_plus @ jacobian @ C0)

@@ -9,8 +9,12 @@ The integrator sets ``xidot = h dH/dpi(xi, pi)``, ``pidot = -h dH/dxi(xi, pi)``.
     -(dR1/dxi)^T p0 + (dR2/dxi)^T p1 = -h dH/dxi(xi, pi)
     -(dR1/dxidot)^T p0 + (dR2/dxidot)^T p1 = pi
 
-with the Jacobians of ``R_d`` at ``(xi, xidot)``, then ``xi1 = R2(xi, xidot)``:
-``z1 = (xi1, p1)`` ``(2N,)``. For the chart delta-map this is ``xi = xi0 + delta (xi1 - xi0)``,
+with the Jacobians of ``R_d`` at ``(xi, xidot)``, then ``xi1 = R2(xi, xidot)``: ``(xi1, p1)``
+``(2N,)``. All of it runs in the canonical coordinates ``x = (w, y, p_w, p_y)`` of the retraction
+chart at the step's initial configuration ``q_0`` (``z0 = (q_0, y_0, mu_0, p_y0)`` ``(nz,)`` gives
+``xi0 = (0, y_0)``, ``p0 = (mu_0, p_y0)``), with the chart Hamiltonian ``H~(q_0; .)``; the step
+then recentres, ``z1 = (q_0 (+) w_1, y_1, Jr(q_0, w_1)^-T p_w1, p_y1)`` ``(nz,)``, the cotangent
+lift of the chart transition, so the step stays symplectic. For the chart delta-map this is ``xi = xi0 + delta (xi1 - xi0)``,
 ``pi = (1 - delta) p1 + delta p0``: implicit midpoint (delta = 1/2) and the two symplectic
 Euler methods (delta = 0, 1). Any new discretization map gives a new integrator, no algebra.
 """
@@ -41,31 +45,32 @@ class LiftedIntegrator(Integrator):
         self.description = description
 
     def cache_key(self):
-        return ("lifted", type(self.discretization_map).__name__, self.discretization_map.delta)
+        return ("lifted", self.discretization_map.key())
 
     def _kernels(self, ocp):
         N = ocp.N
         R = self.discretization_map.function(ocp.system)
-        a, b = ca.SX.sym("a", N), ca.SX.sym("b", N)
-        R1, R2 = R(a, b)
-        DR = ca.Function("DR", [a, b], [ca.jacobian(R1, a), ca.jacobian(R1, b),
-                                        ca.jacobian(R2, a), ca.jacobian(R2, b)])
-        dH = ocp.gradient_fn
-        X_H = ocp.vector_field_fn
+        q, a, b = ca.SX.sym("q", ocp.nq), ca.SX.sym("a", N), ca.SX.sym("b", N)
+        R1, R2 = R(q, a, b)
+        DR = ca.Function("DR", [q, a, b], [ca.jacobian(R1, a), ca.jacobian(R1, b),
+                                           ca.jacobian(R2, a), ca.jacobian(R2, b)])
+        dH = ocp.chart_gradient_fn
+        X_H = ocp.chart_vector_field_fn
         delta = self.discretization_map.delta
 
         def build(w, z0, h):
             xi, pi, p1 = w[:N], w[N:2 * N], w[2 * N:]
-            xi0, p0 = z0[:N], z0[N:]
-            dH_dxi, dH_dpi = dH(ca.vertcat(xi, pi))
+            q0, x0 = ocp.chart_point(z0)
+            xi0, p0 = x0[:N], x0[N:]
+            dH_dxi, dH_dpi = dH(q0, ca.vertcat(xi, pi))
             xidot = h * dH_dpi
-            R1, R2 = R(xi, xidot)
-            R1_x, R1_v, R2_x, R2_v = DR(xi, xidot)
+            R1, R2 = R(q0, xi, xidot)
+            R1_x, R1_v, R2_x, R2_v = DR(q0, xi, xidot)
             r = ca.vertcat(R1 - xi0,
                            -R1_x.T @ p0 + R2_x.T @ p1 + h * dH_dxi,
                            -R1_v.T @ p0 + R2_v.T @ p1 - pi)
-            f = X_H(z0)
+            f = X_H(q0, x0)
             guess = ca.vertcat(xi0 + delta * h * f[:N], p0 + delta * h * f[N:], p0 + h * f[N:])
-            return guess, r, ca.vertcat(R2, p1)
+            return guess, r, ocp.recentre_fn(q0, ca.vertcat(R2, p1))
 
-        return [(make_kernel(ocp.symbol, 2 * N, 3 * N, build), 1.0)]
+        return [(make_kernel(ocp.symbol, ocp.nz, 3 * N, build), 1.0)]

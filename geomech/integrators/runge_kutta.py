@@ -6,7 +6,11 @@ For ``zdot = f(z)`` (``f = X_H``, ``z`` of size ``2N``) with tableau ``(A (s, s)
     z1  = z0 + h sum_i b_i K_i
 
 Implicit tableaus (Gauss-Legendre) are solved for the ``s * 2N`` stage values ``K`` by Newton
-with the exact Jacobian from AD, from the predictor ``K_i = f(z0)``. Gauss-Legendre with ``s``
+with the exact Jacobian from AD, from the predictor ``K_i = f(z0)``. The method runs in the
+canonical coordinates ``x`` ``(2N,)`` of the retraction chart at the step's initial
+configuration (``f`` the chart vector field, ``x0 = (0, y, mu, p_y)``) and then recentres (see
+:mod:`geomech.integrators.lifted`): on a Lie group this is a Runge-Kutta-Munthe-Kaas method, of
+the same order; on ``R^n`` it is the method itself. Gauss-Legendre with ``s``
 stages has order ``2s`` and is symplectic (it preserves quadratic invariants).
 """
 
@@ -117,29 +121,31 @@ class RungeKutta(Integrator):
         return ("rk", t.A.tobytes(), t.b.tobytes())
 
     def _kernels(self, ocp):
-        f = ocp.vector_field_fn
+        X_H = ocp.chart_vector_field_fn
         A, b = self.tableau.A, self.tableau.b
         s, N2 = self.tableau.stages, 2 * ocp.N
 
         if not self.implicit:
             def build(w, z0, h):
+                q0, x0 = ocp.chart_point(z0)
                 K = []
                 for i in range(s):
-                    zi = z0 + h * sum((A[i, j] * K[j] for j in range(i) if A[i, j] != 0), ca.DM.zeros(N2))
-                    K.append(f(zi))
-                z1 = z0 + h * sum((b[i] * K[i] for i in range(s) if b[i] != 0), ca.DM.zeros(N2))
-                return w, w, z1
+                    xi = x0 + h * sum((A[i, j] * K[j] for j in range(i) if A[i, j] != 0), ca.DM.zeros(N2))
+                    K.append(X_H(q0, xi))
+                x1 = x0 + h * sum((b[i] * K[i] for i in range(s) if b[i] != 0), ca.DM.zeros(N2))
+                return w, w, ocp.recentre_fn(q0, x1)
 
-            return [(make_kernel(ocp.symbol, N2, 0, build), 1.0)]
+            return [(make_kernel(ocp.symbol, ocp.nz, 0, build), 1.0)]
 
         def build(w, z0, h):
+            q0, x0 = ocp.chart_point(z0)
             K = [w[i * N2:(i + 1) * N2] for i in range(s)]
             r = []
             for i in range(s):
-                zi = z0 + h * sum((A[i, j] * K[j] for j in range(s)), ca.DM.zeros(N2))
-                r.append(K[i] - f(zi))
-            z1 = z0 + h * sum((b[i] * K[i] for i in range(s)), ca.DM.zeros(N2))
-            f0 = f(z0)
-            return ca.vertcat(*[f0] * s), ca.vertcat(*r), z1
+                xi = x0 + h * sum((A[i, j] * K[j] for j in range(s)), ca.DM.zeros(N2))
+                r.append(K[i] - X_H(q0, xi))
+            x1 = x0 + h * sum((b[i] * K[i] for i in range(s)), ca.DM.zeros(N2))
+            f0 = X_H(q0, x0)
+            return ca.vertcat(*[f0] * s), ca.vertcat(*r), ocp.recentre_fn(q0, x1)
 
-        return [(make_kernel(ocp.symbol, N2, s * N2, build), 1.0)]
+        return [(make_kernel(ocp.symbol, ocp.nz, s * N2, build), 1.0)]
