@@ -28,7 +28,6 @@ import argparse
 import datetime
 import json
 import math
-import os
 import sys
 import time
 import uuid
@@ -560,7 +559,8 @@ def _mirror_check(problem, keys):
     goal = problem.bvp(_reflect(key, n)).goal
     miss = float(np.abs(flow.z[-1, :nxi] - goal).max())
     symmetric = gap < 1e-8 and miss < 1e-8
-    verdict = "symmetric: reflected images used" if symmetric else "not symmetric: every first-quadrant primitive solved"
+    verdict = ("symmetric: reflected images used" if symmetric
+               else "not symmetric: every first-quadrant primitive solved")
     return symmetric, (f"reflection checked on maneuver {list(key)}: the reflected flow departs from the reflected "
                        f"trajectory by {gap:.1e} and misses the reflected goal by {miss:.1e}; {verdict}")
 

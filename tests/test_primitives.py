@@ -130,13 +130,31 @@ def test_output_file_has_every_field_the_planner_reads(serial, tmp_path):
         assert g["max_abs_phi_d"] < 1e-12 and g["residual"] < 1e-9  # midpoint keeps the knife edge
         assert len(g["controls"]["t"]) == len(g["controls"]["u"]) >= 2
     top = doc["geomech"]
-    assert top["failed"] == [] and top["model"]["name"] == "chaplygin_sleigh" and top["settings"]["num_of_headings"] == 8
+    assert top["failed"] == [] and top["model"]["name"] == "chaplygin_sleigh"
+    assert top["settings"]["num_of_headings"] == 8
     assert top["solves"] < top["candidates"]  # the reflection saved solves
+
+
+def test_rest_to_rest_library_turns_in_place():
+    doc = P.generate(config(boundary=dict(velocity="rest"), reach=0.1))
+    assert doc["lattice_metadata"]["motion_model"] == "diff"
+    H = doc["lattice_metadata"]["heading_angles"]
+    spins = [p for p in doc["primitives"] if p["trajectory_length"] == 0.0]
+    assert len(spins) == 2 * 8  # one heading either way, from every heading
+    for p in spins:
+        s, e = p["start_angle_index"], p["end_angle_index"]
+        assert (e - s) % 8 in (1, 7) and p["left_turn"] == ((e - s) % 8 == 1)
+        assert p["trajectory_radius"] == p["arc_length"] == p["straight_length"] == 0.0
+        poses = np.array(p["poses"])
+        assert np.abs(poses[:, :2]).max() < 1e-9 and poses[-1, 2] == H[e]
+    moving = [p for p in doc["primitives"] if p["trajectory_length"] > 0]
+    assert moving and all(np.abs(np.array(p["geomech"]["controls"]["u"][0])).max() > 0 for p in moving)
 
 
 def test_rotated_primitives_are_the_rotations_of_the_solved_ones(serial):
     n = 8
-    by_key = {(p["start_angle_index"], *p["geomech"]["end_cells"], p["end_angle_index"]): p for p in serial["primitives"]}
+    by_key = {(p["start_angle_index"], *p["geomech"]["end_cells"], p["end_angle_index"]): p
+              for p in serial["primitives"]}
     for key, p in by_key.items():
         if key[0] >= n // 4:
             continue
