@@ -1,12 +1,20 @@
 """Discretization maps on ``D`` (paper sections II.B and V).
 
 A discretization map on a manifold ``X`` is ``R_d(x, xdot) = (R1, R2)`` with
-``R_d(x, 0) = (x, x)`` and ``dR2/dxdot - dR1/dxdot = I`` at ``xdot = 0``. Here ``X = D`` in
-adapted coordinates ``xi = (w, y)`` of size ``N = nv + k``, ``w`` the coordinates of the
-retraction chart ``q (+) w`` at a configuration ``q`` (``(nq,)``; on ``R^n``, ``q + w``: then
-``xi`` is ``(q, y)`` up to the shift by ``q``). Every map returns a casadi Function
-``(q (nq,), xi (N,), xidot (N,)) -> (R1 (N,), R2 (N,))`` built for a given system, from which the
-cotangent lift (:mod:`geomech.integrators.lifted`) builds a symplectic integrator by AD.
+``R_d(x, 0) = (x, x)`` and ``dR2/dxdot - dR1/dxdot = I`` at ``xdot = 0``. Here ``X = D``.
+
+Every map here is *global*: one map on ``D``, written in whatever coordinates the integrator
+computes in. The integrators compute in the retraction chart ``psi(w) = c (+) w`` at the step's
+initial configuration ``c`` (``(nq,)``), with adapted coordinates ``xi = (w, y)`` of size
+``N = nv + k``; every map returns a casadi Function
+``(c (nq,), xi (N,), xidot (N,)) -> (R1 (N,), R2 (N,))``, the map in those chart coordinates,
+from which the cotangent lift (:mod:`geomech.integrators.lifted`) builds the integrator by AD.
+Because the map is one global map and the cotangent lift is coordinate-free, the discrete flow
+does not depend on the chart it is computed in, and it is exactly symplectic on ``T*D``. (Running
+a *chart's own* delta-map, ``w - delta wdot``, in the chart at the current point would give a
+different map at every step: its flow is symplectic only up to ``O(h^(p+1))`` on a Lie group.)
+
+On ``R^n`` the chart is ``c + w`` and every formula below reduces to its coordinate form.
 """
 
 from __future__ import annotations
@@ -55,10 +63,28 @@ class DiscretizationMap(abc.ABC):
         return f"{type(self).__name__}(delta={self.delta})"
 
 
+def _retract(system, c, w, wdot, fractions):
+    """For the point ``q = c (+) w`` and the chart velocity ``wdot`` (body velocity
+    ``v = Jr(c, w) wdot``): ``q (+) (f v)`` for each ``f`` of ``fractions``, in the chart at
+    ``c`` (``difference(c, .)``), with ``q`` and ``v``. On ``R^n``: ``w + f wdot``."""
+    space = system.space
+    if space.vector_space:
+        return [w + f * wdot for f in fractions], c + w, wdot
+    q = space.integrate_expr(c, w)
+    v = space.jr_expr(c, w) @ wdot
+    ends = [space.integrate_expr(q, f * v) for f in fractions]
+    return [space.difference_expr(c, e) for e in ends], q, v
+
+
 class ChartMap(DiscretizationMap):
-    """The delta-map on the adapted chart of ``D`` (the paper's ``R_U``)::
+    """The delta-map of the adapted coordinates of ``D`` (the paper's ``R_U``): on ``R^n``::
 
         R1 = xi - delta xidot,    R2 = xi + (1 - delta) xidot          (N,), (N,)
+
+    and on a Lie group the same map written globally, ``q`` moved along the group's
+    one-parameter subgroup of its body velocity ``v`` (Pinocchio's ``integrate``)::
+
+        R1 = (q (+) (-delta v), y - delta ydot),   R2 = (q (+) (1 - delta) v, y + (1 - delta) ydot)
 
     ``delta = 1/2``: midpoint; ``0``: initial point; ``1``: final point.
     """
@@ -66,19 +92,23 @@ class ChartMap(DiscretizationMap):
     name = "chart"
 
     def expressions(self, system, q, xi, xidot):
-        return xi - self.delta * xidot, xi + (1 - self.delta) * xidot
+        nv, d = system.nv, self.delta
+        (w0, w1), _, _ = _retract(system, q, xi[:nv], xidot[:nv], (-d, 1 - d))
+        y, ydot = xi[nv:], xidot[nv:]
+        return ca.vertcat(w0, y - d * ydot), ca.vertcat(w1, y + (1 - d) * ydot)
 
 
 class ProjectedMap(DiscretizationMap):
     """The global projected map ``R_{D,d} = (P x P) o R_d o T i_D`` with ``R_d`` the delta-map
-    on ``TQ`` (in the chart ``w`` at ``q``, with the chart's basis ``rho~`` and coefficient map
-    ``Pi~``, see :class:`~geomech.distribution.Chart`), generic in the basis::
+    on ``TQ`` (the tangent bundle trivialised by body velocities on a Lie group), generic in the
+    basis. With ``V = rho(q) y`` the velocity of the point of ``D`` and
+    ``Vdot = (d rho(q)[v]) y + rho(q) ydot``::
 
-        v    = rho~(w) y                        vdot = (d rho~(w)[wdot]) y + rho~(w) ydot
-        w0   = w - delta wdot                   y0   = Pi~(w0) (v - delta vdot)
-        w1   = w + (1 - delta) wdot             y1   = Pi~(w1) (v + (1 - delta) vdot)
-        R1   = (w0, y0),  R2 = (w1, y1)         (N,), (N,)
+        q0 = q (+) (-delta v),        y0 = Pi(q0) (V - delta Vdot)
+        q1 = q (+) (1 - delta) v,     y1 = Pi(q1) (V + (1 - delta) Vdot)
+        R1 = (q0, y0),  R2 = (q1, y1)                   (N,), (N,)
 
+    (``v`` the velocity of ``q``; on ``R^n``: ``q0 = q - delta qdot``, ``q1 = q + (1 - delta) qdot``).
     It is not the chart map in general (for the sleigh ``Pi(q0) rho(q)`` has the entry
     ``cos(th0 - th)``), although the paper states that the two coincide for the sleigh.
     """
@@ -86,17 +116,19 @@ class ProjectedMap(DiscretizationMap):
     name = "projected"
 
     def expressions(self, system, q, xi, xidot):
-        nv = system.nv
-        chart = system.chart
-        rho = chart.rho
-        Pi_fn = ca.Function("Pi", [chart.q, chart.w], [chart.Pi])
-        w, y, wdot, ydot = (ca.SX.sym("w", nv), ca.SX.sym("y", system.k), ca.SX.sym("wdot", nv),
-                            ca.SX.sym("ydot", system.k))
-        rho_w = ca.substitute(rho, chart.w, w)
-        v = rho_w @ y
-        vdot = directional_derivative(rho_w, w, wdot) @ y + rho_w @ ydot
-        d = self.delta
-        w0, w1 = w - d * wdot, w + (1 - d) * wdot
-        y0, y1 = Pi_fn(chart.q, w0) @ (v - d * vdot), Pi_fn(chart.q, w1) @ (v + (1 - d) * vdot)
-        fn = ca.Function("R_D", [chart.q, w, y, wdot, ydot], [ca.vertcat(w0, y0), ca.vertcat(w1, y1)])
+        nv, k, d = system.nv, system.k, self.delta
+        dist, space = system.distribution, system.space
+        configuration = system.robot.q
+        rho_fn = ca.Function("rho", [configuration], [dist.rho])
+        Pi_fn = ca.Function("Pi", [configuration], [dist.Pi])
+        c, w, y, wdot, ydot = (ca.SX.sym("c", system.nq), ca.SX.sym("w", nv), ca.SX.sym("y", k),
+                               ca.SX.sym("wdot", nv), ca.SX.sym("ydot", k))
+        (w0, w1), base, v = _retract(system, c, w, wdot, (-d, 1 - d))
+        rho_w = rho_fn(base)
+        V = rho_w @ y
+        Vdot = directional_derivative(rho_w, w, wdot) @ y + rho_w @ ydot
+        q0 = space.integrate_expr(c, w0) if not space.vector_space else c + w0
+        q1 = space.integrate_expr(c, w1) if not space.vector_space else c + w1
+        y0, y1 = Pi_fn(q0) @ (V - d * Vdot), Pi_fn(q1) @ (V + (1 - d) * Vdot)
+        fn = ca.Function("R_D", [c, w, y, wdot, ydot], [ca.vertcat(w0, y0), ca.vertcat(w1, y1)])
         return fn(q, xi[:nv], xi[nv:], xidot[:nv], xidot[nv:])

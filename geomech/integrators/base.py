@@ -106,6 +106,14 @@ class Integrator(abc.ABC):
     def cache_key(self):
         return (type(self).__name__, self.name, repr(self))
 
+    def symplectic_on(self, space) -> bool:
+        """Whether the step is exactly symplectic on the configuration space ``space`` (a
+        :class:`~geomech.space.ConfigurationSpace`); ``symplectic`` is the declaration for
+        ``R^n``. The lifted maps are global maps and stay symplectic on every space; a
+        Runge-Kutta method runs in the chart at the current point (Munthe-Kaas) and is symplectic
+        on ``R^n`` only."""
+        return self.symplectic
+
     @abc.abstractmethod
     def _kernels(self, ocp):
         """Implemented by every subclass."""

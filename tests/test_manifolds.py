@@ -1,0 +1,249 @@
+"""Lie-group configuration spaces end to end: the SE(2) sleigh against the R^3 sleigh and the
+classical sleigh, convergence orders and symplecticity of every method on SE(2), the discrete
+constraint on SE(2) and on a diff-drive cart, a goal heading of 2 pi, Suslov's problem on SO(3),
+and the bad input of configurations."""
+
+import casadi as ca
+import numpy as np
+import pinocchio as pin
+import pytest
+from scipy.integrate import solve_ivp
+
+import geomech as gm
+from geomech import testing
+
+
+def _se2_state(ocp2, pose, y, p_world, p_th, p_y):
+    """The SE(2) state of the R^3 sleigh's state: mu = (R^T (p_x, p_y), p_th) (the costate of the
+    body-frame velocity)."""
+    x, yy, th = pose
+    R = np.array([[np.cos(th), -np.sin(th)], [np.sin(th), np.cos(th)]])
+    mu = np.concatenate([R.T @ np.asarray(p_world, float), [p_th]])
+    return ocp2.state(ocp2.system.configuration([x, yy, th]), y, p_q=mu, p_y=p_y)
+
+
+POSE, Y0, P_WORLD, P_TH, P_Y = (1.0, 2.0, 0.7), [0.4, 0.3], [0.1, -0.2], 0.3, [0.2, 0.1]
+
+
+@pytest.fixture(scope="module")
+def pair(sleigh_offset, sleigh_se2):
+    o3, o2 = gm.OptimalControlProblem(sleigh_offset), gm.OptimalControlProblem(sleigh_se2)
+    z3 = o3.state(list(POSE), Y0, p_q=P_WORLD + [P_TH], p_y=P_Y)
+    z2 = _se2_state(o2, POSE, Y0, P_WORLD, P_TH, P_Y)
+    return o3, o2, z3, z2
+
+
+def test_the_se2_sleigh_is_the_r3_sleigh_and_the_classical_sleigh(sleigh_offset, sleigh_se2):
+    m, J, a = 2.0, 0.5, 0.3
+    rng = np.random.default_rng(4)
+    for _ in range(10):
+        x, y, th = rng.uniform(-3, 3, 3)
+        v, w = rng.standard_normal(2)
+        yy = [w * J, v * m]  # z1 = J thdot, z2 = m v (the paper's basis)
+        q2 = sleigh_se2.configuration([x, y, th])
+        np.testing.assert_allclose(sleigh_se2.hamel(q2, yy), sleigh_offset.hamel([x, y, th], yy), atol=1e-13)
+        assert sleigh_se2.energy(q2, yy) == pytest.approx(sleigh_offset.energy([x, y, th], yy), abs=1e-13)
+        # classical: vdot = a w^2, wdot = -m a v w / (J + m a^2), through ydot of the paper's basis
+        zdot = sleigh_se2.hamel(q2, yy)
+        assert zdot[1] / m == pytest.approx(a * w**2, abs=1e-12)
+        assert zdot[0] / J == pytest.approx(-m * a * v * w / (J + m * a**2), abs=1e-12)
+    assert (sleigh_se2.nq, sleigh_se2.nv, sleigh_se2.k) == (4, 3, 2)
+    np.testing.assert_allclose(sleigh_se2.basis(sleigh_se2.neutral()), [[0, 1 / m], [0, 0], [1 / J, 0]])
+
+
+def test_both_formulations_have_one_hamiltonian(pair):
+    o3, o2, z3, z2 = pair
+    assert o2.hamiltonian(z2) == pytest.approx(o3.hamiltonian(z3), abs=1e-14)
+    assert o2.nz == 4 + 2 + 3 + 2 and o2.N == 5
+
+
+@pytest.fixture(scope="module")
+def exact_flow(pair):
+    """The R^3 flow by DOP853 at rtol 1e-13 (the reference: SE(2) and R^3 are one system)."""
+    o3, _, z3, _ = pair
+    T = 1.0
+    sol = solve_ivp(lambda t, z: o3.vector_field(z), (0, T), z3, method="DOP853", rtol=1e-13, atol=1e-13)
+    return T, sol.y[:, -1]
+
+
+def _se2_error(o2, z_se2, z_r3):
+    pose = o2.system.pose(z_se2[:4])
+    return max(np.abs(pose[:2] - z_r3[:2]).max(), abs(np.angle(np.exp(1j * (pose[2] - z_r3[2])))),
+               np.abs(z_se2[4:6] - z_r3[3:5]).max())
+
+
+@pytest.mark.parametrize("name", gm.integrators.available())
+def test_every_method_converges_at_its_order_on_se2(pair, exact_flow, name):
+    _, o2, _, z2 = pair
+    T, reference = exact_flow
+    method = gm.integrators.get(name)
+    hs = {1: [0.1, 0.05, 0.025], 2: [0.2, 0.1, 0.05], 4: [0.25, 0.125, 0.0625], 6: [0.5, 0.25, 0.125]}[method.order]
+    errors = [_se2_error(o2, gm.integrate(o2, z2, T, h, name, backend="python").z[-1], reference) for h in hs]
+    assert min(errors) > 1e-13, errors  # above round-off: the fit measures the method
+    assert testing.fit_order(hs, errors) == pytest.approx(method.order, abs=0.3), errors
+
+
+SYMPLECTIC = [m for m in gm.integrators.available() if gm.integrators.get(m).symplectic]
+
+
+def _random_state(system, seed=8):
+    ocp = gm.OptimalControlProblem(system)
+    rng = np.random.default_rng(seed)
+    z = ocp.state(system.random_configuration(rng), rng.standard_normal(system.k) * 0.5,
+                  p_q=rng.standard_normal(system.nv) * 0.5, p_y=rng.standard_normal(system.k) * 0.5)
+    return ocp, z
+
+
+@pytest.mark.parametrize("name", SYMPLECTIC)
+@pytest.mark.parametrize("which", ["sleigh_se2", "diff_drive", "suslov"])
+def test_symplectic_in_canonical_chart_coordinates(systems, which, name):
+    """Every method declared symplectic on the space has a symplectic step between the canonical
+    coordinates of the charts at its two ends; the Gauss-Legendre (Munthe-Kaas) methods declare
+    that they are not, and their defect is small but real, O(h^(2s+1))."""
+    system = systems[which]
+    ocp, z = _random_state(system)
+    method = gm.integrators.get(name)
+    if method.symplectic_on(system.space):
+        testing.check_symplectic(name, ocp, z, 0.1, tol=1e-10)
+    else:
+        assert name.startswith("gauss")
+        defects = [testing.symplecticity_defect(name, ocp, z, h) for h in (0.2, 0.1)]
+        assert 1e-14 < defects[1] < defects[0] / 2 ** (2 * method.order // 2 + 1 - 0.5), defects
+
+
+def test_the_canonical_check_is_not_trivial(sleigh_se2):
+    """RK4 is not symplectic on SE(2) either; and the raw dz1/dz0 of a symplectic step, in the
+    non-canonical (q (+) d, mu) coordinates, is not symplectic: the check needs the charts."""
+    ocp = gm.OptimalControlProblem(sleigh_se2)
+    z = _se2_state(ocp, POSE, Y0, P_WORLD, P_TH, P_Y)
+    assert testing.symplecticity_defect("rk4", ocp, z, 0.2) > 1e-7
+    z1, J = gm.integrators.step_jacobian(gm.integrators.get("midpoint"), ocp, z, 0.2)
+    Jt = gm.integrators.tangent_jacobian(ocp, z, z1, J)
+    Om = testing.symplectic_form(ocp.N)
+    assert np.abs(Jt.T @ Om @ Jt - Om).max() > 1e-6
+
+
+@pytest.mark.parametrize("name", ["midpoint", "stormer-verlet"])
+@pytest.mark.parametrize("which", ["sleigh_se2", "diff_drive"])
+def test_phi_d_at_round_off(systems, which, name):
+    system = systems[which]
+    ocp = gm.OptimalControlProblem(system)
+    q0 = system.configuration_at_pose(1.0, -1.0, -0.3)
+    z0 = ocp.state(q0, [0.5, 0.8], p_q=0.1 * np.ones(system.nv), p_y=[0.2, -0.4])
+    run = gm.integrate(ocp, z0, 2.0, 0.01, name, backend="python")
+    assert np.abs(run.phi_d()).max() < 1e-13
+    rk4 = gm.integrate(ocp, z0, 2.0, 0.01, "rk4", backend="python")
+    assert np.abs(rk4.phi_d()).max() > 1e-10  # the diagnostic sees what a non-geometric method does
+
+
+def test_diff_drive_from_heading_zero_and_through_it(diff_drive):
+    """Free motion turning through heading 0, with the closed-form and with the automatic basis
+    (the wheel-frame rolling rows keep the same dependent row at every heading)."""
+    ocp = gm.OptimalControlProblem(diff_drive)
+    q0 = diff_drive.configuration_at_pose(0.0, 0.0, -0.3)
+    run = gm.integrate(ocp, ocp.state(q0, [0.5, 0.6]), 2.0, 0.01, "midpoint", backend="python")
+    headings = np.array([diff_drive.pose(q)[2] for q in run.q])
+    assert headings[0] < 0 < headings[-1]
+    assert np.abs(run.energy_error()).max() < 1e-10
+    assert np.abs(run.constraint_residual()).max() < 1e-13
+    # the rolling constraint of each wheel holds along the discrete path: phi_d at round-off
+    assert np.abs(run.phi_d()).max() < 1e-13
+    auto = gm.models.diff_drive(basis=None)
+    assert auto.k == 2
+    q_zero = auto.configuration_at_pose(0.0, 0.0, 0.0)
+    qdot = np.array([0.5, 0.0, 0.6, (0.5 - 0.2 * 0.6) / 0.1, (0.5 + 0.2 * 0.6) / 0.1])
+    ocp_auto = gm.OptimalControlProblem(auto)
+    z0 = ocp_auto.state(q_zero, qdot=qdot)
+    run_auto = gm.integrate(ocp_auto, z0, 1.0, 0.01, "midpoint", backend="python")
+    np.testing.assert_allclose(diff_drive.pose(run_auto.q[-1]), diff_drive.pose(run.q[0]) * 0 +
+                               diff_drive.pose(gm.integrate(ocp, ocp.state(q_zero, [0.5, 0.6]), 1.0, 0.01,
+                                                            "midpoint", backend="python").q[-1]), atol=1e-10)
+
+
+def test_a_continuous_heading_needs_no_wrapping(sleigh, sleigh_se2):
+    """On SE(2) a goal heading of 2 pi is the start heading: the maneuver is the straight one; on
+    R^3 (a revolute heading) it is a full turn, which costs more."""
+    o2, o3 = gm.OptimalControlProblem(sleigh_se2), gm.OptimalControlProblem(sleigh)
+    start2 = (sleigh_se2.configuration([0.0, 0.0, 0.0]), [0.0, 0.0])
+    costs = {}
+    for heading in (0.0, 2 * np.pi):
+        goal = (sleigh_se2.configuration([1.0, 0.0, heading]), [0.0, 0.0])
+        result = gm.shoot(gm.BoundaryValueProblem(o2, start2, goal, 2.0), "midpoint", h=0.1)
+        assert result.success, result.message
+        costs[heading] = result.cost
+    assert costs[2 * np.pi] == pytest.approx(costs[0.0], rel=1e-10)
+    turn = gm.shoot(gm.BoundaryValueProblem(o3, [0, 0, 0, 0, 0], [1, 0, 2 * np.pi, 0, 0], 2.0), "midpoint", h=0.1)
+    assert turn.success and turn.cost > 2 * costs[0.0]
+
+
+def test_one_maneuver_on_se2_and_on_r3_has_one_cost(sleigh_offset, sleigh_se2):
+    """The U-turn of the offset sleigh solved on both configuration spaces: the costs differ by
+    the discretisation error only (they are two O(h^2) discretisations of one problem), and the
+    difference shrinks by about 4 when h halves."""
+    o3, o2 = gm.OptimalControlProblem(sleigh_offset), gm.OptimalControlProblem(sleigh_se2)
+    gaps = []
+    for h in (0.1, 0.05):
+        r3 = gm.shoot(gm.BoundaryValueProblem(o3, [0, 0, 0, 0, 0], [0, 1, np.pi, 0, 0], 4.0), "midpoint", h=h)
+        start, goal = (sleigh_se2.configuration([0, 0, 0]), [0, 0]), (sleigh_se2.configuration([0, 1, np.pi]), [0, 0])
+        r2 = gm.shoot(gm.BoundaryValueProblem(o2, start, goal, 4.0), "midpoint", h=h)
+        assert r3.success and r2.success, (r3.message, r2.message)
+        assert r2.residual < 1e-9
+        gaps.append(abs(r2.cost - r3.cost) / r3.cost)
+    assert gaps[0] < 2e-2 and gaps[1] < gaps[0] / 2.5, gaps
+
+
+def test_suslov_conserves_energy_and_the_constraint_and_matches_the_closed_form(suslov):
+    """e = e3, I = [[I1, 0, I13], [0, I2, 0], [I13, 0, I3]]: I1 w1' = -I13 w1 w2, I2 w2' = I13 w1^2,
+    solved by w1 = A sech(c t), w2 = A sqrt(I1/I2) tanh(c t), c = I13 A / sqrt(I1 I2)."""
+    I1, I2, I13 = 2.0, 3.0, 0.3
+    A = 0.8
+    c = I13 * A / np.sqrt(I1 * I2)
+    ocp = gm.OptimalControlProblem(suslov)
+    q0 = suslov.configuration([0.2, -0.1, 0.4])
+    z0 = ocp.state(q0, [A, 0.0])
+    T = 3.0
+    exact = lambda t: np.array([A / np.cosh(c * t), A * np.sqrt(I1 / I2) * np.tanh(c * t)])  # noqa: E731
+    # Hamel's equations are the Euler-Poincare-Suslov equations
+    w = np.array([0.3, -0.7])
+    np.testing.assert_allclose(suslov.hamel(q0, w), [-I13 * w[0] * w[1] / I1, I13 * w[0] ** 2 / I2], atol=1e-14)
+    errors = []
+    for h in (0.1, 0.05, 0.025):
+        run = gm.integrate(ocp, z0, T, h, "midpoint", backend="python")
+        errors.append(np.abs(run.y[-1] - exact(T)).max())
+        assert np.abs(run.energy_error()).max() < 1e-12
+        assert np.abs(run.phi_d()).max() < 1e-13
+        assert np.abs(run.constraint_residual()).max() < 1e-14
+        norms = np.linalg.norm(run.q, axis=1)
+        assert np.abs(norms - 1).max() < 1e-12  # the quaternion stays a unit quaternion
+    assert testing.fit_order([0.1, 0.05, 0.025], errors) == pytest.approx(2.0, abs=0.3), errors
+
+
+def test_bad_configurations_name_the_joint_and_the_sizes(diff_drive, suslov):
+    ocp = gm.OptimalControlProblem(diff_drive)
+    q = diff_drive.neutral()
+    with pytest.raises(gm.GeomechInputError, match=r"nq = 8 entries.*nv = 5 entries"):
+        ocp.state(np.zeros(5), [0, 0])
+    bad = q.copy()
+    bad[4:6] = [1.0, 1e-6]  # the left wheel's (cos, sin), off the unit circle by 5e-13: accepted
+    ocp.state(bad, [0, 0])
+    bad[4:6] = [1.0, 1e-3]
+    with pytest.raises(gm.GeomechInputError, match="unit complex number.*left_wheel_joint"):
+        ocp.state(bad, [0, 0])
+    with pytest.raises(gm.GeomechInputError, match=r"p_q must have shape \(5,\)"):
+        ocp.state(q, [0, 0], p_q=np.zeros(8))
+    with pytest.raises(gm.GeomechInputError, match=r"quaternion of joint 'ball'"):
+        suslov.basis([0.0, 0.0, 0.0, 2.0])
+    with pytest.raises(gm.GeomechInputError, match="root_joint must be"):
+        gm.NonholonomicSystem.from_urdf(gm.models.model_path("diff_drive.urdf"), [], root_joint="wheel")
+    # coordinates with angles are converted, not taken for q
+    np.testing.assert_allclose(diff_drive.configuration([0, 0, np.pi, 0, 0])[2:4], [-1, 0], atol=1e-15)
+
+
+def test_a_planar_base_has_a_pose(sleigh, sleigh_se2, suslov):
+    for system, q in ((sleigh, [1.0, 2.0, 0.5]), (sleigh_se2, sleigh_se2.configuration([1.0, 2.0, 0.5]))):
+        assert system.has_planar_base
+        np.testing.assert_allclose(system.pose(q), [1.0, 2.0, 0.5], atol=1e-15)
+        np.testing.assert_allclose(system.configuration_at_pose(1.0, 2.0, 0.5), q, atol=1e-15)
+    assert not suslov.has_planar_base
+    with pytest.raises(gm.GeomechInputError, match="no planar base"):
+        suslov.pose(suslov.neutral())
