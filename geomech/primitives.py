@@ -722,6 +722,8 @@ def _primitive(problem, key, data, origin_of_key):
     else:
         radius, arc, straight, left = _arc_fields(P, res, turn, lateral)
         length = L
+    kappa, sk = _curvature(P, res)
+    pick = np.unique(np.linspace(0, kappa.size - 1, min(kappa.size, 41)).round().astype(int)) if kappa.size else []
     source = "solved" if (r, m) == (0, False) else ("mirrored" if m else "rotated")
     return {
         "start_angle_index": s, "end_angle_index": e, "left_turn": bool(left),
@@ -731,6 +733,7 @@ def _primitive(problem, key, data, origin_of_key):
             "cost": data["cost"], "duration": data["T"], "h": data["h"], "integrator": settings["method"],
             "steps": len(data["t"]) - 1, "max_abs_phi_d": data["max_abs_phi_d"],
             "max_abs_u": float(np.abs(u).max()), "controls": _sample_controls(data["t"], u),
+            "curvature": {"s": [float(sk[i]) for i in pick], "kappa": [float(kappa[i]) for i in pick]},
             "residual": data["residual"], "iterations": data["iterations"], "start": data["start"],
             "source": source, "solved_as": list(rep), "end_cells": [i, j],
         },
@@ -883,11 +886,9 @@ def document(settings, problem, entries, kept, dropped, failed, failed_images, i
 
 # -- writing: the file and the figures ---------------------------------------------------------
 
-def arc_and_line(start_yaw, end, res=0.05):
-    """The arc-and-line path of Nav2's generator from ``(0, 0, start_yaw)`` to ``end = (x, y,
-    yaw)``: a straight piece, a circular arc tangent to both headings, a straight piece.
-    Returns ``(poses (K, 3), curvature (K,))`` sampled about ``res / 4`` apart, or None where it
-    does not exist (the headings' lines do not meet ahead of the start and behind the end)."""
+def _arc_and_line_pieces(start_yaw, end):
+    """The pieces ``[(length, curvature)]`` of the arc-and-line path (see :func:`arc_and_line`),
+    or None."""
     x, y, yaw = end
     D = _wrap(yaw - start_yaw)
     d1 = np.array([math.cos(start_yaw), math.sin(start_yaw)])
@@ -898,46 +899,70 @@ def arc_and_line(start_yaw, end, res=0.05):
     if abs(D) < 1e-9:
         if abs(d1[0] * p[1] - d1[1] * p[0]) > 1e-9 or p @ d1 <= 0:
             return None
-        pieces = [("line", float(p @ d1), 0.0)]
-    else:
-        t1, t2 = np.linalg.solve(np.column_stack([d1, d2]), p)
-        if t1 < -1e-12 or t2 < -1e-12:
-            return None
-        tangent = min(t1, t2)
-        radius = tangent / math.tan(abs(D) / 2)
-        pieces = [("line", t1 - tangent, 0.0), ("arc", radius * abs(D), math.copysign(1.0 / radius, D)),
-                  ("line", t2 - tangent, 0.0)]
-    poses, kappas = [np.array([0.0, 0.0, start_yaw])], [pieces[0][2] if pieces[0][1] > 0 else pieces[1][2]]
-    for kind, length, kappa in pieces:
-        if length <= 1e-12:
-            continue
-        count = max(2, int(math.ceil(4 * length / res)))
-        x0, y0, th0 = poses[-1]
-        for sk in np.linspace(0, length, count + 1)[1:]:
-            if kind == "line":
-                poses.append(np.array([x0 + sk * math.cos(th0), y0 + sk * math.sin(th0), th0]))
-            else:
-                th = th0 + kappa * sk
-                poses.append(np.array([x0 + (math.sin(th) - math.sin(th0)) / kappa,
-                                       y0 - (math.cos(th) - math.cos(th0)) / kappa, th]))
-            kappas.append(kappa)
-    return np.array(poses), np.array(kappas)
-
-
-def _arc_line_effort(problem, poses, T, boundary_speed):
-    """``(t (K,), |u| (K,))`` to follow ``poses`` in time ``T`` with a cubic speed profile that
-    matches the boundary speed, by inverse dynamics ``u = ydot - F(q, y)`` (``B = I``) on a fine
-    grid; None unless the configuration is the pose itself (q = (x, y, theta))."""
-    if not (problem.nq == problem.nv == 3):
+        return [(float(p @ d1), 0.0)]
+    t1, t2 = np.linalg.solve(np.column_stack([d1, d2]), p)
+    if t1 < -1e-12 or t2 < -1e-12:
         return None
-    steps = np.hypot(np.diff(poses[:, 0]), np.diff(poses[:, 1]))
-    s = np.concatenate([[0.0], np.cumsum(steps)])
-    L = s[-1]
-    t = np.linspace(0.0, T, 401)
+    tangent = min(t1, t2)
+    radius = tangent / math.tan(abs(D) / 2)
+    pieces = [(t1 - tangent, 0.0), (radius * abs(D), math.copysign(1.0 / radius, D)), (t2 - tangent, 0.0)]
+    return [piece for piece in pieces if piece[0] > 1e-12]
+
+
+def _arc_and_line_at(pieces, start_yaw, s):
+    """``(poses (K, 3), curvature (K,))`` of the arc-and-line path at arc lengths ``s`` ``(K,)``."""
+    s = np.asarray(s, float)
+    out = np.zeros((s.size, 3))
+    kappa = np.zeros(s.size)
+    x0, y0, th0, s0 = 0.0, 0.0, start_yaw, 0.0
+    for number, (length, k) in enumerate(pieces):
+        last = number == len(pieces) - 1
+        inside = (s >= s0) & ((s <= s0 + length) if last else (s < s0 + length))
+        d = s[inside] - s0
+        if k == 0.0:
+            out[inside] = np.column_stack([x0 + d * math.cos(th0), y0 + d * math.sin(th0), np.full(d.size, th0)])
+        else:
+            th = th0 + k * d
+            out[inside] = np.column_stack([x0 + (np.sin(th) - math.sin(th0)) / k,
+                                           y0 - (np.cos(th) - math.cos(th0)) / k, th])
+        kappa[inside] = k
+        if k == 0.0:
+            x0, y0 = x0 + length * math.cos(th0), y0 + length * math.sin(th0)
+        else:
+            th1 = th0 + k * length
+            x0, y0 = x0 + (math.sin(th1) - math.sin(th0)) / k, y0 - (math.cos(th1) - math.cos(th0)) / k
+            th0 = th1
+        s0 += length
+    return out, kappa
+
+
+def arc_and_line(start_yaw, end, res=0.05):
+    """The arc-and-line path of Nav2's generator from ``(0, 0, start_yaw)`` to ``end = (x, y,
+    yaw)``: a straight piece, a circular arc tangent to both headings, a straight piece.
+    Returns ``(poses (K, 3), curvature (K,))`` sampled about ``res / 4`` apart, or None where it
+    does not exist (the headings' lines do not meet ahead of the start and behind the end)."""
+    pieces = _arc_and_line_pieces(start_yaw, end)
+    if pieces is None:
+        return None
+    length = sum(piece[0] for piece in pieces)
+    s = np.linspace(0.0, length, max(2, int(math.ceil(4 * length / res))) + 1)
+    return _arc_and_line_at(pieces, start_yaw, s)
+
+
+def _arc_line_effort(problem, start_yaw, end, T, boundary_speed):
+    """``(t (K,), |u| (K,))`` to follow the arc-and-line path to ``end`` in time ``T`` with a
+    cubic speed profile that matches the boundary speed, by inverse dynamics ``u = ydot - F(q,
+    y)`` (``B = I``) on a fine grid; None unless the configuration is the pose itself
+    (``q = (x, y, theta)``) or there is no such path."""
+    pieces = _arc_and_line_pieces(start_yaw, end)
+    if pieces is None or not (problem.nq == problem.nv == 3):
+        return None
+    L = sum(piece[0] for piece in pieces)
+    t = np.linspace(0.0, T, 801)
     tau = t / T
     v = boundary_speed * T / L
-    sigma = (v * tau + (3 - 2 * v - v) * tau ** 2 + (v + v - 2) * tau ** 3)  # Hermite: 0 -> 1, slopes v
-    Q = np.column_stack([np.interp(sigma * L, s, poses[:, c]) for c in range(3)])
+    sigma = v * tau + (3 - 3 * v) * tau ** 2 + (2 * v - 2) * tau ** 3  # Hermite: 0 -> 1, end slopes v
+    Q, _ = _arc_and_line_at(pieces, start_yaw, np.clip(sigma, 0.0, 1.0) * L)
     Qdot = np.gradient(Q, t, axis=0)
     Y = np.array([problem.system.coefficient_map(q) @ qd for q, qd in zip(Q, Qdot)])
     Ydot = np.gradient(Y, t, axis=0)
@@ -982,10 +1007,10 @@ def _figures(doc, problem, out):
         P = np.array([[0.0, 0.0, H[start]]] + p["poses"])
         P[:, 2] = np.unwrap(P[:, 2])
         ax_path.plot(P[:, 0], P[:, 1], "-", color=colour, lw=1.5)
-        kappa, sk = _curvature(P, res)
-        if kappa.size:
-            ax_k.plot(sk / p["trajectory_length"], kappa, "-", color=colour, lw=1.5)
         g = p["geomech"]
+        if g["curvature"]["s"]:
+            ax_k.plot(np.array(g["curvature"]["s"]) / p["trajectory_length"], g["curvature"]["kappa"], "-",
+                      color=colour, lw=1.5)
         tc, uc = np.array(g["controls"]["t"]), np.linalg.norm(np.array(g["controls"]["u"]), axis=1)
         ax_u.semilogy(tc / g["duration"], np.maximum(uc, 1e-6), "-", color=colour, lw=1.5)
         end = (p["poses"][-1][0], p["poses"][-1][1], H[start] + _wrap(H[p["end_angle_index"]] - H[start]))
@@ -996,11 +1021,11 @@ def _figures(doc, problem, out):
         ax_path.plot(Pr[:, 0], Pr[:, 1], "--", color=colour, lw=1.0)
         sr = np.concatenate([[0.0], np.cumsum(np.hypot(np.diff(Pr[:, 0]), np.diff(Pr[:, 1])))])
         ax_k.plot(sr / sr[-1], kr, "--", color=colour, lw=1.0)
-        effort = _arc_line_effort(problem, Pr, g["duration"], speed)
+        effort = _arc_line_effort(problem, H[start], end, g["duration"], speed)
         if effort is not None:
             ax_u.semilogy(effort[0] / g["duration"], np.maximum(effort[1], 1e-6), "--", color=colour, lw=1.0)
     ax_path.set_aspect("equal")
-    ax_path.set_title(f"start heading {start} ({H[start]:.3f} rad): geomech (solid), arc and line (dashed)")
+    ax_path.set_title(f"from heading {start} ({H[start]:.3f} rad): geomech (solid), arc+line (dashed)")
     ax_path.set_xlabel("x (m)")
     ax_path.set_ylabel("y (m)")
     ax_k.set_xlabel("s / length")
@@ -1008,7 +1033,7 @@ def _figures(doc, problem, out):
     ax_k.set_title("curvature: smooth against piecewise constant")
     ax_u.set_xlabel("t / T")
     ax_u.set_ylabel("|u| (effort)")
-    ax_u.set_title("effort: arc and line needs impulses at its curvature jumps")
+    ax_u.set_title("effort |u|: spikes at the curvature jumps")
     for a in (ax_path, ax_k, ax_u):
         a.grid(True, alpha=0.3)
     name = f"heading_{start}_geomech_vs_arc_and_line.png"
@@ -1053,8 +1078,11 @@ def connect(scheduler=None, workers=2):
     """``(client, cluster)``: a Client of the scheduler at ``scheduler`` (cluster None), or of an
     embedded LocalCluster of ``workers`` processes on 127.0.0.1 without a dashboard. An
     unreachable address is a GeomechInputError."""
-    from distributed import Client, LocalCluster
-
+    try:
+        from distributed import Client, LocalCluster
+    except ImportError:
+        raise GeomechInputError("the primitive solves run on dask.distributed, which is not installed: "
+                                "pip install 'dask[distributed]'") from None
     if scheduler is not None:
         if not isinstance(scheduler, str) or "://" not in scheduler:
             raise GeomechInputError(f"--scheduler: expected an address like tcp://HOST:8786, got {scheduler!r}")
