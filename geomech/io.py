@@ -85,13 +85,35 @@ def write_csv(path, header, rows) -> Path:
     return Path(path)
 
 
+_TANGENT_SUFFIXES = {"planar": ("vx", "vy", "w"), "spherical": ("wx", "wy", "wz"),
+                     "free_flyer": ("vx", "vy", "vz", "wx", "wy", "wz")}
+
+
+def tangent_names(system) -> list:
+    """One name per velocity coordinate ``(nv,)``: the coordinate names where ``nq == nv``, else
+    the joint's name (one-dimensional joints) or with a suffix (planar: vx, vy, w; spherical:
+    wx, wy, wz; free-flyer: vx, vy, vz, wx, wy, wz)."""
+    if getattr(system, "nq", system.n) == system.n:
+        return list(system.coordinate_names)
+    return [name for joint in system.robot.joints
+            for name in ([joint.name] if joint.nv == 1
+                         else [f"{joint.name}.{s}" for s in _TANGENT_SUFFIXES[joint.kind]])]
+
+
+def state_names(system) -> tuple[list, list, list]:
+    """Column names of a state ``z = (q, y, mu, p_y)``: ``(q names (nq,), y names (k,),
+    costate names (nv + k,))``, the costates ``p_`` + a name of :func:`tangent_names` or of ``y``."""
+    y_names = list(system.velocity_names)
+    return list(system.coordinate_names), y_names, [f"p_{v}" for v in tangent_names(system) + y_names]
+
+
 def write_trajectory(trajectory, stem) -> list[Path]:
     """``STEM.npz`` (t, z, controls, phi_d, energy, newton_iterations) and ``STEM.csv`` (t, z, u)."""
     stem = Path(stem)
     ocp, system = trajectory.ocp, trajectory.ocp.system
     u = trajectory.controls()
-    names = (list(system.coordinate_names) + list(system.velocity_names)
-             + [f"p_{c}" for c in system.coordinate_names] + [f"p_{v}" for v in system.velocity_names])
+    q_names, y_names, costates = state_names(system)
+    names = q_names + y_names + costates
     npz = stem.with_suffix(".npz")
     with atomic_path(npz) as tmp:
         with open(tmp, "wb") as fh:
@@ -204,7 +226,8 @@ class OutputFolder:
     def file(self, name: str) -> Path:
         """Where to write the file ``name`` of this run (inside the staging folder)."""
         if name not in OUTPUT_NAMES or name == MANIFEST:
-            raise GeomechInputError(f"{name!r} is not an output file name of geomech ({', '.join(sorted(OUTPUT_NAMES))})")
+            raise GeomechInputError(f"{name!r} is not an output file name of geomech "
+                                    f"({', '.join(sorted(OUTPUT_NAMES - {MANIFEST}))})")
         return self.staging / name
 
     def discard(self):
@@ -216,7 +239,7 @@ class OutputFolder:
         paths (manifest last). Signals that arrive during the swap are delivered after it."""
         from . import __version__
 
-        names = sorted(p.name for p in self.staging.iterdir() if _is_geomech_file(p.name) and not p.name.startswith("."))
+        names = sorted(p.name for p in self.staging.iterdir() if p.name in OUTPUT_NAMES)
         manifest = {
             "geomech": __version__, "command": self.command, "run_id": self.run_id,
             "finished": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),

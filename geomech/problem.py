@@ -22,6 +22,21 @@ A problem file (see ``examples/park.toml``)::
     q = [0.0, 1.0, 0.0]
     qdot = [0.0, 0.0, 0.0]
 
+Instead of ``model`` and ``[parameters]``, a URDF file (paths relative to the problem file)::
+
+    urdf = "cart.urdf"          # the robot
+    root = "planar"             # optional: "planar" (x, y, heading) or "free-flyer"
+    package_dirs = ["meshes"]   # optional: where package:// paths are found
+    [lock]                      # optional: joints held fixed, {joint = value}
+    caster = 0.0
+    [[constraint]]              # one table per constraint (geomech.constraints.constraints_from_spec)
+    type = "rolling"
+    frame = "left_wheel"
+
+A configuration ``q`` has either Pinocchio's ``nq`` entries or ``nv`` coordinates, converted by
+``system.configuration``: the angle of a continuous joint, ``(x, y, heading)`` of a planar
+root, a rotation vector for a spherical joint. ``qdot`` has ``nv`` entries.
+
 Numbers may be written as strings with ``pi`` (``"pi"``, ``"-pi/2"``, ``"0.5*pi"``). Every
 malformed, missing or inconsistent field raises :class:`~geomech.errors.GeomechInputError` with a
 one-line message that starts with the field's name.
@@ -44,7 +59,7 @@ from . import integrators, models
 from .control import OptimalControlProblem
 from .errors import ConstraintError, GeomechInputError, ModelFileError, UnsupportedJointError
 from .integrate import time_grid
-from .io import OutputFolder, write_csv, write_with
+from .io import OutputFolder, state_names, tangent_names, write_csv, write_with
 from .shooting import BoundaryValueProblem, ShootingResult, shoot
 
 __all__ = ["load_problem", "read_toml", "configuration", "urdf_system", "solve_problem", "summary", "MODELS",
@@ -57,7 +72,9 @@ MODELS = {
 }
 #: root joints a URDF model may be given (``root`` in a problem file, ``--root`` of simulate)
 ROOTS = ("planar", "free-flyer")
-_TOP_LEVEL = ("model", "parameters", "start", "goal", "T", "method", "h", "segments", "tol", "max_iter")
+_URDF_FIELDS = ("root", "package_dirs", "lock", "constraint")
+_TOP_LEVEL = ("model", "parameters", "urdf") + _URDF_FIELDS + ("start", "goal", "T", "method", "h", "segments",
+                                                                  "tol", "max_iter")
 _PI_NUMBER = re.compile(r"^\s*([+-]?)\s*(\d+(?:\.\d*)?(?:[eE][+-]?\d+)?)?\s*\*?\s*pi\s*(?:/\s*(\d+(?:\.\d*)?))?\s*$")
 
 
@@ -139,21 +156,18 @@ def urdf_system(urdf, entries, field="constraint", *, root=None, package_dirs=No
     from .system import NonholonomicSystem
 
     found = constraints(entries, field)
-    options = {}
-    if root is not None:
-        if root not in ROOTS:
-            _fail("root", f"must be one of {', '.join(repr(r) for r in ROOTS)}, got {root!r}")
-        options["root_joint"] = root
-    if package_dirs:
-        options["package_dirs"] = [str(d) for d in package_dirs]
-    if lock:
-        options["lock"] = dict(lock)
     try:
-        return NonholonomicSystem.from_urdf(Path(urdf), found, **options)
+        return NonholonomicSystem.from_urdf(Path(urdf), found, root_joint=root,
+                                            package_dirs=[str(d) for d in package_dirs] if package_dirs else None,
+                                            lock=dict(lock) if lock else None)
     except (ModelFileError, UnsupportedJointError) as error:  # the URDF itself
         _fail("urdf", error)
-    except GeomechInputError as error:  # the constraints do not fit the model (a frame, a rank)
-        _fail(f"{field} (on {Path(urdf).name})", error)
+    except GeomechInputError as error:
+        message = str(error)
+        for prefix, name in (("root_joint", "root"), ("package_dirs", "package_dirs"), ("lock", "lock")):
+            if message.startswith(prefix):  # the option's own message: under the problem file's name
+                raise GeomechInputError(name + message[len(prefix):]) from None
+        _fail(f"{field} (on {Path(urdf).name})", error)  # the constraints do not fit the model (a frame, a rank)
     except (TypeError, ValueError, KeyError, AttributeError) as error:  # a value the tables let through
         _fail(field, f"cannot build the constraints on {Path(urdf).name}: {type(error).__name__}: {error}")
 
@@ -177,7 +191,7 @@ def _point(table, ocp, field):
     if "y" in table:
         point["y"] = _vector(table["y"], system.k, f"{field}.y", system.velocity_names)
     else:
-        point["qdot"] = _vector(table["qdot"], system.n, f"{field}.qdot", system.coordinate_names)
+        point["qdot"] = _vector(table["qdot"], system.n, f"{field}.qdot", tangent_names(system))
     return point
 
 
@@ -198,17 +212,13 @@ def read_toml(path, field, what) -> dict:
         _fail(field, f"the {what} {str(path)!r} is not valid TOML: {error}")
 
 
-def load_problem(path) -> tuple[BoundaryValueProblem, dict]:
-    """Read a problem file: ``(bvp, options)``, ``options`` the keyword arguments of
-    :func:`geomech.shooting.shoot` (``method``, ``h``, ``segments`` and, if given, ``tol``,
-    ``max_iter``). Raises GeomechInputError naming the field for any bad input."""
-    data = read_toml(path, "file", "problem file")
-
-    unknown = sorted(set(data) - set(_TOP_LEVEL))
-    if unknown:
-        _fail(unknown[0], f"unknown field; the fields are {', '.join(_TOP_LEVEL)}")
+def _builtin_model(data):
+    """The system of ``model = NAME`` and its ``[parameters]``."""
     if "model" not in data:
-        _fail("model", f"missing; one of {', '.join(repr(m) for m in MODELS)}")
+        _fail("model", f"missing; one of {', '.join(repr(m) for m in MODELS)}, or urdf = \"PATH.urdf\"")
+    for field in _URDF_FIELDS:
+        if field in data:
+            _fail(field, "only with urdf = \"PATH.urdf\"; a built-in model brings its own")
     name = data["model"]
     if not isinstance(name, str) or name not in MODELS:
         _fail("model", f"must be one of {', '.join(repr(m) for m in MODELS)}, got {name!r}")
@@ -222,10 +232,64 @@ def load_problem(path) -> tuple[BoundaryValueProblem, dict]:
             _fail(f"parameters.{key}", f"not a parameter of the {name} model; its parameters: {', '.join(allowed)}")
         kwargs[key] = _finite(value, f"parameters.{key}")
     try:
-        system = builder(**kwargs)
+        return builder(**kwargs)
     except GeomechInputError as error:  # e.g. "m must be a positive number": name the parameter
         first = str(error).split()[0]
         _fail(f"parameters.{first}" if first in kwargs else "parameters", error)
+
+
+def _urdf_model(data, folder: Path):
+    """The system of ``urdf = PATH`` with ``root``, ``package_dirs``, ``[lock]`` and the
+    ``[[constraint]]`` tables; paths are relative to the problem file's ``folder``."""
+    if "parameters" in data:
+        _fail("parameters", "only for a built-in model; a URDF model's masses and sizes are in the URDF")
+    urdf = data["urdf"]
+    if not isinstance(urdf, str) or not urdf.strip():
+        _fail("urdf", f"must be the path of a .urdf file (relative to the problem file), got {urdf!r}")
+    urdf_path = folder / urdf
+    if not urdf_path.is_file():
+        _fail("urdf", f"no file {str(urdf_path)!r}")
+    root = data.get("root")
+    if root is not None and root not in ROOTS:
+        _fail("root", f"must be one of {', '.join(repr(r) for r in ROOTS)}, got {root!r}")
+    dirs = data.get("package_dirs", [])
+    if not isinstance(dirs, list):
+        _fail("package_dirs", f"must be a list of folders (relative to the problem file), got {dirs!r}")
+    package_dirs = []
+    for i, d in enumerate(dirs):
+        if not isinstance(d, str) or not (folder / d).is_dir():
+            _fail(f"package_dirs[{i}]", f"must be a folder (relative to the problem file), got {d!r}")
+        package_dirs.append(folder / d)
+    lock = data.get("lock", {})
+    if not isinstance(lock, dict):
+        _fail("lock", f"must be a table {{joint = value}}, got {lock!r}")
+    values = {}
+    for joint, value in lock.items():
+        field = f"lock.{joint}"
+        values[joint] = ([_finite(v, f"{field}[{i}]") for i, v in enumerate(value)] if isinstance(value, list)
+                         else _finite(value, field))
+    if "constraint" not in data:
+        _fail("constraint", "missing: a URDF model needs [[constraint]] tables (type = 'knife_edge' | 'rolling' | "
+                            "'skid_steer'), or constraint = [] for none")
+    return urdf_system(urdf_path, data["constraint"], "constraint", root=root, package_dirs=package_dirs,
+                       lock=values)
+
+
+def load_problem(path) -> tuple[BoundaryValueProblem, dict]:
+    """Read a problem file: ``(bvp, options)``, ``options`` the keyword arguments of
+    :func:`geomech.shooting.shoot` (``method``, ``h``, ``segments`` and, if given, ``tol``,
+    ``max_iter``). Raises GeomechInputError naming the field for any bad input."""
+    data = read_toml(path, "file", "problem file")
+
+    unknown = sorted(set(data) - set(_TOP_LEVEL))
+    if unknown:
+        _fail(unknown[0], f"unknown field; the fields are {', '.join(_TOP_LEVEL)}")
+    if "model" in data and "urdf" in data:
+        _fail("urdf", "give either model (a built-in model) or urdf (a URDF file), not both")
+    if "urdf" in data:
+        system = _urdf_model(data, Path(path).parent)
+    else:
+        system = _builtin_model(data)
     ocp = OptimalControlProblem(system)
 
     for field in ("start", "goal", "T"):
@@ -264,13 +328,6 @@ def load_problem(path) -> tuple[BoundaryValueProblem, dict]:
 
 # -- solving and writing ----------------------------------------------------------------------
 
-def _columns(system):
-    coordinates = list(system.coordinate_names)
-    velocities = list(system.velocity_names)
-    costates = [f"p_{c}" for c in coordinates] + [f"p_{v}" for v in velocities]
-    return coordinates, velocities, costates
-
-
 def _figure(result: ShootingResult, path: Path):
     """The path in the plane ``(q_1, q_2)`` beside ``u(t)``, ``q(t)`` and ``y(t)`` (matplotlib's
     Agg canvas, no pyplot)."""
@@ -280,7 +337,7 @@ def _figure(result: ShootingResult, path: Path):
     system = result.bvp.system
     traj = result.trajectory
     t, u = traj.t, result.u
-    coordinates, velocities, _ = _columns(system)
+    coordinates, velocities, _ = state_names(system)
     fig = Figure(figsize=(12, 7), layout="constrained")
     FigureCanvasAgg(fig)
     grid = fig.add_gridspec(3, 2, width_ratios=(1, 1.4))
@@ -338,7 +395,7 @@ def solve_problem(path, out_dir, replay: bool = True) -> ShootingResult:
             return result
         traj, system = result.trajectory, bvp.system
         u = result.u
-        coordinates, velocities, costates = _columns(system)
+        coordinates, velocities, costates = state_names(system)
         arrays = dict(t=traj.t, z=traj.z, q=traj.q, y=traj.y, p_q=traj.p_q, p_y=traj.p_y, u=u, p0=result.p0,
                       cost=result.cost, residual=result.residual, success=result.success,
                       method=result.method, h=result.h, segments=result.segments,
@@ -367,7 +424,7 @@ def summary(result: ShootingResult) -> str:
     """A few lines for the terminal: the problem, the outcome, the numbers that matter."""
     bvp, system = result.bvp, result.bvp.system
     fmt = lambda a: "[" + ", ".join(f"{v:.6g}" for v in a) + "]"  # noqa: E731
-    n = system.n
+    n = getattr(system, "nq", system.n)
     lines = [
         f"{system.name}: (q, y) {fmt(bvp.start[:n])}, {fmt(bvp.start[n:])} -> {fmt(bvp.goal[:n])}, "
         f"{fmt(bvp.goal[n:])} in T = {bvp.T:g}",

@@ -5,7 +5,6 @@ a meshcat replay."""
 from __future__ import annotations
 
 import platform
-from pathlib import Path
 
 import numpy as np
 

@@ -1,7 +1,6 @@
 """The command line end to end, in quick mode, and its one-line errors."""
 
 import json
-import os
 import shutil
 import subprocess
 import sys
@@ -116,4 +115,44 @@ def test_bad_constraints_file_names_the_field(tmp_path, capsys):
     urdf = gm.models.model_path("rolling_disk.urdf")
     assert main(["simulate", "--model", str(urdf), "--constraints", str(cons), "--q0", "0,0,0,0",
                  "--y0", "0,0", "--out", str(tmp_path / "o")]) == 2
-    assert "constraint[0].radius" in capsys.readouterr().err
+    err = capsys.readouterr().err  # no radius, and none in the URDF to read it from: the file is named
+    assert "cons.toml: constraint" in err and "radius" in err
+
+
+def test_simulate_urdf_with_root_package_dir_and_lock(tmp_path):
+    from test_problem import CART_URDF, WHEELS
+
+    urdf, cons = tmp_path / "cart.urdf", tmp_path / "wheels.toml"
+    urdf.write_text(CART_URDF)
+    cons.write_text(WHEELS)
+    out = tmp_path / "o"
+    base = ["simulate", "--model", str(urdf), "--constraints", str(cons), "--root", "planar", "--y0", "1,0.5",
+            "--T", "0.2", "--h", "0.05", "--out", str(out), "--no-replay"]
+    assert main(base + ["--package-dir", str(tmp_path), "--lock", "mast_joint=pi/4", "--q0", "1,2,pi/2,0,pi"]) == 0
+    data = np.load(out / "trajectory.npz")
+    np.testing.assert_allclose(data["z"][0, :8], [1, 2, 0, 1, 1, 0, -1, 0], atol=1e-15)
+    assert data["z"].shape == (5, 8 + 2 + 5 + 2)
+    assert list(data["state_names"][:3]) == ["root_joint.x", "root_joint.y", "root_joint.cos"]
+    assert json.loads((out / "metrics.json").read_text())["nq"] == 8
+    # Pinocchio's q (nq numbers) instead of coordinates: the same start
+    assert main(base + ["--lock", "mast_joint=pi/4", "--q0", "1,2,0,1,1,0,-1,0"]) == 0
+    np.testing.assert_allclose(np.load(out / "trajectory.npz")["z"][0, :8], [1, 2, 0, 1, 1, 0, -1, 0], atol=1e-15)
+
+
+@pytest.mark.parametrize("extra, fragment", [
+    (["--package-dir", "no/such/folder"], "package_dirs"),
+    (["--lock", "chimney=0"], "lock: no joint named 'chimney'"),
+    (["--lock", "mast_joint"], "--lock: expected JOINT=VALUE"),
+    (["--q0", "0,0,0,0"], "--q0: must have nq = 9 (Pinocchio's q) or nv = 6 (coordinates) entries"),
+])
+def test_bad_urdf_options_give_one_line(tmp_path, capsys, extra, fragment):
+    from test_problem import CART_URDF, WHEELS
+
+    (tmp_path / "cart.urdf").write_text(CART_URDF)
+    (tmp_path / "wheels.toml").write_text(WHEELS)
+    argv = ["simulate", "--model", str(tmp_path / "cart.urdf"), "--constraints", str(tmp_path / "wheels.toml"),
+            "--root", "planar", "--y0", "1,0.5,0", "--out", str(tmp_path / "o")]
+    assert main(argv + (extra if "--q0" in extra else extra + ["--q0", "0,0,0,0,0,0"])) == 2
+    err = [line for line in capsys.readouterr().err.strip().splitlines()
+           if not line.startswith("geomech: warning: constraint rows")]  # two wheels: a dependent row
+    assert len(err) == 1 and fragment in err[-1], err

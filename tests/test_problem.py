@@ -2,6 +2,7 @@
 
 import csv
 import math
+import re
 import subprocess
 import sys
 import textwrap
@@ -162,3 +163,133 @@ def test_import_geomech_imports_neither_matplotlib_nor_meshcat():
             "assert not bad, bad")
     subprocess.run([sys.executable, "-c", code], check=True, cwd=ROOT,
                    env={"PYTHONPATH": str(ROOT), "PATH": ""})
+
+
+# -- URDF problem files ----------------------------------------------------------------------
+CART_URDF = """<?xml version="1.0"?>
+<robot name="cart">
+  <link name="base">
+    <inertial><origin xyz="0 0 0.1"/><mass value="4.0"/>
+      <inertia ixx="0.05" ixy="0" ixz="0" iyy="0.08" iyz="0" izz="0.1"/></inertial>
+    <visual><origin xyz="0 0 0.1"/><geometry><box size="0.4 0.3 0.1"/></geometry></visual>
+  </link>
+  <link name="left"><inertial><mass value="0.5"/>
+      <inertia ixx="0.001" ixy="0" ixz="0" iyy="0.002" iyz="0" izz="0.001"/></inertial>
+    <collision><origin rpy="1.5707963267948966 0 0"/><geometry><cylinder radius="0.1" length="0.03"/></geometry>
+    </collision></link>
+  <link name="right"><inertial><mass value="0.5"/>
+      <inertia ixx="0.001" ixy="0" ixz="0" iyy="0.002" iyz="0" izz="0.001"/></inertial>
+    <collision><origin rpy="1.5707963267948966 0 0"/><geometry><cylinder radius="0.1" length="0.03"/></geometry>
+    </collision></link>
+  <link name="mast"><inertial><origin xyz="0 0 0.2"/><mass value="0.2"/>
+      <inertia ixx="0.003" ixy="0" ixz="0" iyy="0.003" iyz="0" izz="0.0001"/></inertial></link>
+  <joint name="left_joint" type="continuous"><parent link="base"/><child link="left"/>
+    <origin xyz="0 0.2 0.1"/><axis xyz="0 1 0"/></joint>
+  <joint name="right_joint" type="continuous"><parent link="base"/><child link="right"/>
+    <origin xyz="0 -0.2 0.1"/><axis xyz="0 1 0"/></joint>
+  <joint name="mast_joint" type="revolute"><parent link="base"/><child link="mast"/>
+    <origin xyz="-0.1 0 0.15"/><axis xyz="0 0 1"/><limit lower="-3" upper="3" effort="1" velocity="1"/></joint>
+</robot>
+"""
+WHEELS = """
+[[constraint]]
+type = "rolling"
+frame = "left"
+radius = 0.1
+
+[[constraint]]
+type = "rolling"
+frame = "right"
+radius = 0.1
+"""
+CART = """
+urdf = "robots/cart.urdf"
+root = "planar"
+package_dirs = ["robots"]
+T = 1.0
+h = 0.1
+
+[lock]
+mast_joint = "pi/4"
+""" + WHEELS + """
+[start]
+q = [0.0, 0.0, 0.0, 0.0, 0.0]
+y = [0.0, 0.0]
+
+[goal]
+q = [0.2, 0.0, 0.0, 2.0, 2.0]
+y = [0.0, 0.0]
+"""
+
+
+def cart_files(tmp_path, text=CART):
+    (tmp_path / "robots").mkdir(exist_ok=True)
+    (tmp_path / "robots" / "cart.urdf").write_text(CART_URDF)
+    return write(tmp_path, text)
+
+
+def test_urdf_problem_file(tmp_path):
+    bvp, options = load_problem(cart_files(tmp_path))
+    system = bvp.system
+    assert (system.nq, system.nv, system.k) == (8, 5, 2)  # planar root, two wheels; the mast locked
+    assert system.has_planar_base and options == {"method": "midpoint", "h": 0.1, "segments": 1}
+    np.testing.assert_allclose(bvp.start, [0, 0, 1, 0, 1, 0, 1, 0, 0, 0], atol=1e-15)
+    c, s = math.cos(2.0), math.sin(2.0)
+    np.testing.assert_allclose(bvp.goal, [0.2, 0, 1, 0, c, s, c, s, 0, 0], atol=1e-15)
+    # Pinocchio's nq numbers give the same points
+    raw = replace(CART, "q = [0.2, 0.0, 0.0, 2.0, 2.0]", f"q = [0.2, 0.0, 1.0, 0.0, {c!r}, {s!r}, {c!r}, {s!r}]")
+    np.testing.assert_array_equal(load_problem(write(tmp_path, raw, "raw.toml"))[0].goal, bvp.goal)
+    # without the lock the mast is a joint of the model: one more velocity, unconstrained
+    free = load_problem(write(tmp_path, replace(replace(CART, "mast_joint = \"pi/4\"", ""),
+                                                "q = [0.2, 0.0, 0.0, 2.0, 2.0]", "q = [0.2, 0.0, 0.0, 2.0, 2.0, 0.0]")
+                              .replace("q = [0.0, 0.0, 0.0, 0.0, 0.0]", "q = [0.0, 0.0, 0.0, 0.0, 0.0, 0.0]")
+                              .replace("y = [0.0, 0.0]", "y = [0.0, 0.0, 0.0]"), "free.toml"))[0].system
+    assert (free.nq, free.nv, free.k) == (9, 6, 3)
+
+
+@pytest.mark.parametrize("old, new, field", [
+    ('urdf = "robots/cart.urdf"', 'urdf = "robots/none.urdf"', "urdf"),
+    ('urdf = "robots/cart.urdf"', 'urdf = "robots/cart.urdf"\nmodel = "sleigh"', "urdf"),
+    ('urdf = "robots/cart.urdf"', "urdf = 3", "urdf"),
+    ('root = "planar"', 'root = "floating"', "root"),
+    ('package_dirs = ["robots"]', 'package_dirs = ["meshes"]', "package_dirs[0]"),
+    ('package_dirs = ["robots"]', 'package_dirs = "robots"', "package_dirs"),
+    ('mast_joint = "pi/4"', 'mast_joint = "quarter"', "lock.mast_joint"),
+    ('mast_joint = "pi/4"', 'chimney = 0.0', "lock"),
+    ('h = 0.1', 'h = 0.1\nparameters = {m = 1.0}', "parameters"),
+    ('radius = 0.1\n\n[[constraint]]', 'radius = "0.1"\n\n[[constraint]]', "constraint"),
+    ('frame = "left"', 'frame = "nowhere"', "constraint"),
+    ("q = [0.0, 0.0, 0.0, 0.0, 0.0]", "q = [0.0, 0.0, 0.0, 0.0]", "start.q"),
+    ("q = [0.0, 0.0, 0.0, 0.0, 0.0]", "q = [0.0, 0.0, 2.0, 0.0, 1.0, 0.0, 1.0, 0.0]", "start.q"),  # cos 2
+])
+def test_malformed_urdf_problem_files_name_the_field(tmp_path, old, new, field):
+    with pytest.raises(GeomechInputError) as info:
+        load_problem(cart_files(tmp_path, replace(CART, old, new)))
+    message = str(info.value)
+    assert re.match(rf"{re.escape(field)}[:\[ ]", message), message
+    assert "\n" not in message
+
+
+def test_urdf_fields_need_a_urdf(tmp_path):
+    for extra in ('root = "planar"', "[lock]\nx = 0.0", WHEELS):
+        with pytest.raises(GeomechInputError, match=r"^(root|lock|constraint): only with urdf"):
+            load_problem(write(tmp_path, FORWARD + "\n" + extra if extra.lstrip().startswith("[") else
+                               replace(FORWARD, "T = 2.0", "T = 2.0\n" + extra)))
+    with pytest.raises(GeomechInputError, match="^constraint: missing"):
+        load_problem(cart_files(tmp_path, CART.replace(WHEELS, "")))
+
+
+def test_urdf_problem_solves(tmp_path):
+    out = tmp_path / "out"
+    result = solve_problem(cart_files(tmp_path), out, replay=False)
+    assert result.success and result.residual < 1e-9, result.message
+    traj = result.trajectory
+    np.testing.assert_allclose(traj.q[-1], result.bvp.goal[:8], atol=1e-9)
+    with open(out / "trajectory.csv", newline="") as file:
+        header = next(csv.reader(file))
+    assert header[:10] == ["t", "root_joint.x", "root_joint.y", "root_joint.cos", "root_joint.sin", "left_joint.cos",
+                           "left_joint.sin", "right_joint.cos", "right_joint.sin", "y1"]
+    assert header[11:] == ["p_root_joint.vx", "p_root_joint.vy", "p_root_joint.w", "p_left_joint", "p_right_joint",
+                           "p_y1", "p_y2"]
+    assert len(header) == 1 + traj.z.shape[1]
+    assert summary(result).startswith("cart: (q, y) [0, 0, 1, 0, 1, 0, 1, 0], [0, 0] -> [0.2, 0, 1, 0, ")
