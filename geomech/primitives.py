@@ -1067,7 +1067,7 @@ def configure_parser(parser: argparse.ArgumentParser) -> argparse.ArgumentParser
     parser.add_argument("--out", default="geomech-primitives", help="output folder (default ./geomech-primitives)")
     parser.add_argument("--scheduler", metavar="ADDRESS",
                         help="a running dask scheduler, e.g. tcp://10.0.0.5:8786 (default: a local cluster)")
-    parser.add_argument("--workers", type=int, default=2, metavar="N",
+    parser.add_argument("--workers", type=int, default=None, metavar="N",
                         help="worker processes of the local cluster (default 2; not with --scheduler)")
     parser.add_argument("--no-figures", action="store_true", help="write output.json only")
     parser.set_defaults(func=cmd_primitives)
@@ -1104,9 +1104,9 @@ def cmd_primitives(args) -> int:
     Bad input raises GeomechInputError (the CLI prints it, exit code 2)."""
     settings = load_config(args.config)
     _problem(settings)  # the model: a planar base, parameters, constraints, checked before any solve
-    if args.scheduler is not None and args.workers != 2:
+    if args.scheduler is not None and args.workers is not None:
         raise GeomechInputError("--workers applies to the local cluster only, not with --scheduler")
-    client, cluster = connect(args.scheduler, args.workers)
+    client, cluster = connect(args.scheduler, 2 if args.workers is None else args.workers)
     clock = time.perf_counter()
     try:
         doc = generate(settings, client, progress=_Progress())

@@ -319,6 +319,21 @@ def test_a_model_without_a_planar_base_is_refused(tmp_path, monkeypatch):
     assert not out.exists()
 
 
+def test_command_line_on_a_running_scheduler(tmp_path, cluster, serial):
+    address = cluster.scheduler.address
+    assert address.startswith("tcp://127.0.0.1:")
+    args = _parser().parse_args(["primitives", str(_toml(tmp_path)), "--out", str(tmp_path / "out"),
+                                 "--scheduler", address, "--no-figures"])
+    assert args.func(args) == 0
+    doc = json.loads((tmp_path / "out" / "output.json").read_text())
+    assert json.dumps(doc["primitives"]) == json.dumps(serial["primitives"])
+    assert sorted(p.name for p in (tmp_path / "out").iterdir()) == ["output.json"]
+    assert cluster.run(lambda: 1)  # the user's cluster is left running
+    args = _parser().parse_args(["primitives", str(_toml(tmp_path)), "--scheduler", address, "--workers", "3"])
+    with pytest.raises(GeomechInputError, match="--workers applies to the local cluster only"):
+        args.func(args)
+
+
 def test_unreachable_scheduler_is_an_input_error(tmp_path, monkeypatch):
     monkeypatch.setattr(P, "CONNECT_TIMEOUT", 1.0)
     out = tmp_path / "out"
