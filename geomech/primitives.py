@@ -478,7 +478,12 @@ class _Problem:
         from .shooting import shoot
 
         cfg = self.settings
-        bvp = self.bvp(key)
+        try:
+            bvp = self.bvp(key)
+        except GeomechInputError as error:  # e.g. a basis of D that degenerates at the goal
+            return {"key": list(key), "success": False, "message": f"FAILED: the problem cannot be posed: {error}",
+                    "start": "zero", "T": self.duration(key), "h": None, "iterations": 0, "residual": None,
+                    "p0": None}
         h = self.step(bvp.T)
         options = dict(method=cfg["method"], h=h, tol=cfg["tol"], max_iter=cfg["max_iter"])
         result, start = None, "zero"
@@ -490,7 +495,8 @@ class _Problem:
             result = shoot(bvp, **options)
         out = {"key": list(key), "success": bool(result.success), "message": result.message,
                "start": start, "T": bvp.T, "h": h, "iterations": int(result.iterations),
-               "residual": float(result.residual), "p0": np.asarray(result.p0, float).tolist()}
+               "residual": float(result.residual) if np.isfinite(result.residual) else None,
+               "p0": np.asarray(result.p0, float).tolist()}
         if result.trajectory is not None:
             traj = result.trajectory
             out.update(cost=float(result.cost), t=traj.t.tolist(), z=traj.z.tolist(),
@@ -1052,6 +1058,10 @@ def write(doc, out_dir, figures=True) -> list[Path]:
         out.mkdir(parents=True, exist_ok=True)
     except OSError as error:
         raise GeomechInputError(f"--out: cannot create {str(out)!r}: {error.strerror or error}") from None
+    try:
+        json.dumps(doc, allow_nan=False)  # the planner's JSON parser takes finite numbers only
+    except ValueError:
+        raise SolverError("the library holds a non-finite number (a diverged solve?); it is not written") from None
     paths = [write_json(out / "output.json", doc)]
     if figures:
         paths += _figures(doc, _problem(doc["geomech"]["settings"]), out)

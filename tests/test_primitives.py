@@ -11,6 +11,7 @@ import json
 import math
 import os
 import signal
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -208,6 +209,22 @@ def test_prune_drops_what_two_shorter_primitives_join():
     cheap[(0, 4, 0, 0)] = entry(4.0, 3.9)  # cheaper than any join: kept
     assert (0, 4, 0, 0) in P.prune(cheap, n, 1.0)[0]
     assert (0, 4, 0, 0) in P.prune(cheap, n, 1.0, by="length")[1]
+
+
+def test_a_urdf_model_with_its_constraints(tmp_path):
+    """The sleigh's URDF with a knife edge and geomech's automatic basis of D, which degenerates
+    at heading pi/2: the maneuvers that end there are listed as failed, the rest is a library."""
+    urdf = Path(__file__).resolve().parent.parent / "models" / "chaplygin_sleigh.urdf"
+    doc = P.generate(config(model=str(urdf), parameters={},
+                            constraint=[{"type": "knife_edge", "frame": "blade", "axis": "-y"}]))
+    assert doc["geomech"]["model"]["source"] == str(urdf)
+    failed = doc["geomech"]["failed"]
+    assert failed and all("degenerates" in f["message"] and f["residual"] is None for f in failed)
+    assert {p["start_angle_index"] for p in doc["primitives"]} == set(range(8))
+    P.write(doc, tmp_path, figures=False)
+    json.loads((tmp_path / "output.json").read_text(), parse_constant=pytest.fail)  # finite numbers only
+    with pytest.raises(GeomechInputError, match="constraint: a URDF model needs"):
+        P.load_config(config(model=str(urdf), parameters={}))
 
 
 def test_failed_solves_are_listed_not_dropped():
