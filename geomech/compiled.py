@@ -6,7 +6,7 @@ Python reference loop of :func:`geomech.integrate` (one casadi call per Newton i
 
 How a step is compiled. Each kernel ``r(w; z0, h) = 0``, ``z1 = out(w; z0, h)`` of a method
 (:class:`~geomech.integrators.base.Kernel`, written once by ``Kernel.build``) becomes four
-casadi SX functions::
+casadi functions::
 
     guess(z0, h)             -> (w_0, J)       the kernel's predictor (and M's data, if any)
     residual(w, z0, h)       -> (r, |r|)
@@ -21,6 +21,18 @@ nonzeros ``J``). The chord iteration needs no second derivative of ``X_H``, cont
 ``O(h)`` per iteration and costs one residual; ``newton="newton"`` uses the exact ``dr/dw`` at
 every iterate (quadratic convergence, one Hessian of ``H`` per iteration). Linear systems are
 solved symbolically through the block-triangular form of ``M``.
+
+Size linear in the vector field's. The kernels are built in casadi MX on a view of the problem
+(:class:`KernelView`) whose Hamiltonian gradient is one SX function with common subexpressions
+eliminated and whose ``X_H`` calls that gradient (when ``X_H`` is a signed permutation of it, as
+for every problem today), so a step's functions *call* the gradient: an RK4 step calls it four
+times, the midpoint's predictor and residual once each, and casadi's code generator emits it
+once per library (with the derivatives ``newton="newton"`` needs, once each). Only when the
+vector field is small (at most :data:`INLINE_LIMIT` casadi instructions: the sleigh, short
+trailer chains) are the four functions expanded into SX and simplified as a whole, which is
+faster for tiny problems. The C is compiled at ``-O2`` when it is small and at ``-O1`` above
+:data:`O2_LIMIT` bytes (measured: on the two-wheel cart's 15k-node gradient ``-O1`` compiles in
+2/3 of ``-O2``'s time and runs as fast; ``-O0`` is 6x faster to compile and 2.3x slower to run).
 
 casadi generates C for these functions; a small C driver (below) loops over the steps and the
 kernels and iterates each kernel until the reference's convergence test holds (a loop with an
@@ -48,11 +60,32 @@ the exact check (:meth:`~geomech.distribution.Distribution.check_along`) run.
 :func:`integrate_batch` calls the driver from a thread pool (ctypes releases the GIL), one
 trajectory per call, so each trajectory is computed exactly as by :func:`integrate_compiled`.
 
-The shared library is cached in ``$GEOMECH_CACHE`` (default ``~/.cache/geomech``) under the
-sha256 of the serialized casadi functions, the driver source, the compiler command and the
-casadi version: a second run loads it, a changed model or method compiles anew. Without a C
-compiler (``backend="casadi"``) the same functions run in casadi's virtual machine, unrolled for
-a fixed number of iterations and accumulated over the steps with ``mapaccum``.
+The cache. A library is cached in ``$GEOMECH_CACHE`` (default ``~/.cache/geomech``) under the
+sha256 of the generated C (kernels and driver), the compiler command and the casadi version:
+generating the C from the MX kernels takes milliseconds, and the key is computed once per
+problem and method (kept on the problem). Loaded libraries are kept per process in a dict keyed
+by it, so another problem object with the same functions loads nothing. Integrity: when a
+library is built its sha256 is written to ``<library>.sha256`` (atomically, before the fsynced
+library is renamed into place); a library is loaded only from bytes that match it, copied to an
+anonymous in-memory file first (Linux ``memfd``), so a cache file truncated or overwritten later
+cannot reach the process; a library that does not match is rebuilt, with one
+:class:`~geomech.errors.GeomechWarning`. Without a C compiler (``backend="casadi"``) the same
+functions run in casadi's virtual machine, unrolled for a fixed number of iterations and
+accumulated over the steps with ``mapaccum``.
+
+First use (``backend="adaptive"``, what :func:`geomech.integrate` runs by default). A library
+in memory or in the cache is always used. Otherwise the run starts on the Python reference
+loop, which measures its seconds per step; once the Python seconds this run is expected to take
+(plus those already spent on this problem and method in this process) reach the estimated
+compile time (:func:`compile_estimate`: the generated C's size, calibrated by
+``bench/first_use.py``), the library is compiled in a background thread while the run goes on
+in Python, and the run switches to it when it is loaded. A short run on a cold cache is thus
+never slower than the Python loop (it compiles nothing), a long one pays no wait. A compile
+still running when a run ends finishes in the background (the next run uses it); at exit it is
+stopped and its files removed. Compiling logs ``compiling <method> for <system> (first use,
+about <s> s), cached in <dir>`` and ``compiled <method> for <system> in <s> s`` at INFO on the
+``geomech`` logger. ``backend="auto"`` and ``"c"`` compile before the run (and wait for one in
+the background).
 
 Only problems whose Hamiltonian is an SX expression (``ocp.symbol is casadi.SX``: the costs
 quadratic in ``u``) are compiled; :func:`applies` says whether a problem and method qualify.
@@ -60,9 +93,13 @@ quadratic in ``u``) are compiled; :func:`applies` says whether a problem and met
 
 from __future__ import annotations
 
+import atexit
 import ctypes
 import hashlib
+import inspect
+import logging
 import os
+import re
 import shutil
 import subprocess
 import tempfile
@@ -82,14 +119,28 @@ from .integrate import check_newton_options, time_grid
 from .integrators.base import NEWTON_FLOOR, NEWTON_MAX_ITER, NEWTON_TOL, NewtonFailure
 from .trajectory import Trajectory
 
+log = logging.getLogger("geomech")
+
 #: Newton variants of the compiled step (see the module docstring)
 NEWTON_MODES = ("auto", "chord", "newton")
-#: backends: generated C (``"c"``), casadi's virtual machine (``"casadi"``), or the first that works
-BACKENDS = ("auto", "c", "casadi")
+#: backends: generated C (``"c"``), casadi's virtual machine (``"casadi"``), the first that works
+#: (``"auto"``), or C once it pays and the Python loop until then (``"adaptive"``, first use)
+BACKENDS = ("auto", "c", "casadi", "adaptive")
 #: iterations unrolled per kernel by the casadi backend (chord, newton)
 CASADI_ITERATIONS = {"chord": 8, "newton": 4}
-#: compiler flags for the generated C
-CFLAGS = ("-O2", "-fPIC", "-shared", "-fvisibility=hidden", "-fno-math-errno")
+#: compiler flags for the generated C, besides the optimisation level (and ``-shared`` to link)
+CFLAGS = ("-fPIC", "-fvisibility=hidden", "-fno-math-errno")
+#: generated C larger than this (bytes) is compiled at -O1, smaller at -O2
+O2_LIMIT = 150_000
+#: a generated function larger than this (bytes of C) gets its own translation unit
+SPLIT_LIMIT = 60_000
+#: vector fields with at most this many casadi instructions are inlined into each kernel function
+INLINE_LIMIT = 2000
+#: the (gradient, vector field) function attributes of a problem that :class:`KernelView` replaces
+VIEWED = (("chart_gradient_fn", "chart_vector_field_fn"), ("gradient_fn", "vector_field_fn"))
+#: the compile-time model of :func:`compile_estimate`: seconds = fixed + per_MB * (MB of C), per
+#: optimisation level (gcc 12 on the reference machine of bench/README.md, fitted by bench/first_use.py)
+COMPILE_SECONDS = {"-O0": (0.1, 1.5), "-O1": (0.2, 13.0), "-O2": (0.2, 20.0)}
 #: the chord accepts a stalled residual as round-off only after a contraction by this factor
 CHORD_STALL = 0.1
 #: a chord iteration that contracts the residual by less than this (from the third on) gives up
@@ -97,7 +148,26 @@ CHORD_SLOW = 0.3
 #: with newton="auto", more fallback steps than this fraction (and than 10) switch to "newton"
 ESCALATE_FRACTION = 0.01
 
-_LOCK = threading.Lock()
+_LOCK = threading.RLock()
+#: libraries loaded in this process, by key: (ctypes library, entry point, memfd or None)
+_LOADED: dict = {}
+#: compiles running in the background, by key: _Build
+_BUILDS: dict = {}
+#: compiler processes running (killed at exit), with their temporary directories
+_ACTIVE: dict = {}
+_TIME_GRID_TAKES_SIZE = "state_size" in inspect.signature(time_grid).parameters
+
+
+def _state_size(ocp) -> int:
+    return getattr(ocp, "nz", 2 * ocp.N)
+
+
+def _configuration_size(ocp) -> int:
+    return getattr(ocp, "nq", ocp.n)
+
+
+def _system_name(ocp) -> str:
+    return getattr(ocp.system, "name", None) or "this problem"
 
 
 # -- public API ---------------------------------------------------------------------------------
@@ -118,9 +188,11 @@ def integrate_compiled(ocp, z0, T, h, method="midpoint", *, tol=NEWTON_TOL, max_
     same errors (see the module docstring).
 
     ``newton``: ``"auto"`` (chord, switching to Newton if the chord fails often), ``"chord"`` or
-    ``"newton"``. ``backend``: ``"auto"`` (C if a compiler works, else casadi), ``"c"``, ``"casadi"``.
-    ``newton_iterations`` of the result counts the iterations of the compiled iteration (chord
-    iterations for the chord), and the reference's for steps the reference redid.
+    ``"newton"``. ``backend``: ``"auto"`` (C if a compiler works, else casadi), ``"c"``,
+    ``"casadi"``, or ``"adaptive"`` (a cached library if there is one, else the Python loop,
+    compiling in the background once the run is long enough to repay it: see the module
+    docstring). ``newton_iterations`` of the result counts the iterations of the compiled
+    iteration (chord iterations for the chord), and the reference's for steps the reference did.
     """
     integrator, z, t = _check(ocp, z0, T, h, method, tol, max_iter, newton, backend)
     start = time.perf_counter()
@@ -131,25 +203,51 @@ def integrate_compiled(ocp, z0, T, h, method="midpoint", *, tol=NEWTON_TOL, max_
 
 def integrate_batch(ocp, Z0, T, h, method="midpoint", *, threads=2, tol=NEWTON_TOL, max_iter=NEWTON_MAX_ITER,
                     newton="auto", backend="auto") -> list[Trajectory]:
-    """Integrate ``B`` initial conditions ``Z0`` ``(B, 2N)`` on ``threads`` threads: a list of ``B``
+    """Integrate ``B`` initial conditions ``Z0`` ``(B, nz)`` on ``threads`` threads: a list of ``B``
     :class:`Trajectory` s on the same time grid, each equal to ``integrate_compiled(ocp, Z0[b], ...)``
-    (the same compiled code runs each one). ``seconds`` of each is the wall time of the batch.
+    (the same compiled code runs each one; ``backend="adaptive"`` compiles first, as ``"auto"``).
+    ``seconds`` of each is the wall time of the batch.
     """
     Z0 = np.asarray(Z0, dtype=float)
-    if Z0.ndim != 2 or Z0.shape[1] != 2 * ocp.N:
-        raise GeomechInputError(f"Z0 must have shape (B, 2N) = (B, {2 * ocp.N}), got shape {Z0.shape}")
+    nz = _state_size(ocp)
+    if Z0.ndim != 2 or Z0.shape[1] != nz:
+        raise GeomechInputError(f"Z0 must have shape (B, nz) = (B, {nz}), got shape {Z0.shape}")
     threads = int(threads)
     if threads < 1:
         raise GeomechInputError(f"threads must be >= 1, got {threads}")
     integrator, _, t = _check(ocp, Z0[0] if len(Z0) else None, T, h, method, tol, max_iter, newton, backend)
     starts = [ocp.check_state(z, f"Z0[{b}]") for b, z in enumerate(Z0)]
     start = time.perf_counter()
-    runner = _Run(ocp, integrator, t, tol, int(max_iter), newton, backend, None)
+    runner = _Run(ocp, integrator, t, tol, int(max_iter), newton, "auto" if backend == "adaptive" else backend, None)
     runner.prepare()  # compile once, before the threads start
     with ThreadPoolExecutor(max_workers=threads) as pool:
         results = list(pool.map(runner.run, starts))
     seconds = time.perf_counter() - start
     return [Trajectory(ocp, t, Z, integrator.name, its, seconds) for Z, its in results]
+
+
+def compile_estimate(units, jobs=None) -> float:
+    """Estimated seconds to compile the translation units ``units`` (``[(bytes of C, level),
+    ...]``, level ``"-O0"``, ``"-O1"`` or ``"-O2"``) on ``jobs`` parallel compilers (default: the
+    CPU count): each unit ``fixed + per_MB * MB`` (:data:`COMPILE_SECONDS`), the largest first,
+    each on the compiler that is free first."""
+    jobs = max(1, min(jobs or os.cpu_count() or 1, len(units) or 1))
+    ends = [0.0] * jobs
+    factor = _SLOWDOWN[0]
+    for seconds in sorted((COMPILE_SECONDS[level][0] + COMPILE_SECONDS[level][1] * size / 1e6
+                           for size, level in units), reverse=True):
+        ends[ends.index(min(ends))] += seconds * factor
+    return max(ends)
+
+
+#: measured / estimated compile seconds so far in this process (a moving average, in [0.5, 5]):
+#: a busy machine compiles slower than the calibration's
+_SLOWDOWN = [1.0]
+
+
+def _calibrate(ratio):
+    with _LOCK:
+        _SLOWDOWN[0] = float(np.clip(0.5 * _SLOWDOWN[0] + 0.5 * _SLOWDOWN[0] * ratio, 0.5, 5.0))
 
 
 # -- checks ---------------------------------------------------------------------------------------
@@ -164,7 +262,7 @@ def _check(ocp, z0, T, h, method, tol, max_iter, newton, backend):
     if backend not in BACKENDS:
         raise GeomechInputError(f"backend must be one of {BACKENDS}, got {backend!r}")
     z = None if z0 is None else ocp.check_state(z0)
-    t = time_grid(T, h)
+    t = time_grid(T, h, _state_size(ocp)) if _TIME_GRID_TAKES_SIZE else time_grid(T, h)
     check_newton_options(tol, max_iter)
     return integrator, z, t
 
@@ -180,10 +278,14 @@ class _Run:
         self.escalate = newton == "auto"
         self.backend = backend
         self.hs = np.diff(t)
-        self._basis_condition = basis_condition_function(ocp)
 
     def prepare(self):
         return compiled_method(self.ocp, self.integrator, self.mode, self.backend)
+
+    def _method(self, mode, remaining, step_seconds):
+        if self.backend == "adaptive":
+            return _first_use(self.ocp, self.integrator, mode).method(remaining, step_seconds)
+        return compiled_method(self.ocp, self.integrator, mode, self.backend)
 
     def run(self, z0):
         steps = self.hs.size
@@ -191,11 +293,26 @@ class _Run:
         Z[0] = z0
         iterations = np.zeros(steps, dtype=int)
         ratio = np.full(steps, np.nan)  # det(G_D) / trace(G_D)^k at Z[1:], where the compiled run gives it
-        mode, fallbacks, i = self.mode, 0, 0
+        mode, fallbacks, i, warm = self.mode, 0, 0, False
         chunk = steps if self.progress is None else max(1, steps // 100)
+        python_steps, python_seconds = 0, 0.0  # Python steps after the first (a warm-up) and their seconds
         while i < steps:
-            method = compiled_method(self.ocp, self.integrator, mode, self.backend)
-            n = min(chunk, steps - i)
+            method = self._method(mode, steps - i, python_seconds / python_steps if python_steps >= 2 else None)
+            if method is None:  # first use: the Python reference until the library is ready
+                start = time.perf_counter()
+                Z[i + 1], iterations[i] = self._reference_step(Z[i], i)
+                if not np.all(np.isfinite(Z[i + 1])):
+                    self._non_finite(i + 1)
+                seconds = time.perf_counter() - start
+                if warm:
+                    python_steps, python_seconds = python_steps + 1, python_seconds + seconds
+                warm = True
+                _first_use(self.ocp, self.integrator, mode).python_seconds += seconds
+                i += 1
+                if self.progress is not None and (i % chunk == 0 or i == steps):
+                    self.progress(i, steps)
+                continue
+            n = min(chunk - i % chunk, steps - i)
             done = method.run(Z[i:i + n + 1], self.hs[i:i + n], self.tol, self.max_iter, iterations[i:i + n],
                               ratio[i:i + n])
             i += done
@@ -205,7 +322,7 @@ class _Run:
                 Z[i + 1], iterations[i] = self._reference_step(Z[i], i)
                 if not np.all(np.isfinite(Z[i + 1])):
                     self._non_finite(i + 1)
-                ratio[i] = float(self._basis_condition(Z[i + 1]))
+                ratio[i] = float(basis_condition_function(self.ocp)(Z[i + 1]))
                 i += 1
                 fallbacks += 1
                 if self.escalate and mode == "chord" and fallbacks > max(10, ESCALATE_FRACTION * i):
@@ -215,7 +332,7 @@ class _Run:
         # the reference's check that the basis does not degenerate along the trajectory: exact
         # (an SVD per state) unless the cheap bound 1 / cond(G_D) >= det(G_D) / trace(G_D)^k clears every state
         if not np.all(ratio > 1.0 / DEGENERACY_CONDITION):
-            self.ocp.system.distribution.check_along(Z[:, :self.ocp.n], self.t)
+            self.ocp.system.distribution.check_along(Z[:, :_configuration_size(self.ocp)], self.t)
         return Z, iterations
 
     def _reference_step(self, z, i):
@@ -267,39 +384,120 @@ def _relative_norm(r, z):
     return ca.mmax(ca.fabs(r)) / ca.fmax(1, ca.mmax(ca.fabs(z)))
 
 
-def kernel_functions(kernel, index: int, N2: int, mode: str) -> dict:
-    """The casadi SX functions of one kernel (module docstring): ``guess(z0, h) -> (w_0, J)``,
+class KernelView:
+    """The problem as the compiled path's kernels see it: every attribute of ``ocp``, except
+    ``symbol = casadi.MX`` (kernels built in MX, where calls of casadi functions stay calls) and
+    the Hamiltonian's derivatives the kernels call, :data:`VIEWED` (the chart gradient and
+    vector field, and the plain ones): each gradient as one SX function with common
+    subexpressions eliminated (``gm_dH_chart``, ``gm_dH``), each vector field an MX function
+    calling it when its entries are signed entries of the gradient's (checked, bit for bit, at
+    three random points), else its own SX function. ``size`` is the largest gradient's
+    instruction count, ``inline`` whether it is at most :data:`INLINE_LIMIT`."""
+
+    def __init__(self, ocp):
+        self._ocp = ocp
+        self.symbol = ca.MX
+        self.size = 0
+        for gradient_name, field_name in VIEWED:
+            gradient, field = getattr(ocp, gradient_name, None), getattr(ocp, field_name, None)
+            if not isinstance(gradient, ca.Function) or not isinstance(field, ca.Function):
+                continue
+            args = [ca.SX.sym(gradient.name_in(i), gradient.sparsity_in(i)) for i in range(gradient.n_in())]
+            dH = ca.Function(f"gm_{gradient.name()}", args, gradient.call(args), gradient.name_in(),
+                             gradient.name_out(), {"cse": True})
+            setattr(self, gradient_name, dH)
+            setattr(self, field_name, self._vector_field(field, gradient, dH))
+            self.size = max(self.size, dH.n_instructions())
+        self.inline = self.size <= INLINE_LIMIT
+
+    def __getattr__(self, name):
+        if name == "_ocp":
+            raise AttributeError(name)
+        return getattr(self._ocp, name)
+
+    @staticmethod
+    def _vector_field(X_H, gradient, dH):
+        """``X_H`` as an MX function of ``dH`` (the CSE'd ``gradient``, same inputs) if the
+        entries of ``X_H`` are, bit for bit at three random points, signed entries of
+        ``gradient``'s; else ``X_H`` as its own CSE'd SX function."""
+        rng = np.random.default_rng(0)
+        samples = [[rng.standard_normal(X_H.sparsity_in(i).shape) for i in range(X_H.n_in())] for _ in range(3)]
+        G = np.array([np.concatenate([np.array(v).ravel() for v in gradient.call(s)]) for s in samples])  # (3, nG)
+        X = np.array([np.array(X_H.call(s)[0]).ravel() for s in samples])  # (3, nx)
+        picks = []
+        for i in range(X.shape[1]) if X_H.n_out() == 1 and np.all(np.isfinite(G)) else ():
+            for sign in (1.0, -1.0):
+                match = np.flatnonzero(np.all(G == sign * X[:, [i]], axis=0))
+                if match.size:
+                    picks.append((sign, int(match[0])))
+                    break
+            else:
+                break
+        if len(picks) < X.shape[1] or X_H.n_out() != 1:
+            args = [ca.SX.sym(X_H.name_in(i), X_H.sparsity_in(i)) for i in range(X_H.n_in())]
+            return ca.Function(f"gm_{X_H.name()}", args, X_H.call(args), {"cse": True})
+        args = [ca.MX.sym(X_H.name_in(i), X_H.sparsity_in(i)) for i in range(X_H.n_in())]
+        g = ca.vertcat(*[ca.vec(v) for v in dH.call(args)])
+        return ca.Function(f"gm_{X_H.name()}", args, [ca.vertcat(*[sign * g[j] for sign, j in picks])])
+
+
+def kernel_view(ocp) -> KernelView:
+    """The :class:`KernelView` of ``ocp`` (cached on the problem)."""
+    cache = ocp.__dict__.setdefault("_compiled_cache", {})
+    with _LOCK:
+        if "view" not in cache:
+            cache["view"] = KernelView(ocp)
+        return cache["view"]
+
+
+def _as_sx(f: ca.Function) -> ca.Function:
+    """``f`` expanded into one SX function, common subexpressions eliminated."""
+    args = [ca.SX.sym(f.name_in(i), f.sparsity_in(i)) for i in range(f.n_in())]
+    return ca.Function(f.name(), args, f.call(args), {"cse": True})
+
+
+def kernel_functions(kernel, index: int, N2: int, mode: str, inline: bool = True) -> dict:
+    """The casadi functions of one kernel (module docstring): ``guess(z0, h) -> (w_0, J)``,
     ``residual(w, z0, h) -> (r, |r|)``, ``correct(w, r, J, z0, h) -> w - M^{-1} r`` and
     ``output(w, z0, h) -> z1``; explicit kernels (``nw = 0``) have only ``output(z0, h) -> z1``.
-    The residual is one function, called from the first and from every later iteration, so the
-    generated code holds the vector field twice (predictor, residual), not once per use.
+    ``N2`` is the state size ``nz``. Built in MX: the functions the kernel calls (the view's
+    gradient, the discretization map) stay calls; ``inline=True`` expands each into one SX
+    function instead. The residual is one function, called from the first and from every later
+    iteration.
     """
-    opts = {"cse": True}
     nw = kernel.nw
-    w, z, h = ca.SX.sym("w", nw), ca.SX.sym("z", N2), ca.SX.sym("h")
+    w, z, h = ca.MX.sym("w", nw), ca.MX.sym("z", N2), ca.MX.sym("h")
     w_guess, r, z1 = kernel.build(w, z, h)
     name = f"k{index}"
+    finish = _as_sx if inline else (lambda f: f)
     if nw == 0:
-        return {"output": ca.Function(f"{name}_out", [z, h], [z1], opts)}
-    rw = ca.SX.sym("r", nw)
+        return {"output": finish(ca.Function(f"{name}_out", [z, h], [z1]))}
+    rw = ca.MX.sym("r", nw)
     if mode == "chord":
-        J0 = ca.jacobian(ca.substitute(r, h, ca.SX(0)), w)
+        ws, zs = ca.SX.sym("w", nw), ca.SX.sym("z", N2)
+        _, r0, _ = kernel.build(ws, zs, ca.SX(0))  # the residual at h = 0: no vector field left in it
+        J0 = ca.jacobian(r0, ws)
         if J0.is_constant():
             inverse = np.linalg.inv(np.array(ca.DM(J0)))
             inverse[np.abs(inverse) <= 1e-14 * np.abs(inverse).max()] = 0.0
-            jn, data, dw = ca.SX.sym("J", 0), ca.SX(0, 1), ca.sparsify(ca.DM(inverse)) @ rw
+            jn, data, dw = ca.MX.sym("J", 0), ca.MX(0, 1), ca.mtimes(ca.sparsify(ca.DM(inverse)), rw)
         else:
-            jn = ca.SX.sym("J", J0.nnz())
-            data = ca.Function("J0", [w, z], [ca.vertcat(*J0.nonzeros())])(w_guess, z)
-            dw = solve_block_triangular(ca.SX(J0.sparsity(), jn), rw)
+            jn = ca.MX.sym("J", J0.nnz())
+            data = ca.Function(f"{name}_J0", [ws, zs], [ca.vertcat(*J0.nonzeros())], {"cse": True})(w_guess, z)
+            js, rs = ca.SX.sym("J", J0.nnz()), ca.SX.sym("r", nw)
+            solve = ca.Function(f"{name}_solve", [js, rs], [solve_block_triangular(ca.SX(J0.sparsity(), js), rs)],
+                                {"cse": True})
+            dw = solve(jn, rw)
     else:
-        jn, data = ca.SX.sym("J", 0), ca.SX(0, 1)
-        dw = solve_block_triangular(ca.jacobian(r, w), rw)
+        J = ca.jacobian(r, w)
+        A, rs = ca.SX.sym("A", J.sparsity()), ca.SX.sym("r", nw)
+        solve = ca.Function(f"{name}_solve", [A, rs], [solve_block_triangular(A, rs)], {"cse": True})
+        jn, data, dw = ca.MX.sym("J", 0), ca.MX(0, 1), solve(J, rw)
     return {
-        "guess": ca.Function(f"{name}_guess", [z, h], [w_guess, data], opts),
-        "residual": ca.Function(f"{name}_res", [w, z, h], [r, _relative_norm(r, z)], opts),
-        "correct": ca.Function(f"{name}_corr", [w, rw, jn, z, h], [w - dw], opts),
-        "output": ca.Function(f"{name}_out", [w, z, h], [z1], opts),
+        "guess": finish(ca.Function(f"{name}_guess", [z, h], [w_guess, data])),
+        "residual": finish(ca.Function(f"{name}_res", [w, z, h], [r, _relative_norm(r, z)])),
+        "correct": finish(ca.Function(f"{name}_corr", [w, rw, jn, z, h], [w - dw])),
+        "output": finish(ca.Function(f"{name}_out", [w, z, h], [z1])),
         "nw": nw,
         "nj": jn.numel(),
     }
@@ -308,23 +506,39 @@ def kernel_functions(kernel, index: int, N2: int, mode: str) -> dict:
 # -- the compiled method --------------------------------------------------------------------------
 def compiled_method(ocp, integrator, mode="chord", backend="auto"):
     """The compiled form of ``integrator`` on ``ocp`` (cached on the problem): a
-    :class:`CompiledC` or, without a working C compiler, a :class:`CompiledCasadi`."""
+    :class:`CompiledC` or, without a working C compiler, a :class:`CompiledCasadi`. Compiles
+    (or waits for a compile running in the background) if the library is in no cache."""
+    integrator = integrators.get(integrator)
     cache = ocp.__dict__.setdefault("_compiled_cache", {})
+    backend = "auto" if backend == "adaptive" else backend
     key = (integrator.cache_key(), mode, backend)
     with _LOCK:
+        if key in cache:
+            return cache[key]
+    source = method_source(ocp, integrator, mode)
+    method = None
+    if backend in ("auto", "c"):
+        try:
+            method = source.compiled(block=True)
+        except CompilerUnavailable as exc:
+            if backend == "c":
+                raise
+            warnings.warn(f"{exc}; running the compiled path in casadi's virtual machine instead "
+                          "(slower)", GeomechWarning, stacklevel=4)
+    with _LOCK:
         if key not in cache:
-            kernels = integrator.kernels(ocp)
-            pieces = [(kernel_functions(k, i, 2 * ocp.N, mode), fraction) for i, (k, fraction) in enumerate(kernels)]
-            method = None
-            if backend in ("auto", "c"):
-                try:
-                    method = CompiledC(pieces, 2 * ocp.N, mode, basis_condition_function(ocp))
-                except CompilerUnavailable as exc:
-                    if backend == "c":
-                        raise
-                    warnings.warn(f"{exc}; running the compiled path in casadi's virtual machine instead "
-                                  "(slower)", GeomechWarning, stacklevel=4)
-            cache[key] = method or CompiledCasadi(pieces, 2 * ocp.N, mode)
+            cache[key] = method or CompiledCasadi(source.pieces, source.nz, mode)
+        return cache[key]
+
+
+def method_source(ocp, integrator, mode="chord") -> "MethodSource":
+    """The generated functions and C of ``integrator`` on ``ocp`` (cached on the problem)."""
+    integrator = integrators.get(integrator)
+    cache = ocp.__dict__.setdefault("_compiled_cache", {})
+    key = ("source", integrator.cache_key(), mode)
+    with _LOCK:
+        if key not in cache:
+            cache[key] = MethodSource(ocp, integrator, mode)
         return cache[key]
 
 
@@ -333,21 +547,475 @@ def basis_condition_function(ocp) -> ca.Function:
     ``1 / cond(G_D)`` (``G_D`` is symmetric positive semi-definite, so
     ``lambda_min / lambda_max >= det / lambda_max^k >= det / trace^k``). Cached on the problem."""
     cache = ocp.__dict__.setdefault("_compiled_cache", {})
-    if "basis_gd" not in cache:
-        cache["basis_gd"] = _basis_condition_function(ocp)
-    return cache["basis_gd"]
+    with _LOCK:
+        if "basis_gd" not in cache:
+            cache["basis_gd"] = _basis_condition_function(ocp)
+        return cache["basis_gd"]
 
 
 def _basis_condition_function(ocp) -> ca.Function:
     d = ocp.system.distribution
-    z = ca.SX.sym("z", 2 * ocp.N)
-    G = ca.Function("G_D", [ocp.system.robot.q], [d.G_D])(z[:ocp.n])
+    z = ca.SX.sym("z", _state_size(ocp))
+    G = ca.Function("G_D", [ocp.system.robot.q], [d.G_D])(z[:_configuration_size(ocp)])
     ratio = ca.det(G) / ca.trace(G) ** d.k if d.k else ca.SX(1)
     return ca.Function("basis_gd", [z], [ratio], {"cse": True})
 
 
 class CompilerUnavailable(RuntimeError):
     """No working C compiler (set ``CC``, or use ``backend="casadi"``)."""
+
+
+class MethodSource:
+    """A method's casadi functions (``pieces``: ``[(kernel_functions(...), fraction), ...]``) and,
+    once asked for, its C: ``units`` ``[(file name, C, optimisation level), ...]`` (one, or for
+    large code one per large function plus the rest: :func:`_split`), ``code`` (all of it), cache
+    ``key`` (sha256) and library ``path``; ``estimate`` is :func:`compile_estimate` of the units. ``compiled(block)``
+    returns the loaded :class:`CompiledC`: from memory, from the cache, or (``block=True``)
+    compiled now."""
+
+    def __init__(self, ocp, integrator, mode):
+        self.name, self.system = integrator.name, _system_name(ocp)
+        self.mode = mode
+        self.nz = _state_size(ocp)
+        view = kernel_view(ocp)
+        self.pieces = [(kernel_functions(k, i, self.nz, mode, inline=view.inline), fraction)
+                       for i, (k, fraction) in enumerate(integrator.kernels(view))]
+        self.basis_gd = basis_condition_function(ocp)
+        self._code = None
+
+    def _generate(self):
+        if self._code is not None:
+            return
+        functions = [f for p, _ in self.pieces for f in p.values() if isinstance(f, ca.Function)] + [self.basis_gd]
+        generator = ca.CodeGenerator("gm_kernels.c", {"with_header": False, "with_export": False})
+        for f in functions:
+            generator.add(f)
+        driver = _driver(self.pieces, functions, self.nz, self.mode)
+        code = generator.dump() + driver
+        units = _split(code, _once_per_step(self.pieces)) if len(code) > O2_LIMIT else None
+        if units is None:
+            units = [("gm.c", code, "-O1" if len(code) > O2_LIMIT else "-O2")]
+        self.cc = _compiler()
+        digest = hashlib.sha256()
+        for part in [ca.__version__, self.cc, " ".join(CFLAGS)] + [x for unit in units for x in unit]:
+            digest.update(part.encode())
+            digest.update(b"\0")
+        self.key = digest.hexdigest()
+        self.entry = f"gm_run_{self.key[:16]}"
+        self._units = [(name, text.replace("@ENTRY@", self.entry), level) for name, text, level in units]
+        self._code = "".join(text for _, text, _ in self._units)
+
+    @property
+    def units(self) -> list:
+        """The translation units ``[(file name, C, optimisation level), ...]``."""
+        self._generate()
+        return self._units
+
+    @property
+    def estimate(self) -> float:
+        """:func:`compile_estimate` of the units (with this process's measured slowdown)."""
+        self._generate()
+        return compile_estimate([(len(text), level) for _, text, level in self.units])
+
+    @property
+    def code(self) -> str:
+        self._generate()
+        return self._code
+
+    @property
+    def path(self) -> Path:
+        self._generate()
+        return cache_dir() / f"gm_{self.key[:32]}.so"
+
+    def compiled(self, block: bool):
+        """The :class:`CompiledC`, or None if ``block`` is false and no cache holds it."""
+        self._generate()
+        with _LOCK:
+            if self.key in _LOADED:
+                return CompiledC(self, _LOADED[self.key], compiled_now=False)
+            build = _BUILDS.get(self.key)
+        if build is not None:  # compiling in the background
+            if not block:
+                return None
+            return build.result()
+        path = self.path
+        library = _load_cached(path, self.entry)
+        if library is not None:
+            with _LOCK:
+                library = _LOADED.setdefault(self.key, library)
+            return CompiledC(self, library, compiled_now=False)
+        if not block:
+            return None
+        return self._build()
+
+    def start_build(self) -> "_Build":
+        """Compile in a background thread (one per key and process); returns the :class:`_Build`."""
+        self._generate()
+        with _LOCK:
+            build = _BUILDS.get(self.key)
+            if build is None:
+                build = _BUILDS[self.key] = _Build(self)
+                build.thread.start()
+            return build
+
+    def _build(self):
+        with _LOCK:  # a build of the same key may have started in the meantime
+            build = _BUILDS.get(self.key)
+        if build is not None:
+            return build.result()
+        return self._build_now()
+
+    def _build_now(self, background=False):
+        path = self.path
+        log.info("compiling %s for %s (first use, about %.0f s), cached in %s", self.name, self.system,
+                 self.estimate, path.parent)
+        start = time.perf_counter()
+        data = _compile(self.units, self.cc, path, background)
+        library = _dlopen(data, path, self.entry)
+        seconds = time.perf_counter() - start
+        self.compile_seconds = seconds
+        _calibrate(seconds / self.estimate)
+        log.info("compiled %s for %s in %.1f s", self.name, self.system, seconds)
+        with _LOCK:
+            library = _LOADED.setdefault(self.key, library)
+        return CompiledC(self, library, compiled_now=True)
+
+
+class _Build:
+    """A compile in a background thread: ``done()``, ``result()`` (the :class:`CompiledC`, or the
+    exception the compile raised)."""
+
+    def __init__(self, source):
+        self.source = source
+        self._event = threading.Event()
+        self._value = self._error = None
+        self.thread = threading.Thread(target=self._work, name=f"geomech-compile-{source.name}", daemon=True)
+
+    def _work(self):
+        try:
+            self._value = self.source._build_now(background=True)
+        except BaseException as exc:  # noqa: BLE001 (handed to the thread that asks)
+            self._error = exc
+        finally:
+            with _LOCK:
+                _BUILDS.pop(self.source.key, None)
+            self._event.set()
+
+    def done(self) -> bool:
+        return self._event.is_set()
+
+    def result(self):
+        self._event.wait()
+        if self._error is not None:
+            raise self._error
+        return self._value
+
+
+# -- building, verifying and loading libraries ----------------------------------------------------
+def _compiler():
+    cc = os.environ.get("CC") or shutil.which("gcc") or shutil.which("cc") or shutil.which("clang")
+    if not cc:
+        raise CompilerUnavailable("no C compiler found (set CC, or use backend='casadi')")
+    return cc
+
+
+def _record_path(path: Path) -> Path:
+    return path.with_name(path.name + ".sha256")
+
+
+def _fsync_directory(directory: Path):
+    try:
+        fd = os.open(directory, os.O_RDONLY)
+    except OSError:
+        return
+    try:
+        os.fsync(fd)
+    except OSError:
+        pass
+    finally:
+        os.close(fd)
+
+
+def _compile(units, cc: str, path: Path, background=False) -> bytes:
+    """Compile the translation units ``units`` (``[(file name, C, level), ...]``, in parallel on
+    up to the CPU count; ``background``: on one CPU fewer, at a lower priority, ``nice``) and link
+    them into the library ``path``; returns the library's bytes.
+    The sha256 record is written (atomically) first, then the library, fsynced, is renamed into
+    place."""
+    directory = path.parent
+    try:
+        directory.mkdir(parents=True, exist_ok=True)
+        tmp = tempfile.mkdtemp(dir=directory, prefix=".gm-build-")
+    except OSError as exc:
+        raise CompilerUnavailable(f"cannot write the cache directory {directory} ({exc}); set GEOMECH_CACHE "
+                                  "to a writable directory") from None
+    try:
+        for name, text, _ in units:
+            Path(tmp, name).write_text(text)
+        if len(units) == 1:
+            name, _, level = units[0]
+            _run_compilers([[cc, level, *CFLAGS, "-shared", name, "-o", "gm.so", "-lm"]], tmp, cc, background)
+        else:
+            largest_first = sorted(units, key=lambda unit: -len(unit[1]))
+            _run_compilers([[cc, level, *CFLAGS, "-c", name, "-o", name[:-2] + ".o"]
+                            for name, _, level in largest_first], tmp, cc, background)
+            _run_compilers([[cc, "-shared", *[name[:-2] + ".o" for name, _, _ in units], "-o", "gm.so", "-lm"]],
+                           tmp, cc, background)
+        target = Path(tmp, "gm.so")
+        with open(target, "rb") as f:
+            data = f.read()
+            os.fsync(f.fileno())
+        record = Path(tmp, "gm.sha256")
+        with open(record, "w") as f:
+            f.write(hashlib.sha256(data).hexdigest() + "\n")
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(record, _record_path(path))
+        os.replace(target, path)  # atomic: concurrent runs see the whole library or none
+        _fsync_directory(directory)
+        return data
+    except OSError as exc:
+        raise CompilerUnavailable(f"cannot write the cache directory {directory} ({exc}); set GEOMECH_CACHE "
+                                  "to a writable directory") from None
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+
+
+def _run_compilers(commands, cwd, cc, background=False):
+    """Run the compiler ``commands``, up to the CPU count at a time (``background``: one fewer,
+    under ``nice``); raise CompilerUnavailable with the first failure's message."""
+    jobs = max(1, (os.cpu_count() or 1) - (1 if background else 0))
+    nice = shutil.which("nice") if background else None
+    if nice:
+        commands = [[nice, "-n", "5", *command] for command in commands]
+    pending, running, failure = list(commands), [], None
+    try:
+        while (pending and failure is None) or running:
+            while pending and failure is None and len(running) < jobs:
+                command = pending.pop(0)
+                try:
+                    proc = subprocess.Popen(command, cwd=cwd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
+                                            text=True)
+                except OSError as exc:
+                    raise CompilerUnavailable(f"could not run the C compiler {cc!r}: {exc}") from None
+                with _LOCK:
+                    _ACTIVE[proc] = cwd
+                running.append((proc, command))
+            proc, command = running.pop(0)
+            _, stderr = proc.communicate()
+            with _LOCK:
+                _ACTIVE.pop(proc, None)
+            if proc.returncode != 0 and failure is None:
+                failure = f"the C compiler failed ({' '.join(command)}):\n{stderr[-2000:]}"
+    finally:
+        for proc, _ in running:
+            proc.kill()
+            proc.wait()
+            with _LOCK:
+                _ACTIVE.pop(proc, None)
+    if failure is not None:
+        raise CompilerUnavailable(failure)
+
+
+_FUNCTION = re.compile(r"^/\* (?P<name>[^:\n]*):[^\n]*\*/\nstatic int (?P<symbol>casadi_f\d+)\((?P<args>[^)]*)\) \{\n"
+                       r"(?P<body>.*?)^\}\n", re.M | re.S)
+_DEFINITION = re.compile(r"^(?!static |#|/\*| |\t)([A-Za-z_][^;{]*\))\s*\{", re.M)
+
+
+def _split(code: str, once_per_step: set):
+    """``code`` as translation units ``[(file name, C, level), ...]``: each generated function
+    larger than :data:`SPLIT_LIMIT` bytes in a unit of its own (at ``-O0`` if it is evaluated once
+    per step, ``once_per_step`` names them, else ``-O1``), the rest (with the driver) in
+    ``gm.c``. Each unit repeats the generated preamble (macros, constants, helpers, made
+    ``static`` in the split units). None if the code is not in the expected form."""
+    matches = [m for m in _FUNCTION.finditer(code)]
+    if not matches:
+        return None
+    preamble = code[:matches[0].start()]
+    helpers = _DEFINITION.sub(lambda m: "static " + m.group(0), preamble)
+    units, kept, last = [], [], 0
+    for m in matches:
+        if len(m.group(0)) <= SPLIT_LIMIT or re.search(r"\bcasadi_f\d+\(", m.group("body")):
+            continue  # small, or calls other generated functions (static in gm.c)
+        level = "-O0" if m.group("name") in once_per_step else "-O1"
+        unit = f"gm_{m.group('symbol')}.c"
+        units.append((unit, helpers + m.group(0).replace("static int ", "int ", 1), level))
+        kept.append(code[last:m.start()])
+        kept.append(f"int {m.group('symbol')}({m.group('args')});\n")
+        last = m.end()
+    if not units:
+        return None
+    kept.append(code[last:])
+    main = "".join(kept)
+    return [("gm.c", main, "-O1" if len(main) > O2_LIMIT else "-O2")] + units
+
+
+def _once_per_step(pieces) -> set:
+    """Names of the functions that only the kernels' predictors call (evaluated once per step)."""
+    def callees(f, seen):
+        if f.name() in seen:
+            return seen
+        seen.add(f.name())
+        if f.is_a("MXFunction"):
+            for i in range(f.n_instructions()):
+                if f.instruction_id(i) == ca.OP_CALL:
+                    callees(f.instruction_MX(i).which_function(), seen)
+        return seen
+
+    step, loop = set(), set()
+    for p, _ in pieces:
+        for role, f in p.items():
+            if isinstance(f, ca.Function):
+                callees(f, step if role == "guess" else loop)
+    return step - loop
+
+
+def _load_cached(path: Path, entry: str):
+    """The library at ``path`` if its bytes match its sha256 record, loaded; None if there is no
+    library. A library without a record, or that does not match it, is removed (one warning)."""
+    try:
+        data = path.read_bytes()
+    except FileNotFoundError:
+        return None
+    except OSError as exc:
+        warnings.warn(f"cannot read the cached library {path} ({exc}); compiling it again", GeomechWarning,
+                      stacklevel=2)
+        return None
+    try:
+        recorded = _record_path(path).read_text().strip()
+    except OSError:
+        recorded = None
+    if recorded != hashlib.sha256(data).hexdigest():
+        why = "has no sha256 record" if recorded is None else "does not match the sha256 recorded when it was built"
+        warnings.warn(f"the cached library {path} {why} (truncated or overwritten?); compiling it again",
+                      GeomechWarning, stacklevel=2)
+        for damaged in (path, _record_path(path)):
+            try:
+                damaged.unlink()
+            except OSError:
+                pass
+        return None
+    try:
+        return _dlopen(data, path, entry)
+    except (OSError, AttributeError) as exc:
+        warnings.warn(f"cannot load the cached library {path} ({exc}); compiling it again", GeomechWarning,
+                      stacklevel=2)
+        return None
+
+
+def _dlopen(data: bytes, path: Path, entry: str):
+    """Load the library ``data`` (the verified bytes of ``path``) and return ``(library, entry
+    point, fd)``: from an anonymous in-memory copy where the system has one (Linux memfd: the
+    loaded code is exactly the bytes checked, whatever later happens to the file; the fd stays
+    open for the process, so its /proc path is never reused), else from ``path``."""
+    fd = None
+    library = None
+    if hasattr(os, "memfd_create"):
+        try:
+            fd = os.memfd_create(path.name)
+            with os.fdopen(os.dup(fd), "wb") as f:
+                f.write(data)
+            library = ctypes.CDLL(f"/proc/self/fd/{fd}")
+        except OSError:
+            if fd is not None:
+                os.close(fd)
+            fd = None
+    if library is None:
+        library = ctypes.CDLL(str(path))
+    fn = getattr(library, entry)
+    fn.restype = ctypes.c_long
+    fn.argtypes = [ctypes.c_void_p, ctypes.c_long, ctypes.c_double, ctypes.c_double, ctypes.c_long,
+                   ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p]
+    return library, fn, fd
+
+
+@atexit.register
+def _stop_compilers():
+    """Stop the compilers of background builds still running at exit and remove their files."""
+    with _LOCK:
+        active = list(_ACTIVE.items())
+    for proc, tmp in active:
+        try:
+            proc.kill()
+            proc.wait(timeout=10)
+        except (OSError, subprocess.TimeoutExpired):
+            pass
+        shutil.rmtree(tmp, ignore_errors=True)
+
+
+# -- first use ------------------------------------------------------------------------------------
+class _FirstUse:
+    """``backend="adaptive"``'s state for one problem, method and Newton mode (see the module
+    docstring): ``method(remaining, step_seconds)`` is the compiled method once it is loaded,
+    else None (take a Python step); ``python_seconds`` counts the Python steps taken so far."""
+
+    def __init__(self, ocp, integrator, mode):
+        self.ocp, self.integrator, self.mode = ocp, integrator, mode
+        self.python_seconds = 0.0
+        self._method = None
+        self._looked = False
+        self._build = None
+        self._failed = self._explained = False
+
+    def method(self, remaining, step_seconds):
+        if self._method is not None or self._failed:
+            return self._method
+        if self._build is not None:
+            if not self._build.done():
+                return None
+            try:
+                self._method = self._build.result()
+            except CompilerUnavailable as exc:
+                self._failed = True
+                warnings.warn(f"{exc}; running the Python loop instead", GeomechWarning, stacklevel=4)
+            return self._method
+        source = method_source(self.ocp, self.integrator, self.mode)
+        try:
+            if not self._looked:  # memory or disk, once; later only memory (or this process's build)
+                self._looked = True
+                self._method = source.compiled(block=False)
+            elif source.key in _LOADED:
+                self._method = source.compiled(block=False)
+        except CompilerUnavailable:
+            self._failed = True
+            return None
+        if self._method is not None:
+            return self._method
+        if step_seconds is None:  # no Python step measured yet
+            return None
+        if self.python_seconds + step_seconds * remaining >= source.estimate:
+            self._build = source.start_build()
+        elif not self._explained:
+            self._explained = True
+            log.debug("running %s for %s in Python: %d steps of %.2g s, compiling would take about %.1f s",
+                      source.name, source.system, remaining, step_seconds, source.estimate)
+        return None
+
+
+def _first_use(ocp, integrator, mode) -> _FirstUse:
+    cache = ocp.__dict__.setdefault("_compiled_cache", {})
+    key = ("first-use", integrator.cache_key(), mode)
+    with _LOCK:
+        if key not in cache:
+            cache[key] = _FirstUse(ocp, integrator, mode)
+        return cache[key]
+
+
+def _driver(pieces, functions, nz, mode) -> str:
+    sizes = np.array([(f.sz_arg(), f.sz_res(), f.sz_iw(), f.sz_w()) for f in functions])  # (arg, res, iw, w)
+    nw = max([p.get("nw", 0) for p, _ in pieces] + [1])
+    nj = max([p.get("nj", 0) for p, _ in pieces] + [1])
+    kernels = []
+    for index, (p, fraction) in enumerate(pieces):
+        template = _EXPLICIT if "guess" not in p else _IMPLICIT
+        kernels.append(template.replace("@K@", str(index)).replace("@KNW@", str(p.get("nw", 0)))
+                       .replace("@FRAC@", repr(float(fraction))).replace("@CHORD@", "1" if mode == "chord" else "0")
+                       .replace("@SLOW@", repr(CHORD_SLOW)))
+    return (_DRIVER.replace("@N2@", str(nz)).replace("@STALL@", repr(CHORD_STALL)).replace("@NW@", str(nw))
+            .replace("@NJ@", str(nj))
+            .replace("@ARG@", str(max(sizes[:, 0].max(), 5))).replace("@RES@", str(max(sizes[:, 1].max(), 4)))
+            .replace("@IW@", str(sizes[:, 2].max())).replace("@W@", str(sizes[:, 3].max()))
+            .replace("@KERNELS@", "".join(kernels)))
 
 
 _DRIVER = r"""
@@ -448,87 +1116,24 @@ _EXPLICIT = r"""
 """
 
 
-def _compiler():
-    cc = os.environ.get("CC") or shutil.which("gcc") or shutil.which("cc") or shutil.which("clang")
-    if not cc:
-        raise CompilerUnavailable("no C compiler found (set CC, or use backend='casadi')")
-    return cc
-
-
 class CompiledC:
     """A method compiled to C (the driver above and the kernels' functions), loaded with ctypes:
     ``run(Z, hs, tol, max_iter, its, ratio) -> steps done`` fills ``Z[1:]``. ``path`` is the
-    cached library, ``compiled_now`` whether this object compiled it."""
+    cached library, ``key`` its sha256 key, ``compiled_now`` whether it was compiled for this
+    object (not found in memory or in the cache)."""
 
-    def __init__(self, pieces, N2, mode, basis_gd):
-        self.N2, self.mode = N2, mode
-        functions = [f for p, _ in pieces for k, f in p.items() if isinstance(f, ca.Function)] + [basis_gd]
-        sizes = np.array([(f.sz_arg(), f.sz_res(), f.sz_iw(), f.sz_w()) for f in functions])  # (arg, res, iw, w)
-        nw = max([p.get("nw", 0) for p, _ in pieces] + [1])
-        nj = max([p.get("nj", 0) for p, _ in pieces] + [1])
-        kernels = []
-        for index, (p, fraction) in enumerate(pieces):
-            template = _EXPLICIT if "guess" not in p else _IMPLICIT
-            kernels.append(template.replace("@K@", str(index)).replace("@KNW@", str(p.get("nw", 0)))
-                           .replace("@FRAC@", repr(float(fraction))).replace("@CHORD@", "1" if mode == "chord" else "0")
-                           .replace("@SLOW@", repr(CHORD_SLOW)))
-        driver = (_DRIVER.replace("@N2@", str(N2)).replace("@STALL@", repr(CHORD_STALL)).replace("@NW@", str(nw)).replace("@NJ@", str(nj))
-                  .replace("@ARG@", str(max(sizes[:, 0].max(), 5))).replace("@RES@", str(max(sizes[:, 1].max(), 4)))
-                  .replace("@IW@", str(sizes[:, 2].max())).replace("@W@", str(sizes[:, 3].max()))
-                  .replace("@KERNELS@", "".join(kernels)))
-        cc = _compiler()
-        digest = hashlib.sha256()
-        for part in [ca.__version__, cc, " ".join(CFLAGS), driver] + [f.serialize() for f in functions]:
-            digest.update(part.encode())
-        key = digest.hexdigest()
-        self.key = key
-        self.entry = f"gm_run_{key[:16]}"
-        directory = cache_dir()
-        self.path = directory / f"gm_{key[:32]}.so"
-        self.compiled_now = False
-        if not self.path.is_file():
-            self._build(functions, driver.replace("@ENTRY@", self.entry), cc, directory)
-            self.compiled_now = True
-        library = ctypes.CDLL(str(self.path))
-        fn = getattr(library, self.entry)
-        fn.restype = ctypes.c_long
-        fn.argtypes = [ctypes.c_void_p, ctypes.c_long, ctypes.c_double, ctypes.c_double, ctypes.c_long,
-                       ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p]
-        self._fn, self._library = fn, library
+    def __init__(self, source, library, compiled_now):
+        self.N2, self.mode = source.nz, source.mode
+        self.key, self.path, self.compiled_now = source.key, source.path, compiled_now
+        self._library, self._fn, self._fd = library
         self._local = threading.local()
-
-    def _build(self, functions, driver, cc, directory):
-        try:
-            directory.mkdir(parents=True, exist_ok=True)
-            with tempfile.TemporaryDirectory(dir=directory) as tmp:
-                self._compile(functions, driver, cc, tmp)
-        except OSError as exc:
-            raise CompilerUnavailable(f"cannot write the cache directory {directory} ({exc}); set GEOMECH_CACHE "
-                                      "to a writable directory") from None
-
-    def _compile(self, functions, driver, cc, tmp):
-        generator = ca.CodeGenerator("gm_kernels.c", {"with_header": True, "with_export": False})
-        for f in functions:
-            generator.add(f)
-        generator.generate(tmp + os.sep)
-        source = Path(tmp) / "gm_run.c"
-        source.write_text('#include "gm_kernels.c"\n' + driver)
-        target = Path(tmp) / "gm.so"
-        command = [cc, *CFLAGS, str(source), "-o", str(target), "-lm"]
-        try:
-            proc = subprocess.run(command, cwd=tmp, capture_output=True, text=True)
-        except OSError as exc:
-            raise CompilerUnavailable(f"could not run the C compiler {cc!r}: {exc}") from None
-        if proc.returncode != 0:
-            raise CompilerUnavailable(f"the C compiler failed ({' '.join(command)}):\n{proc.stderr[-2000:]}")
-        os.replace(target, self.path)  # atomic: concurrent runs see the whole library or none
 
     @property
     def last_converged(self):
         return getattr(self._local, "converged", True)
 
     def run(self, Z, hs, tol, max_iter, its, ratio):
-        """Steps ``hs`` ``(n,)`` from ``Z[0]`` into ``Z[1:]`` (a C-contiguous ``(n+1, 2N)`` view),
+        """Steps ``hs`` ``(n,)`` from ``Z[0]`` into ``Z[1:]`` (a C-contiguous ``(n+1, nz)`` view),
         ``its`` and ``ratio`` (``basis_gd`` of each new state) ``(n,)``; returns the number of
         converged steps with finite states."""
         hs = np.ascontiguousarray(hs, dtype=float)
@@ -551,7 +1156,9 @@ class CompiledCasadi:
     def __init__(self, pieces, N2, mode):
         self.N2, self.mode = N2, mode
         self.K = K = CASADI_ITERATIONS[mode]
-        z, h = ca.SX.sym("z", N2), ca.SX.sym("h")
+        sx = all(f.is_a("SXFunction") for p, _ in pieces for f in p.values() if isinstance(f, ca.Function))
+        symbol = ca.SX if sx else ca.MX
+        z, h = symbol.sym("z", N2), symbol.sym("h")
         zz, norms = z, []
         for p, fraction in pieces:
             hk = fraction * h
@@ -568,7 +1175,8 @@ class CompiledCasadi:
             norms.append(ca.vertcat(*kernel_norms))
             zz = p["output"](w, zz, hk)
         self.kernels = len(norms)
-        self.step = ca.Function("gm_step", [z, h], [zz, ca.vertcat(*norms) if norms else ca.SX(0, 1)], {"cse": True})
+        out = ca.vertcat(*norms) if norms else symbol(0, 1)
+        self.step = ca.Function("gm_step", [z, h], [zz, out], {"cse": True} if sx else {})
         self._maps = {}
         self._local = threading.local()
 
@@ -608,5 +1216,6 @@ class CompiledCasadi:
         return done
 
 
-__all__ = ["integrate_compiled", "integrate_batch", "applies", "cache_dir", "compiled_method",
-           "kernel_functions", "solve_block_triangular", "CompiledC", "CompiledCasadi", "CompilerUnavailable"]
+__all__ = ["integrate_compiled", "integrate_batch", "applies", "cache_dir", "compile_estimate", "compiled_method",
+           "method_source", "kernel_view", "kernel_functions", "solve_block_triangular", "KernelView", "MethodSource",
+           "CompiledC", "CompiledCasadi", "CompilerUnavailable"]

@@ -1,7 +1,16 @@
-"""The compiled path against the Python reference: every method, three robots, the disk cache,
-errors, batches, the casadi backend and the block-triangular solve."""
+"""The compiled path against the Python reference: every method, three robots, the disk cache
+and its integrity, first use (backend="adaptive"), large-code translation units, errors,
+batches, the casadi backend and the block-triangular solve."""
 
-import inspect
+import hashlib
+import json
+import logging
+import os
+import subprocess
+import sys
+import textwrap
+import time
+from pathlib import Path
 
 import casadi as ca
 import numpy as np
@@ -15,8 +24,9 @@ from conftest import PAPER_Z0
 
 METHODS = integrators.available()
 STEPS = 30
-#: the Python reference loop, also once integrate() defaults to the compiled path
-_PYTHON = {"backend": "python"} if "backend" in inspect.signature(gm.integrate).parameters else {}
+#: the Python reference loop (integrate() defaults to the compiled path: without the option the
+#: comparisons would compare the compiled path with itself, so a missing option must fail)
+_PYTHON = {"backend": "python"}
 
 
 def reference(ocp, z0, T, h, method, **options):
@@ -82,6 +92,7 @@ def test_uneven_final_step_and_progress(robots):
 
 def test_cache_is_reused_and_invalidated_when_the_model_changes(tmp_path, monkeypatch):
     monkeypatch.setenv("GEOMECH_CACHE", str(tmp_path))
+    monkeypatch.setattr(compiled, "_LOADED", {})  # nothing loaded in this process yet
     method = integrators.get("midpoint")
 
     def build(m):  # a fresh problem: nothing cached in memory
@@ -94,7 +105,157 @@ def test_cache_is_reused_and_invalidated_when_the_model_changes(tmp_path, monkey
     assert not again.compiled_now and again.path == first.path and first.path.stat().st_mtime_ns == stamp
     changed = build(1.5)
     assert changed.compiled_now and changed.path != first.path
-    assert sorted(p.name for p in tmp_path.iterdir()) == sorted([first.path.name, changed.path.name])
+    libraries = [first.path.name, changed.path.name]
+    assert sorted(p.name for p in tmp_path.iterdir()) == sorted(libraries + [name + ".sha256" for name in libraries])
+    for path in (first.path, changed.path):  # each library's record is its sha256
+        assert Path(str(path) + ".sha256").read_text().strip() == hashlib.sha256(path.read_bytes()).hexdigest()
+    compiled._LOADED.clear()  # a new process: found on disk, verified, loaded, not compiled
+    disk = build(1.0)
+    assert not disk.compiled_now and disk.key == first.key and first.path.stat().st_mtime_ns == stamp
+
+
+def test_a_cached_lookup_takes_milliseconds(robots):
+    ocp, z0, h = robots["disk"]
+    compiled.integrate_compiled(ocp, z0, 2 * h, h, "gauss2")  # compiled or loaded once
+    start = time.perf_counter()
+    for _ in range(20):
+        compiled.integrate_compiled(ocp, z0, 2 * h, h, "gauss2")
+    assert (time.perf_counter() - start) / 20 < 5e-3
+
+
+_DAMAGED_RUN = textwrap.dedent("""
+    import json, sys, warnings
+    import numpy as np
+    import geomech as gm
+    from geomech import compiled
+    ocp = gm.OptimalControlProblem(gm.models.chaplygin_sleigh(m=2.0, J=0.5, a=0.3))
+    z0 = np.array(json.loads(sys.argv[1]))
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        run = compiled.integrate_compiled(ocp, z0, 0.6, 0.02, "midpoint", backend="c")
+    expected = gm.integrate(ocp, z0, 0.6, 0.02, "midpoint", backend="python")
+    print(json.dumps({"difference": float(np.abs(run.z - expected.z).max()),
+                      "warnings": [str(w.message) for w in caught if issubclass(w.category, gm.GeomechWarning)]}))
+""")
+
+
+@pytest.mark.parametrize("damage", ["truncated", "scribbled", "random bytes", "no record"])
+def test_a_damaged_library_is_rebuilt_with_one_warning(tmp_path, monkeypatch, damage):
+    # the fuzz run's crashes (SIGBUS on a truncated library, SIGSEGV on scribbled bytes, OSError
+    # on random bytes): the reload runs in a subprocess, so that a crash fails this test only
+    monkeypatch.setenv("GEOMECH_CACHE", str(tmp_path))
+    monkeypatch.setattr(compiled, "_LOADED", {})
+    ocp = gm.OptimalControlProblem(gm.models.chaplygin_sleigh(m=2.0, J=0.5, a=0.3))
+    method = compiled.compiled_method(ocp, integrators.get("midpoint"), "chord", "c")
+    path, record = method.path, Path(str(method.path) + ".sha256")
+    data = path.read_bytes()
+    rng = np.random.default_rng(5)
+    if damage == "truncated":
+        path.write_bytes(data[:len(data) // 3])
+    elif damage == "scribbled":
+        scribbled = bytearray(data)
+        for i in rng.integers(64, len(data), 200):
+            scribbled[i] ^= 0xFF
+        path.write_bytes(bytes(scribbled))
+    elif damage == "random bytes":
+        path.write_bytes(rng.bytes(len(data)))
+    else:
+        record.unlink()
+    z0 = PAPER_Z0 + 0.1
+    proc = subprocess.run([sys.executable, "-c", _DAMAGED_RUN, json.dumps(z0.tolist())], capture_output=True,
+                          text=True, env={**os.environ, "GEOMECH_CACHE": str(tmp_path)}, timeout=300)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    result = json.loads(proc.stdout.strip().splitlines()[-1])
+    assert result["difference"] < 1e-12
+    assert len(result["warnings"]) == 1 and str(path) in result["warnings"][0], result["warnings"]
+    assert "sha256" in result["warnings"][0]
+    rebuilt = path.read_bytes()  # rebuilt, with a matching record
+    assert record.read_text().strip() == hashlib.sha256(rebuilt).hexdigest()
+
+
+def test_compiling_says_so_on_the_geomech_logger(tmp_path, monkeypatch, caplog):
+    monkeypatch.setenv("GEOMECH_CACHE", str(tmp_path))
+    monkeypatch.setattr(compiled, "_LOADED", {})
+    ocp = gm.OptimalControlProblem(gm.models.chaplygin_sleigh(m=1.7))
+    with caplog.at_level(logging.INFO, logger="geomech"):
+        compiled.integrate_compiled(ocp, PAPER_Z0, 0.1, 0.05, "heun")
+    lines = [r.getMessage() for r in caplog.records if r.name == "geomech"]
+    assert any(line.startswith("compiling heun for chaplygin_sleigh (first use") and str(tmp_path) in line
+               for line in lines), lines
+    assert any(line.startswith("compiled heun for chaplygin_sleigh in ") for line in lines), lines
+    caplog.clear()
+    with caplog.at_level(logging.INFO, logger="geomech"):
+        compiled.integrate_compiled(gm.OptimalControlProblem(gm.models.chaplygin_sleigh(m=1.7)), PAPER_Z0, 0.1, 0.05,
+                                    "heun")
+    assert not [r for r in caplog.records if "compil" in r.getMessage()]  # cached: silent
+
+
+def test_a_short_first_run_is_the_python_loop_and_compiles_nothing(tmp_path, monkeypatch):
+    monkeypatch.setenv("GEOMECH_CACHE", str(tmp_path))
+    monkeypatch.setattr(compiled, "_LOADED", {})
+    ocp = gm.OptimalControlProblem(gm.models.chaplygin_sleigh(m=1.9))
+    run = compiled.integrate_compiled(ocp, PAPER_Z0, 0.1, 0.01, "midpoint", backend="adaptive")
+    expected = reference(ocp, PAPER_Z0, 0.1, 0.01, "midpoint")
+    np.testing.assert_array_equal(run.z, expected.z)  # the reference's steps, bit for bit
+    np.testing.assert_array_equal(run.newton_iterations, expected.newton_iterations)
+    assert not compiled._BUILDS and not list(tmp_path.glob("*.so"))
+
+
+def test_first_use_compiles_in_the_background_and_switches(tmp_path, monkeypatch, caplog):
+    monkeypatch.setenv("GEOMECH_CACHE", str(tmp_path))
+    monkeypatch.setattr(compiled, "_LOADED", {})
+    monkeypatch.setattr(compiled, "COMPILE_SECONDS", {level: (1e-6, 0.0) for level in compiled.COMPILE_SECONDS})
+    ocp = gm.OptimalControlProblem(gm.models.chaplygin_sleigh(m=2.1))
+    z0, steps, h = PAPER_Z0 + 0.05, 60, 0.02
+
+    def progress(i, n):  # hold the run at step 20 until the background compile is done
+        if i == 20:
+            for build in list(compiled._BUILDS.values()):
+                build.result()
+
+    with caplog.at_level(logging.INFO, logger="geomech"):
+        run = compiled.integrate_compiled(ocp, z0, steps * h, h, "midpoint", backend="adaptive", progress=progress)
+    expected = reference(ocp, z0, steps * h, h, "midpoint")
+    assert _relative_difference(run.z, expected.z) < 1e-12
+    compiled_run = compiled.integrate_compiled(ocp, z0, steps * h, h, "midpoint", backend="c")
+    # steps 0..19 by the Python loop (Newton's iterations), the rest by the library (the chord's)
+    np.testing.assert_array_equal(run.newton_iterations[:20], expected.newton_iterations[:20])
+    np.testing.assert_array_equal(run.newton_iterations[20:], compiled_run.newton_iterations[20:])
+    assert any(r.getMessage().startswith("compiling midpoint for chaplygin_sleigh (first use") for r in caplog.records)
+    again = compiled.integrate_compiled(gm.OptimalControlProblem(gm.models.chaplygin_sleigh(m=2.1)), z0, steps * h, h,
+                                        "midpoint", backend="adaptive")
+    np.testing.assert_array_equal(again.z, compiled_run.z)  # a cached library is always used
+
+
+@pytest.mark.parametrize("name", ["midpoint", "projected-midpoint", "rk4", "stormer-verlet"])
+def test_large_code_path_calls_and_translation_units_agree(monkeypatch, tmp_path, name):
+    # what large models get: the gradient called (not inlined), large functions in their own
+    # translation units, compiled in parallel at their own levels; here forced on the sleigh
+    monkeypatch.setenv("GEOMECH_CACHE", str(tmp_path))
+    monkeypatch.setattr(compiled, "INLINE_LIMIT", 0)
+    monkeypatch.setattr(compiled, "SPLIT_LIMIT", 500)
+    monkeypatch.setattr(compiled, "O2_LIMIT", 1000)
+    ocp = gm.OptimalControlProblem(gm.models.chaplygin_sleigh(m=2.0, J=0.5, a=0.3))
+    z0 = PAPER_Z0 + 0.3
+    source = compiled.method_source(ocp, name, "chord")
+    assert compiled.kernel_view(ocp).vector_field_fn.is_a("MXFunction")  # X_H calls the gradient
+    assert len(source.units) > 1 and source.code.count("/* gm_dH_chart:") == 1
+    levels = {level for _, _, level in source.units}
+    assert ("-O0" in levels) == (name == "projected-midpoint")  # its chord matrix: once per step
+    expected = reference(ocp, z0, STEPS * 0.02, 0.02, name)
+    run = compiled.integrate_compiled(ocp, z0, STEPS * 0.02, 0.02, name, backend="c")
+    assert _relative_difference(run.z, expected.z) < 1e-12
+    newton = compiled.integrate_compiled(ocp, z0, STEPS * 0.02, 0.02, name, newton="newton", backend="c")
+    assert _relative_difference(newton.z, expected.z) < 1e-12
+
+
+def test_compile_estimate():
+    one = compiled.compile_estimate([(1_000_000, "-O1")])
+    fixed, per_mb = compiled.COMPILE_SECONDS["-O1"]
+    assert one == pytest.approx((fixed + per_mb) * compiled._SLOWDOWN[0])
+    assert compiled.compile_estimate([(1_000_000, "-O1")] * 2, jobs=2) == pytest.approx(one)
+    assert compiled.compile_estimate([(1_000_000, "-O1")] * 2, jobs=1) == pytest.approx(2 * one)
+    assert compiled.compile_estimate([(1_000_000, "-O0")]) < compiled.compile_estimate([(1_000_000, "-O2")])
 
 
 def test_newton_failure_is_reported_like_the_reference(robots):
@@ -155,7 +316,7 @@ def test_bad_input(robots):
         compiled.integrate_compiled(ocp, z0, 1.0, 0.1, "leapfrog")
     with pytest.raises(ValueError, match="newton must be one of"):
         compiled.integrate_compiled(ocp, z0, 1.0, 0.1, newton="broyden")
-    with pytest.raises(ValueError, match=r"shape \(B, 2N\)"):
+    with pytest.raises(ValueError, match=r"shape \(B, nz\)"):
         compiled.integrate_batch(ocp, z0, 1.0, 0.1)
     with pytest.raises(ValueError, match="threads"):
         compiled.integrate_batch(ocp, z0[None, :], 1.0, 0.1, threads=0)
