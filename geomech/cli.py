@@ -106,6 +106,14 @@ def _numbers(text, flag, size=None):
     return out
 
 
+def _one_number(text, what):
+    try:
+        return _numbers(text, what, size=1)[0]
+    except GeomechInputError:
+        raise GeomechInputError(f"{what} must be a finite number (or a multiple of pi such as pi/2), "
+                                f"got {text.strip()!r}") from None
+
+
 def _params(text):
     out = {}
     for item in filter(None, (text or "").split(",")):
@@ -115,7 +123,7 @@ def _params(text):
             raise GeomechInputError(f"--params: expected KEY=VALUE items separated by commas, got {item!r}")
         if key in out:
             raise GeomechInputError(f"--params: {key} is given twice")
-        out[key] = _numbers(value, f"--params {key}", size=1)[0]
+        out[key] = _one_number(value, f"--params: {key}")
     return out
 
 
@@ -129,7 +137,7 @@ def _locks(items):
             raise GeomechInputError(f"--lock: expected JOINT=VALUE (e.g. --lock caster=0), got {item!r}")
         if name in out:
             raise GeomechInputError(f"--lock: joint {name!r} is given twice")
-        out[name] = _numbers(value, f"--lock {name}", size=1)[0]
+        out[name] = _one_number(value, f"--lock: {name}")
     return out
 
 

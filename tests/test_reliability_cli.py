@@ -313,11 +313,12 @@ FILES = {
     "extra.toml": b'wheels = 2\n[[constraint]]\ntype = "knife_edge"\nframe = "blade"\n',
 }
 BAD = [  # argv (FILE: a file of FILES, OUT: a fresh output folder), what the line must name
-    (SLEIGH + ["--params", "m=abc"], "--params m"),
+    (SLEIGH + ["--params", "m=abc"], "--params: m must be a finite number (or a multiple of pi such as pi/2), "
+                                     "got 'abc'"),
     (SLEIGH + ["--params", "=1"], "--params"),
     (SLEIGH + ["--params", "m=1,m=2"], "--params: m is given twice"),
     (SLEIGH + ["--params", "m=-1"], "--params"),
-    (SLEIGH + ["--params", "m=nan"], "--params m"),
+    (SLEIGH + ["--params", "m=nan"], "--params: m must be a finite number"),
     (SLEIGH + ["--T", "0"], "--T must be a positive number"),
     (SLEIGH + ["--T", "nan"], "--T must be a positive number"),
     (SLEIGH + ["--h", "inf"], "--h must be a positive number"),
