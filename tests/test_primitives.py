@@ -211,6 +211,24 @@ def test_prune_drops_what_two_shorter_primitives_join():
     assert (0, 4, 0, 0) in P.prune(cheap, n, 1.0, by="length")[1]
 
 
+def test_the_se2_sleigh_gives_the_same_library(serial, monkeypatch):
+    """The sleigh on a planar root (q = (x, y, cos th, sin th), body-frame velocities): the same
+    primitives as on R^3 up to the O(h^2) difference of the two discretisations."""
+    import geomech as gm
+    from geomech import problem
+
+    monkeypatch.setitem(problem.MODELS, "sleigh-se2",
+                        (lambda **kw: gm.models.chaplygin_sleigh(root="planar", **kw), ("m", "J", "a")))
+    doc = P.generate(config(model="sleigh-se2"))
+    assert doc["geomech"]["model"]["nq"] == 4 and "symmetric: reflected" in doc["geomech"]["symmetry"]
+    assert len(doc["primitives"]) == len(serial["primitives"])
+    for a, b in zip(doc["primitives"], serial["primitives"]):
+        assert (a["start_angle_index"], a["end_angle_index"]) == (b["start_angle_index"], b["end_angle_index"])
+        assert a["poses"][-1] == b["poses"][-1] and len(a["poses"]) == len(b["poses"])
+        assert abs(a["geomech"]["cost"] - b["geomech"]["cost"]) <= 1e-4 * max(1.0, b["geomech"]["cost"])
+        assert np.abs(np.array(a["poses"])[:, :2] - np.array(b["poses"])[:, :2]).max() < 1e-4
+
+
 def test_a_urdf_model_with_its_constraints(tmp_path):
     """The sleigh's URDF with a knife edge and geomech's automatic basis of D, which degenerates
     at heading pi/2: the maneuvers that end there are listed as failed, the rest is a library."""
