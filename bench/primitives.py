@@ -6,8 +6,8 @@ pruning and the rest-to-rest variant with effort pruning, checks the first again
 writes each library (output.json and figures) under ``--out``.
 
 The two-wheel cart (``gm.models.diff_drive``) is built as well once it is a model name of the
-problem files ("diff-drive") whose wheel angles the two-point problem can leave free; until then
-the run says why it is skipped.
+problem files ("diff-drive") and the two-point problem can leave its goal wheel angles free;
+until then the run says why it is skipped.
 """
 
 from __future__ import annotations
@@ -20,6 +20,7 @@ from pathlib import Path
 from common import HERE, machine
 
 from geomech import primitives, problem
+from geomech.errors import GeomechInputError
 
 EXAMPLE = HERE.parent / "examples" / "primitives_sleigh.toml"
 
@@ -59,11 +60,12 @@ def main():
         docs["sleigh-cruise-effort"], _ = build("sleigh-cruise-effort", dict(base, prune_by="effort"), client, out)
         docs["sleigh-rest"], _ = build("sleigh-rest", rest, client, out)
         if "diff-drive" in problem.MODELS:
-            cart = dict(base, model="diff-drive", parameters={})
-            build("diff-drive-cruise", cart, client, out)
+            try:
+                build("diff-drive-cruise", dict(base, model="diff-drive", parameters={}), client, out)
+            except GeomechInputError as error:
+                print(f"diff-drive: skipped: {error}")
         else:
-            print("diff-drive: skipped: not a model name of geomech.problem.MODELS yet, and its goal wheel angles "
-                  "would have to be free in the two-point problem")
+            print("diff-drive: skipped: not a model name of geomech.problem.MODELS yet")
     finally:
         client.close()
         cluster.close()

@@ -395,6 +395,12 @@ class _Problem:
             raise GeomechInputError(
                 f"model: {system.name!r} has no planar base (a pose x, y, yaw of its root in the plane), so "
                 "it has no lattice poses; use a wheeled model such as 'sleigh' or a URDF with root = 'planar'")
+        if self.nv != 3:
+            raise GeomechInputError(
+                f"model: {system.name!r} has joints besides its planar base ({', '.join(system.coordinate_names)}); "
+                "a lattice primitive fixes only the base pose at the goal, and the two-point problem cannot leave "
+                "the other joints (e.g. wheel angles, set by the path) free yet: use a model whose configuration "
+                "is the base pose (the sleigh, on R^3 or a planar root)")
         # base velocity rows of rho: x, y, yaw rates (world frame for q = (x, y, theta),
         # body frame for a planar root)
         self.world_frame_velocity = self.nq == self.nv

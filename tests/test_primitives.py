@@ -369,6 +369,16 @@ def test_command_line_on_a_running_scheduler(tmp_path, cluster, serial):
         args.func(args)
 
 
+def test_a_model_with_wheel_joints_is_refused(monkeypatch):
+    """The diff drive's goal wheel angles are set by the path; the two-point problem fixes them."""
+    import geomech as gm
+    from geomech import problem
+
+    monkeypatch.setitem(problem.MODELS, "cart", (gm.models.diff_drive, ()))
+    with pytest.raises(GeomechInputError, match="model: 'diff_drive' has joints besides its planar base"):
+        P.generate(config(model="cart", parameters={}))
+
+
 def test_unreachable_scheduler_is_an_input_error(tmp_path, monkeypatch):
     monkeypatch.setattr(P, "CONNECT_TIMEOUT", 1.0)
     out = tmp_path / "out"
