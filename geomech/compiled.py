@@ -132,6 +132,8 @@ CASADI_ITERATIONS = {"chord": 8, "newton": 4}
 CFLAGS = ("-fPIC", "-fvisibility=hidden", "-fno-math-errno")
 #: generated C larger than this (bytes) is compiled at -O1, smaller at -O2
 O2_LIMIT = 150_000
+#: bytes of generated C per casadi instruction of the gradient (for :attr:`MethodSource.rough`)
+BYTES_PER_INSTRUCTION = 24
 #: a generated function larger than this (bytes of C) gets its own translation unit
 SPLIT_LIMIT = 60_000
 #: vector fields with at most this many casadi instructions are inlined into each kernel function
@@ -156,6 +158,27 @@ _BUILDS: dict = {}
 #: compiler processes running (killed at exit), with their temporary directories
 _ACTIVE: dict = {}
 _TIME_GRID_TAKES_SIZE = "state_size" in inspect.signature(time_grid).parameters
+
+
+#: the modules whose source shapes the generated code (with the serialized kernels: the cache key)
+_SOURCES = ("compiled.py", "control.py", "discretization.py", "integrators")
+
+
+def _source_digest() -> str:
+    """sha256 of :data:`_SOURCES` (computed once per process)."""
+    with _LOCK:
+        if not _DIGEST:
+            digest = hashlib.sha256()
+            root = Path(__file__).resolve().parent
+            for name in _SOURCES:
+                path = root / name
+                for file in sorted(path.glob("*.py")) if path.is_dir() else [path]:
+                    digest.update(file.name.encode() + b"\0" + file.read_bytes() + b"\0")
+            _DIGEST.append(digest.hexdigest())
+        return _DIGEST[0]
+
+
+_DIGEST: list = []
 
 
 def _state_size(ocp) -> int:
@@ -566,44 +589,64 @@ class CompilerUnavailable(RuntimeError):
 
 
 class MethodSource:
-    """A method's casadi functions (``pieces``: ``[(kernel_functions(...), fraction), ...]``) and,
-    once asked for, its C: ``units`` ``[(file name, C, optimisation level), ...]`` (one, or for
-    large code one per large function plus the rest: :func:`_split`), ``code`` (all of it), cache
-    ``key`` (sha256) and library ``path``; ``estimate`` is :func:`compile_estimate` of the units. ``compiled(block)``
-    returns the loaded :class:`CompiledC`: from memory, from the cache, or (``block=True``)
-    compiled now."""
+    """A method on a problem, as the compiled path needs it. Cheap: its cache ``key`` (sha256 of
+    the serialized SX kernels the Python loop runs, ``integrator.kernels(ocp)``, and of
+    ``basis_gd``, with the sources that shape the generated code: :func:`_source_digest`, the
+    casadi version, the compiler and this module's limits), the library ``path`` and ``rough``,
+    a compile-time estimate from the gradient's size. Built when asked for: ``pieces``
+    ``[(kernel_functions(...), fraction), ...]`` (the MX kernels of :class:`KernelView`), the C
+    ``units`` ``[(file name, C, optimisation level), ...]`` (one, or for large code one per large
+    function plus the rest: :func:`_split`), ``code`` (all of it) and ``estimate``
+    (:func:`compile_estimate` of the units). ``compiled(block)`` returns the loaded
+    :class:`CompiledC`: from memory, from the cache, or (``block=True``) compiled now."""
 
     def __init__(self, ocp, integrator, mode):
+        self.ocp, self.integrator = ocp, integrator
         self.name, self.system = integrator.name, _system_name(ocp)
         self.mode = mode
         self.nz = _state_size(ocp)
-        view = kernel_view(ocp)
-        self.pieces = [(kernel_functions(k, i, self.nz, mode, inline=view.inline), fraction)
-                       for i, (k, fraction) in enumerate(integrator.kernels(view))]
         self.basis_gd = basis_condition_function(ocp)
-        self._code = None
-
-    def _generate(self):
-        if self._code is not None:
-            return
-        functions = [f for p, _ in self.pieces for f in p.values() if isinstance(f, ca.Function)] + [self.basis_gd]
-        generator = ca.CodeGenerator("gm_kernels.c", {"with_header": False, "with_export": False})
-        for f in functions:
-            generator.add(f)
-        driver = _driver(self.pieces, functions, self.nz, self.mode)
-        code = generator.dump() + driver
-        units = _split(code, _once_per_step(self.pieces)) if len(code) > O2_LIMIT else None
-        if units is None:
-            units = [("gm.c", code, "-O1" if len(code) > O2_LIMIT else "-O2")]
-        self.cc = _compiler()
+        kernels = integrator.kernels(ocp)
+        self.cc = os.environ.get("CC") or shutil.which("gcc") or shutil.which("cc") or shutil.which("clang") or ""
         digest = hashlib.sha256()
-        for part in [ca.__version__, self.cc, " ".join(CFLAGS)] + [x for unit in units for x in unit]:
+        parts = [ca.__version__, self.cc, repr((CFLAGS, O2_LIMIT, SPLIT_LIMIT, INLINE_LIMIT, CHORD_STALL, CHORD_SLOW)),
+                 _source_digest(), repr(integrator.cache_key()), mode, str(self.nz), self.basis_gd.serialize()]
+        for kernel, fraction in kernels:
+            parts += [repr((kernel.nw, float(fraction)))] + [f.serialize() for f in (kernel.guess, kernel.residual,
+                                                                                    kernel.output)]
+        for part in parts:
             digest.update(part.encode())
             digest.update(b"\0")
         self.key = digest.hexdigest()
         self.entry = f"gm_run_{self.key[:16]}"
-        self._units = [(name, text.replace("@ENTRY@", self.entry), level) for name, text, level in units]
-        self._code = "".join(text for _, text, _ in self._units)
+        size = max([f.n_instructions() for name in ("chart_gradient_fn", "gradient_fn")
+                    for f in [getattr(ocp, name, None)] if isinstance(f, ca.Function)] + [0])
+        self.rough = compile_estimate([(BYTES_PER_INSTRUCTION * size, "-O1" if size > INLINE_LIMIT else "-O2")])
+        self._pieces = self._code = None
+
+    @property
+    def pieces(self) -> list:
+        """``[(kernel_functions(...), fraction), ...]`` on the problem's :class:`KernelView`."""
+        with _LOCK:
+            if self._pieces is None:
+                view = kernel_view(self.ocp)
+                self._pieces = [(kernel_functions(k, i, self.nz, self.mode, inline=view.inline), fraction)
+                                for i, (k, fraction) in enumerate(self.integrator.kernels(view))]
+            return self._pieces
+
+    def _generate(self):
+        with _LOCK:
+            if self._code is not None:
+                return
+            pieces = self.pieces
+            functions = [f for p, _ in pieces for f in p.values() if isinstance(f, ca.Function)] + [self.basis_gd]
+            generator = ca.CodeGenerator("gm_kernels.c", {"with_header": False, "with_export": False})
+            for f in functions:
+                generator.add(f)
+            code = (generator.dump() + _driver(pieces, functions, self.nz, self.mode)).replace("@ENTRY@", self.entry)
+            units = _split(code, _once_per_step(pieces)) if len(code) > O2_LIMIT else None
+            self._units = units or [("gm.c", code, "-O1" if len(code) > O2_LIMIT else "-O2")]
+            self._code = "".join(text for _, text, _ in self._units)
 
     @property
     def units(self) -> list:
@@ -614,7 +657,6 @@ class MethodSource:
     @property
     def estimate(self) -> float:
         """:func:`compile_estimate` of the units (with this process's measured slowdown)."""
-        self._generate()
         return compile_estimate([(len(text), level) for _, text, level in self.units])
 
     @property
@@ -624,12 +666,10 @@ class MethodSource:
 
     @property
     def path(self) -> Path:
-        self._generate()
         return cache_dir() / f"gm_{self.key[:32]}.so"
 
     def compiled(self, block: bool):
         """The :class:`CompiledC`, or None if ``block`` is false and no cache holds it."""
-        self._generate()
         with _LOCK:
             if self.key in _LOADED:
                 return CompiledC(self, _LOADED[self.key], compiled_now=False)
@@ -650,7 +690,7 @@ class MethodSource:
 
     def start_build(self) -> "_Build":
         """Compile in a background thread (one per key and process); returns the :class:`_Build`."""
-        self._generate()
+        self._generate()  # here, not in the thread: casadi holds the GIL
         with _LOCK:
             build = _BUILDS.get(self.key)
             if build is None:
@@ -670,6 +710,8 @@ class MethodSource:
         log.info("compiling %s for %s (first use, about %.0f s), cached in %s", self.name, self.system,
                  self.estimate, path.parent)
         start = time.perf_counter()
+        if not self.cc:
+            raise CompilerUnavailable("no C compiler found (set CC, or use backend='casadi')")
         data = _compile(self.units, self.cc, path, background)
         library = _dlopen(data, path, self.entry)
         seconds = time.perf_counter() - start
@@ -712,13 +754,6 @@ class _Build:
 
 
 # -- building, verifying and loading libraries ----------------------------------------------------
-def _compiler():
-    cc = os.environ.get("CC") or shutil.which("gcc") or shutil.which("cc") or shutil.which("clang")
-    if not cc:
-        raise CompilerUnavailable("no C compiler found (set CC, or use backend='casadi')")
-    return cc
-
-
 def _record_path(path: Path) -> Path:
     return path.with_name(path.name + ".sha256")
 
@@ -983,12 +1018,14 @@ class _FirstUse:
             return self._method
         if step_seconds is None:  # no Python step measured yet
             return None
-        if self.python_seconds + step_seconds * remaining >= source.estimate:
+        expected = self.python_seconds + step_seconds * remaining
+        if expected >= source.rough and expected >= source.estimate:  # the rough one spares the C's generation
             self._build = source.start_build()
         elif not self._explained:
             self._explained = True
             log.debug("running %s for %s in Python: %d steps of %.2g s, compiling would take about %.1f s",
-                      source.name, source.system, remaining, step_seconds, source.estimate)
+                      source.name, source.system, remaining, step_seconds,
+                      source.rough if expected < source.rough else source.estimate)
         return None
 
 

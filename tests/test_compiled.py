@@ -145,6 +145,7 @@ def test_a_damaged_library_is_rebuilt_with_one_warning(tmp_path, monkeypatch, da
     # on random bytes): the reload runs in a subprocess, so that a crash fails this test only
     monkeypatch.setenv("GEOMECH_CACHE", str(tmp_path))
     monkeypatch.setattr(compiled, "_LOADED", {})
+    monkeypatch.setattr(compiled, "_DIGEST", [])  # the sources' digest now, as the subprocess will see them
     ocp = gm.OptimalControlProblem(gm.models.chaplygin_sleigh(m=2.0, J=0.5, a=0.3))
     method = compiled.compiled_method(ocp, integrators.get("midpoint"), "chord", "c")
     path, record = method.path, Path(str(method.path) + ".sha256")
