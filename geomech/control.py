@@ -22,15 +22,86 @@ casadi root finder (Newton), differentiable to any order through the implicit fu
 
 from __future__ import annotations
 
+import re
+from collections.abc import Mapping
+
 import casadi as ca
 import numpy as np
 
 from .errors import CostError, GeomechInputError
-from .model import as_vector
 from .system import NonholonomicSystem
 
 #: condition number of d2C/du2 above which a cost counts as not regular
 REGULARITY_CONDITION = 1e12
+#: largest magnitude of a state entry: the Hamiltonian has terms of degree three in the state
+#: (``p_y^T F(q, y)`` with Hamel's drift ``F`` quadratic in ``y``), which overflow beyond ~1e102
+MAX_STATE_MAGNITUDE = 1e100
+
+
+def real_vector(x, size, name: str) -> np.ndarray:
+    """``x`` as a finite float ``(size,)`` array (``size=None``: any length), else a
+    :class:`GeomechInputError` naming ``name``. Refused: strings, None, mappings, booleans
+    (also inside a list), complex numbers, anything that is not a vector of real numbers."""
+    if x is None or isinstance(x, (str, bytes, Mapping, set)):
+        raise GeomechInputError(f"{name} must be a vector of real numbers, got {x!r}")
+    if isinstance(x, (list, tuple)) and any(isinstance(v, (bool, np.bool_)) for v in _flat(x)):
+        raise GeomechInputError(f"{name} must be a vector of real numbers, got booleans: {x!r}")
+    try:
+        arr = np.asarray(x)
+    except (TypeError, ValueError):
+        raise GeomechInputError(f"{name} must be a vector of real numbers, got {x!r}") from None
+    if arr.dtype.kind not in "iuf":
+        what = {"b": "booleans", "c": "complex numbers", "U": "strings", "S": "strings"}.get(arr.dtype.kind,
+                                                                                          arr.dtype.name)
+        raise GeomechInputError(f"{name} must be a vector of real numbers, got {what}: {_short(x)}")
+    arr = arr.astype(float)
+    if arr.ndim == 2 and 1 in arr.shape:
+        arr = arr.ravel()
+    if arr.ndim != 1 or (size is not None and arr.shape != (size,)):
+        want = f"({size},)" if size is not None else "a vector"
+        raise GeomechInputError(f"{name} must have shape {want}, got shape {arr.shape}")
+    if not np.all(np.isfinite(arr)):
+        raise GeomechInputError(f"{name} has non-finite entries: {arr.tolist()}")
+    return arr
+
+
+def _flat(x):
+    for v in x:
+        if isinstance(v, (list, tuple)):
+            yield from _flat(v)
+        else:
+            yield v
+
+
+def _short(x) -> str:
+    text = repr(x)
+    return text if len(text) <= 120 else text[:117] + "..."
+
+
+_CASADI_NOISE = (
+    re.compile(r"(?:\.\.\.)?/?[\w./-]*casadi[\w./-]*\.(?:cpp|hpp|h):\d+:\s*"),  # source locations
+    re.compile(r"Error in Function::\w+ for '[^']*' \[\w+\] at\s*"),
+    re.compile(r"Error calling \w+::init for '[^']*':\s*"),
+    re.compile(r'Assertion "[^"]*" failed:\s*'),
+    re.compile(r"\w+::init: "),
+)
+
+
+def casadi_message(error) -> str:
+    """One line saying why a casadi call failed, without casadi's source locations and
+    stack text: e.g. ``in casadi Function 'f': Input 0 (i0) has mismatching shape. Got 2-by-1.``."""
+    text = str(error)
+    called = re.search(r"Function::call for '([^']*)'", text)
+    if "Possible prototypes are" in text:
+        given = re.search(r"You have: '([^']*)'", text)
+        return ("a value casadi cannot use here" + (f" (arguments {given.group(1)})" if given else "")
+                + f" ({type(error).__name__})")
+    for pattern in _CASADI_NOISE:
+        text = pattern.sub("", text)
+    for cut in ("Allowed dimensions", "Set option"):
+        text = text.split(cut)[0]
+    text = " ".join(text.split()) or type(error).__name__
+    return (f"in casadi Function '{called.group(1)}': " if called else "") + text[:300]
 
 
 class OptimalControlProblem:
@@ -72,19 +143,31 @@ class OptimalControlProblem:
         self.B = B
         self.m = m = B.shape[1]
         u = ca.SX.sym("u", m)
+        symbols = f"the symbols q ({nq},), y ({k},), u ({m},)"
         try:
-            C = ca.SX(0.5 * ca.dot(u, u) if cost is None else cost(q, y, u))
+            value = 0.5 * ca.dot(u, u) if cost is None else cost(q, y, u)
         except Exception as exc:  # a user's expression: name it, whatever it raised
-            raise CostError(f"the cost could not be evaluated on the symbols q ({nq},), y ({k},), u ({m},): "
-                            f"{type(exc).__name__}: {' '.join(str(exc).split())[:300]}") from None
+            raise CostError(f"the cost could not be evaluated on {symbols}: {casadi_message(exc)}") from None
+        if isinstance(value, ca.MX):
+            raise CostError(f"the cost returned a casadi MX expression; write it with the SX {symbols} it "
+                            "is given (no MX symbols or MX Functions)")
+        try:
+            C = ca.SX(value)
+        except Exception:
+            raise CostError(f"the cost must return a scalar casadi expression of q, y, u, got "
+                            f"{type(value).__name__}: {_short(value)}") from None
         if C.shape != (1, 1):
             raise CostError(f"the cost must be a scalar expression, got shape {C.shape}")
+        free = [str(v) for v in ca.symvar(C) if not any(ca.depends_on(a, v) for a in (q, y, u))]
+        if free:
+            raise CostError(f"the cost depends on symbols other than q, y, u: {', '.join(free)}; write it "
+                            f"with {symbols} it is given (and numbers)")
         self.C = C
         mu, p_y = ca.SX.sym("mu", nv), ca.SX.sym("p_y", k)
         self.z = ca.vertcat(q, y, mu, p_y)
         self._cost_fn = ca.Function("C", [q, y, u], [C])
         Cuu = ca.hessian(C, u)[0]
-        self._check_regular(Cuu, u, q, y, seed)
+        self._check_regular(Cuu, C, u, q, y, seed)
 
         drift = ca.vertcat(system.distribution.rho @ y, system.F)
         self._dynamics_fn = ca.Function("f", [q, y, u], [drift[:nv], drift[nv:] + B @ u],
@@ -120,8 +203,8 @@ class OptimalControlProblem:
         qs, ws = ca.SX.sym("q", nq), ca.SX.sym("w", nv)
         if space.vector_space:
             psi, jr_inv = qs + ws, ca.SX.eye(nv)
-        else:
-            psi, jr_inv = space.integrate_expr(qs, ws), space.jr_inverse_expr(qs, ws)
+        else:  # Jr does not depend on the chart's centre: evaluated at the neutral configuration
+            psi, jr_inv = space.integrate_expr(qs, ws), space.jr_inverse_expr(ca.DM(space.neutral()), ws)
         chart = ca.Function("chart", [qs, ws], [psi, jr_inv.T])
         qc, x = S.sym("q", nq), S.sym("x", 2 * N)
         w, y, p_w, p_y = x[:nv], x[nv:N], x[N:N + nv], x[N + nv:]
@@ -149,27 +232,45 @@ class OptimalControlProblem:
         z = np.asarray(z, dtype=float)
         return z[:self.nq], np.concatenate([np.zeros(self.nv), z[self.nq:]])
 
-    def _check_regular(self, Cuu, u, q, y, seed):
-        Cuu = ca.Function("Cuu", [q, y, u], [Cuu])
+    def _check_regular(self, Cuu, C, u, q, y, seed):
+        Cuu = ca.Function("Cuu", [q, y, u], [Cuu, C])
         rng = np.random.default_rng(seed)
         robot = self.system.robot
         for _ in range(5):
             args = (robot.random_configuration(rng), rng.standard_normal(self.k), rng.standard_normal(self.m))
-            W = np.array(Cuu(*args))
+            W, value = (np.array(v) for v in Cuu(*args))
+            where = (f"q = {np.round(args[0], 4).tolist()}, y = {np.round(args[1], 4).tolist()}, "
+                     f"u = {np.round(args[2], 4).tolist()}")
+            if not (np.all(np.isfinite(W)) and np.all(np.isfinite(value))):
+                raise CostError(f"the cost or its second derivative d2C/du2 is not finite at {where} "
+                                f"(C = {value.ravel().tolist()}); check the cost's numbers and expressions")
             s = np.linalg.svd(W, compute_uv=False)
-            if not np.all(np.isfinite(s)) or s[-1] <= s[0] / REGULARITY_CONDITION or s[0] == 0:
+            if s[-1] <= s[0] / REGULARITY_CONDITION or s[0] == 0:
                 raise CostError(
-                    f"the cost is not regular: d2C/du2 is singular at q = {np.round(args[0], 4).tolist()}, "
-                    f"y = {np.round(args[1], 4).tolist()}, u = {np.round(args[2], 4).tolist()} "
+                    f"the cost is not regular: d2C/du2 is singular at {where} "
                     f"(singular values {s}); the optimal control u* is then not determined by "
                     "dC/du = B^T p_y. Add a term strictly convex in u (e.g. 1/2 u^T W u, W > 0)")
 
     # -- state helpers ---------------------------------------------------------------
     def check_state(self, z, name: str = "z0") -> np.ndarray:
-        """``z`` as a finite ``(nz,)`` array ``(q, y, mu, p_y)`` with a valid configuration at
-        which the basis of ``D`` does not degenerate."""
-        z = as_vector(z, self.nz, name)
+        """``z`` as a finite ``(nz,)`` array ``(q, y, mu, p_y)`` of real numbers with entries of
+        magnitude at most :data:`MAX_STATE_MAGNITUDE`, a valid configuration at which the basis
+        of ``D`` does not degenerate, and a finite Hamiltonian and vector field; else a
+        :class:`GeomechInputError` naming ``name``."""
+        z = real_vector(z, self.nz, name)
+        big = float(np.max(np.abs(z)))
+        if big > MAX_STATE_MAGNITUDE:
+            raise GeomechInputError(
+                f"{name} has entries of magnitude up to {big:.3g}, above geomech.control.MAX_STATE_MAGNITUDE = "
+                f"{MAX_STATE_MAGNITUDE:g} (the Hamiltonian's cubic terms overflow there); rescale the problem")
         self.system.space.check(z[:self.nq], f"{name} (its configuration q)")
+        H = float(self.hamiltonian_fn(z))
+        X = np.array(self.vector_field_fn(z)).ravel()
+        if not (np.isfinite(H) and np.all(np.isfinite(X))):
+            raise GeomechInputError(
+                f"the Hamiltonian or its vector field is not finite at {name} = {np.round(z, 6).tolist()} "
+                f"(H = {H:.6g}): the model's terms overflow there or the state is outside their domain; "
+                "give a state of moderate size")
         self.system.check_state(z[:self.nq], z[self.nq:self.nq + self.k])
         return z
 
@@ -178,13 +279,16 @@ class OptimalControlProblem:
         ``(k,)`` (adapted) or as ``qdot`` ``(nv,)`` (Pinocchio's ``v``; projected onto ``D`` when
         within :data:`~geomech.system.VELOCITY_TOLERANCE` of it, refused farther away);
         ``p_q`` ``(nv,)`` is the chart costate ``mu``, ``p_y`` ``(k,)``. Costates default to zero."""
-        q = self.system.space.check(q, "q")
+        q = self.system.space.check(real_vector(q, None, "q"), "q")
         if (y is None) == (qdot is None):
             raise GeomechInputError("give the velocity exactly once: as y (adapted coordinates) or as qdot")
-        y = as_vector(y, self.k, "y") if y is not None else self.system.adapted_velocity(q, qdot)
-        p_q = np.zeros(self.nv) if p_q is None else as_vector(p_q, self.nv, "p_q")
-        p_y = np.zeros(self.k) if p_y is None else as_vector(p_y, self.k, "p_y")
-        return self.check_state(np.concatenate([q, y, p_q, p_y]))
+        if y is not None:
+            y = real_vector(y, self.k, "y")
+        else:
+            y = self.system.adapted_velocity(q, real_vector(qdot, self.nv, "qdot"))
+        p_q = np.zeros(self.nv) if p_q is None else real_vector(p_q, self.nv, "p_q")
+        p_y = np.zeros(self.k) if p_y is None else real_vector(p_y, self.k, "p_y")
+        return self.check_state(np.concatenate([q, y, p_q, p_y]), "the state")
 
     def split(self, z):
         """``(q, y, mu, p_y)`` views of a ``(..., nz)`` array (sizes ``nq, k, nv, k``)."""
@@ -195,21 +299,21 @@ class OptimalControlProblem:
     # -- numeric evaluation ----------------------------------------------------------
     def hamiltonian(self, z) -> float:
         """``H(z)`` for a state ``z`` ``(nz,)``."""
-        return float(self.hamiltonian_fn(as_vector(z, self.nz, "z")))
+        return float(self.hamiltonian_fn(real_vector(z, self.nz, "z")))
 
     def vector_field(self, z) -> np.ndarray:
         """``(2N,)`` Hamiltonian vector field ``X_H = (dH/dpi, -dH/dxi)`` at ``z`` ``(nz,)``, in the
         canonical coordinates of the chart at ``q`` (its first ``nv`` entries are ``v``)."""
-        return np.array(self.vector_field_fn(as_vector(z, self.nz, "z"))).ravel()
+        return np.array(self.vector_field_fn(real_vector(z, self.nz, "z"))).ravel()
 
     def control(self, z) -> np.ndarray:
         """``(m,)`` optimal control ``u*(z)``."""
-        return np.array(self.control_fn(as_vector(z, self.nz, "z"))).ravel()
+        return np.array(self.control_fn(real_vector(z, self.nz, "z"))).ravel()
 
     def cost(self, q, y, u) -> float:
         """Running cost ``C(q, y, u)`` (``q`` ``(nq,)``, ``y`` ``(k,)``, ``u`` ``(m,)``)."""
-        return float(self._cost_fn(self.system.space.check(q, "q"), as_vector(y, self.k, "y"),
-                                   as_vector(u, self.m, "u")))
+        return float(self._cost_fn(self.system.space.check(real_vector(q, None, "q"), "q"),
+                                   real_vector(y, self.k, "y"), real_vector(u, self.m, "u")))
 
     @property
     def dynamics_fn(self) -> ca.Function:

@@ -3,13 +3,34 @@
 from __future__ import annotations
 
 import time
+import warnings
 
 import numpy as np
 
 from . import integrators
-from .errors import GeomechInputError, NewtonConvergenceError, SolverError
-from .integrators.base import NEWTON_MAX_ITER, NEWTON_TOL, NewtonFailure
+from .control import OptimalControlProblem
+from .errors import GeomechInputError, GeomechWarning, NewtonConvergenceError, SolverError
+from .integrators.base import CONTRACTION_LIMIT, NEWTON_MAX_ITER, NEWTON_TOL, Integrator, NewtonFailure, \
+    step_with_contraction
+from .system import NonholonomicSystem
 from .trajectory import Trajectory
+
+
+def real_number(value, name: str) -> float:
+    """``value`` as a float if it is one real number (Python or numpy, not a bool, a string or
+    a complex number), else a GeomechInputError naming ``name``. Not checked: finiteness, sign."""
+    if isinstance(value, np.ndarray) and value.ndim == 0:
+        value = value[()]
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, float, np.integer, np.floating)):
+        raise GeomechInputError(f"{name} must be a real number, got {value!r} ({type(value).__name__})")
+    return float(value)
+
+
+def positive_integer(value, name: str, low: int = 1) -> int:
+    """``value`` as an int if it is an integer (Python or numpy, not a bool) ``>= low``."""
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, np.integer)) or value < low:
+        raise GeomechInputError(f"{name} must be an integer >= {low}, got {value!r}")
+    return int(value)
 
 
 #: the most steps :func:`time_grid` makes: larger grids are refused up front (``T / h`` steps)
@@ -26,9 +47,10 @@ def time_grid(T, h, state_size=None) -> np.ndarray:
     than :data:`MAX_STEPS` steps and, if ``state_size`` (the number of floats per sample, e.g.
     ``ocp.nz``) is given, trajectories of more than :data:`MAX_TRAJECTORY_BYTES`.
     """
+    T, h = real_number(T, "T"), real_number(h, "h")
     for name, value in (("T", T), ("h", h)):
-        if not np.isscalar(value) or not np.isfinite(value):
-            raise GeomechInputError(f"{name} must be a finite number, got {value!r}")
+        if not np.isfinite(value):
+            raise GeomechInputError(f"{name} must be a finite number, got {name} = {value!r}")
     if h <= 0:
         raise GeomechInputError(f"the step h must be positive, got h = {h}")
     if T < 0:
@@ -59,15 +81,37 @@ def time_grid(T, h, state_size=None) -> np.ndarray:
 BACKENDS = ("auto", "compiled", "python")
 
 
-def check_newton_options(tol, max_iter):
-    """Newton's tolerance must be positive and its iteration cap at least 1."""
-    if not (np.isfinite(tol) and tol > 0) or int(max_iter) < 1:
-        raise GeomechInputError(f"tol must be positive and max_iter >= 1, got tol = {tol}, max_iter = {max_iter}")
+def check_newton_options(tol, max_iter, names=("tol", "max_iter")):
+    """Newton's tolerance must be a finite real number > 0 and its iteration cap an integer >= 1
+    (GeomechInputError naming ``names`` otherwise); returns ``(tol, max_iter)`` as float, int."""
+    value = real_number(tol, names[0])
+    if not (np.isfinite(value) and value > 0):
+        raise GeomechInputError(f"{names[0]} must be a finite number > 0 (Newton's relative residual "
+                                f"tolerance), got {names[0]} = {tol!r}")
+    return value, positive_integer(max_iter, names[1])
+
+
+def check_arguments(ocp, method, progress=None, backend="auto") -> Integrator:
+    """The integrator of ``method`` after checking the arguments of :func:`integrate` that are not
+    numbers: ``ocp`` an OptimalControlProblem, ``method`` a registered name or an Integrator,
+    ``progress`` None or a callable, ``backend`` one of :data:`BACKENDS`."""
+    if not isinstance(ocp, OptimalControlProblem):
+        hint = (": wrap the system in an optimal control problem, gm.OptimalControlProblem(system, cost)"
+                if isinstance(ocp, NonholonomicSystem) else "")
+        raise GeomechInputError(f"ocp must be an OptimalControlProblem, got {type(ocp).__name__}{hint}")
+    if not isinstance(method, (str, Integrator)):
+        raise GeomechInputError(f"method must be a method name ({', '.join(integrators.available())}) or an "
+                                f"Integrator, got {method!r}")
+    if progress is not None and not callable(progress):
+        raise GeomechInputError(f"progress must be a callable (steps_done, steps_total) or None, got {progress!r}")
+    if not isinstance(backend, str) or backend not in BACKENDS:
+        raise GeomechInputError(f"backend must be one of {BACKENDS}, got {backend!r}")
+    return integrators.get(method)
 
 
 def integrate(ocp, z0, T, h, method="midpoint", *, tol=NEWTON_TOL, max_iter=NEWTON_MAX_ITER,
               progress=None, backend="auto") -> Trajectory:
-    """Integrate Hamilton's equations of ``ocp`` from ``z0`` ``(2N,)`` over ``[0, T]`` with step ``h``.
+    """Integrate Hamilton's equations of ``ocp`` from ``z0`` ``(nz,)`` over ``[0, T]`` with step ``h``.
 
     ``method``: a registered name (``geomech.integrators.available()``) or an Integrator.
     ``tol``, ``max_iter``: Newton's relative residual tolerance and iteration cap for implicit
@@ -77,29 +121,42 @@ def integrate(ocp, z0, T, h, method="midpoint", *, tol=NEWTON_TOL, max_iter=NEWT
     applies (an SX Hamiltonian: costs quadratic in ``u``) and this Python loop elsewhere;
     ``"compiled"`` insists on it; ``"python"`` is the reference loop, one casadi call per
     Newton iteration.
+
+    Every argument is checked before any work (and before any compilation): a
+    :class:`~geomech.errors.GeomechInputError` names the one that is wrong. ``T = 0`` gives a
+    trajectory of one sample and no steps.
+
+    Suspect steps (this Python loop): a step whose Newton iteration from the method's
+    predictor does not contract, ``|dw_1| / |dw_0| > CONTRACTION_LIMIT`` (see
+    :func:`geomech.integrators.base.step_with_contraction`), is outside the region where the
+    predictor's linearisation is valid and may have converged to a root that is not the
+    continuation of the step from ``h = 0`` (a distant root, a wrong trajectory). Such steps are
+    recorded in ``Trajectory.suspect_steps`` and counted in ``metrics()``; one
+    :class:`~geomech.errors.GeomechWarning` per run names the first (step and time). The cure
+    is a smaller ``h``.
     """
-    if backend not in BACKENDS:
-        raise GeomechInputError(f"backend must be one of {BACKENDS}, got {backend!r}")
+    integrator = check_arguments(ocp, method, progress, backend)
+    t = time_grid(T, h, getattr(ocp, "nz", None))
+    tol, max_iter = check_newton_options(tol, max_iter)
+    z = ocp.check_state(z0)
     if backend != "python":
         from . import compiled  # lazy: geomech.compiled imports time_grid from this module
 
-        if backend == "compiled" or compiled.applies(ocp, method):
-            return compiled.integrate_compiled(ocp, z0, T, h, method, tol=tol, max_iter=max_iter,
+        if backend == "compiled" or compiled.applies(ocp, integrator):
+            return compiled.integrate_compiled(ocp, z, t[-1], h, integrator, tol=tol, max_iter=max_iter,
                                                progress=progress)
-    integrator = integrators.get(method)
-    z = ocp.check_state(z0)
-    t = time_grid(T, h)
-    check_newton_options(tol, max_iter)
     steps = t.size - 1
     Z = np.empty((steps + 1, z.size))
     Z[0] = z
     iterations = np.zeros(steps, dtype=int)
+    contraction = np.zeros(steps)
     start = time.perf_counter()
     report = max(1, steps // 100)
     for i in range(steps):
         hi = t[i + 1] - t[i]
         try:
-            Z[i + 1], iterations[i] = integrators.step(integrator, ocp, Z[i], hi, tol, max_iter)
+            Z[i + 1], iterations[i], contraction[i] = step_with_contraction(integrator, ocp, Z[i], hi, tol,
+                                                                            max_iter)
         except NewtonFailure as failure:
             raise NewtonConvergenceError(
                 f"{integrator.name}: Newton did not converge at step {i} (t = {t[i]:.6g}, h = {hi:.3g}): "
@@ -112,5 +169,18 @@ def integrate(ocp, z0, T, h, method="midpoint", *, tol=NEWTON_TOL, max_iter=NEWT
         if progress is not None and ((i + 1) % report == 0 or i + 1 == steps):
             progress(i + 1, steps)
     seconds = time.perf_counter() - start
-    ocp.system.distribution.check_along(Z[:, :ocp.nq], t)
-    return Trajectory(ocp, t, Z, integrator.name, iterations, seconds)
+    try:
+        ocp.system.distribution.check_along(Z[:, :ocp.nq], t)
+    except np.linalg.LinAlgError:
+        raise SolverError(f"{integrator.name}: the metric G_D of D is not finite along the trajectory "
+                          f"(states up to {np.abs(Z).max():.3g}); try a smaller h or a smaller state") from None
+    suspect = np.flatnonzero(contraction > CONTRACTION_LIMIT)
+    if suspect.size:
+        i = int(suspect[0])
+        warnings.warn(
+            f"{integrator.name}: {suspect.size} of {steps} steps are suspect, the first at step {i} "
+            f"(t = {t[i]:.6g}, h = {t[i + 1] - t[i]:.3g}): Newton from the predictor contracted by "
+            f"{contraction[i]:.3g} > {CONTRACTION_LIMIT:g} at its first iterations, so the root it found "
+            "may not be the step's continuation from h = 0 (a distant root); they are listed in "
+            "trajectory.suspect_steps; use a smaller h", GeomechWarning, stacklevel=2)
+    return Trajectory(ocp, t, Z, integrator.name, iterations, seconds, suspect_steps=suspect)

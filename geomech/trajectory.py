@@ -15,6 +15,10 @@ class Trajectory:
     the method name.
     ``seconds`` is the wall time of the integration call, including (on the compiled path) the
     build or load of its compiled library: compilation happens once per model and method.
+    ``suspect_steps`` ``(S,)`` (ints): the steps whose Newton iteration did not contract from
+    the predictor, so that their root may not be the step's continuation from ``h = 0``
+    (:func:`geomech.integrate`); empty when every step was fine, None when the run did not
+    check (the compiled path does not yet).
     """
 
     ocp: object
@@ -23,6 +27,7 @@ class Trajectory:
     method: str
     newton_iterations: np.ndarray
     seconds: float = 0.0
+    suspect_steps: np.ndarray | None = None
     _cache: dict = field(default_factory=dict, repr=False)
 
     @property
@@ -105,7 +110,8 @@ class Trajectory:
         return float(np.trapezoid(C, self.t)) if hasattr(np, "trapezoid") else float(np.trapz(C, self.t))
 
     def metrics(self) -> dict:
-        """Summary numbers: max / final ``|phi_d|`` and ``|H - H0|``, mean Newton iterations."""
+        """Summary numbers: max / final ``|phi_d|`` and ``|H - H0|``, mean Newton iterations, the
+        number of suspect steps (None if the run did not check) and the seconds."""
         phi = np.abs(self.phi_d(squeeze=False)).max(axis=1, initial=0.0) if self.steps else np.zeros(1)
         dH = np.abs(self.energy_error())
         return {
@@ -114,5 +120,6 @@ class Trajectory:
             "max_abs_energy_error": float(dH.max()),
             "final_abs_energy_error": float(dH[-1]),
             "newton_iterations_mean": float(np.mean(self.newton_iterations)) if self.steps else 0.0,
+            "suspect_steps": None if self.suspect_steps is None else int(np.size(self.suspect_steps)),
             "seconds": float(self.seconds),
         }
