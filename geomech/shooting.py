@@ -62,9 +62,9 @@ import casadi as ca
 import numpy as np
 
 from . import integrators
-from .control import OptimalControlProblem
+from .control import OptimalControlProblem, real_vector
 from .errors import ConstraintError, GeomechInputError, NewtonConvergenceError, SolverError
-from .integrate import integrate, time_grid
+from .integrate import check_arguments, check_newton_options, integrate, positive_integer, real_number, time_grid
 from .integrators.base import NEWTON_MAX_ITER, NEWTON_TOL, NewtonFailure
 from .model import as_vector
 from .trajectory import Trajectory
@@ -629,16 +629,20 @@ def shoot(bvp: BoundaryValueProblem, method="midpoint", h=0.05, segments: int = 
     """
     if not isinstance(bvp, BoundaryValueProblem):
         raise GeomechInputError(f"bvp must be a BoundaryValueProblem, got {type(bvp).__name__}")
-    integrator = integrators.get(method)
+    integrator = check_arguments(bvp.ocp, method)
     for name, value in (("h", h), ("tol", tol)):
-        if isinstance(value, bool) or not np.isscalar(value) or not np.isfinite(value) or value <= 0:
+        number = real_number(value, name)
+        if not np.isfinite(number) or number <= 0:
             raise GeomechInputError(f"{name} must be a finite number > 0, got {name} = {value!r}")
-    for name, value, low in (("segments", segments, 1), ("max_iter", max_iter, 1),
-                             ("max_perturbations", max_perturbations, 0)):
-        if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < low:
-            raise GeomechInputError(f"{name} must be an integer >= {low}, got {name} = {value!r}")
+    h, tol = float(h), float(tol)
+    segments, max_iter = positive_integer(segments, "segments"), positive_integer(max_iter, "max_iter")
+    max_perturbations = positive_integer(max_perturbations, "max_perturbations", low=0)
+    if not isinstance(continuation, (bool, np.bool_)):
+        raise GeomechInputError(f"continuation must be True or False, got {continuation!r}")
+    newton_tol, newton_max_iter = check_newton_options(newton_tol, newton_max_iter,
+                                                       ("newton_tol", "newton_max_iter"))
     N = bvp.ocp.N
-    p0 = np.zeros(N) if p0 is None else as_vector(p0, N, "p0")
+    p0 = np.zeros(N) if p0 is None else real_vector(p0, N, "p0")
     clock = time.perf_counter()
     horizons = _Horizons(bvp, integrator, float(h), int(segments), newton_tol, newton_max_iter)
     problem = horizons(1.0)

@@ -86,9 +86,14 @@ def test_maneuver_converges_from_zero(name, problems, solved):
     N = bvp.ocp.N
     np.testing.assert_allclose(traj.z[0, :N], bvp.start, atol=0)
     assert np.abs(traj.z[-1, :N] - bvp.goal).max() < 1e-9
-    np.testing.assert_allclose(result.boundary_residual, traj.z[-1, :N] - bvp.goal, atol=0)
     np.testing.assert_allclose(traj.t, time_grid(bvp.T, H), atol=1e-14)
     assert result.iterations <= 60
+    # p0 solves the problem independently of the solver's bookkeeping: integrating the start with
+    # it (the reference Python loop) reaches the goal, and gives the returned trajectory
+    again = gm.integrate(bvp.ocp, np.concatenate([bvp.start, result.p0]), bvp.T, H, "midpoint", backend="python")
+    assert np.abs(again.z[-1, :N] - bvp.goal).max() < 1e-9
+    np.testing.assert_allclose(again.z, traj.z, rtol=0, atol=1e-9)
+    assert np.abs(result.boundary_residual).max() <= result.residual < 1e-9
 
 
 @pytest.mark.parametrize("name", MANEUVERS)

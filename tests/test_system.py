@@ -159,8 +159,19 @@ def test_free_motion_conserves_energy_and_constraint(systems, name):
          for x in sol.y.T]
     assert np.abs(np.array(E) - E[0]).max() < 1e-9
     assert max(C) < 1e-9
-    # the motion is not trivial: the velocity changed along the way
-    assert np.abs(sol.y[system.n:, -1] - y0).max() > 1e-3 or name == "disk"
+    if name == "disk":
+        # the closed-form free motion of the vertical disk: it turns and rolls at constant rates
+        # (phidot, psidot) and its contact point runs on a circle of radius r psidot / phidot
+        phidot, psidot = y0
+        x0, yc0, phi0, psi0 = q0
+        R, phi = 0.4 * psidot / phidot, phi0 + phidot * sol.t[-1]
+        expected = [x0 + R * (np.sin(phi) - np.sin(phi0)), yc0 - R * (np.cos(phi) - np.cos(phi0)), phi,
+                    psi0 + psidot * sol.t[-1]]
+        np.testing.assert_allclose(sol.y[system.n:, -1], y0, atol=1e-9)
+        np.testing.assert_allclose(sol.y[:system.n, -1], expected, atol=1e-8)
+    else:
+        # the motion is not trivial: the velocity changed along the way
+        assert np.abs(sol.y[system.n:, -1] - y0).max() > 1e-3
 
 
 def test_redundant_rows_are_dropped_and_named(sleigh):
