@@ -132,11 +132,13 @@ class RollingWheel(Constraint):
         return collision_cylinder_radius(robot, self.frame, self.name)
 
     def rows(self, robot):
+        # everything in the wheel's own frame: the local Jacobian and the ground normal seen from
+        # the wheel, R^T n (a mobile base's heading then cancels structurally)
         r = self.wheel_radius(robot)
         X = robot.frame_placement_expr(self.frame)
-        J = robot.frame_jacobian_expr(self.frame, "local_world_aligned")
-        n = ca.DM(self.normal)
-        a = X.R @ ca.DM(self.wheel_axle(robot))
+        J = robot.frame_jacobian_expr(self.frame, "local")
+        n = X.R.T @ ca.DM(self.normal)
+        a = ca.DM(self.wheel_axle(robot))
         e = n - ca.dot(n, a) * a
         e = e / ca.norm_2(e)
         # v_contact = v_o + w x (-r e) = v_o + r [e]x w

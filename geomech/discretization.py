@@ -65,15 +65,18 @@ class DiscretizationMap(abc.ABC):
 
 def _retract(system, c, w, wdot, fractions):
     """For the point ``q = c (+) w`` and the chart velocity ``wdot`` (body velocity
-    ``v = Jr(c, w) wdot``): ``q (+) (f v)`` for each ``f`` of ``fractions``, in the chart at
-    ``c`` (``difference(c, .)``), with ``q`` and ``v``. On ``R^n``: ``w + f wdot``."""
+    ``v = Jr(w) wdot``): ``q (+) (f v)`` for each ``f`` of ``fractions``, in the chart at ``c``,
+    with ``q`` and ``v``. The chart coordinates of ``c exp(w) exp(f v)`` are
+    ``log(exp(w) exp(f v))``, whatever ``c``: they are computed at the neutral configuration, so
+    that ``c`` does not enter the expressions. On ``R^n``: ``w + f wdot``."""
     space = system.space
     if space.vector_space:
         return [w + f * wdot for f in fractions], c + w, wdot
-    q = space.integrate_expr(c, w)
-    v = space.jr_expr(c, w) @ wdot
-    ends = [space.integrate_expr(q, f * v) for f in fractions]
-    return [space.difference_expr(c, e) for e in ends], q, v
+    e = ca.DM(space.neutral())
+    v = space.jr_expr(e, w) @ wdot
+    moved = space.integrate_expr(e, w)
+    ends = [space.difference_expr(e, space.integrate_expr(moved, f * v)) for f in fractions]
+    return ends, space.integrate_expr(c, w), v
 
 
 class ChartMap(DiscretizationMap):

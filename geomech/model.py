@@ -82,7 +82,7 @@ class RobotModel:
         self.n = self.nv
         self.q = ca.SX.sym("q", self.nq)
         self._joints = self._forward_kinematics(self.q)
-        self.M = self._mass_matrix()
+        self.M = _smaller(self._mass_matrix_world(), self._mass_matrix(), self.q)
         self.V = self._potential() if gravity else ca.SX(0)
         self._mass_fn = ca.Function("M", [self.q], [self.M])
         self._potential_fn = ca.Function("V", [self.q], [self.V])
@@ -129,32 +129,70 @@ class RobotModel:
             placements.append(_Placement(parent.R @ R_local, parent.p + parent.R @ p_local))
         return placements
 
-    def _twists(self):
-        """``(6, nv_i)`` motion subspace of each joint in world spatial coordinates at the origin,
-        ``(v_O, omega)``: ``omega = R S_ang``, ``v_O = R S_lin + p x omega``."""
-        if getattr(self, "_twist_cache", None) is None:
-            twists = [None]
+    def _local(self):
+        """Per joint ``i``: ``(R_i, p_i)``, the joint frame in its parent joint's frame (its
+        placement times its motion), and ``T_i`` ``(6, 6)``, the motion transform from the parent's
+        frame to joint ``i``'s: ``(v, w)_i = T_i (v, w)_parent`` with
+        ``T = [[R^T, -R^T [p]x], [0, R^T]]``."""
+        if getattr(self, "_local_cache", None) is None:
+            local = [None]
             for i, joint in enumerate(self.joints, start=1):
-                X = self._joints[i]
-                S = ca.DM(joint.motion_subspace())
-                omega = X.R @ S[3:, :]
-                twists.append(ca.vertcat(X.R @ S[:3, :] + skew(X.p) @ omega, omega))
-            self._twist_cache = twists
-        return self._twist_cache
+                Rj, pj = (ca.sparsify(v) for v in _se3(self.model.jointPlacements[i]))
+                Rm, pm = joint.placement(self.q[joint.idx_q:joint.idx_q + joint.nq])
+                R, p = ca.sparsify(Rj @ Rm), ca.sparsify(pj + Rj @ pm)
+                local.append((R, p, _motion_transform(R, p)))
+            self._local_cache = local
+        return self._local_cache
 
     def _mass_matrix(self):
-        """The composite-rigid-body recursion (Featherstone's CRBA) in world-frame spatial
-        vectors at the origin, ``(v_O, omega)``::
+        """The composite-rigid-body recursion (Featherstone's CRBA) in the joints' own frames::
 
-            S_i   = (6, nv_i) motion subspace of joint i (see _twists)
-            I_b   = [[m 1, -m [c]x], [m [c]x, I_c - m [c]x [c]x]]   (body b, centre of mass c, world frame)
-            I^c_j = sum of I_b over the subtree of joint j
-            M_ij  = S_i^T I^c_j S_j   for i = j or i an ancestor of j (and symmetric), else 0
+            S_i   = (6, nv_i) motion subspace of joint i in its frame (constant)
+            I_i   = [[m 1, -m [c]x], [m [c]x, I_c - m [c]x [c]x]]   (body of joint i in its frame: constant)
+            I^c_i = I_i + sum over children c of T_c^T I^c_c T_c
+            M_ii  = S_i^T I^c_i S_i,  F = I^c_i S_i, then up the tree F <- T_j^T F, M_ji = S_j^T F
 
-        (Much smaller expressions than ``sum_i J_i^T I_i J_i``, which matters for long chains.)
+        Only the transforms between a joint and its parent enter, never a joint's pose in the
+        world: ``M`` of a mobile base does not depend on the base's own configuration, also
+        symbolically (smaller expressions, and no ``cos^2 + sin^2`` left to cancel).
         """
         model, n = self.model, self.nv
-        twists = self._twists()
+        local = self._local()
+        composite = [ca.SX(6, 6)] + [ca.SX(ca.sparsify(ca.DM(_spatial_inertia(model.inertias[i]))))
+                                     for i in range(1, model.njoints)]
+        for i in range(model.njoints - 1, 0, -1):
+            parent = model.parents[i]
+            if parent > 0:
+                T = local[i][2]
+                composite[parent] = composite[parent] + T.T @ composite[i] @ T
+        M = ca.SX.zeros(n, n)
+        for i in range(1, model.njoints):
+            S = ca.sparsify(ca.DM(self.joints[i - 1].motion_subspace()))
+            F = composite[i] @ S
+            ci = slice(model.joints[i].idx_v, model.joints[i].idx_v + model.joints[i].nv)
+            M[ci, ci] = S.T @ F
+            j = i
+            while model.parents[j] > 0:
+                F = local[j][2].T @ F
+                j = model.parents[j]
+                cj = slice(model.joints[j].idx_v, model.joints[j].idx_v + model.joints[j].nv)
+                block = ca.sparsify(ca.DM(self.joints[j - 1].motion_subspace())).T @ F
+                M[cj, ci] = block
+                M[ci, cj] = block.T
+        return M
+
+    def _mass_matrix_world(self):
+        """The same recursion in world-frame spatial vectors at the origin (each joint's motion
+        subspace moved to the world): for chains of prismatic joints under a rotating body this
+        gives smaller expressions than the joints' own frames (no ``cos^2 + sin^2``), for a
+        mobile base larger ones; :class:`RobotModel` keeps the smaller of the two."""
+        model, n = self.model, self.nv
+        twists = [None]
+        for i, joint in enumerate(self.joints, start=1):
+            X = self._joints[i]
+            S = ca.DM(joint.motion_subspace())
+            omega = X.R @ S[3:, :]
+            twists.append(ca.vertcat(X.R @ S[:3, :] + skew(X.p) @ omega, omega))
         composite = [ca.SX.zeros(6, 6) for _ in range(model.njoints)]
         for i in range(1, model.njoints):
             X = self._joints[i]
@@ -218,7 +256,8 @@ class RobotModel:
     def frame_jacobian_expr(self, name: str, reference: str = "local"):
         """Symbolic ``(6, nv)`` frame Jacobian (linear; angular) w.r.t. the velocity ``v``, as
         Pinocchio's ``getFrameJacobian``: the columns of the joints that support the frame are
-        their motion subspaces, moved to the frame.
+        their motion subspaces moved to the frame, along the chain of joint-to-parent transforms
+        (so the ``"local"`` Jacobian never involves the root's own configuration).
 
         ``reference``: ``"local"``, ``"world"`` or ``"local_world_aligned"`` (Pinocchio's
         ``ReferenceFrame`` of the same names).
@@ -226,20 +265,23 @@ class RobotModel:
         if reference not in _REFERENCE_FRAMES:
             raise GeomechInputError(f"reference must be one of {_REFERENCE_FRAMES}, got {reference!r}")
         f = self.model.frames[self.frame_id(name)]
-        X = self.frame_placement_expr(name)
-        twists = self._twists()
+        local = self._local()
+        Rf, pf = _se3(f.placement)
+        to_frame = _motion_transform(ca.SX(ca.sparsify(Rf)), ca.SX(ca.sparsify(pf)))  # joint frame -> frame f
         J = ca.SX.zeros(6, self.nv)
         i = f.parentJoint
         while i > 0:
             joint = self.model.joints[i]
-            J[:, joint.idx_v:joint.idx_v + joint.nv] = twists[i]
+            J[:, joint.idx_v:joint.idx_v + joint.nv] = to_frame @ ca.sparsify(ca.DM(self.joints[i - 1].motion_subspace()))
+            to_frame = to_frame @ local[i][2]
             i = self.model.parents[i]
-        if reference == "world":
-            return J
-        Jlin = J[:3, :] - skew(X.p) @ J[3:, :]  # velocity of the frame's origin
         if reference == "local":
-            return ca.vertcat(X.R.T @ Jlin, X.R.T @ J[3:, :])
-        return ca.vertcat(Jlin, J[3:, :])
+            return J
+        X = self.frame_placement_expr(name)
+        aligned = ca.vertcat(X.R @ J[:3, :], X.R @ J[3:, :])  # velocity of the frame's origin, world axes
+        if reference == "local_world_aligned":
+            return aligned
+        return ca.vertcat(aligned[:3, :] + skew(X.p) @ aligned[3:, :], aligned[3:, :])
 
     def _frame_fn(self, name, reference):
         key = (name, reference)
@@ -302,6 +344,30 @@ class RobotModel:
         """A random ``(nq,)`` configuration: angles uniform in ``[-pi, pi]``, lengths in
         ``[-scale, scale]``, rotations uniform (see :meth:`ConfigurationSpace.random`)."""
         return self.space.random(rng, scale)
+
+
+def _smaller(a, b, q):
+    """Of two equal expressions, the one with fewer nodes (casadi does not simplify
+    ``cos^2 + sin^2``, so which formulation is smaller depends on the model)."""
+    size = lambda e: ca.Function("e", [q], [e]).n_nodes()  # noqa: E731
+    return a if size(a) <= size(b) else b
+
+
+def _motion_transform(R, p):
+    """``[[R^T, -R^T [p]x], [0, R^T]]``: motion vectors ``(v, w)`` from a frame to a child frame
+    placed at ``(R, p)`` in it."""
+    Rt = R.T
+    return ca.sparsify(ca.vertcat(ca.horzcat(Rt, -Rt @ skew(p)), ca.horzcat(ca.SX(3, 3), Rt)))
+
+
+def _spatial_inertia(inertia) -> np.ndarray:
+    """The ``(6, 6)`` spatial inertia ``[[m 1, -m [c]x], [m [c]x, I_c - m [c]x [c]x]]`` acting on
+    ``(v, w)`` (mass ``m``, centre of mass ``c``, rotational inertia ``I_c`` about it)."""
+    m = float(inertia.mass)
+    c = np.asarray(inertia.lever, dtype=float).reshape(3)
+    C = np.array([[0, -c[2], c[1]], [c[2], 0, -c[0]], [-c[1], c[0], 0]])
+    I_c = np.asarray(inertia.inertia, dtype=float)
+    return np.block([[m * np.eye(3), -m * C], [m * C, I_c - m * C @ C]])
 
 
 _ROOTS = {"planar": pin.JointModelPlanar, "free-flyer": pin.JointModelFreeFlyer}

@@ -42,7 +42,7 @@ from .errors import GeomechInputError, UnsupportedJointError
 SERIES_RADIUS = 0.5
 #: allowed deviation of a unit complex number or quaternion from norm 1 in a given q
 UNIT_TOLERANCE = 1e-9
-_TERMS = 12
+_TERMS = 8
 _AXES = {"X": (1.0, 0.0, 0.0), "Y": (0.0, 1.0, 0.0), "Z": (0.0, 0.0, 1.0)}
 
 
@@ -255,6 +255,45 @@ class JointSpace:
         local = quaternion_matrix(q0[3:7]).T @ (q1[:3] - q0[:3])
         return ca.vertcat(V_inv @ local, omega)
 
+    def jr(self, w):
+        """``Jr(w)`` ``(nv, nv)`` in closed form (it does not depend on ``q``: the retraction is
+        right multiplication by ``exp(w)``), or None where :class:`ConfigurationSpace` derives it
+        by AD (the free-flyer). SE(2), ``w = (v1, v2, th)``::
+
+            [[a, b, v1 th s3 - v2 c2], [-b, a, v1 c2 + v2 th s3], [0, 0, 1]]
+
+        with ``a = sin th / th``, ``b = (1 - cos th) / th``, ``c2 = (1 - cos th) / th^2``,
+        ``s3 = (th - sin th) / th^3``; SO(3): ``I - c2 [w]x + s3 [w]x^2`` (``th = |w|``)."""
+        if self.nv == 1:
+            return ca.SX.eye(1)
+        if self.kind == "planar":
+            t2 = w[2] * w[2]
+            a, c2, s3 = _sinc(t2), _cosc(t2), _sinc3(t2)
+            b = w[2] * c2
+            return ca.vertcat(ca.horzcat(a, b, w[0] * w[2] * s3 - w[1] * c2),
+                              ca.horzcat(-b, a, w[0] * c2 + w[1] * w[2] * s3), ca.horzcat(0, 0, 1))
+        if self.kind == "spherical":
+            t2 = ca.dot(w, w)
+            W = skew(w)
+            return ca.SX.eye(3) - _cosc(t2) * W + _sinc3(t2) * (W @ W)
+        return None
+
+    def jr_inverse(self, w):
+        """``Jr(w)^-1`` in closed form, or None (see :meth:`jr`). SE(2): ``[[A^-1, -A^-1 c],
+        [0, 1]]`` with ``A = [[a, b], [-b, a]]``, ``A^-1 = [[a, -b], [b, a]] / (a^2 + b^2)``,
+        ``a^2 + b^2 = 2 c2``; SO(3): ``I + [w]x / 2 + d [w]x^2``, ``d = (1 - (th/2) cot(th/2)) / th^2``."""
+        if self.nv == 1:
+            return ca.SX.eye(1)
+        if self.kind == "planar":
+            J = self.jr(w)
+            a, b, c = J[0, 0], J[0, 1], J[:2, 2]
+            A_inv = ca.vertcat(ca.horzcat(a, -b), ca.horzcat(b, a)) / (2 * _cosc(w[2] * w[2]))
+            return ca.vertcat(ca.horzcat(A_inv, -A_inv @ c), ca.horzcat(0, 0, 1))
+        if self.kind == "spherical":
+            W = skew(w)
+            return ca.SX.eye(3) + 0.5 * W + _se3_log_coefficient(ca.dot(w, w)) * (W @ W)
+        return None
+
     # -- numbers --------------------------------------------------------------------------
     def neutral(self) -> np.ndarray:
         return {"prismatic": [0.0], "revolute": [0.0], "continuous": [1.0, 0.0], "planar": [0.0, 0.0, 1.0, 0.0],
@@ -385,16 +424,18 @@ class ConfigurationSpace:
             else ca.SX.zeros(0, 0)
 
     def _jr_blocks(self, q, w, inverse):
-        """The blocks of ``Jr`` (or of its inverse) for purely symbolic ``q``, ``w``."""
+        """The blocks of ``Jr`` (or of its inverse) for purely symbolic ``q``, ``w``: closed forms
+        (:meth:`JointSpace.jr`), else ``T^+(e (+) w) d(e (+) w)/dw`` at the neutral ``e`` by AD
+        (``Jr`` does not depend on ``q``)."""
         blocks = []
         for j, qj, wj in self._blocks(q, w):
-            if j.nv == 1:
-                blocks.append(ca.SX.eye(1))
-                continue
-            end = j.integrate(qj, wj)
-            T = self._joint_tangent(j, end)
-            J = ca.solve(T.T @ T, T.T @ ca.jacobian(end, wj))
-            blocks.append(ca.solve(J, ca.SX.eye(j.nv)) if inverse else J)
+            block = j.jr_inverse(wj) if inverse else j.jr(wj)
+            if block is None:
+                end = j.integrate(ca.DM(j.neutral()), wj)
+                T = self._joint_tangent(j, end)
+                block = ca.solve(T.T @ T, T.T @ ca.jacobian(end, wj))
+                block = ca.solve(block, ca.SX.eye(j.nv)) if inverse else block
+            blocks.append(block)
         return ca.diagcat(*blocks) if blocks else ca.SX.zeros(0, 0)
 
     def jr_expr(self, q, w):

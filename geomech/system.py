@@ -272,7 +272,7 @@ class NonholonomicSystem:
                 f"max |A(q) qdot| = {residual:.3e}), above the tolerance {tol:g}; give a velocity that "
                 f"satisfies the constraints ({', '.join(self.constraint_names)}), or project it with "
                 "system.project_velocity(q, qdot)")
-        if distance > 1e-14 * max(size, 1.0):
+        if distance > 1e-9 * size:
             warnings.warn(f"qdot is {distance / max(size, 1e-300):.2e} (relative) off D; using its projection "
                           "P(q) qdot", GeomechWarning, stacklevel=3)
         return Pi @ qdot

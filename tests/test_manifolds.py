@@ -247,3 +247,23 @@ def test_a_planar_base_has_a_pose(sleigh, sleigh_se2, suslov):
     assert not suslov.has_planar_base
     with pytest.raises(gm.GeomechInputError, match="no planar base"):
         suslov.pose(suslov.neutral())
+
+
+def test_the_direct_cross_check_on_se2(sleigh_se2):
+    """The U-turn on SE(2): shooting's O(h^2) cost error against Hermite-Simpson collocation in
+    the exponential chart at the start (geomech.direct.solve_bvp_direct)."""
+    from geomech.direct import solve_bvp_direct
+
+    ocp = gm.OptimalControlProblem(gm.models.chaplygin_sleigh(root="planar"))
+    system = ocp.system
+    bvp = gm.BoundaryValueProblem(ocp, (system.configuration([0, 0, 0]), [0, 0]),
+                                  (system.configuration([0, 1, np.pi]), [0, 0]), 4.0)
+    direct = solve_bvp_direct(bvp, 80)
+    assert direct.success, direct.message
+    assert direct.q.shape == (81, 4)
+    np.testing.assert_allclose(system.pose(direct.q[-1]), [0, 1, np.pi], atol=1e-9)
+    coarse, fine = (gm.shoot(bvp, "midpoint", h=h) for h in (0.05, 0.025))
+    assert coarse.success and fine.success
+    e1, e2 = coarse.cost - direct.cost, fine.cost - direct.cost
+    assert 3.8 < e1 / e2 < 4.2, (e1, e2)
+    assert abs((4 * fine.cost - coarse.cost) / 3 - direct.cost) / direct.cost < 3e-5
