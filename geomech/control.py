@@ -134,6 +134,9 @@ class OptimalControlProblem:
                 "so that Hamel's equations and the optimal control problem use the same B(q)")
         if cost is not None and not callable(cost):
             raise CostError(f"cost must be a callable (q, y, u) -> C written with casadi operations, got {cost!r}")
+        if isinstance(seed, (bool, np.bool_)) or not isinstance(seed, (int, np.integer)) or seed < 0:
+            raise GeomechInputError(f"seed must be an integer >= 0 (of the configurations at which the cost's "
+                                    f"regularity is checked), got {seed!r}")
         self.system = system
         nq, nv, k, N = system.nq, system.nv, system.k, system.N
         self.nq, self.nv, self.n, self.k, self.N = nq, nv, nv, k, N
