@@ -74,7 +74,7 @@ def _flat(x):
 
 
 def _short(x) -> str:
-    text = repr(x)
+    text = " ".join(repr(x).split())
     return text if len(text) <= 120 else text[:117] + "..."
 
 
@@ -146,14 +146,14 @@ class OptimalControlProblem:
         self.B = B
         self.m = m = B.shape[1]
         u = ca.SX.sym("u", m)
-        symbols = f"the symbols q ({nq},), y ({k},), u ({m},)"
+        symbols = f"q ({nq},), y ({k},), u ({m},)"
         try:
             value = 0.5 * ca.dot(u, u) if cost is None else cost(q, y, u)
         except Exception as exc:  # a user's expression: name it, whatever it raised
-            raise CostError(f"the cost could not be evaluated on {symbols}: {casadi_message(exc)}") from None
+            raise CostError(f"the cost could not be evaluated on the symbols {symbols}: {casadi_message(exc)}") from None
         if isinstance(value, ca.MX):
-            raise CostError(f"the cost returned a casadi MX expression; write it with the SX {symbols} it "
-                            "is given (no MX symbols or MX Functions)")
+            raise CostError(f"the cost returned a casadi MX expression; write it with the SX symbols {symbols} "
+                            "it is given (no MX symbols or MX Functions)")
         try:
             C = ca.SX(value)
         except Exception:
@@ -164,7 +164,7 @@ class OptimalControlProblem:
         free = [str(v) for v in ca.symvar(C) if not any(ca.depends_on(a, v) for a in (q, y, u))]
         if free:
             raise CostError(f"the cost depends on symbols other than q, y, u: {', '.join(free)}; write it "
-                            f"with {symbols} it is given (and numbers)")
+                            f"with the symbols {symbols} it is given (and numbers)")
         self.C = C
         mu, p_y = ca.SX.sym("mu", nv), ca.SX.sym("p_y", k)
         self.z = ca.vertcat(q, y, mu, p_y)

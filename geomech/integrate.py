@@ -179,8 +179,8 @@ def integrate(ocp, z0, T, h, method="midpoint", *, tol=NEWTON_TOL, max_iter=NEWT
         i = int(suspect[0])
         warnings.warn(
             f"{integrator.name}: {suspect.size} of {steps} steps are suspect, the first at step {i} "
-            f"(t = {t[i]:.6g}, h = {t[i + 1] - t[i]:.3g}): Newton from the predictor contracted by "
-            f"{contraction[i]:.3g} > {CONTRACTION_LIMIT:g} at its first iterations, so the root it found "
-            "may not be the step's continuation from h = 0 (a distant root); they are listed in "
+            f"(t = {t[i]:.6g}, h = {t[i + 1] - t[i]:.3g}): Newton's steps from the predictor did not shrink "
+            f"fast (ratio |dw_j+1| / |dw_j| = {contraction[i]:.3g} > {CONTRACTION_LIMIT:g}), so the root found "
+            "may not be the step's continuation from h = 0 but a distant one; they are listed in "
             "trajectory.suspect_steps; use a smaller h", GeomechWarning, stacklevel=2)
     return Trajectory(ocp, t, Z, integrator.name, iterations, seconds, suspect_steps=suspect)
