@@ -81,6 +81,24 @@ def time_grid(T, h, state_size=None) -> np.ndarray:
 BACKENDS = ("auto", "compiled", "python")
 
 
+def suspect_steps(method: str, t, contraction) -> np.ndarray:
+    """The steps ``i`` (ints, ``(S,)``) whose Newton contraction ``contraction[i]`` (``(M,)``, see
+    :func:`geomech.integrators.base.step_with_contraction`) exceeds ``CONTRACTION_LIMIT``; if
+    there are any, one :class:`GeomechWarning` names the first, its time ``t[i]`` (``t`` the
+    ``(M+1,)`` grid) and their number."""
+    contraction = np.asarray(contraction, dtype=float)
+    suspect = np.flatnonzero(contraction > CONTRACTION_LIMIT)
+    if suspect.size:
+        i = int(suspect[0])
+        warnings.warn(
+            f"{method}: {suspect.size} of {contraction.size} steps are suspect, the first at step {i} "
+            f"(t = {t[i]:.6g}, h = {t[i + 1] - t[i]:.3g}): Newton's steps from the predictor did not shrink "
+            f"fast (ratio |dw_j+1| / |dw_j| = {contraction[i]:.3g} > {CONTRACTION_LIMIT:g}), so the root found "
+            "may not be the step's continuation from h = 0 but a distant one; they are listed in "
+            "trajectory.suspect_steps; use a smaller h", GeomechWarning, stacklevel=3)
+    return suspect
+
+
 def check_newton_options(tol, max_iter, names=("tol", "max_iter")):
     """Newton's tolerance must be a finite real number > 0 and its iteration cap an integer >= 1
     (GeomechInputError naming ``names`` otherwise); returns ``(tol, max_iter)`` as float, int."""
@@ -174,13 +192,5 @@ def integrate(ocp, z0, T, h, method="midpoint", *, tol=NEWTON_TOL, max_iter=NEWT
     except np.linalg.LinAlgError:
         raise SolverError(f"{integrator.name}: the metric G_D of D is not finite along the trajectory "
                           f"(states up to {np.abs(Z).max():.3g}); try a smaller h or a smaller state") from None
-    suspect = np.flatnonzero(contraction > CONTRACTION_LIMIT)
-    if suspect.size:
-        i = int(suspect[0])
-        warnings.warn(
-            f"{integrator.name}: {suspect.size} of {steps} steps are suspect, the first at step {i} "
-            f"(t = {t[i]:.6g}, h = {t[i + 1] - t[i]:.3g}): Newton's steps from the predictor did not shrink "
-            f"fast (ratio |dw_j+1| / |dw_j| = {contraction[i]:.3g} > {CONTRACTION_LIMIT:g}), so the root found "
-            "may not be the step's continuation from h = 0 but a distant one; they are listed in "
-            "trajectory.suspect_steps; use a smaller h", GeomechWarning, stacklevel=2)
+    suspect = suspect_steps(integrator.name, t, contraction)
     return Trajectory(ocp, t, Z, integrator.name, iterations, seconds, suspect_steps=suspect)
