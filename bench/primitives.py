@@ -1,8 +1,8 @@
 """Motion-primitive libraries: a 16-heading library at 5 cm for the Chaplygin sleigh (a = 0),
 built on an embedded 2-worker dask cluster, timed, with the number of solves. Target: under a
 minute. Run ``python bench/primitives.py [--out DIR] [--workers 2]``; it builds the config of
-``examples/primitives_sleigh.toml`` (cruise boundaries, length pruning), the same with effort
-pruning and the rest-to-rest variant with effort pruning, checks the first against a serial run of the same config, and
+``examples/primitives_sleigh.toml`` (cruise boundaries, length pruning), the same without warm
+starts, the same with effort pruning and the rest-to-rest variant with effort pruning, checks the first against a serial run of the same config, and
 writes each library (output.json and figures) under ``--out``.
 
 The two-wheel cart (``gm.models.diff_drive``) is built as well once it is a model name of the
@@ -57,6 +57,7 @@ def main():
     try:
         docs = {}
         docs["sleigh-cruise"], _ = build("sleigh-cruise", base, client, out)
+        docs["sleigh-cruise-cold"], _ = build("sleigh-cruise-cold", dict(base, warm_start=False), client, out)
         docs["sleigh-cruise-effort"], _ = build("sleigh-cruise-effort", dict(base, prune_by="effort"), client, out)
         docs["sleigh-rest"], _ = build("sleigh-rest", rest, client, out)
         if "diff-drive" in problem.MODELS:

@@ -53,6 +53,7 @@ _FIELDS = {
     "model": None, "parameters": {}, "constraint": None, "root": None,
     "grid_resolution": None, "num_of_headings": None, "reach": None, "max_turn": "pi/4",
     "method": "midpoint", "h": 0.05, "tol": 1e-10, "max_iter": 100, "prune_factor": 1.1, "prune_by": "effort",
+    "warm_start": True,
     "mirror": "auto", "duration": None, "boundary": {"velocity": "rest"},
 }
 #: where ``|curvature|`` is below this (1/m) times ``1 / grid_resolution`` the path counts as straight
@@ -85,6 +86,7 @@ def load_config(config) -> dict:
         prune_factor = 1.1              # >= 1 (see prune)
         prune_by = "effort"             # the cost pruning compares: "effort" (int C dt) or "length"
         mirror = "auto"                 # "auto" (checked numerically) or false
+        warm_start = true               # first from the neighbour's costates (false: from p0 = 0 only)
         [duration]                      # T = 2.0, or speed = 0.5 (m/s) and yaw_rate = 1.0 (rad/s)
         [boundary]                      # velocity = "rest" | "cruise"; speed (cruise, m/s)
 
@@ -187,6 +189,10 @@ def load_config(config) -> dict:
     if mirror not in ("auto", False):
         fail("mirror", f"must be \"auto\" (used if the model is checked left-right symmetric) or false, got {mirror!r}")
     out["mirror"] = mirror
+    warm = data.get("warm_start", True)
+    if not isinstance(warm, bool):
+        fail("warm_start", f"must be true or false, got {warm!r}")
+    out["warm_start"] = warm
 
     duration = data["duration"]
     if not isinstance(duration, dict) or not duration:
@@ -478,6 +484,15 @@ class _Problem:
     def step(self, T) -> float:
         return min(self.settings["h"], T / MIN_STEPS)
 
+    def warm_guess(self, parent, T) -> np.ndarray:
+        """The neighbour's costates ``(nv + k,)`` mapped from its horizon to ``T`` by the time
+        scaling of a rest-to-rest extremal: ``mu -> mu (T_p / T)^3``, ``p_y -> p_y (T_p / T)^2``."""
+        p0 = np.array(parent["p0"], float)
+        ratio = parent["T"] / T
+        p0[:self.nv] *= ratio ** 3
+        p0[self.nv:] *= ratio ** 2
+        return p0
+
     def solve(self, key, parent=None) -> dict:
         """Shoot the primitive ``key``: from the parent's costates first (if it succeeded),
         then from ``p0 = 0``. Returns plain data (see :func:`_solve`)."""
@@ -494,7 +509,7 @@ class _Problem:
         options = dict(method=cfg["method"], h=h, tol=cfg["tol"], max_iter=cfg["max_iter"])
         result, start = None, "zero"
         if parent is not None and parent["success"]:
-            warm = shoot(bvp, p0=parent["p0"], continuation=False, **options)
+            warm = shoot(bvp, p0=self.warm_guess(parent, bvp.T), continuation=False, **options)
             if warm.success:
                 result, start = warm, "warm"
         if result is None:
@@ -817,6 +832,8 @@ def generate(config, client=None, *, progress=None) -> dict:
     symmetric, note = _mirror_check(problem, keys)
     reps, origin = _orbits(keys, n, symmetric)
     order, parent = _parents(reps)
+    if not settings["warm_start"]:
+        parent = dict.fromkeys(order)
     results = _run(settings, order, parent, client, progress)
 
     entries, failed = {}, []

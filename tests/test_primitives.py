@@ -194,6 +194,16 @@ def test_mirror_check_rejects_a_wrong_reflection(monkeypatch):
     assert not symmetric and "not symmetric" in note
 
 
+def test_warm_and_cold_starts_find_the_same_primitives(serial):
+    cold = P.generate(config(warm_start=False))
+    assert serial["geomech"]["warm_starts"] > 0 and cold["geomech"]["warm_starts"] == 0
+    assert all(p["geomech"]["start"] == "zero" for p in cold["primitives"])
+    assert len(cold["primitives"]) == len(serial["primitives"])
+    for a, b in zip(cold["primitives"], serial["primitives"]):
+        assert a["poses"][-1] == b["poses"][-1]
+        assert abs(a["geomech"]["cost"] - b["geomech"]["cost"]) < 1e-8 * max(1.0, b["geomech"]["cost"])
+
+
 def test_prune_drops_what_two_shorter_primitives_join():
     def entry(length, cost):
         return {"trajectory_length": length, "geomech": {"cost": cost}}
@@ -331,6 +341,7 @@ def test_command_line_writes_the_library(tmp_path, capsys):
     (dict(boundary=dict(velocity="fast")), "boundary.velocity"),
     (dict(prune_factor=0.5), "prune_factor"),
     (dict(method="leapfrog"), "method"),
+    (dict(warm_start="yes"), "warm_start: must be true or false"),
     (dict(lattice=1), "lattice: unknown field"),
 ])
 def test_bad_input_is_one_clear_error_before_any_work(tmp_path, changes, match):
