@@ -231,6 +231,28 @@ def test_rolling_wheel_axle_parallel_to_the_normal(diff_drive):
     assert_clean(excinfo)
 
 
+KNIFE = [gm.KnifeEdge("blade", axis="-y")]
+
+
+@pytest.mark.xfail(strict=True, reason="geomech/system.py, constraints.py (the lead's): a user's callable that "
+                   "raises, or returns a non-matrix, reaches the user as casadi's own text; see the report")
+@pytest.mark.parametrize("build", [
+    lambda s: gm.NonholonomicSystem(s.robot, [gm.LinearConstraint(lambda q: q[9], "row")]),
+    lambda s: gm.NonholonomicSystem(s.robot, [gm.LinearConstraint(lambda q: "x", "row")]),
+    lambda s: gm.NonholonomicSystem(s.robot, KNIFE, basis=lambda q: q[9]),
+    lambda s: gm.NonholonomicSystem(s.robot, KNIFE, basis=lambda q: "x"),
+    lambda s: gm.NonholonomicSystem(s.robot, KNIFE, input_matrix=lambda q: q[9]),
+    lambda s: gm.NonholonomicSystem(s.robot, KNIFE, input_matrix=lambda q: "x"),
+    lambda s: gm.NonholonomicSystem(s.robot, None),
+    lambda s: gm.NonholonomicSystem(s.robot, 3),
+], ids=["constraint-index", "constraint-str", "basis-index", "basis-str", "B-index", "B-str", "constraints-None",
+        "constraints-int"])
+def test_the_systems_user_callables_are_wrapped(sleigh, build):
+    with pytest.raises(gm.GeomechInputError) as excinfo:
+        build(sleigh)
+    assert_clean(excinfo)
+
+
 @pytest.mark.parametrize("cost, match", [
     (lambda q, y, u: ca.vertcat(u[0], u[1]), r"scalar expression, got shape \(2, 1\)"),
     (lambda q, y, u: u[5] ** 2, r"out of bounds with supplied length of 2"),
