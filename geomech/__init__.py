@@ -6,7 +6,7 @@ discretization maps -> integrators -> :class:`Trajectory` -> figures, replays, s
 """
 
 from . import constraints, integrators, models, viz
-from .constraints import KnifeEdge, LinearConstraint, RollingWheel
+from .constraints import KnifeEdge, LinearConstraint, RollingWheel, SkidSteer
 from .errors import (BasisError, ConstraintError, CostError, GeomechInputError, GeomechWarning,
                      ModelFileError, NewtonConvergenceError, SolverError, UnsupportedJointError)
 from .control import OptimalControlProblem

@@ -98,11 +98,17 @@ class BoundaryValueProblem:
         :meth:`~geomech.system.NonholonomicSystem.adapted_velocity`, refused farther away).
     T : float
         Horizon, finite and ``> 0``.
+    free : joint names, or ``"all but the base"``
+        Joints whose final configuration is free (say, the wheel angles of a mobile base: the
+        goal is the base's pose, not where the wheels end up): their goal entries are ignored and
+        the transversality condition ``mu(T) = 0`` (their costate components) replaces them.
+        ``"all but the base"`` frees every joint but a planar base's.
 
-    Attributes ``start``, ``goal`` ``(nq + k,)`` (q then y), ``T``, ``ocp``, ``system``.
+    Attributes ``start``, ``goal`` ``(nq + k,)`` (q then y), ``T``, ``ocp``, ``system``, ``free``
+    (joint names), ``free_velocities`` ``(nv,)`` (the mask of their velocity entries).
     """
 
-    def __init__(self, ocp: OptimalControlProblem, start, goal, T):
+    def __init__(self, ocp: OptimalControlProblem, start, goal, T, free=()):
         if not isinstance(ocp, OptimalControlProblem):
             raise GeomechInputError(f"ocp must be an OptimalControlProblem, got {type(ocp).__name__}")
         if isinstance(T, bool) or not np.isscalar(T) or not np.isfinite(T) or T <= 0:
@@ -112,12 +118,39 @@ class BoundaryValueProblem:
         self.start = _point(ocp, start, "start")
         self.goal = _point(ocp, goal, "goal")
         self.T = float(T)
-        for a in (self.start, self.goal):
+        self.free = _free_joints(ocp.system, free)
+        mask = np.zeros(ocp.nv, dtype=bool)
+        for joint in ocp.system.robot.joints:
+            if joint.name in self.free:
+                mask[joint.idx_v:joint.idx_v + joint.nv] = True
+        self.free_velocities = mask
+        for a in (self.start, self.goal, mask):
             a.setflags(write=False)
 
     def __repr__(self):
         return (f"BoundaryValueProblem({self.system.name!r}, start={np.round(self.start, 6).tolist()}, "
                 f"goal={np.round(self.goal, 6).tolist()}, T={self.T:g})")
+
+
+def _free_joints(system, free):
+    """The tuple of joint names of ``free`` (checked), see :class:`BoundaryValueProblem`."""
+    names = [j.name for j in system.robot.joints]
+    if isinstance(free, str):
+        if free != "all but the base":
+            raise GeomechInputError(f"free must be a list of joint names or 'all but the base', got {free!r}")
+        if not system.has_planar_base:
+            raise GeomechInputError("free='all but the base' needs a planar base (a planar root joint, or x, y, "
+                                    "theta joints)")
+        base = {system.robot.joints[0].name} if system.robot.joints[0].kind == "planar" else set(names[:3])
+        return tuple(n for n in names if n not in base)
+    try:
+        free = tuple(free)
+    except TypeError:
+        raise GeomechInputError(f"free must be a list of joint names, got {free!r}") from None
+    unknown = [f for f in free if f not in names]
+    if unknown:
+        raise GeomechInputError(f"free: {unknown} are not joints of '{system.name}'; its joints are {names}")
+    return free
 
 
 def _point(ocp, value, name) -> np.ndarray:
@@ -307,12 +340,18 @@ class _Shooting:
 
     def boundary(self, z):
         """``(difference(q_goal, q), y - y_goal)`` ``(N,)`` of a state ``z`` and its Jacobian in
-        ``z`` ``(N, nz)``."""
-        nq, k = self.ocp.nq, self.ocp.k
+        ``z`` ``(N, nz)``; for the velocity entries of free joints, ``mu`` (transversality)."""
+        nq, k, nv = self.ocp.nq, self.ocp.k, self.ocp.nv
         d, _, d_q = self.geometry.difference(self.bvp.goal[:nq], z[:nq])
         J = np.zeros((self.N, self.ocp.nz))
-        J[:self.ocp.nv, :nq] = d_q
-        J[self.ocp.nv:, nq:nq + k] = np.eye(k)
+        J[:nv, :nq] = d_q
+        J[nv:, nq:nq + k] = np.eye(k)
+        free = self.bvp.free_velocities
+        if free.any():
+            mu = z[nq + k:nq + k + nv]
+            d = np.where(free, mu, d)
+            J[:nv][free] = 0.0
+            J[np.flatnonzero(free), nq + k + np.flatnonzero(free)] = 1.0
         return np.concatenate([d, z[nq:nq + k] - self.bvp.goal[nq:]]), J
 
     def __call__(self, x):
@@ -540,7 +579,7 @@ class _Horizons:
         if alpha not in self.cache:
             integrator, h, segments, newton_tol, newton_max_iter = self.args
             bvp = self.bvp if alpha == 1.0 else BoundaryValueProblem(
-                self.bvp.ocp, self.bvp.start, self.bvp.goal, alpha * self.bvp.T)
+                self.bvp.ocp, self.bvp.start, self.bvp.goal, alpha * self.bvp.T, self.bvp.free)
             self.cache[alpha] = _Shooting(bvp, integrator, alpha * h, segments, newton_tol, newton_max_iter)
         return self.cache[alpha]
 

@@ -133,7 +133,7 @@ class NonholonomicSystem:
                 "joints coupled by a LinearConstraint (README, 'Your robot from its URDF')")
         wheels = [c for c in (constraints if isinstance(constraints, (list, tuple)) else [constraints])
                   if type(c).__name__ == "RollingWheel"]
-        if len(wheels) >= 3 and _base_rank(fn, samples, base) == 1:
+        if len(wheels) >= 3 and d.k == 1 and _base_rank(fn, samples, base) == 1:
             warnings.warn(
                 f"{len(wheels)} rolling wheels that may not slip sideways leave the base of '{self.name}' only "
                 "straight-line motion (its yaw rate is fixed by the rest): if the robot turns by skidding, "

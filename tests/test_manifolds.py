@@ -267,3 +267,21 @@ def test_the_direct_cross_check_on_se2(sleigh_se2):
     e1, e2 = coarse.cost - direct.cost, fine.cost - direct.cost
     assert 3.8 < e1 / e2 < 4.2, (e1, e2)
     assert abs((4 * fine.cost - coarse.cost) / 3 - direct.cost) / direct.cost < 3e-5
+
+
+def test_free_joints_end_where_they_end(diff_drive):
+    """A base maneuver of the cart with the wheel angles free: the transversality condition
+    mu(T) = 0 on the wheels replaces their goal, and the base reaches its pose."""
+    ocp = gm.OptimalControlProblem(diff_drive)
+    start = (diff_drive.configuration_at_pose(0, 0, 0), [0.0, 0.0])
+    goal = (diff_drive.configuration_at_pose(0.487, 0.0987, 0.4), [0.0, 0.0])
+    bvp = gm.BoundaryValueProblem(ocp, start, goal, 2.0, free="all but the base")
+    assert bvp.free == ("left_wheel_joint", "right_wheel_joint")
+    result = gm.shoot(bvp, "midpoint", h=0.1)
+    assert result.success and result.residual < 1e-9, result.message
+    np.testing.assert_allclose(diff_drive.pose(result.trajectory.q[-1]), [0.487, 0.0987, 0.4], atol=1e-9)
+    np.testing.assert_allclose(result.trajectory.p_q[-1][3:], 0.0, atol=1e-9)
+    wheel = diff_drive.space.difference(start[0], result.trajectory.q[-1])[3:]
+    assert np.abs(wheel).max() > 1.0  # the wheels turned: their goal (neutral) was not imposed
+    with pytest.raises(gm.GeomechInputError, match="not joints"):
+        gm.BoundaryValueProblem(ocp, start, goal, 2.0, free=["caster"])

@@ -86,21 +86,26 @@ def test_tiago_maneuver_by_shooting_and_replay(tiago, tmp_path):
     system, *_ = tiago
     ocp = gm.OptimalControlProblem(system)
     start = (system.configuration_at_pose(0.0, 0.0, 0.0), [0.0, 0.0])
-    goal = (system.configuration_at_pose(0.6, 0.2, 0.5), [0.0, 0.0])
+    goal_pose = [0.5, 0.1, 0.4]  # the base's pose; the wheels end where they end
+    goal = (system.configuration_at_pose(*goal_pose), [0.0, 0.0])
     clock = time.perf_counter()
-    result = gm.shoot(gm.BoundaryValueProblem(ocp, start, goal, 3.0), "midpoint", h=0.1)
+    bvp = gm.BoundaryValueProblem(ocp, start, goal, 2.0, free="all but the base")
+    assert bvp.free == ("wheel_left_joint", "wheel_right_joint")
+    result = gm.shoot(bvp, "midpoint", h=0.2)
     seconds = time.perf_counter() - clock
     assert result.success, result.message
     assert result.residual < 1e-9
     assert np.abs(result.trajectory.phi_d()).max() < 1e-12
-    np.testing.assert_allclose(system.pose(result.trajectory.q[-1]), [0.6, 0.2, 0.5], atol=1e-9)
+    np.testing.assert_allclose(system.pose(result.trajectory.q[-1]), goal_pose, atol=1e-9)
+    mu_T = result.trajectory.p_q[-1]
+    np.testing.assert_allclose(mu_T[3:], 0.0, atol=1e-9)  # transversality for the free wheels
     assert seconds < 60, seconds
     # the replay draws the base mesh (through the reduced model's visual geometry)
     from geomech.viz import replay_html
 
     visual = system.robot.visual_model
     names = [g.name for g in visual.geometryObjects]
-    assert "base_link_0" in names and not any(n.startswith("arm_") for n in names) is False
+    assert "base_link_0" in names and "wheel_left_link_0" in names
     page = replay_html(system, result.trajectory, tmp_path / "tiago.html")
     assert page.stat().st_size > 1e6  # the meshes are embedded
 
@@ -177,27 +182,36 @@ def test_car_like_robot_as_a_bicycle_moves_its_base(tmp_path):
     car = gm.NonholonomicSystem.from_urdf(_car(tmp_path), [gm.RollingWheel(w) for w in ("rear_left", "rear_right", "front")],
                                           root_joint="planar", on_redundant="drop")
     assert car.k == 2
-    q = car.configuration([0.0, 0.0, 0.3, 0.2, 0.0, 0.0, 0.0])  # x, y, th, steer, 3 wheels
+    assert [j.name for j in car.robot.joints] == ["root_joint", "rear_left_joint", "rear_right_joint", "steer_joint",
+                                                   "front_joint"]
+    q = car.configuration([0.0, 0.0, 0.3, 0.0, 0.0, 0.2, 0.0])  # x, y, th, rear wheels, steer, front wheel
     rho = car.basis(q)
     assert np.abs(rho[:3]).max() > 1e-3  # D moves the base
-    # the bicycle's kinematics: yaw rate = v tan(steer) / wheelbase for the rear axle's speed v
-    v = rho[:, 0] if abs(rho[0, 0]) > 1e-6 else rho[:, 1]
-    other = rho[:, 1] if v is rho[:, 0] else rho[:, 0]
-    # a combination with no steering rate: pure driving
-    s = -other[3] / v[3] if abs(v[3]) > 1e-12 else 0.0
-    drive = other + s * v if abs(v[3]) > 1e-12 else v
-    if abs(drive[3]) > 1e-9:
-        drive = v - v[3] / other[3] * other
-    assert abs(drive[3]) < 1e-9
-    assert drive[2] / drive[0] == pytest.approx(np.tan(0.2) / 1.0, rel=1e-9)
+    # the bicycle's kinematics: with the steering held, the yaw rate is v tan(steer) / L for the
+    # rear axle's forward speed v (wheelbase L = 1), and the base origin, 0.5 ahead of the rear
+    # axle, slides sideways at 0.5 yaw rate
+    drive = rho @ np.array([rho[5, 1], -rho[5, 0]])  # the combination with no steering rate
+    assert abs(drive[5]) < 1e-12 and abs(drive[0]) > 1e-6
+    assert drive[2] / drive[0] == pytest.approx(np.tan(0.2), rel=1e-9)
+    assert drive[1] == pytest.approx(0.5 * drive[2], rel=1e-9)
 
 
 def test_constraints_that_freeze_the_base_are_refused(tmp_path):
-    """Four fixed wheels rolling in four directions: the base cannot move at all."""
-    body = "".join(_wheel(n, x, y, axis=("0 1 0" if i % 2 else "1 0 0")) for i, (n, x, y) in enumerate(FOUR))
-    path = _robot(tmp_path, body, "frozen")
-    with pytest.raises(gm.ConstraintError, match="unable to move.*SkidSteer"):
-        gm.NonholonomicSystem.from_urdf(path, [gm.RollingWheel(n) for n, _, _ in FOUR], root_joint="planar")
+    """An Ackermann car with four rolling wheels and two independent steering joints: at generic
+    steering angles the wheels' axles do not meet in one point, and D holds only the steering
+    rates; a clear error says so and names the recipes."""
+    body = _wheel("rear_left", -0.5, 0.3) + _wheel("rear_right", -0.5, -0.3)
+    for side, y in (("left", 0.3), ("right", -0.3)):
+        body += f"""
+  <link name="steer_{side}"><inertial><mass value="0.5"/><inertia ixx="0.01" ixy="0" ixz="0" iyy="0.01" iyz="0" izz="0.01"/></inertial></link>
+  <joint name="steer_{side}_joint" type="revolute"><parent link="base_link"/><child link="steer_{side}"/>
+    <origin xyz="0.5 {y} 0.1"/><axis xyz="0 0 1"/><limit lower="-0.6" upper="0.6" effort="1" velocity="1"/></joint>"""
+        body += _wheel(f"front_{side}", 0.0, 0.0, parent=f"steer_{side}", xyz_z=0.0)
+    path = _robot(tmp_path, body, "ackermann")
+    wheels = ["rear_left", "rear_right", "front_left", "front_right"]
+    with pytest.raises(gm.ConstraintError, match="unable to move.*SkidSteer.*bicycle"):
+        gm.NonholonomicSystem.from_urdf(path, [gm.RollingWheel(w) for w in wheels], root_joint="planar",
+                                        on_redundant="drop")
 
 
 def test_axle_and_radius_from_the_urdf(tmp_path):
