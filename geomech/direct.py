@@ -58,7 +58,7 @@ import numpy as np
 
 from .errors import GeomechInputError
 
-__all__ = ["DirectSolution", "solve_direct", "SCHEMES", "DEFAULT_IPOPT_OPTIONS"]
+__all__ = ["DirectSolution", "solve_direct", "solve_bvp_direct", "chart_problem", "SCHEMES", "DEFAULT_IPOPT_OPTIONS"]
 
 SCHEMES = ("trapezoidal", "hermite-simpson")
 
@@ -402,3 +402,51 @@ def solve_direct(
         scheme=scheme,
         u_mid=_readonly(mat(Um, m, N).T) if hermite else None,
     )
+
+
+# ----------------------------------------------------------------------------- on a manifold
+
+
+def chart_problem(ocp, center):
+    """The optimal control problem of ``ocp`` in the retraction chart ``q = center (+) w``.
+
+    On a Lie group (``nq != nv``) collocation needs coordinates: this local parametrisation
+    writes the configuration as ``w`` in ``R^nv`` (the group's exponential coordinates around
+    ``center`` ``(nq,)``), valid while the motion stays inside the chart (for SE(2), headings
+    within ``(-pi, pi)`` of ``center``'s, for SO(3) rotations by less than ``pi``)::
+
+        wdot = Jr(center, w)^-1 rho(q) y,   ydot = F(q, y) + B(q) u,   q = center (+) w
+
+    Returns ``(dynamics, cost, to_chart, from_chart)``: casadi Functions
+    ``(w, y, u) -> (wdot, ydot)`` and ``(w, y, u) -> C`` for :func:`solve_direct`, and numeric
+    maps ``q (nq,) -> w (nv,)`` (``difference(center, q)``) and ``w -> q``. On ``R^n`` the chart at
+    ``center = 0`` is the coordinates themselves.
+    """
+    space = ocp.system.space
+    center = space.check(center, "center")
+    w, y, u = ca.SX.sym("w", ocp.nv), ca.SX.sym("y", ocp.k), ca.SX.sym("u", ocp.m)
+    q = space.integrate_expr(ca.DM(center), w)
+    qdot, ydot = ocp.dynamics_fn(q, y, u)
+    wdot = space.jr_inverse_expr(ca.DM(center), w) @ qdot
+    dynamics = ca.Function("chart_dynamics", [w, y, u], [wdot, ydot], ["q", "y", "u"], ["qdot", "ydot"])
+    cost = ca.Function("chart_cost", [w, y, u], [ocp.cost_fn(q, y, u)], ["q", "y", "u"], ["C"])
+    return (dynamics, cost, lambda qv: space.difference(center, space.check(qv)),
+            lambda wv: space.integrate(center, np.asarray(wv, float)))
+
+
+def solve_bvp_direct(bvp, intervals: int = 80, scheme: str = "hermite-simpson", guess=None,
+                     ipopt_options=None) -> DirectSolution:
+    """:func:`solve_direct` of a :class:`~geomech.shooting.BoundaryValueProblem` on any
+    configuration space, in the chart of :func:`chart_problem` centred at the start
+    configuration; the solution's ``q`` is mapped back to Pinocchio's ``(M, nq)`` and ``guess``
+    is ``t -> (w, y, u)`` in chart coordinates."""
+    ocp = bvp.ocp
+    nq = ocp.nq
+    center = bvp.start[:nq]
+    dynamics, cost, to_chart, from_chart = chart_problem(ocp, center)
+    start = np.concatenate([to_chart(bvp.start[:nq]), bvp.start[nq:]])
+    goal = np.concatenate([to_chart(bvp.goal[:nq]), bvp.goal[nq:]])
+    sol = solve_direct(dynamics, cost, start, goal, bvp.T, intervals, scheme, guess, ipopt_options)
+    q = np.array([from_chart(w) for w in sol.q])
+    return DirectSolution(t=sol.t, q=_readonly(q), y=sol.y, u=sol.u, cost=sol.cost, success=sol.success,
+                          message=sol.message, iterations=sol.iterations, scheme=sol.scheme, u_mid=sol.u_mid)
