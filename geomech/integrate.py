@@ -23,7 +23,10 @@ def real_number(value, name: str) -> float:
         value = value[()]
     if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, float, np.integer, np.floating)):
         raise GeomechInputError(f"{name} must be a real number, got {value!r} ({type(value).__name__})")
-    return float(value)
+    try:
+        return float(value)
+    except OverflowError:  # an int beyond the float range
+        return float("inf") if value > 0 else -float("inf")
 
 
 def positive_integer(value, name: str, low: int = 1) -> int:
@@ -154,7 +157,7 @@ def integrate(ocp, z0, T, h, method="midpoint", *, tol=NEWTON_TOL, max_iter=NEWT
     is a smaller ``h``.
     """
     integrator = check_arguments(ocp, method, progress, backend)
-    t = time_grid(T, h, getattr(ocp, "nz", None))
+    t = time_grid(T, h, ocp.nz)
     tol, max_iter = check_newton_options(tol, max_iter)
     z = ocp.check_state(z0)
     if backend != "python":

@@ -36,7 +36,8 @@ def run(ocp, z0=PAPER_Z0, T=0.2, h=0.1, method="midpoint", **kwargs):
 
 # -- 1. types ---------------------------------------------------------------------------------
 
-BAD_NUMBERS = ["1", "0.1", 1 + 0j, 0.1j, True, None, [0.1], np.array([0.1, 0.2]), float("nan"), object()]
+BAD_NUMBERS = ["1", "0.1", 1 + 0j, 0.1j, True, None, [0.1], np.array([0.1, 0.2]), float("nan"), object(), 10 ** 400,
+               np.bool_(True)]
 
 
 @pytest.mark.parametrize("backend", ["python", "auto"])
