@@ -269,17 +269,20 @@ def test_constraint_constructors(data):
     # known defects of geomech/constraints.py (not this suite's owner), pinned by
     # test_known_constraint_defects: a complex axis is silently made real, a radius beyond int64
     # raises TypeError
-    bad_axis = st.one_of(st.sampled_from(["w", "0 0 0", "", [0, 0, 0]]), junk_vectors(3)).filter(lambda v: not _complex(v))
+    bad_axis = st.one_of(st.sampled_from(["w", "0 0 0", "", [0, 0, 0]]), junk_vectors(3)).filter(
+        lambda v: not _complex(v))
     args, broken = arguments(data, {
-        "frame": st.sampled_from(["blade", "left_wheel"]), "axis": unit, "radius": st.one_of(st.none(), st.floats(0.05, 1)),
-        "normal": unit, "rows": st.sampled_from(["both", "forward"]), "name": st.one_of(st.none(), st.text(max_size=4))}, {
+        "frame": st.sampled_from(["blade", "left_wheel"]), "axis": unit,
+        "radius": st.one_of(st.none(), st.floats(0.05, 1)), "normal": unit,
+        "rows": st.sampled_from(["both", "forward"]), "name": st.one_of(st.none(), st.text(max_size=4))}, {
         "frame": junk_scalars.filter(lambda v: not isinstance(v, str)), "axis": bad_axis,
         "radius": junk_scalars.filter(lambda v: v is not None and not (isinstance(v, int) and abs(v) >= 2 ** 63)),
         "normal": bad_axis,
         "rows": junk_scalars.filter(lambda v: v not in ("both", "forward")),
         "name": st.just(None)})
     knife = call(gm.KnifeEdge, args["frame"], args["axis"], args["name"])
-    wheel = call(gm.RollingWheel, args["frame"], args["radius"], args["axis"], args["normal"], args["name"], args["rows"])
+    wheel = call(gm.RollingWheel, args["frame"], args["radius"], args["axis"], args["normal"], args["name"],
+                 args["rows"])
     if broken is None:
         assert knife is not None and wheel is not None
         assert abs(np.linalg.norm(knife.axis) - 1) < 1e-12 and abs(np.linalg.norm(wheel.normal) - 1) < 1e-12
@@ -287,11 +290,13 @@ def test_constraint_constructors(data):
     call(gm.LinearConstraint, lambda q: ca.horzcat(ca.sin(q[2]), -ca.cos(q[2]), 0), args["frame"])
 
 
-@pytest.mark.xfail(strict=True, reason="geomech/constraints.py _unit and _positive_number (the lead's): a complex "
-                   "axis is cast to real with a ComplexWarning, a radius beyond int64 raises TypeError; see the report")
+@pytest.mark.xfail(strict=True, reason="geomech/constraints.py _unit and _positive_number (the lead's): a "
+                   "complex axis is cast to real with a ComplexWarning, a radius beyond int64 raises TypeError; "
+                   "see the report")
 @pytest.mark.parametrize("make", [lambda: gm.KnifeEdge("blade", axis=[1j, 0, 1]),
                                   lambda: gm.RollingWheel("left_wheel", radius=0.1, normal=[0, 0, 1 + 1j]),
-                                  lambda: gm.RollingWheel("left_wheel", radius=2 ** 70)], ids=["axis", "normal", "radius"])
+                                  lambda: gm.RollingWheel("left_wheel", radius=2 ** 70)],
+                         ids=["axis", "normal", "radius"])
 def test_known_constraint_defects(make):
     with pytest.raises(gm.GeomechInputError):
         make()

@@ -160,10 +160,11 @@ def _newton(kernel, z0, h, tol, max_iter):
     ``theta > 1/2`` means ``h_0 > 1``: the predictor is not known to lie in the basin of the
     root that continues the step from ``h = 0``, and the root found may be another one. A
     resolved step contracts fast: ``theta ~ omega |dw_0|`` vanishes with ``h`` (``|dw_0|`` is
-    the predictor's error, ``O(h^2)`` for these first-order predictors). (Implicit Runge-Kutta codes watch the same ratio to reject steps: Hairer and
-    Wanner, Solving ODEs II, section IV.8.) Measured on the paper's sleigh, ``T = 20``:
-    midpoint at ``h = 0.05``, ``theta < 1e-4`` at every step; at ``h = 3`` the step at
-    ``t = 9``, where ``H`` jumps from 0.005 to -6.8, has ``theta = 1.27``.
+    the predictor's error, ``O(h^2)`` for these first-order predictors). Implicit Runge-Kutta
+    codes watch the same ratio to reject steps (Hairer and Wanner, Solving ODEs II, section
+    IV.8). Measured on the paper's sleigh, ``T = 20``: midpoint at ``h = 0.05``,
+    ``theta < 1e-4`` at every step; at ``h = 3`` the step at ``t = 9``, where ``H`` jumps
+    from 0.005 to -6.8, has ``theta = 1.27``.
     """
     if kernel.nw == 0:
         return np.zeros(0), 0, 0.0
