@@ -17,8 +17,8 @@ The flow of :func:`generate`:
    mirrored image;
 3. the solves: one dask task per representative; a representative's task receives the result
    of its neighbour (same start and end heading, the nearest end position solved before it) and
-   starts from its costates, then, if that fails, from ``p0 = 0`` with shooting's
-   perturbations and continuation in ``T``;
+   starts from its costates (unless ``warm_start = false``), then, if that fails, from
+   ``p0 = 0`` with shooting's perturbations and continuation in ``T``;
 4. pruning (:func:`prune`), the file (:func:`document`), the figures (:func:`write`).
 """
 
@@ -40,7 +40,7 @@ from .control import OptimalControlProblem
 from .errors import GeomechInputError, SolverError
 
 __all__ = ["generate", "load_config", "heading_angles", "candidates", "prune", "document", "write",
-           "arc_and_line", "configure_parser", "cmd_primitives", "FORMAT_VERSION"]
+           "arc_and_line", "connect", "configure_parser", "cmd_primitives", "FORMAT_VERSION"]
 
 #: the ``version`` field of the output file (Nav2's lattice generator writes 1.0)
 FORMAT_VERSION = 1.0
@@ -48,14 +48,11 @@ FORMAT_VERSION = 1.0
 CONNECT_TIMEOUT = 10.0
 #: fewest integration steps per primitive (a short primitive gets ``h = T / MIN_STEPS``)
 MIN_STEPS = 8
-#: config fields and their defaults (None: required)
-_FIELDS = {
-    "model": None, "parameters": {}, "constraint": None, "root": None,
-    "grid_resolution": None, "num_of_headings": None, "reach": None, "max_turn": "pi/4",
-    "method": "midpoint", "h": 0.05, "tol": 1e-10, "max_iter": 100, "prune_factor": 1.1, "prune_by": "effort",
-    "warm_start": True,
-    "mirror": "auto", "duration": None, "boundary": {"velocity": "rest"},
-}
+#: the config's fields; the required ones
+_FIELDS = ("model", "parameters", "constraint", "root", "grid_resolution", "num_of_headings", "reach", "max_turn",
+           "method", "h", "tol", "max_iter", "prune_factor", "prune_by", "warm_start", "mirror", "duration",
+           "boundary")
+_REQUIRED = ("model", "grid_resolution", "num_of_headings", "reach", "duration")
 #: where ``|curvature|`` is below this (1/m) times ``1 / grid_resolution`` the path counts as straight
 STRAIGHT_CURVATURE = 1e-6
 
@@ -119,8 +116,8 @@ def load_config(config) -> dict:
     unknown = sorted(set(data) - set(_FIELDS))
     if unknown:
         fail(unknown[0], f"unknown field; the fields are {', '.join(_FIELDS)}")
-    for name, default in _FIELDS.items():
-        if default is None and name not in data and name not in ("constraint", "root"):
+    for name in _REQUIRED:
+        if name not in data:
             fail(name, "missing")
     out = {}
     model = data["model"]
@@ -168,17 +165,17 @@ def load_config(config) -> dict:
     if reach < res * (1 - 1e-12):
         fail("reach", f"{reach:g} m is below one grid cell ({res:g} m); give a reach of at least "
                       f"grid_resolution, typically 5-10 cells")
-    max_turn = out["max_turn"] = finite(data.get("max_turn", _FIELDS["max_turn"]), "max_turn", positive=True)
+    max_turn = out["max_turn"] = finite(data.get("max_turn", "pi/4"), "max_turn", positive=True)
     if max_turn > math.pi / 2 + 1e-12:
         fail("max_turn", f"must be in (0, pi/2], got {max_turn:g}")
-    method = data.get("method", _FIELDS["method"])
+    method = data.get("method", "midpoint")
     if not isinstance(method, str) or method not in integrators.available():
         fail("method", f"must be one of {', '.join(integrators.available())}, got {method!r}")
     out["method"] = method
-    out["h"] = finite(data.get("h", _FIELDS["h"]), "h", positive=True)
-    out["tol"] = finite(data.get("tol", _FIELDS["tol"]), "tol", positive=True)
-    out["max_iter"] = integer(data.get("max_iter", _FIELDS["max_iter"]), "max_iter")
-    factor = out["prune_factor"] = finite(data.get("prune_factor", _FIELDS["prune_factor"]), "prune_factor")
+    out["h"] = finite(data.get("h", 0.05), "h", positive=True)
+    out["tol"] = finite(data.get("tol", 1e-10), "tol", positive=True)
+    out["max_iter"] = integer(data.get("max_iter", 100), "max_iter")
+    factor = out["prune_factor"] = finite(data.get("prune_factor", 1.1), "prune_factor")
     if factor < 1:
         fail("prune_factor", f"must be >= 1 (1 keeps every primitive cheaper than any join), got {factor:g}")
     prune_by = data.get("prune_by", "effort")
@@ -210,7 +207,7 @@ def load_config(config) -> dict:
         out["duration"] = {"speed": finite(duration["speed"], "duration.speed", positive=True),
                            "yaw_rate": finite(duration.get("yaw_rate", 1.0), "duration.yaw_rate", positive=True)}
 
-    boundary = data.get("boundary", _FIELDS["boundary"])
+    boundary = data.get("boundary", {"velocity": "rest"})
     if not isinstance(boundary, dict):
         fail("boundary", "must be a table: velocity = \"rest\" or velocity = \"cruise\" with speed (m/s)")
     extra = sorted(set(boundary) - {"velocity", "speed"})
