@@ -2,8 +2,9 @@
 built on an embedded 2-worker dask cluster, timed, with the number of solves. Target: under a
 minute. Run ``python bench/primitives.py [--out DIR] [--workers 2]``; it builds the config of
 ``examples/primitives_sleigh.toml`` (cruise boundaries, length pruning), the same without warm
-starts, the same with effort pruning and the rest-to-rest variant with effort pruning, checks the first against a serial run of the same config, and
-writes each library (output.json and figures) under ``--out``.
+starts, the same with effort pruning and the rest-to-rest variant with effort pruning, checks
+the first against a serial run of the same config, and writes each library (output.json and
+figures) under ``--out``.
 
 The two-wheel cart (``gm.models.diff_drive``) is built as well once it is a model name of the
 problem files ("diff-drive") and the two-point problem can leave its goal wheel angles free;
