@@ -65,6 +65,16 @@ def real_vector(x, size, name: str) -> np.ndarray:
     return arr
 
 
+def _bounded(arr: np.ndarray, name: str) -> np.ndarray:
+    """``arr`` if its entries are at most :data:`MAX_STATE_MAGNITUDE` in magnitude."""
+    big = float(np.max(np.abs(arr), initial=0.0))
+    if big > MAX_STATE_MAGNITUDE:
+        raise GeomechInputError(
+            f"{name} has entries of magnitude up to {big:.3g}, above geomech.control.MAX_STATE_MAGNITUDE = "
+            f"{MAX_STATE_MAGNITUDE:g} (the Hamiltonian's cubic terms overflow there); rescale the problem")
+    return arr
+
+
 def _flat(x):
     for v in x:
         if isinstance(v, (list, tuple)):
@@ -260,12 +270,7 @@ class OptimalControlProblem:
         magnitude at most :data:`MAX_STATE_MAGNITUDE`, a valid configuration at which the basis
         of ``D`` does not degenerate, and a finite Hamiltonian and vector field; else a
         :class:`GeomechInputError` naming ``name``."""
-        z = real_vector(z, self.nz, name)
-        big = float(np.max(np.abs(z)))
-        if big > MAX_STATE_MAGNITUDE:
-            raise GeomechInputError(
-                f"{name} has entries of magnitude up to {big:.3g}, above geomech.control.MAX_STATE_MAGNITUDE = "
-                f"{MAX_STATE_MAGNITUDE:g} (the Hamiltonian's cubic terms overflow there); rescale the problem")
+        z = _bounded(real_vector(z, self.nz, name), name)
         self.system.space.check(z[:self.nq], f"{name} (its configuration q)")
         H = float(self.hamiltonian_fn(z))
         X = np.array(self.vector_field_fn(z)).ravel()
@@ -282,7 +287,7 @@ class OptimalControlProblem:
         ``(k,)`` (adapted) or as ``qdot`` ``(nv,)`` (Pinocchio's ``v``; projected onto ``D`` when
         within :data:`~geomech.system.VELOCITY_TOLERANCE` of it, refused farther away);
         ``p_q`` ``(nv,)`` is the chart costate ``mu``, ``p_y`` ``(k,)``. Costates default to zero."""
-        q = self.system.space.check(real_vector(q, None, "q"), "q")
+        q = self.system.space.check(_bounded(real_vector(q, None, "q"), "q"), "q")
         if (y is None) == (qdot is None):
             raise GeomechInputError("give the velocity exactly once: as y (adapted coordinates) or as qdot")
         if y is not None:

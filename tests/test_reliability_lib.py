@@ -136,6 +136,14 @@ def test_a_huge_state_is_refused_at_the_boundary(paper_ocp, scale):
             assert_clean(excinfo)
 
 
+def test_state_from_a_huge_configuration_is_refused(paper_ocp):
+    """ocp.state with qdot evaluates D at q: a huge q must be refused before (found by the
+    property tests: numpy's 'SVD did not converge' from the distribution's check)."""
+    with pytest.raises(gm.GeomechInputError, match=r"\bq\b.*magnitude") as excinfo:
+        paper_ocp.state(np.array([0.0, 1.0, 0.0]) * 1e300, qdot=[1.0, 0.0, 1.0])
+    assert_clean(excinfo)
+
+
 @pytest.mark.xfail(raises=(TypeError, AssertionError, pytest.fail.Exception), strict=True,
                    reason="geomech/compiled.py (another engineer's): threads=int(threads); see the report")
 def test_integrate_batch_threads(paper_ocp):
