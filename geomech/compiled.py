@@ -134,6 +134,10 @@ CFLAGS = ("-fPIC", "-fvisibility=hidden", "-fno-math-errno")
 O2_LIMIT = 150_000
 #: bytes of generated C per casadi instruction of the gradient (for :attr:`MethodSource.rough`)
 BYTES_PER_INSTRUCTION = 24
+#: a translation unit larger than this (bytes of C) is compiled at -O0: gcc's register allocation
+#: at -O1 grows much faster than linearly in a function's size (measured: 0.33 MB 4.3 s, 0.64 MB
+#: about 4 s more, 1.6 MB over 100 s; -O0 1.6 MB 5-12 s), and -O0 code runs about 2.3x slower
+O0_LIMIT = 700_000
 #: a generated function larger than this (bytes of C) gets its own translation unit
 SPLIT_LIMIT = 60_000
 #: vector fields with at most this many casadi instructions are inlined into each kernel function
@@ -142,7 +146,7 @@ INLINE_LIMIT = 2000
 VIEWED = (("chart_gradient_fn", "chart_vector_field_fn"), ("gradient_fn", "vector_field_fn"))
 #: the compile-time model of :func:`compile_estimate`: seconds = fixed + per_MB * (MB of C), per
 #: optimisation level (gcc 12 on the reference machine of bench/README.md, fitted by bench/first_use.py)
-COMPILE_SECONDS = {"-O0": (0.1, 1.5), "-O1": (0.2, 13.0), "-O2": (0.2, 20.0)}
+COMPILE_SECONDS = {"-O0": (0.1, 3.0), "-O1": (0.2, 13.0), "-O2": (0.2, 20.0)}
 #: the chord accepts a stalled residual as round-off only after a contraction by this factor
 CHORD_STALL = 0.1
 #: a chord iteration that contracts the residual by less than this (from the third on) gives up
@@ -414,28 +418,31 @@ class KernelView:
     vector field, and the plain ones): each gradient as one SX function with common
     subexpressions eliminated (``gm_dH_chart``, ``gm_dH``), each vector field an MX function
     calling it when its entries are signed entries of the gradient's (checked, bit for bit, at
-    three random points), else its own SX function. ``size`` is the largest gradient's
-    instruction count, ``inline`` whether it is at most :data:`INLINE_LIMIT`."""
+    three random points), else its own SX function; each pair built on first use. ``size`` is
+    the problem's (chart) gradient's instruction count, ``inline`` whether it is at most
+    :data:`INLINE_LIMIT`."""
 
     def __init__(self, ocp):
         self._ocp = ocp
         self.symbol = ca.MX
-        self.size = 0
-        for gradient_name, field_name in VIEWED:
-            gradient, field = getattr(ocp, gradient_name, None), getattr(ocp, field_name, None)
-            if not isinstance(gradient, ca.Function) or not isinstance(field, ca.Function):
-                continue
-            args = [ca.SX.sym(gradient.name_in(i), gradient.sparsity_in(i)) for i in range(gradient.n_in())]
-            dH = ca.Function(f"gm_{gradient.name()}", args, gradient.call(args), gradient.name_in(),
-                             gradient.name_out(), {"cse": True})
-            setattr(self, gradient_name, dH)
-            setattr(self, field_name, self._vector_field(field, gradient, dH))
-            self.size = max(self.size, dH.n_instructions())
+        self.size = _gradient_size(ocp)
         self.inline = self.size <= INLINE_LIMIT
 
     def __getattr__(self, name):
-        if name == "_ocp":
+        if name.startswith("_"):
             raise AttributeError(name)
+        for gradient_name, field_name in VIEWED:  # built on first use (a CSE of a large gradient takes time)
+            gradient, field = getattr(self._ocp, gradient_name, None), getattr(self._ocp, field_name, None)
+            if name in (gradient_name, field_name) and isinstance(gradient, ca.Function) and \
+                    isinstance(field, ca.Function):
+                with _LOCK:
+                    if name not in self.__dict__:
+                        args = [ca.SX.sym(gradient.name_in(i), gradient.sparsity_in(i)) for i in range(gradient.n_in())]
+                        dH = ca.Function(f"gm_{gradient.name()}", args, gradient.call(args), gradient.name_in(),
+                                         gradient.name_out(), {"cse": True})
+                        self.__dict__[gradient_name] = dH
+                        self.__dict__[field_name] = self._vector_field(field, gradient, dH)
+                    return self.__dict__[name]
         return getattr(self._ocp, name)
 
     @staticmethod
@@ -462,6 +469,15 @@ class KernelView:
         args = [ca.MX.sym(X_H.name_in(i), X_H.sparsity_in(i)) for i in range(X_H.n_in())]
         g = ca.vertcat(*[ca.vec(v) for v in dH.call(args)])
         return ca.Function(f"gm_{X_H.name()}", args, [ca.vertcat(*[sign * g[j] for sign, j in picks])])
+
+
+def _gradient_size(ocp) -> int:
+    """Instructions of the first gradient of :data:`VIEWED` that ``ocp`` has (the one the kernels call)."""
+    for gradient_name, _ in VIEWED:
+        gradient = getattr(ocp, gradient_name, None)
+        if isinstance(gradient, ca.Function):
+            return gradient.n_instructions()
+    return 0
 
 
 def kernel_view(ocp) -> KernelView:
@@ -609,7 +625,8 @@ class MethodSource:
         kernels = integrator.kernels(ocp)
         self.cc = os.environ.get("CC") or shutil.which("gcc") or shutil.which("cc") or shutil.which("clang") or ""
         digest = hashlib.sha256()
-        parts = [ca.__version__, self.cc, repr((CFLAGS, O2_LIMIT, SPLIT_LIMIT, INLINE_LIMIT, CHORD_STALL, CHORD_SLOW)),
+        parts = [ca.__version__, self.cc,
+                 repr((CFLAGS, O2_LIMIT, O0_LIMIT, SPLIT_LIMIT, INLINE_LIMIT, CHORD_STALL, CHORD_SLOW)),
                  _source_digest(), repr(integrator.cache_key()), mode, str(self.nz), self.basis_gd.serialize()]
         for kernel, fraction in kernels:
             parts += [repr((kernel.nw, float(fraction)))] + [f.serialize() for f in (kernel.guess, kernel.residual,
@@ -619,9 +636,8 @@ class MethodSource:
             digest.update(b"\0")
         self.key = digest.hexdigest()
         self.entry = f"gm_run_{self.key[:16]}"
-        size = max([f.n_instructions() for name in ("chart_gradient_fn", "gradient_fn")
-                    for f in [getattr(ocp, name, None)] if isinstance(f, ca.Function)] + [0])
-        self.rough = compile_estimate([(BYTES_PER_INSTRUCTION * size, "-O1" if size > INLINE_LIMIT else "-O2")])
+        size = BYTES_PER_INSTRUCTION * _gradient_size(ocp)
+        self.rough = compile_estimate([(size, "-O2" if size <= O2_LIMIT else "-O1" if size <= O0_LIMIT else "-O0")])
         self._pieces = self._code = None
 
     @property
@@ -645,7 +661,8 @@ class MethodSource:
                 generator.add(f)
             code = (generator.dump() + _driver(pieces, functions, self.nz, self.mode)).replace("@ENTRY@", self.entry)
             units = _split(code, _once_per_step(pieces)) if len(code) > O2_LIMIT else None
-            self._units = units or [("gm.c", code, "-O1" if len(code) > O2_LIMIT else "-O2")]
+            level = "-O2" if len(code) <= O2_LIMIT else "-O1" if len(code) <= O0_LIMIT else "-O0"
+            self._units = units or [("gm.c", code, level)]
             self._code = "".join(text for _, text, _ in self._units)
 
     @property
@@ -860,7 +877,8 @@ _DEFINITION = re.compile(r"^(?!static |#|/\*| |\t)([A-Za-z_][^;{]*\))\s*\{", re.
 def _split(code: str, once_per_step: set):
     """``code`` as translation units ``[(file name, C, level), ...]``: each generated function
     larger than :data:`SPLIT_LIMIT` bytes in a unit of its own (at ``-O0`` if it is evaluated once
-    per step, ``once_per_step`` names them, else ``-O1``), the rest (with the driver) in
+    per step, ``once_per_step`` names them, or larger than :data:`O0_LIMIT`, else ``-O1``), the
+    rest (with the driver) in
     ``gm.c``. Each unit repeats the generated preamble (macros, constants, helpers, made
     ``static`` in the split units). None if the code is not in the expected form."""
     matches = [m for m in _FUNCTION.finditer(code)]
@@ -872,7 +890,7 @@ def _split(code: str, once_per_step: set):
     for m in matches:
         if len(m.group(0)) <= SPLIT_LIMIT or re.search(r"\bcasadi_f\d+\(", m.group("body")):
             continue  # small, or calls other generated functions (static in gm.c)
-        level = "-O0" if m.group("name") in once_per_step else "-O1"
+        level = "-O0" if m.group("name") in once_per_step or len(m.group(0)) > O0_LIMIT else "-O1"
         unit = f"gm_{m.group('symbol')}.c"
         units.append((unit, helpers + m.group(0).replace("static int ", "int ", 1), level))
         kept.append(code[last:m.start()])
