@@ -54,6 +54,18 @@ class DiscretizationMap(abc.ABC):
     def expressions(self, system, q, xi, xidot):
         """Implemented by every subclass: ``(R1, R2)`` in the chart at ``q``."""
 
+    def at_base(self, system) -> ca.Function:
+        """``(c, y, xidot) -> (R1, R2, dR1/dxi, dR1/dxidot, dR2/dxi, dR2/dxidot)`` in the chart
+        centred at the base point ``c`` (``xi = (0, y)``), where the lifted integrator needs them
+        (:mod:`geomech.integrators.lifted`). By AD of :meth:`expressions` at ``s = 0``; a map may
+        give closed forms."""
+        nq, nv, k, N = system.nq, system.nv, system.k, system.N
+        c, s, y, b = ca.SX.sym("c", nq), ca.SX.sym("s", nv), ca.SX.sym("y", k), ca.SX.sym("b", N)
+        a = ca.vertcat(s, y)
+        R1, R2 = self.function(system)(c, a, b)
+        outs = [R1, R2, ca.jacobian(R1, a), ca.jacobian(R1, b), ca.jacobian(R2, a), ca.jacobian(R2, b)]
+        return ca.Function(f"{self.name}_base", [c, y, b], [ca.substitute(o, s, ca.DM.zeros(nv)) for o in outs])
+
     def key(self):
         """The map's identity: its class and parameters (``vars(self)``)."""
         return (type(self).__module__, type(self).__qualname__,
@@ -99,6 +111,33 @@ class ChartMap(DiscretizationMap):
         (w0, w1), _, _ = _retract(system, q, xi[:nv], xidot[:nv], (-d, 1 - d))
         y, ydot = xi[nv:], xidot[nv:]
         return ca.vertcat(w0, y - d * ydot), ca.vertcat(w1, y + (1 - d) * ydot)
+
+    def at_base(self, system) -> ca.Function:
+        """Closed forms at the base point (``s = 0``, ``v = sdot``): ``R1 = (-delta v, y - delta
+        ydot)``, ``R2 = ((1 - delta) v, y + (1 - delta) ydot)``, and with ``L = d(Jr(s) v)/ds`` at
+        ``s = 0`` (half the group's ``ad_v``)::
+
+            dR1_s/ds = Jr(delta v)^-1 - delta L,      dR2_s/ds = Jr(-(1 - delta) v)^-1 + (1 - delta) L
+
+        (``d log(exp(s) exp(b))/ds = Jr(-b)^-1`` at ``s = 0``); the ``y`` blocks are those of the
+        delta map. On ``R^n``: the delta map's constant Jacobians."""
+        space = system.space
+        if space.vector_space:
+            return super().at_base(system)
+        nq, nv, k, N, d = system.nq, system.nv, system.k, system.N, self.delta
+        c, y, b = ca.SX.sym("c", nq), ca.SX.sym("y", k), ca.SX.sym("b", N)
+        v, ydot = b[:nv], b[nv:]
+        e = ca.DM(space.neutral())
+        s = ca.SX.sym("s", nv)
+        L = ca.substitute(ca.jacobian(space.jr_expr(e, s) @ v, s), s, ca.DM.zeros(nv))
+        I_k = ca.SX.eye(k)
+        R1 = ca.vertcat(-d * v, y - d * ydot)
+        R2 = ca.vertcat((1 - d) * v, y + (1 - d) * ydot)
+        R1_x = ca.diagcat(space.jr_inverse_expr(e, d * v) - d * L, I_k)
+        R2_x = ca.diagcat(space.jr_inverse_expr(e, -(1 - d) * v) + (1 - d) * L, I_k)
+        R1_v = -d * ca.SX.eye(N)
+        R2_v = (1 - d) * ca.SX.eye(N)
+        return ca.Function(f"{self.name}_base", [c, y, b], [R1, R2, R1_x, R1_v, R2_x, R2_v])
 
 
 class ProjectedMap(DiscretizationMap):

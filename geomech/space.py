@@ -391,8 +391,8 @@ class ConfigurationSpace:
         self.nq, self.nv = model.nq, model.nv
         self.vector_space = all(j.kind in ("prismatic", "revolute") for j in self.joints)
         q, w, q1 = ca.SX.sym("q", self.nq), ca.SX.sym("w", self.nv), ca.SX.sym("q1", self.nq)
-        self._integrate_fn = ca.Function("integrate", [q, w], [self.integrate_expr(q, w)])
-        self._difference_fn = ca.Function("difference", [q, q1], [self.difference_expr(q, q1)])
+        self._integrate_fn = ca.Function("integrate", [q, w], [self._integrate_sx(q, w)])
+        self._difference_fn = ca.Function("difference", [q, q1], [self._difference_sx(q, q1)])
         self._jr_fn = ca.Function("Jr", [q, w], [self._jr_blocks(q, w, False)])
 
     # -- symbolic -----------------------------------------------------------------------
@@ -401,18 +401,25 @@ class ConfigurationSpace:
             qj = q[j.idx_q:j.idx_q + j.nq]
             yield (j, qj) if w is None else (j, qj, w[j.idx_v:j.idx_v + j.nv])
 
-    def integrate_expr(self, q, w):
-        """``q (+) w``, ``(nq,)``."""
+    def _integrate_sx(self, q, w):
         if not self.joints:
             return q
         return ca.vertcat(*[j.integrate(qj, wj) for j, qj, wj in self._blocks(q, w)])
 
-    def difference_expr(self, q0, q1):
-        """``log(q0^-1 q1)``, ``(nv,)``."""
+    def _difference_sx(self, q0, q1):
         if not self.joints:
             return ca.SX.zeros(0)
         return ca.vertcat(*[j.difference(q0[j.idx_q:j.idx_q + j.nq], q1[j.idx_q:j.idx_q + j.nq])
                             for j in self.joints])
+
+    def integrate_expr(self, q, w):
+        """``q (+) w``, ``(nq,)``, for SX or MX expressions (a call of one casadi Function, which
+        SX inlines)."""
+        return self._integrate_fn(q, w)
+
+    def difference_expr(self, q0, q1):
+        """``log(q0^-1 q1)``, ``(nv,)``, for SX or MX expressions."""
+        return self._difference_fn(q0, q1)
 
     def _joint_tangent(self, j, qj):
         w = ca.SX.sym("w", j.nv)

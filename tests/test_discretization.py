@@ -63,3 +63,18 @@ def test_maps_are_keyed_by_their_whole_identity():
     assert a.key() != b.key()
     ia, ib = gm.integrators.LiftedIntegrator(a, "a"), gm.integrators.LiftedIntegrator(b, "b")
     assert ia.cache_key() != ib.cache_key()
+
+
+@pytest.mark.parametrize("which", ["sleigh_se2", "diff_drive", "suslov", "sleigh_offset"])
+@pytest.mark.parametrize("delta", [0.0, 0.5, 1.0, 0.3])
+def test_chart_map_closed_forms_at_the_base_point_equal_ad(systems, which, delta):
+    """The chart map's values and Jacobians at the base point in closed form (BCH derivatives)
+    against automatic differentiation of the map itself."""
+    system = systems[which]
+    dmap = gm.ChartMap(delta)
+    closed, by_ad = dmap.at_base(system), gm.DiscretizationMap.at_base(dmap, system)
+    rng = np.random.default_rng(3)
+    for _ in range(5):  # step-sized velocities: the logarithm of the AD form stays on its branch
+        args = (system.random_configuration(rng), rng.standard_normal(system.k), 0.5 * rng.standard_normal(system.N))
+        for a, b in zip(closed(*args), by_ad(*args)):
+            np.testing.assert_allclose(np.array(a), np.array(b), atol=1e-13)

@@ -48,29 +48,51 @@ class LiftedIntegrator(Integrator):
         return ("lifted", self.discretization_map.key())
 
     def _kernels(self, ocp):
-        N = ocp.N
-        R = self.discretization_map.function(ocp.system)
-        q, a, b = ca.SX.sym("q", ocp.nq), ca.SX.sym("a", N), ca.SX.sym("b", N)
-        R1, R2 = R(q, a, b)
-        DR = ca.Function("DR", [q, a, b], [ca.jacobian(R1, a), ca.jacobian(R1, b),
-                                           ca.jacobian(R2, a), ca.jacobian(R2, b)])
+        """The kernel, computed in the chart centred at the unknown base point.
+
+        The map is global, so its cotangent lift may be computed in any chart. The chart at the
+        base point ``q = q_0 (+) w`` (``w`` ``(nv,)`` one of the unknowns) makes it cheap: there
+        the base point is ``xi = (0, y)``, the map and its Jacobians are needed at ``s = 0`` only
+        (where the group's compositions fold to constants), the initial configuration
+        ``q_0 = q exp(-w)`` has the coordinates ``-w``, and the initial costate, a covector at
+        ``q_0``, has the coordinates ``p0 = (Jr(-w)^T mu_0, p_y0)``. Unknowns
+        ``(w, y, pi, p1)`` ``(3N,)``; equations as in the module docstring with ``xi0 = (-w, y_0)``;
+        the step ends at ``q_1 = q (+) s_1``, ``(s_1, y_1) = R2``, ``mu_1 = Jr(s_1)^-T p1_s``.
+        On ``R^n`` this is the coordinate formula (``q = q_0 + w`` the base point).
+        """
+        N, nv = ocp.N, ocp.nv
+        space = ocp.system.space
+        at_base = self.discretization_map.at_base(ocp.system)
         dH = ocp.chart_gradient_fn
         X_H = ocp.chart_vector_field_fn
         delta = self.discretization_map.delta
+        if space.vector_space:
+            moved = lambda q0, w: q0 + w  # noqa: E731
+            jr_t = lambda w, p: p  # noqa: E731
+            jr_inv_t = lambda w, p: p  # noqa: E731
+        else:
+            e = ca.DM(space.neutral())
+            moved = space.integrate_expr
+            jr_t = lambda w, p: space.jr_expr(e, w).T @ p  # noqa: E731
+            jr_inv_t = lambda w, p: space.jr_inverse_expr(e, w).T @ p  # noqa: E731
 
-        def build(w, z0, h):
-            xi, pi, p1 = w[:N], w[N:2 * N], w[2 * N:]
+        def build(unknowns, z0, h):
+            w, y, pi, p1 = unknowns[:nv], unknowns[nv:N], unknowns[N:2 * N], unknowns[2 * N:]
             q0, x0 = ocp.chart_point(z0)
-            xi0, p0 = x0[:N], x0[N:]
-            dH_dxi, dH_dpi = dH(q0, ca.vertcat(xi, pi))
+            y0, mu0, py0 = x0[nv:N], x0[N:N + nv], x0[N + nv:]
+            q = moved(q0, w)
+            p0 = ca.vertcat(jr_t(-w, mu0), py0)
+            dH_dxi, dH_dpi = dH(q, ca.vertcat(ca.DM.zeros(nv), y, pi))
             xidot = h * dH_dpi
-            R1, R2 = R(q0, xi, xidot)
-            R1_x, R1_v, R2_x, R2_v = DR(q0, xi, xidot)
-            r = ca.vertcat(R1 - xi0,
+            R1, R2, R1_x, R1_v, R2_x, R2_v = at_base(q, y, xidot)
+            r = ca.vertcat(R1 - ca.vertcat(-w, y0),
                            -R1_x.T @ p0 + R2_x.T @ p1 + h * dH_dxi,
                            -R1_v.T @ p0 + R2_v.T @ p1 - pi)
             f = X_H(q0, x0)
-            guess = ca.vertcat(xi0 + delta * h * f[:N], p0 + delta * h * f[N:], p0 + h * f[N:])
-            return guess, r, ocp.recentre_fn(q0, ca.vertcat(R2, p1))
+            guess = ca.vertcat(delta * h * f[:nv], y0 + delta * h * f[nv:N], x0[N:] + delta * h * f[N:],
+                               x0[N:] + h * f[N:])
+            s1 = R2[:nv]
+            z1 = ca.vertcat(moved(q, s1), R2[nv:], jr_inv_t(s1, p1[:nv]), p1[nv:])
+            return guess, r, z1
 
         return [(make_kernel(ocp.symbol, ocp.nz, 3 * N, build), 1.0)]
