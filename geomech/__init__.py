@@ -5,7 +5,7 @@ Hamel equations) -> :class:`OptimalControlProblem` (Pontryagin Hamiltonian on T*
 discretization maps -> integrators -> :class:`Trajectory` -> figures, replays, shooting.
 """
 
-from . import constraints, integrators, models, viz
+from . import constraints, integrators, models, primitives, viz
 from .constraints import KnifeEdge, LinearConstraint, RollingWheel, SkidSteer
 from .errors import (BasisError, ConstraintError, CostError, GeomechInputError, GeomechWarning,
                      ModelFileError, NewtonConvergenceError, SolverError, UnsupportedJointError)

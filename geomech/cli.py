@@ -328,6 +328,11 @@ def build_parser():
     p.add_argument("--out", default="geomech-solve", help=out_help.format("geomech-solve"))
     p.add_argument("--no-replay", action="store_true", help="do not write replay.html")
     p.set_defaults(func=cmd_solve)
+
+    from . import primitives
+
+    primitives.configure_parser(sub.add_parser(
+        "primitives", help="build a motion-primitive library for a state-lattice planner (Nav2 output.json)"))
     return parser
 
 

@@ -398,12 +398,9 @@ class _Problem:
             raise GeomechInputError(
                 f"model: {system.name!r} has no planar base (a pose x, y, yaw of its root in the plane), so "
                 "it has no lattice poses; use a wheeled model such as 'sleigh' or a URDF with root = 'planar'")
-        if self.nv != 3:
-            raise GeomechInputError(
-                f"model: {system.name!r} has joints besides its planar base ({', '.join(system.coordinate_names)}); "
-                "a lattice primitive fixes only the base pose at the goal, and the two-point problem cannot leave "
-                "the other joints (e.g. wheel angles, set by the path) free yet: use a model whose configuration "
-                "is the base pose (the sleigh, on R^3 or a planar root)")
+        # a lattice primitive fixes the base's pose at the goal; other joints (wheel angles, set by
+        # the path) end free, with the transversality condition mu(T) = 0
+        self.free = "all but the base" if self.nv != 3 else ()
         # base velocity rows of rho: x, y, yaw rates (world frame for q = (x, y, theta),
         # body frame for a planar root)
         self.world_frame_velocity = self.nq == self.nv
@@ -476,7 +473,7 @@ class _Problem:
         s, i, j, e = key
         start = self.boundary_point(0.0, 0.0, H[s])
         goal = self.boundary_point(i * res, j * res, H[s] + _wrap(H[e] - H[s]))
-        return BoundaryValueProblem(self.ocp, start, goal, self.duration(key))
+        return BoundaryValueProblem(self.ocp, start, goal, self.duration(key), free=self.free)
 
     def step(self, T) -> float:
         return min(self.settings["h"], T / MIN_STEPS)

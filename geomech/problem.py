@@ -69,6 +69,7 @@ __all__ = ["load_problem", "read_toml", "configuration", "urdf_system", "solve_p
 MODELS = {
     "sleigh": (models.chaplygin_sleigh, ("m", "J", "a")),
     "rolling-disk": (models.rolling_disk, ("m", "r")),
+    "diff-drive": (models.diff_drive, ("base_mass", "wheel_mass", "radius", "track")),
 }
 #: root joints a URDF model may be given (``root`` in a problem file, ``--root`` of simulate)
 ROOTS = ("planar", "free-flyer")
