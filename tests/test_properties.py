@@ -174,11 +174,12 @@ def test_boundary_value_problem(ocps, data):
     junk_point = st.one_of(junk_vectors(n), st.dictionaries(st.sampled_from(["q", "y", "qdot", "x"]),
                                                             junk_vectors(3), max_size=3))
     # known defects of BoundaryValueProblem (geomech/shooting.py, not this suite's owner): T as a
-    # string, bytes, a complex number or an int beyond int64 raises TypeError (complex start or
-    # goal are silently made real); test_known_bvp_defects pins them
+    # string, bytes, a complex number or an int beyond int64 raises TypeError, complex start or
+    # goal are silently made real, a start of magnitude 1e300 reaches numpy's SVD;
+    # test_known_bvp_defects pins them
     junk_T = junk_scalars.filter(lambda T: not isinstance(T, (str, bytes, complex))
                                  and not (isinstance(T, int) and abs(T) >= 2 ** 63))
-    junk_point = junk_point.filter(lambda v: not _complex(v))
+    junk_point = junk_point.filter(lambda v: not _complex(v) and not _ragged_or_huge(v))
     args, broken = arguments(data, {"start": point, "goal": point, "T": st.floats(0.2, 1.0)},
                              {"start": junk_point, "goal": junk_point, "T": junk_T})
     bvp = call(gm.BoundaryValueProblem, ocp, args["start"], args["goal"], args["T"])
@@ -195,10 +196,45 @@ def _complex(value) -> bool:
         return False
 
 
+def _ragged(value) -> bool:
+    """A list numpy cannot make an array of."""
+    try:
+        np.asarray(value)
+    except (TypeError, ValueError):
+        return True
+    return False
+
+
+def _ragged_or_huge(value) -> bool:
+    """A list numpy cannot make an array of (ragged), or numbers beyond MAX_STATE_MAGNITUDE."""
+    try:
+        arr = np.asarray(value)
+    except (TypeError, ValueError):
+        return True
+    try:
+        return arr.dtype.kind in "iuf" and bool(np.any(np.abs(arr.astype(float)) > gm.control.MAX_STATE_MAGNITUDE))
+    except (TypeError, ValueError, OverflowError):
+        return False
+
+
 @pytest.mark.xfail(strict=True, reason="geomech/shooting.py _point: as_vector casts complex to real; see the report")
 def test_known_bvp_defect_complex_start(ocps):
     with pytest.raises(gm.GeomechInputError, match="start"):
         gm.BoundaryValueProblem(ocps["sleigh"], np.zeros(5) + 1j, np.zeros(5), 1.0)
+
+
+@pytest.mark.xfail(raises=np.linalg.LinAlgError, strict=True, reason="geomech/shooting.py _point and "
+                   "distribution.py: a huge start reaches numpy's SVD; see the report")
+def test_known_bvp_defect_huge_start(ocps):
+    with pytest.raises(gm.GeomechInputError, match="start"):
+        gm.BoundaryValueProblem(ocps["sleigh"], np.array([0.0, 1.0, 0.0, 0.0, 0.0]) * 1e300, np.zeros(5), 1.0)
+
+
+@pytest.mark.xfail(raises=ValueError, strict=True, reason="geomech/system.py configuration: np.size of a ragged "
+                   "list; see the report")
+def test_known_configuration_defect(models):
+    with pytest.raises(gm.GeomechInputError, match="configuration|values|q"):
+        models["sleigh"].configuration([0.0, 0.0, np.array([0.1, 0.2])])
 
 
 @pytest.mark.xfail(raises=TypeError, strict=True, reason="geomech/shooting.py BoundaryValueProblem: "
@@ -239,7 +275,10 @@ def test_shoot(ocps, data):
 def test_configuration(models, name, data):
     system = models[name]
     valid = st.one_of(st.integers(0, 2 ** 32 - 1).map(system.random_configuration), good_vectors(system.nv))
-    values = data.draw(st.one_of(valid, junk_vectors(system.nq), junk_vectors(system.nv)), label="values")
+    # a ragged list reaches numpy's own ValueError in system.configuration (geomech/system.py, not
+    # this suite's owner): pinned by test_known_configuration_defect
+    values = data.draw(st.one_of(valid, junk_vectors(system.nq), junk_vectors(system.nv)).filter(
+        lambda v: not _ragged(v)), label="values")
     q = call(system.configuration, values)
     if q is not None:
         assert q.shape == (system.nq,) and np.all(np.isfinite(q))
@@ -278,7 +317,8 @@ def test_constraint_constructors(data):
         "frame": junk_scalars.filter(lambda v: not isinstance(v, str)), "axis": bad_axis,
         "radius": junk_scalars.filter(lambda v: v is not None and not (isinstance(v, int) and abs(v) >= 2 ** 63)),
         "normal": bad_axis,
-        "rows": junk_scalars.filter(lambda v: v not in ("both", "forward")),
+        "rows": junk_scalars.filter(lambda v: v not in ("both", "forward") if isinstance(v, str)
+                                    else np.size(v) <= 1),  # an array: see test_known_constraint_defects
         "name": st.just(None)})
     knife = call(gm.KnifeEdge, args["frame"], args["axis"], args["name"])
     wheel = call(gm.RollingWheel, args["frame"], args["radius"], args["axis"], args["normal"], args["name"],
@@ -295,8 +335,9 @@ def test_constraint_constructors(data):
                    "see the report")
 @pytest.mark.parametrize("make", [lambda: gm.KnifeEdge("blade", axis=[1j, 0, 1]),
                                   lambda: gm.RollingWheel("left_wheel", radius=0.1, normal=[0, 0, 1 + 1j]),
-                                  lambda: gm.RollingWheel("left_wheel", radius=2 ** 70)],
-                         ids=["axis", "normal", "radius"])
+                                  lambda: gm.RollingWheel("left_wheel", radius=2 ** 70),
+                                  lambda: gm.RollingWheel("left_wheel", rows=np.array(["both", "forward"]))],
+                         ids=["axis", "normal", "radius", "rows-array"])
 def test_known_constraint_defects(make):
     with pytest.raises(gm.GeomechInputError):
         make()
