@@ -734,8 +734,10 @@ def _assemble(problem, W, newton_tol, newton_max_iter):
     gap = 0.0
     for s in range(problem.S):
         try:
+            # the reference loop: the very steps whose Jacobians the solver used, so the checked
+            # trajectory is the shot one (and the same in every process, whatever is compiled there)
             seg = integrate(ocp, W[s], problem.durations[s], problem.h, problem.integrator,
-                            tol=newton_tol, max_iter=newton_max_iter)
+                            tol=newton_tol, max_iter=newton_max_iter, backend="python")
         except (NewtonConvergenceError, SolverError, GeomechInputError) as error:
             return None, f"the flow fails on segment {s}: {error}", None
         if s + 1 < problem.S:

@@ -380,14 +380,17 @@ def test_command_line_on_a_running_scheduler(tmp_path, cluster, serial):
         args.func(args)
 
 
-def test_a_model_with_wheel_joints_is_refused(monkeypatch):
-    """The diff drive's goal wheel angles are set by the path; the two-point problem fixes them."""
-    import geomech as gm
-    from geomech import problem
-
-    monkeypatch.setitem(problem.MODELS, "cart", (gm.models.diff_drive, ()))
-    with pytest.raises(GeomechInputError, match="model: 'diff_drive' has joints besides its planar base"):
-        P.generate(config(model="cart", parameters={}))
+def test_a_wheeled_model_leaves_its_wheels_free():
+    """The diff drive (planar root, two continuous wheels): its goal is the base's pose, the
+    wheel angles end where the path sets them (transversality), and every primitive ends on its
+    lattice pose."""
+    doc = P.generate(config(model="diff-drive", parameters={}))
+    assert doc["geomech"]["model"]["nq"] == 8 and not doc["geomech"]["failed"]
+    assert doc["primitives"]
+    res = doc["lattice_metadata"]["grid_resolution"]
+    for prim in doc["primitives"]:
+        x, y, _ = prim["poses"][-1]
+        assert abs(x / res - round(x / res)) < 1e-6 and abs(y / res - round(y / res)) < 1e-6
 
 
 def test_unreachable_scheduler_is_an_input_error(tmp_path, monkeypatch):
