@@ -413,7 +413,8 @@ def _relative_norm(r, z):
 
 class KernelView:
     """The problem as the compiled path's kernels see it: every attribute of ``ocp``, except
-    ``symbol = casadi.MX`` (kernels built in MX, where calls of casadi functions stay calls) and
+    ``symbol`` (``casadi.MX``: kernels built in MX, where calls of casadi functions stay calls; SX
+    for a kernel that cannot be written in MX, then expanded) and
     the Hamiltonian's derivatives the kernels call, :data:`VIEWED` (the chart gradient and
     vector field, and the plain ones): each gradient as one SX function with common
     subexpressions eliminated (``gm_dH_chart``, ``gm_dH``), each vector field an MX function
@@ -422,9 +423,9 @@ class KernelView:
     the problem's (chart) gradient's instruction count, ``inline`` whether it is at most
     :data:`INLINE_LIMIT`."""
 
-    def __init__(self, ocp):
+    def __init__(self, ocp, symbol=ca.MX):
         self._ocp = ocp
-        self.symbol = ca.MX
+        self.symbol = symbol
         self.size = _gradient_size(ocp)
         self.inline = self.size <= INLINE_LIMIT
 
@@ -480,13 +481,13 @@ def _gradient_size(ocp) -> int:
     return 0
 
 
-def kernel_view(ocp) -> KernelView:
-    """The :class:`KernelView` of ``ocp`` (cached on the problem)."""
+def kernel_view(ocp, symbol=ca.MX) -> KernelView:
+    """The :class:`KernelView` of ``ocp`` with kernels built in ``symbol`` (cached on the problem)."""
     cache = ocp.__dict__.setdefault("_compiled_cache", {})
     with _LOCK:
-        if "view" not in cache:
-            cache["view"] = KernelView(ocp)
-        return cache["view"]
+        if ("view", symbol.__name__) not in cache:
+            cache["view", symbol.__name__] = KernelView(ocp, symbol)
+        return cache["view", symbol.__name__]
 
 
 def _as_sx(f: ca.Function) -> ca.Function:
@@ -495,23 +496,23 @@ def _as_sx(f: ca.Function) -> ca.Function:
     return ca.Function(f.name(), args, f.call(args), {"cse": True})
 
 
-def kernel_functions(kernel, index: int, N2: int, mode: str, inline: bool = True) -> dict:
+def kernel_functions(kernel, index: int, N2: int, mode: str, inline: bool = True, symbol=ca.MX) -> dict:
     """The casadi functions of one kernel (module docstring): ``guess(z0, h) -> (w_0, J)``,
     ``residual(w, z0, h) -> (r, |r|)``, ``correct(w, r, J, z0, h) -> w - M^{-1} r`` and
     ``output(w, z0, h) -> z1``; explicit kernels (``nw = 0``) have only ``output(z0, h) -> z1``.
     ``N2`` is the state size ``nz``. Built in MX: the functions the kernel calls (the view's
     gradient, the discretization map) stay calls; ``inline=True`` expands each into one SX
     function instead. The residual is one function, called from the first and from every later
-    iteration.
+    iteration. ``symbol``: the kernel's symbols (MX; SX for a kernel written for SX only).
     """
     nw = kernel.nw
-    w, z, h = ca.MX.sym("w", nw), ca.MX.sym("z", N2), ca.MX.sym("h")
+    w, z, h = symbol.sym("w", nw), symbol.sym("z", N2), symbol.sym("h")
     w_guess, r, z1 = kernel.build(w, z, h)
     name = f"k{index}"
     finish = _as_sx if inline else (lambda f: f)
     if nw == 0:
         return {"output": finish(ca.Function(f"{name}_out", [z, h], [z1]))}
-    rw = ca.MX.sym("r", nw)
+    rw = symbol.sym("r", nw)
     if mode == "chord":
         ws, zs = ca.SX.sym("w", nw), ca.SX.sym("z", N2)
         _, r0, _ = kernel.build(ws, zs, ca.SX(0))  # the residual at h = 0: no vector field left in it
@@ -519,9 +520,9 @@ def kernel_functions(kernel, index: int, N2: int, mode: str, inline: bool = True
         if J0.is_constant():
             inverse = np.linalg.inv(np.array(ca.DM(J0)))
             inverse[np.abs(inverse) <= 1e-14 * np.abs(inverse).max()] = 0.0
-            jn, data, dw = ca.MX.sym("J", 0), ca.MX(0, 1), ca.mtimes(ca.sparsify(ca.DM(inverse)), rw)
+            jn, data, dw = symbol.sym("J", 0), symbol(0, 1), ca.mtimes(ca.sparsify(ca.DM(inverse)), rw)
         else:
-            jn = ca.MX.sym("J", J0.nnz())
+            jn = symbol.sym("J", J0.nnz())
             data = ca.Function(f"{name}_J0", [ws, zs], [ca.vertcat(*J0.nonzeros())], {"cse": True})(w_guess, z)
             js, rs = ca.SX.sym("J", J0.nnz()), ca.SX.sym("r", nw)
             solve = ca.Function(f"{name}_solve", [js, rs], [solve_block_triangular(ca.SX(J0.sparsity(), js), rs)],
@@ -531,7 +532,7 @@ def kernel_functions(kernel, index: int, N2: int, mode: str, inline: bool = True
         J = ca.jacobian(r, w)
         A, rs = ca.SX.sym("A", J.sparsity()), ca.SX.sym("r", nw)
         solve = ca.Function(f"{name}_solve", [A, rs], [solve_block_triangular(A, rs)], {"cse": True})
-        jn, data, dw = ca.MX.sym("J", 0), ca.MX(0, 1), solve(J, rw)
+        jn, data, dw = symbol.sym("J", 0), symbol(0, 1), solve(J, rw)
     return {
         "guess": finish(ca.Function(f"{name}_guess", [z, h], [w_guess, data])),
         "residual": finish(ca.Function(f"{name}_res", [w, z, h], [r, _relative_norm(r, z)])),
@@ -592,6 +593,15 @@ def basis_condition_function(ocp) -> ca.Function:
         return cache["basis_gd"]
 
 
+def _basis_serialized(ocp) -> str:
+    """The serialized ``G_D(q)`` that ``basis_gd`` is made of (for the cache key; cached on the problem)."""
+    cache = ocp.__dict__.setdefault("_compiled_cache", {})
+    with _LOCK:
+        if "G_D" not in cache:
+            cache["G_D"] = ca.Function("G_D", [ocp.system.robot.q], [ocp.system.distribution.G_D]).serialize()
+        return cache["G_D"]
+
+
 def _basis_condition_function(ocp) -> ca.Function:
     d = ocp.system.distribution
     z = ca.SX.sym("z", _state_size(ocp))
@@ -621,13 +631,12 @@ class MethodSource:
         self.name, self.system = integrator.name, _system_name(ocp)
         self.mode = mode
         self.nz = _state_size(ocp)
-        self.basis_gd = basis_condition_function(ocp)
         kernels = integrator.kernels(ocp)
         self.cc = os.environ.get("CC") or shutil.which("gcc") or shutil.which("cc") or shutil.which("clang") or ""
         digest = hashlib.sha256()
         parts = [ca.__version__, self.cc,
                  repr((CFLAGS, O2_LIMIT, O0_LIMIT, SPLIT_LIMIT, INLINE_LIMIT, CHORD_STALL, CHORD_SLOW)),
-                 _source_digest(), repr(integrator.cache_key()), mode, str(self.nz), self.basis_gd.serialize()]
+                 _source_digest(), repr(integrator.cache_key()), mode, str(self.nz), _basis_serialized(ocp)]
         for kernel, fraction in kernels:
             parts += [repr((kernel.nw, float(fraction)))] + [f.serialize() for f in (kernel.guess, kernel.residual,
                                                                                     kernel.output)]
@@ -641,13 +650,24 @@ class MethodSource:
         self._pieces = self._code = None
 
     @property
+    def basis_gd(self) -> ca.Function:
+        """:func:`basis_condition_function` of the problem."""
+        return basis_condition_function(self.ocp)
+
+    @property
     def pieces(self) -> list:
         """``[(kernel_functions(...), fraction), ...]`` on the problem's :class:`KernelView`."""
         with _LOCK:
             if self._pieces is None:
                 view = kernel_view(self.ocp)
-                self._pieces = [(kernel_functions(k, i, self.nz, self.mode, inline=view.inline), fraction)
-                                for i, (k, fraction) in enumerate(self.integrator.kernels(view))]
+                try:
+                    kernels, symbol = self.integrator.kernels(view), ca.MX
+                except (TypeError, NotImplementedError, RuntimeError) as exc:  # a kernel written for SX only
+                    log.debug("%s for %s: the kernel cannot be built in MX (%s); expanding it in SX", self.name,
+                              self.system, exc)
+                    kernels, symbol = self.integrator.kernels(kernel_view(self.ocp, ca.SX)), ca.SX
+                self._pieces = [(kernel_functions(k, i, self.nz, self.mode, inline=view.inline, symbol=symbol),
+                                 fraction) for i, (k, fraction) in enumerate(kernels)]
             return self._pieces
 
     def _generate(self):
