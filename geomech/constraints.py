@@ -26,9 +26,13 @@ _NAMED_AXES = {
 def _positive_number(value, name):
     if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
         raise ConstraintError(f"{name} must be a positive number, got {value!r}")
+    try:
+        value = float(value)
+    except OverflowError:
+        raise ConstraintError(f"{name} must be a positive finite number, got {value!r}") from None
     if not np.isfinite(value) or value <= 0:
         raise ConstraintError(f"{name} must be a positive finite number, got {value!r}")
-    return float(value)
+    return value
 
 
 def _unit(axis, name):
@@ -37,7 +41,7 @@ def _unit(axis, name):
             raise ConstraintError(f"{name} must be one of {sorted(_NAMED_AXES)} or a 3-vector, got {axis!r}")
         axis = _NAMED_AXES[axis]
     if isinstance(axis, (dict, bool)) or not isinstance(axis, (list, tuple, np.ndarray)) or \
-            any(isinstance(x, (bool, str)) for x in np.ravel(np.asarray(axis, dtype=object))):
+            any(isinstance(x, (bool, str, complex, np.complexfloating)) for x in np.ravel(np.asarray(axis, dtype=object))):
         raise ConstraintError(f"{name} must be one of {sorted(_NAMED_AXES)} or a 3-vector of numbers, got {axis!r}")
     a = np.asarray(axis, dtype=float).reshape(-1)
     if a.shape != (3,) or not np.all(np.isfinite(a)) or np.linalg.norm(a) < 1e-12:
@@ -100,7 +104,7 @@ class RollingWheel(Constraint):
         self.radius = None if radius is None else _positive_number(radius, "RollingWheel radius")
         self.axle = None if axle is None else _unit(axle, "RollingWheel axle")
         self.normal = _unit(normal, "RollingWheel normal")
-        if rows not in ("both", "forward"):
+        if not isinstance(rows, str) or rows not in ("both", "forward"):
             raise ConstraintError(f"RollingWheel rows must be 'both' or 'forward', got {rows!r}")
         self.which = rows
         self.name = name or f"rolling[{frame}]"
@@ -218,7 +222,8 @@ class LinearConstraint(Constraint):
         self.name = name
 
     def rows(self, robot):
-        A = as_sx_matrix(self.function(robot.q), f"LinearConstraint {self.name!r}")
+        what = f"LinearConstraint {self.name!r}"
+        A = as_sx_matrix(call_user(self.function, robot.q, what), what)
         if A.shape == (robot.nv, 1) and robot.nv > 1:  # a single row given as a column
             A = A.T
         if A.shape[1] != robot.nv:
@@ -227,19 +232,33 @@ class LinearConstraint(Constraint):
         return [f"{self.name}[{i}]" for i in range(A.shape[0])], A
 
 
+def call_user(function, q, what: str):
+    """``function(q)`` for a user's callable, its exceptions turned into one GeomechInputError
+    naming ``what`` (casadi's own multi-line text is cut to its first line)."""
+    try:
+        return function(q)
+    except Exception as exc:  # a user's code: whatever it raised, say where and what
+        first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        raise GeomechInputError(f"{what}: calling it with the ({q.numel()},) configuration symbol q raised "
+                                f"{type(exc).__name__}: {first[:200]}") from None
+
+
 def as_sx_matrix(value, what: str) -> ca.SX:
     """Coerce a casadi expression or nested lists of them into an SX matrix (else ValueError)."""
     if isinstance(value, (ca.SX, ca.DM)):
         return ca.SX(value)
     if isinstance(value, ca.MX):
         raise GeomechInputError(f"{what}: write it with casadi SX operations on the given symbol, not MX")
+    if isinstance(value, (str, bytes)) or value is None:
+        raise GeomechInputError(f"{what}: returned {value!r}, not a matrix of casadi expressions")
     if isinstance(value, np.ndarray) and value.dtype != object:
         return ca.SX(ca.DM(value))
     try:
         rows = [row if isinstance(row, (list, tuple, np.ndarray)) else [row] for row in value]
         return ca.vertcat(*[ca.horzcat(*row) for row in rows])
-    except (TypeError, NotImplementedError, RuntimeError) as exc:
-        raise GeomechInputError(f"{what}: could not read the returned value as a matrix ({exc})") from None
+    except (TypeError, NotImplementedError, RuntimeError, ValueError) as exc:
+        first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        raise GeomechInputError(f"{what}: could not read the returned value as a matrix ({first[:200]})") from None
 
 
 def constraints_from_spec(entries, where: str = "constraints") -> list[Constraint]:

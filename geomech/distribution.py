@@ -18,7 +18,7 @@ import warnings
 import casadi as ca
 import numpy as np
 
-from .constraints import Constraint, as_sx_matrix
+from .constraints import Constraint, as_sx_matrix, call_user
 from .errors import BasisError, ConstraintError, GeomechWarning
 
 #: relative singular-value threshold under which rows / bases count as dependent
@@ -48,6 +48,9 @@ def assemble_constraints(robot, constraints, samples, on_redundant="warn"):
         raise ConstraintError(f"on_redundant must be 'warn', 'drop' or 'error', got {on_redundant!r}")
     if isinstance(constraints, Constraint):
         constraints = [constraints]
+    if not isinstance(constraints, (list, tuple)):
+        raise ConstraintError(f"constraints must be a list of Constraint objects (KnifeEdge, RollingWheel, SkidSteer, "
+                              f"LinearConstraint; [] for none), got {constraints!r}")
     names, rows = [], []
     for con in constraints:
         if not isinstance(con, Constraint):
@@ -61,8 +64,10 @@ def assemble_constraints(robot, constraints, samples, on_redundant="warn"):
     if not rows:
         return [], ca.SX.zeros(0, robot.nv)
     A_all = ca.vertcat(*rows)
-    values = [np.array(ca.Function("A", [robot.q], [A_all])(q)) for q in samples]
-    for q, Ai in zip(samples, values):
+    A_fn = ca.Function("A", [robot.q], [A_all])
+    values = [np.array(A_fn(q)) for q in samples]
+    neutral = robot.space.neutral()  # also where the automatic basis starts
+    for q, Ai in zip(list(samples) + [neutral], values + [np.array(A_fn(neutral))]):
         bad = sorted({names[i] for i in np.argwhere(~np.isfinite(Ai))[:, 0]})
         if bad:
             raise ConstraintError(
@@ -98,6 +103,10 @@ def automatic_basis(robot, A: ca.SX, q_ref: np.ndarray) -> ca.SX:
     if A.shape[0] == 0:
         return ca.SX.eye(robot.nv)
     A_ref = np.array(ca.Function("A", [robot.q], [A])(q_ref))
+    if not np.all(np.isfinite(A_ref)):
+        raise BasisError(f"the constraint rows are not finite at the automatic basis's reference configuration "
+                         f"q = {np.round(q_ref, 6).tolist()} (an axle along the ground normal there?): pass "
+                         "basis_reference=... (a configuration where they are), or basis=...")
     _, _, Vt = np.linalg.svd(A_ref)
     N0 = ca.DM(Vt[A.shape[0]:, :].T)
     proj = ca.SX.eye(robot.nv) - A.T @ ca.solve(A @ A.T, A)
@@ -135,7 +144,7 @@ class Distribution:
         else:
             if not callable(basis):
                 raise BasisError(f"basis must be a callable q -> rho(q) (an (n, k) casadi expression), got {basis!r}")
-            self.rho = as_sx_matrix(basis(q), "basis")
+            self.rho = as_sx_matrix(call_user(basis, q, "basis"), "basis")
             self.automatic = False
         if self.rho.shape != (n, self.k):
             raise BasisError(
@@ -152,7 +161,10 @@ class Distribution:
 
     def _check_basis(self, q):
         A, rho, _, _, G_D = (np.array(v) for v in self._fn(q))
-        scale = max(1.0, np.abs(rho).max()) * max(1.0, np.abs(A).max())
+        if not (np.all(np.isfinite(A)) and np.all(np.isfinite(rho))):
+            raise BasisError(f"the constraint matrix or the basis is not finite at q = {np.round(q, 6).tolist()}: "
+                             "check the constraints (an axle along the normal?) and the basis")
+        scale = max(1.0, np.abs(rho).max(initial=0.0)) * max(1.0, np.abs(A).max(initial=0.0))
         if A.size and np.abs(A @ rho).max() > 1e-9 * scale:
             raise BasisError(
                 f"the basis is not in ker A: at q = {np.round(q, 6).tolist()}, max |A rho| = "
@@ -164,6 +176,9 @@ class Distribution:
         self._check_condition(q, G_D)
 
     def _check_condition(self, q, G_D):
+        if not np.all(np.isfinite(G_D)):
+            raise BasisError(f"the metric on D, G_D, is not finite at q = {np.round(np.asarray(q, float), 6).tolist()} "
+                             "(a configuration far out of range, or constraints that are not finite there)")
         s = np.linalg.svd(G_D, compute_uv=False) if self.k else np.ones(1)
         if s[-1] <= s[0] / DEGENERACY_CONDITION:
             kind = "automatic basis" if self.automatic else "basis"

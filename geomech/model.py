@@ -456,11 +456,15 @@ def check_inertias(model: pin.Model):
 
 
 def as_vector(x, size: int, name: str) -> np.ndarray:
-    """``x`` as a finite float ``(size,)`` array, else a ValueError naming ``name``."""
+    """``x`` as a finite float ``(size,)`` array of real numbers (not strings, booleans or complex
+    numbers), else a ValueError naming ``name``."""
     try:
-        arr = np.asarray(x, dtype=float)
-    except (TypeError, ValueError):
-        raise GeomechInputError(f"{name} must be a sequence of {size} numbers, got {x!r}") from None
+        raw = np.asarray(x)
+        if raw.dtype.kind not in "iuf" or isinstance(x, (str, bytes)):
+            raise TypeError
+        arr = raw.astype(float)
+    except (TypeError, ValueError, OverflowError):
+        raise GeomechInputError(f"{name} must be a sequence of {size} real numbers, got {_short(x)}") from None
     if arr.ndim == 2 and 1 in arr.shape:
         arr = arr.ravel()
     if arr.shape != (size,):
@@ -468,3 +472,8 @@ def as_vector(x, size: int, name: str) -> np.ndarray:
     if not np.all(np.isfinite(arr)):
         raise GeomechInputError(f"{name} has non-finite entries: {arr}")
     return arr
+
+
+def _short(x) -> str:
+    text = repr(x)
+    return text if len(text) <= 200 else text[:200] + "..."

@@ -111,7 +111,13 @@ class BoundaryValueProblem:
     def __init__(self, ocp: OptimalControlProblem, start, goal, T, free=()):
         if not isinstance(ocp, OptimalControlProblem):
             raise GeomechInputError(f"ocp must be an OptimalControlProblem, got {type(ocp).__name__}")
-        if isinstance(T, bool) or not np.isscalar(T) or not np.isfinite(T) or T <= 0:
+        if isinstance(T, (bool, str, bytes, complex, np.complexfloating)) or not isinstance(T, (int, float, np.number)):
+            raise GeomechInputError(f"T must be a finite number > 0 (the horizon), got T = {T!r}")
+        try:
+            T = float(T)
+        except OverflowError:
+            raise GeomechInputError(f"T must be a finite number > 0 (the horizon), got T = {T!r}") from None
+        if not np.isfinite(T) or T <= 0:
             raise GeomechInputError(f"T must be a finite number > 0 (the horizon), got T = {T!r}")
         self.ocp = ocp
         self.system = ocp.system

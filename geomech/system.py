@@ -9,7 +9,7 @@ import casadi as ca
 import numpy as np
 import pinocchio as pin
 
-from .constraints import as_sx_matrix
+from .constraints import as_sx_matrix, call_user
 from .distribution import Chart, Distribution, assemble_constraints
 from .errors import ConstraintError, GeomechInputError, GeomechWarning
 from .hamel import hamel_drift
@@ -21,7 +21,7 @@ def input_matrix_expr(input_matrix, q, k) -> ca.SX:
     if not callable(input_matrix):
         raise GeomechInputError(f"input_matrix must be a callable q -> B(q) (a (k, m) casadi expression), "
                                 f"got {input_matrix!r}")
-    B = as_sx_matrix(input_matrix(q), "input_matrix")
+    B = as_sx_matrix(call_user(input_matrix, q, "input_matrix"), "input_matrix")
     if B.shape[0] != k or B.shape[1] < 1:
         raise GeomechInputError(f"input_matrix must have k = {k} rows and at least one column, got shape {B.shape}")
     return B
@@ -163,8 +163,8 @@ class NonholonomicSystem:
         value for each prismatic / revolute joint, the angle of a continuous joint, ``(x, y,
         th)`` of a planar joint, a rotation vector for a spherical joint, position and rotation
         vector for a free-flyer."""
-        size = np.size(values) if not isinstance(values, (str, bytes)) else -1
-        if size == self.nv and self.nv != self.nq:
+        values = as_vector(values, np.size(values) if _flat(values) else -1, "configuration values")
+        if values.size == self.nv and self.nv != self.nq:
             return self.space.from_coordinates(values)
         return self._q(values)
 
@@ -288,6 +288,16 @@ class NonholonomicSystem:
         return (f"NonholonomicSystem({self.name!r}, nq={self.nq}, nv={self.nv}, k={self.k}, "
                 f"constraints={self.constraint_names})")
 
+
+
+def _flat(values) -> bool:
+    """Whether ``values`` is a flat sequence of scalars (not ragged, not a string)."""
+    if isinstance(values, (str, bytes)):
+        return False
+    try:
+        return np.asarray(values).ndim == 1
+    except (TypeError, ValueError):
+        return False
 
 
 def _coordinate_names(robot):
