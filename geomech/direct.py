@@ -91,6 +91,10 @@ class DirectSolution:
     iterations : number of IPOPT iterations.
     scheme : the transcription used.
     u_mid : (N, m) controls at the interval midpoints (Hermite-Simpson), else ``None``.
+    multipliers : (N, n + k) IPOPT's multipliers of the collocation defects of each interval
+        (Lagrangian ``J + nu^T defects``). For the trapezoidal scheme ``nu_0`` approximates the
+        Pontryagin costates ``(p_q, p_y)(0)`` of the convention ``H = p^T f - C`` (the
+        stationarity of node 0 in ``u`` reads ``C_u = nu_0^T f_u``), to ``O(h)``.
     """
 
     t: np.ndarray
@@ -103,6 +107,7 @@ class DirectSolution:
     iterations: int
     scheme: str = "hermite-simpson"
     u_mid: np.ndarray | None = None
+    multipliers: np.ndarray | None = None
 
 
 # ----------------------------------------------------------------------------- validation
@@ -332,11 +337,13 @@ def solve_direct(
         Fqm, Fym = dynamics.map(N)(Qm, Ym, Um)
         Fm = ca.vertcat(Fqm, Fym)
         Cm = cost.map(N)(Qm, Ym, Um)
-        opti.subject_to(ca.vec(X1 - X0 - (h / 6.0) * (F0 + 4.0 * Fm + F1)) == 0)
+        defects = ca.vec(X1 - X0 - (h / 6.0) * (F0 + 4.0 * Fm + F1)) == 0
+        opti.subject_to(defects)
         J = (h / 6.0) * ca.sum2(C0 + 4.0 * Cm + C1)
     else:
         Um = None
-        opti.subject_to(ca.vec(X1 - X0 - (h / 2.0) * (F0 + F1)) == 0)
+        defects = ca.vec(X1 - X0 - (h / 2.0) * (F0 + F1)) == 0
+        opti.subject_to(defects)
         J = (h / 2.0) * ca.sum2(C0 + C1)
     opti.subject_to(X[:, 0] == x0)
     opti.subject_to(X[:, -1] == xT)
@@ -390,7 +397,12 @@ def solve_direct(
         # ca.vec is column-major, so reshape with order="F" is unambiguous for any shape.
         return np.reshape(np.asarray(value(ca.vec(expr)), dtype=float), (rows, cols), order="F")
 
+    try:
+        duals = np.reshape(np.asarray(value(opti.dual(defects)), dtype=float), (n + k, N), order="F").T
+    except RuntimeError:
+        duals = np.full((N, n + k), np.nan)
     return DirectSolution(
+        multipliers=_readonly(duals),
         t=_readonly(t),
         q=_readonly(mat(Q, n, M).T),
         y=_readonly(mat(Y, k, M).T),
@@ -449,4 +461,55 @@ def solve_bvp_direct(bvp, intervals: int = 80, scheme: str = "hermite-simpson", 
     sol = solve_direct(dynamics, cost, start, goal, bvp.T, intervals, scheme, guess, ipopt_options)
     q = np.array([from_chart(w) for w in sol.q])
     return DirectSolution(t=sol.t, q=_readonly(q), y=sol.y, u=sol.u, cost=sol.cost, success=sol.success,
-                          message=sol.message, iterations=sol.iterations, scheme=sol.scheme, u_mid=sol.u_mid)
+                          message=sol.message, iterations=sol.iterations, scheme=sol.scheme, u_mid=sol.u_mid,
+                          multipliers=sol.multipliers)
+
+
+#: amplitude of the sinusoidal bumps that break the symmetry of a straight-line guess
+GUESS_BUMP = 0.5
+
+
+def initial_costates(bvp, intervals: int = 40, ipopt_options=None):
+    """Initial costates ``(mu, p_y)(0)`` ``(N,)`` for shooting, from a coarse direct solve:
+    ``(p0, solution)``, or ``(None, last solution)`` if no guess led IPOPT to a solution.
+
+    Trapezoidal collocation (``intervals`` intervals) in the exponential chart at the start
+    (:func:`solve_bvp_direct`); its multiplier of the first interval's defect, ``nu_0``, is the
+    costate at ``t = 0`` with geomech's sign (``H = p^T f - C``) and scale (the same integrand),
+    to ``O(T / intervals)``. IPOPT starts from the straight line in the chart and, where that is a
+    stationary point of the constraint violation (a sideways move of a nonholonomic system: a
+    maneuver between mirror-image optima), from the straight line bent by
+    ``GUESS_BUMP sin(pi t / T)`` along each column of the basis of ``D`` at the start, in both
+    directions, in turn: a deterministic break of the symmetry, so that shooting then converges to
+    one of the optima without random perturbations.
+    """
+    ocp = bvp.ocp
+    nq, nv, k = ocp.nq, ocp.nv, ocp.k
+    system = ocp.system
+    _, _, to_chart, _ = chart_problem(ocp, bvp.start[:nq])
+    w0, wT = to_chart(bvp.start[:nq]), to_chart(bvp.goal[:nq])
+    y0, yT = bvp.start[nq:], bvp.goal[nq:]
+    rho = system.basis(bvp.start[:nq])
+    Pi = system.coefficient_map(bvp.start[:nq])
+    T = bvp.T
+
+    def bent(direction):
+        def guess(t):
+            s = t / T
+            w = (1 - s) * w0 + s * wT + GUESS_BUMP * np.sin(np.pi * s) * direction
+            wdot = (wT - w0) / T + GUESS_BUMP * np.pi / T * np.cos(np.pi * s) * direction
+            y = (1 - s) * y0 + s * yT + Pi @ wdot
+            return w, y, np.zeros(ocp.m)
+        return guess
+
+    directions = [None]
+    for c in range(k):
+        e = rho[:, c] / max(np.linalg.norm(rho[:, c]), 1e-300)
+        directions += [e, -e]
+    solution = None
+    for direction in directions:
+        guess = None if direction is None else bent(direction)
+        solution = solve_bvp_direct(bvp, intervals, "trapezoidal", guess, ipopt_options)
+        if solution.success and np.all(np.isfinite(solution.multipliers[0])):
+            return np.array(solution.multipliers[0]), solution
+    return None, solution

@@ -655,9 +655,11 @@ def shoot(bvp: BoundaryValueProblem, method="midpoint", h=0.05, segments: int = 
     method : a registered integrator name or an Integrator (default ``"midpoint"``).
     h : step of the grid ``time_grid(T, h)``.
     segments : number of shooting segments, ``1 <= segments <= steps``.
-    p0 : ``(N,)`` guess of ``(mu, p_y)(0)``; default zero. For multiple shooting the segment
-        states start with ``(q, y)`` on the interpolation from start to goal (``(+)`` and
-        ``difference``) and costates ``p0``.
+    p0 : ``(N,)`` guess of ``(mu, p_y)(0)``; default zero. ``"direct"``: the multipliers of a
+        coarse trapezoidal collocation solve (:func:`geomech.direct.initial_costates`, about 0.1
+        s), which leads shooting to one optimum of a maneuver between mirror-image optima
+        without perturbations. For multiple shooting the segment states start with ``(q, y)``
+        on the interpolation from start to goal (``(+)`` and ``difference``) and costates ``p0``.
     tol : the inf-norm of the residual at which the solve stops (default ``1e-11``).
     max_iter : Levenberg-Marquardt iterations of the direct solve; the continuation in ``T``
         gets ``3 max_iter`` more in all.
@@ -687,8 +689,16 @@ def shoot(bvp: BoundaryValueProblem, method="midpoint", h=0.05, segments: int = 
     newton_tol, newton_max_iter = check_newton_options(newton_tol, newton_max_iter,
                                                        ("newton_tol", "newton_max_iter"))
     N = bvp.ocp.N
-    p0 = np.zeros(N) if p0 is None else real_vector(p0, N, "p0")
     clock = time.perf_counter()
+    warm = ""
+    if isinstance(p0, str):
+        if p0 != "direct":
+            raise GeomechInputError(f"p0 must be an (N,) = ({N},) array of costates, None or 'direct', got {p0!r}")
+        from .direct import initial_costates
+
+        p0, _ = initial_costates(bvp)
+        warm = "p0 from a coarse direct solve; " if p0 is not None else "p0 = 0 (the coarse direct solve failed); "
+    p0 = np.zeros(N) if p0 is None else real_vector(p0, N, "p0")
     horizons = _Horizons(bvp, integrator, float(h), int(segments), newton_tol, newton_max_iter)
     problem = horizons(1.0)
     x0 = problem.unknowns(p0)
@@ -722,7 +732,7 @@ def shoot(bvp: BoundaryValueProblem, method="midpoint", h=0.05, segments: int = 
         success = bool(solve.converged and residual <= max(tol, 1e-9))
         if solve.converged and not success:
             message = f"{message}; but the integrated trajectory misses by {residual:.2e}"
-    return ShootingResult(bvp=bvp, success=success, message=f"{'success' if success else 'FAILED'}: {message}",
+    return ShootingResult(bvp=bvp, success=success, message=f"{'success' if success else 'FAILED'}: {warm}{message}",
                           p0=W[0, -N:].copy(), trajectory=trajectory, residual=float(residual),
                           boundary_residual=boundary, iterations=iterations, evaluations=evaluations,
                           method=integrator.name, h=float(h), segments=int(segments),

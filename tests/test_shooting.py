@@ -288,3 +288,27 @@ def test_bad_options_are_refused(problems, kwargs, match):
         shoot(problems["rotate"], **options)
     with pytest.raises(GeomechInputError, match="BoundaryValueProblem"):
         shoot("not a problem")
+
+
+@pytest.mark.parametrize("goal, T, a, h", [
+    ([0.0, 1.0, math.pi, 0.0, 0.0], 4.0, 0.0, 0.05),   # the U-turn
+    ([0.0, 1.0, 0.0, 0.0, 0.0], 4.0, 0.0, 0.05),       # the park: mirror-image optima
+    ([0.0, 2.0, 0.0, 0.0, 0.0], 20.0, 0.3, 0.1),       # the offset sleigh parking: single shooting from 0 fails
+])
+def test_costates_from_a_coarse_direct_solve(goal, T, a, h):
+    """p0="direct": the multipliers of a coarse trapezoidal solve start shooting close enough to
+    converge with no perturbation and no continuation."""
+    from geomech.direct import initial_costates
+
+    ocp = gm.OptimalControlProblem(gm.models.chaplygin_sleigh(a=a))
+    bvp = BoundaryValueProblem(ocp, [0, 0, 0, 0, 0], goal, T)
+    warm = shoot(bvp, "midpoint", h=h, p0="direct", max_perturbations=0, continuation=False)
+    assert warm.success and warm.residual < 1e-9, warm.message
+    assert warm.perturbations == 0 and warm.continuation_steps == 0 and "direct" in warm.message
+    p0, coarse = initial_costates(bvp)
+    assert coarse.success and abs(coarse.cost - warm.cost) / warm.cost < 0.05  # the same optimum
+    # the multipliers approximate the solved costates (sign and scale)
+    assert np.abs(p0 - warm.p0).max() < 0.2 * max(1.0, np.abs(warm.p0).max())
+    if a:  # from zero, single shooting does not solve this one
+        cold = shoot(bvp, "midpoint", h=h, max_perturbations=0, continuation=False)
+        assert not cold.success
