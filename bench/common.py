@@ -18,7 +18,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 import geomech as gm  # noqa: E402
 
 HERE = Path(__file__).resolve().parent
-#: the paper's experiment (MATH.md section 6): (x, y, th, z1, z2, p_x, p_y, p_th, p1, p2)
+#: the paper's experiment (docs/math.md section 6): (x, y, th, z1, z2, p_x, p_y, p_th, p1, p2)
 PAPER_Z0 = np.array([1.0, 1.0, np.pi, 0.05, 0.05, 0.0, 1.0, 0.0, 0.0, 0.0])
 PAPER_T, PAPER_H = 20.0, 0.005
 IMPLICIT = ["midpoint", "projected-midpoint", "stormer-verlet", "gauss2"]
@@ -83,10 +83,7 @@ def us(seconds, steps) -> str:
 def integrate_python(ocp, z0, T, h, method, **options):
     """The Python reference loop (one casadi call per Newton iteration), whatever the default of
     :func:`geomech.integrate` is."""
-    import inspect
-    if "backend" in inspect.signature(gm.integrate).parameters:
-        options["backend"] = "python"
-    return gm.integrate(ocp, z0, T, h, method, **options)
+    return gm.integrate(ocp, z0, T, h, method, backend="python", **options)
 
 
 def pyplot():

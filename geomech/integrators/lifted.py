@@ -1,4 +1,4 @@
-"""The symplectic integrator induced by a discretization map (paper Prop. 4, MATH.md section 5).
+"""The symplectic integrator induced by a discretization map (paper Prop. 4; docs/math.md section 5).
 
 Cotangent lift: ``R^{T*}(xi, pi, xidot, pidot) = (xi0, p0; xi1, p1)`` with
 ``(xi0, xi1) = R_d(xi, xidot)`` and ``(-p0, p1)`` solving ``DR_d^T (-p0; p1) = (pidot; pi)``.
