@@ -13,7 +13,7 @@ import re
 import casadi as ca
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, assume, given, settings
+from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 import geomech as gm
@@ -173,76 +173,13 @@ def test_boundary_value_problem(ocps, data):
                                 st.lists(moderate, min_size=2, max_size=2)))
     junk_point = st.one_of(junk_vectors(n), st.dictionaries(st.sampled_from(["q", "y", "qdot", "x"]),
                                                             junk_vectors(3), max_size=3))
-    # known defects of BoundaryValueProblem (geomech/shooting.py, not this suite's owner): T as a
-    # string, bytes, a complex number or an int beyond int64 raises TypeError, complex start or
-    # goal are silently made real, a start of magnitude 1e300 reaches numpy's SVD;
-    # test_known_bvp_defects pins them
-    junk_T = junk_scalars.filter(lambda T: not isinstance(T, (str, bytes, complex))
-                                 and not (isinstance(T, int) and abs(T) >= 2 ** 63))
-    junk_point = junk_point.filter(lambda v: not _complex(v) and not _ragged_or_huge(v))
     args, broken = arguments(data, {"start": point, "goal": point, "T": st.floats(0.2, 1.0)},
-                             {"start": junk_point, "goal": junk_point, "T": junk_T})
+                             {"start": junk_point, "goal": junk_point, "T": junk_scalars})
     bvp = call(gm.BoundaryValueProblem, ocp, args["start"], args["goal"], args["T"])
     if broken is None:
         assert bvp is not None
     if bvp is not None:
         assert bvp.start.shape == bvp.goal.shape == (n,) and bvp.T > 0
-
-
-def _complex(value) -> bool:
-    try:
-        return bool(np.iscomplexobj(np.asarray(value)))
-    except (TypeError, ValueError):
-        return False
-
-
-def _ragged(value) -> bool:
-    """A list numpy cannot make an array of."""
-    try:
-        np.asarray(value)
-    except (TypeError, ValueError):
-        return True
-    return False
-
-
-def _ragged_or_huge(value) -> bool:
-    """A list numpy cannot make an array of (ragged), or numbers beyond MAX_STATE_MAGNITUDE."""
-    try:
-        arr = np.asarray(value)
-    except (TypeError, ValueError):
-        return True
-    try:
-        return arr.dtype.kind in "iuf" and bool(np.any(np.abs(arr.astype(float)) > gm.control.MAX_STATE_MAGNITUDE))
-    except (TypeError, ValueError, OverflowError):
-        return False
-
-
-@pytest.mark.xfail(strict=True, reason="geomech/shooting.py _point: as_vector casts complex to real; see the report")
-def test_known_bvp_defect_complex_start(ocps):
-    with pytest.raises(gm.GeomechInputError, match="start"):
-        gm.BoundaryValueProblem(ocps["sleigh"], np.zeros(5) + 1j, np.zeros(5), 1.0)
-
-
-@pytest.mark.xfail(raises=np.linalg.LinAlgError, strict=True, reason="geomech/shooting.py _point and "
-                   "distribution.py: a huge start reaches numpy's SVD; see the report")
-def test_known_bvp_defect_huge_start(ocps):
-    with pytest.raises(gm.GeomechInputError, match="start"):
-        gm.BoundaryValueProblem(ocps["sleigh"], np.array([0.0, 1.0, 0.0, 0.0, 0.0]) * 1e300, np.zeros(5), 1.0)
-
-
-@pytest.mark.xfail(raises=ValueError, strict=True, reason="geomech/system.py configuration: np.size of a ragged "
-                   "list; see the report")
-def test_known_configuration_defect(models):
-    with pytest.raises(gm.GeomechInputError, match="configuration|values|q"):
-        models["sleigh"].configuration([0.0, 0.0, np.array([0.1, 0.2])])
-
-
-@pytest.mark.xfail(raises=TypeError, strict=True, reason="geomech/shooting.py BoundaryValueProblem: "
-                   "np.isscalar('1') is true and np.isfinite('1') raises; see the report")
-@pytest.mark.parametrize("T", ["1", b"1", 1j, 2 ** 70])
-def test_known_bvp_defects(ocps, T):
-    with pytest.raises(gm.GeomechInputError, match=r"\bT\b"):
-        gm.BoundaryValueProblem(ocps["sleigh"], np.zeros(5), np.zeros(5), T)
 
 
 @settings(max_examples=25, deadline=None, suppress_health_check=list(HealthCheck), derandomize=True)
@@ -275,10 +212,7 @@ def test_shoot(ocps, data):
 def test_configuration(models, name, data):
     system = models[name]
     valid = st.one_of(st.integers(0, 2 ** 32 - 1).map(system.random_configuration), good_vectors(system.nv))
-    # a ragged list reaches numpy's own ValueError in system.configuration (geomech/system.py, not
-    # this suite's owner): pinned by test_known_configuration_defect
-    values = data.draw(st.one_of(valid, junk_vectors(system.nq), junk_vectors(system.nv)).filter(
-        lambda v: not _ragged(v)), label="values")
+    values = data.draw(st.one_of(valid, junk_vectors(system.nq), junk_vectors(system.nv)), label="values")
     q = call(system.configuration, values)
     if q is not None:
         assert q.shape == (system.nq,) and np.all(np.isfinite(q))
@@ -305,20 +239,15 @@ def test_integrate_difference_round_trip(models, name, seed, data):
 def test_constraint_constructors(data):
     unit = st.one_of(st.sampled_from(["x", "-y", "z"]), st.lists(moderate, min_size=3, max_size=3).filter(
         lambda v: np.linalg.norm(v) > 1e-3))
-    # known defects of geomech/constraints.py (not this suite's owner), pinned by
-    # test_known_constraint_defects: a complex axis is silently made real, a radius beyond int64
-    # raises TypeError
-    bad_axis = st.one_of(st.sampled_from(["w", "0 0 0", "", [0, 0, 0]]), junk_vectors(3)).filter(
-        lambda v: not _complex(v))
+    bad_axis = st.one_of(st.sampled_from(["w", "0 0 0", "", [0, 0, 0]]), junk_vectors(3))
     args, broken = arguments(data, {
         "frame": st.sampled_from(["blade", "left_wheel"]), "axis": unit,
         "radius": st.one_of(st.none(), st.floats(0.05, 1)), "normal": unit,
         "rows": st.sampled_from(["both", "forward"]), "name": st.one_of(st.none(), st.text(max_size=4))}, {
         "frame": junk_scalars.filter(lambda v: not isinstance(v, str)), "axis": bad_axis,
-        "radius": junk_scalars.filter(lambda v: v is not None and not (isinstance(v, int) and abs(v) >= 2 ** 63)),
+        "radius": junk_scalars.filter(lambda v: v is not None),
         "normal": bad_axis,
-        "rows": junk_scalars.filter(lambda v: v not in ("both", "forward") if isinstance(v, str)
-                                    else np.size(v) <= 1),  # an array: see test_known_constraint_defects
+        "rows": junk_scalars.filter(lambda v: not (isinstance(v, str) and v in ("both", "forward"))),
         "name": st.just(None)})
     knife = call(gm.KnifeEdge, args["frame"], args["axis"], args["name"])
     wheel = call(gm.RollingWheel, args["frame"], args["radius"], args["axis"], args["normal"], args["name"],
@@ -330,14 +259,22 @@ def test_constraint_constructors(data):
     call(gm.LinearConstraint, lambda q: ca.horzcat(ca.sin(q[2]), -ca.cos(q[2]), 0), args["frame"])
 
 
-@pytest.mark.xfail(strict=True, reason="geomech/constraints.py _unit and _positive_number (the lead's): a "
-                   "complex axis is cast to real with a ComplexWarning, a radius beyond int64 raises TypeError; "
-                   "see the report")
-@pytest.mark.parametrize("make", [lambda: gm.KnifeEdge("blade", axis=[1j, 0, 1]),
-                                  lambda: gm.RollingWheel("left_wheel", radius=0.1, normal=[0, 0, 1 + 1j]),
-                                  lambda: gm.RollingWheel("left_wheel", radius=2 ** 70),
-                                  lambda: gm.RollingWheel("left_wheel", rows=np.array(["both", "forward"]))],
-                         ids=["axis", "normal", "radius", "rows-array"])
-def test_known_constraint_defects(make):
-    with pytest.raises(gm.GeomechInputError):
-        make()
+@pytest.mark.parametrize("make", [
+    lambda m, o: gm.KnifeEdge("blade", axis=[1j, 0, 1]),
+    lambda m, o: gm.RollingWheel("left_wheel", radius=0.1, normal=[0, 0, 1 + 1j]),
+    lambda m, o: gm.RollingWheel("left_wheel", rows=np.array(["both", "forward"])),
+    lambda m, o: gm.RollingWheel("left_wheel", normal=[0.0, 0j, None]),
+    lambda m, o: gm.BoundaryValueProblem(o["sleigh"], np.zeros(5) + 1j, np.zeros(5), 1.0),
+    lambda m, o: gm.BoundaryValueProblem(o["sleigh"], np.array([0.0, 1.0, 0.0, 0.0, 0.0]) * 1e300, np.zeros(5), 1.0),
+    lambda m, o: m["sleigh"].configuration([0.0, 0.0, np.array([0.1, 0.2])]),
+    lambda m, o: m["diff_drive"].configuration([0.0, 0.0, 0.0, 0.0, np.inf]),
+    lambda m, o: m["diff_drive"].configuration([0.0, 0.0, 0.0, 0.0, np.nan]),
+] + [lambda m, o, T=T: gm.BoundaryValueProblem(o["sleigh"], np.zeros(5), np.zeros(5), T) for T in ("1", b"1", 1j)],
+    ids=["axis-complex", "normal-complex", "rows-array", "normal-mixed", "start-complex", "start-huge",
+         "configuration-ragged", "coordinates-inf", "coordinates-nan", "T-str", "T-bytes", "T-complex"])
+def test_examples_the_campaign_found(models, ocps, make):
+    """Inputs that reached numpy's or casadi's own errors (or were silently changed) before
+    the lead's input checks, found by these properties run long (400 examples, not derandomized)."""
+    with pytest.raises(gm.GeomechInputError) as excinfo:
+        make(models, ocps)
+    assert not FOREIGN.search(str(excinfo.value)), str(excinfo.value)

@@ -188,11 +188,8 @@ def test_zero_horizon_is_one_sample(paper_ocp, backend, tmp_path):
     assert len(csv.read_text().splitlines()) == 2  # header and the one sample
 
 
-@pytest.mark.xfail(raises=ValueError, strict=True, reason="geomech/distribution.py (the lead's): "
-                   "Distribution._check_basis takes the max of an empty A; see the report")
 def test_holonomic_system_without_constraints(sleigh):
-    """``NonholonomicSystem(robot, [])``: D = TQ, k = nv. Today geomech/distribution.py's
-    _check_basis takes ``np.abs(A).max()`` of the empty (0, nv) A (see the report)."""
+    """``NonholonomicSystem(robot, [])``: D = TQ, k = nv; integrated, its phi_d has no columns."""
     system = gm.NonholonomicSystem(sleigh.robot, [])
     assert (system.c, system.k, system.N) == (0, 3, 6)
     ocp = gm.OptimalControlProblem(system)
@@ -202,8 +199,6 @@ def test_holonomic_system_without_constraints(sleigh):
     assert traj.metrics()["max_abs_energy_error"] < 1e-10  # a quadratic Hamiltonian: midpoint conserves it
 
 
-@pytest.mark.xfail(raises=ValueError, strict=True, reason="geomech/distribution.py (the lead's): "
-                   "the same empty-A max once the zero row is dropped; see the report")
 def test_a_row_that_vanishes_identically(sleigh):
     """``KnifeEdge(axis="z")`` on the planar sleigh is the row 0: it is dropped with a warning
     naming it, and the system left is the holonomic one (same distribution code path)."""
@@ -229,13 +224,11 @@ def test_constraint_inputs_are_named(sleigh, diff_drive):
             gm.KnifeEdge("blade", axis=axis)
 
 
-@pytest.mark.xfail(raises=np.linalg.LinAlgError, strict=True,
-                   reason="geomech/constraints.py / distribution.py (the lead's); see the report")
 def test_rolling_wheel_axle_parallel_to_the_normal(diff_drive):
     """An axle along the ground normal has no rolling direction: a ConstraintError naming the
-    wheel, not numpy's 'SVD did not converge' (the check belongs in geomech/constraints.py or
-    distribution.py, see the report)."""
-    with pytest.raises(gm.ConstraintError, match="left_wheel") as excinfo:
+    wheel, not numpy's 'SVD did not converge'."""
+    with pytest.raises(gm.ConstraintError, match="left_wheel") as excinfo, \
+            pytest.warns(gm.GeomechWarning, match="differs from the axis"):
         gm.NonholonomicSystem(diff_drive.robot, [gm.RollingWheel("left_wheel", radius=0.1, axle="z")])
     assert_clean(excinfo)
 
@@ -243,19 +236,25 @@ def test_rolling_wheel_axle_parallel_to_the_normal(diff_drive):
 KNIFE = [gm.KnifeEdge("blade", axis="-y")]
 
 
-@pytest.mark.xfail(strict=True, reason="geomech/system.py, constraints.py (the lead's): a user's callable that "
-                   "raises, or returns a non-matrix, reaches the user as casadi's own text; see the report")
+CASADI_TEXT = pytest.mark.xfail(strict=True, reason="geomech/system.py, constraints.py (the lead's): the error "
+                                "wraps the callable's exception but keeps casadi's source location and assertion "
+                                "text; see the report")
+
+
 @pytest.mark.parametrize("build", [
-    lambda s: gm.NonholonomicSystem(s.robot, [gm.LinearConstraint(lambda q: q[9], "row")]),
-    lambda s: gm.NonholonomicSystem(s.robot, [gm.LinearConstraint(lambda q: "x", "row")]),
-    lambda s: gm.NonholonomicSystem(s.robot, KNIFE, basis=lambda q: q[9]),
-    lambda s: gm.NonholonomicSystem(s.robot, KNIFE, basis=lambda q: "x"),
-    lambda s: gm.NonholonomicSystem(s.robot, KNIFE, input_matrix=lambda q: q[9]),
-    lambda s: gm.NonholonomicSystem(s.robot, KNIFE, input_matrix=lambda q: "x"),
-    lambda s: gm.NonholonomicSystem(s.robot, None),
-    lambda s: gm.NonholonomicSystem(s.robot, 3),
-], ids=["constraint-index", "constraint-str", "basis-index", "basis-str", "B-index", "B-str", "constraints-None",
-        "constraints-int"])
+    pytest.param(lambda s: gm.NonholonomicSystem(s.robot, [gm.LinearConstraint(lambda q: q[9], "row")]),
+                 id="constraint-index", marks=CASADI_TEXT),
+    pytest.param(lambda s: gm.NonholonomicSystem(s.robot, [gm.LinearConstraint(lambda q: "x", "row")]),
+                 id="constraint-str"),
+    pytest.param(lambda s: gm.NonholonomicSystem(s.robot, KNIFE, basis=lambda q: q[9]), id="basis-index",
+                 marks=CASADI_TEXT),
+    pytest.param(lambda s: gm.NonholonomicSystem(s.robot, KNIFE, basis=lambda q: "x"), id="basis-str"),
+    pytest.param(lambda s: gm.NonholonomicSystem(s.robot, KNIFE, input_matrix=lambda q: q[9]), id="B-index",
+                 marks=CASADI_TEXT),
+    pytest.param(lambda s: gm.NonholonomicSystem(s.robot, KNIFE, input_matrix=lambda q: "x"), id="B-str"),
+    pytest.param(lambda s: gm.NonholonomicSystem(s.robot, None), id="constraints-None"),
+    pytest.param(lambda s: gm.NonholonomicSystem(s.robot, 3), id="constraints-int"),
+])
 def test_the_systems_user_callables_are_wrapped(sleigh, build):
     with pytest.raises(gm.GeomechInputError) as excinfo:
         build(sleigh)
