@@ -9,6 +9,7 @@ a wheel radius, or a user's casadi expression) into named rows, written in the s
 from __future__ import annotations
 
 import abc
+import re
 import warnings
 
 import casadi as ca
@@ -238,9 +239,17 @@ def call_user(function, q, what: str):
     try:
         return function(q)
     except Exception as exc:  # a user's code: whatever it raised, say where and what
-        first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
         raise GeomechInputError(f"{what}: calling it with the ({q.numel()},) configuration symbol q raised "
-                                f"{type(exc).__name__}: {first[:200]}") from None
+                                f"{type(exc).__name__}: {plain_message(exc)}") from None
+
+
+def plain_message(exc) -> str:
+    """The gist of an exception's text in one line: casadi's source locations and assertion
+    headers dropped, the last meaningful line kept (at most 200 characters)."""
+    lines = [line.strip() for line in str(exc).strip().splitlines() if line.strip()]
+    lines = [re.sub(r"\S*casadi/\S*:\d+:\s*", "", line) for line in lines]
+    lines = [line for line in lines if line and not line.startswith(("Assertion", "Error in"))]
+    return (lines[-1] if lines else type(exc).__name__)[:200]
 
 
 def as_sx_matrix(value, what: str) -> ca.SX:
@@ -257,8 +266,7 @@ def as_sx_matrix(value, what: str) -> ca.SX:
         rows = [row if isinstance(row, (list, tuple, np.ndarray)) else [row] for row in value]
         return ca.vertcat(*[ca.horzcat(*row) for row in rows])
     except (TypeError, NotImplementedError, RuntimeError, ValueError) as exc:
-        first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
-        raise GeomechInputError(f"{what}: could not read the returned value as a matrix ({first[:200]})") from None
+        raise GeomechInputError(f"{what}: could not read the returned value as a matrix ({plain_message(exc)})") from None
 
 
 def constraints_from_spec(entries, where: str = "constraints") -> list[Constraint]:
