@@ -236,14 +236,9 @@ def test_rolling_wheel_axle_parallel_to_the_normal(diff_drive):
 KNIFE = [gm.KnifeEdge("blade", axis="-y")]
 
 
-CASADI_TEXT = pytest.mark.xfail(strict=True, reason="geomech/system.py, constraints.py (the lead's): the error "
-                                "wraps the callable's exception but keeps casadi's source location and assertion "
-                                "text; see the report")
-
-
 @pytest.mark.parametrize("build", [
     pytest.param(lambda s: gm.NonholonomicSystem(s.robot, [gm.LinearConstraint(lambda q: q[9], "row")]),
-                 id="constraint-index", marks=CASADI_TEXT),
+                 id="constraint-index"),
     pytest.param(lambda s: gm.NonholonomicSystem(s.robot, [gm.LinearConstraint(lambda q: "x", "row")]),
                  id="constraint-str"),
     pytest.param(lambda s: gm.NonholonomicSystem(s.robot, KNIFE, basis=lambda q: q[9]), id="basis-index",
