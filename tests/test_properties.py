@@ -63,6 +63,15 @@ junk_scalars = st.one_of(
 moderate = st.floats(-2.0, 2.0, allow_nan=False)
 
 
+def _ragged(value) -> bool:
+    """A list numpy cannot make an array of."""
+    try:
+        np.asarray(value)
+    except (TypeError, ValueError):
+        return True
+    return False
+
+
 def good_vectors(size):
     good = st.lists(moderate, min_size=size, max_size=size)
     return st.one_of(good, good.map(np.array), good.map(lambda v: np.array(v)[:, None]))
@@ -188,7 +197,7 @@ def test_shoot(ocps, data):
     ocp = ocps["sleigh"]
     bvp = gm.BoundaryValueProblem(ocp, np.zeros(5), [0.3, 0.0, 0.0, 0.0, 0.0], 0.5)
     args, broken = arguments(data, {
-        "method": st.sampled_from(["midpoint", "rk4", "stormer-verlet"]), "h": st.floats(0.125, 0.5),
+        "method": st.sampled_from(["midpoint", "rk4", "stormer-verlet"]), "h": st.floats(0.125, 0.25),  # two steps at least: segments = 2 is valid
         "segments": st.integers(1, 2), "p0": st.one_of(st.none(), good_vectors(ocp.N)),
         "tol": st.floats(1e-10, 1e-6), "max_iter": st.integers(1, 2), "continuation": st.just(False),
         "max_perturbations": st.integers(0, 1), "newton_tol": st.floats(1e-14, 1e-8),
@@ -239,7 +248,9 @@ def test_integrate_difference_round_trip(models, name, seed, data):
 def test_constraint_constructors(data):
     unit = st.one_of(st.sampled_from(["x", "-y", "z"]), st.lists(moderate, min_size=3, max_size=3).filter(
         lambda v: np.linalg.norm(v) > 1e-3))
-    bad_axis = st.one_of(st.sampled_from(["w", "0 0 0", "", [0, 0, 0]]), junk_vectors(3))
+    # a ragged axis is a known defect of geomech/constraints.py (test_examples_the_campaign_found)
+    bad_axis = st.one_of(st.sampled_from(["w", "0 0 0", "", [0, 0, 0]]), junk_vectors(3)).filter(
+        lambda v: not _ragged(v))
     args, broken = arguments(data, {
         "frame": st.sampled_from(["blade", "left_wheel"]), "axis": unit,
         "radius": st.one_of(st.none(), st.floats(0.05, 1)), "normal": unit,
@@ -269,9 +280,13 @@ def test_constraint_constructors(data):
     lambda m, o: m["sleigh"].configuration([0.0, 0.0, np.array([0.1, 0.2])]),
     lambda m, o: m["diff_drive"].configuration([0.0, 0.0, 0.0, 0.0, np.inf]),
     lambda m, o: m["diff_drive"].configuration([0.0, 0.0, 0.0, 0.0, np.nan]),
+    pytest.param(lambda m, o: gm.RollingWheel("left_wheel", normal=[0.0, 0.0, np.array([0.1, 0.2])]),
+                 marks=pytest.mark.xfail(raises=ValueError, strict=True, reason="geomech/constraints.py _unit "
+                                         "(the lead's): a ragged axis reaches numpy's ValueError; see the report")),
 ] + [lambda m, o, T=T: gm.BoundaryValueProblem(o["sleigh"], np.zeros(5), np.zeros(5), T) for T in ("1", b"1", 1j)],
     ids=["axis-complex", "normal-complex", "rows-array", "normal-mixed", "start-complex", "start-huge",
-         "configuration-ragged", "coordinates-inf", "coordinates-nan", "T-str", "T-bytes", "T-complex"])
+         "configuration-ragged", "coordinates-inf", "coordinates-nan", "normal-ragged", "T-str", "T-bytes",
+         "T-complex"])
 def test_examples_the_campaign_found(models, ocps, make):
     """Inputs that reached numpy's or casadi's own errors (or were silently changed) before
     the lead's input checks, found by these properties run long (400 examples, not derandomized)."""
