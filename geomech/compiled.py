@@ -134,6 +134,9 @@ CFLAGS = ("-fPIC", "-fvisibility=hidden", "-fno-math-errno")
 O2_LIMIT = 150_000
 #: bytes of generated C per casadi instruction of the gradient (for :attr:`MethodSource.rough`)
 BYTES_PER_INSTRUCTION = 24
+#: first use generates the C (and then compiles if it pays) only for a run expected to take this
+#: many times the rough compile estimate in Python
+ROUGH_MARGIN = 3.0
 #: a translation unit larger than this (bytes of C) is compiled at -O0: gcc's register allocation
 #: at -O1 grows much faster than linearly in a function's size (measured: 0.33 MB 4.3 s, 0.64 MB
 #: about 4 s more, 1.6 MB over 100 s; -O0 1.6 MB 5-12 s), and -O0 code runs about 2.3x slower
@@ -1057,13 +1060,15 @@ class _FirstUse:
         if step_seconds is None:  # no Python step measured yet
             return None
         expected = self.python_seconds + step_seconds * remaining
-        if expected >= source.rough and expected >= source.estimate:  # the rough one spares the C's generation
+        # generating the C (for the better estimate) holds the GIL for up to seconds: only for runs
+        # that the rough estimate says are much longer than the compile
+        if expected >= ROUGH_MARGIN * source.rough and expected >= source.estimate:
             self._build = source.start_build()
         elif not self._explained:
             self._explained = True
             log.debug("running %s for %s in Python: %d steps of %.2g s, compiling would take about %.1f s",
                       source.name, source.system, remaining, step_seconds,
-                      source.rough if expected < source.rough else source.estimate)
+                      source.rough if expected < ROUGH_MARGIN * source.rough else source.estimate)
         return None
 
 
