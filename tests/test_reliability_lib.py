@@ -127,6 +127,18 @@ def test_ocp_numeric_api_refuses_complex_and_booleans(paper_ocp):
                                   np.arange(1, 11))
 
 
+@pytest.mark.xfail(strict=True, reason="geomech/model.py as_vector and space.py _float_vector (the lead's): a list "
+                   "that mixes booleans with numbers becomes floats; see the report")
+@pytest.mark.parametrize("build", [
+    lambda ocp: gm.BoundaryValueProblem(ocp, [True, 0.0, 0.0, 0.0, 0.0], np.zeros(5), 1.0),
+    lambda ocp: ocp.system.configuration([True, 0.0, 0.0]),
+    lambda ocp: ocp.system.basis([0.0, False, 0.0]),
+], ids=["bvp-start", "configuration", "basis"])
+def test_booleans_inside_lists_are_not_numbers(paper_ocp, build):
+    with pytest.raises(gm.GeomechInputError, match="real numbers|boolean"):
+        build(paper_ocp)
+
+
 @pytest.mark.parametrize("scale", [1e300, 1e120])
 def test_a_huge_state_is_refused_at_the_boundary(paper_ocp, scale):
     for z0 in (PAPER_Z0 * scale, np.r_[scale, PAPER_Z0[1:]], np.r_[PAPER_Z0[:5], PAPER_Z0[5:] * scale]):
