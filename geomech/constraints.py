@@ -9,12 +9,12 @@ a wheel radius, or a user's casadi expression) into named rows, written in the s
 from __future__ import annotations
 
 import abc
-import re
 import warnings
 
 import casadi as ca
 import numpy as np
 
+from .checks import as_vector, casadi_message
 from .errors import ConstraintError, GeomechInputError, GeomechWarning
 from .model import RobotModel, skew
 
@@ -41,10 +41,13 @@ def _unit(axis, name):
         if axis not in _NAMED_AXES:
             raise ConstraintError(f"{name} must be one of {sorted(_NAMED_AXES)} or a 3-vector, got {axis!r}")
         axis = _NAMED_AXES[axis]
-    if isinstance(axis, (dict, bool)) or not isinstance(axis, (list, tuple, np.ndarray)) or \
-            any(isinstance(x, (bool, str, complex, np.complexfloating)) for x in np.ravel(np.asarray(axis, dtype=object))):
+    if isinstance(axis, (list, tuple, np.ndarray)):
+        try:
+            a = as_vector(axis, None, name)
+        except GeomechInputError as exc:
+            raise ConstraintError(f"{exc}; give one of {sorted(_NAMED_AXES)} or three numbers") from None
+    else:
         raise ConstraintError(f"{name} must be one of {sorted(_NAMED_AXES)} or a 3-vector of numbers, got {axis!r}")
-    a = np.asarray(axis, dtype=float).reshape(-1)
     if a.shape != (3,) or not np.all(np.isfinite(a)) or np.linalg.norm(a) < 1e-12:
         raise ConstraintError(f"{name} must be a non-zero finite 3-vector, got {axis!r}")
     return a / np.linalg.norm(a)
@@ -240,16 +243,7 @@ def call_user(function, q, what: str):
         return function(q)
     except Exception as exc:  # a user's code: whatever it raised, say where and what
         raise GeomechInputError(f"{what}: calling it with the ({q.numel()},) configuration symbol q raised "
-                                f"{type(exc).__name__}: {plain_message(exc)}") from None
-
-
-def plain_message(exc) -> str:
-    """The gist of an exception's text in one line: casadi's source locations and assertion
-    headers dropped, the last meaningful line kept (at most 200 characters)."""
-    lines = [line.strip() for line in str(exc).strip().splitlines() if line.strip()]
-    lines = [re.sub(r"\S*casadi/\S*:\d+:\s*", "", line) for line in lines]
-    lines = [line for line in lines if line and not line.startswith(("Assertion", "Error in"))]
-    return (lines[-1] if lines else type(exc).__name__)[:200]
+                                f"{type(exc).__name__}: {casadi_message(exc)}") from None
 
 
 def as_sx_matrix(value, what: str) -> ca.SX:
@@ -266,7 +260,7 @@ def as_sx_matrix(value, what: str) -> ca.SX:
         rows = [row if isinstance(row, (list, tuple, np.ndarray)) else [row] for row in value]
         return ca.vertcat(*[ca.horzcat(*row) for row in rows])
     except (TypeError, NotImplementedError, RuntimeError, ValueError) as exc:
-        raise GeomechInputError(f"{what}: could not read the returned value as a matrix ({plain_message(exc)})") from None
+        raise GeomechInputError(f"{what}: could not read the returned value as a matrix ({casadi_message(exc)})") from None
 
 
 def constraints_from_spec(entries, where: str = "constraints") -> list[Constraint]:

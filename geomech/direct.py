@@ -484,7 +484,7 @@ def initial_costates(bvp, intervals: int = 40, ipopt_options=None):
     one of the optima without random perturbations.
     """
     ocp = bvp.ocp
-    nq, nv, k = ocp.nq, ocp.nv, ocp.k
+    nq, k = ocp.nq, ocp.k
     system = ocp.system
     _, _, to_chart, _ = chart_problem(ocp, bvp.start[:nq])
     w0, wT = to_chart(bvp.start[:nq]), to_chart(bvp.goal[:nq])

@@ -453,27 +453,3 @@ def check_inertias(model: pin.Model):
                 f"{where} has a rotational inertia with principal moments {eig.tolist()}, which no rigid "
                 "body has (they must be >= 0 and satisfy the triangle inequality I1 <= I2 + I3); fix the "
                 "URDF's <inertia>")
-
-
-def as_vector(x, size: int, name: str) -> np.ndarray:
-    """``x`` as a finite float ``(size,)`` array of real numbers (not strings, booleans or complex
-    numbers), else a ValueError naming ``name``."""
-    try:
-        raw = np.asarray(x)
-        if raw.dtype.kind not in "iuf" or isinstance(x, (str, bytes)):
-            raise TypeError
-        arr = raw.astype(float)
-    except (TypeError, ValueError, OverflowError):
-        raise GeomechInputError(f"{name} must be a sequence of {size} real numbers, got {_short(x)}") from None
-    if arr.ndim == 2 and 1 in arr.shape:
-        arr = arr.ravel()
-    if arr.shape != (size,):
-        raise GeomechInputError(f"{name} must have shape ({size},), got shape {arr.shape}")
-    if not np.all(np.isfinite(arr)):
-        raise GeomechInputError(f"{name} has non-finite entries: {arr}")
-    return arr
-
-
-def _short(x) -> str:
-    text = repr(x)
-    return text if len(text) <= 200 else text[:200] + "..."

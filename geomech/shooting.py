@@ -62,11 +62,11 @@ import casadi as ca
 import numpy as np
 
 from . import integrators
-from .control import OptimalControlProblem, real_vector
+from .control import OptimalControlProblem
 from .errors import ConstraintError, GeomechInputError, NewtonConvergenceError, SolverError
 from .integrate import check_arguments, check_newton_options, integrate, positive_integer, real_number, time_grid
 from .integrators.base import NEWTON_MAX_ITER, NEWTON_TOL, NewtonFailure
-from .model import as_vector
+from .checks import as_vector
 from .trajectory import Trajectory
 
 __all__ = ["BoundaryValueProblem", "ShootingResult", "shoot"]
@@ -293,7 +293,7 @@ class _Shooting:
         self.S = segments
         self.size = N + 2 * N * (segments - 1)
         self.geometry = _geometry(bvp.ocp)
-        nq, k = self.ocp.nq, self.ocp.k
+        nq = self.ocp.nq
         # reference configurations and velocities of the segment states: start to goal
         self.references = []
         for s in range(self.S):
@@ -362,7 +362,7 @@ class _Shooting:
 
     def __call__(self, x):
         """Residual ``(size,)`` and Jacobian ``(size, size)`` at ``x``; raises _FlowFailure."""
-        N, S, nq, nv = self.N, self.S, self.ocp.nq, self.ocp.nv
+        N, S, nq = self.N, self.S, self.ocp.nq
         W = self.initial_states(x)
         r = np.empty(self.size)
         Jr = np.zeros((self.size, self.size))
@@ -698,7 +698,7 @@ def shoot(bvp: BoundaryValueProblem, method="midpoint", h=0.05, segments: int = 
 
         p0, _ = initial_costates(bvp)
         warm = "p0 from a coarse direct solve; " if p0 is not None else "p0 = 0 (the coarse direct solve failed); "
-    p0 = np.zeros(N) if p0 is None else real_vector(p0, N, "p0")
+    p0 = np.zeros(N) if p0 is None else as_vector(p0, N, "p0")
     horizons = _Horizons(bvp, integrator, float(h), int(segments), newton_tol, newton_max_iter)
     problem = horizons(1.0)
     x0 = problem.unknowns(p0)
@@ -745,7 +745,7 @@ def _assemble(problem, W, newton_tol, newton_max_iter):
     :func:`geomech.integrate` on the grid the residual used, joined at the segment ends; with
     its residual (inf-norm of continuity gaps and boundary) and boundary residual ``(N,)``.
     ``(None, reason, None)`` if a segment cannot be integrated."""
-    ocp, N = problem.ocp, problem.N
+    ocp = problem.ocp
     ts, zs, its, seconds = [], [], [], 0.0
     gap = 0.0
     for s in range(problem.S):

@@ -36,6 +36,7 @@ from dataclasses import dataclass, field
 import casadi as ca
 import numpy as np
 
+from .checks import as_vector
 from .errors import GeomechInputError, UnsupportedJointError
 
 #: |angle| below which sin(x)/x and its relatives are evaluated by their Taylor series
@@ -482,7 +483,7 @@ class ConfigurationSpace:
 
     def from_coordinates(self, values, name: str = "q") -> np.ndarray:
         """``q`` ``(nq,)`` from ``nv`` coordinates (see :meth:`JointSpace.from_coordinates`)."""
-        c = _float_vector(values, name)
+        c = as_vector(values, None, name)
         if c.shape != (self.nv,):
             raise GeomechInputError(f"{name} must have nv = {self.nv} coordinates, got {c.size}")
         return np.array([x for j in self.joints for x in j.from_coordinates(c[j.idx_v:j.idx_v + j.nv])])
@@ -490,7 +491,7 @@ class ConfigurationSpace:
     def check(self, q, name: str = "q") -> np.ndarray:
         """``q`` as a finite ``(nq,)`` array whose unit complex numbers and quaternions have norm
         1 within ``UNIT_TOLERANCE``, else a :class:`GeomechInputError` naming the joint."""
-        arr = _float_vector(q, name)
+        arr = as_vector(q, None, name)
         if arr.shape != (self.nq,):
             hint = ""
             if arr.size == self.nv and self.nv != self.nq:
@@ -514,20 +515,3 @@ class ConfigurationSpace:
     def describe(self) -> str:
         """One line: each joint with its kind and sizes."""
         return ", ".join(f"{j.name}: {j.kind} nq={j.nq} nv={j.nv}" for j in self.joints)
-
-
-def _float_vector(x, name):
-    if isinstance(x, (str, bytes)) or x is None:
-        raise GeomechInputError(f"{name} must be a sequence of numbers, got {x!r}")
-    try:
-        arr = np.asarray(x)
-    except (TypeError, ValueError):
-        raise GeomechInputError(f"{name} must be a sequence of numbers, got {x!r}") from None
-    if arr.dtype.kind not in "iuf":
-        raise GeomechInputError(f"{name} must be a sequence of real numbers, got {x!r}")
-    arr = arr.astype(float)
-    if arr.ndim == 2 and 1 in arr.shape:
-        arr = arr.ravel()
-    if arr.ndim != 1:
-        raise GeomechInputError(f"{name} must be a vector, got shape {arr.shape}")
-    return arr

@@ -13,7 +13,8 @@ from .constraints import as_sx_matrix, call_user
 from .distribution import Chart, Distribution, assemble_constraints
 from .errors import ConstraintError, GeomechInputError, GeomechWarning
 from .hamel import hamel_drift
-from .model import RobotModel, as_vector
+from .checks import as_vector
+from .model import RobotModel
 
 
 def input_matrix_expr(input_matrix, q, k) -> ca.SX:
@@ -163,7 +164,7 @@ class NonholonomicSystem:
         value for each prismatic / revolute joint, the angle of a continuous joint, ``(x, y,
         th)`` of a planar joint, a rotation vector for a spherical joint, position and rotation
         vector for a free-flyer."""
-        values = as_vector(values, np.size(values) if _flat(values) else -1, "configuration values")
+        values = as_vector(values, None, "configuration values")
         if values.size == self.nv and self.nv != self.nq:
             return self.space.from_coordinates(values)
         return self._q(values)
@@ -288,16 +289,6 @@ class NonholonomicSystem:
         return (f"NonholonomicSystem({self.name!r}, nq={self.nq}, nv={self.nv}, k={self.k}, "
                 f"constraints={self.constraint_names})")
 
-
-
-def _flat(values) -> bool:
-    """Whether ``values`` is a flat sequence of scalars (not ragged, not a string)."""
-    if isinstance(values, (str, bytes)):
-        return False
-    try:
-        return np.asarray(values).ndim == 1
-    except (TypeError, ValueError):
-        return False
 
 
 def _coordinate_names(robot):

@@ -63,15 +63,6 @@ junk_scalars = st.one_of(
 moderate = st.floats(-2.0, 2.0, allow_nan=False)
 
 
-def _ragged(value) -> bool:
-    """A list numpy cannot make an array of."""
-    try:
-        np.asarray(value)
-    except (TypeError, ValueError):
-        return True
-    return False
-
-
 def good_vectors(size):
     good = st.lists(moderate, min_size=size, max_size=size)
     return st.one_of(good, good.map(np.array), good.map(lambda v: np.array(v)[:, None]))
@@ -248,9 +239,7 @@ def test_integrate_difference_round_trip(models, name, seed, data):
 def test_constraint_constructors(data):
     unit = st.one_of(st.sampled_from(["x", "-y", "z"]), st.lists(moderate, min_size=3, max_size=3).filter(
         lambda v: np.linalg.norm(v) > 1e-3))
-    # a ragged axis is a known defect of geomech/constraints.py (test_examples_the_campaign_found)
-    bad_axis = st.one_of(st.sampled_from(["w", "0 0 0", "", [0, 0, 0]]), junk_vectors(3)).filter(
-        lambda v: not _ragged(v))
+    bad_axis = st.one_of(st.sampled_from(["w", "0 0 0", "", [0, 0, 0]]), junk_vectors(3))
     args, broken = arguments(data, {
         "frame": st.sampled_from(["blade", "left_wheel"]), "axis": unit,
         "radius": st.one_of(st.none(), st.floats(0.05, 1)), "normal": unit,
@@ -280,9 +269,7 @@ def test_constraint_constructors(data):
     lambda m, o: m["sleigh"].configuration([0.0, 0.0, np.array([0.1, 0.2])]),
     lambda m, o: m["diff_drive"].configuration([0.0, 0.0, 0.0, 0.0, np.inf]),
     lambda m, o: m["diff_drive"].configuration([0.0, 0.0, 0.0, 0.0, np.nan]),
-    pytest.param(lambda m, o: gm.RollingWheel("left_wheel", normal=[0.0, 0.0, np.array([0.1, 0.2])]),
-                 marks=pytest.mark.xfail(raises=ValueError, strict=True, reason="geomech/constraints.py _unit "
-                                         "(the lead's): a ragged axis reaches numpy's ValueError; see the report")),
+    lambda m, o: gm.RollingWheel("left_wheel", normal=[0.0, 0.0, np.array([0.1, 0.2])]),
 ] + [lambda m, o, T=T: gm.BoundaryValueProblem(o["sleigh"], np.zeros(5), np.zeros(5), T) for T in ("1", b"1", 1j)],
     ids=["axis-complex", "normal-complex", "rows-array", "normal-mixed", "start-complex", "start-huge",
          "configuration-ragged", "coordinates-inf", "coordinates-nan", "normal-ragged", "T-str", "T-bytes",

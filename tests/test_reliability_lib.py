@@ -127,8 +127,6 @@ def test_ocp_numeric_api_refuses_complex_and_booleans(paper_ocp):
                                   np.arange(1, 11))
 
 
-@pytest.mark.xfail(strict=True, reason="geomech/model.py as_vector and space.py _float_vector (the lead's): a list "
-                   "that mixes booleans with numbers becomes floats; see the report")
 @pytest.mark.parametrize("build", [
     lambda ocp: gm.BoundaryValueProblem(ocp, [True, 0.0, 0.0, 0.0, 0.0], np.zeros(5), 1.0),
     lambda ocp: ocp.system.configuration([True, 0.0, 0.0]),
