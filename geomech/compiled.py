@@ -30,9 +30,14 @@ times, the midpoint's predictor and residual once each, and casadi's code genera
 once per library (with the derivatives ``newton="newton"`` needs, once each). Only when the
 vector field is small (at most :data:`INLINE_LIMIT` casadi instructions: the sleigh, short
 trailer chains) are the four functions expanded into SX and simplified as a whole, which is
-faster for tiny problems. The C is compiled at ``-O2`` when it is small and at ``-O1`` above
-:data:`O2_LIMIT` bytes (measured: on the two-wheel cart's 15k-node gradient ``-O1`` compiles in
-2/3 of ``-O2``'s time and runs as fast; ``-O0`` is 6x faster to compile and 2.3x slower to run).
+faster for tiny problems (a kernel that cannot be built in MX is expanded too). Compiler flags,
+measured with gcc 12: small code (at most :data:`O2_LIMIT` bytes) in one unit at ``-O2`` (the
+sleigh: the paper experiment's 0.47 us per midpoint step); larger code is split, each generated
+function over :data:`SPLIT_LIMIT` bytes in a translation unit of its own, compiled in parallel
+(one compiler per CPU), at ``-O1`` (on a 15k-instruction gradient 2/3 of ``-O2``'s compile time,
+the same speed), at ``-O0`` if it runs once per step only (the projected map's chord matrix) or
+is over :data:`O0_LIMIT` bytes (gcc's register allocation at ``-O1`` is superlinear in a
+function's size: 0.33 MB took 4 s, 1.6 MB over 100 s; at ``-O0`` 5 to 12 s, code 2.3x slower).
 
 casadi generates C for these functions; a small C driver (below) loops over the steps and the
 kernels and iterates each kernel until the reference's convergence test holds (a loop with an
@@ -60,32 +65,37 @@ the exact check (:meth:`~geomech.distribution.Distribution.check_along`) run.
 :func:`integrate_batch` calls the driver from a thread pool (ctypes releases the GIL), one
 trajectory per call, so each trajectory is computed exactly as by :func:`integrate_compiled`.
 
-The cache. A library is cached in ``$GEOMECH_CACHE`` (default ``~/.cache/geomech``) under the
-sha256 of the generated C (kernels and driver), the compiler command and the casadi version:
-generating the C from the MX kernels takes milliseconds, and the key is computed once per
-problem and method (kept on the problem). Loaded libraries are kept per process in a dict keyed
-by it, so another problem object with the same functions loads nothing. Integrity: when a
-library is built its sha256 is written to ``<library>.sha256`` (atomically, before the fsynced
-library is renamed into place); a library is loaded only from bytes that match it, copied to an
-anonymous in-memory file first (Linux ``memfd``), so a cache file truncated or overwritten later
-cannot reach the process; a library that does not match is rebuilt, with one
+The cache. A library is cached in ``$GEOMECH_CACHE`` (default ``~/.cache/geomech``) under a
+sha256 key of what determines its code: the serialized SX kernels of the Python loop
+(``integrator.kernels(ocp)``, which the Python loop builds anyway; each kernel serialized once
+per problem, also when several methods share it) and ``G_D``, the sources that
+turn them into C (:data:`_SOURCES`), this module's limits, the compiler and the casadi version.
+The key is computed once per problem and method (kept on the problem); libraries loaded are kept
+per process in a dict keyed by it, so another problem object with the same functions loads
+nothing; the MX kernels and the C are generated only to compile. Integrity: when a library is
+built its sha256 is written to ``<library>.sha256`` (atomically, before the fsynced library is
+renamed into place); a library is loaded only from bytes that match it, copied to an anonymous
+in-memory file first (Linux ``memfd``), so a cache file truncated or overwritten later cannot
+reach the process; a library that does not match is rebuilt, with one
 :class:`~geomech.errors.GeomechWarning`. Without a C compiler (``backend="casadi"``) the same
 functions run in casadi's virtual machine, unrolled for a fixed number of iterations and
 accumulated over the steps with ``mapaccum``.
 
-First use (``backend="adaptive"``, what :func:`geomech.integrate` runs by default). A library
+First use (``backend="adaptive"``, the rule for :func:`geomech.integrate`'s default). A library
 in memory or in the cache is always used. Otherwise the run starts on the Python reference
-loop, which measures its seconds per step; once the Python seconds this run is expected to take
-(plus those already spent on this problem and method in this process) reach the estimated
-compile time (:func:`compile_estimate`: the generated C's size, calibrated by
-``bench/first_use.py``), the library is compiled in a background thread while the run goes on
-in Python, and the run switches to it when it is loaded. A short run on a cold cache is thus
-never slower than the Python loop (it compiles nothing), a long one pays no wait. A compile
-still running when a run ends finishes in the background (the next run uses it); at exit it is
-stopped and its files removed. Compiling logs ``compiling <method> for <system> (first use,
-about <s> s), cached in <dir>`` and ``compiled <method> for <system> in <s> s`` at INFO on the
-``geomech`` logger. ``backend="auto"`` and ``"c"`` compile before the run (and wait for one in
-the background).
+loop, which measures its seconds per step (after a first, warm-up step). Once the Python seconds
+this run is expected to take (plus those already spent on this problem and method in this
+process) reach :data:`ROUGH_MARGIN` times a rough compile estimate (:attr:`MethodSource.rough`,
+from the gradient's size) and then the estimate of the generated C (:func:`compile_estimate`,
+per translation unit, calibrated with ``bench/first_use.py`` and corrected in-process by the
+compiles measured), the library is compiled in a background thread (``nice``, one CPU fewer)
+while the run goes on in Python, and the run switches to it when it is loaded. A short run on a
+cold cache thus compiles nothing and costs the Python loop plus the key; a long one pays no
+wait. A compile still running when a run ends finishes in the background (the next run uses
+it); at exit it is stopped and its files removed. Compiling logs ``compiling <method> for
+<system> (first use, about <s> s), cached in <dir>`` and ``compiled <method> for <system> in <s>
+s`` at INFO on the ``geomech`` logger. ``backend="auto"`` and ``"c"`` compile before the run
+(and wait for a compile running in the background).
 
 Only problems whose Hamiltonian is an SX expression (``ocp.symbol is casadi.SX``: the costs
 quadratic in ``u``) are compiled; :func:`applies` says whether a problem and method qualify.
@@ -596,12 +606,23 @@ def basis_condition_function(ocp) -> ca.Function:
         return cache["basis_gd"]
 
 
-def _basis_serialized(ocp) -> str:
-    """The serialized ``G_D(q)`` that ``basis_gd`` is made of (for the cache key; cached on the problem)."""
+def _function_digest(ocp, f: ca.Function) -> str:
+    """sha256 of ``f``'s serialized form, once per function object and problem (the kernels of a
+    composition are its parts' kernels: each is serialized once)."""
+    digests = ocp.__dict__.setdefault("_compiled_cache", {}).setdefault("digests", {})
+    with _LOCK:
+        if id(f) not in digests:
+            digests[id(f)] = (f, hashlib.sha256(f.serialize().encode()).hexdigest())  # f kept: its id stays its own
+        return digests[id(f)][1]
+
+
+def _basis_digest(ocp) -> str:
+    """sha256 of the serialized ``G_D(q)`` that ``basis_gd`` is made of (cached on the problem)."""
     cache = ocp.__dict__.setdefault("_compiled_cache", {})
     with _LOCK:
         if "G_D" not in cache:
-            cache["G_D"] = ca.Function("G_D", [ocp.system.robot.q], [ocp.system.distribution.G_D]).serialize()
+            G_D = ca.Function("G_D", [ocp.system.robot.q], [ocp.system.distribution.G_D])
+            cache["G_D"] = hashlib.sha256(G_D.serialize().encode()).hexdigest()
         return cache["G_D"]
 
 
@@ -639,10 +660,10 @@ class MethodSource:
         digest = hashlib.sha256()
         parts = [ca.__version__, self.cc,
                  repr((CFLAGS, O2_LIMIT, O0_LIMIT, SPLIT_LIMIT, INLINE_LIMIT, CHORD_STALL, CHORD_SLOW)),
-                 _source_digest(), repr(integrator.cache_key()), mode, str(self.nz), _basis_serialized(ocp)]
+                 _source_digest(), repr(integrator.cache_key()), mode, str(self.nz), _basis_digest(ocp)]
         for kernel, fraction in kernels:
-            parts += [repr((kernel.nw, float(fraction)))] + [f.serialize() for f in (kernel.guess, kernel.residual,
-                                                                                    kernel.output)]
+            parts += [repr((kernel.nw, float(fraction)))] + [_function_digest(ocp, f) for f in (
+                kernel.guess, kernel.residual, kernel.output)]
         for part in parts:
             digest.update(part.encode())
             digest.update(b"\0")
