@@ -9,11 +9,13 @@ How a step is compiled. Each kernel ``r(w; z0, h) = 0``, ``z1 = out(w; z0, h)`` 
 casadi functions::
 
     guess(z0, h)             -> (w_0, J)       the kernel's predictor (and M's data, if any)
-    residual(w, z0, h)       -> (r, |r|)
+    residual(w, z0, h)       -> r
     correct(w, r, J, z0, h)  -> w - M^{-1} r
     output(w, z0, h)         -> z1
 
-``|r|`` is the inf-norm relative to ``max(1, |z0|_inf)``, as in the reference Newton. The
+The driver takes ``|r|``, the inf-norm relative to ``max(1, |z0|_inf)``, as in the reference
+Newton (in C: a loop of comparisons, where casadi's ``mmax`` calls libm's ``fmax`` per entry,
+a fifth of a sleigh step). The
 iteration matrix ``M`` is, for ``newton="chord"`` (the default), the Jacobian ``dr/dw`` at
 ``h = 0``: a constant matrix for the chart lifts and the Runge-Kutta methods (inverted once, in
 numbers), and for the projected map a block-triangular one evaluated at the predictor (its
@@ -511,7 +513,7 @@ def _as_sx(f: ca.Function) -> ca.Function:
 
 def kernel_functions(kernel, index: int, N2: int, mode: str, inline: bool = True, symbol=ca.MX) -> dict:
     """The casadi functions of one kernel (module docstring): ``guess(z0, h) -> (w_0, J)``,
-    ``residual(w, z0, h) -> (r, |r|)``, ``correct(w, r, J, z0, h) -> w - M^{-1} r`` and
+    ``residual(w, z0, h) -> r``, ``correct(w, r, J, z0, h) -> w - M^{-1} r`` and
     ``output(w, z0, h) -> z1``; explicit kernels (``nw = 0``) have only ``output(z0, h) -> z1``.
     ``N2`` is the state size ``nz``. Built in MX: the functions the kernel calls (the view's
     gradient, the discretization map) stay calls; ``inline=True`` expands each into one SX
@@ -548,7 +550,7 @@ def kernel_functions(kernel, index: int, N2: int, mode: str, inline: bool = True
         jn, data, dw = symbol.sym("J", 0), symbol(0, 1), solve(J, rw)
     return {
         "guess": finish(ca.Function(f"{name}_guess", [z, h], [w_guess, data])),
-        "residual": finish(ca.Function(f"{name}_res", [w, z, h], [r, _relative_norm(r, z)])),
+        "residual": finish(ca.Function(f"{name}_res", [w, z, h], [r])),
         "correct": finish(ca.Function(f"{name}_corr", [w, rw, jn, z, h], [w - dw])),
         "output": finish(ca.Function(f"{name}_out", [w, z, h], [z1])),
         "nw": nw,
@@ -1129,6 +1131,16 @@ _DRIVER = r"""
 
 /* The reference's test; for the chord a stall counts as round-off only if some iteration
    contracted the residual by CHORD_STALL or more (drop: the smallest ratio so far). */
+/* |r|_inf / max(1, |z|_inf), the reference's relative residual; a NaN anywhere gives NaN (a
+   loop of comparisons, not libm's fmax, which drops NaNs and is a call per entry). */
+static double gm_norm(const double* r, long nr, const double* z) {
+  double m = 0, s = 1, a;
+  long j;
+  for (j = 0; j < nr; j++) { a = fabs(r[j]); if (!(a <= m)) m = a; }
+  for (j = 0; j < N2; j++) { a = fabs(z[j]); if (!(a <= s)) s = a; }
+  return m / s;
+}
+
 static int gm_converged(double rn, double rp, double drop, double tol, double floor_, int chord) {
   if (rn <= tol) return 1;
   if (rn <= floor_ && rn > 0.5 * rp) return chord ? (drop <= @STALL@) : 1;
@@ -1177,8 +1189,9 @@ _IMPLICIT = r"""
       long it = 0;
       arg[0] = za; arg[1] = &hk; res[0] = w; res[1] = jn;
       k@K@_guess(arg, res, iw, wrk, 0);
-      arg[0] = w; arg[1] = za; arg[2] = &hk; res[0] = r; res[1] = &rn;
+      arg[0] = w; arg[1] = za; arg[2] = &hk; res[0] = r;
       k@K@_res(arg, res, iw, wrk, 0);
+      rn = gm_norm(r, @KNW@, za);
       while (!gm_converged(rn, rp, drop, tol, floor_, @CHORD@)) {
         if (it >= max_iter || !(rn < 1e300) || (@CHORD@ && it >= 2 && rn > floor_ && rn > @SLOW@ * rp)) {
           ok = 0;
@@ -1188,8 +1201,9 @@ _IMPLICIT = r"""
         k@K@_corr(arg, res, iw, wrk, 0);
         t = w; w = w2; w2 = t;
         rp = rn;
-        arg[0] = w; arg[1] = za; arg[2] = &hk; res[0] = r; res[1] = &rn;
+        arg[0] = w; arg[1] = za; arg[2] = &hk; res[0] = r;
         k@K@_res(arg, res, iw, wrk, 0);
+        rn = gm_norm(r, @KNW@, za);
         if (rn < drop * rp) drop = rn / rp;
         it++;
       }
@@ -1267,12 +1281,12 @@ class CompiledCasadi:
                 zz = p["output"](zz, hk)
                 continue
             w, jn = p["guess"](zz, hk)
-            r, rn = p["residual"](w, zz, hk)
-            kernel_norms = [rn]
+            r = p["residual"](w, zz, hk)
+            kernel_norms = [_relative_norm(r, zz)]
             for _ in range(K):
                 w = p["correct"](w, r, jn, zz, hk)
-                r, rn = p["residual"](w, zz, hk)
-                kernel_norms.append(rn)
+                r = p["residual"](w, zz, hk)
+                kernel_norms.append(_relative_norm(r, zz))
             norms.append(ca.vertcat(*kernel_norms))
             zz = p["output"](w, zz, hk)
         self.kernels = len(norms)
