@@ -1064,9 +1064,10 @@ class _FirstUse:
                 return None
             try:
                 self._method = self._build.result()
-            except CompilerUnavailable as exc:
+            except Exception as exc:  # noqa: BLE001 (no compiler, an unwritable cache, a library that does not load)
                 self._failed = True
-                warnings.warn(f"{exc}; running the Python loop instead", GeomechWarning, stacklevel=4)
+                warnings.warn(f"compiling {self.integrator.name} failed ({exc}); running the Python loop instead",
+                              GeomechWarning, stacklevel=4)
             return self._method
         source = method_source(self.ocp, self.integrator, self.mode)
         try:
