@@ -166,9 +166,10 @@ def main(quick=False):
                 shutil.rmtree(cold_compile, ignore_errors=True)
     rows = []
     for (model, name), r in results.items():
+        adaptive = fmt(r["adaptive cold"]) + (" *" if r["compiled during it"] else "")
         rows.append([model, name, f"{r['kB']:.0f}", r["levels"], f"{r['generate']:.2f}", f"{r['estimate']:.1f}",
-                     f"{r['compile']:.1f}", fmt(r["python"]), fmt(r["adaptive cold"]) + (" *" if r["compiled during it"] else ""),
-                     fmt(r["cached first"]), fmt(r["compiled"], 4), fmt(r["lookup"] and r["lookup"] * 1e3, 1)])
+                     f"{r['compile']:.1f}", fmt(r["python"]), adaptive, fmt(r["cached first"]), fmt(r["compiled"], 4),
+                     fmt(r["lookup"] and r["lookup"] * 1e3, 1)])
     print()
     print(table(["model", "method", "C kB", "units' -O", "generate s", "estimate s", "compile s", "python s",
                  "adaptive cold s", "cached first s", "compiled s", "lookup ms"], rows))

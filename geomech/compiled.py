@@ -39,7 +39,8 @@ function over :data:`SPLIT_LIMIT` bytes in a translation unit of its own, compil
 (one compiler per CPU), at ``-O1`` (on a 15k-instruction gradient 2/3 of ``-O2``'s compile time,
 the same speed), at ``-O0`` if it runs once per step only (the projected map's chord matrix) or
 is over :data:`O0_LIMIT` bytes (gcc's register allocation at ``-O1`` is superlinear in a
-function's size: 0.33 MB took 4 s, 1.6 MB over 100 s; at ``-O0`` 5 to 12 s, code 2.3x slower).
+function's size: 0.33 MB took 4 s, 1.6 MB over 100 s; at ``-O0`` 2 s, 12 s on a busy machine;
+``-O0`` code runs 2.3x slower).
 
 casadi generates C for these functions; a small C driver (below) loops over the steps and the
 kernels and iterates each kernel until the reference's convergence test holds (a loop with an
@@ -150,8 +151,8 @@ BYTES_PER_INSTRUCTION = 24
 #: many times the rough compile estimate in Python
 ROUGH_MARGIN = 3.0
 #: a translation unit larger than this (bytes of C) is compiled at -O0: gcc's register allocation
-#: at -O1 grows much faster than linearly in a function's size (measured: 0.33 MB 4.3 s, 0.64 MB
-#: about 4 s more, 1.6 MB over 100 s; -O0 1.6 MB 5-12 s), and -O0 code runs about 2.3x slower
+#: at -O1 grows much faster than linearly in a function's size (measured: 0.33 MB 4.3 s, 1.6 MB
+#: over 100 s; -O0: 1.6 MB in 2 s, 12 s on a busy machine), and -O0 code runs about 2.3x slower
 O0_LIMIT = 700_000
 #: a generated function larger than this (bytes of C) gets its own translation unit
 SPLIT_LIMIT = 60_000
