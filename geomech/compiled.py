@@ -251,13 +251,17 @@ def integrate_batch(ocp, Z0, T, h, method="midpoint", *, threads=2, tol=NEWTON_T
     (the same compiled code runs each one; ``backend="adaptive"`` compiles first, as ``"auto"``).
     ``seconds`` of each is the wall time of the batch.
     """
-    Z0 = np.asarray(Z0, dtype=float)
+    from .integrate import check_arguments, positive_integer
+
+    check_arguments(ocp, method)
+    threads = positive_integer(threads, "threads")
+    raw = np.asarray(Z0)
+    if raw.dtype.kind not in "iuf":
+        raise GeomechInputError(f"Z0 must be a (B, nz) array of real numbers, got dtype {raw.dtype}")
+    Z0 = raw.astype(float)
     nz = _state_size(ocp)
     if Z0.ndim != 2 or Z0.shape[1] != nz:
         raise GeomechInputError(f"Z0 must have shape (B, nz) = (B, {nz}), got shape {Z0.shape}")
-    threads = int(threads)
-    if threads < 1:
-        raise GeomechInputError(f"threads must be >= 1, got {threads}")
     integrator, _, t = _check(ocp, Z0[0] if len(Z0) else None, T, h, method, tol, max_iter, newton, backend)
     starts = [ocp.check_state(z, f"Z0[{b}]") for b, z in enumerate(Z0)]
     start = time.perf_counter()

@@ -139,9 +139,12 @@ def integrate(ocp, z0, T, h, method="midpoint", *, tol=NEWTON_TOL, max_iter=NEWT
     steps; a step that does not converge raises :class:`NewtonConvergenceError` naming the step,
     the time and the residual. ``progress``: optional callable ``(steps_done, steps_total)``.
     ``backend``: ``"auto"`` (default) runs the compiled path of :mod:`geomech.compiled` where it
-    applies (an SX Hamiltonian: costs quadratic in ``u``) and this Python loop elsewhere;
-    ``"compiled"`` insists on it; ``"python"`` is the reference loop, one casadi call per
-    Newton iteration.
+    applies (an SX Hamiltonian: costs quadratic in ``u``) and this Python loop elsewhere; on a
+    cold cache it never waits for a compiler: the run starts on the Python loop and switches to
+    the compiled library when a background compile, started only if the run is long enough to
+    repay it, is ready (``backend="adaptive"`` of :func:`geomech.compiled.integrate_compiled`).
+    ``"compiled"`` insists on the compiled path, compiling first; ``"python"`` is the reference
+    loop, one casadi call per Newton iteration.
 
     Every argument is checked before any work (and before any compilation): a
     :class:`~geomech.errors.GeomechInputError` names the one that is wrong. ``T = 0`` gives a
@@ -164,8 +167,10 @@ def integrate(ocp, z0, T, h, method="midpoint", *, tol=NEWTON_TOL, max_iter=NEWT
         from . import compiled  # lazy: geomech.compiled imports time_grid from this module
 
         if backend == "compiled" or compiled.applies(ocp, integrator):
+            # "auto": a cached library, else the Python loop while a compile that pays runs beside it
             return compiled.integrate_compiled(ocp, z, t[-1], h, integrator, tol=tol, max_iter=max_iter,
-                                               progress=progress)
+                                               progress=progress,
+                                               backend="auto" if backend == "compiled" else "adaptive")
     steps = t.size - 1
     Z = np.empty((steps + 1, z.size))
     Z[0] = z

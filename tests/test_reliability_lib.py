@@ -154,8 +154,6 @@ def test_state_from_a_huge_configuration_is_refused(paper_ocp):
     assert_clean(excinfo)
 
 
-@pytest.mark.xfail(raises=(TypeError, AssertionError, pytest.fail.Exception), strict=True,
-                   reason="geomech/compiled.py (another engineer's): threads=int(threads); see the report")
 def test_integrate_batch_threads(paper_ocp):
     """integrate_batch lives in geomech/compiled.py (another engineer's): its thread count must be
     a positive integer. Checked before any compilation."""

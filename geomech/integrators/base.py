@@ -51,11 +51,21 @@ class Kernel:
 
     nw: int
     guess: ca.Function
-    newton: ca.Function
     output: ca.Function
     residual: ca.Function
     build: object = field(repr=False, default=None)
     _sens: ca.Function | None = field(default=None, repr=False)
+    _newton: ca.Function | None = field(default=None, repr=False)
+
+    @property
+    def newton(self) -> ca.Function:
+        """``(w, z0, h) -> (r, dr/dw)``, built on first use (the compiled path never needs it,
+        and the Jacobian is most of a kernel's building time)."""
+        if self._newton is None:
+            args = self.residual.sx_in() if self.residual.is_a("SXFunction") else self.residual.mx_in()
+            r = self.residual(*args)
+            self._newton = ca.Function("newton", args, [r, ca.jacobian(r, args[0])])
+        return self._newton
 
     def sensitivities(self) -> ca.Function:
         """``(w, z0, h) -> (dr/dw, dr/dz0, dz1/dw, dz1/dz0)``."""
@@ -78,9 +88,8 @@ def make_kernel(symbol, nz: int, nw: int, build) -> Kernel:
     w_guess, r, z1 = build(w, z0, h)
     guess = ca.Function("guess", [z0, h], [w_guess])
     residual = ca.Function("residual", [w, z0, h], [r])
-    newton = ca.Function("newton", [w, z0, h], [r, ca.jacobian(r, w)])
     output = ca.Function("output", [w, z0, h], [z1])
-    return Kernel(nw, guess, newton, output, residual, build)
+    return Kernel(nw, guess, output, residual, build)
 
 
 class Integrator(abc.ABC):
