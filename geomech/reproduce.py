@@ -48,7 +48,7 @@ def _failure_label(failure) -> str:
 
 
 def reproduce(out="geomech-out", h=0.005, T=20.0, methods=PAPER_METHODS, replay_method="midpoint",
-              replay=True, progress=None, log=None) -> dict:
+              replay=True, progress=None, log=None, backend="compiled") -> dict:
     """Run the paper's experiment and write into ``out``: the four figures (PNG),
     ``metrics.json``, ``sleigh.html`` (a meshcat replay of ``replay_method``) and
     ``manifest.json``, published as a set (:class:`geomech.io.OutputFolder`: the folder is
@@ -63,7 +63,10 @@ def reproduce(out="geomech-out", h=0.005, T=20.0, methods=PAPER_METHODS, replay_
 
     ``progress(method, steps_done, steps_total)`` (called with 0 before each method) and
     ``log(message)`` are optional callbacks. Methods the figures need but ``methods`` lacks are
-    run too. Returns the metrics dict, with the trajectories under ``"_runs"``.
+    run too. ``backend`` is that of :func:`geomech.integrate`; the default ``"compiled"`` runs
+    every method on the compiled path (compiling first, a few seconds for the sleigh), so that
+    the metrics, iteration counts included, do not depend on when a background compile ends.
+    Returns the metrics dict, with the trajectories under ``"_runs"``.
     """
     methods = list(dict.fromkeys(methods))
     for name in methods + [replay_method]:
@@ -81,7 +84,7 @@ def reproduce(out="geomech-out", h=0.005, T=20.0, methods=PAPER_METHODS, replay_
                 progress(name, 0, steps)
             callback = None if progress is None else (lambda i, n, name=name: progress(name, i, n))
             try:
-                runs[name] = integrate(ocp, z0, T, h, name, progress=callback)
+                runs[name] = integrate(ocp, z0, T, h, name, progress=callback, backend=backend)
             except SolverError as error:
                 failures[name] = _failure(name, error)
                 if log:
