@@ -110,7 +110,11 @@ class RobotModel:
         try:
             model = pin.buildModelFromUrdf(str(path), root) if root is not None else pin.buildModelFromUrdf(str(path))
         except (ValueError, RuntimeError) as exc:
-            raise ModelFileError(f"could not parse URDF '{path}': {' '.join(str(exc).split())}") from None
+            lines = [line.strip() for line in str(exc).splitlines() if line.strip()]
+            reason = " ".join(line for line in lines if not line.startswith("at line"))  # urdfdom's source lines
+            if "not a valid tree" in reason:
+                reason += " (a cycle of joints, or links not joined into one tree)"
+            raise ModelFileError(f"could not parse URDF '{path}': {reason}") from None
         geometry = {"root_joint": root, "package_dirs": _package_dirs(package_dirs), "full_model": model,
                     "locked": [], "lock_q": None}
         if lock:

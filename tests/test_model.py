@@ -207,3 +207,13 @@ def test_unknown_frame_and_bad_configuration():
         robot.mass_matrix([0.0, 1.0])
     with pytest.raises(ValueError, match="non-finite"):
         robot.mass_matrix([0.0, np.nan, 1.0])
+
+
+def test_a_cyclic_urdf_is_named_as_such(tmp_path):
+    path = tmp_path / "cyclic.urdf"
+    path.write_text('<robot name="cyc"><link name="a"/><link name="b"/>'
+                    '<joint name="j1" type="continuous"><parent link="a"/><child link="b"/></joint>'
+                    '<joint name="j2" type="continuous"><parent link="b"/><child link="a"/></joint></robot>')
+    with pytest.raises(gm.ModelFileError, match="not a valid tree.*cycle") as info:
+        RobotModel.from_urdf(path)
+    assert "\n" not in str(info.value) and "model.cpp" not in str(info.value)
