@@ -107,13 +107,12 @@ class RobotModel:
         if not path.is_file():
             raise ModelFileError(f"URDF file not found: '{path}' (give the path of an existing .urdf file)")
         root = _root_joint(root_joint)
+        _check_tree(path)
         try:
             model = pin.buildModelFromUrdf(str(path), root) if root is not None else pin.buildModelFromUrdf(str(path))
         except (ValueError, RuntimeError) as exc:
             lines = [line.strip() for line in str(exc).splitlines() if line.strip()]
             reason = " ".join(line for line in lines if not line.startswith("at line"))  # urdfdom's source lines
-            if "not a valid tree" in reason:
-                reason += " (a cycle of joints, or links not joined into one tree)"
             raise ModelFileError(f"could not parse URDF '{path}': {reason}") from None
         geometry = {"root_joint": root, "package_dirs": _package_dirs(package_dirs), "full_model": model,
                     "locked": [], "lock_q": None}
@@ -375,6 +374,39 @@ def _spatial_inertia(inertia) -> np.ndarray:
 
 
 _ROOTS = {"planar": pin.JointModelPlanar, "free-flyer": pin.JointModelFreeFlyer}
+
+
+def _check_tree(path):
+    """The URDF's links and joints form one tree (before Pinocchio, whose parser prints its own
+    complaints to stderr): a ModelFileError names a link with two parents, a cycle, or the roots."""
+    import xml.etree.ElementTree as ET
+
+    try:
+        robot = ET.parse(path).getroot()
+    except ET.ParseError as exc:
+        raise ModelFileError(f"could not parse URDF '{path}': not well-formed XML ({exc})") from None
+    links = [link.get("name") for link in robot.iter("link")]
+    parent = {}
+    for joint in robot.iter("joint"):
+        p, c = joint.find("parent"), joint.find("child")
+        if p is None or c is None:
+            continue
+        child = c.get("link")
+        if child in parent:
+            raise ModelFileError(f"URDF '{path}' is not a tree: link '{child}' has two parent joints "
+                                 f"(from '{parent[child]}' and '{p.get('link')}')")
+        parent[child] = p.get("link")
+    for start in parent:
+        seen, link = {start}, parent[start]
+        while link in parent:
+            if link in seen:
+                raise ModelFileError(f"URDF '{path}' is not a tree: its joints form a cycle through link '{link}'")
+            seen.add(link)
+            link = parent[link]
+    roots = [name for name in links if name not in parent]
+    if links and len(roots) != 1:
+        raise ModelFileError(f"URDF '{path}' is not one tree: {len(roots)} links have no parent joint "
+                             f"({roots[:5]}); join them with joints")
 
 
 def _root_joint(root):

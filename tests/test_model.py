@@ -214,6 +214,6 @@ def test_a_cyclic_urdf_is_named_as_such(tmp_path):
     path.write_text('<robot name="cyc"><link name="a"/><link name="b"/>'
                     '<joint name="j1" type="continuous"><parent link="a"/><child link="b"/></joint>'
                     '<joint name="j2" type="continuous"><parent link="b"/><child link="a"/></joint></robot>')
-    with pytest.raises(gm.ModelFileError, match="not a valid tree.*cycle") as info:
+    with pytest.raises(gm.ModelFileError, match="not a tree: its joints form a cycle") as info:
         RobotModel.from_urdf(path)
     assert "\n" not in str(info.value) and "model.cpp" not in str(info.value)
