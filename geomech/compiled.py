@@ -128,8 +128,8 @@ import numpy as np
 from . import integrators
 from .distribution import DEGENERACY_CONDITION
 from .errors import GeomechInputError, GeomechWarning, NewtonConvergenceError, SolverError
-from .integrate import check_newton_options, time_grid
-from .integrators.base import NEWTON_FLOOR, NEWTON_MAX_ITER, NEWTON_TOL, NewtonFailure
+from .integrate import check_newton_options, suspect_steps, time_grid
+from .integrators.base import NEWTON_FLOOR, NEWTON_MAX_ITER, NEWTON_TOL, NewtonFailure, step_with_contraction
 from .trajectory import Trajectory
 
 log = logging.getLogger("geomech")
@@ -240,8 +240,9 @@ def integrate_compiled(ocp, z0, T, h, method="midpoint", *, tol=NEWTON_TOL, max_
     integrator, z, t = _check(ocp, z0, T, h, method, tol, max_iter, newton, backend)
     start = time.perf_counter()
     runner = _Run(ocp, integrator, t, tol, int(max_iter), newton, backend, progress)
-    Z, iterations = runner.run(z)
-    return Trajectory(ocp, t, Z, integrator.name, iterations, time.perf_counter() - start)
+    Z, iterations, contraction = runner.run(z)
+    return Trajectory(ocp, t, Z, integrator.name, iterations, time.perf_counter() - start,
+                      suspect_steps=suspect_steps(integrator.name, t, contraction))
 
 
 def integrate_batch(ocp, Z0, T, h, method="midpoint", *, threads=2, tol=NEWTON_TOL, max_iter=NEWTON_MAX_ITER,
@@ -270,7 +271,8 @@ def integrate_batch(ocp, Z0, T, h, method="midpoint", *, threads=2, tol=NEWTON_T
     with ThreadPoolExecutor(max_workers=threads) as pool:
         results = list(pool.map(runner.run, starts))
     seconds = time.perf_counter() - start
-    return [Trajectory(ocp, t, Z, integrator.name, its, seconds) for Z, its in results]
+    return [Trajectory(ocp, t, Z, integrator.name, its, seconds, suspect_steps=suspect_steps(integrator.name, t, theta))
+            for Z, its, theta in results]
 
 
 def compile_estimate(units, jobs=None) -> float:
@@ -339,6 +341,10 @@ class _Run:
         Z = np.empty((steps + 1, z0.size))
         Z[0] = z0
         iterations = np.zeros(steps, dtype=int)
+        # Newton contraction of the steps the reference did (suspect steps, see geomech.integrate);
+        # 0 for the compiled ones: the chord gives up on a step that contracts by less than
+        # CHORD_SLOW, and the reference redoes it, so a distant root is caught there
+        contraction = np.zeros(steps)
         ratio = np.full(steps, np.nan)  # det(G_D) / trace(G_D)^k at Z[1:], where the compiled run gives it
         mode, fallbacks, i, warm = self.mode, 0, 0, False
         chunk = steps if self.progress is None else max(1, steps // 100)
@@ -347,7 +353,7 @@ class _Run:
             method = self._method(mode, steps - i, python_seconds / python_steps if python_steps >= 2 else None)
             if method is None:  # first use: the Python reference until the library is ready
                 start = time.perf_counter()
-                Z[i + 1], iterations[i] = self._reference_step(Z[i], i)
+                Z[i + 1], iterations[i], contraction[i] = self._reference_step(Z[i], i)
                 if not np.all(np.isfinite(Z[i + 1])):
                     self._non_finite(i + 1)
                 seconds = time.perf_counter() - start
@@ -366,7 +372,7 @@ class _Run:
             if done < n:  # step i did not converge, or its state is not finite: redo it by the reference
                 if not np.all(np.isfinite(Z[i + 1])) and method.last_converged:
                     self._non_finite(i + 1)
-                Z[i + 1], iterations[i] = self._reference_step(Z[i], i)
+                Z[i + 1], iterations[i], contraction[i] = self._reference_step(Z[i], i)
                 if not np.all(np.isfinite(Z[i + 1])):
                     self._non_finite(i + 1)
                 ratio[i] = float(basis_condition_function(self.ocp)(Z[i + 1]))
@@ -380,12 +386,12 @@ class _Run:
         # (an SVD per state) unless the cheap bound 1 / cond(G_D) >= det(G_D) / trace(G_D)^k clears every state
         if not np.all(ratio > 1.0 / DEGENERACY_CONDITION):
             self.ocp.system.distribution.check_along(Z[:, :_configuration_size(self.ocp)], self.t)
-        return Z, iterations
+        return Z, iterations, contraction
 
     def _reference_step(self, z, i):
         hi = self.hs[i]
         try:
-            return integrators.step(self.integrator, self.ocp, z, hi, self.tol, self.max_iter)
+            return step_with_contraction(self.integrator, self.ocp, z, hi, self.tol, self.max_iter)
         except NewtonFailure as failure:
             raise NewtonConvergenceError(
                 f"{self.integrator.name}: Newton did not converge at step {i} (t = {self.t[i]:.6g}, h = {hi:.3g}): "

@@ -363,3 +363,16 @@ def test_block_triangular_solve():
         rhs = rng.standard_normal(n)
         np.testing.assert_allclose(np.array(f(ca.DM(ca.sparsify(ca.DM(A))).nonzeros(), rhs)).ravel(),
                                    np.linalg.solve(A, rhs), rtol=1e-12, atol=1e-12)
+
+
+def test_suspect_steps_are_flagged_on_the_compiled_path_too(paper_ocp):
+    """A step far too large for the chord (the paper's sleigh at h = 3) is redone by the reference,
+    whose Newton contraction flags it: the same suspect steps and one warning as the Python loop."""
+    z0 = [1, 1, np.pi, 0.05, 0.05, 0, 1, 0, 0, 0]
+    with pytest.warns(gm.GeomechWarning, match="suspect"):
+        reference = gm.integrate(paper_ocp, z0, 21, 3.0, "midpoint", backend="python")
+    with pytest.warns(gm.GeomechWarning, match="suspect"):
+        compiled = gm.integrate(paper_ocp, z0, 21, 3.0, "midpoint", backend="compiled")
+    assert reference.suspect_steps.size > 0
+    np.testing.assert_array_equal(compiled.suspect_steps, reference.suspect_steps)
+    assert compiled.metrics()["suspect_steps"] == reference.suspect_steps.size
