@@ -10,7 +10,7 @@ import numpy as np
 
 from .errors import GeomechInputError
 
-__all__ = ["as_vector", "casadi_message"]
+__all__ = ["as_vector", "casadi_message", "real_number", "positive_integer", "positive_real"]
 
 
 def as_vector(x, size, name: str) -> np.ndarray:
@@ -77,3 +77,35 @@ def casadi_message(error) -> str:
         text = text.split(cut)[0]
     text = " ".join(text.split()) or type(error).__name__
     return (f"in casadi Function '{called.group(1)}': " if called else "") + text[:300]
+
+
+def real_number(value, name: str) -> float:
+    """``value`` as a float if it is one real number (Python or numpy, not a bool, a string or
+    a complex number), else a GeomechInputError naming ``name``. Not checked: finiteness, sign."""
+    if isinstance(value, np.ndarray) and value.ndim == 0:
+        value = value[()]
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, float, np.integer, np.floating)):
+        raise GeomechInputError(f"{name} must be a real number, got {value!r} ({type(value).__name__})")
+    try:
+        return float(value)
+    except OverflowError:  # an int beyond the float range
+        return float("inf") if value > 0 else -float("inf")
+
+
+def positive_integer(value, name: str, low: int = 1) -> int:
+    """``value`` as an int if it is an integer (Python or numpy, not a bool) ``>= low``."""
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, np.integer)) or value < low:
+        raise GeomechInputError(f"{name} must be an integer >= {low}, got {value!r}")
+    return int(value)
+
+
+def positive_real(value, name: str, error=GeomechInputError, what: str = "") -> float:
+    """``value`` as a float if it is one real number, finite and ``> 0``, else ``error`` (a
+    GeomechInputError subclass) naming ``name`` (``what``: words after the name)."""
+    try:
+        x = real_number(value, name)
+    except GeomechInputError:
+        x = float("nan")
+    if not np.isfinite(x) or x <= 0:
+        raise error(f"{name} must be a finite number > 0{what}, got {name} = {value!r}")
+    return x

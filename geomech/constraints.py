@@ -14,7 +14,7 @@ import warnings
 import casadi as ca
 import numpy as np
 
-from .checks import as_vector, casadi_message
+from .checks import as_vector, casadi_message, positive_real
 from .errors import ConstraintError, GeomechInputError, GeomechWarning
 from .model import RobotModel, skew
 
@@ -25,15 +25,7 @@ _NAMED_AXES = {
 
 
 def _positive_number(value, name):
-    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
-        raise ConstraintError(f"{name} must be a positive number, got {value!r}")
-    try:
-        value = float(value)
-    except OverflowError:
-        raise ConstraintError(f"{name} must be a positive finite number, got {value!r}") from None
-    if not np.isfinite(value) or value <= 0:
-        raise ConstraintError(f"{name} must be a positive finite number, got {value!r}")
-    return value
+    return positive_real(value, name, ConstraintError)
 
 
 def _unit(axis, name):

@@ -8,32 +8,13 @@ import warnings
 import numpy as np
 
 from . import integrators
+from .checks import positive_integer, real_number  # noqa: F401  (used by compiled.py, shooting.py too)
 from .control import OptimalControlProblem
 from .errors import GeomechInputError, GeomechWarning, NewtonConvergenceError, SolverError
 from .integrators.base import CONTRACTION_LIMIT, NEWTON_MAX_ITER, NEWTON_TOL, Integrator, NewtonFailure, \
     step_with_contraction
 from .system import NonholonomicSystem
 from .trajectory import Trajectory
-
-
-def real_number(value, name: str) -> float:
-    """``value`` as a float if it is one real number (Python or numpy, not a bool, a string or
-    a complex number), else a GeomechInputError naming ``name``. Not checked: finiteness, sign."""
-    if isinstance(value, np.ndarray) and value.ndim == 0:
-        value = value[()]
-    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, float, np.integer, np.floating)):
-        raise GeomechInputError(f"{name} must be a real number, got {value!r} ({type(value).__name__})")
-    try:
-        return float(value)
-    except OverflowError:  # an int beyond the float range
-        return float("inf") if value > 0 else -float("inf")
-
-
-def positive_integer(value, name: str, low: int = 1) -> int:
-    """``value`` as an int if it is an integer (Python or numpy, not a bool) ``>= low``."""
-    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, np.integer)) or value < low:
-        raise GeomechInputError(f"{name} must be an integer >= {low}, got {value!r}")
-    return int(value)
 
 
 #: the most steps :func:`time_grid` makes: larger grids are refused up front (``T / h`` steps)

@@ -64,7 +64,8 @@ import numpy as np
 from . import integrators
 from .control import OptimalControlProblem
 from .errors import ConstraintError, GeomechInputError, NewtonConvergenceError, SolverError
-from .integrate import check_arguments, check_newton_options, integrate, positive_integer, real_number, time_grid
+from .checks import positive_integer, positive_real, real_number
+from .integrate import check_arguments, check_newton_options, integrate, time_grid
 from .integrators.base import NEWTON_MAX_ITER, NEWTON_TOL, NewtonFailure
 from .checks import as_vector
 from .trajectory import Trajectory
@@ -111,14 +112,7 @@ class BoundaryValueProblem:
     def __init__(self, ocp: OptimalControlProblem, start, goal, T, free=()):
         if not isinstance(ocp, OptimalControlProblem):
             raise GeomechInputError(f"ocp must be an OptimalControlProblem, got {type(ocp).__name__}")
-        if isinstance(T, (bool, str, bytes, complex, np.complexfloating)) or not isinstance(T, (int, float, np.number)):
-            raise GeomechInputError(f"T must be a finite number > 0 (the horizon), got T = {T!r}")
-        try:
-            T = float(T)
-        except OverflowError:
-            raise GeomechInputError(f"T must be a finite number > 0 (the horizon), got T = {T!r}") from None
-        if not np.isfinite(T) or T <= 0:
-            raise GeomechInputError(f"T must be a finite number > 0 (the horizon), got T = {T!r}")
+        T = positive_real(T, "T", what=" (the horizon)")
         self.ocp = ocp
         self.system = ocp.system
         self.start = _point(ocp, start, "start")

@@ -3,9 +3,7 @@ classical sleigh, convergence orders and symplecticity of every method on SE(2),
 constraint on SE(2) and on a diff-drive cart, a goal heading of 2 pi, Suslov's problem on SO(3),
 and the bad input of configurations."""
 
-import casadi as ca
 import numpy as np
-import pinocchio as pin
 import pytest
 from scipy.integrate import solve_ivp
 

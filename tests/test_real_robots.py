@@ -5,27 +5,16 @@ frames, skid steer and a car-like recipe, axles and radii from the URDF, velocit
 import time
 import warnings
 
-import casadi as ca
 import numpy as np
 import pytest
 
 import geomech as gm
 
-from test_replay import chromium_screenshot, find_tiago, near, needs_chromium
-
-ARM_AND_HEAD = None  # every joint but the root and the two drive wheels is locked
-
+from test_replay import chromium_screenshot, near, needs_chromium, tiago_or_skip
 
 @pytest.fixture(scope="module")
 def tiago():
-    found = find_tiago()
-    if found is None:
-        import os
-
-        if os.environ.get("CI") == "true":
-            pytest.fail("example-robot-data (TIAGo) is a test dependency and is not installed")
-        pytest.skip("example-robot-data is not installed")
-    urdf, package_dir = found
+    urdf, package_dir = tiago_or_skip()
     import pinocchio as pin
 
     full = pin.buildModelFromUrdf(str(urdf), pin.JointModelPlanar())

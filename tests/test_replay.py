@@ -745,14 +745,20 @@ def find_tiago():
     return None
 
 
-@pytest.fixture(scope="module")
-def tiago():
+def tiago_or_skip():
+    """``(tiago.urdf, package dir)``; skip without example-robot-data (fail with CI=true: it is
+    a test dependency)."""
     found = find_tiago()
     if found is None:
         if os.environ.get("CI") == "true":
             pytest.fail("example-robot-data (TIAGo) is a test dependency and is not installed")
         pytest.skip("example-robot-data is not installed")
-    urdf, package_dir = found
+    return found
+
+
+@pytest.fixture(scope="module")
+def tiago():
+    urdf, package_dir = tiago_or_skip()
     model = pin.buildModelFromUrdf(str(urdf), pin.JointModelPlanar())
     visual = pin.buildGeomFromUrdf(
         model, str(urdf), pin.GeometryType.VISUAL, package_dirs=[str(package_dir)]
