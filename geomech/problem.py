@@ -33,6 +33,10 @@ Instead of ``model`` and ``[parameters]``, a URDF file (paths relative to the pr
     type = "rolling"
     frame = "left_wheel"
 
+Optional shooting fields: ``free = "all but the base"`` (or a list of joint names: joints whose
+final configuration is free, e.g. a mobile base's wheels; their costates vanish at ``T``) and
+``p0 = "direct"`` (initial costates from a coarse direct solve) or a list of ``N`` numbers.
+
 A configuration ``q`` has either Pinocchio's ``nq`` entries or ``nv`` coordinates, converted by
 ``system.configuration``: the angle of a continuous joint, ``(x, y, heading)`` of a planar
 root, a rotation vector for a spherical joint. ``qdot`` has ``nv`` entries.
@@ -75,7 +79,7 @@ MODELS = {
 ROOTS = ("planar", "free-flyer")
 _URDF_FIELDS = ("root", "package_dirs", "lock", "constraint")
 _TOP_LEVEL = ("model", "parameters", "urdf") + _URDF_FIELDS + ("start", "goal", "T", "method", "h", "segments",
-                                                                  "tol", "max_iter")
+                                                                  "tol", "max_iter", "free", "p0")
 _PI_NUMBER = re.compile(r"^\s*([+-]?)\s*(\d+(?:\.\d*)?(?:[eE][+-]?\d+)?)?\s*\*?\s*pi\s*(?:/\s*(\d+(?:\.\d*)?))?\s*$")
 
 
@@ -315,11 +319,25 @@ def load_problem(path) -> tuple[BoundaryValueProblem, dict]:
         options["tol"] = _finite(data["tol"], "tol", positive=True)
     if "max_iter" in data:
         options["max_iter"] = _integer(data["max_iter"], "max_iter")
-
+    if "p0" in data:
+        p0 = data["p0"]
+        if p0 == "direct":
+            options["p0"] = "direct"
+        elif isinstance(p0, list):
+            options["p0"] = _vector(p0, ocp.N, "p0", [f"mu{i + 1}" for i in range(ocp.nv)]
+                                    + [f"p_{v}" for v in ocp.system.velocity_names])
+        else:
+            _fail("p0", f"must be \"direct\" (costates from a coarse direct solve) or a list of N = {ocp.N} "
+                        f"numbers, got {p0!r}")
+    free = data.get("free", [])
+    if not (free == "all but the base" or (isinstance(free, list) and all(isinstance(f, str) for f in free))):
+        _fail("free", f"must be \"all but the base\" or a list of joint names, got {free!r}")
     try:
-        bvp = BoundaryValueProblem(ocp, start, goal, T)
+        bvp = BoundaryValueProblem(ocp, start, goal, T, free=free)
     except GeomechInputError as error:  # qdot not in D, a degenerate basis: the point is named
         which, _, detail = str(error).partition(": ")
+        if which == "free":
+            _fail("free", detail)
         point = {"start": start, "goal": goal}.get(which)
         if point is None:
             _fail("start", error)

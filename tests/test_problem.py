@@ -13,6 +13,7 @@ import pytest
 
 from geomech.errors import GeomechInputError
 from geomech.problem import load_problem, solve_problem, summary
+from geomech.shooting import shoot
 
 ROOT = Path(__file__).resolve().parent.parent
 EXAMPLES = ROOT / "examples"
@@ -293,3 +294,34 @@ def test_urdf_problem_solves(tmp_path):
                            "p_y1", "p_y2"]
     assert len(header) == 1 + traj.z.shape[1]
     assert summary(result).startswith("cart: (q, y) [0, 0, 1, 0, 1, 0, 1, 0], [0, 0] -> [0.2, 0, 1, 0, ")
+
+
+def test_a_mobile_base_problem_with_free_wheels_and_direct_costates(tmp_path):
+    """The diff drive's base to an arc end pose, written with angles; its wheels free at the goal
+    and the costates started from a coarse direct solve."""
+    path = tmp_path / "arc.toml"
+    path.write_text('''model = "diff-drive"
+T = 2.0
+h = 0.1
+free = "all but the base"
+p0 = "direct"
+[start]
+q = [0.0, 0.0, 0.0, 0.0, 0.0]
+y = [0.0, 0.0]
+[goal]
+q = [0.487, 0.0987, 0.4, 0.0, 0.0]
+y = [0.0, 0.0]
+''')
+    bvp, options = load_problem(path)
+    assert bvp.free == ("left_wheel_joint", "right_wheel_joint") and options["p0"] == "direct"
+    result = shoot(bvp, **options)
+    assert result.success and result.perturbations == 0, result.message
+    np.testing.assert_allclose(bvp.system.pose(result.trajectory.q[-1]), [0.487, 0.0987, 0.4], atol=1e-9)
+    for field, text, match in (("free", 'free = ["caster"]', "free: .*not joints"),
+                               ("free", "free = 3", "free: must be"),
+                               ("p0", 'p0 = "warm"', "p0: must be")):
+        bad = tmp_path / f"bad_{field}.toml"
+        bad.write_text(path.read_text().replace(f'{field} = "all but the base"' if field == "free" else 'p0 = "direct"',
+                                                text))
+        with pytest.raises(GeomechInputError, match=match):
+            load_problem(bad)
