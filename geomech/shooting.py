@@ -319,8 +319,13 @@ class _Shooting:
 
     def _flow(self, s, z):
         """End state ``(nz,)`` of segment ``s`` from ``z`` and its Jacobian ``(nz, nz)``: the
-        product of the step Jacobians. Raises _FlowFailure naming the step that failed."""
+        product of the step Jacobians (:func:`_batched_flow` where it applies, else step by step
+        in Python). Raises _FlowFailure naming the step that failed."""
         method = self.integrator
+        batched = _batched_flow(self.ocp, method, z, self.durations[s], self.h, self.steps[s], self.tol,
+                                self.max_iter)
+        if batched is not None:
+            return batched
         Jac = np.eye(z.size)
         t = self.starts[s]
         for hi in self.steps[s]:
@@ -377,6 +382,68 @@ class _Shooting:
                 r[row:], B = self.boundary(z1)
                 Jr[row:, col:col + E.shape[1]] = B @ E
         return r, Jr
+
+
+#: Newton iterations from the predictor that recompute each step's unknowns in the batched flow
+BATCH_NEWTON_ITERATIONS = 4
+
+
+def _batch_functions(ocp, integrator):
+    """``(w_star, sensitivities)`` of a one-kernel method, cached on the problem: casadi Functions
+    ``(z0, h) -> (w, |r|)`` (``BATCH_NEWTON_ITERATIONS`` Newton iterations from the kernel's
+    predictor) and ``(w, z0, h) -> (dr/dw, dr/dz0, dz1/dw, dz1/dz0)``, to be mapped over the steps."""
+    cache = ocp.__dict__.setdefault("_kernel_cache", {})
+    key = ("batched_flow", integrator.cache_key())
+    if key not in cache:
+        kernel, _ = integrator.kernels(ocp)[0]
+        z0, h = ca.MX.sym("z0", ocp.nz), ca.MX.sym("h")
+        w = kernel.guess(z0, h)
+        for _ in range(BATCH_NEWTON_ITERATIONS):
+            r, J = kernel.newton(w, z0, h)
+            w = w - ca.solve(J, r)
+        residual = ca.norm_inf(kernel.residual(w, z0, h)) / ca.fmax(1, ca.norm_inf(z0))
+        cache[key] = (ca.Function("w_star", [z0, h], [w, residual]), kernel.sensitivities(), kernel.nw)
+    return cache[key]
+
+
+def _batched_flow(ocp, integrator, z, duration, h, steps, tol, max_iter):
+    """The flow of one segment and its Jacobian with the work batched over the steps, or None
+    where it does not apply (a composition, an explicit or an MX method, no compiled path) or
+    does not reach the reference's accuracy (then the caller goes step by step):
+
+    1. the states ``Z`` ``(M+1, nz)`` by the compiled path (one call of the C driver);
+    2. each step's unknowns ``w_k`` from ``Z[k]`` by Newton, all steps in one mapped casadi call,
+       checked against the tolerance of the reference (``1e-9`` relative at most);
+    3. the step sensitivities in one mapped call, then ``D_k = dz1/dz0 - dz1/dw (dr/dw)^-1 dr/dz0``
+       (the implicit function theorem, as :func:`geomech.integrators.step_jacobian`), batched in
+       numpy, and their product."""
+    from . import compiled
+
+    kernels = integrator.kernels(ocp)
+    if len(kernels) != 1 or kernels[0][0].nw == 0 or not compiled.applies(ocp, integrator) or len(steps) < 2:
+        return None
+    try:
+        with np.errstate(over="ignore", invalid="ignore"):
+            traj = compiled.integrate_compiled(ocp, z, duration, h, integrator, tol=tol, max_iter=max_iter)
+            Z = traj.z
+            if Z.shape[0] != len(steps) + 1 or not np.all(np.isfinite(Z)):
+                return None
+            w_star, sens, nw = _batch_functions(ocp, integrator)
+            M, nz = len(steps), ocp.nz
+            W, rn = w_star.map(M)(Z[:-1].T, np.asarray(steps)[None, :])
+            if not np.all(np.array(rn) <= 1e-9):
+                return None
+            blocks = [np.array(v) for v in sens.map(M)(W, Z[:-1].T, np.asarray(steps)[None, :])]
+            rw, rz, ow, oz = (b.reshape(b.shape[0], M, b.shape[1] // M).transpose(1, 0, 2) for b in blocks)
+            D = oz - ow @ np.linalg.solve(rw, rz)
+            Jac = np.eye(nz)
+            for k in range(M):
+                Jac = D[k] @ Jac
+    except (SolverError, NewtonConvergenceError, GeomechInputError, RuntimeError, np.linalg.LinAlgError):
+        return None
+    if not np.all(np.isfinite(Jac)):
+        return None
+    return Z[-1].copy(), Jac
 
 
 class _Geometry:

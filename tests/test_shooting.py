@@ -312,3 +312,28 @@ def test_costates_from_a_coarse_direct_solve(goal, T, a, h):
     if a:  # from zero, single shooting does not solve this one
         cold = shoot(bvp, "midpoint", h=h, max_perturbations=0, continuation=False)
         assert not cold.success
+
+
+@pytest.mark.parametrize("method", ["midpoint", "projected-midpoint", "gauss2"])
+@pytest.mark.parametrize("planar", [False, True])
+def test_the_batched_flow_is_the_step_by_step_flow(method, planar):
+    """The flow shooting differentiates, batched (compiled states, mapped Newton and
+    sensitivities), against the product of the Python step Jacobians: the same end state and
+    Jacobian, on R^3 and on SE(2)."""
+    from geomech import shooting
+
+    system = gm.models.chaplygin_sleigh(a=0.3, root="planar" if planar else None)
+    ocp = gm.OptimalControlProblem(system)
+    q0 = system.configuration([0.2, -0.1, 0.4]) if planar else [0.2, -0.1, 0.4]
+    z0 = ocp.state(q0, [0.3, 0.5], p_q=[0.4, 1.1, -0.3], p_y=[0.2, -0.5])
+    steps = np.diff(time_grid(0.6, 0.05))
+    batched = shooting._batched_flow(ocp, gm.integrators.get(method), z0, 0.6, 0.05, steps, 1e-15, 50)
+    assert batched is not None
+    z, J = z0, np.eye(z0.size)
+    for hi in steps:
+        z, D = gm.integrators.step_jacobian(gm.integrators.get(method), ocp, z, hi)
+        J = D @ J
+    np.testing.assert_allclose(batched[0], z, atol=1e-12)
+    np.testing.assert_allclose(batched[1], J, atol=1e-10 * max(1.0, np.abs(J).max()))
+    # compositions run step by step
+    assert shooting._batched_flow(ocp, gm.integrators.get("stormer-verlet"), z0, 0.6, 0.05, steps, 1e-15, 50) is None
