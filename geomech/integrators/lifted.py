@@ -10,13 +10,17 @@ The integrator sets ``xidot = h dH/dpi(xi, pi)``, ``pidot = -h dH/dxi(xi, pi)``.
     -(dR1/dxidot)^T p0 + (dR2/dxidot)^T p1 = pi
 
 with the Jacobians of ``R_d`` at ``(xi, xidot)``, then ``xi1 = R2(xi, xidot)``: ``(xi1, p1)``
-``(2N,)``. All of it runs in the canonical coordinates ``x = (w, y, p_w, p_y)`` of the retraction
-chart at the step's initial configuration ``q_0`` (``z0 = (q_0, y_0, mu_0, p_y0)`` ``(nz,)`` gives
-``xi0 = (0, y_0)``, ``p0 = (mu_0, p_y0)``), with the chart Hamiltonian ``H~(q_0; .)``; the step
-then recentres, ``z1 = (q_0 (+) w_1, y_1, Jr(q_0, w_1)^-T p_w1, p_y1)`` ``(nz,)``, the cotangent
-lift of the chart transition, so the step stays symplectic. For the chart delta-map this is ``xi = xi0 + delta (xi1 - xi0)``,
+``(2N,)``. On ``R^n`` and the delta map this is ``xi = xi0 + delta (xi1 - xi0)``,
 ``pi = (1 - delta) p1 + delta p0``: implicit midpoint (delta = 1/2) and the two symplectic
 Euler methods (delta = 0, 1). Any new discretization map gives a new integrator, no algebra.
+
+The maps of :mod:`geomech.discretization` are global maps of ``D``; the cotangent lift does not
+depend on the coordinates it is computed in, so the step is the same symplectic map of ``T*D``
+in any chart. :meth:`LiftedIntegrator._kernels` computes it in the chart of the retraction
+``psi(s) = q (+) s`` centred at the unknown base point ``q = q_0 (+) w`` (cheap there, see its
+docstring) and returns the state ``z1 = (q_1, y_1, mu_1, p_y1)`` ``(nz,)``. (Running a chart's
+*own* delta map in the chart at the current point instead would not be symplectic on a Lie
+group: the chart would move with the state; docs/math.md section 8.)
 """
 
 from __future__ import annotations
