@@ -790,7 +790,10 @@ def shoot(bvp: BoundaryValueProblem, method="midpoint", h=0.05, segments: int = 
         success, message = False, f"{message}; {residual}"
         residual, boundary = _norm(solve.r), np.full(N, np.nan)
     else:
-        success = bool(solve.converged and residual <= max(tol, 1e-9))
+        # the trajectory is integrated anew (the reference loop): it may miss by the round-off of
+        # the flow, which grows with the size of the state, not by more
+        scale = max(1.0, float(np.abs(trajectory.z).max()))
+        success = bool(solve.converged and residual <= max(tol, 1e-9 * scale))
         if solve.converged and not success:
             message = f"{message}; but the integrated trajectory misses by {residual:.2e}"
     return ShootingResult(bvp=bvp, success=success, message=f"{'success' if success else 'FAILED'}: {warm}{message}",
