@@ -225,11 +225,11 @@ class Chart:
         G~(w)   = Jr^T M(psi(w)) Jr        (nv, nv)  metric in the chart
         G~_D(w) = rho~^T G~ rho~ = G_D(psi(w))        (k, k)
         Pi~(w)  = G~_D^-1 rho~^T G~ = Pi(psi(w)) Jr   (k, nv)
-        A~(w)   = A(psi(w)) Jr             (c, nv)
         V~(w)   = V(psi(w))
 
-    so that the chart is an ordinary vector-space system, on which Hamel's equations and every
-    integrator are written. For ``R^n`` joints ``psi(w) = q + w`` and ``Jr = I``.
+    so that the chart is an ordinary vector-space system, on which Hamel's equations are written
+    (:class:`~geomech.system.NonholonomicSystem` on a Lie group). For ``R^n`` joints
+    ``psi(w) = q + w`` and ``Jr = I``.
     """
 
     def __init__(self, robot, distribution):
@@ -244,7 +244,4 @@ class Chart:
         self.rho = self.Jr_inv @ at(d.rho)
         self.G_D = at(d.G_D)
         self.Pi = at(d.Pi) @ self.Jr
-        self.A = at(d.A) @ self.Jr
         self.V = at(robot.V)
-        self.functions = ca.Function("chart", [q, w], [self.psi, self.rho, self.Pi, self.A],
-                                     ["q", "w"], ["psi", "rho", "Pi", "A"])

@@ -141,7 +141,7 @@ def _free_joints(system, free):
         if not system.has_planar_base:
             raise GeomechInputError("free='all but the base' needs a planar base (a planar root joint, or x, y, "
                                     "theta joints)")
-        base = {system.robot.joints[0].name} if system.robot.joints[0].kind == "planar" else set(names[:3])
+        base = system.base_joints
         return tuple(n for n in names if n not in base)
     try:
         free = tuple(free)

@@ -87,14 +87,13 @@ class NonholonomicSystem:
         self._check_mobility(samples, constraints)
 
         q, d = robot.q, self.distribution
-        self.chart = Chart(robot, d)
         self.y = ca.SX.sym("y", self.k)
         # Hamel's drift in the chart at q, at w = 0 (intrinsic). On R^n the chart is psi = q + w and
         # this is the coordinate formula, written directly in q (the same expression, smaller)
         if self.space.vector_space:
             self.F = hamel_drift(q, self.y, d.rho, d.Pi, d.G_D, robot.V)
         else:
-            c = self.chart
+            c = Chart(robot, d)
             self.F = ca.substitute(hamel_drift(c.w, self.y, c.rho, c.Pi, c.G_D, c.V), c.w, ca.DM.zeros(self.nv))
         self.B = ca.SX.eye(self.k) if input_matrix is None else input_matrix_expr(input_matrix, q, self.k)
         self.m = self.B.shape[1]
@@ -174,6 +173,14 @@ class NonholonomicSystem:
         """Whether the model's root moves in the plane: a planar root joint, or prismatic x,
         prismatic y and revolute z joints in a chain (the sleigh's ``q = (x, y, theta)``)."""
         return self._base is not None
+
+    @property
+    def base_joints(self) -> tuple:
+        """Names of the joints that make the planar base (the planar root, or the x, y, theta
+        joints); raises if there is none."""
+        kind, _, _ = self._require_base()
+        joints = self.robot.joints[:1] if kind == "planar" else self.robot.joints[:3]
+        return tuple(j.name for j in joints)
 
     def pose(self, q) -> np.ndarray:
         """``(x, y, yaw)`` of the planar base at ``q`` ``(nq,)``."""
