@@ -100,6 +100,14 @@ it); at exit it is stopped and its files removed. Compiling logs ``compiling <me
 s`` at INFO on the ``geomech`` logger. ``backend="auto"`` and ``"c"`` compile before the run
 (and wait for a compile running in the background).
 
+The flow with its Jacobian (:func:`flow_compiled`, for shooting). A second library per problem
+and method adds each kernel's step Jacobian to the driver: for small (inlined) kernels one SX
+function ``dz1/dz0 = dz1/dz0|_w - dz1/dw (dr/dw)^-1 dr/dz0`` with the solve written along
+``dr/dw``'s block-triangular sparsity (when it has fewer instructions than the alternative), else
+the four sensitivities and a dense elimination with partial pivoting in the driver
+(``gm_chain``); the driver multiplies them over the kernels and steps. Steps the iteration does
+not converge are redone by the reference :func:`geomech.integrators.step_jacobian`.
+
 Only problems whose Hamiltonian is an SX expression (``ocp.symbol is casadi.SX``: the costs
 quadratic in ``u``) are compiled; :func:`applies` says whether a problem and method qualify.
 """
@@ -273,6 +281,106 @@ def integrate_batch(ocp, Z0, T, h, method="midpoint", *, threads=2, tol=NEWTON_T
     seconds = time.perf_counter() - start
     return [Trajectory(ocp, t, Z, integrator.name, its, seconds, suspect_steps=suspect_steps(integrator.name, t, theta))
             for Z, its, theta in results]
+
+
+def flow_compiled(ocp, z0, hs, method="midpoint", *, tol=NEWTON_TOL, max_iter=NEWTON_MAX_ITER, block=True,
+                  check=True, newton="chord"):
+    """The discrete flow of ``method`` from ``z0`` ``(nz,)`` over the step sizes ``hs`` ``(n,)``
+    with its Jacobian, by one call of generated C: ``(Z (n+1, nz), iterations (n,), dZ[n]/dz0
+    (nz, nz), ratio (n,))``, ``ratio`` the driver's ``det(G_D) / trace(G_D)^k`` of ``Z[1:]``
+    (NaN at steps the reference did).
+
+    The library is the method's driver (:func:`integrate_compiled`, chord iteration) with each
+    kernel's sensitivities ``dr/dw, dr/dz0, dz1/dw, dz1/dz0`` at its converged unknowns
+    generated beside it; the driver chains ``dz1/dz0 - dz1/dw (dr/dw)^-1 dr/dz0`` (Gaussian
+    elimination with partial pivoting) over the kernels and the steps, as the reference
+    :func:`geomech.integrators.step_jacobian`. A step the chord does not converge, or whose
+    ``dr/dw`` is singular, is redone by that reference, and the compiled run goes on from the
+    next step. The Jacobian is taken in the coordinates ``z`` (as the reference's).
+
+    ``block=False``: if the library is in no cache, start compiling it in the background and
+    return None (call again later; a compile that fails warns once and then always gives None).
+    ``check=False`` skips the checks of ``z0``
+    (:meth:`~geomech.control.OptimalControlProblem.check_state`), ``hs`` and the Newton options,
+    for callers that made them (shooting evaluates the flow at every iterate).
+    Raises :class:`~geomech.errors.NewtonConvergenceError` (naming the step) where the reference
+    fails too, :class:`~geomech.errors.SolverError` for a non-finite state, and
+    :class:`CompilerUnavailable` (``block=True``) without a C compiler.
+    """
+    integrator = integrators.get(method)
+    if not applies(ocp, integrator):
+        raise GeomechInputError("the compiled flow needs a Hamiltonian written in casadi SX (a cost quadratic in u)")
+    hs = np.ascontiguousarray(hs, dtype=float).ravel()
+    if check:
+        z = ocp.check_state(z0)
+        if not (np.all(np.isfinite(hs)) and np.all(hs > 0)):
+            raise GeomechInputError(f"hs must be finite step sizes > 0, got {hs!r}")
+        check_newton_options(tol, max_iter)
+    else:
+        z = np.asarray(z0, dtype=float)
+    library = _flow_library(ocp, integrator, block, newton)
+    if library is None:
+        return None
+    n, nz = hs.size, _state_size(ocp)
+    Z = np.empty((n + 1, nz))
+    Z[0] = z
+    its = np.zeros(n, dtype=int)
+    ratio = np.full(n, np.nan)
+    jac = np.asfortranarray(np.eye(nz))
+    i = 0
+    while i < n:
+        i += library.run(Z[i:], hs[i:], tol, int(max_iter), its[i:], ratio[i:], jac)
+        if i == n:
+            break
+        if not np.all(np.isfinite(Z[i + 1])) and library.last_converged:
+            raise SolverError(f"{integrator.name}: non-finite state at step {i + 1}; try a smaller h")
+        try:  # the reference redoes the step
+            Z[i + 1], D, its[i] = integrators.step_jacobian(integrator, ocp, Z[i], hs[i], tol, max_iter,
+                                                            iterations=True)
+        except NewtonFailure as failure:
+            raise NewtonConvergenceError(
+                f"{integrator.name}: Newton did not converge at step {i} (h = {hs[i]:.3g}): residual "
+                f"{failure.residual:.3e} after {failure.iterations} iterations; try a smaller h or a larger "
+                "max_iter", step=i, time=float(np.sum(hs[:i])), residual=failure.residual,
+                iterations=failure.iterations) from None
+        except np.linalg.LinAlgError:
+            raise SolverError(f"{integrator.name}: the step Jacobian is singular at step {i}") from None
+        if not (np.all(np.isfinite(Z[i + 1])) and np.all(np.isfinite(D))):
+            raise SolverError(f"{integrator.name}: non-finite state at step {i + 1}; try a smaller h")
+        jac[:] = D @ jac
+        i += 1
+    return Z, its, np.ascontiguousarray(jac), ratio
+
+
+def _flow_library(ocp, integrator, block, mode="chord"):
+    """The loaded :class:`CompiledC` with the Jacobian of ``integrator`` on ``ocp``; with
+    ``block=False`` None while it compiles in the background (or after a failed compile)."""
+    if block:
+        return compiled_method(ocp, integrator, mode, "c", jacobian=True)
+    cache = ocp.__dict__.setdefault("_compiled_cache", {})
+    key = ("flow-first-use", integrator.cache_key(), mode)
+    with _LOCK:
+        state = cache.setdefault(key, {"method": None, "build": None, "failed": False, "looked": False})
+    if state["method"] is not None or state["failed"]:
+        return state["method"]
+    source = method_source(ocp, integrator, mode, jacobian=True)
+    try:
+        if state["build"] is not None:
+            if not state["build"].done():
+                return None
+            state["method"] = state["build"].result()
+        elif not state["looked"] or source.key in _LOADED:
+            state["looked"] = True
+            state["method"] = source.compiled(block=False)
+        if state["method"] is None and state["build"] is None:
+            if not source.cc:
+                raise CompilerUnavailable("no C compiler found (set CC)")
+            state["build"] = source.start_build()
+    except Exception as exc:  # noqa: BLE001 (no compiler, an unwritable cache, a library that does not load)
+        state["failed"] = True
+        warnings.warn(f"compiling {source.name} for {source.system} failed ({exc}); using the Python step "
+                      "Jacobians instead", GeomechWarning, stacklevel=4)
+    return state["method"]
 
 
 def compile_estimate(units, jobs=None) -> float:
@@ -522,7 +630,8 @@ def _as_sx(f: ca.Function) -> ca.Function:
     return ca.Function(f.name(), args, f.call(args), {"cse": True})
 
 
-def kernel_functions(kernel, index: int, N2: int, mode: str, inline: bool = True, symbol=ca.MX) -> dict:
+def kernel_functions(kernel, index: int, N2: int, mode: str, inline: bool = True, symbol=ca.MX,
+                     jacobian: bool = False) -> dict:
     """The casadi functions of one kernel (module docstring): ``guess(z0, h) -> (w_0, J)``,
     ``residual(w, z0, h) -> r``, ``correct(w, r, J, z0, h) -> w - M^{-1} r`` and
     ``output(w, z0, h) -> z1``; explicit kernels (``nw = 0``) have only ``output(z0, h) -> z1``.
@@ -530,6 +639,8 @@ def kernel_functions(kernel, index: int, N2: int, mode: str, inline: bool = True
     gradient, the discretization map) stay calls; ``inline=True`` expands each into one SX
     function instead. The residual is one function, called from the first and from every later
     iteration. ``symbol``: the kernel's symbols (MX; SX for a kernel written for SX only).
+    ``jacobian=True`` adds ``sens(w, z0, h) -> (dr/dw, dr/dz0, dz1/dw, dz1/dz0)`` (explicit:
+    ``sens(z0, h) -> dz1/dz0``), dense, for the step Jacobian of the flow (:func:`flow_compiled`).
     """
     nw = kernel.nw
     w, z, h = symbol.sym("w", nw), symbol.sym("z", N2), symbol.sym("h")
@@ -537,7 +648,10 @@ def kernel_functions(kernel, index: int, N2: int, mode: str, inline: bool = True
     name = f"k{index}"
     finish = _as_sx if inline else (lambda f: f)
     if nw == 0:
-        return {"output": finish(ca.Function(f"{name}_out", [z, h], [z1]))}
+        pieces = {"output": finish(ca.Function(f"{name}_out", [z, h], [z1]))}
+        if jacobian:
+            pieces["sens"] = finish(ca.Function(f"{name}_sens", [z, h], [ca.densify(ca.jacobian(z1, z))]))
+        return pieces
     rw = symbol.sym("r", nw)
     if mode == "chord":
         ws, zs = ca.SX.sym("w", nw), ca.SX.sym("z", N2)
@@ -559,7 +673,7 @@ def kernel_functions(kernel, index: int, N2: int, mode: str, inline: bool = True
         A, rs = ca.SX.sym("A", J.sparsity()), ca.SX.sym("r", nw)
         solve = ca.Function(f"{name}_solve", [A, rs], [solve_block_triangular(A, rs)], {"cse": True})
         jn, data, dw = symbol.sym("J", 0), symbol(0, 1), solve(J, rw)
-    return {
+    pieces = {
         "guess": finish(ca.Function(f"{name}_guess", [z, h], [w_guess, data])),
         "residual": finish(ca.Function(f"{name}_res", [w, z, h], [r])),
         "correct": finish(ca.Function(f"{name}_corr", [w, rw, jn, z, h], [w - dw])),
@@ -567,23 +681,55 @@ def kernel_functions(kernel, index: int, N2: int, mode: str, inline: bool = True
         "nw": nw,
         "nj": jn.numel(),
     }
+    if jacobian:
+        blocks = [ca.jacobian(r, w), ca.jacobian(r, z), ca.jacobian(z1, w), ca.jacobian(z1, z)]
+        sens = finish(ca.Function(f"{name}_sens", [w, z, h], [ca.densify(b) for b in blocks]))
+        pieces["sens"] = sens
+        if inline:  # dz1/dz0 itself, the solve written along dr/dw's sparsity, where it is cheaper
+            whole = _step_jacobian(sens, f"{name}_sens")
+            used = sum(1 for j in range(N2) if blocks[1][:, j].nnz())
+            chain = nw ** 3 / 3 + used * nw ** 2 + used * nw * N2  # gm_chain's multiply-adds
+            if whole.n_instructions() < sens.n_instructions() + chain:
+                del pieces["sens"]
+                pieces["step_jacobian"] = whole
+    return pieces
+
+
+def _step_jacobian(sens: ca.Function, name: str) -> ca.Function:
+    """``(w, z0, h) -> dz1/dz0 = dz1/dz0|_w - dz1/dw (dr/dw)^-1 dr/dz0`` (dense ``(nz, nz)``) of
+    the sensitivities ``sens`` as one SX function: the solve by :func:`solve_block_triangular`,
+    column by column, only for the columns of ``dr/dz0`` that are not structurally zero, common
+    subexpressions eliminated. Used for the inlined (small) kernels where it has fewer
+    instructions than ``sens`` plus the multiply-adds of the driver's dense elimination
+    (``gm_chain``): measured on the sleigh's midpoint, 1.8 against 3.2 us per step with its
+    Jacobian on R^3 (3196 instructions against 771 + ~3000), but 5.8 against 4.6 us on SE(2)
+    (6182 against 1730 + ~3000), where the elimination is kept."""
+    args = [ca.SX.sym(sens.name_in(i), sens.sparsity_in(i)) for i in range(sens.n_in())]
+    A, B, C, E = (ca.sparsify(v) for v in sens.call(args))
+    columns = [ca.SX(A.shape[0], 1) if B[:, j].nnz() == 0 else solve_block_triangular(A, B[:, j])
+               for j in range(B.shape[1])]
+    return ca.Function(name, args, [ca.densify(E - C @ ca.horzcat(*columns))], {"cse": True})
 
 
 # -- the compiled method --------------------------------------------------------------------------
-def compiled_method(ocp, integrator, mode="chord", backend="auto"):
+def compiled_method(ocp, integrator, mode="chord", backend="auto", jacobian=False):
     """The compiled form of ``integrator`` on ``ocp`` (cached on the problem): a
     :class:`CompiledC` or, without a working C compiler, a :class:`CompiledCasadi`. Compiles
-    (or waits for a compile running in the background) if the library is in no cache."""
+    (or waits for a compile running in the background) if the library is in no cache.
+    ``jacobian=True``: the library that also chains the step Jacobians (:func:`flow_compiled`;
+    C only, else :class:`CompilerUnavailable`)."""
     integrator = integrators.get(integrator)
     cache = ocp.__dict__.setdefault("_compiled_cache", {})
     backend = "auto" if backend == "adaptive" else backend
-    key = (integrator.cache_key(), mode, backend)
+    key = (integrator.cache_key(), mode, backend, jacobian)
     with _LOCK:
         if key in cache:
             return cache[key]
-    source = method_source(ocp, integrator, mode)
+    source = method_source(ocp, integrator, mode, jacobian)
     method = None
-    if backend in ("auto", "c"):
+    if jacobian:
+        method = source.compiled(block=True)
+    elif backend in ("auto", "c"):
         try:
             method = source.compiled(block=True)
         except CompilerUnavailable as exc:
@@ -597,14 +743,15 @@ def compiled_method(ocp, integrator, mode="chord", backend="auto"):
         return cache[key]
 
 
-def method_source(ocp, integrator, mode="chord") -> "MethodSource":
-    """The generated functions and C of ``integrator`` on ``ocp`` (cached on the problem)."""
+def method_source(ocp, integrator, mode="chord", jacobian=False) -> "MethodSource":
+    """The generated functions and C of ``integrator`` on ``ocp`` (cached on the problem); with
+    ``jacobian``, of the library that also chains the step Jacobians."""
     integrator = integrators.get(integrator)
     cache = ocp.__dict__.setdefault("_compiled_cache", {})
-    key = ("source", integrator.cache_key(), mode)
+    key = ("source", integrator.cache_key(), mode, jacobian)
     with _LOCK:
         if key not in cache:
-            cache[key] = MethodSource(ocp, integrator, mode)
+            cache[key] = MethodSource(ocp, integrator, mode, jacobian)
         return cache[key]
 
 
@@ -661,19 +808,21 @@ class MethodSource:
     ``units`` ``[(file name, C, optimisation level), ...]`` (one, or for large code one per large
     function plus the rest: :func:`_split`), ``code`` (all of it) and ``estimate``
     (:func:`compile_estimate` of the units). ``compiled(block)`` returns the loaded
-    :class:`CompiledC`: from memory, from the cache, or (``block=True``) compiled now."""
+    :class:`CompiledC`: from memory, from the cache, or (``block=True``) compiled now.
+    ``jacobian``: the library also chains the step Jacobians (:func:`flow_compiled`)."""
 
-    def __init__(self, ocp, integrator, mode):
+    def __init__(self, ocp, integrator, mode, jacobian=False):
         self.ocp, self.integrator = ocp, integrator
-        self.name, self.system = integrator.name, _system_name(ocp)
-        self.mode = mode
+        self.name, self.system = integrator.name + (" with its Jacobian" if jacobian else ""), _system_name(ocp)
+        self.mode, self.jacobian = mode, jacobian
         self.nz = _state_size(ocp)
         kernels = integrator.kernels(ocp)
         self.cc = os.environ.get("CC") or shutil.which("gcc") or shutil.which("cc") or shutil.which("clang") or ""
         digest = hashlib.sha256()
         parts = [ca.__version__, self.cc,
                  repr((CFLAGS, O2_LIMIT, O0_LIMIT, SPLIT_LIMIT, INLINE_LIMIT, CHORD_STALL, CHORD_SLOW)),
-                 _source_digest(), repr(integrator.cache_key()), mode, str(self.nz), _basis_digest(ocp)]
+                 _source_digest(), repr(integrator.cache_key()), mode, str(self.nz), _basis_digest(ocp),
+                 "jacobian" if jacobian else ""]
         for kernel, fraction in kernels:
             parts += [repr((kernel.nw, float(fraction)))] + [_function_digest(ocp, f) for f in (
                 kernel.guess, kernel.residual, kernel.output)]
@@ -703,8 +852,9 @@ class MethodSource:
                     log.debug("%s for %s: the kernel cannot be built in MX (%s); expanding it in SX", self.name,
                               self.system, exc)
                     kernels, symbol = self.integrator.kernels(kernel_view(self.ocp, ca.SX)), ca.SX
-                self._pieces = [(kernel_functions(k, i, self.nz, self.mode, inline=view.inline, symbol=symbol),
-                                 fraction) for i, (k, fraction) in enumerate(kernels)]
+                self._pieces = [(kernel_functions(k, i, self.nz, self.mode, inline=view.inline, symbol=symbol,
+                                                  jacobian=self.jacobian), fraction)
+                                for i, (k, fraction) in enumerate(kernels)]
             return self._pieces
 
     def _generate(self):
@@ -716,7 +866,8 @@ class MethodSource:
             generator = ca.CodeGenerator("gm_kernels.c", {"with_header": False, "with_export": False})
             for f in functions:
                 generator.add(f)
-            code = (generator.dump() + _driver(pieces, functions, self.nz, self.mode)).replace("@ENTRY@", self.entry)
+            code = (generator.dump() + _driver(pieces, functions, self.nz, self.mode, self.jacobian)).replace(
+                "@ENTRY@", self.entry)
             units = _split(code, _once_per_step(pieces)) if len(code) > O2_LIMIT else None
             level = "-O2" if len(code) <= O2_LIMIT else "-O1" if len(code) <= O0_LIMIT else "-O0"
             self._units = units or [("gm.c", code, level)]
@@ -961,7 +1112,9 @@ def _split(code: str, once_per_step: set):
 
 
 def _once_per_step(pieces) -> set:
-    """Names of the functions that only the kernels' predictors call (evaluated once per step)."""
+    """Names of the functions that only the kernels' predictors call (evaluated once per step;
+    the step Jacobians of a library for shooting are not among them: they are a large part of
+    its step, and -O0 code runs 2.3x slower)."""
     def callees(f, seen):
         if f.name() in seen:
             return seen
@@ -1035,7 +1188,7 @@ def _dlopen(data: bytes, path: Path, entry: str):
     fn = getattr(library, entry)
     fn.restype = ctypes.c_long
     fn.argtypes = [ctypes.c_void_p, ctypes.c_long, ctypes.c_double, ctypes.c_double, ctypes.c_long,
-                   ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p]
+                   ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p]
     return library, fn, fd
 
 
@@ -1116,21 +1269,23 @@ def _first_use(ocp, integrator, mode) -> _FirstUse:
         return cache[key]
 
 
-def _driver(pieces, functions, nz, mode) -> str:
+def _driver(pieces, functions, nz, mode, jacobian=False) -> str:
     sizes = np.array([(f.sz_arg(), f.sz_res(), f.sz_iw(), f.sz_w()) for f in functions])  # (arg, res, iw, w)
     nw = max([p.get("nw", 0) for p, _ in pieces] + [1])
     nj = max([p.get("nj", 0) for p, _ in pieces] + [1])
     kernels = []
     for index, (p, fraction) in enumerate(pieces):
         template = _EXPLICIT if "guess" not in p else _IMPLICIT
-        kernels.append(template.replace("@K@", str(index)).replace("@KNW@", str(p.get("nw", 0)))
+        chain = "" if not jacobian else _CHAIN_IMPLICIT if "sens" in p and "guess" in p else _CHAIN_EXPLICIT
+        chain = chain.replace("@SENS_ARGS@", "za; arg[1] = &hk" if "guess" not in p else "w; arg[1] = za; arg[2] = &hk")
+        kernels.append(template.replace("@CHAIN@", chain).replace("@K@", str(index)).replace("@KNW@", str(p.get("nw", 0)))
                        .replace("@FRAC@", repr(float(fraction))).replace("@CHORD@", "1" if mode == "chord" else "0")
                        .replace("@SLOW@", repr(CHORD_SLOW)))
-    return (_DRIVER.replace("@N2@", str(nz)).replace("@STALL@", repr(CHORD_STALL)).replace("@NW@", str(nw))
+    return (_DRIVER.replace("@N2@", str(nz)).replace("@JAC@", "1" if jacobian else "0").replace("@STALL@", repr(CHORD_STALL)).replace("@NW@", str(nw))
             .replace("@NJ@", str(nj))
             .replace("@ARG@", str(max(sizes[:, 0].max(), 5))).replace("@RES@", str(max(sizes[:, 1].max(), 4)))
             .replace("@IW@", str(sizes[:, 2].max())).replace("@W@", str(sizes[:, 3].max()))
-            .replace("@KERNELS@", "".join(kernels)))
+            .replace("@KERNELS@", "".join(kernels)).replace("@JAC@", "1" if jacobian else "0"))
 
 
 _DRIVER = r"""
@@ -1161,18 +1316,95 @@ static int gm_converged(double rn, double rp, double drop, double tol, double fl
 
 typedef int (*gm_fn)(const casadi_real**, casadi_real**, casadi_int*, casadi_real*, int);
 
+/* jac <- (E - C A^-1 B) jac: the step Jacobian of an implicit kernel by the implicit function
+   theorem, from A = dr/dw (nw, nw), B = dr/dz0 (nw, N2), C = dz1/dw (N2, nw), E = dz1/dz0
+   (N2, N2), all column-major; A and B are overwritten (Gaussian elimination with partial
+   pivoting), T (N2, N2) is work space. Returns 0 if A is singular. */
+static int gm_chain(long nw, double* A, double* B, const double* C, double* E, double* jac, double* T) {
+  long i, j, k, p;
+  double s, a, f;
+  char used[N2];  /* the columns of B (of z0) that the residual depends on: the others stay 0 */
+  for (j = 0; j < N2; j++) {
+    used[j] = 0;
+    for (i = 0; i < nw; i++) if (B[i + j * nw] != 0) { used[j] = 1; break; }
+  }
+  for (k = 0; k < nw; k++) {
+    p = k; a = fabs(A[k + k * nw]);
+    for (i = k + 1; i < nw; i++) if (fabs(A[i + k * nw]) > a) { a = fabs(A[i + k * nw]); p = i; }
+    if (!(a > 0)) return 0;
+    if (p != k) {
+      for (j = 0; j < nw; j++) { s = A[k + j * nw]; A[k + j * nw] = A[p + j * nw]; A[p + j * nw] = s; }
+      for (j = 0; j < N2; j++) if (used[j]) { s = B[k + j * nw]; B[k + j * nw] = B[p + j * nw]; B[p + j * nw] = s; }
+    }
+    for (i = k + 1; i < nw; i++) {
+      f = A[i + k * nw] / A[k + k * nw];
+      if (f == 0) continue;
+      for (j = k + 1; j < nw; j++) A[i + j * nw] -= f * A[k + j * nw];
+      for (j = 0; j < N2; j++) if (used[j]) B[i + j * nw] -= f * B[k + j * nw];
+    }
+  }
+  for (j = 0; j < N2; j++) {
+    if (!used[j]) continue;
+    for (k = nw - 1; k >= 0; k--) {
+      s = B[k + j * nw];
+      for (i = k + 1; i < nw; i++) s -= A[k + i * nw] * B[i + j * nw];
+      B[k + j * nw] = s / A[k + k * nw];
+    }
+  }
+  /* T = E - C X, skipping the zeros of C and of X's unused columns */
+  memcpy(T, E, sizeof(double) * N2 * N2);
+  for (j = 0; j < N2; j++) {
+    if (!used[j]) continue;
+    for (k = 0; k < nw; k++) {
+      f = B[k + j * nw];
+      if (f == 0) continue;
+      for (i = 0; i < N2; i++) T[i + j * N2] -= C[i + k * N2] * f;
+    }
+  }
+  /* jac <- T jac */
+  for (j = 0; j < N2; j++) {
+    for (i = 0; i < N2; i++) E[i + j * N2] = 0;
+    for (k = 0; k < N2; k++) {
+      f = jac[k + j * N2];
+      if (f == 0) continue;
+      for (i = 0; i < N2; i++) E[i + j * N2] += T[i + k * N2] * f;
+    }
+  }
+  memcpy(jac, E, sizeof(double) * N2 * N2);
+  return 1;
+}
+
+/* jac <- E jac (an explicit kernel); E is overwritten, T is work space. */
+static void gm_chain_explicit(double* E, double* jac, double* T) {
+  long i, j, k;
+  double s;
+  for (j = 0; j < N2; j++)
+    for (i = 0; i < N2; i++) {
+      s = 0;
+      for (k = 0; k < N2; k++) s += E[i + k * N2] * jac[k + j * N2];
+      T[i + j * N2] = s;
+    }
+  memcpy(jac, T, sizeof(double) * N2 * N2);
+}
+
 /* Run n steps from Z[0] (row-major (n+1, N2)) with step sizes hs (n,). Writes Z[1..], the
    iterations of each step (its), det(G_D) / trace(G_D)^k at each new state (gd), and
-   info[0] = 1 if the last step stopped by non-convergence.
+   info[0] = 1 if the last step stopped by non-convergence (or, with the Jacobian, at a
+   singular dr/dw). In a library built with the Jacobian, jac (N2, N2, column-major) is
+   multiplied from the left by each converged step's dz1/dz0 (else it is not used).
    Returns the number of steps done; a return value < n stops at the first step that did not
-   converge or whose state is not finite (that state is written). */
+   converge or whose state is not finite (that state is written, and jac holds the product of
+   the steps done). */
 GM_EXPORT long @ENTRY@(const double* hs, long n, double tol, double floor_, long max_iter,
-                        double* Z, long* its, double* info, double* gd) {
+                        double* Z, long* its, double* info, double* gd, double* jac) {
   casadi_int iw[@IW@ + 1];
   double *wrk = (double*) malloc(sizeof(double) * (@W@ + 1));
-  double *buf = (double*) malloc(sizeof(double) * (3 * @NW@ + @NJ@ + 2 * N2 + 4));
+  double *buf = (double*) malloc(sizeof(double) * (3 * @NW@ + @NJ@ + 2 * N2 + 4
+                                                   + (@JAC@ ? (@NW@ + N2) * (@NW@ + N2) + 2 * N2 * N2 : 0)));
   double *w = buf, *w2 = w + @NW@, *r = w2 + @NW@, *jn = r + @NW@;
   double *za = jn + @NJ@, *zb = za + N2;
+  /* the sensitivities dr/dw, dr/dz0, dz1/dw, dz1/dz0 and a product (column-major), for jac */
+  double *sA = zb + N2, *sB = sA + @NW@ * @NW@, *sC = sB + @NW@ * N2, *sE = sC + N2 * @NW@, *sT = sE + N2 * N2;
   const casadi_real* arg[@ARG@ + 1];
   casadi_real* res[@RES@ + 1];
   long i, j;
@@ -1182,13 +1414,17 @@ GM_EXPORT long @ENTRY@(const double* hs, long n, double tol, double floor_, long
     int ok = 1;
     double *zout = Z + (i + 1) * N2;
     memcpy(za, Z + i * N2, sizeof(double) * N2);
+    if (@JAC@) memcpy(sT + N2 * N2, jac, sizeof(double) * N2 * N2);  /* restored if the step fails */
 @KERNELS@
     memcpy(zout, za, sizeof(double) * N2);
     its[i] = total;
     arg[0] = zout; res[0] = gd + i;
     basis_gd(arg, res, iw, wrk, 0);
     if (!ok) { info[0] = 1; free(wrk); free(buf); return i; }
-    for (j = 0; j < N2; j++) if (!isfinite(zout[j])) { free(wrk); free(buf); return i; }
+    for (j = 0; j < N2; j++) if (!isfinite(zout[j])) {
+      if (@JAC@) memcpy(jac, sT + N2 * N2, sizeof(double) * N2 * N2);
+      free(wrk); free(buf); return i;
+    }
   }
   free(wrk); free(buf);
   return n;
@@ -1226,16 +1462,33 @@ _IMPLICIT = r"""
         it++;
       }
       total += it;
+@CHAIN@
       arg[0] = w; arg[1] = za; arg[2] = &hk; res[0] = zb;
       k@K@_out(arg, res, iw, wrk, 0);
       t = za; za = zb; zb = t;
-      if (!ok) { memcpy(zout, za, sizeof(double) * N2); its[i] = total; info[0] = 1; free(wrk); free(buf); return i; }
+      if (!ok) {
+        if (@JAC@) memcpy(jac, sT + N2 * N2, sizeof(double) * N2 * N2);
+        memcpy(zout, za, sizeof(double) * N2); its[i] = total; info[0] = 1; free(wrk); free(buf); return i;
+      }
     }
 """
+
+_CHAIN_IMPLICIT = r"""      if (ok) {  /* the step Jacobian of kernel @K@ at its converged unknowns */
+        arg[0] = w; arg[1] = za; arg[2] = &hk; res[0] = sA; res[1] = sB; res[2] = sC; res[3] = sE;
+        k@K@_sens(arg, res, iw, wrk, 0);
+        if (!gm_chain(@KNW@, sA, sB, sC, sE, jac, sT)) ok = 0;
+      }"""
+
+_CHAIN_EXPLICIT = r"""      if (ok) {  /* the step Jacobian of kernel @K@, written whole by its function */
+        arg[0] = @SENS_ARGS@; res[0] = sE;
+        k@K@_sens(arg, res, iw, wrk, 0);
+        gm_chain_explicit(sE, jac, sT);
+      }"""
 
 _EXPLICIT = r"""
     {  /* kernel @K@: explicit */
       double hk = @FRAC@ * hs[i], *t;
+@CHAIN@
       arg[0] = za; arg[1] = &hk; res[0] = zb;
       k@K@_out(arg, res, iw, wrk, 0);
       t = za; za = zb; zb = t;
@@ -1250,7 +1503,7 @@ class CompiledC:
     object (not found in memory or in the cache)."""
 
     def __init__(self, source, library, compiled_now):
-        self.N2, self.mode = source.nz, source.mode
+        self.N2, self.mode, self.jacobian = source.nz, source.mode, source.jacobian
         self.key, self.path, self.compiled_now = source.key, source.path, compiled_now
         self._library, self._fn, self._fd = library
         self._local = threading.local()
@@ -1259,17 +1512,23 @@ class CompiledC:
     def last_converged(self):
         return getattr(self._local, "converged", True)
 
-    def run(self, Z, hs, tol, max_iter, its, ratio):
+    def run(self, Z, hs, tol, max_iter, its, ratio, jac=None):
         """Steps ``hs`` ``(n,)`` from ``Z[0]`` into ``Z[1:]`` (a C-contiguous ``(n+1, nz)`` view),
         ``its`` and ``ratio`` (``basis_gd`` of each new state) ``(n,)``; returns the number of
-        converged steps with finite states."""
+        converged steps with finite states. ``jac`` ``(nz, nz)``, Fortran-ordered, a library built
+        with the Jacobian only: multiplied from the left by the Jacobian of each step done."""
         hs = np.ascontiguousarray(hs, dtype=float)
         out_its = np.zeros(hs.size, dtype=np.int64)
         out_ratio = np.empty(hs.size)
         info = np.zeros(1)
         assert Z.flags.c_contiguous and Z.dtype == np.float64
+        if self.jacobian and jac is None:
+            jac = np.asfortranarray(np.eye(self.N2))
+        if jac is not None:
+            assert self.jacobian and jac.flags.f_contiguous and jac.dtype == np.float64 and jac.shape == (self.N2,) * 2
         done = self._fn(hs.ctypes.data, hs.size, tol, NEWTON_FLOOR, max_iter, Z.ctypes.data,
-                        out_its.ctypes.data, info.ctypes.data, out_ratio.ctypes.data)
+                        out_its.ctypes.data, info.ctypes.data, out_ratio.ctypes.data,
+                        None if jac is None else jac.ctypes.data)
         its[:done] = out_its[:done]
         ratio[:done] = out_ratio[:done]
         self._local.converged = info[0] == 0
@@ -1343,6 +1602,6 @@ class CompiledCasadi:
         return done
 
 
-__all__ = ["integrate_compiled", "integrate_batch", "applies", "cache_dir", "compile_estimate", "compiled_method",
+__all__ = ["integrate_compiled", "integrate_batch", "flow_compiled", "applies", "cache_dir", "compile_estimate", "compiled_method",
            "method_source", "kernel_view", "kernel_functions", "solve_block_triangular", "KernelView", "MethodSource",
            "CompiledC", "CompiledCasadi", "CompilerUnavailable"]

@@ -28,6 +28,9 @@ The Jacobian is exact for the discrete flow: the product of the step Jacobians
 ``dz_{i+1}/dz_i`` (:func:`geomech.integrators.step_jacobian`: automatic differentiation and, for
 implicit steps, the implicit function theorem), through the recentring of each step and the
 derivatives of ``difference`` and ``(+)`` (automatic differentiation), never finite differences.
+Where its library is loaded (``backend``, see :func:`shoot`) the flow of a segment and its
+Jacobian are one call of generated C (:func:`geomech.compiled.flow_compiled`), the segments on
+parallel threads; the solution's trajectory is then the run evaluated at the solution.
 
 Globalisation: Levenberg-Marquardt with Nielsen's damping update on ``1/2 |r|^2`` (each step the
 least-squares solution of ``[J; sqrt(mu) I] dx = [-r; 0]``, so a singular ``J`` is harmless).
@@ -63,6 +66,7 @@ import numpy as np
 
 from . import integrators
 from .control import OptimalControlProblem
+from .distribution import DEGENERACY_CONDITION
 from .errors import ConstraintError, GeomechInputError, NewtonConvergenceError, SolverError
 from .checks import positive_integer, positive_real, real_number
 from .integrate import check_arguments, check_newton_options, integrate, time_grid
@@ -83,6 +87,15 @@ HORIZON_LADDER = (2.0, 4.0, 8.0, 0.5, 0.25)
 MIN_LOG_STEP = float(np.log(2.0)) / 16
 #: seed of the perturbation directions
 PERTURBATION_SEED = 0
+#: the Newton variant of the compiled flow's steps (geomech.compiled.flow_compiled): exact Newton,
+#: not the chord. Shooting's iterates reach large costates, where the chord's O(h) contraction is
+#: slow and it hands steps to the Python reference: measured on the offset sleigh (a = 0.1, from
+#: rest to (1, 0.5, 0.3) in T = 2, h = 0.1), 36 % of the steps, and the solve took 106 ms against
+#: 5.0 ms with Newton; on the test maneuvers at h = 0.05 the two are within 20 % of each other
+#: (park: 12.4 ms chord, 13.9 ms Newton)
+FLOW_NEWTON = "newton"
+#: how shoot computes the flow and its Jacobian (see shoot)
+SHOOTING_BACKENDS = ("adaptive", "c", "python")
 
 
 class BoundaryValueProblem:
@@ -266,9 +279,14 @@ class _FlowFailure(Exception):
 class _Shooting:
     """The residual map ``x -> (r, J)`` of single/multiple shooting for one problem and grid."""
 
-    def __init__(self, bvp, integrator, h, segments, tol, max_iter):
+    def __init__(self, bvp, integrator, h, segments, tol, max_iter, backend="adaptive"):
+        from . import compiled
+
         self.bvp, self.ocp, self.integrator, self.h = bvp, bvp.ocp, integrator, h
         self.tol, self.max_iter = tol, max_iter
+        self.backend = backend
+        self.compiled = compiled.applies(bvp.ocp, integrator)
+        self._runs = {}
         self.N = N = bvp.ocp.N
         t = time_grid(bvp.T, h)
         steps = t.size - 1
@@ -278,12 +296,13 @@ class _Shooting:
         bounds = np.rint(np.linspace(0, steps, segments + 1)).astype(int)
         # segment s runs on time_grid(T_s, h) from t[b_s], the grid integrate() gives it (the
         # steps of t[b_s:b_s+1] up to round-off), so the checked trajectory is the shot one
-        self.starts, self.durations, self.steps = [], [], []
+        self.starts, self.durations, self.steps, self.grids = [], [], [], []
         for a, b in zip(bounds[:-1], bounds[1:]):
             duration = float(t[b] - t[a])
             self.starts.append(float(t[a]))
             self.durations.append(duration)
-            self.steps.append(np.diff(time_grid(duration, h)))
+            self.grids.append(time_grid(duration, h))
+            self.steps.append(np.diff(self.grids[-1]))
         self.S = segments
         self.size = N + 2 * N * (segments - 1)
         self.geometry = _geometry(bvp.ocp)
@@ -319,13 +338,27 @@ class _Shooting:
 
     def _flow(self, s, z):
         """End state ``(nz,)`` of segment ``s`` from ``z`` and its Jacobian ``(nz, nz)``: the
-        product of the step Jacobians (:func:`_batched_flow` where it applies, else step by step
-        in Python). Raises _FlowFailure naming the step that failed."""
+        product of the step Jacobians, by the compiled flow (:func:`geomech.compiled.flow_compiled`)
+        where it is loaded, else step by step in Python. Raises _FlowFailure naming the step
+        that failed."""
         method = self.integrator
-        batched = _batched_flow(self.ocp, method, z, self.durations[s], self.h, self.steps[s], self.tol,
-                                self.max_iter)
-        if batched is not None:
-            return batched
+        if self.backend != "python" and self.compiled:
+            from . import compiled
+
+            try:
+                with np.errstate(over="ignore", invalid="ignore"):
+                    run = compiled.flow_compiled(self.ocp, z, self.steps[s], method, tol=self.tol,
+                                                 max_iter=self.max_iter, block=self.backend == "c", check=False,
+                                                 newton=FLOW_NEWTON)
+            except NewtonConvergenceError as error:
+                raise _FlowFailure(f"segment {s}: {error}") from None
+            except (SolverError, GeomechInputError) as error:
+                raise _FlowFailure(f"the flow of segment {s} failed ({error})") from None
+            if run is not None:
+                Z, its, Jac, ratio = run
+                if not np.all(np.isfinite(Jac)):
+                    raise _FlowFailure(f"non-finite Jacobian of the flow of segment {s}")
+                return Z[-1].copy(), Jac, (Z, its, ratio)
         Jac = np.eye(z.size)
         t = self.starts[s]
         for hi in self.steps[s]:
@@ -341,7 +374,20 @@ class _Shooting:
             if not (np.all(np.isfinite(z)) and np.all(np.isfinite(Jac))):
                 raise _FlowFailure(f"non-finite state or Jacobian at t = {t + hi:.6g}")
             t += hi
-        return z, Jac
+        return z, Jac, None
+
+    def _flows(self, W):
+        """``[_flow(s, W[s]) for s]``; the segments on parallel threads where the compiled flow
+        is loaded (ctypes releases the GIL) and there are several."""
+        if self.S == 1 or self.backend == "python" or not self.compiled:
+            return [self._flow(s, W[s]) for s in range(self.S)]
+        futures = [_pool().submit(self._flow, s, W[s]) for s in range(self.S)]
+        return [f.result() for f in futures]
+
+    def run_of(self, x):
+        """The compiled runs ``[(Z, its, ratio), ...]`` per segment of an evaluated ``x``, or None
+        (not among the last :data:`KEPT_RUNS` evaluations, or a segment ran in Python)."""
+        return self._runs.get(np.asarray(x, float).tobytes())
 
     def boundary(self, z):
         """``(difference(q_goal, q), y - y_goal)`` ``(N,)`` of a state ``z`` and its Jacobian in
@@ -365,8 +411,16 @@ class _Shooting:
         W = self.initial_states(x)
         r = np.empty(self.size)
         Jr = np.zeros((self.size, self.size))
+        flows = self._flows(W)
+        runs = [run for _, _, run in flows]
+        key = np.asarray(x, float).tobytes()
+        self._runs.pop(key, None)
+        if all(run is not None for run in runs):
+            self._runs[key] = runs
+            while len(self._runs) > KEPT_RUNS:
+                self._runs.pop(next(iter(self._runs)))
         for s in range(S):
-            z1, M = self._flow(s, W[s])
+            z1, M, _ = flows[s]
             row = 2 * N * s
             col = 0 if s == 0 else N + 2 * N * (s - 1)
             # derivative of the segment's initial state in its unknowns
@@ -384,71 +438,25 @@ class _Shooting:
         return r, Jr
 
 
-#: Newton iterations from the predictor that recompute each step's unknowns in the batched flow
-BATCH_NEWTON_ITERATIONS = 4
+#: compiled runs of the last evaluations kept by _Shooting (the solution's trajectory is taken from them)
+KEPT_RUNS = 16
+#: the threads that run multiple-shooting segments (created on first use)
+_POOL = []
 
 
-def _batch_functions(ocp, integrator):
-    """``(w_star, sensitivities)`` of a one-kernel method, cached on the problem: casadi Functions
-    ``(z0, h) -> (w, |r|)`` (``BATCH_NEWTON_ITERATIONS`` Newton iterations from the kernel's
-    predictor) and ``(w, z0, h) -> (dr/dw, dr/dz0, dz1/dw, dz1/dz0)``, to be mapped over the steps."""
-    cache = ocp.__dict__.setdefault("_kernel_cache", {})
-    key = ("batched_flow", integrator.cache_key())
-    if key not in cache:
-        kernel, _ = integrator.kernels(ocp)[0]
-        z0, h = ca.MX.sym("z0", ocp.nz), ca.MX.sym("h")
-        w = kernel.guess(z0, h)
-        for _ in range(BATCH_NEWTON_ITERATIONS):
-            r, J = kernel.newton(w, z0, h)
-            w = w - ca.solve(J, r)
-        residual = ca.norm_inf(kernel.residual(w, z0, h)) / ca.fmax(1, ca.norm_inf(z0))
-        cache[key] = (ca.Function("w_star", [z0, h], [w, residual]), kernel.sensitivities(), kernel.nw)
-    return cache[key]
+def _pool():
+    from concurrent.futures import ThreadPoolExecutor
+    import os
 
-
-def _batched_flow(ocp, integrator, z, duration, h, steps, tol, max_iter):
-    """The flow of one segment and its Jacobian with the work batched over the steps, or None
-    where it does not apply (a composition, an explicit or an MX method, no compiled path) or
-    does not reach the reference's accuracy (then the caller goes step by step):
-
-    1. the states ``Z`` ``(M+1, nz)`` by the compiled path (one call of the C driver);
-    2. each step's unknowns ``w_k`` from ``Z[k]`` by Newton, all steps in one mapped casadi call,
-       checked against the tolerance of the reference (``1e-9`` relative at most);
-    3. the step sensitivities in one mapped call, then ``D_k = dz1/dz0 - dz1/dw (dr/dw)^-1 dr/dz0``
-       (the implicit function theorem, as :func:`geomech.integrators.step_jacobian`), batched in
-       numpy, and their product."""
-    from . import compiled
-
-    kernels = integrator.kernels(ocp)
-    if len(kernels) != 1 or kernels[0][0].nw == 0 or not compiled.applies(ocp, integrator) or len(steps) < 2:
-        return None
-    try:
-        with np.errstate(over="ignore", invalid="ignore"):
-            traj = compiled.integrate_compiled(ocp, z, duration, h, integrator, tol=tol, max_iter=max_iter)
-            Z = traj.z
-            if Z.shape[0] != len(steps) + 1 or not np.all(np.isfinite(Z)):
-                return None
-            w_star, sens, nw = _batch_functions(ocp, integrator)
-            M, nz = len(steps), ocp.nz
-            W, rn = w_star.map(M)(Z[:-1].T, np.asarray(steps)[None, :])
-            if not np.all(np.array(rn) <= 1e-9):
-                return None
-            blocks = [np.array(v) for v in sens.map(M)(W, Z[:-1].T, np.asarray(steps)[None, :])]
-            rw, rz, ow, oz = (b.reshape(b.shape[0], M, b.shape[1] // M).transpose(1, 0, 2) for b in blocks)
-            D = oz - ow @ np.linalg.solve(rw, rz)
-            Jac = np.eye(nz)
-            for k in range(M):
-                Jac = D[k] @ Jac
-    except (SolverError, NewtonConvergenceError, GeomechInputError, RuntimeError, np.linalg.LinAlgError):
-        return None
-    if not np.all(np.isfinite(Jac)):
-        return None
-    return Z[-1].copy(), Jac
+    if not _POOL:
+        _POOL.append(ThreadPoolExecutor(max_workers=max(2, os.cpu_count() or 1), thread_name_prefix="geomech-shoot"))
+    return _POOL[0]
 
 
 class _Geometry:
     """The configuration-space maps shooting needs, as casadi Functions of one problem:
-    ``(+)``, ``difference`` and their derivatives (all exact, by AD)."""
+    ``(+)``, ``difference`` and their derivatives (all exact, by AD; on ``R^n`` in numpy,
+    ``qb - qa``, which saves a casadi call per evaluation of the residual)."""
 
     def __init__(self, ocp):
         space = ocp.system.space
@@ -456,14 +464,20 @@ class _Geometry:
         nq, nv, nz, N = ocp.nq, ocp.nv, ocp.nz, ocp.N
         qa, qb, d = ca.SX.sym("qa", nq), ca.SX.sym("qb", nq), ca.SX.sym("d", nv)
         diff = space.difference_expr(qa, qb)
-        self._difference = ca.Function("difference", [qa, qb], [diff, ca.jacobian(diff, qa), ca.jacobian(diff, qb)])
+        self.vector_space = bool(space.vector_space)
+        self._difference = ca.Function("difference", [qa, qb], [ca.vertcat(
+            diff, ca.vec(ca.densify(ca.jacobian(diff, qa))), ca.vec(ca.densify(ca.jacobian(diff, qb))))])
         moved = space.integrate_expr(qa, d)
         self._integrate = ca.Function("integrate", [qa, d], [moved, ca.jacobian(moved, d)])
         self.nq, self.nv, self.nz, self.N = nq, nv, nz, N
 
     def difference(self, qa, qb):
         """``difference(qa, qb)`` ``(nv,)`` and its derivatives in ``qa`` and ``qb`` ``(nv, nq)``."""
-        return tuple(np.array(v) if i else np.array(v).ravel() for i, v in enumerate(self._difference(qa, qb)))
+        nq, nv = self.nq, self.nv
+        if self.vector_space:
+            return np.asarray(qb, float) - np.asarray(qa, float), -np.eye(nv), np.eye(nv)
+        v = np.array(self._difference(qa, qb)).ravel()
+        return v[:nv], v[nv:nv + nv * nq].reshape(nq, nv).T, v[nv + nv * nq:].reshape(nq, nv).T
 
     def interpolate(self, qa, qb, lam):
         """``qa (+) lam difference(qa, qb)`` ``(nq,)``."""
@@ -638,16 +652,17 @@ class _Horizons:
     """Shooting problems of the same ``bvp`` on horizons ``T_c = alpha T`` with step
     ``alpha h`` (the same grid in units of the horizon), built on demand."""
 
-    def __init__(self, bvp, integrator, h, segments, newton_tol, newton_max_iter):
-        self.bvp, self.args = bvp, (integrator, h, segments, newton_tol, newton_max_iter)
+    def __init__(self, bvp, integrator, h, segments, newton_tol, newton_max_iter, backend="adaptive"):
+        self.bvp, self.args = bvp, (integrator, h, segments, newton_tol, newton_max_iter, backend)
         self.cache = {}
 
     def __call__(self, alpha):
         if alpha not in self.cache:
-            integrator, h, segments, newton_tol, newton_max_iter = self.args
+            integrator, h, segments, newton_tol, newton_max_iter, backend = self.args
             bvp = self.bvp if alpha == 1.0 else BoundaryValueProblem(
                 self.bvp.ocp, self.bvp.start, self.bvp.goal, alpha * self.bvp.T, self.bvp.free)
-            self.cache[alpha] = _Shooting(bvp, integrator, alpha * h, segments, newton_tol, newton_max_iter)
+            self.cache[alpha] = _Shooting(bvp, integrator, alpha * h, segments, newton_tol, newton_max_iter,
+                                          backend)
         return self.cache[alpha]
 
 
@@ -707,7 +722,8 @@ def _continuation(horizons, x0, tol, max_iter, max_perturbations, budget):
 
 def shoot(bvp: BoundaryValueProblem, method="midpoint", h=0.05, segments: int = 1, p0=None, *,
           tol: float = 1e-11, max_iter: int = 100, continuation: bool = True,
-          max_perturbations: int = 4, newton_tol=NEWTON_TOL, newton_max_iter=NEWTON_MAX_ITER) -> ShootingResult:
+          max_perturbations: int = 4, newton_tol=NEWTON_TOL, newton_max_iter=NEWTON_MAX_ITER,
+          backend: str = "adaptive") -> ShootingResult:
     """Solve ``bvp`` by single (``segments = 1``) or multiple shooting with ``method`` and step ``h``.
 
     Parameters
@@ -727,6 +743,12 @@ def shoot(bvp: BoundaryValueProblem, method="midpoint", h=0.05, segments: int = 
     continuation : try the continuation in ``T`` when the direct solve fails.
     max_perturbations : deterministic perturbations allowed per solve (see the module text).
     newton_tol, newton_max_iter : tolerance and cap of Newton inside implicit steps.
+    backend : how the flow and its Jacobian are computed. ``"adaptive"`` (default): by the
+        compiled flow (:func:`geomech.compiled.flow_compiled`, one C call per segment) when its
+        library is in memory or in the cache; else it is compiled in the background while the
+        Python step Jacobians are used, and the solve switches to it when it is loaded.
+        ``"c"``: compile first (and wait). ``"python"``: the Python step Jacobians only. The
+        paths agree to round-off (the tests check 1e-12).
 
     Returns
     -------
@@ -749,6 +771,8 @@ def shoot(bvp: BoundaryValueProblem, method="midpoint", h=0.05, segments: int = 
         raise GeomechInputError(f"continuation must be True or False, got {continuation!r}")
     newton_tol, newton_max_iter = check_newton_options(newton_tol, newton_max_iter,
                                                        ("newton_tol", "newton_max_iter"))
+    if backend not in SHOOTING_BACKENDS:
+        raise GeomechInputError(f"backend must be one of {SHOOTING_BACKENDS}, got {backend!r}")
     N = bvp.ocp.N
     clock = time.perf_counter()
     warm = ""
@@ -760,7 +784,7 @@ def shoot(bvp: BoundaryValueProblem, method="midpoint", h=0.05, segments: int = 
         p0, _ = initial_costates(bvp)
         warm = "p0 from a coarse direct solve; " if p0 is not None else "p0 = 0 (the coarse direct solve failed); "
     p0 = np.zeros(N) if p0 is None else as_vector(p0, N, "p0")
-    horizons = _Horizons(bvp, integrator, float(h), int(segments), newton_tol, newton_max_iter)
+    horizons = _Horizons(bvp, integrator, float(h), int(segments), newton_tol, newton_max_iter, backend)
     problem = horizons(1.0)
     x0 = problem.unknowns(p0)
 
@@ -785,7 +809,7 @@ def shoot(bvp: BoundaryValueProblem, method="midpoint", h=0.05, segments: int = 
                               h=float(h), segments=int(segments), perturbations=perturbations,
                               continuation_steps=steps, seconds=time.perf_counter() - clock, history=history)
     W = problem.initial_states(solve.x)
-    trajectory, residual, boundary = _assemble(problem, W, newton_tol, newton_max_iter)
+    trajectory, residual, boundary = _assemble(problem, W, newton_tol, newton_max_iter, problem.run_of(solve.x))
     if trajectory is None:  # cannot happen for an iterate whose flow was computed; kept as a check
         success, message = False, f"{message}; {residual}"
         residual, boundary = _norm(solve.r), np.full(N, np.nan)
@@ -804,21 +828,30 @@ def shoot(bvp: BoundaryValueProblem, method="midpoint", h=0.05, segments: int = 
                           seconds=time.perf_counter() - clock, history=history)
 
 
-def _assemble(problem, W, newton_tol, newton_max_iter):
-    """The whole trajectory from the segment states ``W`` ``(S, 2N)``, each segment by
-    :func:`geomech.integrate` on the grid the residual used, joined at the segment ends; with
-    its residual (inf-norm of continuity gaps and boundary) and boundary residual ``(N,)``.
-    ``(None, reason, None)`` if a segment cannot be integrated."""
+def _assemble(problem, W, newton_tol, newton_max_iter, runs=None):
+    """The whole trajectory from the segment states ``W`` ``(S, 2N)``, joined at the segment
+    ends; with its residual (inf-norm of continuity gaps and boundary) and boundary residual
+    ``(N,)``. Each segment is the compiled run the solver evaluated at the solution (``runs``,
+    :meth:`_Shooting.run_of`), else integrated anew by the reference loop on the grid the
+    residual used: either way the very steps whose Jacobians the solver used, so the checked
+    trajectory is the shot one. ``(None, reason, None)`` if a segment cannot be integrated or
+    its basis degenerates."""
     ocp = problem.ocp
     ts, zs, its, seconds = [], [], [], 0.0
     gap = 0.0
     for s in range(problem.S):
         try:
-            # the reference loop: the very steps whose Jacobians the solver used, so the checked
-            # trajectory is the shot one (and the same in every process, whatever is compiled there)
-            seg = integrate(ocp, W[s], problem.durations[s], problem.h, problem.integrator,
-                            tol=newton_tol, max_iter=newton_max_iter, backend="python")
-        except (NewtonConvergenceError, SolverError, GeomechInputError) as error:
+            if runs is not None:
+                start = time.perf_counter()
+                Z, iterations, ratio = runs[s]
+                grid = problem.grids[s]
+                if not np.all(ratio > 1.0 / DEGENERACY_CONDITION):  # the exact check, as integrate's
+                    ocp.system.distribution.check_along(Z[:, :ocp.nq], grid + problem.starts[s])
+                seg = Trajectory(ocp, grid, Z, problem.integrator.name, iterations, time.perf_counter() - start)
+            else:
+                seg = integrate(ocp, W[s], problem.durations[s], problem.h, problem.integrator,
+                                tol=newton_tol, max_iter=newton_max_iter, backend="python")
+        except (NewtonConvergenceError, SolverError, GeomechInputError, ConstraintError) as error:
             return None, f"the flow fails on segment {s}: {error}", None
         if s + 1 < problem.S:
             gap = max(gap, _norm(problem.geometry.local_difference(W[s + 1], seg.z[-1])[0]))

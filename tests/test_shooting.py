@@ -20,12 +20,13 @@ to 3e-5 relative.
 """
 
 import math
+import time
 
 import numpy as np
 import pytest
 
 import geomech as gm
-from geomech import integrators
+from geomech import integrators, shooting
 from geomech.direct import solve_direct
 from geomech.errors import ConstraintError, GeomechInputError
 from geomech.integrate import time_grid
@@ -281,6 +282,7 @@ def test_qdot_not_in_D_is_a_constraint_error(paper_ocp):
     ({"segments": 2.0}, "segments must be"), ({"segments": 100}, "exceeds the 10 steps"),
     ({"p0": [0, 0]}, "p0 must have shape"), ({"method": "leapfrog"}, "unknown integration method"),
     ({"max_iter": 0}, "max_iter must be"), ({"tol": float("nan")}, "tol must be"),
+    ({"backend": "gpu"}, "backend must be one of"),
 ])
 def test_bad_options_are_refused(problems, kwargs, match):
     options = {"h": 0.1, **kwargs}
@@ -314,26 +316,111 @@ def test_costates_from_a_coarse_direct_solve(goal, T, a, h):
         assert not cold.success
 
 
-@pytest.mark.parametrize("method", ["midpoint", "projected-midpoint", "gauss2"])
-@pytest.mark.parametrize("planar", [False, True])
-def test_the_batched_flow_is_the_step_by_step_flow(method, planar):
-    """The flow shooting differentiates, batched (compiled states, mapped Newton and
-    sensitivities), against the product of the Python step Jacobians: the same end state and
-    Jacobian, on R^3 and on SE(2)."""
-    from geomech import shooting
+def _step_by_step(ocp, method, z0, steps, **options):
+    z, J = z0, np.eye(z0.size)
+    for hi in steps:
+        z, D = gm.integrators.step_jacobian(gm.integrators.get(method), ocp, z, hi, **options)
+        J = D @ J
+    return z, J
 
+
+FLOW_CASES = [(method, planar, inline, "newton") for method in ("midpoint", "projected-midpoint", "stormer-verlet", "rk4")
+              for planar in (False, True) for inline in (True, False)] + \
+    [("gauss2", True, True, "newton"), ("midpoint", False, True, "chord"), ("midpoint", True, False, "chord")]
+
+
+@pytest.mark.parametrize("method, planar, inline, newton", FLOW_CASES)
+def test_the_compiled_flow_is_the_step_by_step_flow(method, planar, inline, newton, tmp_path, monkeypatch):
+    """The flow shooting differentiates, in one compiled call (the driver chaining the step
+    Jacobians), against the product of the Python step Jacobians: the same states and
+    Jacobian, on R^3 and on SE(2), for plain, explicit and composed methods, with the small
+    kernels' Jacobians written whole (inline) and the large kernels' path (sensitivities and
+    the driver's elimination, forced here)."""
+    from geomech import compiled
+
+    monkeypatch.setenv("GEOMECH_CACHE", str(tmp_path))
+    if not inline:
+        monkeypatch.setattr(compiled, "INLINE_LIMIT", 0)
     system = gm.models.chaplygin_sleigh(a=0.3, root="planar" if planar else None)
     ocp = gm.OptimalControlProblem(system)
     q0 = system.configuration([0.2, -0.1, 0.4]) if planar else [0.2, -0.1, 0.4]
     z0 = ocp.state(q0, [0.3, 0.5], p_q=[0.4, 1.1, -0.3], p_y=[0.2, -0.5])
     steps = np.diff(time_grid(0.6, 0.05))
-    batched = shooting._batched_flow(ocp, gm.integrators.get(method), z0, 0.6, 0.05, steps, 1e-15, 50)
-    assert batched is not None
-    z, J = z0, np.eye(z0.size)
-    for hi in steps:
-        z, D = gm.integrators.step_jacobian(gm.integrators.get(method), ocp, z, hi)
-        J = D @ J
-    np.testing.assert_allclose(batched[0], z, atol=1e-12)
-    np.testing.assert_allclose(batched[1], J, atol=1e-10 * max(1.0, np.abs(J).max()))
-    # compositions run step by step
-    assert shooting._batched_flow(ocp, gm.integrators.get("stormer-verlet"), z0, 0.6, 0.05, steps, 1e-15, 50) is None
+    Z, its, J, ratio = compiled.flow_compiled(ocp, z0, steps, method, newton=newton)
+    assert compiled.kernel_view(ocp).inline == inline
+    kinds = {k for p, _ in compiled.method_source(ocp, method, newton, True).pieces for k in p
+             if k in ("sens", "step_jacobian")}
+    assert kinds and (inline or kinds == {"sens"})
+    z, J_ref = _step_by_step(ocp, method, z0, steps)
+    np.testing.assert_allclose(Z[-1], z, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(J, J_ref, rtol=0, atol=1e-12 * max(1.0, np.abs(J_ref).max()))
+    expected = gm.integrate(ocp, z0, 0.6, 0.05, method, backend="python")
+    np.testing.assert_allclose(Z, expected.z, rtol=0, atol=1e-12)
+    assert np.all(ratio > 0)
+
+
+def test_the_compiled_flow_redoes_the_steps_the_chord_cannot_converge(tmp_path, monkeypatch):
+    """max_iter = 2 is too few for the chord but enough for Newton: every step is redone by the
+    reference, Jacobian included, and the result is the step-by-step flow."""
+    from geomech import compiled
+
+    monkeypatch.setenv("GEOMECH_CACHE", str(tmp_path))
+    ocp = gm.OptimalControlProblem(gm.models.chaplygin_sleigh(a=0.3))
+    z0 = ocp.state([0.2, -0.1, 0.4], [0.3, 0.5], p_q=[0.4, 1.1, -0.3], p_y=[0.2, -0.5])
+    steps = np.diff(time_grid(0.2, 0.02))
+    Z, its, J, _ = compiled.flow_compiled(ocp, z0, steps, "gauss2", max_iter=2)
+    z, J_ref = _step_by_step(ocp, "gauss2", z0, steps, max_iter=2)
+    np.testing.assert_allclose(Z[-1], z, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(J, J_ref, rtol=0, atol=1e-12 * max(1.0, np.abs(J_ref).max()))
+    np.testing.assert_array_equal(its, gm.integrate(ocp, z0, 0.2, 0.02, "gauss2", max_iter=2,
+                                                    backend="python").newton_iterations)
+    far = z0.copy()
+    far[5:] = [30.0, -40.0, 50.0, 20.0, 10.0]
+    with pytest.raises(gm.NewtonConvergenceError, match="at step 0"):
+        compiled.flow_compiled(ocp, far, [0.5, 0.5], "midpoint", max_iter=2)
+    with pytest.raises(GeomechInputError, match="hs must be"):
+        compiled.flow_compiled(ocp, z0, [0.1, -0.1], "midpoint")
+
+
+@pytest.mark.parametrize("segments", [1, 3])
+def test_compiled_and_python_shooting_agree(problems, segments, tmp_path, monkeypatch):
+    """backend="c" (the compiled flow, segments on threads) and backend="python" (the step
+    Jacobians) solve the same discrete problem: the same costates, cost and trajectory."""
+    monkeypatch.setenv("GEOMECH_CACHE", str(tmp_path))
+    runs = {backend: shoot(problems["u-turn"], h=0.1, segments=segments, backend=backend)
+            for backend in ("c", "python")}
+    assert all(r.success for r in runs.values())
+    np.testing.assert_allclose(runs["c"].p0, runs["python"].p0, rtol=0, atol=1e-9)
+    assert abs(runs["c"].cost - runs["python"].cost) < 1e-10
+    np.testing.assert_allclose(runs["c"].trajectory.z, runs["python"].trajectory.z, rtol=0, atol=1e-9)
+    assert runs["c"].iterations == runs["python"].iterations
+
+
+def test_adaptive_shooting_compiles_in_the_background(tmp_path, monkeypatch):
+    """On a cold cache the default backend does not wait for the compiler: the solve runs on the
+    Python step Jacobians while the library compiles (held back here until the solve is done);
+    a later solve uses the library alone, and the same answer comes out."""
+    import threading
+
+    from geomech import compiled
+
+    monkeypatch.setenv("GEOMECH_CACHE", str(tmp_path))
+    gate, compile_ = threading.Event(), compiled._compile
+    monkeypatch.setattr(compiled, "_compile", lambda *args: gate.wait(300) and compile_(*args))
+    calls, step_jacobian = [], gm.integrators.step_jacobian
+    monkeypatch.setattr(gm.integrators, "step_jacobian", lambda *a, **k: calls.append(1) or step_jacobian(*a, **k))
+    ocp = gm.OptimalControlProblem(gm.models.chaplygin_sleigh(m=1.0, J=1.0, a=0.1))
+    bvp = BoundaryValueProblem(ocp, np.zeros(5), [1.0, 0.5, 0.3, 0.0, 0.0], 2.0)
+    first = shoot(bvp, h=0.1)
+    source = compiled.method_source(ocp, "midpoint", shooting.FLOW_NEWTON, jacobian=True)
+    assert calls and source.key not in compiled._LOADED and source.key in compiled._BUILDS
+    gate.set()
+    deadline = time.monotonic() + 300
+    while source.key not in compiled._LOADED and time.monotonic() < deadline:
+        time.sleep(0.05)
+    del calls[:]
+    second = shoot(bvp, h=0.1)
+    assert not calls  # every flow by the compiled library
+    assert first.success and second.success
+    np.testing.assert_allclose(second.p0, first.p0, rtol=0, atol=1e-9)
+    assert abs(second.cost - first.cost) < 1e-10

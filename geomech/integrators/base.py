@@ -224,24 +224,27 @@ def step_with_contraction(integrator: Integrator, ocp, z0, h, tol=NEWTON_TOL, ma
     return z, total, theta
 
 
-def step_jacobian(integrator: Integrator, ocp, z0, h, tol=NEWTON_TOL, max_iter=NEWTON_MAX_ITER):
+def step_jacobian(integrator: Integrator, ocp, z0, h, tol=NEWTON_TOL, max_iter=NEWTON_MAX_ITER, iterations=False):
     """``(z1, dz1/dz0)`` of one step, ``(nz,)`` and ``(nz, nz)``, by the implicit function theorem:
     ``dz1/dz0 = dout/dz0 - dout/dw (dr/dw)^{-1} dr/dz0`` per kernel, chained over the kernels.
 
     The derivative is taken in the coordinates ``z`` themselves (the step extended off the
     manifold by its formula); :func:`tangent_jacobian` turns it into one between velocity
-    coordinates of the states, and :func:`canonical_jacobian` into one between canonical charts."""
+    coordinates of the states, and :func:`canonical_jacobian` into one between canonical charts.
+    ``iterations=True`` returns ``(z1, dz1/dz0, Newton iterations)``."""
     z = np.asarray(z0, dtype=float)
     Jac = np.eye(z.size)
+    total = 0
     for kernel, fraction in integrator.kernels(ocp):
         hk = fraction * h
-        w, _ = solve_unknowns(kernel, z, hk, tol, max_iter)
+        w, its = solve_unknowns(kernel, z, hk, tol, max_iter)
+        total += its
         z1 = np.array(kernel.output(w, z, hk)).ravel()
         rw, rz, ow, oz = (np.array(v) for v in kernel.sensitivities()(w, z, hk))
         D = oz - ow @ np.linalg.solve(rw, rz) if kernel.nw else oz
         Jac = D @ Jac
         z = z1
-    return z, Jac
+    return (z, Jac, total) if iterations else (z, Jac)
 
 
 def _embedding(ocp, z):
