@@ -228,6 +228,12 @@ def applies(ocp, method) -> bool:
     return getattr(ocp, "symbol", None) is ca.SX
 
 
+def compiler() -> str:
+    """The C compiler the compiled path uses: ``$CC``, else gcc, cc or clang on the PATH; ``""``
+    if there is none."""
+    return os.environ.get("CC") or shutil.which("gcc") or shutil.which("cc") or shutil.which("clang") or ""
+
+
 def cache_dir() -> Path:
     """The directory of compiled libraries: ``$GEOMECH_CACHE`` or ``~/.cache/geomech``."""
     return Path(os.environ.get("GEOMECH_CACHE") or Path.home() / ".cache" / "geomech")
@@ -817,7 +823,7 @@ class MethodSource:
         self.mode, self.jacobian = mode, jacobian
         self.nz = _state_size(ocp)
         kernels = integrator.kernels(ocp)
-        self.cc = os.environ.get("CC") or shutil.which("gcc") or shutil.which("cc") or shutil.which("clang") or ""
+        self.cc = compiler()
         digest = hashlib.sha256()
         parts = [ca.__version__, self.cc,
                  repr((CFLAGS, O2_LIMIT, O0_LIMIT, SPLIT_LIMIT, INLINE_LIMIT, CHORD_STALL, CHORD_SLOW)),
@@ -1602,6 +1608,6 @@ class CompiledCasadi:
         return done
 
 
-__all__ = ["integrate_compiled", "integrate_batch", "flow_compiled", "applies", "cache_dir", "compile_estimate", "compiled_method",
+__all__ = ["integrate_compiled", "integrate_batch", "flow_compiled", "compiler", "applies", "cache_dir", "compile_estimate", "compiled_method",
            "method_source", "kernel_view", "kernel_functions", "solve_block_triangular", "KernelView", "MethodSource",
            "CompiledC", "CompiledCasadi", "CompilerUnavailable"]

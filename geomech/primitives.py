@@ -490,6 +490,7 @@ class _Problem:
     def solve(self, key, parent=None) -> dict:
         """Shoot the primitive ``key``: from the parent's costates first (if it succeeded),
         then from ``p0 = 0``. Returns plain data (see :func:`_solve`)."""
+        from . import compiled
         from .shooting import shoot
 
         cfg = self.settings
@@ -500,7 +501,12 @@ class _Problem:
                     "start": "zero", "T": self.duration(key), "h": None, "iterations": 0, "residual": None,
                     "p0": None}
         h = self.step(bvp.T)
-        options = dict(method=cfg["method"], h=h, tol=cfg["tol"], max_iter=cfg["max_iter"])
+        # the compiled flow, compiled before the first solve (not shooting's adaptive first use,
+        # which would solve some primitives on the Python path while it compiles): every process
+        # then solves every primitive the same way, and a library is the same to the bit whatever
+        # ran where; without a C compiler, the Python step Jacobians everywhere
+        backend = "c" if compiled.compiler() else "python"
+        options = dict(method=cfg["method"], h=h, tol=cfg["tol"], max_iter=cfg["max_iter"], backend=backend)
         result, start = None, "zero"
         if parent is not None and parent["success"]:
             warm = shoot(bvp, p0=self.warm_guess(parent, bvp.T), continuation=False, **options)
