@@ -5,7 +5,8 @@ sleigh with revolute x, y, theta joints (Q = R^3) and on the same body with a pl
 (Q = SE(2)), with the compiled midpoint, projected-midpoint and Stormer-Verlet methods; and the
 diff-drive cart (SE(2) x SO(2)^2). Prints microseconds per step, the SE(2) / R^3 ratio, the size
 of each method's residual (casadi nodes) and the discrete constraint. Run from the repository
-root: ``python bench/lie_groups.py`` (``--quick``: fewer repeats).
+root: ``python bench/lie_groups.py`` (``--quick``: fewer repeats). The R^3 and SE(2) runs of a
+method alternate, 25 times each, and the fastest of each is kept: both see the same load.
 """
 
 from __future__ import annotations
@@ -36,17 +37,27 @@ def residual_nodes(ocp, method):
 
 
 def main(quick=False):
-    repeat = 3 if quick else 15
+    repeat = 3 if quick else 25
     print(machine())
     rows, times = [], {}
+    problems = {}
     for label, planar in (("R^3", False), ("SE(2)", True)):
         ocp = gm.OptimalControlProblem(gm.models.chaplygin_sleigh(root="planar" if planar else None))
-        z0 = paper_state(ocp, planar)
-        for method in METHODS:
-            gm.integrate(ocp, z0, PAPER_T, PAPER_H, method, backend="compiled")  # compile (cached) first
-            seconds, run = best_time(lambda: gm.integrate(ocp, z0, PAPER_T, PAPER_H, method, backend="compiled"),
-                                     repeat)
-            times[(label, method)] = seconds
+        problems[label] = (ocp, paper_state(ocp, planar))
+    for method in METHODS:
+        runs = {}
+        for label, (ocp, z0) in problems.items():  # compile (cached) first
+            runs[label] = gm.integrate(ocp, z0, PAPER_T, PAPER_H, method, backend="compiled")
+            times[(label, method)] = np.inf
+        # the two spaces alternate, so that both see the same load (the machine is shared): the
+        # fastest of `repeat` runs of each
+        for _ in range(repeat):
+            for label, (ocp, z0) in problems.items():
+                seconds, runs[label] = best_time(
+                    lambda: gm.integrate(ocp, z0, PAPER_T, PAPER_H, method, backend="compiled"), 1)
+                times[(label, method)] = min(times[(label, method)], seconds)
+        for label, (ocp, _) in problems.items():
+            run, seconds = runs[label], times[(label, method)]
             rows.append([label, method, f"{seconds * 1e3:.2f}", us(seconds, run.steps),
                          f"{np.mean(run.newton_iterations):.2f}", residual_nodes(ocp, method),
                          f"{np.abs(run.phi_d()).max():.1e}"])

@@ -53,7 +53,13 @@ step, a quarter of a sleigh step)::
 (for the chord a stall counts only if some iteration contracted the residual by ``CHORD_STALL``
 or more: a residual that stalls after contracting fast is round-off, one that
 contracts slowly is not yet converged; the chord gives a step up when an iteration above
-``NEWTON_FLOOR`` contracts by less than ``CHORD_SLOW``). A chord iterate that passes gets one
+``NEWTON_FLOOR`` contracts by less than ``CHORD_SLOW``). Where an iteration contracts the
+residual by less than ``CHORD_ACCELERATE`` the rest of the step's iterations are accelerated
+(Anderson acceleration of depth 2, ``gm_anderson``: the next iterate from the last three and
+their chord steps): on a Lie group the chord matrix misses the step's own rotation of the
+momenta (``h ad_v^T``), a complex pair of the iteration's error operator that a depth-2
+extrapolation removes (the fast-spinning SE(2) sleigh: 12 iterations per step with the plain
+chord, 6 with it; the paper's experiment on R^3 never triggers it). A chord iterate that passes gets one
 more correction: the chord converges linearly, so the accepted residual sits near the
 tolerance, where Newton's last iterate lies far below it; without it the midpoint method kept
 the paper's ``phi_d`` only to 5e-13 instead of 3e-15. A step that does not converge in
@@ -175,6 +181,9 @@ COMPILE_SECONDS = {"-O0": (0.1, 3.0), "-O1": (0.2, 13.0), "-O2": (0.2, 20.0)}
 CHORD_STALL = 0.1
 #: a chord iteration that contracts the residual by less than this (from the third on) gives up
 CHORD_SLOW = 0.3
+#: a chord iteration that contracts the residual by less than this switches the rest of the step's
+#: iterations to Anderson acceleration (depth 2, see the module docstring)
+CHORD_ACCELERATE = 0.05
 #: with newton="auto", more fallback steps than this fraction (and than 10) switch to "newton"
 ESCALATE_FRACTION = 0.01
 
@@ -826,7 +835,8 @@ class MethodSource:
         self.cc = compiler()
         digest = hashlib.sha256()
         parts = [ca.__version__, self.cc,
-                 repr((CFLAGS, O2_LIMIT, O0_LIMIT, SPLIT_LIMIT, INLINE_LIMIT, CHORD_STALL, CHORD_SLOW)),
+                 repr((CFLAGS, O2_LIMIT, O0_LIMIT, SPLIT_LIMIT, INLINE_LIMIT, CHORD_STALL, CHORD_SLOW,
+                       CHORD_ACCELERATE)),
                  _source_digest(), repr(integrator.cache_key()), mode, str(self.nz), _basis_digest(ocp),
                  "jacobian" if jacobian else ""]
         for kernel, fraction in kernels:
@@ -1286,7 +1296,7 @@ def _driver(pieces, functions, nz, mode, jacobian=False) -> str:
         chain = chain.replace("@SENS_ARGS@", "za; arg[1] = &hk" if "guess" not in p else "w; arg[1] = za; arg[2] = &hk")
         kernels.append(template.replace("@CHAIN@", chain).replace("@K@", str(index)).replace("@KNW@", str(p.get("nw", 0)))
                        .replace("@FRAC@", repr(float(fraction))).replace("@CHORD@", "1" if mode == "chord" else "0")
-                       .replace("@SLOW@", repr(CHORD_SLOW)))
+                       .replace("@SLOW@", repr(CHORD_SLOW)).replace("@ACCEL@", repr(CHORD_ACCELERATE)))
     return (_DRIVER.replace("@N2@", str(nz)).replace("@JAC@", "1" if jacobian else "0").replace("@STALL@", repr(CHORD_STALL)).replace("@NW@", str(nw))
             .replace("@NJ@", str(nj))
             .replace("@ARG@", str(max(sizes[:, 0].max(), 5))).replace("@RES@", str(max(sizes[:, 1].max(), 4)))
@@ -1312,6 +1322,28 @@ static double gm_norm(const double* r, long nr, const double* z) {
   for (j = 0; j < nr; j++) { a = fabs(r[j]); if (!(a <= m)) m = a; }
   for (j = 0; j < N2; j++) { a = fabs(z[j]); if (!(a <= s)) s = a; }
   return m / s;
+}
+
+/* Anderson acceleration of depth 2 of the chord iteration g(w) = w - M^-1 r(w): from the last
+   three iterates x0, x1, x2 (oldest first) and their chord steps f_j = g(x_j) - x_j, the iterate
+   x2 + f2 - sum_j gamma_j (dx_j + df_j), gamma the least-squares solution of
+   [df_0 df_1] gamma = f2 (df_0 = f1 - f0, df_1 = f2 - f1, likewise dx). Written into out;
+   returns 0 (out untouched) where the 2x2 normal equations are ill-conditioned. */
+static int gm_anderson(long n, const double* x0, const double* x1, const double* x2, const double* f0,
+                       const double* f1, const double* f2, double* out) {
+  double a11 = 0, a12 = 0, a22 = 0, b1 = 0, b2 = 0, d1, d2, det, g1, g2;
+  long j;
+  for (j = 0; j < n; j++) {
+    d1 = f1[j] - f0[j]; d2 = f2[j] - f1[j];
+    a11 += d1 * d1; a12 += d1 * d2; a22 += d2 * d2; b1 += d1 * f2[j]; b2 += d2 * f2[j];
+  }
+  det = a11 * a22 - a12 * a12;
+  if (!(det > 1e-10 * a11 * a22)) return 0;
+  g1 = (a22 * b1 - a12 * b2) / det;
+  g2 = (a11 * b2 - a12 * b1) / det;
+  for (j = 0; j < n; j++)
+    out[j] = x2[j] + f2[j] - g1 * (x1[j] - x0[j] + f1[j] - f0[j]) - g2 * (x2[j] - x1[j] + f2[j] - f1[j]);
+  return 1;
 }
 
 static int gm_converged(double rn, double rp, double drop, double tol, double floor_, int chord) {
@@ -1405,9 +1437,10 @@ GM_EXPORT long @ENTRY@(const double* hs, long n, double tol, double floor_, long
                         double* Z, long* its, double* info, double* gd, double* jac) {
   casadi_int iw[@IW@ + 1];
   double *wrk = (double*) malloc(sizeof(double) * (@W@ + 1));
-  double *buf = (double*) malloc(sizeof(double) * (3 * @NW@ + @NJ@ + 2 * N2 + 4
+  double *buf = (double*) malloc(sizeof(double) * (9 * @NW@ + @NJ@ + 2 * N2 + 4
                                                    + (@JAC@ ? (@NW@ + N2) * (@NW@ + N2) + 2 * N2 * N2 : 0)));
-  double *w = buf, *w2 = w + @NW@, *r = w2 + @NW@, *jn = r + @NW@;
+  /* hist: the last three chord iterates and steps of a kernel, for gm_anderson */
+  double *hist = buf, *w = hist + 6 * @NW@, *w2 = w + @NW@, *r = w2 + @NW@, *jn = r + @NW@;
   double *za = jn + @NJ@, *zb = za + N2;
   /* the sensitivities dr/dw, dr/dz0, dz1/dw, dz1/dz0 and a product (column-major), for jac */
   double *sA = zb + N2, *sB = sA + @NW@ * @NW@, *sC = sB + @NW@ * N2, *sE = sC + N2 * @NW@, *sT = sE + N2 * N2;
@@ -1440,7 +1473,8 @@ GM_EXPORT long @ENTRY@(const double* hs, long n, double tol, double floor_, long
 _IMPLICIT = r"""
     {  /* kernel @K@: implicit, nw = @KNW@ */
       double hk = @FRAC@ * hs[i], rn, rp = INFINITY, drop = 1.0, *t;
-      long it = 0;
+      long it = 0, nh = 0;
+      int accelerate = 0;
       arg[0] = za; arg[1] = &hk; res[0] = w; res[1] = jn;
       k@K@_guess(arg, res, iw, wrk, 0);
       arg[0] = w; arg[1] = za; arg[2] = &hk; res[0] = r;
@@ -1453,12 +1487,22 @@ _IMPLICIT = r"""
         }
         arg[0] = w; arg[1] = r; arg[2] = jn; arg[3] = za; arg[4] = &hk; res[0] = w2;
         k@K@_corr(arg, res, iw, wrk, 0);
+        if (@CHORD@ && accelerate) {  /* the chord is slow: keep iterates and steps, accelerate */
+          double *hx = hist + (nh % 3) * @KNW@, *hf = hist + (3 + nh % 3) * @KNW@;
+          for (j = 0; j < @KNW@; j++) { hx[j] = w[j]; hf[j] = w2[j] - w[j]; }
+          nh++;
+          if (nh >= 3)
+            gm_anderson(@KNW@, hist + ((nh - 3) % 3) * @KNW@, hist + ((nh - 2) % 3) * @KNW@,
+                        hist + ((nh - 1) % 3) * @KNW@, hist + (3 + (nh - 3) % 3) * @KNW@,
+                        hist + (3 + (nh - 2) % 3) * @KNW@, hist + (3 + (nh - 1) % 3) * @KNW@, w2);
+        }
         t = w; w = w2; w2 = t;
         rp = rn;
         arg[0] = w; arg[1] = za; arg[2] = &hk; res[0] = r;
         k@K@_res(arg, res, iw, wrk, 0);
         rn = gm_norm(r, @KNW@, za);
         if (rn < drop * rp) drop = rn / rp;
+        if (@CHORD@ && rn > @ACCEL@ * rp) accelerate = 1;
         it++;
       }
       if (@CHORD@ && ok && rn > 0) {  /* polish: one more chord correction (see the docstring) */

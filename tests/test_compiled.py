@@ -376,3 +376,29 @@ def test_suspect_steps_are_flagged_on_the_compiled_path_too(paper_ocp):
     assert reference.suspect_steps.size > 0
     np.testing.assert_array_equal(compiled.suspect_steps, reference.suspect_steps)
     assert compiled.metrics()["suspect_steps"] == reference.suspect_steps.size
+
+
+def _spinning_se2_sleigh():
+    """The paper's experiment on the sleigh with a planar root, from t = 15 (the body turns at
+    ~100 rad/s there): the chord iteration contracts slowly (by ~0.15 per iteration at h = 0.005)."""
+    ocp = gm.OptimalControlProblem(gm.models.chaplygin_sleigh(root="planar"))
+    x, y, th, z1, z2, px, py, pth, p1, p2 = PAPER_Z0
+    R = np.array([[np.cos(th), -np.sin(th)], [np.sin(th), np.cos(th)]])
+    z0 = ocp.state(ocp.system.configuration([x, y, th]), [z1, z2], p_q=np.concatenate([R.T @ [px, py], [pth]]),
+                   p_y=[p1, p2])
+    return ocp, gm.integrate(ocp, z0, 15.0, 0.005, "midpoint", backend="compiled").z[-1]
+
+
+def test_a_slow_chord_is_accelerated_to_the_same_root(tmp_path, monkeypatch):
+    """Where the chord contracts slowly (a fast-spinning SE(2) sleigh), Anderson acceleration
+    takes fewer iterations than the plain chord and reaches the reference's root (1e-12)."""
+    monkeypatch.setenv("GEOMECH_CACHE", str(tmp_path))
+    ocp, z0 = _spinning_se2_sleigh()
+    expected = reference(ocp, z0, 1.0, 0.005, "midpoint")
+    accelerated = compiled.integrate_compiled(ocp, z0, 1.0, 0.005, "midpoint", newton="chord", backend="c")
+    monkeypatch.setattr(compiled, "CHORD_ACCELERATE", 1e300)  # never: the plain chord
+    plain = compiled.integrate_compiled(gm.OptimalControlProblem(ocp.system), z0, 1.0, 0.005, "midpoint",
+                                        newton="chord", backend="c")
+    for run in (accelerated, plain):
+        assert _relative_difference(run.z, expected.z) < 1e-12
+    assert accelerated.newton_iterations.mean() < 0.75 * plain.newton_iterations.mean()

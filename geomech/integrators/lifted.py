@@ -92,9 +92,15 @@ class LiftedIntegrator(Integrator):
             r = ca.vertcat(R1 - ca.vertcat(-w, y0),
                            -R1_x.T @ p0 + R2_x.T @ p1 + h * dH_dxi,
                            -R1_v.T @ p0 + R2_v.T @ p1 - pi)
+            # the predictor: one explicit Euler step of the chart flow at q_0, with the initial
+            # costate written in the chart at the predicted base point (Jr(-w)^T mu_0): the
+            # costates pi and p1 are coordinates there, and mu_0 itself is O(h |mu|) away from them
+            # on a Lie group, an error that made the chord start one order of h farther from the
+            # root on SE(2) than on R^3
             f = X_H(q0, x0)
-            guess = ca.vertcat(delta * h * f[:nv], y0 + delta * h * f[nv:N], x0[N:] + delta * h * f[N:],
-                               x0[N:] + h * f[N:])
+            w_guess = delta * h * f[:nv]
+            p0_guess = ca.vertcat(jr_t(-w_guess, mu0), py0)
+            guess = ca.vertcat(w_guess, y0 + delta * h * f[nv:N], p0_guess + delta * h * f[N:], p0_guess + h * f[N:])
             s1 = R2[:nv]
             z1 = ca.vertcat(moved(q, s1), R2[nv:], jr_inv_t(s1, p1[:nv]), p1[nv:])
             return guess, r, z1
