@@ -184,6 +184,9 @@ CHORD_SLOW = 0.3
 #: a chord iteration that contracts the residual by less than this switches the rest of the step's
 #: iterations to Anderson acceleration (depth 2, see the module docstring)
 CHORD_ACCELERATE = 0.05
+#: flow_compiled(block=False) compiles once the Python step Jacobians have taken this share of the
+#: library's rough compile estimate (the rent-or-buy rule, see flow_compiled)
+FLOW_COMPILE_SHARE = 0.25
 #: with newton="auto", more fallback steps than this fraction (and than 10) switch to "newton"
 ESCALATE_FRACTION = 0.01
 
@@ -313,8 +316,18 @@ def flow_compiled(ocp, z0, hs, method="midpoint", *, tol=NEWTON_TOL, max_iter=NE
     ``dr/dw`` is singular, is redone by that reference, and the compiled run goes on from the
     next step. The Jacobian is taken in the coordinates ``z`` (as the reference's).
 
-    ``block=False``: if the library is in no cache, start compiling it in the background and
-    return None (call again later; a compile that fails warns once and then always gives None).
+    ``block=False``: None if the library is in no cache. The caller then computes the flow in
+    Python and reports its seconds (:func:`note_python_flow`); once these reach
+    :data:`FLOW_COMPILE_SHARE` times the library's rough compile estimate
+    (:attr:`MethodSource.rough`), it is compiled in the background, and used from the first call
+    after it is loaded (a compile that fails warns once and then always gives None). This is the
+    rent-or-buy rule: a problem solved once or twice never pays a compile that would cost more
+    than the solves, a problem solved often pays it early. Measured: the sleigh's library
+    (estimate 2.2 s, compiled in about 1 s) starts compiling within the first solve of the park
+    (1.6 s), the second solve takes 0.12 s and the third 0.017 s; TIAGo's base (estimate 43 s,
+    compiled in 43 s, and then only 1.3x faster than the Python path: its step Jacobians are
+    forward derivatives of a 22k-instruction gradient, 21 MB of C compiled at ``-O0``) starts
+    compiling in its fourth solve of 2.9 s.
     ``check=False`` skips the checks of ``z0``
     (:meth:`~geomech.control.OptimalControlProblem.check_state`), ``hs`` and the Newton options,
     for callers that made them (shooting evaluates the flow at every iterate).
@@ -372,10 +385,7 @@ def _flow_library(ocp, integrator, block, mode="chord"):
     ``block=False`` None while it compiles in the background (or after a failed compile)."""
     if block:
         return compiled_method(ocp, integrator, mode, "c", jacobian=True)
-    cache = ocp.__dict__.setdefault("_compiled_cache", {})
-    key = ("flow-first-use", integrator.cache_key(), mode)
-    with _LOCK:
-        state = cache.setdefault(key, {"method": None, "build": None, "failed": False, "looked": False})
+    state = _flow_state(ocp, integrator, mode)
     if state["method"] is not None or state["failed"]:
         return state["method"]
     source = method_source(ocp, integrator, mode, jacobian=True)
@@ -390,12 +400,35 @@ def _flow_library(ocp, integrator, block, mode="chord"):
         if state["method"] is None and state["build"] is None:
             if not source.cc:
                 raise CompilerUnavailable("no C compiler found (set CC)")
-            state["build"] = source.start_build()
+            if state["python_seconds"] >= FLOW_COMPILE_SHARE * source.rough:  # rent, then buy
+                state["build"] = source.start_build()
+            elif not state["explained"]:
+                state["explained"] = True
+                log.debug("%s for %s: the Python step Jacobians until they have taken %.1f s (compiling would "
+                          "take about %.0f s)", source.name, source.system, FLOW_COMPILE_SHARE * source.rough,
+                          source.rough)
     except Exception as exc:  # noqa: BLE001 (no compiler, an unwritable cache, a library that does not load)
         state["failed"] = True
         warnings.warn(f"compiling {source.name} for {source.system} failed ({exc}); using the Python step "
                       "Jacobians instead", GeomechWarning, stacklevel=4)
     return state["method"]
+
+
+def _flow_state(ocp, integrator, mode) -> dict:
+    cache = ocp.__dict__.setdefault("_compiled_cache", {})
+    with _LOCK:
+        return cache.setdefault(("flow-first-use", integrator.cache_key(), mode), {
+            "method": None, "build": None, "failed": False, "looked": False, "python_seconds": 0.0,
+            "explained": False})
+
+
+def note_python_flow(ocp, method, seconds, newton="chord"):
+    """Count ``seconds`` of Python step Jacobians spent on ``method`` and ``ocp`` towards the rule
+    of :func:`flow_compiled` ``(block=False)``: its library is compiled (in the background) once
+    they reach :data:`FLOW_COMPILE_SHARE` times its rough compile estimate."""
+    state = _flow_state(ocp, integrators.get(method), newton)
+    with _LOCK:
+        state["python_seconds"] += float(seconds)
 
 
 def compile_estimate(units, jobs=None) -> float:
@@ -848,6 +881,8 @@ class MethodSource:
         self.key = digest.hexdigest()
         self.entry = f"gm_run_{self.key[:16]}"
         size = BYTES_PER_INSTRUCTION * _gradient_size(ocp)
+        if jacobian:  # the derivatives of the gradient along each unknown and state entry, about
+            size *= 1 + max(k.nw for k, _ in kernels) + self.nz  # (sleigh 95 kB, TIAGo's base 21 MB of C)
         self.rough = compile_estimate([(size, "-O2" if size <= O2_LIMIT else "-O1" if size <= O0_LIMIT else "-O0")])
         self._pieces = self._code = None
 
@@ -1652,6 +1687,6 @@ class CompiledCasadi:
         return done
 
 
-__all__ = ["integrate_compiled", "integrate_batch", "flow_compiled", "compiler", "applies", "cache_dir", "compile_estimate", "compiled_method",
+__all__ = ["integrate_compiled", "integrate_batch", "flow_compiled", "note_python_flow", "compiler", "applies", "cache_dir", "compile_estimate", "compiled_method",
            "method_source", "kernel_view", "kernel_functions", "solve_block_triangular", "KernelView", "MethodSource",
            "CompiledC", "CompiledCasadi", "CompilerUnavailable"]

@@ -359,6 +359,18 @@ class _Shooting:
                 if not np.all(np.isfinite(Jac)):
                     raise _FlowFailure(f"non-finite Jacobian of the flow of segment {s}")
                 return Z[-1].copy(), Jac, (Z, its, ratio)
+        clock = time.perf_counter()
+        try:
+            return self._python_flow(s, z)
+        finally:
+            if self.backend == "adaptive" and self.compiled:
+                from . import compiled
+
+                compiled.note_python_flow(self.ocp, method, time.perf_counter() - clock, FLOW_NEWTON)
+
+    def _python_flow(self, s, z):
+        """:meth:`_flow` by the Python step Jacobians: ``(z_end, Jac, None)``."""
+        method = self.integrator
         Jac = np.eye(z.size)
         t = self.starts[s]
         for hi in self.steps[s]:
@@ -747,6 +759,8 @@ def shoot(bvp: BoundaryValueProblem, method="midpoint", h=0.05, segments: int = 
         compiled flow (:func:`geomech.compiled.flow_compiled`, one C call per segment) when its
         library is in memory or in the cache; else it is compiled in the background while the
         Python step Jacobians are used, and the solve switches to it when it is loaded.
+        The compile starts once the Python step Jacobians of the problem and method have taken a
+        quarter of its estimated compile time (see :func:`geomech.compiled.flow_compiled`).
         ``"c"``: compile first (and wait). ``"python"``: the Python step Jacobians only. The
         paths agree to round-off (the tests check 1e-12).
 

@@ -405,6 +405,7 @@ def test_adaptive_shooting_compiles_in_the_background(tmp_path, monkeypatch):
     from geomech import compiled
 
     monkeypatch.setenv("GEOMECH_CACHE", str(tmp_path))
+    monkeypatch.setattr(compiled, "FLOW_COMPILE_SHARE", 0.0)  # compile from the first Python flow on
     gate, compile_ = threading.Event(), compiled._compile
     monkeypatch.setattr(compiled, "_compile", lambda *args: gate.wait(300) and compile_(*args))
     calls, step_jacobian = [], gm.integrators.step_jacobian
@@ -424,3 +425,23 @@ def test_adaptive_shooting_compiles_in_the_background(tmp_path, monkeypatch):
     assert first.success and second.success
     np.testing.assert_allclose(second.p0, first.p0, rtol=0, atol=1e-9)
     assert abs(second.cost - first.cost) < 1e-10
+
+
+def test_adaptive_shooting_compiles_only_once_the_python_flows_have_cost_enough(tmp_path, monkeypatch):
+    """The rent-or-buy rule: no compile starts before the Python step Jacobians have taken
+    FLOW_COMPILE_SHARE of the library's rough compile estimate, and one starts once they have."""
+    from geomech import compiled
+
+    monkeypatch.setenv("GEOMECH_CACHE", str(tmp_path))
+    ocp = gm.OptimalControlProblem(gm.models.chaplygin_sleigh(m=1.0, J=1.0, a=0.2))
+    bvp = BoundaryValueProblem(ocp, np.zeros(5), [1.0, 0.5, 0.3, 0.0, 0.0], 2.0)
+    source = compiled.method_source(ocp, "midpoint", shooting.FLOW_NEWTON, jacobian=True)
+    state = compiled._flow_state(ocp, gm.integrators.get("midpoint"), shooting.FLOW_NEWTON)
+    monkeypatch.setattr(compiled, "FLOW_COMPILE_SHARE", 1e9)
+    for _ in range(2):
+        assert shoot(bvp, h=0.1).success
+    assert state["python_seconds"] > 0 and state["build"] is None and source.key not in compiled._BUILDS
+    monkeypatch.setattr(compiled, "FLOW_COMPILE_SHARE", 0.5 * state["python_seconds"] / source.rough)
+    assert shoot(bvp, h=0.1).success  # its first flow starts the compile
+    assert state["build"] is not None or source.key in compiled._LOADED
+    state["build"].result() if state["build"] is not None else None
