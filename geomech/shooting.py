@@ -57,6 +57,7 @@ best residual found and a message, never an exception.
 
 from __future__ import annotations
 
+import os
 import time
 from collections.abc import Mapping
 from dataclasses import dataclass, field
@@ -287,6 +288,7 @@ class _Shooting:
         self.backend = backend
         self.compiled = compiled.applies(bvp.ocp, integrator)
         self._runs = {}
+        self._segment_seconds = None
         self.N = N = bvp.ocp.N
         t = time_grid(bvp.T, h)
         steps = t.size - 1
@@ -390,11 +392,21 @@ class _Shooting:
 
     def _flows(self, W):
         """``[_flow(s, W[s]) for s]``; the segments on parallel threads where the compiled flow
-        is loaded (ctypes releases the GIL) and there are several."""
+        is loaded (ctypes releases the GIL), there are several, and a segment's flow took at
+        least :data:`THREADED_SEGMENT_SECONDS` in the last evaluation (the first runs serially,
+        to measure): handing out tiny segments costs more than it saves."""
         if self.S == 1 or self.backend == "python" or not self.compiled:
             return [self._flow(s, W[s]) for s in range(self.S)]
-        futures = [_pool().submit(self._flow, s, W[s]) for s in range(self.S)]
-        return [f.result() for f in futures]
+        start = time.perf_counter()
+        if self._segment_seconds is None or self._segment_seconds < THREADED_SEGMENT_SECONDS:
+            flows = [self._flow(s, W[s]) for s in range(self.S)]
+            self._segment_seconds = (time.perf_counter() - start) / self.S
+        else:
+            futures = [_pool().submit(self._flow, s, W[s]) for s in range(self.S)]
+            flows = [f.result() for f in futures]
+            # wall time of the parallel calls, per segment, times the threads that shared them
+            self._segment_seconds = (time.perf_counter() - start) * min(self.S, _POOL_SIZE) / self.S
+        return flows
 
     def run_of(self, x):
         """The compiled runs ``[(Z, its, ratio), ...]`` per segment of an evaluated ``x``, or None
@@ -452,16 +464,21 @@ class _Shooting:
 
 #: compiled runs of the last evaluations kept by _Shooting (the solution's trajectory is taken from them)
 KEPT_RUNS = 16
+#: multiple-shooting segments run on threads when one segment's compiled flow takes at least this
+#: (seconds). Measured on 2 cores: the park in 4 segments (20 steps, ~50 us each) 47 ms serial
+#: and 72 ms on threads; the diff-drive cart's arc in 4 segments (~1 ms each) 124 ms serial and
+#: 105 ms on threads
+THREADED_SEGMENT_SECONDS = 3e-4
 #: the threads that run multiple-shooting segments (created on first use)
 _POOL = []
+_POOL_SIZE = max(2, os.cpu_count() or 1)
 
 
 def _pool():
     from concurrent.futures import ThreadPoolExecutor
-    import os
 
     if not _POOL:
-        _POOL.append(ThreadPoolExecutor(max_workers=max(2, os.cpu_count() or 1), thread_name_prefix="geomech-shoot"))
+        _POOL.append(ThreadPoolExecutor(max_workers=_POOL_SIZE, thread_name_prefix="geomech-shoot"))
     return _POOL[0]
 
 
