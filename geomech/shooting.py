@@ -352,6 +352,10 @@ class _Shooting:
                     run = compiled.flow_compiled(self.ocp, z, self.steps[s], method, tol=self.tol,
                                                  max_iter=self.max_iter, block=self.backend == "c", check=False,
                                                  newton=FLOW_NEWTON)
+            except compiled.CompilerUnavailable as error:
+                raise compiled.CompilerUnavailable(
+                    f"shoot(backend='c') compiles the flow and its Jacobian, and could not: {error}; use "
+                    "backend='python' (or 'adaptive', which falls back to it with a warning)") from None
             except NewtonConvergenceError as error:
                 raise _FlowFailure(f"segment {s}: {error}") from None
             except (SolverError, GeomechInputError) as error:

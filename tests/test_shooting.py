@@ -445,3 +445,26 @@ def test_adaptive_shooting_compiles_only_once_the_python_flows_have_cost_enough(
     assert shoot(bvp, h=0.1).success  # its first flow starts the compile
     assert state["build"] is not None or source.key in compiled._LOADED
     state["build"].result() if state["build"] is not None else None
+
+
+def test_shooting_without_a_working_compiler(problems, tmp_path, monkeypatch):
+    """backend="c" says what failed and the way out; "adaptive" warns once and solves in Python."""
+    from geomech import compiled
+
+    monkeypatch.setenv("GEOMECH_CACHE", str(tmp_path))
+    monkeypatch.setenv("CC", "/bin/false")
+    monkeypatch.setattr(compiled, "FLOW_COMPILE_SHARE", 0.0)
+    ocp = gm.OptimalControlProblem(gm.models.chaplygin_sleigh(m=1.0, J=1.0, a=0.05))
+    bvp = BoundaryValueProblem(ocp, np.zeros(5), [1.0, 0.2, 0.1, 0.0, 0.0], 2.0)
+    with pytest.raises(compiled.CompilerUnavailable, match="backend='python'"):
+        shoot(bvp, h=0.1, backend="c")
+    with pytest.warns(gm.GeomechWarning, match="using the Python step Jacobians"):
+        result = shoot(bvp, h=0.1)
+        deadline = time.monotonic() + 120  # the background compile fails; the next flow says so
+        while not result.success or compiled._flow_state(
+                ocp, gm.integrators.get("midpoint"), shooting.FLOW_NEWTON)["failed"] is False:
+            if time.monotonic() > deadline:
+                break
+            time.sleep(0.05)
+            result = shoot(bvp, h=0.1)
+    assert result.success
