@@ -324,10 +324,9 @@ def flow_compiled(ocp, z0, hs, method="midpoint", *, tol=NEWTON_TOL, max_iter=NE
     rent-or-buy rule: a problem solved once or twice never pays a compile that would cost more
     than the solves, a problem solved often pays it early. Measured: the sleigh's library
     (estimate 2.2 s, compiled in about 1 s) starts compiling within the first solve of the park
-    (1.6 s), the second solve takes 0.12 s and the third 0.017 s; TIAGo's base (estimate 43 s,
-    compiled in 43 s, and then only 1.3x faster than the Python path: its step Jacobians are
-    forward derivatives of a 22k-instruction gradient, 21 MB of C compiled at ``-O0``) starts
-    compiling in its fourth solve of 2.9 s.
+    (1.6 s), the second solve takes 0.12 s and the third 0.017 s; TIAGo's base (a 22k-instruction
+    gradient: estimate 12 s, compiled in 14-21 s, then 0.92-0.98 s per solve of its test maneuver
+    against 2.4-6.8 s in Python) starts compiling in its second solve.
     ``check=False`` skips the checks of ``z0``
     (:meth:`~geomech.control.OptimalControlProblem.check_state`), ``hs`` and the Newton options,
     for callers that made them (shooting evaluates the flow at every iterate).
@@ -717,7 +716,7 @@ def kernel_functions(kernel, index: int, N2: int, mode: str, inline: bool = True
                                 {"cse": True})
             dw = solve(jn, rw)
     else:
-        J = ca.jacobian(r, w)
+        J = ca.jacobian(r, w) if inline or not jacobian else _jacobian_by_directions(r, w)  # see sens
         A, rs = ca.SX.sym("A", J.sparsity()), ca.SX.sym("r", nw)
         solve = ca.Function(f"{name}_solve", [A, rs], [solve_block_triangular(A, rs)], {"cse": True})
         jn, data, dw = symbol.sym("J", 0), symbol(0, 1), solve(J, rw)
@@ -730,7 +729,8 @@ def kernel_functions(kernel, index: int, N2: int, mode: str, inline: bool = True
         "nj": jn.numel(),
     }
     if jacobian:
-        blocks = [ca.jacobian(r, w), ca.jacobian(r, z), ca.jacobian(z1, w), ca.jacobian(z1, z)]
+        J = ca.jacobian if inline else _jacobian_by_directions
+        blocks = [J(r, w), J(r, z), J(z1, w), J(z1, z)]
         sens = finish(ca.Function(f"{name}_sens", [w, z, h], [ca.densify(b) for b in blocks]))
         pieces["sens"] = sens
         if inline:  # dz1/dz0 itself, the solve written along dr/dw's sparsity, where it is cheaper
@@ -741,6 +741,22 @@ def kernel_functions(kernel, index: int, N2: int, mode: str, inline: bool = True
                 del pieces["sens"]
                 pieces["step_jacobian"] = whole
     return pieces
+
+
+def _jacobian_by_directions(e: ca.MX, x: ca.MX) -> ca.MX:
+    """``de/dx`` column by column, each a forward directional derivative (``jtimes`` with one
+    unit seed): the functions ``e`` calls are differentiated along one direction (``fwd1_...``,
+    one generated function called once per column) instead of casadi's batches of directions
+    (``fwd11_...``, ``fwd7_...``: as many copies of the gradient's code per batch). Measured on
+    the diff drive with its automatic basis (a 15k-instruction gradient): the sensitivities' C
+    14.2 MB with ``ca.jacobian``, 1.6 MB this way, the same values."""
+    n = x.shape[0]
+    columns = []
+    for j in range(n):
+        seed = ca.DM.zeros(n)
+        seed[j] = 1.0
+        columns.append(ca.jtimes(e, x, seed))
+    return ca.horzcat(*columns) if columns else ca.MX(e.shape[0], 0)
 
 
 def _step_jacobian(sens: ca.Function, name: str) -> ca.Function:
@@ -881,9 +897,14 @@ class MethodSource:
         self.key = digest.hexdigest()
         self.entry = f"gm_run_{self.key[:16]}"
         size = BYTES_PER_INSTRUCTION * _gradient_size(ocp)
-        if jacobian:  # the derivatives of the gradient along each unknown and state entry, about
-            size *= 1 + max(k.nw for k, _ in kernels) + self.nz  # (sleigh 95 kB, TIAGo's base 21 MB of C)
-        self.rough = compile_estimate([(size, "-O2" if size <= O2_LIMIT else "-O1" if size <= O0_LIMIT else "-O0")])
+        level = lambda b: "-O2" if b <= O2_LIMIT else "-O1" if b <= O0_LIMIT else "-O0"  # noqa: E731
+        if not jacobian:
+            self.rough = compile_estimate([(size, level(size))])
+        elif size <= BYTES_PER_INSTRUCTION * INLINE_LIMIT:  # inlined: derivatives along each unknown
+            size *= 1 + max(k.nw for k, _ in kernels) + self.nz  # and state entry (the sleigh: 95 kB)
+            self.rough = compile_estimate([(size, level(size))])
+        else:  # the gradient, the driver and the rest about as large, the one-direction derivative 3x
+            self.rough = compile_estimate([(size, "-O1"), (size, "-O1"), (3 * size, level(3 * size))])
         self._pieces = self._code = None
 
     @property
