@@ -111,8 +111,14 @@ and method adds each kernel's step Jacobian to the driver: for small (inlined) k
 function ``dz1/dz0 = dz1/dz0|_w - dz1/dw (dr/dw)^-1 dr/dz0`` with the solve written along
 ``dr/dw``'s block-triangular sparsity (when it has fewer instructions than the alternative), else
 the four sensitivities and a dense elimination with partial pivoting in the driver
-(``gm_chain``); the driver multiplies them over the kernels and steps. Steps the iteration does
-not converge are redone by the reference :func:`geomech.integrators.step_jacobian`.
+(``gm_chain``); the driver multiplies them over the kernels and steps. The large kernels'
+derivatives are taken one direction at a time (:func:`_jacobian_by_directions`), and with
+``newton="newton"`` each step iterates with the previous step's ``dr/dw`` as factored by
+``gm_chain`` (:data:`FLOW_REUSE`; Newton's own Jacobian only for the first step, or where that
+contracts by less than ``CHORD_SLOW``): one Jacobian per step instead of one per iteration
+(measured flows: TIAGo's base 34 against 54 ms, the diff drive with its automatic basis 69
+against 104 ms). Steps the iteration does not converge are redone by the reference
+:func:`geomech.integrators.step_jacobian`.
 
 Only problems whose Hamiltonian is an SX expression (``ocp.symbol is casadi.SX``: the costs
 quadratic in ``u``) are compiled; :func:`applies` says whether a problem and method qualify.
@@ -184,6 +190,10 @@ CHORD_SLOW = 0.3
 #: a chord iteration that contracts the residual by less than this switches the rest of the step's
 #: iterations to Anderson acceleration (depth 2, see the module docstring)
 CHORD_ACCELERATE = 0.05
+#: in a library with the Jacobian (large kernels, newton="newton"), each implicit step iterates with
+#: the previous step's factored dr/dw (from its sensitivities) and turns to Newton only if that
+#: contracts by less than CHORD_SLOW (see flow_compiled)
+FLOW_REUSE = True
 #: flow_compiled(block=False) compiles once the Python step Jacobians have taken this share of the
 #: library's rough compile estimate (the rent-or-buy rule, see flow_compiled)
 FLOW_COMPILE_SHARE = 0.25
@@ -325,7 +335,7 @@ def flow_compiled(ocp, z0, hs, method="midpoint", *, tol=NEWTON_TOL, max_iter=NE
     than the solves, a problem solved often pays it early. Measured: the sleigh's library
     (estimate 2.2 s, compiled in about 1 s) starts compiling within the first solve of the park
     (1.6 s), the second solve takes 0.12 s and the third 0.017 s; TIAGo's base (a 22k-instruction
-    gradient: estimate 12 s, compiled in 14-21 s, then 0.92-0.98 s per solve of its test maneuver
+    gradient: estimate 12 s, compiled in 10-21 s, then 0.55-0.58 s per solve of its test maneuver
     against 2.4-6.8 s in Python) starts compiling in its second solve.
     ``check=False`` skips the checks of ``z0``
     (:meth:`~geomech.control.OptimalControlProblem.check_state`), ``hs`` and the Newton options,
@@ -885,7 +895,7 @@ class MethodSource:
         digest = hashlib.sha256()
         parts = [ca.__version__, self.cc,
                  repr((CFLAGS, O2_LIMIT, O0_LIMIT, SPLIT_LIMIT, INLINE_LIMIT, CHORD_STALL, CHORD_SLOW,
-                       CHORD_ACCELERATE)),
+                       CHORD_ACCELERATE, FLOW_REUSE)),
                  _source_digest(), repr(integrator.cache_key()), mode, str(self.nz), _basis_digest(ocp),
                  "jacobian" if jacobian else ""]
         for kernel, fraction in kernels:
@@ -1345,19 +1355,27 @@ def _driver(pieces, functions, nz, mode, jacobian=False) -> str:
     sizes = np.array([(f.sz_arg(), f.sz_res(), f.sz_iw(), f.sz_w()) for f in functions])  # (arg, res, iw, w)
     nw = max([p.get("nw", 0) for p, _ in pieces] + [1])
     nj = max([p.get("nj", 0) for p, _ in pieces] + [1])
-    kernels = []
+    kernels, declarations, frees = [], [], []
     for index, (p, fraction) in enumerate(pieces):
         template = _EXPLICIT if "guess" not in p else _IMPLICIT
         chain = "" if not jacobian else _CHAIN_IMPLICIT if "sens" in p and "guess" in p else _CHAIN_EXPLICIT
         chain = chain.replace("@SENS_ARGS@", "za; arg[1] = &hk" if "guess" not in p else "w; arg[1] = za; arg[2] = &hk")
-        kernels.append(template.replace("@CHAIN@", chain).replace("@K@", str(index)).replace("@KNW@", str(p.get("nw", 0)))
+        # Newton with the Jacobian library's factored dr/dw: the next step iterates with it
+        reuse = FLOW_REUSE and jacobian and mode == "newton" and "sens" in p and "guess" in p
+        if "guess" in p:
+            declarations.append(f"  double piv{index}[{p['nw']}], *lu{index} = {'(double*) malloc(sizeof(double) * ' + str(p['nw'] * p['nw']) + ')' if reuse else 'NULL'};\n"
+                                f"  int have{index} = 0;\n")
+            frees.append(f"lu{index}")
+        kernels.append(template.replace("@CHAIN@", chain).replace("@REUSE@", "1" if reuse else "0").replace("@K@", str(index)).replace("@KNW@", str(p.get("nw", 0)))
                        .replace("@FRAC@", repr(float(fraction))).replace("@CHORD@", "1" if mode == "chord" else "0")
                        .replace("@SLOW@", repr(CHORD_SLOW)).replace("@ACCEL@", repr(CHORD_ACCELERATE)))
     return (_DRIVER.replace("@N2@", str(nz)).replace("@JAC@", "1" if jacobian else "0").replace("@STALL@", repr(CHORD_STALL)).replace("@NW@", str(nw))
             .replace("@NJ@", str(nj))
             .replace("@ARG@", str(max(sizes[:, 0].max(), 5))).replace("@RES@", str(max(sizes[:, 1].max(), 4)))
             .replace("@IW@", str(sizes[:, 2].max())).replace("@W@", str(sizes[:, 3].max()))
-            .replace("@KERNELS@", "".join(kernels)).replace("@JAC@", "1" if jacobian else "0"))
+            .replace("@KERNELS@", "".join(kernels)).replace("@JAC@", "1" if jacobian else "0")
+            .replace("@DECLARATIONS@", "".join(declarations))
+            .replace("@FREES@", "".join(f" free({name});" for name in frees)))
 
 
 _DRIVER = r"""
@@ -1410,11 +1428,15 @@ static int gm_converged(double rn, double rp, double drop, double tol, double fl
 
 typedef int (*gm_fn)(const casadi_real**, casadi_real**, casadi_int*, casadi_real*, int);
 
+/* the driver's work space, freed at each return */
+#define GM_FREE do { free(wrk); free(buf);@FREES@ } while (0)
+
 /* jac <- (E - C A^-1 B) jac: the step Jacobian of an implicit kernel by the implicit function
    theorem, from A = dr/dw (nw, nw), B = dr/dz0 (nw, N2), C = dz1/dw (N2, nw), E = dz1/dz0
    (N2, N2), all column-major; A and B are overwritten (Gaussian elimination with partial
    pivoting), T (N2, N2) is work space. Returns 0 if A is singular. */
-static int gm_chain(long nw, double* A, double* B, const double* C, double* E, double* jac, double* T) {
+static int gm_chain(long nw, double* A, double* B, const double* C, double* E, double* jac, double* T,
+                    double* piv) {
   long i, j, k, p;
   double s, a, f;
   char used[N2];  /* the columns of B (of z0) that the residual depends on: the others stay 0 */
@@ -1426,12 +1448,14 @@ static int gm_chain(long nw, double* A, double* B, const double* C, double* E, d
     p = k; a = fabs(A[k + k * nw]);
     for (i = k + 1; i < nw; i++) if (fabs(A[i + k * nw]) > a) { a = fabs(A[i + k * nw]); p = i; }
     if (!(a > 0)) return 0;
+    piv[k] = (double) p;
     if (p != k) {
       for (j = 0; j < nw; j++) { s = A[k + j * nw]; A[k + j * nw] = A[p + j * nw]; A[p + j * nw] = s; }
       for (j = 0; j < N2; j++) if (used[j]) { s = B[k + j * nw]; B[k + j * nw] = B[p + j * nw]; B[p + j * nw] = s; }
     }
     for (i = k + 1; i < nw; i++) {
       f = A[i + k * nw] / A[k + k * nw];
+      A[i + k * nw] = f;  /* the multiplier: A holds L (unit diagonal) and U, for gm_lu_solve */
       if (f == 0) continue;
       for (j = k + 1; j < nw; j++) A[i + j * nw] -= f * A[k + j * nw];
       for (j = 0; j < N2; j++) if (used[j]) B[i + j * nw] -= f * B[k + j * nw];
@@ -1466,6 +1490,27 @@ static int gm_chain(long nw, double* A, double* B, const double* C, double* E, d
   }
   memcpy(jac, E, sizeof(double) * N2 * N2);
   return 1;
+}
+
+/* x <- A^-1 x from gm_chain's factors of A (row interchanges piv, multipliers below the diagonal,
+   U on and above it). */
+static void gm_lu_solve(long n, const double* LU, const double* piv, double* x) {
+  long i, k, p;
+  double s;
+  for (k = 0; k < n; k++) {
+    p = (long) piv[k];
+    if (p != k) { s = x[k]; x[k] = x[p]; x[p] = s; }
+  }
+  for (i = 1; i < n; i++) {
+    s = x[i];
+    for (k = 0; k < i; k++) s -= LU[i + k * n] * x[k];
+    x[i] = s;
+  }
+  for (i = n - 1; i >= 0; i--) {
+    s = x[i];
+    for (k = i + 1; k < n; k++) s -= LU[i + k * n] * x[k];
+    x[i] = s / LU[i + i * n];
+  }
 }
 
 /* jac <- E jac (an explicit kernel); E is overwritten, T is work space. */
@@ -1503,6 +1548,7 @@ GM_EXPORT long @ENTRY@(const double* hs, long n, double tol, double floor_, long
   const casadi_real* arg[@ARG@ + 1];
   casadi_real* res[@RES@ + 1];
   long i, j;
+@DECLARATIONS@
   info[0] = 0;
   for (i = 0; i < n; i++) {
     long total = 0;
@@ -1515,13 +1561,13 @@ GM_EXPORT long @ENTRY@(const double* hs, long n, double tol, double floor_, long
     its[i] = total;
     arg[0] = zout; res[0] = gd + i;
     basis_gd(arg, res, iw, wrk, 0);
-    if (!ok) { info[0] = 1; free(wrk); free(buf); return i; }
+    if (!ok) { info[0] = 1; GM_FREE; return i; }
     for (j = 0; j < N2; j++) if (!isfinite(zout[j])) {
       if (@JAC@) memcpy(jac, sT + N2 * N2, sizeof(double) * N2 * N2);
-      free(wrk); free(buf); return i;
+      GM_FREE; return i;
     }
   }
-  free(wrk); free(buf);
+  GM_FREE;
   return n;
 }
 """
@@ -1530,19 +1576,26 @@ _IMPLICIT = r"""
     {  /* kernel @K@: implicit, nw = @KNW@ */
       double hk = @FRAC@ * hs[i], rn, rp = INFINITY, drop = 1.0, *t;
       long it = 0, nh = 0;
-      int accelerate = 0;
+      int accelerate = 0, reuse = @REUSE@ && have@K@;  /* iterate with the last step's dr/dw */
       arg[0] = za; arg[1] = &hk; res[0] = w; res[1] = jn;
       k@K@_guess(arg, res, iw, wrk, 0);
       arg[0] = w; arg[1] = za; arg[2] = &hk; res[0] = r;
       k@K@_res(arg, res, iw, wrk, 0);
       rn = gm_norm(r, @KNW@, za);
-      while (!gm_converged(rn, rp, drop, tol, floor_, @CHORD@)) {
+      while (!gm_converged(rn, rp, drop, tol, floor_, @CHORD@ || reuse)) {
+        if (reuse && it >= 1 && rn > floor_ && rn > @SLOW@ * rp) reuse = 0;  /* slow: Newton from here */
         if (it >= max_iter || !(rn < 1e300) || (@CHORD@ && it >= 2 && rn > floor_ && rn > @SLOW@ * rp)) {
           ok = 0;
           break;
         }
-        arg[0] = w; arg[1] = r; arg[2] = jn; arg[3] = za; arg[4] = &hk; res[0] = w2;
-        k@K@_corr(arg, res, iw, wrk, 0);
+        if (reuse) {
+          for (j = 0; j < @KNW@; j++) w2[j] = r[j];
+          gm_lu_solve(@KNW@, lu@K@, piv@K@, w2);
+          for (j = 0; j < @KNW@; j++) w2[j] = w[j] - w2[j];
+        } else {
+          arg[0] = w; arg[1] = r; arg[2] = jn; arg[3] = za; arg[4] = &hk; res[0] = w2;
+          k@K@_corr(arg, res, iw, wrk, 0);
+        }
         if (@CHORD@ && accelerate) {  /* the chord is slow: keep iterates and steps, accelerate */
           double *hx = hist + (nh % 3) * @KNW@, *hf = hist + (3 + nh % 3) * @KNW@;
           for (j = 0; j < @KNW@; j++) { hx[j] = w[j]; hf[j] = w2[j] - w[j]; }
@@ -1561,9 +1614,15 @@ _IMPLICIT = r"""
         if (@CHORD@ && rn > @ACCEL@ * rp) accelerate = 1;
         it++;
       }
-      if (@CHORD@ && ok && rn > 0) {  /* polish: one more chord correction (see the docstring) */
-        arg[0] = w; arg[1] = r; arg[2] = jn; arg[3] = za; arg[4] = &hk; res[0] = w2;
-        k@K@_corr(arg, res, iw, wrk, 0);
+      if ((@CHORD@ || reuse) && ok && rn > 0) {  /* polish: one more correction (see the docstring) */
+        if (reuse) {
+          for (j = 0; j < @KNW@; j++) w2[j] = r[j];
+          gm_lu_solve(@KNW@, lu@K@, piv@K@, w2);
+          for (j = 0; j < @KNW@; j++) w2[j] = w[j] - w2[j];
+        } else {
+          arg[0] = w; arg[1] = r; arg[2] = jn; arg[3] = za; arg[4] = &hk; res[0] = w2;
+          k@K@_corr(arg, res, iw, wrk, 0);
+        }
         t = w; w = w2; w2 = t;
         it++;
       }
@@ -1574,7 +1633,7 @@ _IMPLICIT = r"""
       t = za; za = zb; zb = t;
       if (!ok) {
         if (@JAC@) memcpy(jac, sT + N2 * N2, sizeof(double) * N2 * N2);
-        memcpy(zout, za, sizeof(double) * N2); its[i] = total; info[0] = 1; free(wrk); free(buf); return i;
+        memcpy(zout, za, sizeof(double) * N2); its[i] = total; info[0] = 1; GM_FREE; return i;
       }
     }
 """
@@ -1582,7 +1641,8 @@ _IMPLICIT = r"""
 _CHAIN_IMPLICIT = r"""      if (ok) {  /* the step Jacobian of kernel @K@ at its converged unknowns */
         arg[0] = w; arg[1] = za; arg[2] = &hk; res[0] = sA; res[1] = sB; res[2] = sC; res[3] = sE;
         k@K@_sens(arg, res, iw, wrk, 0);
-        if (!gm_chain(@KNW@, sA, sB, sC, sE, jac, sT)) ok = 0;
+        if (!gm_chain(@KNW@, sA, sB, sC, sE, jac, sT, piv@K@)) ok = 0;
+        else if (@REUSE@) { memcpy(lu@K@, sA, sizeof(double) * @KNW@ * @KNW@); have@K@ = 1; }
       }"""
 
 _CHAIN_EXPLICIT = r"""      if (ok) {  /* the step Jacobian of kernel @K@, written whole by its function */

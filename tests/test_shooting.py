@@ -468,3 +468,24 @@ def test_shooting_without_a_working_compiler(problems, tmp_path, monkeypatch):
             time.sleep(0.05)
             result = shoot(bvp, h=0.1)
     assert result.success
+
+
+def test_large_kernels_iterate_with_the_previous_steps_factored_jacobian(tmp_path, monkeypatch):
+    """A large model's flow library (forced here on the sleigh) iterates each step after the first
+    with the last step's dr/dw, factored by the driver: linear convergence (more iterations than
+    Newton's quadratic), the same states and Jacobian as Newton every iteration."""
+    from geomech import compiled
+
+    monkeypatch.setenv("GEOMECH_CACHE", str(tmp_path))
+    monkeypatch.setattr(compiled, "INLINE_LIMIT", 0)
+    runs = {}
+    for reuse in (True, False):
+        monkeypatch.setattr(compiled, "FLOW_REUSE", reuse)
+        system = gm.models.chaplygin_sleigh(a=0.3, root="planar")
+        ocp = gm.OptimalControlProblem(system)
+        z0 = ocp.state(system.configuration([0.2, -0.1, 0.4]), [0.3, 0.5], p_q=[0.4, 1.1, -0.3], p_y=[0.2, -0.5])
+        runs[reuse] = compiled.flow_compiled(ocp, z0, np.diff(time_grid(0.6, 0.05)), "midpoint", newton="newton")
+    (Z, its, J, _), (Z_newton, its_newton, J_newton, _) = runs[True], runs[False]
+    assert its[0] == its_newton[0] and its[1:].sum() > its_newton[1:].sum()
+    np.testing.assert_allclose(Z, Z_newton, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(J, J_newton, rtol=0, atol=1e-12 * max(1.0, np.abs(J_newton).max()))
