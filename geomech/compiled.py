@@ -116,8 +116,8 @@ derivatives are taken one direction at a time (:func:`_jacobian_by_directions`),
 ``newton="newton"`` each step iterates with the previous step's ``dr/dw`` as factored by
 ``gm_chain`` (:data:`FLOW_REUSE`; Newton's own Jacobian only for the first step, or where that
 contracts by less than ``CHORD_SLOW``): one Jacobian per step instead of one per iteration
-(measured flows: TIAGo's base 34 against 54 ms, the diff drive with its automatic basis 69
-against 104 ms). Steps the iteration does not converge are redone by the reference
+(measured flows, before the colouring of the columns: TIAGo's base 34 against 54 ms, the diff
+drive with its automatic basis 69 against 104 ms). Steps the iteration does not converge are redone by the reference
 :func:`geomech.integrators.step_jacobian`.
 
 Only problems whose Hamiltonian is an SX expression (``ocp.symbol is casadi.SX``: the costs
@@ -335,7 +335,7 @@ def flow_compiled(ocp, z0, hs, method="midpoint", *, tol=NEWTON_TOL, max_iter=NE
     than the solves, a problem solved often pays it early. Measured: the sleigh's library
     (estimate 2.2 s, compiled in about 1 s) starts compiling within the first solve of the park
     (1.6 s), the second solve takes 0.12 s and the third 0.017 s; TIAGo's base (a 22k-instruction
-    gradient: estimate 12 s, compiled in 10-21 s, then 0.55-0.58 s per solve of its test maneuver
+    gradient: estimate 12 s, compiled in 10-21 s, then 0.18 s per solve of its test maneuver
     against 2.4-6.8 s in Python) starts compiling in its second solve.
     ``check=False`` skips the checks of ``z0``
     (:meth:`~geomech.control.OptimalControlProblem.check_state`), ``hs`` and the Newton options,
@@ -739,8 +739,11 @@ def kernel_functions(kernel, index: int, N2: int, mode: str, inline: bool = True
         "nj": jn.numel(),
     }
     if jacobian:
-        J = ca.jacobian if inline else _jacobian_by_directions
-        blocks = [J(r, w), J(r, z), J(z1, w), J(z1, z)]
+        if inline:
+            blocks = [ca.jacobian(r, w), ca.jacobian(r, z), ca.jacobian(z1, w), ca.jacobian(z1, z)]
+        else:  # one colouring of the whole d(r, z1)/d(w, z0), its four blocks
+            whole = _jacobian_by_directions(ca.vertcat(r, z1), ca.vertcat(w, z))
+            blocks = [whole[:nw, :nw], whole[:nw, nw:], whole[nw:, :nw], whole[nw:, nw:]]
         sens = finish(ca.Function(f"{name}_sens", [w, z, h], [ca.densify(b) for b in blocks]))
         pieces["sens"] = sens
         if inline:  # dz1/dz0 itself, the solve written along dr/dw's sparsity, where it is cheaper
@@ -754,19 +757,38 @@ def kernel_functions(kernel, index: int, N2: int, mode: str, inline: bool = True
 
 
 def _jacobian_by_directions(e: ca.MX, x: ca.MX) -> ca.MX:
-    """``de/dx`` column by column, each a forward directional derivative (``jtimes`` with one
-    unit seed): the functions ``e`` calls are differentiated along one direction (``fwd1_...``,
-    one generated function called once per column) instead of casadi's batches of directions
-    (``fwd11_...``, ``fwd7_...``: as many copies of the gradient's code per batch). Measured on
-    the diff drive with its automatic basis (a 15k-instruction gradient): the sensitivities' C
-    14.2 MB with ``ca.jacobian``, 1.6 MB this way, the same values."""
+    """``de/dx`` by forward directional derivatives (``jtimes``), one per colour of the columns:
+    columns whose row patterns do not overlap (greedy colouring of ``de/dx``'s sparsity) share
+    one seed, and each column takes its rows from its colour's derivative. The functions ``e``
+    calls are differentiated along one direction at a time (``fwd1_...``, generated once and
+    called once per colour) instead of casadi's batches (``fwd11_...``, ``fwd7_...``: a copy of
+    the gradient's derivative code per batch). Measured on the diff drive with its automatic
+    basis (a 15k-instruction gradient): the sensitivities' C 14.2 MB with ``ca.jacobian`` of each
+    block, 1.6 MB one column at a time, and the four blocks of ``d(r, z1)/d(w, z0)`` (38 x 38)
+    in 19 colours; the same values."""
+    pattern = np.array(ca.DM(ca.jacobian_sparsity(e, x), 1)) != 0
     n = x.shape[0]
-    columns = []
+    colours, rows = [], []  # the columns of each colour, and the rows they cover
     for j in range(n):
+        if not pattern[:, j].any():
+            continue
+        for c, covered in enumerate(rows):
+            if not (covered & pattern[:, j]).any():
+                colours[c].append(j)
+                rows[c] = covered | pattern[:, j]
+                break
+        else:
+            colours.append([j])
+            rows.append(pattern[:, j].copy())
+    columns = [ca.MX(e.shape[0], 1)] * n
+    for colour in colours:
         seed = ca.DM.zeros(n)
-        seed[j] = 1.0
-        columns.append(ca.jtimes(e, x, seed))
-    return ca.horzcat(*columns) if columns else ca.MX(e.shape[0], 0)
+        for j in colour:
+            seed[j] = 1.0
+        derivative = ca.jtimes(e, x, seed)
+        for j in colour:
+            columns[j] = derivative * ca.DM(pattern[:, j].astype(float)) if len(colour) > 1 else derivative
+    return ca.horzcat(*columns) if n else ca.MX(e.shape[0], 0)
 
 
 def _step_jacobian(sens: ca.Function, name: str) -> ca.Function:

@@ -94,8 +94,9 @@ PERTURBATION_SEED = 0
 #: rest to (1, 0.5, 0.3) in T = 2, h = 0.1), 36 % of the steps, and the solve took 106 ms against
 #: 5.0 ms with Newton; on the test maneuvers at h = 0.05 the two are within 20 % of each other
 #: (park: 12.4 ms chord, 13.9 ms Newton). Large models too: TIAGo's base at h = 0.2 handed 124 of
-#: its 180 steps to the Python reference with the chord (1.5 s), none with Newton (0.98 s; 0.55 s
-#: since Newton reuses the previous step's factored Jacobian, geomech.compiled.FLOW_REUSE)
+#: its 180 steps to the Python reference with the chord (1.5 s), none with Newton (0.98 s; 0.18 s
+#: since Newton reuses the previous step's factored Jacobian, geomech.compiled.FLOW_REUSE, and
+#: the Jacobians' columns are coloured)
 FLOW_NEWTON = "newton"
 #: how shoot computes the flow and its Jacobian (see shoot)
 SHOOTING_BACKENDS = ("adaptive", "c", "python")
