@@ -400,14 +400,16 @@ class _Shooting:
     def _flows(self, W):
         """``[_flow(s, W[s]) for s]``; the segments on parallel threads where the compiled flow
         is loaded (ctypes releases the GIL), there are several, and a segment's flow took at
-        least :data:`THREADED_SEGMENT_SECONDS` in the last evaluation (the first runs serially,
-        to measure): handing out tiny segments costs more than it saves."""
+        least :data:`THREADED_SEGMENT_SECONDS` in the last evaluation, all compiled (the first
+        runs serially, to measure; the Python step Jacobians hold the GIL, and handing out tiny
+        segments costs more than it saves)."""
         if self.S == 1 or self.backend == "python" or not self.compiled:
             return [self._flow(s, W[s]) for s in range(self.S)]
         start = time.perf_counter()
         if self._segment_seconds is None or self._segment_seconds < THREADED_SEGMENT_SECONDS:
             flows = [self._flow(s, W[s]) for s in range(self.S)]
-            self._segment_seconds = (time.perf_counter() - start) / self.S
+            compiled_flows = all(run is not None for _, _, run in flows)
+            self._segment_seconds = (time.perf_counter() - start) / self.S if compiled_flows else None
         else:
             futures = [_pool().submit(self._flow, s, W[s]) for s in range(self.S)]
             flows = [f.result() for f in futures]
