@@ -394,50 +394,16 @@ def _flow_library(ocp, integrator, block, mode="chord"):
     ``block=False`` None while it compiles in the background (or after a failed compile)."""
     if block:
         return compiled_method(ocp, integrator, mode, "c", jacobian=True)
-    state = _flow_state(ocp, integrator, mode)
-    if state["method"] is not None or state["failed"]:
-        return state["method"]
-    source = method_source(ocp, integrator, mode, jacobian=True)
-    try:
-        if state["build"] is not None:
-            if not state["build"].done():
-                return None
-            state["method"] = state["build"].result()
-        elif not state["looked"] or source.key in _LOADED:
-            state["looked"] = True
-            state["method"] = source.compiled(block=False)
-        if state["method"] is None and state["build"] is None:
-            if not source.cc:
-                raise CompilerUnavailable("no C compiler found (set CC)")
-            if state["python_seconds"] >= FLOW_COMPILE_SHARE * source.rough:  # rent, then buy
-                state["build"] = source.start_build()
-            elif not state["explained"]:
-                state["explained"] = True
-                log.debug("%s for %s: the Python step Jacobians until they have taken %.1f s (compiling would "
-                          "take about %.0f s)", source.name, source.system, FLOW_COMPILE_SHARE * source.rough,
-                          source.rough)
-    except Exception as exc:  # noqa: BLE001 (no compiler, an unwritable cache, a library that does not load)
-        state["failed"] = True
-        warnings.warn(f"compiling {source.name} for {source.system} failed ({exc}); using the Python step "
-                      "Jacobians instead", GeomechWarning, stacklevel=4)
-    return state["method"]
-
-
-def _flow_state(ocp, integrator, mode) -> dict:
-    cache = ocp.__dict__.setdefault("_compiled_cache", {})
-    with _LOCK:
-        return cache.setdefault(("flow-first-use", integrator.cache_key(), mode), {
-            "method": None, "build": None, "failed": False, "looked": False, "python_seconds": 0.0,
-            "explained": False})
+    return _first_use(ocp, integrator, mode, jacobian=True).flow()
 
 
 def note_python_flow(ocp, method, seconds, newton="chord"):
     """Count ``seconds`` of Python step Jacobians spent on ``method`` and ``ocp`` towards the rule
     of :func:`flow_compiled` ``(block=False)``: its library is compiled (in the background) once
     they reach :data:`FLOW_COMPILE_SHARE` times its rough compile estimate."""
-    state = _flow_state(ocp, integrators.get(method), newton)
+    first_use = _first_use(ocp, integrators.get(method), newton, jacobian=True)
     with _LOCK:
-        state["python_seconds"] += float(seconds)
+        first_use.python_seconds += float(seconds)
 
 
 def compile_estimate(units, jobs=None) -> float:
@@ -1312,32 +1278,44 @@ def _stop_compilers():
 
 # -- first use ------------------------------------------------------------------------------------
 class _FirstUse:
-    """``backend="adaptive"``'s state for one problem, method and Newton mode (see the module
-    docstring): ``method(remaining, step_seconds)`` is the compiled method once it is loaded,
-    else None (take a Python step); ``python_seconds`` counts the Python steps taken so far."""
+    """A library's first use in this process, for one problem, method and Newton mode: the
+    compiled method once it is loaded (from memory, from the cache, looked up once, or from this
+    process's background build), else None, and the rule that starts the build.
+    ``python_seconds`` counts the seconds spent in Python meanwhile. For ``backend="adaptive"``
+    (see the module docstring) :meth:`method`; for the library with the step Jacobians
+    (``jacobian=True``, :func:`flow_compiled`) :meth:`flow`."""
 
-    def __init__(self, ocp, integrator, mode):
-        self.ocp, self.integrator, self.mode = ocp, integrator, mode
+    def __init__(self, ocp, integrator, mode, jacobian=False):
+        self.ocp, self.integrator, self.mode, self.jacobian = ocp, integrator, mode, jacobian
         self.python_seconds = 0.0
         self._method = None
         self._looked = False
         self._build = None
         self._failed = self._explained = False
 
-    def method(self, remaining, step_seconds):
+    @property
+    def source(self) -> "MethodSource":
+        return method_source(self.ocp, self.integrator, self.mode, self.jacobian)
+
+    def _fail(self, exc):
+        self._failed = True
+        source, instead = self.source, "using the Python step Jacobians" if self.jacobian else "running the Python loop"
+        warnings.warn(f"compiling {source.name} for {source.system} failed ({exc}); {instead} instead",
+                      GeomechWarning, stacklevel=6)
+
+    def _loaded(self) -> bool:
+        """Whether the question is settled: a method loaded, a failure, or a build running (then
+        ``_method`` is the answer, None meaning the Python path)."""
         if self._method is not None or self._failed:
-            return self._method
+            return True
         if self._build is not None:
-            if not self._build.done():
-                return None
-            try:
-                self._method = self._build.result()
-            except Exception as exc:  # noqa: BLE001 (no compiler, an unwritable cache, a library that does not load)
-                self._failed = True
-                warnings.warn(f"compiling {self.integrator.name} failed ({exc}); running the Python loop instead",
-                              GeomechWarning, stacklevel=4)
-            return self._method
-        source = method_source(self.ocp, self.integrator, self.mode)
+            if self._build.done():
+                try:
+                    self._method = self._build.result()
+                except Exception as exc:  # noqa: BLE001 (no compiler, an unwritable cache, a library that does not load)
+                    self._fail(exc)
+            return True
+        source = self.source
         try:
             if not self._looked:  # memory or disk, once; later only memory (or this process's build)
                 self._looked = True
@@ -1346,9 +1324,14 @@ class _FirstUse:
                 self._method = source.compiled(block=False)
         except CompilerUnavailable:
             self._failed = True
-            return None
-        if self._method is not None:
+        return self._method is not None or self._failed
+
+    def method(self, remaining, step_seconds):
+        """The compiled method, or None (take a Python step): compiles in the background once the
+        run's expected Python seconds (``step_seconds * remaining`` more) repay the compile."""
+        if self._loaded():
             return self._method
+        source = self.source
         if step_seconds is None:  # no Python step measured yet
             return None
         expected = self.python_seconds + step_seconds * remaining
@@ -1363,13 +1346,34 @@ class _FirstUse:
                       source.rough if expected < ROUGH_MARGIN * source.rough else source.estimate)
         return None
 
+    def flow(self):
+        """The compiled flow, or None (the Python step Jacobians): compiles in the background once
+        ``python_seconds`` reach :data:`FLOW_COMPILE_SHARE` times the rough compile estimate (the
+        rent-or-buy rule of :func:`flow_compiled`); a failure warns once."""
+        try:
+            if self._loaded():
+                return self._method
+            source = self.source
+            if not source.cc:
+                raise CompilerUnavailable("no C compiler found (set CC)")
+            if self.python_seconds >= FLOW_COMPILE_SHARE * source.rough:  # rent, then buy
+                self._build = source.start_build()
+            elif not self._explained:
+                self._explained = True
+                log.debug("%s for %s: the Python step Jacobians until they have taken %.1f s (compiling would "
+                          "take about %.0f s)", source.name, source.system, FLOW_COMPILE_SHARE * source.rough,
+                          source.rough)
+        except Exception as exc:  # noqa: BLE001 (no compiler, an unwritable cache, a library that does not load)
+            self._fail(exc)
+        return self._method
 
-def _first_use(ocp, integrator, mode) -> _FirstUse:
+
+def _first_use(ocp, integrator, mode, jacobian=False) -> _FirstUse:
     cache = ocp.__dict__.setdefault("_compiled_cache", {})
-    key = ("first-use", integrator.cache_key(), mode)
+    key = ("first-use", integrator.cache_key(), mode, jacobian)
     with _LOCK:
         if key not in cache:
-            cache[key] = _FirstUse(ocp, integrator, mode)
+            cache[key] = _FirstUse(ocp, integrator, mode, jacobian)
         return cache[key]
 
 

@@ -436,15 +436,15 @@ def test_adaptive_shooting_compiles_only_once_the_python_flows_have_cost_enough(
     ocp = gm.OptimalControlProblem(gm.models.chaplygin_sleigh(m=1.0, J=1.0, a=0.2))
     bvp = BoundaryValueProblem(ocp, np.zeros(5), [1.0, 0.5, 0.3, 0.0, 0.0], 2.0)
     source = compiled.method_source(ocp, "midpoint", shooting.FLOW_NEWTON, jacobian=True)
-    state = compiled._flow_state(ocp, gm.integrators.get("midpoint"), shooting.FLOW_NEWTON)
+    state = compiled._first_use(ocp, gm.integrators.get("midpoint"), shooting.FLOW_NEWTON, jacobian=True)
     monkeypatch.setattr(compiled, "FLOW_COMPILE_SHARE", 1e9)
     for _ in range(2):
         assert shoot(bvp, h=0.1).success
-    assert state["python_seconds"] > 0 and state["build"] is None and source.key not in compiled._BUILDS
-    monkeypatch.setattr(compiled, "FLOW_COMPILE_SHARE", 0.5 * state["python_seconds"] / source.rough)
+    assert state.python_seconds > 0 and state._build is None and source.key not in compiled._BUILDS
+    monkeypatch.setattr(compiled, "FLOW_COMPILE_SHARE", 0.5 * state.python_seconds / source.rough)
     assert shoot(bvp, h=0.1).success  # its first flow starts the compile
-    assert state["build"] is not None or source.key in compiled._LOADED
-    state["build"].result() if state["build"] is not None else None
+    assert state._build is not None or source.key in compiled._LOADED
+    state._build.result() if state._build is not None else None
 
 
 def test_shooting_without_a_working_compiler(problems, tmp_path, monkeypatch):
@@ -461,8 +461,8 @@ def test_shooting_without_a_working_compiler(problems, tmp_path, monkeypatch):
     with pytest.warns(gm.GeomechWarning, match="using the Python step Jacobians"):
         result = shoot(bvp, h=0.1)
         deadline = time.monotonic() + 120  # the background compile fails; the next flow says so
-        while not result.success or compiled._flow_state(
-                ocp, gm.integrators.get("midpoint"), shooting.FLOW_NEWTON)["failed"] is False:
+        while not result.success or compiled._first_use(
+                ocp, gm.integrators.get("midpoint"), shooting.FLOW_NEWTON, jacobian=True)._failed is False:
             if time.monotonic() > deadline:
                 break
             time.sleep(0.05)
