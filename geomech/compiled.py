@@ -375,11 +375,7 @@ def flow_compiled(ocp, z0, hs, method="midpoint", *, tol=NEWTON_TOL, max_iter=NE
             Z[i + 1], D, its[i] = integrators.step_jacobian(integrator, ocp, Z[i], hs[i], tol, max_iter,
                                                             iterations=True)
         except NewtonFailure as failure:
-            raise NewtonConvergenceError(
-                f"{integrator.name}: Newton did not converge at step {i} (h = {hs[i]:.3g}): residual "
-                f"{failure.residual:.3e} after {failure.iterations} iterations; try a smaller h or a larger "
-                "max_iter", step=i, time=float(np.sum(hs[:i])), residual=failure.residual,
-                iterations=failure.iterations) from None
+            raise _newton_failure(integrator, i, float(np.sum(hs[:i])), hs[i], failure) from None
         except np.linalg.LinAlgError:
             raise SolverError(f"{integrator.name}: the step Jacobian is singular at step {i}") from None
         if not (np.all(np.isfinite(Z[i + 1])) and np.all(np.isfinite(D))):
@@ -404,6 +400,11 @@ def note_python_flow(ocp, method, seconds, newton="chord"):
     first_use = _first_use(ocp, integrators.get(method), newton, jacobian=True)
     with _LOCK:
         first_use.python_seconds += float(seconds)
+
+
+def _level(size: int) -> str:
+    """The optimisation level of ``size`` bytes of C in one unit (see the module docstring)."""
+    return "-O2" if size <= O2_LIMIT else "-O1" if size <= O0_LIMIT else "-O0"
 
 
 def compile_estimate(units, jobs=None) -> float:
@@ -524,15 +525,19 @@ class _Run:
         try:
             return step_with_contraction(self.integrator, self.ocp, z, hi, self.tol, self.max_iter)
         except NewtonFailure as failure:
-            raise NewtonConvergenceError(
-                f"{self.integrator.name}: Newton did not converge at step {i} (t = {self.t[i]:.6g}, h = {hi:.3g}): "
-                f"residual {failure.residual:.3e} after {failure.iterations} iterations; try a smaller h "
-                "or a larger max_iter", step=i, time=float(self.t[i]), residual=failure.residual,
-                iterations=failure.iterations) from None
+            raise _newton_failure(self.integrator, i, float(self.t[i]), hi, failure) from None
 
     def _non_finite(self, i):
         raise SolverError(f"{self.integrator.name}: non-finite state at step {i} (t = {self.t[i]:.6g}); "
                           "try a smaller h")
+
+
+def _newton_failure(integrator, i, t, h, failure) -> NewtonConvergenceError:
+    """The reference's error for step ``i`` (at time ``t``, size ``h``) whose Newton failed."""
+    return NewtonConvergenceError(
+        f"{integrator.name}: Newton did not converge at step {i} (t = {t:.6g}, h = {h:.3g}): "
+        f"residual {failure.residual:.3e} after {failure.iterations} iterations; try a smaller h "
+        "or a larger max_iter", step=i, time=t, residual=failure.residual, iterations=failure.iterations)
 
 
 # -- symbolic pieces ------------------------------------------------------------------------------
@@ -895,14 +900,13 @@ class MethodSource:
         self.key = digest.hexdigest()
         self.entry = f"gm_run_{self.key[:16]}"
         size = BYTES_PER_INSTRUCTION * _gradient_size(ocp)
-        level = lambda b: "-O2" if b <= O2_LIMIT else "-O1" if b <= O0_LIMIT else "-O0"  # noqa: E731
         if not jacobian:
-            self.rough = compile_estimate([(size, level(size))])
+            self.rough = compile_estimate([(size, _level(size))])
         elif size <= BYTES_PER_INSTRUCTION * INLINE_LIMIT:  # inlined: derivatives along each unknown
             size *= 1 + max(k.nw for k, _ in kernels) + self.nz  # and state entry (the sleigh: 95 kB)
-            self.rough = compile_estimate([(size, level(size))])
+            self.rough = compile_estimate([(size, _level(size))])
         else:  # the gradient, the driver and the rest about as large, the one-direction derivative 3x
-            self.rough = compile_estimate([(size, "-O1"), (size, "-O1"), (3 * size, level(3 * size))])
+            self.rough = compile_estimate([(size, "-O1"), (size, "-O1"), (3 * size, _level(3 * size))])
         self._pieces = self._code = None
 
     @property
@@ -939,8 +943,7 @@ class MethodSource:
             code = (generator.dump() + _driver(pieces, functions, self.nz, self.mode, self.jacobian)).replace(
                 "@ENTRY@", self.entry)
             units = _split(code, _once_per_step(pieces)) if len(code) > O2_LIMIT else None
-            level = "-O2" if len(code) <= O2_LIMIT else "-O1" if len(code) <= O0_LIMIT else "-O0"
-            self._units = units or [("gm.c", code, level)]
+            self._units = units or [("gm.c", code, _level(len(code)))]
             self._code = "".join(text for _, text, _ in self._units)
 
     @property
@@ -1395,7 +1398,7 @@ def _driver(pieces, functions, nz, mode, jacobian=False) -> str:
         kernels.append(template.replace("@CHAIN@", chain).replace("@REUSE@", "1" if reuse else "0").replace("@K@", str(index)).replace("@KNW@", str(p.get("nw", 0)))
                        .replace("@FRAC@", repr(float(fraction))).replace("@CHORD@", "1" if mode == "chord" else "0")
                        .replace("@SLOW@", repr(CHORD_SLOW)).replace("@ACCEL@", repr(CHORD_ACCELERATE)))
-    return (_DRIVER.replace("@N2@", str(nz)).replace("@JAC@", "1" if jacobian else "0").replace("@STALL@", repr(CHORD_STALL)).replace("@NW@", str(nw))
+    return (_DRIVER.replace("@N2@", str(nz)).replace("@STALL@", repr(CHORD_STALL)).replace("@NW@", str(nw))
             .replace("@NJ@", str(nj))
             .replace("@ARG@", str(max(sizes[:, 0].max(), 5))).replace("@RES@", str(max(sizes[:, 1].max(), 4)))
             .replace("@IW@", str(sizes[:, 2].max())).replace("@W@", str(sizes[:, 3].max()))
@@ -1457,6 +1460,21 @@ typedef int (*gm_fn)(const casadi_real**, casadi_real**, casadi_int*, casadi_rea
 /* the driver's work space, freed at each return */
 #define GM_FREE do { free(wrk); free(buf);@FREES@ } while (0)
 
+/* jac <- M jac (N2 x N2, column-major), skipping the zeros of jac; T is work space. */
+static void gm_left_multiply(const double* M, double* jac, double* T) {
+  long i, j, k;
+  double f;
+  for (j = 0; j < N2; j++) {
+    for (i = 0; i < N2; i++) T[i + j * N2] = 0;
+    for (k = 0; k < N2; k++) {
+      f = jac[k + j * N2];
+      if (f == 0) continue;
+      for (i = 0; i < N2; i++) T[i + j * N2] += M[i + k * N2] * f;
+    }
+  }
+  memcpy(jac, T, sizeof(double) * N2 * N2);
+}
+
 /* jac <- (E - C A^-1 B) jac: the step Jacobian of an implicit kernel by the implicit function
    theorem, from A = dr/dw (nw, nw), B = dr/dz0 (nw, N2), C = dz1/dw (N2, nw), E = dz1/dz0
    (N2, N2), all column-major; A and B are overwritten (Gaussian elimination with partial
@@ -1505,16 +1523,7 @@ static int gm_chain(long nw, double* A, double* B, const double* C, double* E, d
       for (i = 0; i < N2; i++) T[i + j * N2] -= C[i + k * N2] * f;
     }
   }
-  /* jac <- T jac */
-  for (j = 0; j < N2; j++) {
-    for (i = 0; i < N2; i++) E[i + j * N2] = 0;
-    for (k = 0; k < N2; k++) {
-      f = jac[k + j * N2];
-      if (f == 0) continue;
-      for (i = 0; i < N2; i++) E[i + j * N2] += T[i + k * N2] * f;
-    }
-  }
-  memcpy(jac, E, sizeof(double) * N2 * N2);
+  gm_left_multiply(T, jac, E);
   return 1;
 }
 
@@ -1539,17 +1548,13 @@ static void gm_lu_solve(long n, const double* LU, const double* piv, double* x) 
   }
 }
 
-/* jac <- E jac (an explicit kernel); E is overwritten, T is work space. */
-static void gm_chain_explicit(double* E, double* jac, double* T) {
-  long i, j, k;
-  double s;
-  for (j = 0; j < N2; j++)
-    for (i = 0; i < N2; i++) {
-      s = 0;
-      for (k = 0; k < N2; k++) s += E[i + k * N2] * jac[k + j * N2];
-      T[i + j * N2] = s;
-    }
-  memcpy(jac, T, sizeof(double) * N2 * N2);
+/* out <- w - A^-1 r, from gm_chain's factors of A: a Newton step with a factored Jacobian. */
+static void gm_lu_step(long n, const double* LU, const double* piv, const double* w, const double* r,
+                       double* out) {
+  long j;
+  for (j = 0; j < n; j++) out[j] = r[j];
+  gm_lu_solve(n, LU, piv, out);
+  for (j = 0; j < n; j++) out[j] = w[j] - out[j];
 }
 
 /* Run n steps from Z[0] (row-major (n+1, N2)) with step sizes hs (n,). Writes Z[1..], the
@@ -1615,9 +1620,7 @@ _IMPLICIT = r"""
           break;
         }
         if (reuse) {
-          for (j = 0; j < @KNW@; j++) w2[j] = r[j];
-          gm_lu_solve(@KNW@, lu@K@, piv@K@, w2);
-          for (j = 0; j < @KNW@; j++) w2[j] = w[j] - w2[j];
+          gm_lu_step(@KNW@, lu@K@, piv@K@, w, r, w2);
         } else {
           arg[0] = w; arg[1] = r; arg[2] = jn; arg[3] = za; arg[4] = &hk; res[0] = w2;
           k@K@_corr(arg, res, iw, wrk, 0);
@@ -1642,9 +1645,7 @@ _IMPLICIT = r"""
       }
       if ((@CHORD@ || reuse) && ok && rn > 0) {  /* polish: one more correction (see the docstring) */
         if (reuse) {
-          for (j = 0; j < @KNW@; j++) w2[j] = r[j];
-          gm_lu_solve(@KNW@, lu@K@, piv@K@, w2);
-          for (j = 0; j < @KNW@; j++) w2[j] = w[j] - w2[j];
+          gm_lu_step(@KNW@, lu@K@, piv@K@, w, r, w2);
         } else {
           arg[0] = w; arg[1] = r; arg[2] = jn; arg[3] = za; arg[4] = &hk; res[0] = w2;
           k@K@_corr(arg, res, iw, wrk, 0);
@@ -1674,7 +1675,7 @@ _CHAIN_IMPLICIT = r"""      if (ok) {  /* the step Jacobian of kernel @K@ at its
 _CHAIN_EXPLICIT = r"""      if (ok) {  /* the step Jacobian of kernel @K@, written whole by its function */
         arg[0] = @SENS_ARGS@; res[0] = sE;
         k@K@_sens(arg, res, iw, wrk, 0);
-        gm_chain_explicit(sE, jac, sT);
+        gm_left_multiply(sE, jac, sT);
       }"""
 
 _EXPLICIT = r"""
