@@ -35,7 +35,7 @@ from pathlib import Path
 
 import numpy as np
 
-from . import integrators
+from . import compiled, integrators
 from .control import OptimalControlProblem
 from .errors import GeomechInputError, SolverError
 
@@ -490,7 +490,6 @@ class _Problem:
     def solve(self, key, parent=None) -> dict:
         """Shoot the primitive ``key``: from the parent's costates first (if it succeeded),
         then from ``p0 = 0``. Returns plain data (see :func:`_solve`)."""
-        from . import compiled
         from .shooting import shoot
 
         cfg = self.settings

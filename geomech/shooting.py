@@ -65,7 +65,7 @@ from dataclasses import dataclass, field
 import casadi as ca
 import numpy as np
 
-from . import integrators
+from . import compiled, integrators
 from .control import OptimalControlProblem
 from .distribution import DEGENERACY_CONDITION
 from .errors import ConstraintError, GeomechInputError, NewtonConvergenceError, SolverError
@@ -284,8 +284,6 @@ class _Shooting:
     """The residual map ``x -> (r, J)`` of single/multiple shooting for one problem and grid."""
 
     def __init__(self, bvp, integrator, h, segments, tol, max_iter, backend="adaptive"):
-        from . import compiled
-
         self.bvp, self.ocp, self.integrator, self.h = bvp, bvp.ocp, integrator, h
         self.tol, self.max_iter = tol, max_iter
         self.backend = backend
@@ -348,8 +346,6 @@ class _Shooting:
         that failed."""
         method = self.integrator
         if self.backend != "python" and self.compiled:
-            from . import compiled
-
             try:
                 with np.errstate(over="ignore", invalid="ignore"):
                     run = compiled.flow_compiled(self.ocp, z, self.steps[s], method, tol=self.tol,
@@ -373,8 +369,6 @@ class _Shooting:
             return self._python_flow(s, z)
         finally:
             if self.backend == "adaptive" and self.compiled:
-                from . import compiled
-
                 compiled.note_python_flow(self.ocp, method, time.perf_counter() - clock, FLOW_NEWTON)
 
     def _python_flow(self, s, z):
