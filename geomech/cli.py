@@ -114,31 +114,30 @@ def _one_number(text, what):
                                 f"got {text.strip()!r}") from None
 
 
-def _params(text):
+def _assignments(items, flag, expected, named):
+    """``NAME=NUMBER`` items as ``{name: value}``: ``expected`` says the form in the error of a
+    malformed item, ``named(name)`` names the key in the error of a repeated one."""
     out = {}
-    for item in filter(None, (text or "").split(",")):
+    for item in items:
         key, sep, value = item.partition("=")
         key = key.strip()
         if not sep or not key:
-            raise GeomechInputError(f"--params: expected KEY=VALUE items separated by commas, got {item!r}")
+            raise GeomechInputError(f"{flag}: expected {expected}, got {item!r}")
         if key in out:
-            raise GeomechInputError(f"--params: {key} is given twice")
-        out[key] = _one_number(value, f"--params: {key}")
+            raise GeomechInputError(f"{flag}: {named(key)} is given twice")
+        out[key] = _one_number(value, f"{flag}: {key}")
     return out
+
+
+def _params(text):
+    """``--params KEY=VALUE,...`` as ``{key: value}``."""
+    return _assignments(filter(None, (text or "").split(",")), "--params",
+                        "KEY=VALUE items separated by commas", lambda key: key)
 
 
 def _locks(items):
     """``--lock NAME=VALUE`` (repeatable) as ``{joint name: value}``."""
-    out = {}
-    for item in items or ():
-        name, sep, value = item.partition("=")
-        name = name.strip()
-        if not sep or not name:
-            raise GeomechInputError(f"--lock: expected JOINT=VALUE (e.g. --lock caster=0), got {item!r}")
-        if name in out:
-            raise GeomechInputError(f"--lock: joint {name!r} is given twice")
-        out[name] = _one_number(value, f"--lock: {name}")
-    return out
+    return _assignments(items or (), "--lock", "JOINT=VALUE (e.g. --lock caster=0)", lambda name: f"joint {name!r}")
 
 
 def _positive(value, flag):
