@@ -697,7 +697,8 @@ def kernel_functions(kernel, index: int, N2: int, mode: str, inline: bool = True
                                 {"cse": True})
             dw = solve(jn, rw)
     else:
-        J = ca.jacobian(r, w) if inline or not jacobian else _jacobian_by_directions(r, w)  # see sens
+        # a large kernel's library for shooting: coloured one-direction derivatives (as its sens)
+        J = ca.jacobian(r, w) if inline or not jacobian else _jacobian_by_directions(r, w)
         A, rs = ca.SX.sym("A", J.sparsity()), ca.SX.sym("r", nw)
         solve = ca.Function(f"{name}_solve", [A, rs], [solve_block_triangular(A, rs)], {"cse": True})
         jn, data, dw = symbol.sym("J", 0), symbol(0, 1), solve(J, rw)
@@ -718,12 +719,12 @@ def kernel_functions(kernel, index: int, N2: int, mode: str, inline: bool = True
         sens = finish(ca.Function(f"{name}_sens", [w, z, h], [ca.densify(b) for b in blocks]))
         pieces["sens"] = sens
         if inline:  # dz1/dz0 itself, the solve written along dr/dw's sparsity, where it is cheaper
-            whole = _step_jacobian(sens, f"{name}_sens")
+            step = _step_jacobian(sens, f"{name}_sens")
             used = sum(1 for j in range(N2) if blocks[1][:, j].nnz())
             chain = nw ** 3 / 3 + used * nw ** 2 + used * nw * N2  # gm_chain's multiply-adds
-            if whole.n_instructions() < sens.n_instructions() + chain:
+            if step.n_instructions() < sens.n_instructions() + chain:
                 del pieces["sens"]
-                pieces["step_jacobian"] = whole
+                pieces["step_jacobian"] = step
     return pieces
 
 

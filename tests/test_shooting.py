@@ -20,13 +20,14 @@ to 3e-5 relative.
 """
 
 import math
+import threading
 import time
 
 import numpy as np
 import pytest
 
 import geomech as gm
-from geomech import integrators, shooting
+from geomech import compiled, integrators, shooting
 from geomech.direct import solve_direct
 from geomech.errors import ConstraintError, GeomechInputError
 from geomech.integrate import time_grid
@@ -336,8 +337,6 @@ def test_the_compiled_flow_is_the_step_by_step_flow(method, planar, inline, newt
     Jacobian, on R^3 and on SE(2), for plain, explicit and composed methods, with the small
     kernels' Jacobians written whole (inline) and the large kernels' path (sensitivities and
     the driver's elimination, forced here)."""
-    from geomech import compiled
-
     monkeypatch.setenv("GEOMECH_CACHE", str(tmp_path))
     if not inline:
         monkeypatch.setattr(compiled, "INLINE_LIMIT", 0)
@@ -362,8 +361,6 @@ def test_the_compiled_flow_is_the_step_by_step_flow(method, planar, inline, newt
 def test_the_compiled_flow_redoes_the_steps_the_chord_cannot_converge(tmp_path, monkeypatch):
     """max_iter = 2 is too few for the chord but enough for Newton: every step is redone by the
     reference, Jacobian included, and the result is the step-by-step flow."""
-    from geomech import compiled
-
     monkeypatch.setenv("GEOMECH_CACHE", str(tmp_path))
     ocp = gm.OptimalControlProblem(gm.models.chaplygin_sleigh(a=0.3))
     z0 = ocp.state([0.2, -0.1, 0.4], [0.3, 0.5], p_q=[0.4, 1.1, -0.3], p_y=[0.2, -0.5])
@@ -400,10 +397,6 @@ def test_adaptive_shooting_compiles_in_the_background(tmp_path, monkeypatch):
     """On a cold cache the default backend does not wait for the compiler: the solve runs on the
     Python step Jacobians while the library compiles (held back here until the solve is done);
     a later solve uses the library alone, and the same answer comes out."""
-    import threading
-
-    from geomech import compiled
-
     monkeypatch.setenv("GEOMECH_CACHE", str(tmp_path))
     monkeypatch.setattr(compiled, "FLOW_COMPILE_SHARE", 0.0)  # compile from the first Python flow on
     gate, compile_ = threading.Event(), compiled._compile
@@ -430,8 +423,6 @@ def test_adaptive_shooting_compiles_in_the_background(tmp_path, monkeypatch):
 def test_adaptive_shooting_compiles_only_once_the_python_flows_have_cost_enough(tmp_path, monkeypatch):
     """The rent-or-buy rule: no compile starts before the Python step Jacobians have taken
     FLOW_COMPILE_SHARE of the library's rough compile estimate, and one starts once they have."""
-    from geomech import compiled
-
     monkeypatch.setenv("GEOMECH_CACHE", str(tmp_path))
     ocp = gm.OptimalControlProblem(gm.models.chaplygin_sleigh(m=1.0, J=1.0, a=0.2))
     bvp = BoundaryValueProblem(ocp, np.zeros(5), [1.0, 0.5, 0.3, 0.0, 0.0], 2.0)
@@ -449,8 +440,6 @@ def test_adaptive_shooting_compiles_only_once_the_python_flows_have_cost_enough(
 
 def test_shooting_without_a_working_compiler(problems, tmp_path, monkeypatch):
     """backend="c" says what failed and the way out; "adaptive" warns once and solves in Python."""
-    from geomech import compiled
-
     monkeypatch.setenv("GEOMECH_CACHE", str(tmp_path))
     monkeypatch.setenv("CC", "/bin/false")
     monkeypatch.setattr(compiled, "FLOW_COMPILE_SHARE", 0.0)
@@ -474,8 +463,6 @@ def test_large_kernels_iterate_with_the_previous_steps_factored_jacobian(tmp_pat
     """A large model's flow library (forced here on the sleigh) iterates each step after the first
     with the last step's dr/dw, factored by the driver: linear convergence (more iterations than
     Newton's quadratic), the same states and Jacobian as Newton every iteration."""
-    from geomech import compiled
-
     monkeypatch.setenv("GEOMECH_CACHE", str(tmp_path))
     monkeypatch.setattr(compiled, "INLINE_LIMIT", 0)
     runs = {}
