@@ -175,6 +175,21 @@ class NonholonomicSystem:
         return self._base is not None
 
     @property
+    def base_kind(self) -> str | None:
+        """How the planar base is written: ``"planar"`` (a planar root joint, SE(2): its velocity
+        ``(vx, vy, omega)`` is in the base's own frame), ``"xy_theta"`` (prismatic x, prismatic y
+        and revolute z joints: ``(xdot, ydot, thetadot)`` in the world frame) or None (no planar
+        base). Ask this, not ``nq == nv``: a model with one continuous rotor beside an x, y, theta
+        chain has ``nq != nv`` and still a world-frame base velocity."""
+        return None if self._base is None else self._base[0]
+
+    @property
+    def base_velocity_in_world(self) -> bool:
+        """Whether the base's velocity coordinates are world-frame rates (``"xy_theta"``); raises
+        if there is no planar base."""
+        return self._require_base()[0] == "xy_theta"
+
+    @property
     def base_joints(self) -> tuple:
         """Names of the joints that make the planar base (the planar root, or the x, y, theta
         joints); raises if there is none."""

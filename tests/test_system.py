@@ -223,3 +223,16 @@ def test_distribution_identities_generic_chain():
     rng = np.random.default_rng(6)
     for _ in range(10):
         testing.check_distribution(system, 0.3 * system.robot.random_configuration(rng, scale=0.3))
+
+
+def test_base_kind_is_read_from_the_joints_not_from_nq_and_nv():
+    sleigh = gm.models.chaplygin_sleigh()
+    assert sleigh.base_kind == "xy_theta" and sleigh.base_velocity_in_world
+    planar = gm.models.chaplygin_sleigh(root="planar")
+    assert planar.base_kind == "planar" and not planar.base_velocity_in_world
+    cart = gm.models.diff_drive()
+    assert cart.nq != cart.nv and cart.base_kind == "planar"
+    body = gm.models.suslov()
+    assert body.base_kind is None
+    with pytest.raises(gm.GeomechInputError, match="no planar base"):
+        body.base_velocity_in_world
