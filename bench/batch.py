@@ -13,6 +13,7 @@ import numpy as np
 
 from common import HERE, IMPLICIT, PAPER_H, PAPER_T, PAPER_Z0, machine, paper_problem, pyplot, save_figure, table
 
+import geomech as gm
 from geomech import compiled
 
 
@@ -31,7 +32,7 @@ def main(quick=False):
         times = {}
         for threads in (1, 2):
             t0 = time.perf_counter()
-            runs = compiled.integrate_batch(ocp, Z0, T, PAPER_H, name, threads=threads)
+            runs = gm.integrate_batch(ocp, Z0, T, PAPER_H, name, threads=threads)
             times[threads] = time.perf_counter() - t0
         t0 = time.perf_counter()
         equal = all(np.array_equal(run.z, compiled.integrate_compiled(ocp, Z0[b], T, PAPER_H, name).z)

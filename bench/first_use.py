@@ -3,9 +3,9 @@ cart and a four-wheel base (automatic bases), each on a cold cache (a fresh temp
 GEOMECH_CACHE), against the 100-step run on each path:
 
 - ``python``: ``gm.integrate(..., backend="python")`` on a fresh problem (its kernels included);
-- ``adaptive cold``: ``backend="adaptive"`` (what ``gm.integrate`` runs by default) on a fresh
+- ``adaptive cold``: ``backend="auto"`` (what ``gm.integrate`` runs by default) on a fresh
   problem and an empty cache: the Python loop, plus the generation of the C and its cache key;
-- ``cached first``: ``backend="adaptive"`` on a fresh problem, nothing loaded in the process, the
+- ``cached first``: ``backend="auto"`` on a fresh problem, nothing loaded in the process, the
   library in the cache (a new process's first run: generation, key, verification, load, run);
 - ``compiled``: the run itself, the library loaded (fastest of 3);
 - ``lookup``: the same problem's cache lookup (a 1-step run), fastest of 5.
@@ -102,7 +102,7 @@ def measure(model, name, cold_adaptive, cold_compile):
     z0 = start_state(ocp)
     try:
         row["adaptive cold"], _ = seconds(lambda: compiled.integrate_compiled(ocp, z0, STEPS * H, H, name,
-                                                                              backend="adaptive"))
+                                                                              backend="auto"))
     except gm.SolverError:
         row["adaptive cold"] = None
     row["compiled during it"] = bool(compiled._BUILDS)
@@ -121,19 +121,19 @@ def measure(model, name, cold_adaptive, cold_compile):
     row["estimate"] = source.estimate
     row["levels"] = " ".join(level for _, _, level in source.units)
     row["kB"] = sum(len(text) for _, text, _ in source.units) / 1e3
-    row["compile"], method = seconds(lambda: compiled.compiled_method(ocp, gm.integrators.get(name), "chord", "c"))
+    row["compile"], method = seconds(lambda: compiled.compiled_method(ocp, gm.integrators.get(name), "chord"))
     assert method.compiled_now
     try:
         row["compiled"] = min(seconds(lambda: compiled.integrate_compiled(ocp, z0, STEPS * H, H, name,
-                                                                           backend="c"))[0] for _ in range(3))
+                                                                           backend="compiled"))[0] for _ in range(3))
     except gm.SolverError:
         row["compiled"] = None
     compiled._LOADED.clear()  # a new process: nothing loaded
     fresh = gm.OptimalControlProblem(make())
     try:
         row["cached first"], _ = seconds(lambda: compiled.integrate_compiled(fresh, z0, STEPS * H, H, name,
-                                                                             backend="adaptive"))
-        row["lookup"] = min(seconds(lambda: compiled.integrate_compiled(fresh, z0, H, H, name, backend="adaptive"))[0]
+                                                                             backend="auto"))
+        row["lookup"] = min(seconds(lambda: compiled.integrate_compiled(fresh, z0, H, H, name, backend="auto"))[0]
                             for _ in range(5))
     except gm.SolverError:
         row["cached first"] = row["lookup"] = None

@@ -11,8 +11,7 @@ from .errors import (BasisError, ConstraintError, CostError, GeomechInputError, 
                      ModelFileError, NewtonConvergenceError, SolverError, UnsupportedJointError)
 from .control import OptimalControlProblem
 from .discretization import ChartMap, DiscretizationMap, ProjectedMap
-from .compiled import integrate_batch
-from .integrate import integrate
+from .integrate import integrate, integrate_batch
 from .model import RobotModel
 from .shooting import BoundaryValueProblem, ShootingResult, shoot
 from .system import NonholonomicSystem

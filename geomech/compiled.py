@@ -86,11 +86,10 @@ built its sha256 is written to ``<library>.sha256`` (atomically, before the fsyn
 renamed into place); a library is loaded only from bytes that match it, copied to an anonymous
 in-memory file first (Linux ``memfd``), so a cache file truncated or overwritten later cannot
 reach the process; a library that does not match is rebuilt, with one
-:class:`~geomech.errors.GeomechWarning`. Without a C compiler (``backend="casadi"``) the same
-functions run in casadi's virtual machine, unrolled for a fixed number of iterations and
-accumulated over the steps with ``mapaccum``.
+:class:`~geomech.errors.GeomechWarning`. Without a C compiler, ``backend="compiled"`` raises
+:class:`CompilerUnavailable` naming ``backend='python'``, and ``"auto"`` runs the Python loop.
 
-First use (``backend="adaptive"``, the rule for :func:`geomech.integrate`'s default). A library
+First use (``backend="auto"``, the rule for :func:`geomech.integrate`'s default). A library
 in memory or in the cache is always used. Otherwise the run starts on the Python reference
 loop, which measures its seconds per step (after a first, warm-up step). Once the Python seconds
 this run is expected to take (plus those already spent on this problem and method in this
@@ -103,7 +102,7 @@ cold cache thus compiles nothing and costs the Python loop plus the key; a long 
 wait. A compile still running when a run ends finishes in the background (the next run uses
 it); at exit it is stopped and its files removed. Compiling logs ``compiling <method> for
 <system> (first use, about <s> s), cached in <dir>`` and ``compiled <method> for <system> in <s>
-s`` at INFO on the ``geomech`` logger. ``backend="auto"`` and ``"c"`` compile before the run
+s`` at INFO on the ``geomech`` logger. ``backend="compiled"`` compiles before the run
 (and wait for a compile running in the background).
 
 The flow with its Jacobian (:func:`flow_compiled`, for shooting). A second library per problem
@@ -129,7 +128,6 @@ from __future__ import annotations
 import atexit
 import ctypes
 import hashlib
-import inspect
 import logging
 import os
 import re
@@ -148,19 +146,19 @@ import numpy as np
 from . import integrators
 from .distribution import DEGENERACY_CONDITION
 from .errors import GeomechInputError, GeomechWarning, NewtonConvergenceError, SolverError
-from .integrate import check_newton_options, suspect_steps, time_grid
-from .integrators.base import NEWTON_FLOOR, NEWTON_MAX_ITER, NEWTON_TOL, NewtonFailure, step_with_contraction
+from . import arguments
+from .arguments import check_newton_options, time_grid
+from .integrators.base import CHORD_STALL, NEWTON_FLOOR, NEWTON_MAX_ITER, NEWTON_TOL, NewtonFailure, \
+    step_with_contraction, suspect_steps
 from .trajectory import Trajectory
 
 log = logging.getLogger("geomech")
 
 #: Newton variants of the compiled step (see the module docstring)
 NEWTON_MODES = ("auto", "chord", "newton")
-#: backends: generated C (``"c"``), casadi's virtual machine (``"casadi"``), the first that works
-#: (``"auto"``), or C once it pays and the Python loop until then (``"adaptive"``, first use)
-BACKENDS = ("auto", "c", "casadi", "adaptive")
-#: iterations unrolled per kernel by the casadi backend (chord, newton)
-CASADI_ITERATIONS = {"chord": 8, "newton": 4}
+#: the backends of the compiled runner: C once it pays, the Python loop until then (``"auto"``,
+#: first use), or C compiled first (``"compiled"``); see :mod:`geomech.arguments`
+BACKENDS = ("auto", "compiled")
 #: compiler flags for the generated C, besides the optimisation level (and ``-shared`` to link)
 CFLAGS = ("-fPIC", "-fvisibility=hidden", "-fno-math-errno")
 #: generated C larger than this (bytes) is compiled at -O1, smaller at -O2
@@ -183,8 +181,6 @@ VIEWED = (("chart_gradient_fn", "chart_vector_field_fn"), ("gradient_fn", "vecto
 #: the compile-time model of :func:`compile_estimate`: seconds = fixed + per_MB * (MB of C), per
 #: optimisation level (gcc 12 on the reference machine of bench/README.md, fitted by bench/first_use.py)
 COMPILE_SECONDS = {"-O0": (0.1, 3.0), "-O1": (0.2, 13.0), "-O2": (0.2, 20.0)}
-#: the chord accepts a stalled residual as round-off only after a contraction by this factor
-CHORD_STALL = 0.1
 #: a chord iteration that contracts the residual by less than this (from the third on) gives up
 CHORD_SLOW = 0.3
 #: a chord iteration that contracts the residual by less than this switches the rest of the step's
@@ -207,7 +203,6 @@ _LOADED: dict = {}
 _BUILDS: dict = {}
 #: compiler processes running (killed at exit), with their temporary directories
 _ACTIVE: dict = {}
-_TIME_GRID_TAKES_SIZE = "state_size" in inspect.signature(time_grid).parameters
 
 
 #: the modules whose source shapes the generated code (with the serialized kernels: the cache key)
@@ -262,18 +257,20 @@ def cache_dir() -> Path:
 
 
 def integrate_compiled(ocp, z0, T, h, method="midpoint", *, tol=NEWTON_TOL, max_iter=NEWTON_MAX_ITER,
-                       progress=None, newton="auto", backend="auto") -> Trajectory:
+                       progress=None, newton="auto", backend="compiled") -> Trajectory:
     """:func:`geomech.integrate` by the compiled path: same arguments, same :class:`Trajectory`,
     same errors (see the module docstring).
 
     ``newton``: ``"auto"`` (chord, switching to Newton if the chord fails often), ``"chord"`` or
-    ``"newton"``. ``backend``: ``"auto"`` (C if a compiler works, else casadi), ``"c"``,
-    ``"casadi"``, or ``"adaptive"`` (a cached library if there is one, else the Python loop,
-    compiling in the background once the run is long enough to repay it: see the module
-    docstring). ``newton_iterations`` of the result counts the iterations of the compiled
-    iteration (chord iterations for the chord), and the reference's for steps the reference did.
+    ``"newton"``. ``backend`` (:mod:`geomech.arguments`): ``"compiled"`` (default: compile
+    first, or load the cached library; :class:`CompilerUnavailable` without a compiler) or
+    ``"auto"`` (a cached library if there is one, else the Python loop, compiling in the
+    background once the run is long enough to repay it: see the module docstring).
+    ``newton_iterations`` of the result counts the iterations of the compiled iteration (chord
+    iterations for the chord), and the reference's for steps the reference did.
     """
-    integrator, z, t = _check(ocp, z0, T, h, method, tol, max_iter, newton, backend)
+    backend = _backend(backend, "integrate_compiled")
+    integrator, z, t = _check(ocp, z0, T, h, method, tol, max_iter, newton)
     start = time.perf_counter()
     runner = _Run(ocp, integrator, t, tol, int(max_iter), newton, backend, progress)
     Z, iterations, contraction = runner.run(z)
@@ -281,34 +278,36 @@ def integrate_compiled(ocp, z0, T, h, method="midpoint", *, tol=NEWTON_TOL, max_
                       suspect_steps=suspect_steps(integrator.name, t, contraction))
 
 
-def integrate_batch(ocp, Z0, T, h, method="midpoint", *, threads=2, tol=NEWTON_TOL, max_iter=NEWTON_MAX_ITER,
-                    newton="auto", backend="auto") -> list[Trajectory]:
-    """Integrate ``B`` initial conditions ``Z0`` ``(B, nz)`` on ``threads`` threads: a list of ``B``
-    :class:`Trajectory` s on the same time grid, each equal to ``integrate_compiled(ocp, Z0[b], ...)``
-    (the same compiled code runs each one; ``backend="adaptive"`` compiles first, as ``"auto"``).
-    ``seconds`` of each is the wall time of the batch.
-    """
-    from .integrate import check_arguments, positive_integer
+def run_batch(ocp, integrator, t, starts, tol, max_iter, newton, backend, threads) -> list:
+    """The compiled runs of :func:`geomech.integrate_batch` (arguments checked there): one run of
+    ``integrator`` on the grid ``t`` from each state of ``starts`` on ``threads`` threads, each
+    computed exactly as by :func:`integrate_compiled`; ``[(Z, iterations, contraction), ...]``.
+    ``backend="compiled"`` compiles before the threads start; ``"auto"`` applies the first-use
+    rule to the whole batch: the Python seconds it weighs against the compile are those of every
+    step still to run, in this trajectory and in the ones not started."""
+    backend = _backend(backend, "run_batch")
+    integrator = _check_method(ocp, integrator, newton)
+    runner = _Run(ocp, integrator, t, tol, int(max_iter), newton, backend, None)
+    if backend == "compiled":
+        runner.prepare()  # compile once, before the threads start
+    runner.queued = len(starts) * runner.hs.size
 
-    check_arguments(ocp, method)
-    threads = positive_integer(threads, "threads")
-    raw = np.asarray(Z0)
-    if raw.dtype.kind not in "iuf":
-        raise GeomechInputError(f"Z0 must be a (B, nz) array of real numbers, got dtype {raw.dtype}")
-    Z0 = raw.astype(float)
-    nz = _state_size(ocp)
-    if Z0.ndim != 2 or Z0.shape[1] != nz:
-        raise GeomechInputError(f"Z0 must have shape (B, nz) = (B, {nz}), got shape {Z0.shape}")
-    integrator, _, t = _check(ocp, Z0[0] if len(Z0) else None, T, h, method, tol, max_iter, newton, backend)
-    starts = [ocp.check_state(z, f"Z0[{b}]") for b, z in enumerate(Z0)]
-    start = time.perf_counter()
-    runner = _Run(ocp, integrator, t, tol, int(max_iter), newton, "auto" if backend == "adaptive" else backend, None)
-    runner.prepare()  # compile once, before the threads start
+    def one(z0):
+        with _LOCK:
+            runner.queued -= runner.hs.size
+        return runner.run(z0)
+
     with ThreadPoolExecutor(max_workers=threads) as pool:
-        results = list(pool.map(runner.run, starts))
-    seconds = time.perf_counter() - start
-    return [Trajectory(ocp, t, Z, integrator.name, its, seconds, suspect_steps=suspect_steps(integrator.name, t, theta))
-            for Z, its, theta in results]
+        return list(pool.map(one, starts))
+
+
+def _backend(value, where) -> str:
+    """The backend of the compiled runner (:data:`BACKENDS`), by :func:`geomech.arguments.backend`."""
+    name = arguments.backend(value, where, stacklevel=3)
+    if name not in BACKENDS:
+        raise GeomechInputError(f"{where} runs the compiled path (backend 'auto' or 'compiled'); for the Python "
+                                "reference loop use geomech.integrate(..., backend='python')")
+    return name
 
 
 def flow_compiled(ocp, z0, hs, method="midpoint", *, tol=NEWTON_TOL, max_iter=NEWTON_MAX_ITER, block=True,
@@ -389,7 +388,7 @@ def _flow_library(ocp, integrator, block, mode="chord"):
     """The loaded :class:`CompiledC` with the Jacobian of ``integrator`` on ``ocp``; with
     ``block=False`` None while it compiles in the background (or after a failed compile)."""
     if block:
-        return compiled_method(ocp, integrator, mode, "c", jacobian=True)
+        return compiled_method(ocp, integrator, mode, jacobian=True)
     return _first_use(ocp, integrator, mode, jacobian=True).flow()
 
 
@@ -432,7 +431,15 @@ def _calibrate(ratio):
 
 
 # -- checks ---------------------------------------------------------------------------------------
-def _check(ocp, z0, T, h, method, tol, max_iter, newton, backend):
+def _check(ocp, z0, T, h, method, tol, max_iter, newton):
+    integrator = _check_method(ocp, method, newton)
+    z = None if z0 is None else ocp.check_state(z0)
+    t = time_grid(T, h, _state_size(ocp))
+    check_newton_options(tol, max_iter)
+    return integrator, z, t
+
+
+def _check_method(ocp, method, newton):
     integrator = integrators.get(method)
     if not applies(ocp, integrator):
         raise GeomechInputError(
@@ -440,12 +447,7 @@ def _check(ocp, z0, T, h, method, tol, max_iter, newton, backend):
             "this problem's is MX: use geomech.integrate(..., backend='python')")
     if newton not in NEWTON_MODES:
         raise GeomechInputError(f"newton must be one of {NEWTON_MODES}, got {newton!r}")
-    if backend not in BACKENDS:
-        raise GeomechInputError(f"backend must be one of {BACKENDS}, got {backend!r}")
-    z = None if z0 is None else ocp.check_state(z0)
-    t = time_grid(T, h, _state_size(ocp)) if _TIME_GRID_TAKES_SIZE else time_grid(T, h)
-    check_newton_options(tol, max_iter)
-    return integrator, z, t
+    return integrator
 
 
 # -- one run with fallback ------------------------------------------------------------------------
@@ -459,14 +461,15 @@ class _Run:
         self.escalate = newton == "auto"
         self.backend = backend
         self.hs = np.diff(t)
+        self.queued = 0  # steps of other runs still to come (a batch), for the first-use rule
 
     def prepare(self):
-        return compiled_method(self.ocp, self.integrator, self.mode, self.backend)
+        return compiled_method(self.ocp, self.integrator, self.mode)
 
     def _method(self, mode, remaining, step_seconds):
-        if self.backend == "adaptive":
-            return _first_use(self.ocp, self.integrator, mode).method(remaining, step_seconds)
-        return compiled_method(self.ocp, self.integrator, mode, self.backend)
+        if self.backend == "auto":
+            return _first_use(self.ocp, self.integrator, mode).method(remaining + self.queued, step_seconds)
+        return compiled_method(self.ocp, self.integrator, mode)
 
     def run(self, z0):
         steps = self.hs.size
@@ -567,10 +570,6 @@ def solve_block_triangular(A: ca.SX, b: ca.SX) -> ca.SX:
         if ok:
             return ca.vertcat(*x)
     return ca.solve(A, b)
-
-
-def _relative_norm(r, z):
-    return ca.mmax(ca.fabs(r)) / ca.fmax(1, ca.mmax(ca.fabs(z)))
 
 
 class KernelView:
@@ -780,35 +779,20 @@ def _step_jacobian(sens: ca.Function, name: str) -> ca.Function:
 
 
 # -- the compiled method --------------------------------------------------------------------------
-def compiled_method(ocp, integrator, mode="chord", backend="auto", jacobian=False):
-    """The compiled form of ``integrator`` on ``ocp`` (cached on the problem): a
-    :class:`CompiledC` or, without a working C compiler, a :class:`CompiledCasadi`. Compiles
-    (or waits for a compile running in the background) if the library is in no cache.
-    ``jacobian=True``: the library that also chains the step Jacobians (:func:`flow_compiled`;
-    C only, else :class:`CompilerUnavailable`)."""
+def compiled_method(ocp, integrator, mode="chord", *, jacobian=False) -> "CompiledC":
+    """The compiled form of ``integrator`` on ``ocp`` (cached on the problem): a loaded
+    :class:`CompiledC`. Compiles (or waits for a compile running in the background) if the
+    library is in no cache; :class:`CompilerUnavailable` without a working C compiler.
+    ``jacobian=True``: the library that also chains the step Jacobians (:func:`flow_compiled`)."""
     integrator = integrators.get(integrator)
     cache = ocp.__dict__.setdefault("_compiled_cache", {})
-    backend = "auto" if backend == "adaptive" else backend
-    key = (integrator.cache_key(), mode, backend, jacobian)
+    key = (integrator.cache_key(), mode, jacobian)
     with _LOCK:
         if key in cache:
             return cache[key]
-    source = method_source(ocp, integrator, mode, jacobian)
-    method = None
-    if jacobian:
-        method = source.compiled(block=True)
-    elif backend in ("auto", "c"):
-        try:
-            method = source.compiled(block=True)
-        except CompilerUnavailable as exc:
-            if backend == "c":
-                raise
-            warnings.warn(f"{exc}; running the compiled path in casadi's virtual machine instead "
-                          "(slower)", GeomechWarning, stacklevel=4)
+    method = method_source(ocp, integrator, mode, jacobian).compiled(block=True)
     with _LOCK:
-        if key not in cache:
-            cache[key] = method or CompiledCasadi(source.pieces, source.nz, mode)
-        return cache[key]
+        return cache.setdefault(key, method)
 
 
 def method_source(ocp, integrator, mode="chord", jacobian=False) -> "MethodSource":
@@ -863,7 +847,7 @@ def _basis_condition_function(ocp) -> ca.Function:
 
 
 class CompilerUnavailable(RuntimeError):
-    """No working C compiler (set ``CC``, or use ``backend="casadi"``)."""
+    """No working C compiler (set ``CC``, or use ``backend="python"``)."""
 
 
 class MethodSource:
@@ -1010,8 +994,11 @@ class MethodSource:
                  self.estimate, path.parent)
         start = time.perf_counter()
         if not self.cc:
-            raise CompilerUnavailable("no C compiler found (set CC, or use backend='casadi')")
-        data = _compile(self.units, self.cc, path, background)
+            raise CompilerUnavailable("no C compiler found (set CC, or use backend='python')")
+        try:
+            data = _compile(self.units, self.cc, path, background)
+        except CompilerUnavailable as exc:
+            raise CompilerUnavailable(f"{exc}\n(backend='python' runs without a compiler)") from None
         library = _dlopen(data, path, self.entry)
         seconds = time.perf_counter() - start
         self.compile_seconds = seconds
@@ -1285,7 +1272,7 @@ class _FirstUse:
     """A library's first use in this process, for one problem, method and Newton mode: the
     compiled method once it is loaded (from memory, from the cache, looked up once, or from this
     process's background build), else None, and the rule that starts the build.
-    ``python_seconds`` counts the seconds spent in Python meanwhile. For ``backend="adaptive"``
+    ``python_seconds`` counts the seconds spent in Python meanwhile. For ``backend="auto"``
     (see the module docstring) :meth:`method`; for the library with the step Jacobians
     (``jacobian=True``, :func:`flow_compiled`) :meth:`flow`."""
 
@@ -1729,73 +1716,6 @@ class CompiledC:
         return int(done)
 
 
-class CompiledCasadi:
-    """A method run by casadi's virtual machine: the iterations unrolled a fixed number of times
-    (:data:`CASADI_ITERATIONS`), ``mapaccum`` over the steps, the convergence test in numpy."""
-
-    def __init__(self, pieces, N2, mode):
-        self.N2, self.mode = N2, mode
-        self.K = K = CASADI_ITERATIONS[mode]
-        sx = all(f.is_a("SXFunction") for p, _ in pieces for f in p.values() if isinstance(f, ca.Function))
-        symbol = ca.SX if sx else ca.MX
-        z, h = symbol.sym("z", N2), symbol.sym("h")
-        zz, norms = z, []
-        for p, fraction in pieces:
-            hk = fraction * h
-            if "guess" not in p:
-                zz = p["output"](zz, hk)
-                continue
-            w, jn = p["guess"](zz, hk)
-            r = p["residual"](w, zz, hk)
-            kernel_norms = [_relative_norm(r, zz)]
-            for _ in range(K):
-                w = p["correct"](w, r, jn, zz, hk)
-                r = p["residual"](w, zz, hk)
-                kernel_norms.append(_relative_norm(r, zz))
-            norms.append(ca.vertcat(*kernel_norms))
-            zz = p["output"](w, zz, hk)
-        self.kernels = len(norms)
-        out = ca.vertcat(*norms) if norms else symbol(0, 1)
-        self.step = ca.Function("gm_step", [z, h], [zz, out], {"cse": True} if sx else {})
-        self._maps = {}
-        self._local = threading.local()
-
-    @property
-    def last_converged(self):
-        return getattr(self._local, "converged", True)
-
-    def run(self, Z, hs, tol, max_iter, its, ratio):
-        n = hs.size
-        if n not in self._maps:
-            self._maps[n] = self.step.mapaccum(n)
-        Zs, R = self._maps[n](Z[0], hs.reshape(1, -1))
-        Zs = np.array(Zs).T.reshape(n, self.N2)
-        K = self.K
-        R = np.array(R).reshape(self.kernels, K + 1, n) if self.kernels else np.zeros((0, K + 1, n))
-        first = np.full((self.kernels, n), K + 1)
-        drop = np.ones_like(R[:, 0])
-        for j in range(K + 1):  # the first iterate that passes the driver's test (see gm_converged)
-            rn = R[:, j]
-            rp = R[:, j - 1] if j >= 1 else np.full_like(rn, np.inf)
-            if j >= 1:
-                with np.errstate(divide="ignore", invalid="ignore"):
-                    drop = np.fmin(drop, rn / rp)
-            stalled = (rn <= NEWTON_FLOOR) & (rn > 0.5 * rp)
-            if self.mode == "chord":
-                stalled &= drop <= CHORD_STALL
-            passed = (rn <= tol) | stalled
-            first = np.where((first > K) & passed, j, first)
-        bad = (first > min(K, max_iter)).any(axis=0) | ~np.isfinite(Zs).all(axis=1)
-        done = int(np.argmax(bad)) if bad.any() else n
-        Z[1:done + 1] = Zs[:done]
-        its[:done] = first[:, :done].sum(axis=0)
-        self._local.converged = True
-        if done < n:
-            Z[done + 1] = Zs[done]
-            self._local.converged = not (first[:, done] > min(K, max_iter)).any()
-        return done
-
-
-__all__ = ["integrate_compiled", "integrate_batch", "flow_compiled", "note_python_flow", "compiler", "applies", "cache_dir", "compile_estimate", "compiled_method",
+__all__ = ["integrate_compiled", "run_batch", "flow_compiled", "note_python_flow", "compiler", "applies", "cache_dir", "compile_estimate", "compiled_method",
            "method_source", "kernel_view", "kernel_functions", "solve_block_triangular", "KernelView", "MethodSource",
-           "CompiledC", "CompiledCasadi", "CompilerUnavailable"]
+           "CompiledC", "CompilerUnavailable"]

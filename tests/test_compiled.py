@@ -1,6 +1,6 @@
 """The compiled path against the Python reference: every method, three robots, the disk cache
-and its integrity, first use (backend="adaptive"), large-code translation units, errors,
-batches, the casadi backend and the block-triangular solve."""
+and its integrity, first use (backend="auto"), large-code translation units, errors,
+batches, the backend vocabulary and the block-triangular solve."""
 
 import hashlib
 import json
@@ -60,7 +60,7 @@ def _relative_difference(a, b):
 def test_compiled_agrees_with_the_reference(robots, robot, name):
     ocp, z0, h = robots[robot]
     expected = reference(ocp, z0, STEPS * h, h, name)
-    run = compiled.integrate_compiled(ocp, z0, STEPS * h, h, name, backend="c")
+    run = compiled.integrate_compiled(ocp, z0, STEPS * h, h, name, backend="compiled")
     assert run.method == expected.method and run.z.shape == expected.z.shape
     np.testing.assert_array_equal(run.t, expected.t)
     assert _relative_difference(run.z, expected.z) < 1e-12
@@ -73,12 +73,11 @@ def test_compiled_agrees_with_the_reference(robots, robot, name):
 @pytest.mark.parametrize("name, newton", [(name, "chord") for name in ("midpoint", "projected-midpoint",
                                                                       "stormer-verlet", "gauss2", "rk4")]
                          + [("midpoint", "newton"), ("projected-midpoint", "newton")])
-def test_casadi_backend_and_newton_modes_agree_with_the_reference(robots, name, newton):
+def test_newton_modes_agree_with_the_reference(robots, name, newton):
     ocp, z0, h = robots["sleigh"]
     expected = reference(ocp, z0, STEPS * h, h, name)
-    for backend in ("casadi", "c"):
-        run = compiled.integrate_compiled(ocp, z0, STEPS * h, h, name, newton=newton, backend=backend)
-        assert _relative_difference(run.z, expected.z) < 1e-12, backend
+    run = compiled.integrate_compiled(ocp, z0, STEPS * h, h, name, newton=newton)
+    assert _relative_difference(run.z, expected.z) < 1e-12
 
 
 def test_uneven_final_step_and_progress(robots):
@@ -96,7 +95,7 @@ def test_cache_is_reused_and_invalidated_when_the_model_changes(tmp_path, monkey
     method = integrators.get("midpoint")
 
     def build(m):  # a fresh problem: nothing cached in memory
-        return compiled.compiled_method(gm.OptimalControlProblem(gm.models.chaplygin_sleigh(m=m)), method, "chord", "c")
+        return compiled.compiled_method(gm.OptimalControlProblem(gm.models.chaplygin_sleigh(m=m)), method, "chord")
 
     first = build(1.0)
     assert first.compiled_now and first.path.parent == tmp_path and first.path.is_file()
@@ -132,7 +131,7 @@ _DAMAGED_RUN = textwrap.dedent("""
     z0 = np.array(json.loads(sys.argv[1]))
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
-        run = compiled.integrate_compiled(ocp, z0, 0.6, 0.02, "midpoint", backend="c")
+        run = compiled.integrate_compiled(ocp, z0, 0.6, 0.02, "midpoint", backend="compiled")
     expected = gm.integrate(ocp, z0, 0.6, 0.02, "midpoint", backend="python")
     print(json.dumps({"difference": float(np.abs(run.z - expected.z).max()),
                       "warnings": [str(w.message) for w in caught if issubclass(w.category, gm.GeomechWarning)]}))
@@ -147,7 +146,7 @@ def test_a_damaged_library_is_rebuilt_with_one_warning(tmp_path, monkeypatch, da
     monkeypatch.setattr(compiled, "_LOADED", {})
     monkeypatch.setattr(compiled, "_DIGEST", [])  # the sources' digest now, as the subprocess will see them
     ocp = gm.OptimalControlProblem(gm.models.chaplygin_sleigh(m=2.0, J=0.5, a=0.3))
-    method = compiled.compiled_method(ocp, integrators.get("midpoint"), "chord", "c")
+    method = compiled.compiled_method(ocp, integrators.get("midpoint"), "chord")
     path, record = method.path, Path(str(method.path) + ".sha256")
     data = path.read_bytes()
     rng = np.random.default_rng(5)
@@ -195,7 +194,7 @@ def test_a_short_first_run_is_the_python_loop_and_compiles_nothing(tmp_path, mon
     monkeypatch.setenv("GEOMECH_CACHE", str(tmp_path))
     monkeypatch.setattr(compiled, "_LOADED", {})
     ocp = gm.OptimalControlProblem(gm.models.chaplygin_sleigh(m=1.9))
-    run = compiled.integrate_compiled(ocp, PAPER_Z0, 0.1, 0.01, "midpoint", backend="adaptive")
+    run = compiled.integrate_compiled(ocp, PAPER_Z0, 0.1, 0.01, "midpoint", backend="auto")
     expected = reference(ocp, PAPER_Z0, 0.1, 0.01, "midpoint")
     np.testing.assert_array_equal(run.z, expected.z)  # the reference's steps, bit for bit
     np.testing.assert_array_equal(run.newton_iterations, expected.newton_iterations)
@@ -215,16 +214,16 @@ def test_first_use_compiles_in_the_background_and_switches(tmp_path, monkeypatch
                 build.result()
 
     with caplog.at_level(logging.INFO, logger="geomech"):
-        run = compiled.integrate_compiled(ocp, z0, steps * h, h, "midpoint", backend="adaptive", progress=progress)
+        run = compiled.integrate_compiled(ocp, z0, steps * h, h, "midpoint", backend="auto", progress=progress)
     expected = reference(ocp, z0, steps * h, h, "midpoint")
     assert _relative_difference(run.z, expected.z) < 1e-12
-    compiled_run = compiled.integrate_compiled(ocp, z0, steps * h, h, "midpoint", backend="c")
+    compiled_run = compiled.integrate_compiled(ocp, z0, steps * h, h, "midpoint", backend="compiled")
     # steps 0..19 by the Python loop (Newton's iterations), the rest by the library (the chord's)
     np.testing.assert_array_equal(run.newton_iterations[:20], expected.newton_iterations[:20])
     np.testing.assert_array_equal(run.newton_iterations[20:], compiled_run.newton_iterations[20:])
     assert any(r.getMessage().startswith("compiling midpoint for chaplygin_sleigh (first use") for r in caplog.records)
     again = compiled.integrate_compiled(gm.OptimalControlProblem(gm.models.chaplygin_sleigh(m=2.1)), z0, steps * h, h,
-                                        "midpoint", backend="adaptive")
+                                        "midpoint", backend="auto")
     np.testing.assert_array_equal(again.z, compiled_run.z)  # a cached library is always used
 
 
@@ -244,9 +243,9 @@ def test_large_code_path_calls_and_translation_units_agree(monkeypatch, tmp_path
     levels = {level for _, _, level in source.units}
     assert ("-O0" in levels) == (name == "projected-midpoint")  # its chord matrix: once per step
     expected = reference(ocp, z0, STEPS * 0.02, 0.02, name)
-    run = compiled.integrate_compiled(ocp, z0, STEPS * 0.02, 0.02, name, backend="c")
+    run = compiled.integrate_compiled(ocp, z0, STEPS * 0.02, 0.02, name, backend="compiled")
     assert _relative_difference(run.z, expected.z) < 1e-12
-    newton = compiled.integrate_compiled(ocp, z0, STEPS * 0.02, 0.02, name, newton="newton", backend="c")
+    newton = compiled.integrate_compiled(ocp, z0, STEPS * 0.02, 0.02, name, newton="newton", backend="compiled")
     assert _relative_difference(newton.z, expected.z) < 1e-12
 
 
@@ -311,16 +310,16 @@ def test_degenerate_basis_is_reported_like_the_reference():
 
 def test_bad_input(robots):
     ocp, z0, _ = robots["sleigh"]
-    with pytest.raises(ValueError, match="h must be positive"):
+    with pytest.raises(ValueError, match="h must be a finite number > 0"):
         compiled.integrate_compiled(ocp, z0, 1.0, 0.0)
     with pytest.raises(ValueError, match="unknown integration method"):
         compiled.integrate_compiled(ocp, z0, 1.0, 0.1, "leapfrog")
     with pytest.raises(ValueError, match="newton must be one of"):
         compiled.integrate_compiled(ocp, z0, 1.0, 0.1, newton="broyden")
     with pytest.raises(ValueError, match=r"shape \(B, nz\)"):
-        compiled.integrate_batch(ocp, z0, 1.0, 0.1)
+        gm.integrate_batch(ocp, z0, 1.0, 0.1)
     with pytest.raises(ValueError, match="threads"):
-        compiled.integrate_batch(ocp, z0[None, :], 1.0, 0.1, threads=0)
+        gm.integrate_batch(ocp, z0[None, :], 1.0, 0.1, threads=0)
 
 
 def test_mx_problems_are_refused_with_the_way_out(robots):
@@ -335,7 +334,7 @@ def test_mx_problems_are_refused_with_the_way_out(robots):
 def test_batch_equals_separate_runs(robots, threads):
     ocp, z0, h = robots["sleigh"]
     Z0 = z0 + 0.05 * np.random.default_rng(3).standard_normal((5, z0.size))
-    runs = compiled.integrate_batch(ocp, Z0, STEPS * h, h, "stormer-verlet", threads=threads)
+    runs = gm.integrate_batch(ocp, Z0, STEPS * h, h, "stormer-verlet", threads=threads)
     assert len(runs) == 5
     for b, run in enumerate(runs):
         alone = compiled.integrate_compiled(ocp, Z0[b], STEPS * h, h, "stormer-verlet")
@@ -395,10 +394,10 @@ def test_a_slow_chord_is_accelerated_to_the_same_root(tmp_path, monkeypatch):
     monkeypatch.setenv("GEOMECH_CACHE", str(tmp_path))
     ocp, z0 = _spinning_se2_sleigh()
     expected = reference(ocp, z0, 1.0, 0.005, "midpoint")
-    accelerated = compiled.integrate_compiled(ocp, z0, 1.0, 0.005, "midpoint", newton="chord", backend="c")
+    accelerated = compiled.integrate_compiled(ocp, z0, 1.0, 0.005, "midpoint", newton="chord", backend="compiled")
     monkeypatch.setattr(compiled, "CHORD_ACCELERATE", 1e300)  # never: the plain chord
     plain = compiled.integrate_compiled(gm.OptimalControlProblem(ocp.system), z0, 1.0, 0.005, "midpoint",
-                                        newton="chord", backend="c")
+                                        newton="chord", backend="compiled")
     for run in (accelerated, plain):
         assert _relative_difference(run.z, expected.z) < 1e-12
     assert accelerated.newton_iterations.mean() < 0.75 * plain.newton_iterations.mean()

@@ -186,11 +186,11 @@ def test_trajectory_diagnostics(paper_runs, paper_ocp):
 # -- bad input ----------------------------------------------------------------------------
 
 def test_bad_integration_input(paper_ocp):
-    with pytest.raises(ValueError, match="h must be positive"):
+    with pytest.raises(ValueError, match="h must be a finite number > 0"):
         gm.integrate(paper_ocp, PAPER_Z0, 1.0, 0.0)
-    with pytest.raises(ValueError, match="h must be positive"):
+    with pytest.raises(ValueError, match="h must be a finite number > 0"):
         gm.integrate(paper_ocp, PAPER_Z0, 1.0, -0.1)
-    with pytest.raises(ValueError, match="T must be >= 0"):
+    with pytest.raises(ValueError, match="T must be a finite number >= 0"):
         gm.integrate(paper_ocp, PAPER_Z0, -1.0, 0.1)
     with pytest.raises(ValueError, match=r"shape \(10,\)"):
         gm.integrate(paper_ocp, PAPER_Z0[:9], 1.0, 0.1)

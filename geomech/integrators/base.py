@@ -14,11 +14,13 @@ theorem, used by the symplecticity checks and by shooting.
 from __future__ import annotations
 
 import abc
-
+import warnings
 from dataclasses import dataclass, field
 
 import casadi as ca
 import numpy as np
+
+from ..errors import GeomechWarning
 
 #: residual tolerance of Newton, relative to max(1, |z0|_inf)
 NEWTON_TOL = 1e-15
@@ -28,6 +30,46 @@ NEWTON_MAX_ITER = 50
 #: a Newton iteration from the predictor whose step sizes shrink by less than this factor,
 #: ``|dw_(j+1)| / |dw_j| > CONTRACTION_LIMIT`` (see :func:`solve_unknowns`), marks a suspect step
 CONTRACTION_LIMIT = 0.5
+#: a chord iteration (compiled path) takes a stalled residual for round-off only after some
+#: iteration contracted it by this factor or more (see :func:`converged`)
+CHORD_STALL = 0.1
+
+
+def converged(residual, previous, drop=1.0, tol=NEWTON_TOL, floor=NEWTON_FLOOR, chord=False) -> bool:
+    """Newton's stopping rule, the one the Python loop and the compiled driver (its C
+    ``gm_converged``, checked against this function on a grid of values by the tests) apply to
+    each iterate. ``residual`` is ``|r_j|_inf / max(1, |z0|_inf)``, ``previous`` the same of the
+    iterate before (``inf`` for the first), ``drop`` the smallest ratio ``|r_(i+1)| / |r_i|`` of
+    the iteration so far (1 before any), ``chord`` whether the iteration matrix is fixed::
+
+        |r_j| <= tol   or   (|r_j| <= floor  and  |r_j| > |r_(j-1)| / 2  [and drop <= CHORD_STALL])
+
+    A residual below ``floor`` that stops halving is round-off; for the chord (bracket) only if
+    some iteration contracted by ``CHORD_STALL`` or more: a chord that contracts slowly all along
+    is not yet converged. A NaN residual never converges."""
+    if residual <= tol:
+        return True
+    if residual <= floor and residual > 0.5 * previous:
+        return drop <= CHORD_STALL if chord else True
+    return False
+
+
+def suspect_steps(method: str, t, contraction) -> np.ndarray:
+    """The steps ``i`` (ints, ``(S,)``) whose Newton contraction ``contraction[i]`` (``(M,)``, see
+    :func:`step_with_contraction`) exceeds ``CONTRACTION_LIMIT``; if there are any, one
+    :class:`~geomech.errors.GeomechWarning` names the first, its time ``t[i]`` (``t`` the
+    ``(M+1,)`` grid) and their number."""
+    contraction = np.asarray(contraction, dtype=float)
+    suspect = np.flatnonzero(contraction > CONTRACTION_LIMIT)
+    if suspect.size:
+        i = int(suspect[0])
+        warnings.warn(
+            f"{method}: {suspect.size} of {contraction.size} steps are suspect, the first at step {i} "
+            f"(t = {t[i]:.6g}, h = {t[i + 1] - t[i]:.3g}): Newton's steps from the predictor did not shrink "
+            f"fast (ratio |dw_j+1| / |dw_j| = {contraction[i]:.3g} > {CONTRACTION_LIMIT:g}), so the root found "
+            "may not be the step's continuation from h = 0 but a distant one; they are listed in "
+            "trajectory.suspect_steps; use a smaller h", GeomechWarning, stacklevel=3)
+    return suspect
 
 
 class NewtonFailure(Exception):
@@ -148,8 +190,8 @@ def _newton_output(kernel, z0, h, tol, max_iter):
 def solve_unknowns(kernel: Kernel, z0: np.ndarray, h: float, tol=NEWTON_TOL, max_iter=NEWTON_MAX_ITER):
     """The unknowns ``w`` of a kernel by Newton from its predictor: ``(w (nw,), iterations)``.
 
-    Converged when ``|r|_inf <= tol * max(1, |z0|_inf)``, or when the residual stops
-    decreasing below ``NEWTON_FLOOR * max(1, |z0|_inf)`` (round-off reached). Raises
+    Converged by :func:`converged` on ``|r|_inf / max(1, |z0|_inf)``: below ``tol``, or
+    stopped halving below ``NEWTON_FLOOR`` (round-off reached). Raises
     :class:`NewtonFailure` (residual, iterations) otherwise.
     """
     w, its, _ = _newton(kernel, z0, h, tol, max_iter)
@@ -187,7 +229,7 @@ def _newton(kernel, z0, h, tol, max_iter):
         rn = float(np.max(np.abs(r)))
         if not np.isfinite(rn):
             raise NewtonFailure(rn, it)
-        if rn <= tol * scale or (rn <= NEWTON_FLOOR * scale and rn > 0.5 * previous):
+        if converged(rn / scale, previous, tol=tol):
             return w, it, theta
         if it == max_iter:
             break
@@ -200,7 +242,7 @@ def _newton(kernel, z0, h, tol, max_iter):
             theta = max(theta, size / last_step)
         last_step = size
         w = w - dw
-        previous = rn
+        previous = rn / scale
     raise NewtonFailure(rn, max_iter)
 
 
