@@ -6,6 +6,7 @@ discretization maps -> integrators -> :class:`Trajectory` -> figures, replays, s
 """
 
 from . import constraints, integrators, models, primitives, viz
+from .actuators import FrameForce, JointTorque
 from .constraints import KnifeEdge, LinearConstraint, RollingWheel, SkidSteer
 from .errors import (BasisError, ConstraintError, CostError, GeomechInputError, GeomechWarning,
                      ModelFileError, NewtonConvergenceError, SolverError, UnsupportedJointError)

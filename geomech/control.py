@@ -47,6 +47,25 @@ def _bounded(arr: np.ndarray, name: str) -> np.ndarray:
     return arr
 
 
+def _weights(weights, m) -> np.ndarray:
+    """``W`` ``(m, m)`` of the default cost: the identity, a diagonal of positive weights or a
+    symmetric positive definite matrix."""
+    if weights is None:
+        return np.eye(m)
+    try:
+        W = np.asarray(weights, dtype=float) if not isinstance(weights, (str, bytes, bool)) else np.array(np.nan)
+    except (TypeError, ValueError):
+        W = np.array(np.nan)
+    if W.shape == (m,):
+        W = np.diag(W)
+    if W.shape != (m, m) or not np.all(np.isfinite(W)):
+        raise CostError(f"weights must be {m} positive numbers or an ({m}, {m}) symmetric positive definite matrix, "
+                        f"got {weights!r}")
+    if np.abs(W - W.T).max() > 1e-12 * max(1.0, np.abs(W).max()) or np.linalg.eigvalsh(0.5 * (W + W.T))[0] <= 0:
+        raise CostError(f"weights must be positive (a symmetric positive definite W), got {W.tolist()}")
+    return 0.5 * (W + W.T)
+
+
 class OptimalControlProblem:
     """The optimal control problem of a nonholonomic system and its Hamiltonian on ``T*D``.
 
@@ -55,7 +74,11 @@ class OptimalControlProblem:
     system : NonholonomicSystem
     cost : callable or None
         ``(q, y, u) -> C`` written with casadi operations (scalar; ``q`` is the ``(nq,)``
-        configuration symbol); default ``1/2 u^T u``.
+        configuration symbol); default ``1/2 u^T W u``.
+    weights : None, ``(m,)`` or ``(m, m)``
+        ``W`` of the default cost: positive weights of the inputs, or a symmetric positive
+        definite matrix; default ``I``. With actuators ``u`` is in N and N m, so the cost is in
+        physical units and does not depend on the basis of ``D``.
     input_matrix : not accepted
         ``B(q)`` belongs to the system (``NonholonomicSystem(..., input_matrix=...)``), so that
         Hamel's equations and the optimal control problem cannot disagree.
@@ -68,7 +91,7 @@ class OptimalControlProblem:
     :meth:`chart_gradient_fn`, :meth:`recentre_fn`).
     """
 
-    def __init__(self, system: NonholonomicSystem, cost=None, input_matrix=None, seed: int = 0):
+    def __init__(self, system: NonholonomicSystem, cost=None, input_matrix=None, seed: int = 0, *, weights=None):
         if not isinstance(system, NonholonomicSystem):
             raise GeomechInputError(f"system must be a NonholonomicSystem, got {type(system).__name__}")
         if input_matrix is not None:
@@ -82,6 +105,10 @@ class OptimalControlProblem:
                                     f"regularity is checked), got {seed!r}")
         self.system = system
         nq, nv, k, N = system.nq, system.nv, system.k, system.N
+        if weights is not None and cost is not None:
+            raise CostError("give either cost= or weights= (the W of the default cost 1/2 u^T W u), not both")
+        self.weights = _weights(weights, system.m)
+        weighted = weights is not None
         self.nq, self.nv, self.n, self.k, self.N = nq, nv, nv, k, N
         self.nz = nq + k + nv + k
         q, y = system.robot.q, system.y
@@ -91,7 +118,10 @@ class OptimalControlProblem:
         u = ca.SX.sym("u", m)
         symbols = f"q ({nq},), y ({k},), u ({m},)"
         try:
-            value = 0.5 * ca.dot(u, u) if cost is None else cost(q, y, u)
+            if cost is not None:
+                value = cost(q, y, u)
+            else:  # the identity exactly as 1/2 u^T u (the paper's expressions, and their compiled libraries)
+                value = 0.5 * ca.dot(u, ca.sparsify(ca.DM(self.weights)) @ u) if weighted else 0.5 * ca.dot(u, u)
         except Exception as exc:  # a user's expression: name it, whatever it raised
             raise CostError(f"the cost could not be evaluated on the symbols {symbols}: {casadi_message(exc)}") from None
         if isinstance(value, ca.MX):

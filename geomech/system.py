@@ -15,6 +15,8 @@ from .errors import ConstraintError, GeomechInputError, GeomechWarning
 from .hamel import hamel_drift
 from .checks import as_vector
 from .model import RobotModel
+from .actuators import actuation
+from .limits import build_limits
 
 
 def input_matrix_expr(input_matrix, q, k) -> ca.SX:
@@ -26,6 +28,23 @@ def input_matrix_expr(input_matrix, q, k) -> ca.SX:
     if B.shape[0] != k or B.shape[1] < 1:
         raise GeomechInputError(f"input_matrix must have k = {k} rows and at least one column, got shape {B.shape}")
     return B
+
+
+def inputs(robot, distribution, input_matrix, actuators, limits):
+    """``(B (k, m), S (m, nv) or None, actuators, input names, Limits)`` of a system: from the
+    actuators (physical units), from ``input_matrix``, or ``B = I_k`` (the paper's convention)."""
+    q, k = robot.q, distribution.k
+    if actuators is not None and input_matrix is not None:
+        raise GeomechInputError("give either actuators= (physical inputs: B = G_D^-1 rho^T S^T) or input_matrix= "
+                                "(B(q) in the basis), not both")
+    if actuators is not None:
+        names, S, B = actuation(robot, distribution, actuators)
+        actuators = tuple(actuators) if isinstance(actuators, (list, tuple)) else (actuators,)
+    else:
+        B = ca.SX.eye(k) if input_matrix is None else input_matrix_expr(input_matrix, q, k)
+        S, actuators, names = None, (), [f"u{i + 1}" for i in range(B.shape[1])]
+    spec = ("urdf" if actuators else None) if isinstance(limits, str) and limits == "default" else limits
+    return B, S, actuators, names, build_limits(robot, actuators, spec)
 
 
 #: number of random configurations at which constraints and bases are checked on construction
@@ -51,6 +70,13 @@ class NonholonomicSystem:
     input_matrix : callable or None
         ``q -> B(q)``, ``(k, m)``; default ``I_k`` (the paper's convention). The system is its
         only owner: Hamel's equations and every optimal control problem of the system use it.
+    actuators : list of :class:`~geomech.actuators.JointTorque` / :class:`~geomech.actuators.FrameForce`
+        The physical inputs instead of ``input_matrix``: ``u`` in N and N m, entering as
+        ``B = G_D^-1 rho^T S^T`` (:mod:`geomech.actuators`), the same motion whatever the basis.
+    limits : ``"urdf"``, None or a mapping
+        Bounds on the inputs, joint velocities and joint positions (:mod:`geomech.limits`):
+        default the URDF's where the system has actuators, none otherwise; a mapping changes them
+        per joint or actuator name (``{"steer": (-0.5, 0.5)}``); None: no bounds.
     name, coordinate_names, velocity_names, trail_frame : optional labels; ``trail_frame`` is
         the frame whose path replays draw.
 
@@ -60,8 +86,8 @@ class NonholonomicSystem:
     entries; ``qdot`` is Pinocchio's ``v`` and has ``nv``.
     """
 
-    def __init__(self, robot, constraints, basis=None, *, input_matrix=None, name=None,
-                 coordinate_names=None, velocity_names=None, trail_frame=None,
+    def __init__(self, robot, constraints, basis=None, *, input_matrix=None, actuators=None, limits="default",
+                 name=None, coordinate_names=None, velocity_names=None, trail_frame=None,
                  on_redundant="warn", basis_reference=None, seed=0):
         if isinstance(robot, pin.Model):
             robot = RobotModel(robot)
@@ -95,13 +121,16 @@ class NonholonomicSystem:
         else:
             c = Chart(robot, d)
             self.F = ca.substitute(hamel_drift(c.w, self.y, c.rho, c.Pi, c.G_D, c.V), c.w, ca.DM.zeros(self.nv))
-        self.B = ca.SX.eye(self.k) if input_matrix is None else input_matrix_expr(input_matrix, q, self.k)
+        self.B, self.S, self.actuators, self.input_names, self.limits = inputs(robot, d, input_matrix, actuators,
+                                                                               limits)
         self.m = self.B.shape[1]
         _check_input_matrix(self.B, q, samples)
         self.u = ca.SX.sym("u", self.m)
         self.energy_expr = 0.5 * ca.dot(self.y, d.G_D @ self.y) + robot.V
         self._hamel_fn = ca.Function("hamel", [q, self.y, self.u], [self.F + self.B @ self.u])
         self._energy_fn = ca.Function("energy", [q, self.y], [self.energy_expr])
+        # the work rate of the inputs, d/dt energy = y^T G_D B u (= v^T S^T u with actuators)
+        self._power_fn = ca.Function("power", [q, self.y, self.u], [ca.dot(d.G_D @ self.y, self.B @ self.u)])
 
     # -- construction -----------------------------------------------------------------
     @classmethod
@@ -265,6 +294,17 @@ class NonholonomicSystem:
     def energy(self, q, y) -> float:
         """Mechanical energy ``1/2 y^T G_D y + V(q)``."""
         return float(self._energy_fn(self._q(q), self._y(y)))
+
+    def power(self, q, y, u) -> float:
+        """The power of the inputs ``u`` ``(m,)`` at ``(q, y)``: ``y^T G_D B u`` (W with actuators:
+        ``v^T S^T u``); free of the drift, ``d/dt energy = power``."""
+        return float(self._power_fn(self._q(q), self._y(y), as_vector(u, self.m, "u")))
+
+    def input_matrix(self, q) -> np.ndarray:
+        """``(k, m)`` ``B(q)``: how the inputs enter ``ydot``."""
+        if getattr(self, "_B_fn", None) is None:
+            self._B_fn = ca.Function("B", [self.robot.q], [self.B])
+        return np.array(self._B_fn(self._q(q)))
 
     def potential(self, q) -> float:
         """Gravity potential ``V(q)``."""

@@ -102,10 +102,30 @@ def hamel_from_rnea(system, q, y, u=None) -> np.ndarray:
     bias = pin.rnea(model, data, q, qdot, np.array(drho(q, np.zeros(system.nv), y)) @ qdot)
     G_D = rho.T @ system.mass_matrix(q) @ rho
     rhs = -rho.T @ bias
-    if u is not None:
+    if u is not None and system.actuators:
+        rhs = rhs + rho.T @ generalized_force(system, q, u)
+    elif u is not None:
         B = np.array(ca.Function("B", [system.robot.q], [system.B])(q))
         rhs = rhs + G_D @ B @ np.asarray(u, float)
     return np.linalg.solve(G_D, rhs)
+
+
+def generalized_force(system, q, u) -> np.ndarray:
+    """``tau = S(q)^T u`` ``(nv,)`` of a system's actuators from Pinocchio's numeric algorithms
+    (an independent derivation of :mod:`geomech.actuators`): a joint torque adds ``u`` on its
+    velocity index, a frame force ``f = u a`` (frame axes) at a frame's origin adds
+    ``J_lin^T f`` with ``J`` Pinocchio's ``computeFrameJacobian(..., LOCAL)``."""
+    model = system.robot.model
+    data = model.createData()
+    tau = np.zeros(system.nv)
+    for actuator, value in zip(system.actuators, np.asarray(u, float)):
+        if hasattr(actuator, "joint"):
+            tau[model.joints[model.getJointId(actuator.joint)].idx_v] += value
+        else:
+            J = pin.computeFrameJacobian(model, data, np.asarray(q, float), model.getFrameId(actuator.frame),
+                                         pin.ReferenceFrame.LOCAL)
+            tau += J[:3].T @ (value * actuator.axis)
+    return tau
 
 
 def fit_order(hs, errors) -> float:
