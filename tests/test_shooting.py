@@ -449,14 +449,15 @@ def test_shooting_without_a_working_compiler(problems, tmp_path, monkeypatch):
         shoot(bvp, h=0.1, backend="c")
     with pytest.warns(gm.GeomechWarning, match="using the Python step Jacobians"):
         result = shoot(bvp, h=0.1)
+        state = compiled._first_use(ocp, gm.integrators.get("midpoint"), shooting.FLOW_NEWTON, jacobian=True)
         deadline = time.monotonic() + 120  # the background compile fails; the next flow says so
-        while not result.success or compiled._first_use(
-                ocp, gm.integrators.get("midpoint"), shooting.FLOW_NEWTON, jacobian=True)._failed is False:
+        while not result.success or state._failed is False:
             if time.monotonic() > deadline:
-                break
+                pytest.fail(f"the failed background compile was not noticed in 120 s (success {result.success}, "
+                            f"failed {state._failed!r})")
             time.sleep(0.05)
             result = shoot(bvp, h=0.1)
-    assert result.success
+    assert result.success and state._failed is not False
 
 
 def test_large_kernels_iterate_with_the_previous_steps_factored_jacobian(tmp_path, monkeypatch):
