@@ -220,12 +220,11 @@ def cmd_simulate(args):
     if (args.y0 is None) == (args.qdot0 is None):
         raise GeomechInputError("give the initial velocity once: --y0 (adapted coordinates) or --qdot0")
     ocp = OptimalControlProblem(system)
-    nq = getattr(system, "nq", system.n)
     q0 = configuration(system, _numbers(args.q0, "--q0"), "--q0")
     velocity = (dict(y=_numbers(args.y0, "--y0", size=system.k)) if args.y0 is not None
-                else dict(qdot=_numbers(args.qdot0, "--qdot0", size=system.n)))
+                else dict(qdot=_numbers(args.qdot0, "--qdot0", size=system.nv)))
     p0 = _numbers(args.p0, "--p0", size=system.N) if args.p0 else [0.0] * system.N
-    z0 = ocp.state(q0, **velocity, p_q=p0[:system.n], p_y=p0[system.n:])
+    z0 = ocp.state(q0, **velocity, p_q=p0[:system.nv], p_y=p0[system.nv:])
     try:
         steps = time_grid(args.T, args.h, state_size=z0.size).size - 1
     except GeomechInputError as error:
@@ -237,7 +236,7 @@ def cmd_simulate(args):
                                progress=lambda i, n: progress(args.method, i, n))
         write_trajectory(trajectory, folder.file("trajectory.npz").with_suffix(""))
         metrics = dict(trajectory.metrics(), model=args.model, method=trajectory.method, T=args.T, h=args.h,
-                       nq=nq, z0=z0.tolist(), outputs={})
+                       nq=system.nq, z0=z0.tolist(), outputs={})
         if args.no_replay:
             metrics["outputs"]["replay.html"] = "skipped: --no-replay"
         else:

@@ -90,10 +90,11 @@ _TANGENT_SUFFIXES = {"planar": ("vx", "vy", "w"), "spherical": ("wx", "wy", "wz"
 
 
 def tangent_names(system) -> list:
-    """One name per velocity coordinate ``(nv,)``: the coordinate names where ``nq == nv``, else
+    """One name per velocity coordinate ``(nv,)``: the coordinate names where the configuration
+    space is a vector space (every joint one coordinate, so the velocities are their rates), else
     the joint's name (one-dimensional joints) or with a suffix (planar: vx, vy, w; spherical:
     wx, wy, wz; free-flyer: vx, vy, vz, wx, wy, wz)."""
-    if getattr(system, "nq", system.n) == system.n:
+    if system.space.vector_space:
         return list(system.coordinate_names)
     return [name for joint in system.robot.joints
             for name in ([joint.name] if joint.nv == 1

@@ -95,19 +95,7 @@ def load_config(config) -> dict:
     base = Path.cwd()
     if isinstance(config, (str, Path)):
         path = Path(config)
-        if hasattr(helpers, "read_toml"):
-            data = helpers.read_toml(path, "config", "config file")
-        else:
-            import tomllib
-
-            try:
-                data = tomllib.loads(path.read_text())
-            except FileNotFoundError:
-                fail("config", f"no config file {str(path)!r}")
-            except OSError as error:
-                fail("config", f"cannot read {str(path)!r}: {error.strerror or error}")
-            except tomllib.TOMLDecodeError as error:
-                fail("config", f"{path.name} is not valid TOML: {error}")
+        data = helpers.read_toml(path, "config", "config file")
         base = path.resolve().parent
     elif isinstance(config, dict):
         data = dict(config)
@@ -371,14 +359,7 @@ def _build_system(settings):
             return builder(**settings["parameters"])
         except GeomechInputError as error:
             helpers._fail("parameters", error)
-    if hasattr(helpers, "urdf_system"):
-        return helpers.urdf_system(name, settings["constraint"], "constraint", root=settings["root"])
-    from .constraints import constraints_from_spec
-    from .system import NonholonomicSystem
-
-    if settings["root"] is not None:
-        helpers._fail("root", "this geomech builds URDF models without a root joint only")
-    return NonholonomicSystem.from_urdf(name, constraints_from_spec(settings["constraint"], "constraint"))
+    return helpers.urdf_system(name, settings["constraint"], "constraint", root=settings["root"])
 
 
 class _Problem:
@@ -388,36 +369,25 @@ class _Problem:
         self.settings = settings
         self.system = system = _build_system(settings)
         self.ocp = OptimalControlProblem(system)
-        self.nq = getattr(system, "nq", system.n)
-        self.nv = getattr(system, "nv", system.n)
-        self.k = system.k
-        planar = getattr(system, "has_planar_base", None)
-        if planar is None:  # before the Lie-group API: the sleigh's q = (x, y, theta) only
-            planar = self.nq == 3 and list(system.coordinate_names) == ["x", "y", "theta"]
-        if not planar:
+        self.nq, self.nv, self.k = system.nq, system.nv, system.k
+        if not system.has_planar_base:
             raise GeomechInputError(
                 f"model: {system.name!r} has no planar base (a pose x, y, yaw of its root in the plane), so "
                 "it has no lattice poses; use a wheeled model such as 'sleigh' or a URDF with root = 'planar'")
         # a lattice primitive fixes the base's pose at the goal; other joints (wheel angles, set by
         # the path) end free, with the transversality condition mu(T) = 0
         self.free = "all but the base" if self.nv != 3 else ()
-        # base velocity rows of rho: x, y, yaw rates (world frame for q = (x, y, theta),
-        # body frame for a planar root)
-        self.world_frame_velocity = self.nq == self.nv
+        # the base's velocity rows of rho (the first three: the base joints come first): world-frame
+        # rates for x, y, theta joints, body-frame (vx, vy, omega) for a planar root
+        self.world_frame_velocity = system.base_velocity_in_world
 
     # poses and points of D
     def configuration(self, x, y, yaw) -> np.ndarray:
-        if hasattr(self.system, "configuration_at_pose"):
-            return np.asarray(self.system.configuration_at_pose(x, y, yaw), float)
-        return np.array([x, y, yaw], float)
+        return np.asarray(self.system.configuration_at_pose(x, y, yaw), float)
 
     def poses(self, Q) -> np.ndarray:
         """``(M+1, 3)`` poses ``(x, y, yaw)`` (yaw unwrapped) of configurations ``(M+1, nq)``."""
-        Q = np.atleast_2d(Q)
-        if hasattr(self.system, "pose"):
-            P = np.array([self.system.pose(q) for q in Q], float)
-        else:
-            P = np.array(Q[:, :3], float)
+        P = np.array([self.system.pose(q) for q in np.atleast_2d(Q)], float)
         P[:, 2] = np.unwrap(P[:, 2])
         return P
 
@@ -536,12 +506,10 @@ def _mirror_maps(problem):
     """``(R_q, R_v)``: the reflection across the x-axis on ``q`` ``(nq, nq)`` and on velocity
     coordinates ``(nv, nv)``, for a configuration that is the base pose alone; None otherwise
     (other joints, e.g. a pair of wheels, would have to be swapped)."""
-    if problem.nq == problem.nv == 3:
-        R = np.diag([1.0, -1.0, -1.0])
-        return R, R
-    if problem.nq == 4 and problem.nv == 3:
-        return np.diag([1.0, -1.0, 1.0, -1.0]), np.diag([1.0, -1.0, -1.0])
-    return None
+    if problem.nv != 3:
+        return None
+    R = np.diag([1.0, -1.0, -1.0])  # (x, y, theta) and their rates; a planar root's (vx, vy, omega)
+    return (R, R) if problem.world_frame_velocity else (np.diag([1.0, -1.0, 1.0, -1.0]), R)
 
 
 def _mirror_state(problem, Z, maps):
@@ -981,9 +949,9 @@ def _arc_line_effort(problem, start_yaw, end, T, boundary_speed):
     """``(t (K,), |u| (K,))`` to follow the arc-and-line path to ``end`` in time ``T`` with a
     cubic speed profile that matches the boundary speed, by inverse dynamics ``u = ydot - F(q,
     y)`` (``B = I``) on a fine grid; None unless the configuration is the pose itself
-    (``q = (x, y, theta)``) or there is no such path."""
+    (``q = (x, y, theta)``, world-frame rates) or there is no such path."""
     pieces = _arc_and_line_pieces(start_yaw, end)
-    if pieces is None or not (problem.nq == problem.nv == 3):
+    if pieces is None or not (problem.world_frame_velocity and problem.nv == 3):
         return None
     L = sum(piece[0] for piece in pieces)
     t = np.linspace(0.0, T, 801)

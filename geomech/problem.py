@@ -128,12 +128,10 @@ def _vector(value, size, field, names):
 def configuration(system, values, field) -> np.ndarray:
     """Pinocchio's ``q`` ``(nq,)`` from a list of numbers: ``nq`` of them are ``q`` itself,
     ``nv`` are coordinates (angles for rotations: ``system.configuration``)."""
-    nq, nv = getattr(system, "nq", system.n), system.n
+    nq, nv = system.nq, system.nv
     if len(values) not in (nq, nv):
         sizes = f"nq = {nq} (Pinocchio's q) or nv = {nv} (coordinates)" if nq != nv else f"{nq}"
         _fail(field, f"must have {sizes} entries ({', '.join(system.coordinate_names)}), got {len(values)}")
-    if not hasattr(system, "configuration"):  # a system whose configuration space is R^n
-        return np.asarray(values, float)
     try:
         return np.asarray(system.configuration(values), float)
     except GeomechInputError as error:  # e.g. a quaternion that is not normalised
@@ -196,7 +194,7 @@ def _point(table, ocp, field):
     if "y" in table:
         point["y"] = _vector(table["y"], system.k, f"{field}.y", system.velocity_names)
     else:
-        point["qdot"] = _vector(table["qdot"], system.n, f"{field}.qdot", tangent_names(system))
+        point["qdot"] = _vector(table["qdot"], system.nv, f"{field}.qdot", tangent_names(system))
     return point
 
 
@@ -309,7 +307,7 @@ def load_problem(path) -> tuple[BoundaryValueProblem, dict]:
     h = _finite(data.get("h", 0.05), "h", positive=True)
     segments = _integer(data.get("segments", 1), "segments")
     try:
-        steps = time_grid(T, h, state_size=getattr(ocp, "nz", 2 * ocp.N)).size - 1
+        steps = time_grid(T, h, state_size=ocp.nz).size - 1
     except GeomechInputError as error:  # too many steps for T: the step is what to change
         _fail("h", error)
     if segments > steps:
@@ -443,7 +441,7 @@ def summary(result: ShootingResult) -> str:
     """A few lines for the terminal: the problem, the outcome, the numbers that matter."""
     bvp, system = result.bvp, result.bvp.system
     fmt = lambda a: "[" + ", ".join(f"{v:.6g}" for v in a) + "]"  # noqa: E731
-    n = getattr(system, "nq", system.n)
+    n = system.nq
     lines = [
         f"{system.name}: (q, y) {fmt(bvp.start[:n])}, {fmt(bvp.start[n:])} -> {fmt(bvp.goal[:n])}, "
         f"{fmt(bvp.goal[n:])} in T = {bvp.T:g}",

@@ -403,3 +403,41 @@ def test_unreachable_scheduler_is_an_input_error(tmp_path, monkeypatch):
     assert not out.exists()
     with pytest.raises(GeomechInputError, match="--scheduler: expected an address"):
         P.connect("localhost", 2)
+
+
+#: the sleigh's URDF with one more joint: a continuous rotor on the body (nq = 5, nv = 4). Its base
+#: is still the x, y, theta chain, with world-frame velocities: only nq != nv changed
+ROTOR = """
+  <link name="rotor">
+    <inertial><origin xyz="0 0 0.1"/><mass value="0.1"/><inertia ixx="0.001" ixy="0" ixz="0" iyy="0.001" iyz="0"
+      izz="0.002"/></inertial>
+  </link>
+  <joint name="rotor_joint" type="continuous">
+    <parent link="body"/><child link="rotor"/>
+    <origin xyz="0 0 0.1"/><axis xyz="0 0 1"/>
+  </joint>
+</robot>"""
+
+
+def test_a_sleigh_with_a_rotor_cruises_along_any_heading(tmp_path):
+    """The base kind is asked of the system, not read off nq == nv: the cruise boundary of the
+    rotor sleigh moves straight ahead along the heading pi/4 too, and its primitives solve."""
+    urdf = tmp_path / "rotor_sleigh.urdf"
+    text = (Path(__file__).resolve().parent.parent / "models" / "chaplygin_sleigh.urdf").read_text()
+    urdf.write_text(text.replace("</robot>", ROTOR))
+    settings = P.load_config(config(model=str(urdf), parameters={}, reach=0.1, mirror=False,
+                                    constraint=[{"type": "knife_edge", "frame": "blade", "axis": "-y"}]))
+    problem = P._problem(settings)
+    system = problem.system
+    assert (system.nq, system.nv, system.base_kind) == (5, 4, "xy_theta")
+    for heading in (0.0, math.pi / 4, math.pi / 2 + 0.3):
+        point = problem.boundary_point(0.1, 0.2, heading)
+        q, y = point[:system.nq], point[system.nq:]
+        qdot = system.velocity(q, y)
+        np.testing.assert_allclose(qdot[:3], [0.5 * math.cos(heading), 0.5 * math.sin(heading), 0.0], atol=1e-12)
+    key = next(k for k in P.candidates(settings) if k[0] == 1)  # from heading pi/4
+    data = problem.solve(key)
+    assert data["success"], data["message"]
+    end = problem.poses(np.array(data["z"])[:, :system.nq])[-1]
+    H = P.heading_angles(8)
+    np.testing.assert_allclose(end, [key[1] * RES, key[2] * RES, H[1] + P._wrap(H[key[3]] - H[1])], atol=1e-9)
