@@ -7,12 +7,14 @@ discretization maps -> integrators -> :class:`Trajectory` -> figures, replays, s
 
 from . import constraints, integrators, models, primitives, viz
 from .actuators import FrameForce, JointTorque
-from .constraints import KnifeEdge, LinearConstraint, RollingWheel, SkidSteer
+from .constraints import (AckermannSteering, HolonomicConstraint, KnifeEdge, LinearConstraint, RollingWheel,
+                          SkidSteer)
 from .errors import (BasisError, ConstraintError, CostError, GeomechInputError, GeomechWarning,
                      ModelFileError, NewtonConvergenceError, SolverError, UnsupportedJointError)
 from .control import OptimalControlProblem
 from .discretization import ChartMap, DiscretizationMap, ProjectedMap
 from .integrate import integrate, integrate_batch
+from .linearize import Linearization, linearize
 from .model import RobotModel
 from .shooting import BoundaryValueProblem, ShootingResult, shoot
 from .system import NonholonomicSystem

@@ -46,11 +46,17 @@ def _unit(axis, name):
 
 
 class Constraint(abc.ABC):
-    """Base class: ``rows(robot)`` returns ``(names, A_rows)`` with ``A_rows`` an SX ``(r, n)``."""
+    """Base class: ``rows(robot)`` returns ``(names, A_rows)`` with ``A_rows`` an SX ``(r, n)``
+    (velocity rows); ``holonomic(robot)`` returns ``(names, g)`` with ``g`` an SX ``(h,)`` in
+    ``robot.q`` (configuration rows ``g(q) = 0``; none by default)."""
 
     @abc.abstractmethod
     def rows(self, robot: RobotModel):
         """Implemented by every subclass."""
+
+    def holonomic(self, robot: RobotModel):
+        """``(names, g)``: the holonomic rows ``g(q) = 0`` of this constraint, ``(h,)`` SX."""
+        return [], ca.SX.zeros(0, 1)
 
 
 class KnifeEdge(Constraint):
@@ -90,10 +96,18 @@ class RollingWheel(Constraint):
     in the URDF (an error naming the link when it has none). ``rows="both"`` (default) or
     ``"forward"`` (rolling only, no sideways row: the wheels of a skid-steer base, see
     :class:`SkidSteer`).
+
+    ``ground_contact=True`` adds the holonomic row that the wheel touches the ground plane
+    ``n . x = ground_height``: the height of the same contact point ``c``,
+    ``g(q) = n . o - r sqrt(1 - (n . a)^2) - ground_height`` (``n . e = sqrt(1 - (n . a)^2)``).
+    Its derivative along any motion is the normal component of the velocity of the wheel's
+    material point at ``c``: the rolling rows and this row are the three components of that
+    velocity. A wheel that can tilt (a bicycle, a disk on a free-flyer root) needs it; a wheel
+    whose height the joints already fix (a planar base) must not have it (its row would vanish).
     """
 
     def __init__(self, frame: str, radius=None, axle=None, normal=(0.0, 0.0, 1.0), name: str | None = None,
-                 rows: str = "both"):
+                 rows: str = "both", ground_contact: bool = False, ground_height: float = 0.0):
         if not isinstance(frame, str):
             raise ConstraintError(f"RollingWheel frame must be a frame name (a string), got {frame!r}")
         self.frame = frame
@@ -104,6 +118,15 @@ class RollingWheel(Constraint):
             raise ConstraintError(f"RollingWheel rows must be 'both' or 'forward', got {rows!r}")
         self.which = rows
         self.name = name or f"rolling[{frame}]"
+        if not isinstance(ground_contact, (bool, np.bool_)):
+            raise ConstraintError(f"RollingWheel ground_contact must be True or False, got {ground_contact!r}")
+        self.ground_contact = bool(ground_contact)
+        try:
+            self.ground_height = float(ground_height)
+        except (TypeError, ValueError):
+            self.ground_height = float("nan")
+        if isinstance(ground_height, (bool, np.bool_)) or not np.isfinite(self.ground_height):
+            raise ConstraintError(f"RollingWheel ground_height must be a finite number, got {ground_height!r}")
 
     def wheel_axle(self, robot) -> np.ndarray:
         """The axle in the wheel frame: the given one, or the axis of the joint that moves it."""
@@ -132,8 +155,16 @@ class RollingWheel(Constraint):
         return collision_cylinder_radius(robot, self.frame, self.name)
 
     def rows(self, robot):
-        # everything in the wheel's own frame: the local Jacobian and the ground normal seen from
-        # the wheel, R^T n (a mobile base's heading then cancels structurally)
+        V = self.contact_velocity_rows(robot)
+        names = [f"{self.name}.forward"] + ([f"{self.name}.sideways"] if self.which == "both" else [])
+        return names, V[:len(names), :]
+
+    def contact_velocity_rows(self, robot):
+        """``(3, nv)``: the velocity of the wheel's material point at the contact, along the
+        forward direction, the sideways direction and the ground normal (the last row is the
+        derivative of :meth:`holonomic`'s contact height). Everything in the wheel's own frame:
+        the local Jacobian and the ground normal seen from the wheel, ``R^T n`` (a mobile base's
+        heading then cancels structurally); ``v_c = v_o + w x (-r e) = v_o + r [e]x w``."""
         r = self.wheel_radius(robot)
         X = robot.frame_placement_expr(self.frame)
         J = robot.frame_jacobian_expr(self.frame, "local")
@@ -141,15 +172,20 @@ class RollingWheel(Constraint):
         a = ca.DM(self.wheel_axle(robot))
         e = n - ca.dot(n, a) * a
         e = e / ca.norm_2(e)
-        # v_contact = v_o + w x (-r e) = v_o + r [e]x w
         Jc = J[:3, :] + r * skew(e) @ J[3:, :]
-        forward = ca.cross(a, n)
-        forward = forward / ca.norm_2(forward)
-        sideways = a - ca.dot(a, n) * n
-        sideways = sideways / ca.norm_2(sideways)
-        rows = [forward.T @ Jc] + ([sideways.T @ Jc] if self.which == "both" else [])
-        names = [f"{self.name}.forward"] + ([f"{self.name}.sideways"] if self.which == "both" else [])
-        return names, ca.vertcat(*rows)
+        forward = ca.cross(a, n) / ca.norm_2(ca.cross(a, n))
+        sideways = (a - ca.dot(a, n) * n) / ca.norm_2(a - ca.dot(a, n) * n)
+        return ca.vertcat(forward.T @ Jc, sideways.T @ Jc, n.T @ Jc)
+
+    def holonomic(self, robot):
+        if not self.ground_contact:
+            return [], ca.SX.zeros(0, 1)
+        r = self.wheel_radius(robot)
+        X = robot.frame_placement_expr(self.frame)
+        n = ca.DM(self.normal)
+        a = X.R @ ca.DM(self.wheel_axle(robot))
+        height = ca.dot(n, X.p) - r * ca.sqrt(1 - ca.dot(n, a) ** 2) - self.ground_height
+        return [f"{self.name}.contact_height"], height
 
 
 class SkidSteer(Constraint):
@@ -226,6 +262,156 @@ class LinearConstraint(Constraint):
             raise ConstraintError(
                 f"LinearConstraint {self.name!r} returned shape {A.shape}; A(q) must have nv = {robot.nv} columns")
         return [f"{self.name}[{i}]" for i in range(A.shape[0])], A
+
+
+class HolonomicConstraint(Constraint):
+    """A user-given holonomic constraint ``g(q) = 0``: a callable taking the ``(nq,)`` casadi
+    symbol ``q`` (Pinocchio's configuration) and returning an ``(h,)`` casadi expression of ``q``
+    alone (or a list of them), written with casadi operations. The configuration space becomes
+    ``N = {g = 0}`` and ``D`` lies in the kernel of its differential ``dg`` (``(h, nv)``, w.r.t.
+    the velocity ``v``: the derivative of ``g(q (+) w)`` at ``w = 0``). A velocity constraint
+    ``A(q) v = 0`` is a :class:`LinearConstraint`, not this."""
+
+    def __init__(self, function, name: str = "g"):
+        if not callable(function):
+            raise ConstraintError(f"HolonomicConstraint needs a callable q -> g(q), got {function!r}")
+        if not isinstance(name, str):
+            raise ConstraintError(f"HolonomicConstraint name must be a string, got {name!r}")
+        self.function = function
+        self.name = name
+
+    def rows(self, robot):
+        return [], ca.SX.zeros(0, robot.nv)
+
+    def holonomic(self, robot):
+        what = f"HolonomicConstraint {self.name!r}"
+        g = as_sx_matrix(call_user(self.function, robot.q, what), what)
+        if g.shape[0] == 1 and g.shape[1] > 1:
+            g = g.T
+        if g.shape[1] != 1 or g.shape[0] == 0:
+            hint = (f": an ({g.shape[0]}, nv) matrix is a velocity constraint A(q) v = 0, give it as "
+                    "gm.LinearConstraint" if g.shape[1] == robot.nv else "")
+            raise ConstraintError(f"{what} returned shape {g.shape}; g(q) must be a vector (h,) of "
+                                  f"expressions of q{hint}")
+        free = [str(v) for v in ca.symvar(g) if not ca.depends_on(robot.q, v)]
+        if free:
+            raise ConstraintError(f"{what} depends on symbols other than the configuration q: {', '.join(free)}; "
+                                  "a holonomic constraint is g(q) = 0 (a constraint on velocities is a "
+                                  "gm.LinearConstraint)")
+        names = [self.name] if g.shape[0] == 1 else [f"{self.name}[{i}]" for i in range(g.shape[0])]
+        return names, g
+
+
+class AckermannSteering(Constraint):
+    """The Ackermann linkage of a car's two steering hinges: the wheels' axles meet at one point
+    on the rear axle's line, ``cot(delta_r) - cot(delta_l) = track / wheelbase``, written in the
+    form regular at ``delta = 0``::
+
+        g(q) = wheelbase sin(delta_l - delta_r) - track sin(delta_l) sin(delta_r) = 0    (1,)
+
+    (multiply by ``sin delta_l sin delta_r``). ``delta`` is the steering angle about the ground
+    normal, positive to the left: the joint's angle times the sign of its axis along the normal
+    (read from the URDF at the neutral configuration; an axis that is not along the normal is
+    refused). ``left_joint``, ``right_joint``: two revolute or continuous joints. ``track``: the
+    distance between the two hinges, ``wheelbase``: from their midpoint back to the rear axle,
+    both in the ground plane; None reads them from the model (the rear axle is the midpoint of
+    the other revolute/continuous joints with axles across the base, behind the hinges; the base's
+    x axis is forward, its y axis left).
+    """
+
+    def __init__(self, left_joint: str, right_joint: str, wheelbase=None, track=None, normal=(0.0, 0.0, 1.0),
+                 name: str = "ackermann"):
+        for label, joint in (("left_joint", left_joint), ("right_joint", right_joint)):
+            if not isinstance(joint, str):
+                raise ConstraintError(f"AckermannSteering {label} must be a joint name (a string), got {joint!r}")
+        if left_joint == right_joint:
+            raise ConstraintError(f"AckermannSteering needs two different joints, got {left_joint!r} twice")
+        self.left, self.right = left_joint, right_joint
+        self.wheelbase = None if wheelbase is None else _positive_number(wheelbase, "AckermannSteering wheelbase")
+        self.track = None if track is None else _positive_number(track, "AckermannSteering track")
+        self.normal = _unit(normal, "AckermannSteering normal")
+        self.name = name
+
+    def rows(self, robot):
+        return [], ca.SX.zeros(0, robot.nv)
+
+    def _joint(self, robot, name):
+        if not robot.model.existJointName(name):
+            raise ConstraintError(f"{self.name}: no joint named {name!r}; the model's joints are {robot.joint_names}")
+        joint = robot.joints[robot.model.getJointId(name) - 1]
+        if joint.kind not in ("revolute", "continuous"):
+            raise ConstraintError(f"{self.name}: joint {name!r} is a {joint.kind} joint; an Ackermann pair must be "
+                                  "two revolute or continuous (steering) joints")
+        return joint
+
+    def geometry(self, robot):
+        """``(wheelbase, track, sign_l, sign_r)``: given, or read from the model at its neutral
+        configuration (see the class docstring)."""
+        q0 = robot.space.neutral()
+        place = ca.Function("joints", [robot.q], [ca.horzcat(*[ca.vertcat(X.p, ca.vec(X.R)) for X in robot._joints[1:]])])
+        P = np.array(place(q0))
+        n = self.normal
+
+        def world(joint):
+            column = P[:, robot.model.getJointId(joint.name) - 1]
+            return column[:3], column[3:].reshape(3, 3, order="F")
+
+        left, right = self._joint(robot, self.left), self._joint(robot, self.right)
+        signs = []
+        for joint in (left, right):
+            axis = world(joint)[1] @ joint.axis
+            if abs(axis @ n) < 1 - 1e-6:
+                raise ConstraintError(f"{self.name}: the axis of steering joint {joint.name!r} is "
+                                      f"{np.round(axis, 6).tolist()} in the world at the neutral configuration, not "
+                                      f"along the ground normal {n.tolist()}")
+            signs.append(float(np.sign(axis @ n)))
+        p_l, p_r = world(left)[0], world(right)[0]
+        base_R = P[3:, 0].reshape(3, 3, order="F") if robot.joints else np.eye(3)
+        forward, lateral = base_R[:, 0] - (base_R[:, 0] @ n) * n, base_R[:, 1] - (base_R[:, 1] @ n) * n
+        forward, lateral = forward / np.linalg.norm(forward), lateral / np.linalg.norm(lateral)
+        if (p_l - p_r) @ lateral <= 0:
+            raise ConstraintError(f"{self.name}: left_joint {self.left!r} is not to the left of right_joint "
+                                  f"{self.right!r} (the base's y axis is left): swap them")
+        track = self.track if self.track is not None else float(np.linalg.norm((p_l - p_r) - ((p_l - p_r) @ n) * n))
+        wheelbase = self.wheelbase
+        if wheelbase is None:
+            steering = {left.name, right.name}
+            rear = []
+            for j, joint in enumerate(robot.joints):
+                if joint.kind not in ("revolute", "continuous") or joint.name in steering \
+                        or _descends(robot.model, j + 1, [robot.model.getJointId(s) for s in steering]):
+                    continue
+                p, R = world(joint)
+                if abs((R @ joint.axis) @ lateral) > 1 - 1e-6 and (p - (p_l + p_r) / 2) @ forward < -1e-9:
+                    rear.append(p)
+            if not rear:
+                raise ConstraintError(f"{self.name}: no rear axle found (revolute or continuous joints with axles "
+                                      "across the base, behind the steering joints): give wheelbase=...")
+            wheelbase = float(((p_l + p_r) / 2 - np.mean(rear, axis=0)) @ forward)
+        return wheelbase, track, signs[0], signs[1]
+
+    def holonomic(self, robot):
+        L, t, s_l, s_r = self.geometry(robot)
+
+        def sin_cos(joint, sign):
+            qj = robot.q[joint.idx_q:joint.idx_q + joint.nq]
+            if joint.kind == "revolute":
+                return sign * ca.sin(qj[0]), ca.cos(qj[0])
+            return sign * qj[1], qj[0]
+
+        sl, cl = sin_cos(self._joint(robot, self.left), s_l)
+        sr, cr = sin_cos(self._joint(robot, self.right), s_r)
+        return [f"{self.name}[{self.left},{self.right}]"], L * (sl * cr - cl * sr) - t * sl * sr
+
+
+def _descends(model, joint_id, ancestors) -> bool:
+    """Whether joint ``joint_id`` is moved by one of the joints ``ancestors``."""
+    i = model.parents[joint_id]
+    while i > 0:
+        if i in ancestors:
+            return True
+        i = model.parents[i]
+    return False
 
 
 def call_user(function, q, what: str):

@@ -94,6 +94,11 @@ class OptimalControlProblem:
     def __init__(self, system: NonholonomicSystem, cost=None, input_matrix=None, seed: int = 0, *, weights=None):
         if not isinstance(system, NonholonomicSystem):
             raise GeomechInputError(f"system must be a NonholonomicSystem, got {type(system).__name__}")
+        if getattr(system, "h", 0):
+            raise GeomechInputError(
+                f"'{system.name}' has {system.h} holonomic rows {system.manifold.names}: its optimal control "
+                "problem needs the integrators on the configuration manifold N = {g = 0}, which geomech does not "
+                "provide; its steady motions are analysed by gm.linearize, its dynamics by system.hamel")
         if input_matrix is not None:
             raise GeomechInputError(
                 "input_matrix belongs to the system: build it with NonholonomicSystem(..., input_matrix=...) "

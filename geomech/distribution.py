@@ -34,8 +34,11 @@ def _rank(A: np.ndarray) -> int:
     return int(np.sum(s > RANK_TOLERANCE * max(1.0, s[0])))
 
 
-def assemble_constraints(robot, constraints, samples, on_redundant="warn"):
+def assemble_constraints(robot, constraints, samples, on_redundant="warn", leading=None):
     """Stack the rows of ``constraints`` and keep an independent subset.
+
+    ``leading``: ``(names, rows)`` (an SX ``(h, n)``) kept first and always, the differentials of
+    the holonomic rows (:mod:`geomech.manifold`); the samples then lie on their manifold.
 
     A row is dropped when, at every sample configuration, it lies in the span of the rows kept
     before it (two wheels on one axle repeat the same lateral constraint; a rolling constraint's
@@ -52,11 +55,15 @@ def assemble_constraints(robot, constraints, samples, on_redundant="warn"):
         raise ConstraintError(f"constraints must be a list of Constraint objects (KnifeEdge, RollingWheel, SkidSteer, "
                               f"LinearConstraint; [] for none), got {constraints!r}")
     names, rows = [], []
+    if leading is not None:
+        names += list(leading[0])
+        rows += [leading[1][i, :] for i in range(len(leading[0]))]
+    fixed = len(names)
     for con in constraints:
         if not isinstance(con, Constraint):
             raise ConstraintError(
                 f"constraints must be geomech Constraint objects (KnifeEdge, RollingWheel, "
-                f"LinearConstraint), got {con!r}")
+                f"LinearConstraint, HolonomicConstraint, AckermannSteering), got {con!r}")
         row_names, A = con.rows(robot)
         for i, name in enumerate(row_names):
             names.append(name)
@@ -73,8 +80,8 @@ def assemble_constraints(robot, constraints, samples, on_redundant="warn"):
             raise ConstraintError(
                 f"constraint rows {bad} are not finite at q = {np.round(q, 6).tolist()}: check their "
                 "axes, radii and expressions (an axle parallel to the ground normal, a zero axis, a NaN)")
-    kept, dropped = [], []
-    for i in range(len(names)):
+    kept, dropped = list(range(fixed)), []
+    for i in range(fixed, len(names)):
         trial = kept + [i]
         independent = any(_rank(Ai[trial, :]) == len(trial) for Ai in values)
         (kept if independent else dropped).append(i)

@@ -7,6 +7,9 @@
 - :func:`suslov`: Suslov's rigid body on SO(3) (a spherical joint), ``<omega, e> = 0`` in the body.
 - :func:`trailer_chain`: a sleigh pulling ``N`` knife-edge trailers, ``n = 3 + N``, ``k = 2``
   (a Pinocchio model generated in code, :mod:`geomech.trailers`).
+- :func:`benchmark_bicycle`: the Whipple bicycle of Meijaard et al. (2007) from a URDF generated
+  from its 25 parameters, on a free-flyer root with two ground-contact wheels, ``nv = 9``,
+  ``k = 3`` (:mod:`geomech.bicycle`).
 """
 
 from __future__ import annotations
@@ -23,6 +26,7 @@ from .errors import GeomechInputError
 from .model import RobotModel
 from .system import NonholonomicSystem
 from .trailers import trailer_chain  # noqa: F401  (re-exported)
+from .bicycle import benchmark_bicycle  # noqa: F401  (re-exported)
 
 
 def model_path(name: str) -> Path:

@@ -9,11 +9,12 @@ import casadi as ca
 import numpy as np
 import pinocchio as pin
 
-from .constraints import as_sx_matrix, call_user
+from .constraints import Constraint, as_sx_matrix, call_user
 from .distribution import Chart, Distribution, assemble_constraints
 from .errors import ConstraintError, GeomechInputError, GeomechWarning
 from .hamel import hamel_drift
 from .checks import as_vector
+from .manifold import CONFIGURATION_TOLERANCE, ConfigurationManifold, holonomic_rows
 from .model import RobotModel
 from .actuators import actuation
 from .limits import build_limits
@@ -80,10 +81,19 @@ class NonholonomicSystem:
     name, coordinate_names, velocity_names, trail_frame : optional labels; ``trail_frame`` is
         the frame whose path replays draw.
 
-    Dimensions: ``nq`` (a configuration ``q``, Pinocchio's), ``nv == n`` (a velocity ``v``, the
-    dimension of ``Q``), ``c`` (independent constraints), ``k = nv - c`` (rank of ``D``),
-    ``N = nv + k`` (the dimension of ``D``), ``m`` (controls). Every array named ``q`` has ``nq``
-    entries; ``qdot`` is Pinocchio's ``v`` and has ``nv``.
+    Holonomic constraints (:class:`~geomech.constraints.HolonomicConstraint`, a
+    :class:`~geomech.constraints.RollingWheel` with ``ground_contact=True``,
+    :class:`~geomech.constraints.AckermannSteering`) make the configuration manifold
+    ``N = {g = 0}`` (:attr:`manifold`, a :class:`~geomech.manifold.ConfigurationManifold`): their
+    differentials ``dg`` are the first rows of ``A`` (named in ``constraint_names``), so that ``D``
+    lies in the tangent space of ``N``, and every rank check runs at configurations on ``N``.
+
+    Dimensions: ``nq`` (a configuration ``q``, Pinocchio's), ``nv`` (a velocity ``v``), ``h``
+    (independent holonomic rows), ``n = nv - h`` (the dimension of ``N``, of its chart
+    coordinates; ``n == nv`` without holonomic rows), ``c`` (independent rows of ``A``, the ``h``
+    differentials included), ``k = nv - c`` (rank of ``D``), ``N = n + k`` (the dimension of
+    ``D``), ``m`` (controls). Every array named ``q`` has ``nq`` entries; ``qdot`` is Pinocchio's
+    ``v`` and has ``nv``.
     """
 
     def __init__(self, robot, constraints, basis=None, *, input_matrix=None, actuators=None, limits="default",
@@ -99,10 +109,25 @@ class NonholonomicSystem:
         rng = np.random.default_rng(seed)
         samples = [robot.random_configuration(rng) for _ in range(N_SAMPLES)]
         _check_mass_matrix(robot, samples)
-        self.constraint_names, A = assemble_constraints(robot, constraints, samples, on_redundant)
+        # holonomic rows g(q) = 0: the configuration manifold N; every later check runs on N
+        listed = [constraints] if isinstance(constraints, Constraint) else constraints
+        names = []
+        if isinstance(listed, (list, tuple)) and all(isinstance(con, Constraint) for con in listed):
+            names, g = holonomic_rows(robot, listed)
+        self.manifold, leading = None, None
+        if names:
+            if on_redundant not in ("warn", "drop", "error"):
+                raise ConstraintError(f"on_redundant must be 'warn', 'drop' or 'error', got {on_redundant!r}")
+            self.manifold = ConfigurationManifold(robot, names, g, samples, on_redundant, basis_reference, rng)
+            samples = self.manifold.samples
+            leading = (self.manifold.names, self.manifold.dg)
+            basis_reference = self.manifold.reference
+        self.constraint_names, A = assemble_constraints(robot, constraints, samples, on_redundant, leading)
         self.distribution = Distribution(robot, A, basis, samples, basis_reference)
         self.nq, self.nv = robot.nq, robot.nv
-        self.n, self.c, self.k = robot.nv, self.distribution.c, self.distribution.k
+        #: h holonomic rows; n = nv - h, the dimension of N (of the chart coordinates)
+        self.h = 0 if self.manifold is None else self.manifold.h
+        self.n, self.c, self.k = robot.nv - self.h, self.distribution.c, self.distribution.k
         self.N = self.n + self.k
         if trail_frame is not None:
             robot.frame_id(trail_frame)
@@ -167,6 +192,20 @@ class NonholonomicSystem:
                 f"{len(wheels)} rolling wheels that may not slip sideways leave the base of '{self.name}' only "
                 "straight-line motion (its yaw rate is fixed by the rest): if the robot turns by skidding, "
                 "model it with gm.SkidSteer(base_frame, wheel_frames)", GeomechWarning, stacklevel=3)
+
+    # -- the configuration manifold N = {g = 0} -------------------------------------------------
+    def configuration_residual(self, q) -> np.ndarray:
+        """``g(q)`` ``(h,)``: the holonomic rows at ``q`` (empty without holonomic constraints)."""
+        q = self._q(q)
+        return np.zeros(0) if self.manifold is None else self.manifold.residual(q)
+
+    def project_configuration(self, q, tol: float = CONFIGURATION_TOLERANCE) -> np.ndarray:
+        """``q`` ``(nq,)`` projected onto ``N = {g = 0}`` (Gauss-Newton with minimum-norm steps in
+        velocity coordinates). Farther than ``tol`` (m, rad) it is refused, naming the distance;
+        a projection farther than ``1e-9`` is reported as a GeomechWarning. Without holonomic
+        constraints ``q`` itself."""
+        q = self._q(q)
+        return q if self.manifold is None else self.manifold.project(q, tol=tol)[0]
 
     # -- the configuration space ----------------------------------------------------------
     def neutral(self) -> np.ndarray:

@@ -1,0 +1,227 @@
+"""Holonomic constraints: the rows, the configuration manifold N = {g = 0}, its chart, the
+Ackermann linkage of a car as published, and the rolling disk's steady motions."""
+
+import warnings
+
+import casadi as ca
+import numpy as np
+import pytest
+
+import geomech as gm
+from geomech.hamel import hamel_drift
+from geomech.manifold import ManifoldChart
+
+
+@pytest.fixture(scope="module")
+def disk():
+    return gm.NonholonomicSystem.from_urdf(gm.models.model_path("disk.urdf"),
+                                           [gm.RollingWheel("disk", axle="y", ground_contact=True)],
+                                           root_joint="free-flyer")
+
+
+# a small RC car (1:10 scale): wheelbase 0.26 m, track 0.18 m, wheels of radius 0.05 m; two
+# steering hinges about z carry the front wheels
+L_CAR, T_CAR, R_CAR = 0.26, 0.18, 0.05
+
+
+def _car_urdf():
+    def wheel(name):
+        return (f'<link name="{name}"><inertial><origin xyz="0 0 0"/><mass value="0.05"/>'
+                '<inertia ixx="3.5e-5" ixy="0" ixz="0" iyy="6.25e-5" iyz="0" izz="3.5e-5"/></inertial>'
+                f'<collision><origin xyz="0 0 0" rpy="1.5707963267948966 0 0"/><geometry><cylinder radius="{R_CAR}" '
+                'length="0.04"/></geometry></collision></link>')
+
+    def knuckle(name):
+        return (f'<link name="{name}"><inertial><origin xyz="0 0 0"/><mass value="0.02"/>'
+                '<inertia ixx="2e-6" ixy="0" ixz="0" iyy="2e-6" iyz="0" izz="2e-6"/></inertial></link>')
+
+    def joint(name, kind, parent, child, xyz, axis, limit=""):
+        return (f'<joint name="{name}" type="{kind}"><parent link="{parent}"/><child link="{child}"/>'
+                f'<origin xyz="{xyz}"/><axis xyz="{axis}"/>{limit}</joint>')
+
+    limit = '<limit lower="-0.6" upper="0.6" effort="1" velocity="5"/>'
+    return "".join([
+        '<?xml version="1.0"?><robot name="rc_car"><link name="base_link"><inertial>'
+        f'<origin xyz="{L_CAR / 2} 0 0.02"/><mass value="1.5"/>'
+        '<inertia ixx="0.004" ixy="0" ixz="0" iyy="0.01" iyz="0" izz="0.012"/></inertial></link>',
+        *[wheel(f"{a}_{s}_wheel") for a in ("rear", "front") for s in ("left", "right")],
+        knuckle("front_left_knuckle"), knuckle("front_right_knuckle"),
+        joint("rear_left", "continuous", "base_link", "rear_left_wheel", f"0 {T_CAR / 2} 0", "0 1 0"),
+        joint("rear_right", "continuous", "base_link", "rear_right_wheel", f"0 {-T_CAR / 2} 0", "0 1 0"),
+        joint("steer_left", "revolute", "base_link", "front_left_knuckle", f"{L_CAR} {T_CAR / 2} 0", "0 0 1", limit),
+        joint("steer_right", "revolute", "base_link", "front_right_knuckle", f"{L_CAR} {-T_CAR / 2} 0", "0 0 1", limit),
+        joint("front_left", "continuous", "front_left_knuckle", "front_left_wheel", "0 0 0", "0 1 0"),
+        joint("front_right", "continuous", "front_right_knuckle", "front_right_wheel", "0 0 0", "0 1 0"),
+        "</robot>"])
+
+
+WHEELS = ("rear_left_wheel", "rear_right_wheel", "front_left_wheel", "front_right_wheel")
+
+
+@pytest.fixture(scope="module")
+def car_urdf(tmp_path_factory):
+    path = tmp_path_factory.mktemp("car") / "rc_car.urdf"
+    path.write_text(_car_urdf())
+    return path
+
+
+@pytest.fixture(scope="module")
+def car(car_urdf):
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        system = gm.NonholonomicSystem.from_urdf(car_urdf, [gm.RollingWheel(f) for f in WHEELS]
+                                                 + [gm.AckermannSteering("steer_left", "steer_right")],
+                                                 root_joint="planar")
+    system.caught = [str(w.message) for w in caught]
+    return system
+
+
+def test_ground_contact_height_row_is_the_normal_velocity(disk):
+    """d/dt g = the normal component of the velocity of the wheel's material point at the contact
+    (on N and off it), for the disk and for both wheels of the bicycle."""
+    bike = gm.models.benchmark_bicycle()
+    for system, wheels in ((disk, disk_wheels()), (bike, bike_wheels())):
+        robot = system.robot
+        rng = np.random.default_rng(3)
+        for wheel in wheels:
+            _, g = wheel.holonomic(robot)
+            dg = ca.jacobian(g, robot.q) @ robot.space.tangent_expr(robot.q)
+            normal = wheel.contact_velocity_rows(robot)[2, :]
+            fn = ca.Function("rows", [robot.q], [dg, normal])
+            for _ in range(5):
+                a, b = (np.array(x) for x in fn(robot.random_configuration(rng)))
+                np.testing.assert_allclose(a, b, atol=1e-12)
+
+
+def disk_wheels():
+    return [gm.RollingWheel("disk", axle="y", ground_contact=True)]
+
+
+def bike_wheels():
+    return [gm.RollingWheel("rear_wheel", radius=0.3, ground_contact=True),
+            gm.RollingWheel("front_wheel", radius=0.35, ground_contact=True)]
+
+
+def test_disk_dimensions_and_projection(disk):
+    assert (disk.nv, disk.h, disk.n, disk.k) == (6, 1, 5, 3)
+    assert disk.constraint_names[0] == "rolling[disk].contact_height"
+    q = disk.project_configuration([0, 0, 0.5, 0, 0, 0, 1])
+    np.testing.assert_allclose(q, [0, 0, 0.5, 0, 0, 0, 1], atol=1e-15)
+    with pytest.warns(gm.GeomechWarning, match="off N"):
+        near = disk.project_configuration([0, 0, 0.5 + 1e-5, 0, 0, 0, 1])
+    assert abs(disk.configuration_residual(near)[0]) < 1e-14
+    with pytest.raises(gm.ConstraintError, match="from the configuration manifold"):
+        disk.project_configuration([0, 0, 0.7, 0, 0, 0, 1])
+
+
+def test_upright_disk_is_stable_exactly_above_sqrt_g_over_3r(disk):
+    r, g = 0.5, 9.81
+    critical = np.sqrt(g / (3 * r))
+    q = disk.project_configuration([0, 0, r, 0, 0, 0, 1])
+
+    def largest_real_part(spin):
+        L = gm.linearize(disk, q, disk.adapted_velocity(q, [spin * r, 0, 0, 0, spin, 0]))
+        assert L.steady and len(L.symmetries) == 4 and L.conserved == ["energy"]
+        return L.shape_eigenvalues.real.max()
+
+    assert largest_real_part(critical * (1 - 1e-6)) > 1e-3      # measured 5.6e-3
+    assert abs(largest_real_part(critical * (1 + 1e-6))) < 1e-8  # measured 3.2e-10: a centre
+    # below it the lean mode grows at lambda^2 = (g r - 3 r^2 W^2) / (5/4 r^2) (thin disk, m = 1:
+    # I_axle = r^2/2, I_diameter = r^2/4): at half the critical rate lambda^2 = (3/5) g / r
+    assert largest_real_part(0.5 * critical) == pytest.approx(np.sqrt(0.6 * g / r), rel=1e-10)
+    assert abs(largest_real_part(2 * critical)) < 1e-12
+
+
+def test_chart_of_the_manifold(disk):
+    """psi_c(u) lies on N to round-off, u = E_I^T difference(c, psi_c(u)), the tangent map is
+    tangent to N and the chart velocity map is its left inverse."""
+    bike = gm.models.benchmark_bicycle()
+    for system in (disk, bike):
+        chart = ManifoldChart(system)
+        fn = ca.Function("chart", [chart.c, chart.u], [chart.psi, chart.tangent, chart.to_chart])
+        rng = np.random.default_rng(1)
+        for c in system.manifold.samples[:3]:
+            for size in (1e-3, 0.05, 0.2):
+                u = size * rng.standard_normal(system.n)
+                psi, tangent, to_chart = (np.array(x) for x in fn(c, u))
+                psi = psi.ravel()
+                assert np.abs(system.configuration_residual(psi)).max() < 1e-14
+                np.testing.assert_allclose(chart.coordinates(c, psi), u, atol=1e-14)
+                assert np.abs(system.manifold.differential(psi) @ tangent).max() < 1e-13
+                np.testing.assert_allclose(to_chart @ tangent, np.eye(system.n), atol=1e-13)
+
+
+def test_hamel_drift_is_intrinsic_on_the_manifold():
+    """F from the ambient formula (the chart of Q) equals F computed in the chart of N."""
+    bike = gm.models.benchmark_bicycle()
+    chart = ManifoldChart(bike)
+    u, y = chart.u, bike.y
+    rho = chart.basis()
+    G = chart.tangent.T @ chart.at(bike.robot.M) @ chart.tangent
+    G_D = rho.T @ G @ rho
+    Pi = ca.solve(G_D, rho.T @ G)
+    F_chart = ca.substitute(hamel_drift(u, y, rho, Pi, G_D, chart.at(bike.robot.V)), u, ca.DM.zeros(bike.n))
+    fn = ca.Function("F", [chart.c, y], [F_chart])
+    rng = np.random.default_rng(2)
+    for c in bike.manifold.samples[:3] + [bike.upright(4.0)[0]]:
+        yv = rng.standard_normal(bike.k)
+        expected = bike.hamel(c, yv)
+        np.testing.assert_allclose(np.array(fn(c, yv)).ravel(), expected, atol=1e-12 * max(1, np.abs(expected).max()))
+
+
+def test_ackermann_car_as_published(car):
+    assert (car.nv, car.h, car.n, car.k) == (9, 1, 8, 2)
+    # the rear sideways rows repeat; the front ones are dependent only on N (given the linkage)
+    assert any("rolling[rear_right_wheel].sideways" in m and "rolling[front_right_wheel].sideways" in m
+               for m in car.caught)
+    geometry = gm.AckermannSteering("steer_left", "steer_right").geometry(car.robot)
+    assert geometry == pytest.approx((L_CAR, T_CAR, 1.0, 1.0), abs=1e-15)
+    # a turn: the yaw rate is v tan(delta) / wheelbase with the bicycle equivalent delta,
+    # cot(delta) = (cot(delta_l) + cot(delta_r)) / 2, v the speed of the rear axle's midpoint
+    joints = {j.name: j for j in car.robot.joints}
+    for left in (0.05, 0.3, -0.4):
+        q = car.neutral()
+        q[joints["steer_left"].idx_q] = left
+        right = np.arctan(1 / (1 / np.tan(left) + T_CAR / L_CAR))  # cot(dr) - cot(dl) = t / L
+        q[joints["steer_right"].idx_q] = right + 1e-4
+        with pytest.warns(gm.GeomechWarning, match="off N"):
+            q = car.project_configuration(q)
+        assert abs(car.configuration_residual(q)[0]) < 1e-14
+        delta = np.arctan(2 / (1 / np.tan(q[joints["steer_left"].idx_q]) + 1 / np.tan(q[joints["steer_right"].idx_q])))
+        for column in car.basis(q).T:
+            vx, vy, w = column[:3]  # the planar base's body velocity at its origin, the rear axle's midpoint
+            assert abs(vy) < 1e-14
+            assert w == pytest.approx(vx * np.tan(delta) / L_CAR, rel=1e-9, abs=1e-14)
+
+
+def test_holonomic_bad_input(car_urdf):
+    disk_path = gm.models.model_path("disk.urdf")
+    free = dict(root_joint="free-flyer")
+    with pytest.raises(gm.ConstraintError, match="callable"):
+        gm.HolonomicConstraint(3.0)
+    speed = ca.SX.sym("speed")
+    with pytest.raises(gm.ConstraintError, match="depends on symbols other than the configuration q: speed"):
+        gm.NonholonomicSystem.from_urdf(disk_path, [gm.HolonomicConstraint(lambda q: q[2] - speed)], **free)
+    with pytest.raises(gm.ConstraintError, match="a velocity constraint A.*LinearConstraint"):
+        gm.NonholonomicSystem.from_urdf(disk_path, [gm.HolonomicConstraint(lambda q: ca.SX.zeros(2, 6) + q[2])], **free)
+    with pytest.raises(gm.ConstraintError, match="g not satisfiable near"):
+        gm.NonholonomicSystem.from_urdf(disk_path, [gm.HolonomicConstraint(lambda q: q[2] ** 2 + 1)], **free)
+    height = gm.HolonomicConstraint(lambda q: q[2] - 0.5, name="height")
+    twice = gm.HolonomicConstraint(lambda q: 2 * q[2] - 1.0, name="height_again")
+    with pytest.warns(gm.GeomechWarning, match=r"holonomic rows \['height_again'\] are dependent"):
+        s = gm.NonholonomicSystem.from_urdf(disk_path, [height, twice], **free)
+    assert s.h == 1 and s.manifold.names == ["height"]
+    with pytest.raises(gm.ConstraintError, match="dependent"):
+        gm.NonholonomicSystem.from_urdf(disk_path, [height, twice], on_redundant="error", **free)
+    wheels = [gm.RollingWheel(f) for f in WHEELS]
+    with pytest.raises(gm.ConstraintError, match="'front_left' is a continuous joint|two revolute or continuous"):
+        gm.NonholonomicSystem.from_urdf(car_urdf, wheels + [gm.AckermannSteering("steer_left", "root_joint")],
+                                        root_joint="planar")
+    with pytest.raises(gm.ConstraintError, match="no joint named 'nope'"):
+        gm.NonholonomicSystem.from_urdf(car_urdf, wheels + [gm.AckermannSteering("nope", "steer_right")],
+                                        root_joint="planar")
+    with pytest.raises(gm.ConstraintError, match="swap them"):
+        gm.NonholonomicSystem.from_urdf(car_urdf, wheels + [gm.AckermannSteering("steer_right", "steer_left")],
+                                        root_joint="planar")
+    with pytest.raises(gm.GeomechInputError, match="holonomic rows"):
+        gm.OptimalControlProblem(s)
