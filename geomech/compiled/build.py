@@ -1,0 +1,283 @@
+"""Compiling, caching, verifying and loading the libraries of the compiled path.
+
+A library is cached in :func:`~geomech.compiled.settings.cache_dir` under its key
+(:class:`~geomech.compiled.source.MethodSource`). Integrity: when a library is built its sha256
+is written to ``<library>.sha256`` (atomically, before the fsynced library is renamed into
+place); a library is loaded only from bytes that match it, copied to an anonymous in-memory file
+first (Linux ``memfd``), so a cache file truncated or overwritten later cannot reach the
+process; a library that does not match is rebuilt, with one
+:class:`~geomech.errors.GeomechWarning`. Libraries loaded are kept per process in
+:data:`_LOADED`, keyed by the key, so another problem object with the same functions loads
+nothing. The translation units compile in parallel (one compiler per CPU; a background build on
+one CPU fewer, under ``nice``); :func:`compile_estimate` is the time model the first-use rule
+weighs (calibrated with ``bench/first_use.py``, corrected in-process by the compiles measured).
+"""
+
+from __future__ import annotations
+
+import atexit
+import ctypes
+import hashlib
+import os
+import shutil
+import subprocess
+import tempfile
+import threading
+import warnings
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import GeomechWarning
+from ..integrators.base import NEWTON_FLOOR
+from . import settings
+from .settings import _LOCK
+
+#: libraries loaded in this process, by key: (ctypes library, entry point, memfd or None)
+_LOADED: dict = {}
+
+
+#: compiles running in the background, by key: _Build
+_BUILDS: dict = {}
+
+
+#: compiler processes running (killed at exit), with their temporary directories
+_ACTIVE: dict = {}
+
+
+class CompilerUnavailable(RuntimeError):
+    """No working C compiler (set ``CC``, or use ``backend="python"``)."""
+
+
+def compile_estimate(units, jobs=None) -> float:
+    """Estimated seconds to compile the translation units ``units`` (``[(bytes of C, level),
+    ...]``, level ``"-O0"``, ``"-O1"`` or ``"-O2"``) on ``jobs`` parallel compilers (default: the
+    CPU count): each unit ``fixed + per_MB * MB`` (:data:`COMPILE_SECONDS`), the largest first,
+    each on the compiler that is free first."""
+    jobs = max(1, min(jobs or os.cpu_count() or 1, len(units) or 1))
+    ends = [0.0] * jobs
+    factor = _SLOWDOWN[0]
+    for seconds in sorted((settings.COMPILE_SECONDS[level][0] + settings.COMPILE_SECONDS[level][1] * size / 1e6
+                           for size, level in units), reverse=True):
+        ends[ends.index(min(ends))] += seconds * factor
+    return max(ends)
+
+
+#: measured / estimated compile seconds so far in this process (a moving average, in [0.5, 5]):
+#: a busy machine compiles slower than the calibration's
+_SLOWDOWN = [1.0]
+
+
+def _calibrate(ratio):
+    with _LOCK:
+        _SLOWDOWN[0] = float(np.clip(0.5 * _SLOWDOWN[0] + 0.5 * _SLOWDOWN[0] * ratio, 0.5, 5.0))
+
+
+def _record_path(path: Path) -> Path:
+    return path.with_name(path.name + ".sha256")
+
+
+def _fsync_directory(directory: Path):
+    try:
+        fd = os.open(directory, os.O_RDONLY)
+    except OSError:
+        return
+    try:
+        os.fsync(fd)
+    except OSError:
+        pass
+    finally:
+        os.close(fd)
+
+
+def _compile(units, cc: str, path: Path, background=False) -> bytes:
+    """Compile the translation units ``units`` (``[(file name, C, level), ...]``, in parallel on
+    up to the CPU count; ``background``: on one CPU fewer, at a lower priority, ``nice``) and link
+    them into the library ``path``; returns the library's bytes.
+    The sha256 record is written (atomically) first, then the library, fsynced, is renamed into
+    place."""
+    directory = path.parent
+    try:
+        directory.mkdir(parents=True, exist_ok=True)
+        tmp = tempfile.mkdtemp(dir=directory, prefix=".gm-build-")
+    except OSError as exc:
+        raise CompilerUnavailable(f"cannot write the cache directory {directory} ({exc}); set GEOMECH_CACHE "
+                                  "to a writable directory") from None
+    try:
+        for name, text, _ in units:
+            Path(tmp, name).write_text(text)
+        if len(units) == 1:
+            name, _, level = units[0]
+            _run_compilers([[cc, level, *settings.CFLAGS, "-shared", name, "-o", "gm.so", "-lm"]], tmp, cc, background)
+        else:
+            largest_first = sorted(units, key=lambda unit: -len(unit[1]))
+            _run_compilers([[cc, level, *settings.CFLAGS, "-c", name, "-o", name[:-2] + ".o"]
+                            for name, _, level in largest_first], tmp, cc, background)
+            _run_compilers([[cc, "-shared", *[name[:-2] + ".o" for name, _, _ in units], "-o", "gm.so", "-lm"]],
+                           tmp, cc, background)
+        target = Path(tmp, "gm.so")
+        with open(target, "rb") as f:
+            data = f.read()
+            os.fsync(f.fileno())
+        record = Path(tmp, "gm.sha256")
+        with open(record, "w") as f:
+            f.write(hashlib.sha256(data).hexdigest() + "\n")
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(record, _record_path(path))
+        os.replace(target, path)  # atomic: concurrent runs see the whole library or none
+        _fsync_directory(directory)
+        return data
+    except OSError as exc:
+        raise CompilerUnavailable(f"cannot write the cache directory {directory} ({exc}); set GEOMECH_CACHE "
+                                  "to a writable directory") from None
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+
+
+def _run_compilers(commands, cwd, cc, background=False):
+    """Run the compiler ``commands``, up to the CPU count at a time (``background``: one fewer,
+    under ``nice``); raise CompilerUnavailable with the first failure's message."""
+    jobs = max(1, (os.cpu_count() or 1) - (1 if background else 0))
+    nice = shutil.which("nice") if background else None
+    if nice:
+        commands = [[nice, "-n", "5", *command] for command in commands]
+    pending, running, failure = list(commands), [], None
+    try:
+        while (pending and failure is None) or running:
+            while pending and failure is None and len(running) < jobs:
+                command = pending.pop(0)
+                try:
+                    proc = subprocess.Popen(command, cwd=cwd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
+                                            text=True)
+                except OSError as exc:
+                    raise CompilerUnavailable(f"could not run the C compiler {cc!r}: {exc}") from None
+                with _LOCK:
+                    _ACTIVE[proc] = cwd
+                running.append((proc, command))
+            proc, command = running.pop(0)
+            _, stderr = proc.communicate()
+            with _LOCK:
+                _ACTIVE.pop(proc, None)
+            if proc.returncode != 0 and failure is None:
+                failure = f"the C compiler failed ({' '.join(command)}):\n{stderr[-2000:]}"
+    finally:
+        for proc, _ in running:
+            proc.kill()
+            proc.wait()
+            with _LOCK:
+                _ACTIVE.pop(proc, None)
+    if failure is not None:
+        raise CompilerUnavailable(failure)
+
+
+def _load_cached(path: Path, entry: str):
+    """The library at ``path`` if its bytes match its sha256 record, loaded; None if there is no
+    library. A library without a record, or that does not match it, is removed (one warning)."""
+    try:
+        data = path.read_bytes()
+    except FileNotFoundError:
+        return None
+    except OSError as exc:
+        warnings.warn(f"cannot read the cached library {path} ({exc}); compiling it again", GeomechWarning,
+                      stacklevel=2)
+        return None
+    try:
+        recorded = _record_path(path).read_text().strip()
+    except OSError:
+        recorded = None
+    if recorded != hashlib.sha256(data).hexdigest():
+        why = "has no sha256 record" if recorded is None else "does not match the sha256 recorded when it was built"
+        warnings.warn(f"the cached library {path} {why} (truncated or overwritten?); compiling it again",
+                      GeomechWarning, stacklevel=2)
+        for damaged in (path, _record_path(path)):
+            try:
+                damaged.unlink()
+            except OSError:
+                pass
+        return None
+    try:
+        return _dlopen(data, path, entry)
+    except (OSError, AttributeError) as exc:
+        warnings.warn(f"cannot load the cached library {path} ({exc}); compiling it again", GeomechWarning,
+                      stacklevel=2)
+        return None
+
+
+def _dlopen(data: bytes, path: Path, entry: str):
+    """Load the library ``data`` (the verified bytes of ``path``) and return ``(library, entry
+    point, fd)``: from an anonymous in-memory copy where the system has one (Linux memfd: the
+    loaded code is exactly the bytes checked, whatever later happens to the file; the fd stays
+    open for the process, so its /proc path is never reused), else from ``path``."""
+    fd = None
+    library = None
+    if hasattr(os, "memfd_create"):
+        try:
+            fd = os.memfd_create(path.name)
+            with os.fdopen(os.dup(fd), "wb") as f:
+                f.write(data)
+            library = ctypes.CDLL(f"/proc/self/fd/{fd}")
+        except OSError:
+            if fd is not None:
+                os.close(fd)
+            fd = None
+    if library is None:
+        library = ctypes.CDLL(str(path))
+    fn = getattr(library, entry)
+    fn.restype = ctypes.c_long
+    fn.argtypes = [ctypes.c_void_p, ctypes.c_long, ctypes.c_double, ctypes.c_double, ctypes.c_long,
+                   ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p]
+    return library, fn, fd
+
+
+@atexit.register
+def _stop_compilers():
+    """Stop the compilers of background builds still running at exit and remove their files."""
+    with _LOCK:
+        active = list(_ACTIVE.items())
+    for proc, tmp in active:
+        try:
+            proc.kill()
+            proc.wait(timeout=10)
+        except (OSError, subprocess.TimeoutExpired):
+            pass
+        shutil.rmtree(tmp, ignore_errors=True)
+
+
+class CompiledC:
+    """A method compiled to C (the driver above and the kernels' functions), loaded with ctypes:
+    ``run(Z, hs, tol, max_iter, its, ratio) -> steps done`` fills ``Z[1:]``. ``path`` is the
+    cached library, ``key`` its sha256 key, ``compiled_now`` whether it was compiled for this
+    object (not found in memory or in the cache)."""
+
+    def __init__(self, source, library, compiled_now):
+        self.N2, self.mode, self.jacobian = source.nz, source.mode, source.jacobian
+        self.key, self.path, self.compiled_now = source.key, source.path, compiled_now
+        self._library, self._fn, self._fd = library
+        self._local = threading.local()
+
+    @property
+    def last_converged(self):
+        return getattr(self._local, "converged", True)
+
+    def run(self, Z, hs, tol, max_iter, its, ratio, jac=None):
+        """Steps ``hs`` ``(n,)`` from ``Z[0]`` into ``Z[1:]`` (a C-contiguous ``(n+1, nz)`` view),
+        ``its`` and ``ratio`` (``basis_gd`` of each new state) ``(n,)``; returns the number of
+        converged steps with finite states. ``jac`` ``(nz, nz)``, Fortran-ordered, a library built
+        with the Jacobian only: multiplied from the left by the Jacobian of each step done."""
+        hs = np.ascontiguousarray(hs, dtype=float)
+        out_its = np.zeros(hs.size, dtype=np.int64)
+        out_ratio = np.empty(hs.size)
+        info = np.zeros(1)
+        assert Z.flags.c_contiguous and Z.dtype == np.float64
+        if self.jacobian and jac is None:
+            jac = np.asfortranarray(np.eye(self.N2))
+        if jac is not None:
+            assert self.jacobian and jac.flags.f_contiguous and jac.dtype == np.float64 and jac.shape == (self.N2,) * 2
+        done = self._fn(hs.ctypes.data, hs.size, tol, NEWTON_FLOOR, max_iter, Z.ctypes.data,
+                        out_its.ctypes.data, info.ctypes.data, out_ratio.ctypes.data,
+                        None if jac is None else jac.ctypes.data)
+        its[:done] = out_its[:done]
+        ratio[:done] = out_ratio[:done]
+        self._local.converged = info[0] == 0
+        return int(done)
