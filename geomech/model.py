@@ -25,6 +25,7 @@ import pinocchio as pin
 
 from .errors import GeomechInputError, ModelFileError
 from .space import ConfigurationSpace, skew
+from .urdf_visuals import visual_geometry
 
 _REFERENCE_FRAMES = ("local", "world", "local_world_aligned")
 
@@ -331,14 +332,19 @@ class RobotModel:
     def geometry_model(self, kind=pin.GeometryType.VISUAL):
         """The URDF's visual or collision ``GeometryModel`` for this (possibly reduced) model,
         with ``package://`` paths resolved from the ``package_dirs`` of :meth:`from_urdf`.
-        Meshes that cannot be found are left for the replay to skip."""
+        The visual one never fails on a mesh: see :func:`geomech.urdf_visuals.visual_geometry`
+        (meshes resolved inside their package, unusable ones skipped with one warning,
+        collision shapes or a frame marker for links left undrawn)."""
         if self.urdf_path is None:
             return pin.GeometryModel()
         g = self._geometry
         full = g.get("full_model", self.model)
         dirs = g.get("package_dirs") or []
-        geom = pin.buildGeomFromUrdf(full, str(self.urdf_path), kind, None, dirs) if dirs \
-            else pin.buildGeomFromUrdf(full, str(self.urdf_path), kind)
+        if kind == pin.GeometryType.VISUAL:
+            geom = visual_geometry(full, self.urdf_path, dirs)
+        else:
+            geom = pin.buildGeomFromUrdf(full, str(self.urdf_path), kind, None, dirs) if dirs \
+                else pin.buildGeomFromUrdf(full, str(self.urdf_path), kind)
         if g.get("locked"):
             _, geom = pin.buildReducedModel(full, geom, g["locked"], g["lock_q"])
         return geom

@@ -1,15 +1,30 @@
-"""Visual geometry of URDFs whose mesh packages are missing (geomech.urdf_visuals)."""
+"""Visual geometry of URDFs whose mesh packages are missing (geomech.urdf_visuals), and replays of
+published robots' layouts without their meshes: TurtleBot3, Pioneer 3-DX, Jackal, Husky, the MIT
+racecar (test URDFs in tests/robots/, written with the published files' link and joint layout and
+package:// meshes of packages that are not installed) and TIAGo from example-robot-data with its
+package folder out of reach."""
 
+import shutil
+import types
 import warnings
+import xml.etree.ElementTree as ET
+from pathlib import Path
 
 import numpy as np
 import pinocchio as pin
 import pytest
 
+import geomech as gm
 from geomech import urdf_visuals as uv
 from geomech.errors import GeomechWarning
+from geomech.viz import replay as rp
+from geomech.viz import replay_html
 
-from test_replay import write_ascii_stl, write_binary_stl, write_obj
+from test_replay import (by_type, chromium_screenshot, clips_of, decode_commands, embedded,
+                         keyframe_placements, near, needs_chromium, placements_at, tiago_or_skip,
+                         write_ascii_stl, write_binary_stl, write_obj)
+
+ROBOTS = Path(__file__).resolve().parent / "robots"
 
 
 @pytest.fixture(autouse=True)
@@ -90,6 +105,45 @@ def test_package_roots_follow_pinocchio(tree, monkeypatch):
     monkeypatch.setenv("AMENT_PREFIX_PATH", str(tree / "prefix"))
     assert uv.package_roots([tree / "urdf", tree / "root"]) == [
         str(tree / "urdf"), str(tree / "root"), str(tree / "prefix" / "share")]
+
+
+SECRET_URDF = """<?xml version="1.0"?>
+<robot name="leaky">
+  <link name="base">
+    <visual><geometry><mesh filename="package://pkg/meshes/a.stl"/></geometry></visual>
+    <visual><geometry><mesh filename="package://pkg/../../secret/data.obj"/></geometry></visual>
+    <inertial><mass value="1"/><inertia ixx="0.1" ixy="0" ixz="0" iyy="0.1" iyz="0" izz="0.1"/></inertial>
+  </link>
+  <link name="arm">
+    <visual><geometry><mesh filename="../secret/data.stl"/></geometry></visual>
+    <inertial><mass value="1"/><inertia ixx="0.1" ixy="0" ixz="0" iyy="0.1" iyz="0" izz="0.1"/></inertial>
+  </link>
+  <joint name="arm_joint" type="continuous">
+    <parent link="base"/><child link="arm"/><origin xyz="0.3 0 0"/><axis xyz="0 0 1"/>
+  </joint>
+</robot>
+"""
+
+
+def test_a_file_outside_the_packages_is_not_embedded(tree):
+    urdf = tree / "urdf" / "leaky.urdf"
+    urdf.write_text(SECRET_URDF)
+    robot = gm.RobotModel.from_urdf(urdf, root_joint="planar", package_dirs=[tree / "root"])
+    system = types.SimpleNamespace(robot=robot, trail_frame=None)
+    t = np.linspace(0.0, 1.0, 11)
+    q = np.tile(pin.neutral(robot.model), (t.size, 1))
+    with pytest.warns(GeomechWarning) as caught:
+        html = replay_html(system, types.SimpleNamespace(t=t, q=q), tree / "out.html").read_text()
+    (message,) = geomech_warnings(caught)
+    assert "'package://pkg/../../secret/data.obj' leads outside package 'pkg': refused" in message
+    assert "'../secret/data.stl' leads outside the URDF's folder" in message
+    meshes = [c["object"]["geometries"][0]["data"] for c in by_type(decode_commands(html), "set_object")
+              if c["object"]["geometries"][0]["type"] == "_meshfile_geometry"]
+    assert [m.data for m in meshes] == [(tree / "root" / "pkg" / "meshes" / "a.stl").read_bytes()]
+    assert len(embedded(html, rp.MESHES_ELEMENT_ID)) == 1
+    # the arm lost its only visual and has no collision: a frame marker stands in
+    assert {g.name for g in robot.visual_model.geometryObjects} == {
+        "base_0", "arm_marker_x", "arm_marker_y", "arm_marker_z"}
 
 
 # --------------------------------------------------------------- what stands in for what
@@ -191,3 +245,123 @@ def test_everything_present_is_what_pinocchio_builds(stand_ins):
         assert h.placement.isApprox(g.placement)
         np.testing.assert_array_equal(h.meshScale, g.meshScale)
         np.testing.assert_array_equal(h.meshColor, g.meshColor)
+
+
+# ------------------------------------------------------ published robots without their meshes
+
+KINDS = {  # test URDF -> its mesh package (not installed)
+    "turtlebot3_burger": "turtlebot3_description",
+    "pioneer3dx": "p2os_urdf",
+    "jackal": "jackal_description",
+    "husky": "husky_description",
+    "racecar": "racecar_description",
+}
+
+
+def drive(model, T=2.0, samples=41):
+    """(t, q): the planar root on a circle of radius 1, continuous joints turning at 3 rad/s,
+    revolute joints swinging by 0.3 rad; samples 0.05 s apart (turns of 0.15 rad per sample)."""
+    t = np.linspace(0.0, T, samples)
+    q = np.tile(pin.neutral(model), (t.size, 1))
+    heading = 0.5 * t
+    for j in range(1, model.njoints):
+        a, kind = model.idx_qs[j], model.joints[j].shortname()
+        if kind == "JointModelPlanar":
+            q[:, a:a + 4] = np.column_stack([np.sin(heading), 1 - np.cos(heading), np.cos(heading), np.sin(heading)])
+        elif model.nqs[j] == 2:  # continuous
+            q[:, a:a + 2] = np.column_stack([np.cos(3 * t), np.sin(3 * t)])
+        elif model.nqs[j] == 1:
+            q[:, a] = 0.3 * np.sin(2 * t)
+    return t, q
+
+
+def drawable_links(urdf):
+    """Links that declare a visual or a collision."""
+    return [link.get("name") for link in ET.parse(urdf).getroot().findall("link")
+            if link.find("visual") is not None or link.find("collision") is not None]
+
+
+def tiago_urdf_alone(tmp_path):
+    """TIAGo's URDF copied out of example-robot-data: no package folder can be found from it."""
+    urdf, _ = tiago_or_skip()
+    copy = tmp_path / "tiago.urdf"
+    shutil.copyfile(urdf, copy)
+    return copy
+
+
+def robot_without_meshes(kind, tmp_path):
+    """(system, urdf, package) of one of the six kinds, built without its mesh package."""
+    if kind == "tiago":
+        urdf, package = tiago_urdf_alone(tmp_path), "example-robot-data"
+        full = pin.buildModelFromUrdf(str(urdf), pin.JointModelPlanar())
+        keep = {"root_joint", "wheel_left_joint", "wheel_right_joint", "arm_1_joint", "head_1_joint"}
+        lock = {full.names[i]: 0.0 for i in range(1, full.njoints) if full.names[i] not in keep}
+        robot = gm.RobotModel.from_urdf(urdf, root_joint="planar", lock=lock)
+    else:
+        urdf, package = ROBOTS / f"{kind}.urdf", KINDS[kind]
+        robot = gm.RobotModel.from_urdf(urdf, root_joint="planar")
+    return types.SimpleNamespace(robot=robot, trail_frame="base_link"), urdf, package
+
+
+@pytest.mark.parametrize("kind", [*KINDS, "tiago"])
+def test_published_robots_replay_without_their_meshes(kind, tmp_path):
+    system, urdf, package = robot_without_meshes(kind, tmp_path)
+    model = system.robot.model
+    t, q = drive(model)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        page = replay_html(system, types.SimpleNamespace(t=t, q=q), tmp_path / f"{kind}.html")
+    (message,) = geomech_warnings(caught)  # one warning, from building the visuals
+    meshes = {m.get("filename") for m in ET.parse(urdf).getroot().findall("link/visual/geometry/mesh")}
+    assert message.startswith(f"{len(meshes)} mesh file")
+    assert f"package {package!r} not found in the package folders" in message
+    assert all(message.count(repr(m)) == 1 for m in meshes)  # each mesh named once
+
+    html = page.read_text()
+    assert embedded(html, rp.MESHES_ELEMENT_ID) == []
+    commands = decode_commands(html)
+    drawn = {c["path"] for c in by_type(commands, "set_object")} - {rp.TRAIL_PATH}
+    gmodel = system.robot.visual_model
+    assert drawn == {rp.visual_path(g.name) for g in gmodel.geometryObjects}
+    # every link that declares something to draw is drawn (by its primitives, a stand-in or a marker)
+    for link in drawable_links(urdf):
+        assert any(p.startswith(rp.visual_path(link) + "_") for p in drawn), link
+    # and moves with it: the keyframes are Pinocchio's placements of the geometry built
+    clips = clips_of(commands)
+    expected = placements_at(system, q[::2])  # every 3rd frame (30 fps) is every 2nd sample
+    for i, g in enumerate(gmodel.geometryObjects):
+        keys = keyframe_placements(clips[rp.visual_path(g.name)])
+        np.testing.assert_allclose(keys[::3], expected[:, i], atol=1e-9)
+    print(f"{kind}: {gmodel.ngeoms} objects, {page.stat().st_size / 1e6:.2f} MB")
+
+
+def test_the_racecar_draws_its_four_wheels_and_two_steering_hinges(tmp_path):
+    system, urdf, _ = robot_without_meshes("racecar", tmp_path)
+    with pytest.warns(GeomechWarning):
+        names = {g.name for g in system.robot.visual_model.geometryObjects}
+    wheels = [f"{side}_{end}_wheel" for side in ("left", "right") for end in ("front", "rear")]
+    assert {f"{w}_collision_0" for w in wheels} <= names
+    assert {f"{side}_steering_hinge_marker_{a}" for side in ("left", "right") for a in "xyz"} <= names
+    assert "camera_link_collision_0" in names and "laser_0" in names  # collision only; a box visual
+    model = system.robot.model
+    hinge = system.robot.visual_model.geometryObjects[system.robot.visual_model.getGeometryId(
+        "left_front_wheel_collision_0")]
+    assert model.names[model.parents[hinge.parentJoint]] == "left_steering_hinge_joint"
+
+
+@needs_chromium
+def test_screenshot_shows_husky_without_its_meshes(tmp_path):
+    system, _, _ = robot_without_meshes("husky", tmp_path)
+    with pytest.warns(GeomechWarning):
+        gmodel = system.robot.visual_model
+    green, red = np.array([0.1, 0.75, 0.2, 1.0]), np.array(uv._MARKER_AXES[0][2].split(), float)
+    gmodel.geometryObjects[gmodel.getGeometryId("base_link_collision_0")].meshColor = green
+    wheel = gmodel.geometryObjects[gmodel.getGeometryId("front_right_wheel_link_collision_0")]
+    blue = np.array([0.15, 0.25, 0.9, 1.0])
+    wheel.meshColor = blue
+    t, q = drive(system.robot.model)
+    page = replay_html(system, types.SimpleNamespace(t=t, q=q), tmp_path / "husky.html")
+    img = chromium_screenshot(page, tmp_path / "husky.png", 2000)
+    counts = {name: int(near(img, rgba, tol=30).sum()) for name, rgba in
+              (("base box", green), ("wheel cylinder", blue), ("bumper marker", red))}
+    assert counts["base box"] > 500 and counts["wheel cylinder"] > 50 and counts["bumper marker"] > 5, counts
