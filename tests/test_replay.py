@@ -19,6 +19,7 @@ import pytest
 import umsgpack  # meshcat's own dependency: a missing one is a broken install, not a skip
 
 from geomech.errors import GeomechWarning
+from geomech.viz import frames as fr
 from geomech.viz import meshes as mx
 from geomech.viz import replay_html  # noqa: E402
 from geomech.viz import replay as rp  # noqa: E402
@@ -242,7 +243,8 @@ def test_single_sample_is_a_static_scene(sleigh, tmp_path):
 
 
 def test_import_geomech_viz_does_not_import_meshcat():
-    code = "import sys, geomech.viz; assert 'meshcat' not in sys.modules; print('ok')"
+    code = ("import sys, geomech, geomech.viz, geomech.viz.figures, geomech.viz.frames, geomech.urdf_visuals; "
+            "bad = [m for m in ('meshcat', 'matplotlib') if m in sys.modules]; assert not bad, bad; print('ok')")
     env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(MODELS.parent)] + sys.path))
     res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env)
     assert res.returncode == 0 and res.stdout.strip() == "ok", res.stderr
@@ -462,7 +464,8 @@ def test_lie_group_configurations_are_interpolated_by_pinocchio(cart, tmp_path):
     model = system.robot.model
     assert (model.nq, model.nv) == (6, 4)
     # fps 20 with samples 0.1 s apart: even frames are samples, odd frames are midpoints
-    html = replay_html(system, traj, tmp_path / "cart.html", fps=20).read_text()
+    with pytest.warns(GeomechWarning, match=r"joint 'arm' turns by 2\.5 rad .* no increments"):
+        html = replay_html(system, traj, tmp_path / "cart.html", fps=20).read_text()
     commands = decode_commands(html)
     clips = clips_of(commands)
     at_samples = placements_at(system, traj.q)
@@ -500,12 +503,79 @@ def test_non_normalised_configuration_is_refused(cart, tmp_path):
     assert not list(tmp_path.iterdir())
     q = traj.q.copy()
     q[2, 2:4] *= 1 + 1e-9  # round-off is normalised away
-    ok = replay_html(system, types.SimpleNamespace(t=traj.t, q=q), tmp_path / "ok.html")
+    with pytest.warns(GeomechWarning, match="turns by"):
+        ok = replay_html(system, types.SimpleNamespace(t=traj.t, q=q), tmp_path / "ok.html")
     html = ok.read_text()
     (first,) = [c for c in by_type(decode_commands(html), "set_transform")
                 if c["path"] == rp.visual_path("body")]
     np.testing.assert_allclose(np.reshape(first["matrix"], (4, 4), order="F"),
                                placements_at(system, traj.q[:1])[0, 0], atol=1e-12)
+
+
+def fast_arm(cart, turn=4.0):
+    """The cart with its arm turning by ``turn`` rad per sample (more than pi) and the steps'
+    increments ``w[k]`` (N, nv): q[k+1] = integrate(q[k], w[k]) with the arm's +turn."""
+    system, traj = cart
+    model = system.robot.model
+    angle = turn * np.arange(traj.t.size)
+    q = traj.q.copy()
+    q[:, 4:6] = np.column_stack([np.cos(angle), np.sin(angle)])
+    w = np.array([pin.difference(model, a, b) for a, b in zip(q, q[1:])])
+    assert np.allclose(w[:, 3], turn - 2 * np.pi)  # the shorter way round is the other way
+    w[:, 3] = turn
+    return system, q, w
+
+
+def test_increments_show_a_joint_turning_more_than_pi(cart, tmp_path, recwarn):
+    system, q, w = fast_arm(cart)
+    model, t = system.robot.model, cart[1].t
+    traj = types.SimpleNamespace(t=t, q=q, increments=w)
+    html = replay_html(system, traj, tmp_path / "fast.html", fps=20).read_text()
+    assert not [x for x in recwarn if issubclass(x.category, GeomechWarning)]
+    arm = keyframe_placements(clips_of(decode_commands(html))[rp.visual_path("arm")])
+    ahead = np.array([pin.integrate(model, a, 0.5 * v) for a, v in zip(q, w)])  # arm +2 rad
+    shorter = np.array([pin.interpolate(model, a, b, 0.5) for a, b in zip(q, q[1:])])  # -1.14 rad
+    np.testing.assert_allclose(arm[1::2], placements_at(system, ahead)[:, 1], atol=1e-9)
+    np.testing.assert_allclose(arm[0::2], placements_at(system, q)[:, 1], atol=1e-9)
+    assert np.abs(placements_at(system, shorter)[:, 1, :3, 3] - arm[1::2, :3, 3]).max() > 0.1
+
+    # the same samples without increments: the shorter way, and said so once
+    with pytest.warns(GeomechWarning) as caught:
+        html = replay_html(system, types.SimpleNamespace(t=t, q=q), tmp_path / "short.html", fps=20).read_text()
+    assert len(caught) == 1
+    assert re.search(r"joint 'arm' turns by 2\.28 rad between samples 0 and 1 .*5 of 5 sample pairs",
+                     str(caught[0].message)), caught[0].message
+    arm = keyframe_placements(clips_of(decode_commands(html))[rp.visual_path("arm")])
+    np.testing.assert_allclose(arm[1::2], placements_at(system, shorter)[:, 1], atol=1e-9)
+
+
+def test_small_turns_without_increments_do_not_warn(sleigh, tmp_path, recwarn):
+    system, traj = sleigh  # a sample every 0.05 s: the heading turns 0.16 rad per sample
+    replay_html(system, traj, tmp_path / "s.html")
+    assert not [x for x in recwarn if issubclass(x.category, GeomechWarning)]
+
+
+@pytest.mark.parametrize(
+    "change, match",
+    [
+        (lambda w: w[:-1], r"increments must have shape \(N, nv\) = \(5, 4\).*got \(4, 4\)"),
+        (lambda w: w[:, :3], r"increments must have shape \(N, nv\) = \(5, 4\)"),
+        (lambda w: np.where(np.arange(w.size).reshape(w.shape) == 9, np.nan, w), r"increments\[2\] .*non-finite"),
+        (lambda w: w + np.array([0, 0, 0, 2 * np.pi]) * (np.arange(5)[:, None] == 3), None),  # a whole turn more
+        (lambda w: w + np.array([0, 0, 0, 0.1]) * (np.arange(5)[:, None] == 3),
+         r"increments\[3\] does not lead from q\[3\] to q\[4\].* misses q\[4\] by 0\.1\b"),
+        (lambda w: "x", r"trajectory\.increments must be a numeric array"),
+    ],
+)
+def test_increments_are_checked_against_the_samples(cart, tmp_path, change, match):
+    system, q, w = fast_arm(cart)
+    traj = types.SimpleNamespace(t=cart[1].t, q=q, increments=change(w.copy()))
+    if match is None:  # a whole extra turn still leads to the next sample: accepted
+        assert replay_html(system, traj, tmp_path / "ok.html").is_file()
+        return
+    with pytest.raises(ValueError, match=match):
+        replay_html(system, traj, tmp_path / "bad.html")
+    assert not list(tmp_path.iterdir())
 
 
 # --------------------------------------------------------------------------- frames cap
@@ -531,7 +601,7 @@ def test_fps_too_high_is_capped_with_one_warning(sleigh, tmp_path):
 
 def test_fps_at_the_cap_is_not_changed(sleigh, tmp_path, monkeypatch, recwarn):
     system, traj = sleigh  # 2 s: fps 50 gives frames 0..100
-    monkeypatch.setattr(rp, "MAX_FRAMES", 101)
+    monkeypatch.setattr(fr, "MAX_FRAMES", 101)
     assert rp.sample_times(traj.t, 50.0)[0].size == 101
     html = replay_html(system, traj, tmp_path / "cap.html", fps=50.0).read_text()
     assert not [w for w in recwarn if issubclass(w.category, GeomechWarning)]

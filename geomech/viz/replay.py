@@ -42,6 +42,7 @@ import meshcat.geometry as mc_geom
 from meshcat.path import Path as _McPath
 
 from ..errors import GeomechInputError, GeomechWarning
+from .frames import MAX_FRAMES, capped_fps, configurations, sample_times, samples
 from .meshes import MeshTable, is_mesh
 
 __all__ = [
@@ -64,13 +65,6 @@ TRAIL_PATH = "/geomech/trail"
 COMMANDS_ELEMENT_ID = "geomech-replay-commands"
 #: id of the ``<script type="application/json">`` element that holds the distinct mesh files.
 MESHES_ELEMENT_ID = "geomech-replay-meshes"
-#: most replay frames (keyframes per animated object) written; a longer or faster replay is
-#: resampled at a lower fps (with a GeomechWarning). Each frame costs about 100 bytes per drawn
-#: geometry object, so 20,000 frames of TIAGo's 65 visuals are ~170 MB of HTML at most.
-MAX_FRAMES = 20_000
-# Tolerance on |unit complex number| - 1 and |quaternion| - 1 of trajectory.q (pin.isNormalized).
-_NORMALIZED_TOL = 1e-6
-
 _VIEWER_JS = _FsPath(mc_geom.__file__).resolve().parent / "viewer" / "dist" / "main.min.js"
 
 # three.js builds cylinders and cones along their local y axis; coal / hpp-fcl (and URDF) along z.
@@ -176,45 +170,7 @@ def _validate(system, trajectory, fps, trail_frame):
     if not np.isfinite(fps) or fps <= 0:
         raise GeomechInputError(f"fps must be a positive finite number, got {fps!r}")
 
-    try:
-        t = np.asarray(trajectory.t, dtype=float)
-        q = np.asarray(trajectory.q, dtype=float)
-    except AttributeError as exc:
-        raise GeomechInputError(
-            f"trajectory must have arrays trajectory.t (N+1,) and trajectory.q (N+1, nq): {exc}"
-        ) from None
-    except (TypeError, ValueError) as exc:
-        raise GeomechInputError(
-            f"trajectory.t and trajectory.q must be numeric arrays: {exc}"
-        ) from None
-    if t.ndim != 1:
-        raise GeomechInputError(f"trajectory.t must have shape (N+1,), got {t.shape}")
-    if t.size < 1:
-        raise GeomechInputError("trajectory has no samples: trajectory.t is empty (need >= 1)")
-    if q.ndim != 2 or q.shape[0] != t.size:
-        raise GeomechInputError(
-            f"trajectory.q must have shape (N+1, nq) = ({t.size}, {model.nq}) to match "
-            f"trajectory.t, got {q.shape}"
-        )
-    if q.shape[1] != model.nq:
-        raise GeomechInputError(
-            f"trajectory.q has {q.shape[1]} columns but model '{model.name}' has nq = {model.nq}"
-        )
-    if not np.all(np.isfinite(t)):
-        raise GeomechInputError("trajectory.t contains non-finite values (nan or inf)")
-    if np.any(np.diff(t) <= 0):
-        k = int(np.argmax(np.diff(t) <= 0))
-        raise GeomechInputError(
-            f"trajectory.t must be strictly increasing; t[{k}] = {t[k]} >= t[{k + 1}] = {t[k + 1]}"
-        )
-    if not np.all(np.isfinite(q)):
-        bad = np.argwhere(~np.isfinite(q))[0]
-        raise GeomechInputError(
-            f"trajectory.q contains non-finite values (first at sample {bad[0]}, "
-            f"coordinate {bad[1]}: {q[tuple(bad)]})"
-        )
-    if model.nq != model.nv:
-        q = _normalized(model, q)
+    t, q, increments = samples(model, trajectory)
 
     source = "trail_frame"
     if trail_frame is None:
@@ -229,74 +185,7 @@ def _validate(system, trajectory, fps, trail_frame):
                 f"frames: {names}"
             )
         frame_id = model.getFrameId(trail_frame)
-    return model, gmodel, t, q, fps, frame_id
-
-
-def _normalized(model, q):
-    """``q`` (N+1, nq) with each sample normalised by Pinocchio, or GeomechInputError.
-
-    A sample whose unit complex numbers / quaternions are off by more than ``_NORMALIZED_TOL``
-    is refused (naming the sample and its joint); smaller round-off is normalised away.
-    """
-    out = q.copy()
-    for k, qk in enumerate(q):
-        if not pin.isNormalized(model, qk, _NORMALIZED_TOL):
-            fixed = pin.normalize(model, qk)
-            c = int(np.argmax(np.abs(fixed - qk)))
-            j = next(
-                j
-                for j in range(1, model.njoints)
-                if model.idx_qs[j] <= c < model.idx_qs[j] + model.nqs[j]
-            )
-            raise GeomechInputError(
-                f"trajectory.q[{k}] is not a normalised Pinocchio configuration of model "
-                f"'{model.name}': joint '{model.names[j]}' ({model.joints[j].shortname()}) has "
-                f"q[{model.idx_qs[j]}:{model.idx_qs[j] + model.nqs[j]}] = "
-                f"{qk[model.idx_qs[j]:model.idx_qs[j] + model.nqs[j]].tolist()}; continuous "
-                "joints and planar roots take a unit (cos, sin), spherical / free-flyer joints a "
-                "unit quaternion (build q with system.configuration or pinocchio.normalize)"
-            )
-        out[k] = pin.normalize(model, qk)
-    return out
-
-
-def _frame_count(t, fps):
-    """Number of replay frames :func:`sample_times` gives (a float, inf if it overflows)."""
-    last = float(t[-1] - t[0]) * fps
-    if not np.isfinite(last):
-        return float("inf")
-    whole = np.floor(last + 1e-9)
-    return whole + 1 + (1 if last - whole > 1e-6 else 0)
-
-
-def _capped_fps(t, fps):
-    """``fps``, or the largest rate whose replay of ``t`` has at most :data:`MAX_FRAMES` frames."""
-    if _frame_count(t, fps) <= MAX_FRAMES:
-        return fps
-    return (MAX_FRAMES - 1) / float(t[-1] - t[0])
-
-
-def sample_times(t, fps):
-    """Replay times for sample times ``t`` (N+1,) at ``fps`` frames per second.
-
-    Returns ``(times, frames)``, both ``(K,)``: ``times = t[0] + frames / fps`` with
-    ``frames = 0, 1, ..., floor((t[-1] - t[0]) * fps)`` and, if that does not reach ``t[-1]``, a
-    last fractional frame ``(t[-1] - t[0]) * fps`` (so the replay ends at ``t[-1]``).
-    ``K = 1`` for a single sample. Raises GeomechInputError if ``K > MAX_FRAMES``.
-    """
-    t = np.asarray(t, dtype=float)
-    count = _frame_count(t, fps)
-    if count > MAX_FRAMES:
-        raise GeomechInputError(
-            f"fps = {fps!r} over {float(t[-1] - t[0])} s gives {count:.6g} replay frames, more "
-            f"than MAX_FRAMES = {MAX_FRAMES}; use fps <= {(MAX_FRAMES - 1) / float(t[-1] - t[0])}"
-        )
-    last = float(t[-1] - t[0]) * fps
-    frames = np.arange(int(np.floor(last + 1e-9)) + 1, dtype=float)
-    if last - frames[-1] > 1e-6:
-        frames = np.append(frames, last)
-    times = np.minimum(t[0] + frames / fps, t[-1])
-    return times, frames
+    return model, gmodel, t, q, increments, fps, frame_id
 
 
 def _camera(points):
@@ -377,27 +266,6 @@ body {{ margin: 0; }}
 """
 
 
-def _configurations(model, t, q, times):
-    """q (K, nq) at ``times`` (K,): ``pin.interpolate`` between the bracketing samples of ``t``.
-
-    ``q`` (N+1, nq) normalised samples at ``t`` (N+1,); a replay time equal to a sample time
-    gives that sample exactly.
-    """
-    if t.size == 1:
-        return np.repeat(q, times.size, axis=0)
-    i = np.clip(np.searchsorted(t, times, side="right") - 1, 0, t.size - 2)
-    s = (times - t[i]) / (t[i + 1] - t[i])
-    out = np.empty((times.size, q.shape[1]))
-    for k, (ik, sk) in enumerate(zip(i, s)):
-        if sk <= 0.0:
-            out[k] = q[ik]
-        elif sk >= 1.0:
-            out[k] = q[ik + 1]
-        else:
-            out[k] = pin.interpolate(model, q[ik], q[ik + 1], float(sk))
-    return out
-
-
 def _keys(frames, values):
     return [{"time": f, "value": v} for f, v in zip(frames, values.tolist())]
 
@@ -460,17 +328,21 @@ def replay_html(system, trajectory, path, fps=30, trail_frame=None, title=None):
         ``trajectory.t``: ``(N+1,)`` strictly increasing times (N >= 0);
         ``trajectory.q``: ``(N+1, nq)`` finite Pinocchio configurations at those times (unit
         (cos, sin) of continuous joints and planar roots, unit quaternions; round-off up to 1e-6
-        is normalised away, more is refused).
+        is normalised away, more is refused); optionally ``trajectory.increments``: ``(N, nv)``,
+        the steps' increments, ``q[k + 1] = pin.integrate(model, q[k], increments[k])`` (so that
+        a joint turning by more than pi in one step is shown doing so).
     path : str or os.PathLike
         The HTML file to write; its directory must exist. Written whole or not at all (via a
         temporary file in the same directory and ``os.replace``).
     fps : float
         Replay frame rate: configurations at ``t[0] + k / fps`` (plus ``t[-1]``), see
-        :func:`sample_times`, each ``pin.interpolate(model, q[i], q[i + 1], s)`` between the
-        bracketing samples (the geodesic of Pinocchio's Lie group: a joint must turn by less
-        than pi between two samples). At most :data:`MAX_FRAMES` frames: a longer replay is
-        written at the fps that gives that many, with a ``GeomechWarning`` saying the fps used.
-        The animation plays in real time and loops.
+        :func:`sample_times`, each ``pin.integrate(model, q[i], s * w[i])`` between the
+        bracketing samples, ``w[i]`` the increment ``trajectory.increments[i]`` or, without
+        increments, ``pin.difference(model, q[i], q[i + 1])`` (the shorter way round: a
+        ``GeomechWarning`` when a joint turns by more than :data:`~geomech.viz.frames.AMBIGUOUS_TURN`
+        between two samples; see :mod:`geomech.viz.frames`). At most :data:`MAX_FRAMES` frames: a
+        longer replay is written at the fps that gives that many, with a ``GeomechWarning`` saying
+        the fps used. The animation plays in real time and loops.
     trail_frame : str, optional
         Frame whose world position is drawn as a line through all replay samples; overrides
         ``system.trail_frame``. No trail if both are None.
@@ -499,9 +371,10 @@ def replay_html(system, trajectory, path, fps=30, trail_frame=None, title=None):
     ------
     ValueError (GeomechInputError)
         Bad shapes, non-finite or non-increasing times, non-finite or non-normalised q, q width
-        != nq, fps not a positive finite number, or an unknown trail frame.
+        != nq, increments that do not lead from one sample to the next, fps not a positive
+        finite number, an unknown trail frame, or a path in a missing folder.
     """
-    model, gmodel, t, q, fps, frame_id = _validate(system, trajectory, fps, trail_frame)
+    model, gmodel, t, q, increments, fps, frame_id = _validate(system, trajectory, fps, trail_frame)
     path = _FsPath(os.fspath(path))
     directory = path.parent if str(path.parent) else _FsPath(".")
     if not directory.is_dir():
@@ -509,7 +382,7 @@ def replay_html(system, trajectory, path, fps=30, trail_frame=None, title=None):
     if title is None:
         title = f"geomech replay: {model.name}"
 
-    used_fps = _capped_fps(t, fps)
+    used_fps = capped_fps(t, fps)
     if used_fps != fps:
         warnings.warn(
             f"replay_html: fps = {fps:g} over {t[-1] - t[0]:g} s would give more than "
@@ -518,7 +391,7 @@ def replay_html(system, trajectory, path, fps=30, trail_frame=None, title=None):
             stacklevel=2,
         )
     times, frames = sample_times(t, used_fps)
-    qs = _configurations(model, t, q, times)
+    qs = configurations(model, t, q, times, increments)
 
     data = model.createData()
     gdata = pin.GeometryData(gmodel)
