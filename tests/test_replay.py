@@ -578,6 +578,15 @@ def test_increments_are_checked_against_the_samples(cart, tmp_path, change, matc
     assert not list(tmp_path.iterdir())
 
 
+def test_a_folder_as_path_is_named_and_refused(sleigh, tmp_path):
+    system, traj = sleigh
+    with pytest.raises(ValueError, match=rf"path '{re.escape(str(tmp_path))}' is a folder.*give a file path"):
+        replay_html(system, traj, tmp_path)
+    assert not list(tmp_path.iterdir())  # no temporary file left behind
+    with pytest.raises(ValueError, match="path must be a file path"):
+        replay_html(system, traj, 3)
+
+
 # --------------------------------------------------------------------------- frames cap
 
 

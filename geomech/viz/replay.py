@@ -28,7 +28,6 @@ import base64
 import html
 import json
 import os
-import tempfile
 import uuid
 import warnings
 from pathlib import Path as _FsPath
@@ -42,6 +41,7 @@ import meshcat.geometry as mc_geom
 from meshcat.path import Path as _McPath
 
 from ..errors import GeomechInputError, GeomechWarning
+from ..io import write_with
 from .frames import MAX_FRAMES, capped_fps, configurations, sample_times, samples
 from .meshes import MeshTable, is_mesh
 
@@ -332,8 +332,8 @@ def replay_html(system, trajectory, path, fps=30, trail_frame=None, title=None):
         the steps' increments, ``q[k + 1] = pin.integrate(model, q[k], increments[k])`` (so that
         a joint turning by more than pi in one step is shown doing so).
     path : str or os.PathLike
-        The HTML file to write; its directory must exist. Written whole or not at all (via a
-        temporary file in the same directory and ``os.replace``).
+        The HTML file to write (not a folder); its folder must exist. Written whole or not at
+        all (a temporary file beside it, then renamed: :func:`geomech.io.write_with`).
     fps : float
         Replay frame rate: configurations at ``t[0] + k / fps`` (plus ``t[-1]``), see
         :func:`sample_times`, each ``pin.integrate(model, q[i], s * w[i])`` between the
@@ -372,13 +372,10 @@ def replay_html(system, trajectory, path, fps=30, trail_frame=None, title=None):
     ValueError (GeomechInputError)
         Bad shapes, non-finite or non-increasing times, non-finite or non-normalised q, q width
         != nq, increments that do not lead from one sample to the next, fps not a positive
-        finite number, an unknown trail frame, or a path in a missing folder.
+        finite number, an unknown trail frame, or a path that is a folder or in a missing one.
     """
+    path = _target(path)
     model, gmodel, t, q, increments, fps, frame_id = _validate(system, trajectory, fps, trail_frame)
-    path = _FsPath(os.fspath(path))
-    directory = path.parent if str(path.parent) else _FsPath(".")
-    if not directory.is_dir():
-        raise GeomechInputError(f"path {str(path)!r}: directory {str(directory)!r} does not exist")
     if title is None:
         title = f"geomech replay: {model.name}"
 
@@ -463,22 +460,20 @@ def replay_html(system, trajectory, path, fps=30, trail_frame=None, title=None):
         commands=json.dumps([_pack(cmd, m) for cmd, m in commands], indent=0),
         camera=json.dumps({"position": eye, "target": target}),
     )
-    _write_atomically(path, document.encode("utf-8"))
+    write_with(path, lambda f: f.write(document.encode("utf-8")))
     return path
 
 
-def _write_atomically(path, payload):
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent or ".")
+def _target(path):
+    """``path`` as a Path, or GeomechInputError if it is not a file path in an existing folder."""
     try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(payload)
-            f.flush()
-            os.fsync(f.fileno())
-        os.chmod(tmp, 0o644)
-        os.replace(tmp, path)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except FileNotFoundError:
-            pass
-        raise
+        target = _FsPath(os.fspath(path))
+    except TypeError:
+        raise GeomechInputError(f"path must be a file path (str or os.PathLike), got {path!r}") from None
+    if target.is_dir():
+        raise GeomechInputError(f"path {str(path)!r} is a folder; replay_html writes one HTML file: give a "
+                                f"file path such as {str(target / 'replay.html')!r}")
+    directory = target.parent if str(target.parent) else _FsPath(".")
+    if not directory.is_dir():
+        raise GeomechInputError(f"path {str(path)!r}: directory {str(directory)!r} does not exist")
+    return target
