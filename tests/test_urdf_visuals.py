@@ -5,6 +5,7 @@ package:// meshes of packages that are not installed) and TIAGo from example-rob
 package folder out of reach."""
 
 import shutil
+import time
 import types
 import warnings
 import xml.etree.ElementTree as ET
@@ -310,7 +311,9 @@ def test_published_robots_replay_without_their_meshes(kind, tmp_path):
     t, q = drive(model)
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
+        clock = time.perf_counter()
         page = replay_html(system, types.SimpleNamespace(t=t, q=q), tmp_path / f"{kind}.html")
+        seconds = time.perf_counter() - clock  # printed for docs/replays.md, not asserted
     (message,) = geomech_warnings(caught)  # one warning, from building the visuals
     meshes = {m.get("filename") for m in ET.parse(urdf).getroot().findall("link/visual/geometry/mesh")}
     assert message.startswith(f"{len(meshes)} mesh file")
@@ -332,7 +335,7 @@ def test_published_robots_replay_without_their_meshes(kind, tmp_path):
     for i, g in enumerate(gmodel.geometryObjects):
         keys = keyframe_placements(clips[rp.visual_path(g.name)])
         np.testing.assert_allclose(keys[::3], expected[:, i], atol=1e-9)
-    print(f"{kind}: {gmodel.ngeoms} objects, {page.stat().st_size / 1e6:.2f} MB")
+    print(f"{kind}: {gmodel.ngeoms} objects, {page.stat().st_size / 1e6:.2f} MB, visuals and replay {seconds:.2f} s")
 
 
 def test_the_racecar_draws_its_four_wheels_and_two_steering_hinges(tmp_path):
