@@ -240,7 +240,7 @@ class _Visuals:
         searched = ", ".join(repr(r) for r in self.roots) or "none"
         for package, files in missing.items():
             parts.insert(0, f"package {package!r} not found in the package folders (searched: {searched}; "
-                            f"pass package_dirs or set ROS_PACKAGE_PATH): its meshes "
+                            f"pass package_dirs (the CLI: --package-dir) or set ROS_PACKAGE_PATH): its meshes "
                             f"{', '.join(repr(f) for f in files)}")
         count = len(self.skipped)
         text = f"{count} mesh file{'s' if count > 1 else ''} of the URDF cannot be drawn and {'are' if count > 1 else 'is'} skipped: "
