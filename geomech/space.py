@@ -382,7 +382,8 @@ class ConfigurationSpace:
     Symbolic maps (casadi SX, any order of derivative): :meth:`integrate_expr` ``(nq,), (nv,) ->
     (nq,)``, :meth:`difference_expr` ``(nq,), (nq,) -> (nv,)``, :meth:`jr_expr` ``(nv, nv)``,
     :meth:`tangent_expr` ``(nq, nv)``. Numeric maps of the same expressions: :meth:`integrate`,
-    :meth:`difference`, :meth:`jr`; and :meth:`neutral`, :meth:`random`,
+    :meth:`difference`, :meth:`jr`, with first derivatives :meth:`difference_derivatives` and
+    :meth:`integrate_derivative`; and :meth:`neutral`, :meth:`random`,
     :meth:`from_coordinates`, :meth:`check`. ``vector_space`` is True when every joint has one
     coordinate (``q (+) w = q + w``, ``Jr = I``).
     """
@@ -472,6 +473,34 @@ class ConfigurationSpace:
     def jr(self, q, v) -> np.ndarray:
         """``Jr(q, v)`` ``(nv, nv)``."""
         return np.array(self._jr_fn(q, v))
+
+    def difference_derivatives(self, q0, q1):
+        """``difference(q0, q1)`` ``(nv,)`` and its derivatives in ``q0`` and ``q1`` ``(nv, nq)``
+        each, exact (automatic differentiation of :meth:`difference_expr`; on a vector space
+        ``q1 - q0``, ``-I``, ``I`` in numpy, which saves a casadi call)."""
+        if self.vector_space:
+            eye = np.eye(self.nv)
+            return np.asarray(q1, float) - np.asarray(q0, float), -eye, eye
+        if getattr(self, "_difference_derivatives_fn", None) is None:
+            a, b = ca.SX.sym("q0", self.nq), ca.SX.sym("q1", self.nq)
+            d = self._difference_sx(a, b)
+            self._difference_derivatives_fn = ca.Function(
+                "difference_derivatives", [a, b], [d, ca.densify(ca.jacobian(d, a)), ca.densify(ca.jacobian(d, b))])
+        d, d0, d1 = self._difference_derivatives_fn(q0, q1)
+        return np.array(d).ravel(), np.array(d0), np.array(d1)
+
+    def integrate_derivative(self, q, v):
+        """``q (+) v`` ``(nq,)`` and its derivative in ``v`` ``(nq, nv)`` in the coordinates ``q``
+        (automatic differentiation of :meth:`integrate_expr`; on a vector space ``q + v``, ``I``)."""
+        if self.vector_space:
+            return np.asarray(q, float) + np.asarray(v, float), np.eye(self.nq)
+        if getattr(self, "_integrate_derivative_fn", None) is None:
+            a, w = ca.SX.sym("q", self.nq), ca.SX.sym("v", self.nv)
+            moved = self._integrate_sx(a, w)
+            self._integrate_derivative_fn = ca.Function(
+                "integrate_derivative", [a, w], [moved, ca.densify(ca.jacobian(moved, w))])
+        moved, d = self._integrate_derivative_fn(q, v)
+        return np.array(moved).ravel(), np.array(d)
 
     def neutral(self) -> np.ndarray:
         """The neutral configuration (Pinocchio's ``neutral``), ``(nq,)``."""
