@@ -449,13 +449,12 @@ class _Problem:
         return min(self.settings["h"], T / MIN_STEPS)
 
     def warm_guess(self, parent, T) -> np.ndarray:
-        """The neighbour's costates ``(nv + k,)`` mapped from its horizon to ``T`` by the time
-        scaling of a rest-to-rest extremal: ``mu -> mu (T_p / T)^3``, ``p_y -> p_y (T_p / T)^2``."""
-        p0 = np.array(parent["p0"], float)
-        ratio = parent["T"] / T
-        p0[:self.nv] *= ratio ** 3
-        p0[self.nv:] *= ratio ** 2
-        return p0
+        """The neighbour's costates ``(nv + k,)`` mapped from its horizon ``T_p`` to ``T`` by the
+        time scaling of a rest-to-rest extremal (:func:`geomech.shooting.continuation.time_scaled_costates`
+        with ``alpha = T / T_p``: ``mu (T_p / T)^3``, ``p_y (T_p / T)^2``)."""
+        from .shooting.continuation import time_scaled_costates
+
+        return time_scaled_costates(parent["p0"], self.nv, T / parent["T"])
 
     def solve(self, key, parent=None) -> dict:
         """Shoot the primitive ``key``: from the parent's costates first (if it succeeded),

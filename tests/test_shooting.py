@@ -31,7 +31,8 @@ from geomech import compiled, integrators, shooting
 from geomech.direct import solve_direct
 from geomech.errors import ConstraintError, GeomechInputError
 from geomech.integrate import time_grid
-from geomech.shooting import BoundaryValueProblem, ShootingResult, _Shooting, shoot
+from geomech.shooting import BoundaryValueProblem, ShootingResult, shoot
+from geomech.shooting.residual import Shooting
 
 H = 0.05
 
@@ -129,7 +130,7 @@ def test_park_leaves_the_symmetric_guess_and_finds_a_mirror_optimum(problems, so
     residual's Jacobian there is singular (the sideways row vanishes), shooting leaves it by a
     perturbation, and starting from the reflected costate gives the reflected optimum."""
     bvp = problems["park"]
-    problem = _Shooting(bvp, integrators.get("midpoint"), 0.1, 1, 1e-15, 50)
+    problem = Shooting(bvp, integrators.get("midpoint"), 0.1, 1, 1e-15, 50)
     r, J = problem(np.zeros(5))
     assert np.abs(J[1]).max() < 1e-14 and abs(r[1] + 1) < 1e-15
     result = solved("park")
@@ -169,7 +170,7 @@ def test_grid_with_a_short_last_step(problems):
                                               ("stormer-verlet", 2)])
 def test_jacobian_is_the_derivative_of_the_discrete_flow(method, segments, paper_ocp):
     bvp = BoundaryValueProblem(paper_ocp, [0.1, -0.2, 0.3, 0.2, -0.1], [1.0, 0.5, 0.4, 0.0, 0.0], 1.0)
-    problem = _Shooting(bvp, integrators.get(method), 0.1, segments, 1e-15, 50)
+    problem = Shooting(bvp, integrators.get(method), 0.1, segments, 1e-15, 50)
     rng = np.random.default_rng(1)
     x = 0.5 * rng.standard_normal(problem.size)
     r, J = problem(x)
@@ -177,6 +178,40 @@ def test_jacobian_is_the_derivative_of_the_discrete_flow(method, segments, paper
     fd = np.column_stack([(problem(x + eps * e)[0] - problem(x - eps * e)[0]) / (2 * eps)
                           for e in np.eye(x.size)])
     assert np.abs(J - fd).max() < 1e-7 * max(1.0, np.abs(J).max())
+
+
+def test_jacobian_on_a_lie_group_is_the_derivative_of_the_discrete_flow():
+    """The diff drive (SE(2) root, two SO(2) wheels) in two segments: the continuity gaps and the
+    boundary go through the space's difference and (+) and their derivatives
+    (ConfigurationSpace.difference_derivatives, integrate_derivative)."""
+    system = gm.models.diff_drive()
+    ocp = gm.OptimalControlProblem(system)
+    start = (system.configuration([0.1, -0.2, 0.3, 0.5, -0.4]), [0.2, -0.1])
+    goal = (system.configuration([1.0, 0.5, 2.9, 3.0, 1.0]), [0.0, 0.0])
+    problem = Shooting(BoundaryValueProblem(ocp, start, goal, 1.0), integrators.get("midpoint"), 0.1, 2, 1e-15, 50,
+                       "python")
+    rng = np.random.default_rng(2)
+    x = 0.3 * rng.standard_normal(problem.size)
+    r, J = problem(x)
+    eps = 1e-6
+    fd = np.column_stack([(problem(x + eps * e)[0] - problem(x - eps * e)[0]) / (2 * eps)
+                          for e in np.eye(x.size)])
+    assert np.abs(J - fd).max() < 1e-7 * max(1.0, np.abs(J).max())
+    space = system.space
+    q0, q1 = system.random_configuration(3), system.random_configuration(4)
+    d, d0, d1 = space.difference_derivatives(q0, q1)
+    np.testing.assert_allclose(d, space.difference(q0, q1), atol=1e-15)
+    moved, dv = space.integrate_derivative(q0, d)
+    np.testing.assert_allclose(moved, q1, atol=1e-12)
+    v = 0.1 * rng.standard_normal(system.nv)
+    fd_v = np.column_stack([(space.integrate(q0, v + eps * e) - space.integrate(q0, v - eps * e)) / (2 * eps)
+                            for e in np.eye(system.nv)])
+    np.testing.assert_allclose(space.integrate_derivative(q0, v)[1], fd_v, atol=1e-8)
+    # along a tangent direction of q1: d difference(q0, q1 (+) w) / dw = d1 T(q1)
+    fd_1 = np.column_stack([(space.difference(q0, space.integrate(q1, eps * e))
+                             - space.difference(q0, space.integrate(q1, -eps * e))) / (2 * eps)
+                            for e in np.eye(system.nv)])
+    np.testing.assert_allclose(d1 @ space.integrate_derivative(q1, np.zeros(system.nv))[1], fd_1, atol=1e-8)
 
 
 @pytest.mark.parametrize("method", ["rk4", "stormer-verlet", "gauss2"])

@@ -1,0 +1,136 @@
+"""The shooting driver: :func:`shoot` checks its arguments, runs the direct solve and, if that
+fails, the continuation in ``T``, and judges the solution's trajectory."""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from ..arguments import check_newton_options
+from ..checks import as_vector, positive_integer, real_number
+from ..errors import GeomechInputError
+from ..integrate import check_arguments
+from ..integrators.base import NEWTON_MAX_ITER, NEWTON_TOL
+from .continuation import Horizons, continuation as continue_in_T
+from .problem import BoundaryValueProblem
+from .residual import assemble
+from .result import ShootingResult
+from .solver import inf_norm, levenberg_marquardt
+from .tolerances import TOLERANCES
+
+__all__ = ["SHOOTING_BACKENDS", "shoot"]
+
+#: how shoot computes the flow and its Jacobian (see shoot)
+SHOOTING_BACKENDS = ("adaptive", "c", "python")
+
+
+def shoot(bvp: BoundaryValueProblem, method="midpoint", h=0.05, segments: int = 1, p0=None, *,
+          tol: float = TOLERANCES.shoot, max_iter: int = 100, continuation: bool = True,
+          max_perturbations: int = 4, newton_tol=NEWTON_TOL, newton_max_iter=NEWTON_MAX_ITER,
+          backend: str = "adaptive") -> ShootingResult:
+    """Solve ``bvp`` by single (``segments = 1``) or multiple shooting with ``method`` and step ``h``.
+
+    Parameters
+    ----------
+    bvp : BoundaryValueProblem
+    method : a registered integrator name or an Integrator (default ``"midpoint"``).
+    h : step of the grid ``time_grid(T, h)``.
+    segments : number of shooting segments, ``1 <= segments <= steps``.
+    p0 : ``(N,)`` guess of ``(mu, p_y)(0)``; default zero. ``"direct"``: the multipliers of a
+        coarse trapezoidal collocation solve (:func:`geomech.direct.initial_costates`, about 0.1
+        s), which leads shooting to one optimum of a maneuver between mirror-image optima
+        without perturbations. For multiple shooting the segment states start with ``(q, y)``
+        on the interpolation from start to goal (``(+)`` and ``difference``) and costates ``p0``.
+    tol : the inf-norm of the residual at which the solve stops (default ``TOLERANCES.shoot``,
+        1e-11; :mod:`geomech.shooting.tolerances`).
+    max_iter : Levenberg-Marquardt iterations of the direct solve; the continuation in ``T``
+        gets ``3 max_iter`` more in all.
+    continuation : try the continuation in ``T`` when the direct solve fails.
+    max_perturbations : deterministic perturbations allowed per solve (see the module text).
+    newton_tol, newton_max_iter : tolerance and cap of Newton inside implicit steps.
+    backend : how the flow and its Jacobian are computed. ``"adaptive"`` (default): by the
+        compiled flow (:func:`geomech.compiled.flow_compiled`, one C call per segment) when its
+        library is in memory or in the cache; else it is compiled in the background while the
+        Python step Jacobians are used, and the solve switches to it when it is loaded.
+        The compile starts once the Python step Jacobians of the problem and method have taken a
+        quarter of its estimated compile time (see :func:`geomech.compiled.flow_compiled`).
+        ``"c"``: compile first (and wait). ``"python"``: the Python step Jacobians only. The
+        paths agree to round-off (the tests check 1e-12).
+
+    Returns
+    -------
+    ShootingResult
+        Never raises for a failure to converge or a flow that breaks down: ``success = False``
+        with the best iterate, its residual and a message. Bad input raises
+        :class:`~geomech.errors.GeomechInputError`.
+    """
+    if not isinstance(bvp, BoundaryValueProblem):
+        raise GeomechInputError(f"bvp must be a BoundaryValueProblem, got {type(bvp).__name__}")
+    integrator = check_arguments(bvp.ocp, method)
+    for name, value in (("h", h), ("tol", tol)):
+        number = real_number(value, name)
+        if not np.isfinite(number) or number <= 0:
+            raise GeomechInputError(f"{name} must be a finite number > 0, got {name} = {value!r}")
+    h, tol = float(h), float(tol)
+    segments, max_iter = positive_integer(segments, "segments"), positive_integer(max_iter, "max_iter")
+    max_perturbations = positive_integer(max_perturbations, "max_perturbations", low=0)
+    if not isinstance(continuation, (bool, np.bool_)):
+        raise GeomechInputError(f"continuation must be True or False, got {continuation!r}")
+    newton_tol, newton_max_iter = check_newton_options(newton_tol, newton_max_iter,
+                                                       ("newton_tol", "newton_max_iter"))
+    if backend not in SHOOTING_BACKENDS:
+        raise GeomechInputError(f"backend must be one of {SHOOTING_BACKENDS}, got {backend!r}")
+    N = bvp.ocp.N
+    clock = time.perf_counter()
+    warm = ""
+    if isinstance(p0, str):
+        if p0 != "direct":
+            raise GeomechInputError(f"p0 must be an (N,) = ({N},) array of costates, None or 'direct', got {p0!r}")
+        from ..direct import initial_costates
+
+        p0, _ = initial_costates(bvp)
+        warm = "p0 from a coarse direct solve; " if p0 is not None else "p0 = 0 (the coarse direct solve failed); "
+    p0 = np.zeros(N) if p0 is None else as_vector(p0, N, "p0")
+    horizons = Horizons(bvp, integrator, float(h), int(segments), newton_tol, newton_max_iter, backend)
+    problem = horizons(1.0)
+    x0 = problem.unknowns(p0)
+
+    solve = levenberg_marquardt(problem, x0, tol, max_iter, max_perturbations)
+    iterations, evaluations, perturbations, steps = solve.iterations, solve.evaluations, solve.perturbations, 0
+    history, message = list(solve.history), solve.status
+    if not solve.converged and continuation:
+        cont = continue_in_T(horizons, x0, tol, max_iter, max_perturbations, 3 * max_iter)
+        iterations += cont.iterations
+        evaluations += cont.evaluations
+        perturbations += cont.perturbations
+        steps = cont.steps
+        message = f"{solve.status}; {cont.status}"
+        if cont.converged:
+            message = f"{cont.status}; the direct solve had {solve.status}"
+            history += cont.history
+            solve = cont
+    if solve.r is None:  # the flow of the initial guess itself failed, nothing better was found
+        return ShootingResult(bvp=bvp, success=False, message=f"FAILED: {message}", p0=p0,
+                              trajectory=None, residual=float("inf"), boundary_residual=np.full(N, np.nan),
+                              iterations=iterations, evaluations=evaluations, method=integrator.name,
+                              h=float(h), segments=int(segments), perturbations=perturbations,
+                              continuation_steps=steps, seconds=time.perf_counter() - clock, history=history)
+    W = problem.initial_states(solve.x)
+    trajectory, residual, boundary = assemble(problem, W, newton_tol, newton_max_iter, problem.run_of(solve.x))
+    if trajectory is None:  # cannot happen for an iterate whose flow was computed; kept as a check
+        success, message = False, f"{message}; {residual}"
+        residual, boundary = inf_norm(solve.r), np.full(N, np.nan)
+    else:
+        # the trajectory is integrated anew (the reference loop): it may miss by the round-off of
+        # the flow, which grows with the size of the state, not by more
+        scale = max(1.0, float(np.abs(trajectory.z).max()))
+        success = bool(solve.converged and residual <= max(tol, TOLERANCES.integrated * scale))
+        if solve.converged and not success:
+            message = f"{message}; but the integrated trajectory misses by {residual:.2e}"
+    return ShootingResult(bvp=bvp, success=success, message=f"{'success' if success else 'FAILED'}: {warm}{message}",
+                          p0=W[0, -N:].copy(), trajectory=trajectory, residual=float(residual),
+                          boundary_residual=boundary, iterations=iterations, evaluations=evaluations,
+                          method=integrator.name, h=float(h), segments=int(segments),
+                          perturbations=perturbations, continuation_steps=steps,
+                          seconds=time.perf_counter() - clock, history=history)
