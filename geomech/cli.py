@@ -1,4 +1,4 @@
-"""The ``geomech`` command line: ``reproduce``, ``simulate`` and ``solve``.
+"""The ``geomech`` command line: ``reproduce``, ``simulate``, ``solve`` and ``primitives``.
 
 Exit codes: 0 done; 1 a solver failed (for ``reproduce``: at least one method failed; the
 others are kept); 2 bad input (arguments, files, the output folder), one line on stderr and no
@@ -45,12 +45,15 @@ class _Terminated(KeyboardInterrupt):
 
 
 class _Progress:
-    """A one-line progress indication on stderr (quiet when stderr is not a terminal: one
-    line per method). ``progress(name, 0, total)`` starts the clock of ``name``."""
+    """The one progress indication of the command line, on stderr: a line rewritten in place on a
+    terminal; elsewhere (a log, a pipe) no ``\\r`` updates, one line per task when it is done.
+    ``progress(name, done, total)`` counts ``unit`` (steps, solves) of the task ``name``;
+    ``progress(name, 0, total)`` starts its clock."""
 
-    def __init__(self, stream=None):
+    def __init__(self, stream=None, unit="steps"):
         self.stream = sys.stderr if stream is None else stream
         self.tty = self.stream.isatty()
+        self.unit = unit
         self.start = {}
         self.open_line = False
 
@@ -58,12 +61,13 @@ class _Progress:
         if done == 0 or name not in self.start:
             self.start[name] = time.perf_counter()
         if self.tty:
-            self.stream.write(f"\r  {name:<26} {100 * done / max(total, 1):5.1f}% ({done}/{total} steps)")
+            self.stream.write(f"\r  {name:<26} {100 * done / max(total, 1):5.1f}% ({done}/{total} {self.unit})")
             self.open_line = done != total
             if done == total:
                 self.stream.write("\n")
         elif done == total:
-            self.stream.write(f"  {name:<26} done: {total} steps in {time.perf_counter() - self.start[name]:.2f} s\n")
+            self.stream.write(f"  {name:<26} done: {total} {self.unit} in "
+                              f"{time.perf_counter() - self.start[name]:.2f} s\n")
         self.stream.flush()
 
     def log(self, message):
@@ -265,6 +269,50 @@ def cmd_solve(args):
     return 0 if result.success else 1
 
 
+def configure_primitives_parser(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
+    """The arguments of ``geomech primitives CONFIG.toml --out DIR [--scheduler ADDRESS]
+    [--workers N] [--no-figures]`` on ``parser`` (a sub-parser), with ``func``."""
+    parser.add_argument("config", help="library config (TOML), e.g. examples/primitives_sleigh.toml")
+    parser.add_argument("--out", default="geomech-primitives", help="output folder (default ./geomech-primitives)")
+    parser.add_argument("--scheduler", metavar="ADDRESS",
+                        help="a running dask scheduler, e.g. tcp://10.0.0.5:8786 (default: a local cluster)")
+    parser.add_argument("--workers", type=int, default=None, metavar="N",
+                        help="worker processes of the local cluster (default 2; not with --scheduler)")
+    parser.add_argument("--no-figures", action="store_true", help="write output.json only")
+    parser.set_defaults(func=cmd_primitives)
+    return parser
+
+
+def cmd_primitives(args):
+    """``geomech primitives``: a library for a state-lattice planner (:mod:`geomech.primitives`)."""
+    from .primitives import connect, generate, load_config, write
+    from .primitives.worker import worker_problem
+
+    settings = load_config(args.config)
+    worker_problem(settings)  # the model: a planar base, parameters, constraints, checked before any solve
+    if args.scheduler is not None and args.workers is not None:
+        raise GeomechInputError("--workers applies to the local cluster only, not with --scheduler")
+    client, cluster = connect(args.scheduler, 2 if args.workers is None else args.workers)
+    clock = time.perf_counter()
+    progress = _Progress(unit="solves")
+    try:
+        doc = generate(settings, client, progress=lambda done, total: progress("primitives", done, total))
+    finally:
+        client.close()
+        if cluster is not None:
+            cluster.close()
+    seconds = time.perf_counter() - clock
+    paths = write(doc, args.out, figures=not args.no_figures)
+    g = doc["geomech"]
+    print(f"{doc['lattice_metadata']['number_of_trajectories']} primitives ({g['first_quadrant_kept']} in the first "
+          f"quadrant, {len(g['pruned'])} pruned) from {g['solves']} solves ({g['warm_starts']} warm-started, "
+          f"{len(g['failed'])} failed) in {seconds:.1f} s")
+    print(g["symmetry"])
+    for path in paths:
+        print(f"wrote {path}")
+    return 0
+
+
 def build_parser():
     from . import __version__, integrators
     from .problem import ROOTS
@@ -327,9 +375,7 @@ def build_parser():
     p.add_argument("--no-replay", action="store_true", help="do not write replay.html")
     p.set_defaults(func=cmd_solve)
 
-    from . import primitives
-
-    primitives.configure_parser(sub.add_parser(
+    configure_primitives_parser(sub.add_parser(
         "primitives", help="build a motion-primitive library for a state-lattice planner (Nav2 output.json)"))
     return parser
 

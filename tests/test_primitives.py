@@ -6,7 +6,6 @@ The libraries are tiny (8 headings, reach 2-3 cells, h = 0.1) so the module runs
 minute; bench/primitives.py builds the 16-heading ones.
 """
 
-import argparse
 import json
 import math
 import os
@@ -17,6 +16,9 @@ import numpy as np
 import pytest
 
 import geomech.primitives as P
+from geomech import cli
+from geomech.primitives import lattice, solve, symmetry
+from geomech.primitives.worker import worker_problem
 from geomech.errors import GeomechInputError
 
 RES = 0.05
@@ -53,7 +55,7 @@ def test_heading_angles_are_the_lattice_convention():
     np.testing.assert_allclose(P.heading_angles(8), np.arange(8) * math.pi / 4, atol=1e-15)
     for n in (8, 16, 32):
         for index, angle in enumerate(P.heading_angles(n)):
-            i, j = P._direction(n, index)  # a straight primitive along the heading ends on a grid point
+            i, j = lattice.direction(n, index)  # a straight primitive along the heading ends on a grid point
             assert math.gcd(i, j) == 1 and abs(math.atan2(j, i) % (2 * math.pi) - angle) < 1e-12
 
 
@@ -64,14 +66,14 @@ def test_candidates_are_mapped_to_themselves_by_the_symmetries():
     present = set(keys)
     for key in keys:
         assert 0 <= key[0] < 4
-        for image, _ in P._images(key, 16, True):
-            rotated = next(P._rotate(image, 16, r) for r in range(4) if P._rotate(image, 16, r)[0] < 4)
+        for image, _ in symmetry.images(key, 16, True):
+            rotated = next(symmetry.rotate(image, 16, r) for r in range(4) if symmetry.rotate(image, 16, r)[0] < 4)
             assert rotated in present
-    reps, origin = P._orbits(keys, 16, True)
+    reps, origin = symmetry.orbits(keys, 16, True)
     assert len(reps) < 0.6 * len(keys)
     for key, (rep, (r, m)) in origin.items():
-        image = P._reflect(rep, 16) if m else rep
-        assert P._rotate(image, 16, r) == key
+        image = symmetry.reflect(rep, 16) if m else rep
+        assert symmetry.rotate(image, 16, r) == key
 
 
 def test_arc_and_line_is_tangent_and_ends_on_the_pose():
@@ -159,7 +161,7 @@ def test_rotated_primitives_are_the_rotations_of_the_solved_ones(serial):
     for key, p in by_key.items():
         if key[0] >= n // 4:
             continue
-        q = by_key[P._rotate(key, n, 1)]
+        q = by_key[symmetry.rotate(key, n, 1)]
         a, b = np.array(p["poses"]), np.array(q["poses"])
         np.testing.assert_allclose(b[:, 0], -a[:, 1], atol=1e-12)
         np.testing.assert_allclose(b[:, 1], a[:, 0], atol=1e-12)
@@ -169,7 +171,7 @@ def test_rotated_primitives_are_the_rotations_of_the_solved_ones(serial):
 def test_mirrored_primitive_is_the_solution_of_the_mirrored_problem(serial):
     """The image by reflection equals a direct solve of the reflected maneuver."""
     settings = P.load_config(config())
-    problem = P._problem(settings)
+    problem = worker_problem(settings)
     mirrored = [p for p in serial["primitives"] if p["geomech"]["source"] == "mirrored" and p["start_angle_index"] < 2]
     assert mirrored
     H = P.heading_angles(8)
@@ -185,12 +187,12 @@ def test_mirrored_primitive_is_the_solution_of_the_mirrored_problem(serial):
 
 def test_mirror_check_rejects_a_wrong_reflection(monkeypatch):
     settings = P.load_config(config())
-    problem = P._problem(settings)
+    problem = worker_problem(settings)
     keys = P.candidates(settings)
-    assert P._mirror_check(problem, keys)[0]
+    assert symmetry.mirror_check(problem, keys)[0]
     # a "reflection" that keeps the heading is no symmetry of the sleigh: the check must see it
-    monkeypatch.setattr(P, "_mirror_maps", lambda problem: (np.diag([1.0, -1.0, 1.0]), np.diag([1.0, -1.0, 1.0])))
-    symmetric, note = P._mirror_check(problem, keys)
+    monkeypatch.setattr(symmetry, "mirror_maps", lambda problem: (np.diag([1.0, -1.0, 1.0]), np.diag([1.0, -1.0, 1.0])))
+    symmetric, note = symmetry.mirror_check(problem, keys)
     assert not symmetric and "not symmetric" in note
 
 
@@ -300,10 +302,7 @@ def test_a_worker_killed_mid_run_is_survived(cluster):
 # -- the command line and bad input ---------------------------------------------------------------
 
 def _parser():
-    parser = argparse.ArgumentParser(prog="geomech")
-    sub = parser.add_subparsers(dest="command", required=True)
-    P.configure_parser(sub.add_parser("primitives"))
-    return parser
+    return cli.build_parser()
 
 
 def _toml(tmp_path, **changes):
@@ -324,12 +323,21 @@ def _toml(tmp_path, **changes):
 def test_command_line_writes_the_library(tmp_path, capsys):
     path = _toml(tmp_path)
     args = _parser().parse_args(["primitives", str(path), "--out", str(tmp_path / "out"), "--workers", "1"])
-    assert args.func is P.cmd_primitives and args.workers == 1 and args.scheduler is None
+    assert args.func is cli.cmd_primitives and args.workers == 1 and args.scheduler is None
     assert args.func(args) == 0
     doc = json.loads((tmp_path / "out" / "output.json").read_text())
     assert doc["lattice_metadata"]["num_of_headings"] == 8
     assert (tmp_path / "out" / "all_trajectories.png").is_file()
     assert "primitives" in capsys.readouterr().out
+
+
+def test_the_command_line_parts_moved_to_cli_with_their_old_names_deprecated():
+    with pytest.warns(DeprecationWarning, match="geomech.cli.cmd_primitives"):
+        assert P.cmd_primitives is cli.cmd_primitives
+    with pytest.warns(DeprecationWarning, match="geomech.cli.configure_primitives_parser"):
+        assert P.configure_parser is cli.configure_primitives_parser
+    with pytest.raises(AttributeError):
+        P.no_such_name
 
 
 @pytest.mark.parametrize("changes, match", [
@@ -394,7 +402,7 @@ def test_a_wheeled_model_leaves_its_wheels_free():
 
 
 def test_unreachable_scheduler_is_an_input_error(tmp_path, monkeypatch):
-    monkeypatch.setattr(P, "CONNECT_TIMEOUT", 1.0)
+    monkeypatch.setattr(solve, "CONNECT_TIMEOUT", 1.0)
     out = tmp_path / "out"
     args = _parser().parse_args(["primitives", str(_toml(tmp_path)), "--out", str(out),
                                  "--scheduler", "tcp://127.0.0.1:9"])
@@ -427,7 +435,7 @@ def test_a_sleigh_with_a_rotor_cruises_along_any_heading(tmp_path):
     urdf.write_text(text.replace("</robot>", ROTOR))
     settings = P.load_config(config(model=str(urdf), parameters={}, reach=0.1, mirror=False,
                                     constraint=[{"type": "knife_edge", "frame": "blade", "axis": "-y"}]))
-    problem = P._problem(settings)
+    problem = worker_problem(settings)
     system = problem.system
     assert (system.nq, system.nv, system.base_kind) == (5, 4, "xy_theta")
     for heading in (0.0, math.pi / 4, math.pi / 2 + 0.3):
@@ -440,4 +448,4 @@ def test_a_sleigh_with_a_rotor_cruises_along_any_heading(tmp_path):
     assert data["success"], data["message"]
     end = problem.poses(np.array(data["z"])[:, :system.nq])[-1]
     H = P.heading_angles(8)
-    np.testing.assert_allclose(end, [key[1] * RES, key[2] * RES, H[1] + P._wrap(H[key[3]] - H[1])], atol=1e-9)
+    np.testing.assert_allclose(end, [key[1] * RES, key[2] * RES, H[1] + lattice.wrap(H[key[3]] - H[1])], atol=1e-9)

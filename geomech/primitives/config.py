@@ -1,0 +1,177 @@
+"""The config of a motion-primitive library: :func:`load_config` checks every field before any work."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+from .. import integrators
+from .. import problem as problem_files
+from ..errors import GeomechInputError
+
+__all__ = ["MIN_STEPS", "load_config", "settings_key"]
+
+#: fewest integration steps per primitive (a short primitive gets ``h = T / MIN_STEPS``)
+MIN_STEPS = 8
+#: the config's fields; the required ones
+_FIELDS = ("model", "parameters", "constraint", "root", "grid_resolution", "num_of_headings", "reach", "max_turn",
+           "method", "h", "tol", "max_iter", "prune_factor", "prune_by", "warm_start", "mirror", "duration",
+           "boundary")
+_REQUIRED = ("model", "grid_resolution", "num_of_headings", "reach", "duration")
+
+
+def load_config(config) -> dict:
+    """The checked settings of a library, from a dict or a TOML file.
+
+    Fields (``docs/primitives.md`` has the full table)::
+
+        model = "sleigh"                # a name of geomech.problem.MODELS, or PATH.urdf
+        [parameters]                    # built-in model parameters (sleigh: m, J, a)
+        root = "planar"                 # URDF only: absent | "planar" | "free-flyer"
+        [[constraint]]                  # URDF only: knife_edge / rolling tables
+        grid_resolution = 0.05          # m, > 0
+        num_of_headings = 16            # a multiple of 8
+        reach = 0.5                     # m, >= grid_resolution
+        max_turn = "pi/4"               # largest heading change of a primitive, (0, pi/2]
+        method = "midpoint"; h = 0.05   # integrator and step (at least MIN_STEPS steps)
+        tol = 1e-10; max_iter = 100     # shooting
+        prune_factor = 1.1              # >= 1 (see prune)
+        prune_by = "effort"             # the cost pruning compares: "effort" (int C dt) or "length"
+        mirror = "auto"                 # "auto" (checked numerically) or false
+        warm_start = true               # first from the neighbour's costates (false: from p0 = 0 only)
+        [duration]                      # T = 2.0, or speed = 0.5 (m/s) and yaw_rate = 1.0 (rad/s)
+        [boundary]                      # velocity = "rest" | "cruise"; speed (cruise, m/s)
+
+    Returns a plain dict (JSON-serialisable; the key of the worker-side cache). Raises
+    GeomechInputError naming the field for any bad input, before any work.
+    """
+    helpers = problem_files
+    fail, finite, integer = helpers._fail, helpers._finite, helpers._integer
+    base = Path.cwd()
+    if isinstance(config, (str, Path)):
+        path = Path(config)
+        data = helpers.read_toml(path, "config", "config file")
+        base = path.resolve().parent
+    elif isinstance(config, dict):
+        data = dict(config)
+    else:
+        raise GeomechInputError(f"config must be a dict or the path of a TOML file, got {type(config).__name__}")
+    unknown = sorted(set(data) - set(_FIELDS))
+    if unknown:
+        fail(unknown[0], f"unknown field; the fields are {', '.join(_FIELDS)}")
+    for name in _REQUIRED:
+        if name not in data:
+            fail(name, "missing")
+    out = {}
+    model = data["model"]
+    if not isinstance(model, str) or not model:
+        fail("model", f"must be a model name ({', '.join(helpers.MODELS)}) or the path of a URDF, got {model!r}")
+    parameters = data.get("parameters", {})
+    if not isinstance(parameters, dict):
+        fail("parameters", f"must be a table of model parameters, got {parameters!r}")
+    if model in helpers.MODELS:
+        allowed = helpers.MODELS[model][1]
+        for key in parameters:
+            if key not in allowed:
+                fail(f"parameters.{key}", f"not a parameter of the {model} model; its parameters: {', '.join(allowed)}")
+        for key in ("constraint", "root"):
+            if data.get(key) is not None:
+                fail(key, f"only for a URDF model; {model!r} has its own")
+        out["model"] = model
+        out["parameters"] = {k: finite(v, f"parameters.{k}") for k, v in sorted(parameters.items())}
+        out["constraint"], out["root"] = None, None
+    else:
+        path = Path(model)
+        if path.suffix.lower() != ".urdf":
+            fail("model", f"must be one of {', '.join(repr(m) for m in helpers.MODELS)} or a path to a .urdf "
+                          f"file, got {model!r}")
+        path = path if path.is_absolute() else base / path
+        if not path.is_file():
+            fail("model", f"no URDF file {str(path)!r}")
+        if parameters:
+            fail("parameters", "applies to the built-in models only")
+        if not isinstance(data.get("constraint"), list) or not data["constraint"]:
+            fail("constraint", "a URDF model needs its [[constraint]] tables (type = 'knife_edge' | 'rolling')")
+        root = data.get("root")
+        if root not in (None, "planar", "free-flyer"):
+            fail("root", f"must be 'planar' or 'free-flyer' (or absent), got {root!r}")
+        out["model"], out["parameters"] = str(path), {}
+        out["constraint"], out["root"] = data["constraint"], root
+
+    res = out["grid_resolution"] = finite(data["grid_resolution"], "grid_resolution", positive=True)
+    n = data["num_of_headings"]
+    if isinstance(n, bool) or not isinstance(n, int) or n < 8 or n % 8:
+        fail("num_of_headings", f"must be a multiple of 8 (8, 16, 32, ...: the headings are atan2 of grid "
+                                f"offsets on a square), got {n!r}")
+    out["num_of_headings"] = n
+    reach = out["reach"] = finite(data["reach"], "reach", positive=True)
+    if reach < res * (1 - 1e-12):
+        fail("reach", f"{reach:g} m is below one grid cell ({res:g} m); give a reach of at least "
+                      f"grid_resolution, typically 5-10 cells")
+    max_turn = out["max_turn"] = finite(data.get("max_turn", "pi/4"), "max_turn", positive=True)
+    if max_turn > math.pi / 2 + 1e-12:
+        fail("max_turn", f"must be in (0, pi/2], got {max_turn:g}")
+    method = data.get("method", "midpoint")
+    if not isinstance(method, str) or method not in integrators.available():
+        fail("method", f"must be one of {', '.join(integrators.available())}, got {method!r}")
+    out["method"] = method
+    out["h"] = finite(data.get("h", 0.05), "h", positive=True)
+    out["tol"] = finite(data.get("tol", 1e-10), "tol", positive=True)
+    out["max_iter"] = integer(data.get("max_iter", 100), "max_iter")
+    factor = out["prune_factor"] = finite(data.get("prune_factor", 1.1), "prune_factor")
+    if factor < 1:
+        fail("prune_factor", f"must be >= 1 (1 keeps every primitive cheaper than any join), got {factor:g}")
+    prune_by = data.get("prune_by", "effort")
+    if prune_by not in ("effort", "length"):
+        fail("prune_by", f"must be \"effort\" (geomech's int C dt) or \"length\" (the planner's), got {prune_by!r}")
+    out["prune_by"] = prune_by
+    mirror = data.get("mirror", "auto")
+    if mirror not in ("auto", False):
+        fail("mirror", f"must be \"auto\" (used if the model is checked left-right symmetric) or false, got {mirror!r}")
+    out["mirror"] = mirror
+    warm = data.get("warm_start", True)
+    if not isinstance(warm, bool):
+        fail("warm_start", f"must be true or false, got {warm!r}")
+    out["warm_start"] = warm
+
+    duration = data["duration"]
+    if not isinstance(duration, dict) or not duration:
+        fail("duration", "must be a table: T = 2.0 (fixed), or speed = 0.5 (m/s) with optional yaw_rate (rad/s)")
+    extra = sorted(set(duration) - {"T", "speed", "yaw_rate"})
+    if extra:
+        fail(f"duration.{extra[0]}", "unknown field; give T, or speed and yaw_rate")
+    if ("T" in duration) == ("speed" in duration):
+        fail("duration", "give exactly one of T (a fixed horizon) and speed (T from the path length)")
+    if "T" in duration:
+        if "yaw_rate" in duration:
+            fail("duration.yaw_rate", "only with speed (T = max(length / speed, |turn| / yaw_rate))")
+        out["duration"] = {"T": finite(duration["T"], "duration.T", positive=True)}
+    else:
+        out["duration"] = {"speed": finite(duration["speed"], "duration.speed", positive=True),
+                           "yaw_rate": finite(duration.get("yaw_rate", 1.0), "duration.yaw_rate", positive=True)}
+
+    boundary = data.get("boundary", {"velocity": "rest"})
+    if not isinstance(boundary, dict):
+        fail("boundary", "must be a table: velocity = \"rest\" or velocity = \"cruise\" with speed (m/s)")
+    extra = sorted(set(boundary) - {"velocity", "speed"})
+    if extra:
+        fail(f"boundary.{extra[0]}", "unknown field; give velocity and (for cruise) speed")
+    velocity = boundary.get("velocity", "rest")
+    if velocity not in ("rest", "cruise"):
+        fail("boundary.velocity", f"must be \"rest\" or \"cruise\", got {velocity!r}")
+    if velocity == "rest":
+        if "speed" in boundary:
+            fail("boundary.speed", "only for velocity = \"cruise\"")
+        out["boundary"] = {"velocity": "rest"}
+    else:
+        default = out["duration"].get("speed")
+        if "speed" not in boundary and default is None:
+            fail("boundary.speed", "required for a cruise boundary with a fixed T")
+        out["boundary"] = {"velocity": "cruise",
+                           "speed": finite(boundary.get("speed", default), "boundary.speed", positive=True)}
+    return out
+
+
+def settings_key(settings) -> str:
+    return json.dumps(settings, sort_keys=True)

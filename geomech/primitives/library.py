@@ -1,0 +1,53 @@
+"""Building a library: :func:`generate`, from the config to the document."""
+
+from __future__ import annotations
+
+from .config import load_config
+from .lattice import candidates
+from .nav2 import document
+from .post import primitive_entry, prune
+from .solve import neighbours, run_solves
+from .symmetry import mirror_check, orbits
+from .worker import worker_problem
+
+__all__ = ["generate"]
+
+
+def generate(config, client=None, *, progress=None) -> dict:
+    """Build a primitive library: the contents of Nav2's ``output.json`` (a dict).
+
+    Parameters
+    ----------
+    config : dict or path of a TOML file (see :func:`load_config`).
+    client : a ``distributed.Client`` (each solve a task) or None (in-process, the same tasks in
+        the same order: the same numbers).
+    progress : optional callable ``(solves_done, solves_total)``.
+
+    Raises GeomechInputError for bad input (before any solve) and SolverError if a start
+    heading is left without any primitive (every solve from it failed).
+    """
+    settings = load_config(config)
+    problem = worker_problem(settings)
+    n = settings["num_of_headings"]
+    in_place = settings["boundary"]["velocity"] == "rest" and problem.can_turn_in_place()
+    keys = candidates(settings, turn_in_place=in_place)
+    symmetric, note = mirror_check(problem, keys)
+    reps, origin = orbits(keys, n, symmetric)
+    order, parent = neighbours(reps)
+    if not settings["warm_start"]:
+        parent = dict.fromkeys(order)
+    results = run_solves(settings, order, parent, client, progress)
+
+    entries, failed = {}, []
+    for key in keys:
+        rep = origin[key][0]
+        data = results[rep]
+        if data["success"]:
+            entries[key] = primitive_entry(problem, key, data, origin[key])
+        elif rep == key:
+            failed.append({"key": list(key), "message": data["message"], "residual": data["residual"]})
+    failed_images = sorted(list(k) for k in keys if not results[origin[k][0]]["success"] and origin[k][0] != k)
+    kept, dropped = prune(entries, n, settings["prune_factor"], settings["prune_by"])
+    return document(settings, problem, entries, kept, dropped, failed, failed_images,
+                    {"candidates": len(keys), "solves": len(order), "mirror": note,
+                     "warm_starts": sum(1 for d in results.values() if d["start"] == "warm")})
