@@ -286,7 +286,7 @@ def test_a_worker_killed_mid_run_is_survived(cluster):
     killed = []
 
     def progress(done, total):
-        if not killed:  # kill the worker with the most solves on it
+        if done and not killed:  # after the first solve (0 is the start): kill the worker with the most solves on it
             processing = cluster.processing()
             address = max(processing, key=lambda a: len(processing[a]))
             os.kill(pids[address], signal.SIGKILL)
