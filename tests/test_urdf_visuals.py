@@ -22,8 +22,8 @@ from geomech.viz import replay as rp
 from geomech.viz import replay_html
 
 from test_replay import (by_type, chromium_screenshot, clips_of, decode_commands, embedded,
-                         keyframe_placements, near, needs_chromium, placements_at, tiago_or_skip,
-                         write_ascii_stl, write_binary_stl, write_obj)
+                         keyframe_placements, near, needs_chromium, placements_at, tiago_or_skip)
+from test_replay_meshes import write_ascii_stl, write_binary_stl, write_obj
 
 ROBOTS = Path(__file__).resolve().parent / "robots"
 
