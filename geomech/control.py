@@ -5,13 +5,16 @@ Controlled system on ``D`` in adapted coordinates ``xi = (q, y)``::
     qdot = rho(q) y,    ydot = F(q, y) + B(q) u
 
 Cost ``C(q, y, u)`` (default ``1/2 u^T u``), regular iff ``d2C/du2`` is invertible. With the
-costates ``(mu, p_y)`` (``mu`` ``(nv,)`` pairs with velocities ``v``) and the state
-``z = (q, y, mu, p_y)`` of size ``nz = nq + k + nv + k``, the (normal) Pontryagin Hamiltonian is::
+costates ``(mu, p_y)`` (``mu`` ``(n,)`` pairs with the chart velocities: ``v`` itself, ``n = nv``, or on
+a configuration manifold ``N = {g = 0}`` the ``n = nv - h`` independent velocities ``E_I^T v`` of its
+chart, :mod:`geomech.manifold`) and the state ``z = (q, y, mu, p_y)`` of size ``nz = nq + k + n + k``,
+the (normal) Pontryagin Hamiltonian is (``rho`` read ``E_I^T rho`` on ``N``)::
 
     H(z) = mu^T rho(q) y + p_y^T (F(q, y) + B u*) - C(q, y, u*),   dC/du (q, y, u*) = B^T p_y
 
 and the PMP equations are Hamilton's equations, written in the canonical coordinates
-``x = (w, y, p_w, p_y)`` ``(2N,)``, ``N = nv + k``, of the retraction chart ``q (+) w`` at the
+``x = (w, y, p_w, p_y)`` ``(2N,)``, ``N = n + k``, of the retraction chart ``q (+) w`` (on ``N``: its
+chart ``psi_q(w)``, with ``mu = T(w)^T p_w`` in place of ``Jr^-T p_w``) at the
 current configuration: ``H~(q; x) = H(q (+) w, y, Jr(q, w)^-T p_w, p_y)``,
 ``xdot = X_H~ = (dH~/dpi, -dH~/dxi)``; at ``w = 0``, ``p_w = mu``. On ``R^n`` the chart is
 ``q + w``, ``Jr = I`` and ``mu = p_q``.
@@ -94,11 +97,6 @@ class OptimalControlProblem:
     def __init__(self, system: NonholonomicSystem, cost=None, input_matrix=None, seed: int = 0, *, weights=None):
         if not isinstance(system, NonholonomicSystem):
             raise GeomechInputError(f"system must be a NonholonomicSystem, got {type(system).__name__}")
-        if getattr(system, "h", 0):
-            raise GeomechInputError(
-                f"'{system.name}' has {system.h} holonomic rows {system.manifold.names}: its optimal control "
-                "problem needs the integrators on the configuration manifold N = {g = 0}, which geomech does not "
-                "provide; its steady motions are analysed by gm.linearize, its dynamics by system.hamel")
         if input_matrix is not None:
             raise GeomechInputError(
                 "input_matrix belongs to the system: build it with NonholonomicSystem(..., input_matrix=...) "
@@ -114,8 +112,9 @@ class OptimalControlProblem:
             raise CostError("give either cost= or weights= (the W of the default cost 1/2 u^T W u), not both")
         self.weights = _weights(weights, system.m)
         weighted = weights is not None
-        self.nq, self.nv, self.n, self.k, self.N = nq, nv, nv, k, N
-        self.nz = nq + k + nv + k
+        n = system.n  # the chart dimension: nv, or nv - h on a configuration manifold N = {g = 0}
+        self.nq, self.nv, self.n, self.k, self.N = nq, nv, n, k, N
+        self.nz = nq + k + n + k
         q, y = system.robot.q, system.y
         B = system.B
         self.B = B
@@ -144,7 +143,7 @@ class OptimalControlProblem:
             raise CostError(f"the cost depends on symbols other than q, y, u: {', '.join(free)}; write it "
                             f"with the symbols {symbols} it is given (and numbers)")
         self.C = C
-        mu, p_y = ca.SX.sym("mu", nv), ca.SX.sym("p_y", k)
+        mu, p_y = ca.SX.sym("mu", n), ca.SX.sym("p_y", k)
         self.z = ca.vertcat(q, y, mu, p_y)
         self._cost_fn = ca.Function("C", [q, y, u], [C])
         Cuu = ca.hessian(C, u)[0]
@@ -153,6 +152,9 @@ class OptimalControlProblem:
         drift = ca.vertcat(system.distribution.rho @ y, system.F)
         self._dynamics_fn = ca.Function("f", [q, y, u], [drift[:nv], drift[nv:] + B @ u],
                                         ["q", "y", "u"], ["qdot", "ydot"])
+        if system.h:  # mu pairs with the chart velocity E_I^T v of N at u = 0
+            drift = ca.vertcat(system.chart.split_fn(q)[0].T @ drift[:nv], drift[nv:])
+            nv = n
         if not ca.depends_on(Cuu, u):
             g = ca.substitute(ca.gradient(C, u), u, ca.SX.zeros(m))
             u_star = ca.solve(Cuu, B.T @ p_y - g)
@@ -167,8 +169,8 @@ class OptimalControlProblem:
             solver = ca.rootfinder("u_star", "newton", residual, {"abstol": 1e-14, "error_on_fail": False})
             Hu = ca.Function("Hu", [self.z, u], [ca.dot(mu, drift[:nv]) + ca.dot(p_y, drift[nv:] + B @ u) - C])
             zm = ca.MX.sym("z", self.nz)
-            u_guess = ca.mtimes(ca.Function("Bt", [q], [B.T])(zm[:nq]), zm[nq + k + nv:])
-            u_star = solver(u_guess, ca.vertcat(zm[:nq + k], zm[nq + k + nv:]))
+            u_guess = ca.mtimes(ca.Function("Bt", [q], [B.T])(zm[:nq]), zm[nq + k + n:])
+            u_star = solver(u_guess, ca.vertcat(zm[:nq + k], zm[nq + k + n:]))
             z = zm
             H = Hu(zm, u_star)
         self.hamiltonian_fn = ca.Function("H", [z], [H], ["z"], ["H"])
@@ -180,9 +182,11 @@ class OptimalControlProblem:
         canonical coordinates ``x = (w, y, p_w, p_y)`` ``(2N,)`` around ``q`` ``(nq,)``, its
         gradient, its vector field and the recentring map."""
         S, space = self.symbol, self.system.space
-        nq, nv, N = self.nq, self.nv, self.N
+        nq, nv, N = self.nq, self.n, self.N
         qs, ws = ca.SX.sym("q", nq), ca.SX.sym("w", nv)
-        if space.vector_space:
+        if self.system.h:  # the chart of N: mu = T(u)^T p_u (geomech.manifold)
+            psi, jr_inv = self.system.chart.psi_fn(qs, ws), self.system.chart.costate_fn(qs, ws)
+        elif space.vector_space:
             psi, jr_inv = qs + ws, ca.SX.eye(nv)
         else:  # Jr does not depend on the chart's centre: evaluated at the neutral configuration
             psi, jr_inv = space.integrate_expr(qs, ws), space.jr_inverse_expr(ca.DM(space.neutral()), ws)
@@ -209,9 +213,9 @@ class OptimalControlProblem:
         """``(q, x0)`` for a state ``z`` ``(nz,)`` (numbers or symbols): the chart's centre
         ``q = z[:nq]`` and the canonical coordinates ``x0 = (0, y, mu, p_y)`` ``(2N,)``."""
         if isinstance(z, (ca.SX, ca.MX)):
-            return z[:self.nq], ca.vertcat(type(z).zeros(self.nv), z[self.nq:])
+            return z[:self.nq], ca.vertcat(type(z).zeros(self.n), z[self.nq:])
         z = np.asarray(z, dtype=float)
-        return z[:self.nq], np.concatenate([np.zeros(self.nv), z[self.nq:]])
+        return z[:self.nq], np.concatenate([np.zeros(self.n), z[self.nq:]])
 
     def _check_regular(self, Cuu, C, u, q, y, seed):
         Cuu = ca.Function("Cuu", [q, y, u], [Cuu, C])
@@ -240,6 +244,9 @@ class OptimalControlProblem:
         :class:`GeomechInputError` naming ``name``."""
         z = _bounded(real_vector(z, self.nz, name), name)
         self.system.space.check(z[:self.nq], f"{name} (its configuration q)")
+        if self.system.h:  # on N = {g = 0}: projected (reported) when near, refused when far
+            z = z.copy()
+            z[:self.nq] = self.system.manifold.project(z[:self.nq], f"{name} (its configuration q)")[0]
         H = float(self.hamiltonian_fn(z))
         X = np.array(self.vector_field_fn(z)).ravel()
         if not (np.isfinite(H) and np.all(np.isfinite(X))):
@@ -254,22 +261,25 @@ class OptimalControlProblem:
         """Assemble ``z = (q, y, mu, p_y)`` ``(nz,)``: ``q`` ``(nq,)``; the velocity as ``y``
         ``(k,)`` (adapted) or as ``qdot`` ``(nv,)`` (Pinocchio's ``v``; projected onto ``D`` when
         within :data:`~geomech.system.VELOCITY_TOLERANCE` of it, refused farther away);
-        ``p_q`` ``(nv,)`` is the chart costate ``mu``, ``p_y`` ``(k,)``. Costates default to zero."""
+        ``p_q`` ``(n,)`` is the chart costate ``mu``, ``p_y`` ``(k,)``. Costates default to zero. With
+        holonomic constraints ``q`` is projected onto ``N`` (reported, or refused when far:
+        :meth:`~geomech.system.NonholonomicSystem.project_configuration`)."""
         q = self.system.space.check(_bounded(real_vector(q, None, "q"), "q"), "q")
+        q = self.system.project_configuration(q)
         if (y is None) == (qdot is None):
             raise GeomechInputError("give the velocity exactly once: as y (adapted coordinates) or as qdot")
         if y is not None:
             y = real_vector(y, self.k, "y")
         else:
             y = self.system.adapted_velocity(q, real_vector(qdot, self.nv, "qdot"))
-        p_q = np.zeros(self.nv) if p_q is None else real_vector(p_q, self.nv, "p_q")
+        p_q = np.zeros(self.n) if p_q is None else real_vector(p_q, self.n, "p_q")
         p_y = np.zeros(self.k) if p_y is None else real_vector(p_y, self.k, "p_y")
         return self.check_state(np.concatenate([q, y, p_q, p_y]), "the state")
 
     def split(self, z):
         """``(q, y, mu, p_y)`` views of a ``(..., nz)`` array (sizes ``nq, k, nv, k``)."""
         z = np.asarray(z)
-        a, b, c = self.nq, self.nq + self.k, self.nq + self.k + self.nv
+        a, b, c = self.nq, self.nq + self.k, self.nq + self.k + self.n
         return z[..., :a], z[..., a:b], z[..., b:c], z[..., c:]
 
     # -- numeric evaluation ----------------------------------------------------------

@@ -59,7 +59,7 @@ class DiscretizationMap(abc.ABC):
         centred at the base point ``c`` (``xi = (0, y)``), where the lifted integrator needs them
         (:mod:`geomech.integrators.lifted`). By AD of :meth:`expressions` at ``s = 0``; a map may
         give closed forms."""
-        nq, nv, k, N = system.nq, system.nv, system.k, system.N
+        nq, nv, k, N = system.nq, system.n, system.k, system.N
         c, s, y, b = ca.SX.sym("c", nq), ca.SX.sym("s", nv), ca.SX.sym("y", k), ca.SX.sym("b", N)
         a = ca.vertcat(s, y)
         R1, R2 = self.function(system)(c, a, b)
@@ -80,8 +80,23 @@ def _retract(system, c, w, wdot, fractions):
     ``v = Jr(w) wdot``): ``q (+) (f v)`` for each ``f`` of ``fractions``, in the chart at ``c``,
     with ``q`` and ``v``. The chart coordinates of ``c exp(w) exp(f v)`` are
     ``log(exp(w) exp(f v))``, whatever ``c``: they are computed at the neutral configuration, so
-    that ``c`` does not enter the expressions. On ``R^n``: ``w + f wdot``."""
+    that ``c`` does not enter the expressions. On ``R^n``: ``w + f wdot``.
+
+    On a configuration manifold ``N = {g = 0}`` (:mod:`geomech.manifold`) the same map moves along
+    the chart of ``N`` at ``q``: ``q = psi_c(w)``, ``v = dpsi/dw wdot``, the end points are
+    ``psi_q(f E_I^T v)`` and their coordinates in the chart at ``c`` are
+    ``E_I^T difference(c, psi_q(f E_I^T v))``; ``v`` is the velocity ``(nv,)``. These charts are
+    ``system.map_chart`` (one Newton iteration): the integrators use the map at its base point,
+    ``w = 0``, where that chart's derivatives are exact to third order and the end points'
+    coordinates ``f E_I^T v`` exact whatever the iterations, so the map is one global symmetric
+    map of ``N`` (the integrators' end points are then put on ``N`` by the full chart)."""
     space = system.space
+    if system.h:
+        chart = system.map_chart
+        q, v = chart.psi_fn(c, w), chart.tangent_fn(c, w) @ wdot
+        E_I = chart.split_fn(q)[0]
+        ends = [chart.coordinates_fn(c, chart.psi_fn(q, f * (E_I.T @ v))) for f in fractions]
+        return ends, q, v
     if space.vector_space:
         return [w + f * wdot for f in fractions], c + w, wdot
     e = ca.DM(space.neutral())
@@ -107,7 +122,7 @@ class ChartMap(DiscretizationMap):
     name = "chart"
 
     def expressions(self, system, q, xi, xidot):
-        nv, d = system.nv, self.delta
+        nv, d = system.n, self.delta
         (w0, w1), _, _ = _retract(system, q, xi[:nv], xidot[:nv], (-d, 1 - d))
         y, ydot = xi[nv:], xidot[nv:]
         return ca.vertcat(w0, y - d * ydot), ca.vertcat(w1, y + (1 - d) * ydot)
@@ -122,7 +137,7 @@ class ChartMap(DiscretizationMap):
         (``d log(exp(s) exp(b))/ds = Jr(-b)^-1`` at ``s = 0``); the ``y`` blocks are those of the
         delta map. On ``R^n``: the delta map's constant Jacobians."""
         space = system.space
-        if space.vector_space:
+        if space.vector_space or system.h:  # on N by AD of the expressions
             return super().at_base(system)
         nq, nv, k, N, d = system.nq, system.nv, system.k, system.N, self.delta
         c, y, b = ca.SX.sym("c", nq), ca.SX.sym("y", k), ca.SX.sym("b", N)
@@ -158,7 +173,7 @@ class ProjectedMap(DiscretizationMap):
     name = "projected"
 
     def expressions(self, system, q, xi, xidot):
-        nv, k, d = system.nv, system.k, self.delta
+        nv, k, d = system.n, system.k, self.delta
         dist, space = system.distribution, system.space
         configuration = system.robot.q
         rho_fn = ca.Function("rho", [configuration], [dist.rho])
@@ -169,8 +184,11 @@ class ProjectedMap(DiscretizationMap):
         rho_w = rho_fn(base)
         V = rho_w @ y
         Vdot = directional_derivative(rho_w, w, wdot) @ y + rho_w @ ydot
-        q0 = space.integrate_expr(c, w0) if not space.vector_space else c + w0
-        q1 = space.integrate_expr(c, w1) if not space.vector_space else c + w1
+        if system.h:
+            q0, q1 = system.chart.psi_fn(c, w0), system.chart.psi_fn(c, w1)
+        else:
+            q0 = space.integrate_expr(c, w0) if not space.vector_space else c + w0
+            q1 = space.integrate_expr(c, w1) if not space.vector_space else c + w1
         y0, y1 = Pi_fn(q0) @ (V - d * Vdot), Pi_fn(q1) @ (V + (1 - d) * Vdot)
         fn = ca.Function("R_D", [c, w, y, wdot, ydot], [ca.vertcat(w0, y0), ca.vertcat(w1, y1)])
         return fn(q, xi[:nv], xi[nv:], xidot[:nv], xidot[nv:])

@@ -66,6 +66,9 @@ class Linearization:
     shape_jacobian: np.ndarray | None = None
     shape_eigenvalues: np.ndarray | None = None
     chart_coordinates: list = field(default_factory=list)
+    #: ``X(0, y) - sum_b a_b xi_b(0, y)`` ``(n + k,)``: how far the state is from moving along the
+    #: symmetries (zero, to ``SYMMETRY_TOLERANCE``, for a steady motion); ``X`` itself without symmetries
+    off_orbit: np.ndarray = field(default_factory=lambda: np.zeros(0))
 
     @property
     def stable(self) -> bool | None:
@@ -224,15 +227,16 @@ def linearize(system, q, y) -> Linearization:
     X0, dE = X0.ravel(), dE.ravel()
     labels = lin.labels
     if lin.generators is None:
-        return Linearization(DX, np.linalg.eigvals(DX), False, chart_coordinates=labels)
+        return Linearization(DX, np.linalg.eigvals(DX), False, chart_coordinates=labels, off_orbit=X0)
     columns = np.array(lin.generators(*point))
     G = columns[:size, :]
     derivatives = [columns[size:, i].reshape(size, size, order="F") for i in range(columns.shape[1])]
     names = lin.names
     a, *_ = np.linalg.lstsq(G, X0, rcond=None)
-    steady = bool(np.abs(G @ a - X0).max() <= SYMMETRY_TOLERANCE * max(1.0, np.abs(X0).max()))
+    off = X0 - G @ a
+    steady = bool(np.abs(off).max() <= SYMMETRY_TOLERANCE * max(1.0, np.abs(X0).max()))
     if not steady:
-        return Linearization(DX, np.linalg.eigvals(DX), False, list(names), chart_coordinates=labels)
+        return Linearization(DX, np.linalg.eigvals(DX), False, list(names), chart_coordinates=labels, off_orbit=off)
     J = DX - sum(ai * Di for ai, Di in zip(a, derivatives))
     U, s, _ = np.linalg.svd(G)
     rank = int(np.sum(s > SYMMETRY_TOLERANCE * max(1.0, s[0])))
@@ -249,7 +253,7 @@ def linearize(system, q, y) -> Linearization:
         conserved.append("energy")
     return Linearization(J, np.linalg.eigvals(J), True, list(names), dict(zip(names, a.tolist())),
                          np.linalg.eigvals(Q_S.T @ J @ Q_S), conserved, np.asarray(conserved_eigenvalues, complex),
-                         J_R, np.linalg.eigvals(J_R), labels)
+                         J_R, np.linalg.eigvals(J_R), labels, off)
 
 
 def _chart_labels(system):

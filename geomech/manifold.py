@@ -11,10 +11,13 @@ holonomic row is dropped (and named) when its differential depends on the rows k
 every such sample, as velocity rows are. Rows may be dependent only on ``N`` (a car's front wheels'
 sideways rows, given the Ackermann linkage): they are found because the checks run there.
 
-**The chart** (coordinate partitioning). Velocity coordinates are split once, at a reference
-configuration on ``N``, into ``n = nv - h`` independent and ``h`` dependent ones by a
-column-pivoted QR factorisation of ``dg``: ``E_I`` ``(nv, n)`` and ``E_D`` ``(nv, h)``, columns of the
-identity. At any centre ``c`` on ``N``::
+**The chart** (coordinate partitioning). Velocity coordinates are split into ``n = nv - h``
+independent and ``h`` dependent ones by a column-pivoted QR factorisation of ``dg``: ``E_I``
+``(nv, n)`` and ``E_D`` ``(nv, h)``, columns of the identity. The split is made at the reference
+configuration and at every sample; a chart centred at ``c`` uses the reference's split unless
+another candidate's pivot block ``dg(c) E_D`` has a determinant more than twice as large there
+(a body that rolls as the root, a disk, turns its dependent direction across the axes). At any
+centre ``c`` on ``N``::
 
     psi_c(u) = c (+) W(u),   W(u) = E_I u + E_D s(u),   g(psi_c(u)) = 0          u in R^n
 
@@ -47,6 +50,8 @@ RESIDUAL_TOLERANCE = 1e-13
 CONFIGURATION_TOLERANCE = 1e-3
 #: Newton iterations of the chart's dependent coordinates s(u), unrolled in the expressions
 CHART_ITERATIONS = 4
+#: Newton iterations of the charts inside a discretization map (see system.map_chart)
+MAP_ITERATIONS = 1
 _PROJECTION_ITERATIONS = 60
 _RANK_TOLERANCE = 1e-9
 
@@ -106,6 +111,14 @@ class ConfigurationManifold:
             raise ConstraintError(f"the {self.h} independent holonomic rows {self.names} leave no motion in an "
                                   f"nv = {robot.nv} configuration space")
         self.independent, self.dependent = self._partition(self.reference)
+        self.partitions = [(self.independent, self.dependent)]
+        for qs in self.samples:
+            try:
+                candidate = self._partition(qs)
+            except ConstraintError:
+                continue
+            if candidate not in self.partitions:
+                self.partitions.append(candidate)
 
     def _set_rows(self, names, g, T):
         q = self.robot.q
@@ -234,7 +247,8 @@ class ManifoldChart:
 
     Attributes (SX): ``W`` ``(nv,)``, ``psi`` ``(nq,)``, ``tangent = dpsi/du`` ``(nv, n)``,
     ``to_chart = E_I^T Jr^-1`` ``(n, nv)``, ``costate = T(u)`` ``(n, n)``, ``rho`` ``(n, k)``
-    (:meth:`basis`). ``E_I`` ``(nv, n)``, ``E_D`` ``(nv, h)`` (numpy). ``residual_fn``:
+    (:meth:`basis`). ``E_I`` ``(nv, n)``, ``E_D`` ``(nv, h)`` (numpy): the reference's split;
+    ``split_fn``: ``c -> (E_I, E_D)``, the split of the chart centred at ``c``. ``residual_fn``:
     ``(c, u) -> g(psi_c(u))``, to check the unrolled Newton numerically.
     """
 
@@ -259,6 +273,7 @@ class ManifoldChart:
         if self.h:
             fn = manifold._fn
             dg_c = fn(c)[1]
+            E_I, E_D = self._split(dg_c, manifold.partitions)
             s = -ca.solve(dg_c @ E_D, dg_c @ E_I) @ u  # the linear predictor
             for _ in range(iterations):
                 W = E_I @ u + E_D @ s
@@ -269,18 +284,46 @@ class ManifoldChart:
             Jr = jr(self.W)
             dg_p = fn(self.psi)[1]
             S = -ca.solve(dg_p @ Jr @ E_D, dg_p @ Jr @ E_I)
-            S_p = -ca.solve(dg_p @ E_D, dg_p @ E_I)
+            E_Ip, E_Dp = self._split(dg_p, manifold.partitions)  # the chart centred at psi_c(u)
+            S_p = -ca.solve(dg_p @ E_Dp, dg_p @ E_Ip)
             self.residual_fn = ca.Function("chart_residual", [c, u], [fn(self.psi)[0]])
         else:
             self.W = u
             self.psi = integrate(c, u)
             Jr = jr(u)
             S = S_p = ca.SX.zeros(0, self.n)
+            E_Ip, E_Dp = E_I, E_D
             self.residual_fn = None
+        self.split_fn = ca.Function("split", [c], [E_I, E_D] if self.h else [ca.SX(E_I), ca.SX(E_D)])
         self.to_chart = E_I.T @ jr_inv(self.W)
         self.tangent = Jr @ (E_I + E_D @ S)
-        self.costate = self.to_chart @ (E_I + E_D @ S_p)
+        self.costate = self.to_chart @ (E_Ip + E_Dp @ S_p)
         self._system = system
+        self.psi_fn = ca.Function("psi", [c, u], [self.psi], ["c", "u"], ["psi"])
+        self.tangent_fn = ca.Function("dpsi", [c, u], [self.tangent], ["c", "u"], ["dpsi"])
+        self.costate_fn = ca.Function("T", [c, u], [self.costate], ["c", "u"], ["T"])
+        qs = ca.SX.sym("q", robot.nq)
+        self.coordinates_fn = ca.Function("chart_coordinates", [c, qs], [E_I.T @ space.difference_expr(c, qs)],
+                                          ["c", "q"], ["u"])
+
+    @staticmethod
+    def _split(dg, partitions):
+        """``(E_I, E_D)`` of the chart centred where the differential is ``dg`` ``(h, nv)``: the
+        first (reference) partition unless another's pivot block has a determinant more than
+        twice as large, as SX (piecewise constant)."""
+        nv = dg.shape[1]
+        eye = np.eye(nv)
+        blocks = [(ca.DM(eye[:, i]), ca.DM(eye[:, d])) for i, d in partitions]
+        if len(blocks) == 1:
+            return blocks[0]
+        scores = [ca.fabs(ca.det(dg @ E_D)) for _, E_D in blocks]
+        best, value = ca.SX(0), 2 * scores[0]
+        for j in range(1, len(blocks)):
+            better = scores[j] > value
+            best, value = ca.if_else(better, j, best), ca.if_else(better, scores[j], value)
+        E_I = sum((ca.if_else(best == j, 1, 0) * blocks[j][0] for j in range(len(blocks))), ca.SX.zeros(nv, nv - dg.shape[0]))
+        E_D = sum((ca.if_else(best == j, 1, 0) * blocks[j][1] for j in range(len(blocks))), ca.SX.zeros(nv, dg.shape[0]))
+        return E_I, E_D
 
     def at(self, expr_of_q):
         """An expression of ``robot.q`` evaluated at ``psi_c(u)`` (a function of ``c``, ``u``)."""
@@ -292,4 +335,28 @@ class ManifoldChart:
 
     def coordinates(self, c, q) -> np.ndarray:
         """``u = E_I^T difference(c, q)`` ``(n,)``: the chart coordinates of ``q`` in the chart at ``c``."""
-        return self.E_I.T @ self._system.space.difference(c, q)
+        return np.array(self.coordinates_fn(c, q)).ravel()
+
+
+def discrete_constraint_fn(system, iterations: int = CHART_ITERATIONS):
+    """``(q0, q1) -> phi_d`` ``(c - h,)``: the discrete velocity constraint of a step on ``N``, with
+    the midpoint of the step in the charts of ``N``: the ``m = psi_q0(x)`` whose chart has the two
+    end points at opposite coordinates, ``u0 = -u1`` with ``u_i = E_I^T difference(m, q_i)``
+    (``iterations`` Newton steps from ``x = u/2``, ``u`` the coordinates of ``q1`` in the chart at
+    ``q0``), and ``phi_d = A(m) dpsi_m(0) (u1 - u0)``, ``A`` the velocity rows (the holonomic rows
+    are kept by ``g(q_k) = 0`` itself). The midpoint maps make it zero to round-off: their step
+    is ``u1 - u0 = h rho~(0) y`` in the chart at the base point ``m``. On a Lie group without
+    holonomic rows this is ``A~(w/2) w`` (``m = q0 (+) w/2``)."""
+    chart = system.chart
+    nq, n = system.nq, system.n
+    q0, q1 = ca.SX.sym("q0", nq), ca.SX.sym("q1", nq)
+    x, xs = chart.coordinates_fn(q0, q1) / 2, ca.SX.sym("x", n)
+    m = chart.psi_fn(q0, xs)
+    r = chart.coordinates_fn(m, q0) + chart.coordinates_fn(m, q1)
+    step = ca.Function("midpoint_newton", [xs, q0, q1], [xs - ca.solve(ca.jacobian(r, xs), r)])
+    for _ in range(iterations):
+        x = step(x, q0, q1)
+    m = chart.psi_fn(q0, x)
+    A = ca.Function("A", [system.robot.q], [system.distribution.A[system.h:, :]])
+    phi = A(m) @ chart.tangent_fn(m, ca.DM.zeros(n)) @ (chart.coordinates_fn(m, q1) - chart.coordinates_fn(m, q0))
+    return ca.Function("phi_d", [ca.vertcat(q0, q1)], [phi])

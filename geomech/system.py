@@ -194,6 +194,29 @@ class NonholonomicSystem:
                 "model it with gm.SkidSteer(base_frame, wheel_frames)", GeomechWarning, stacklevel=3)
 
     # -- the configuration manifold N = {g = 0} -------------------------------------------------
+    @property
+    def chart(self):
+        """The chart of ``N`` (a :class:`~geomech.manifold.ManifoldChart`, built on first use):
+        ``psi_c(u)`` ``(n,) -> (nq,)`` centred at any ``c`` on ``N``, its tangent and costate maps."""
+        if self.__dict__.get("_manifold_chart") is None:
+            from .manifold import ManifoldChart
+
+            self.__dict__["_manifold_chart"] = ManifoldChart(self)
+        return self.__dict__["_manifold_chart"]
+
+    @property
+    def map_chart(self):
+        """The chart of ``N`` with ``MAP_ITERATIONS`` Newton iterations, for the end points of the
+        discretization maps (:func:`geomech.discretization._retract`): a map is used through the
+        coordinates of its end points in the chart at its base point, which that chart gives exactly
+        whatever the iterations, so that fewer make the same kind of map (one global, symmetric map
+        of ``N``), cheaper to differentiate."""
+        if self.__dict__.get("_map_chart") is None:
+            from .manifold import MAP_ITERATIONS, ManifoldChart
+
+            self.__dict__["_map_chart"] = ManifoldChart(self, MAP_ITERATIONS)
+        return self.__dict__["_map_chart"]
+
     def configuration_residual(self, q) -> np.ndarray:
         """``g(q)`` ``(h,)``: the holonomic rows at ``q`` (empty without holonomic constraints)."""
         q = self._q(q)

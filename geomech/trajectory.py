@@ -63,21 +63,36 @@ class Trajectory:
         q_k+1)`` and ``A~(w) = A(q_k (+) w) Jr(q_k, w)`` the constraint in the chart at ``q_k``:
         ``(M, c)``, or ``(M,)`` when ``c = 1`` and ``squeeze``. On ``R^n`` it is
         ``A(q_mid) (q_k+1 - q_k)``; for the sleigh the paper's
-        ``(x_k+1 - x_k) sin(th_mid) - (y_k+1 - y_k) cos(th_mid)``."""
+        ``(x_k+1 - x_k) sin(th_mid) - (y_k+1 - y_k) cos(th_mid)``. On a configuration manifold
+        ``N = {g = 0}`` the velocity rows only (``(M, c - h)``) at the step's midpoint in the charts
+        of ``N`` (:func:`geomech.manifold.discrete_constraint_fn`); :meth:`holonomic_residual` is
+        ``g(q_k)``."""
         if "phi_d" not in self._cache:
             system = self.ocp.system
             space = system.space
             q0, q1 = ca.SX.sym("q0", system.nq), ca.SX.sym("q1", system.nq)
             A = ca.Function("A", [system.robot.q], [system.distribution.A])
-            if space.vector_space:
-                value = A((q0 + q1) / 2) @ (q1 - q0)
+            if system.h:
+                from .manifold import discrete_constraint_fn
+
+                fn = discrete_constraint_fn(system)
             else:
-                w = space.difference_expr(q0, q1)
-                value = A(space.integrate_expr(q0, w / 2)) @ (space.jr_expr(q0, w / 2) @ w)
-            fn = ca.Function("phi_d", [ca.vertcat(q0, q1)], [value])
+                if space.vector_space:
+                    value = A((q0 + q1) / 2) @ (q1 - q0)
+                else:
+                    w = space.difference_expr(q0, q1)
+                    value = A(space.integrate_expr(q0, w / 2)) @ (space.jr_expr(q0, w / 2) @ w)
+                fn = ca.Function("phi_d", [ca.vertcat(q0, q1)], [value])
             self._cache["phi_d"] = self._map(fn, np.hstack([self.q[:-1], self.q[1:]]))
         out = self._cache["phi_d"]
         return out[:, 0] if squeeze and out.shape[1] == 1 else out
+
+    def holonomic_residual(self) -> np.ndarray:
+        """``(M+1, h)`` the holonomic rows ``g(q_k)`` (``h = 0`` columns without them)."""
+        system = self.ocp.system
+        if not system.h:
+            return np.zeros((self.t.size, 0))
+        return self._map(ca.Function("g", [system.robot.q], [system.manifold.g]), self.q)
 
     def energy(self) -> np.ndarray:
         """``(M+1,)`` Hamiltonian ``H(z_k)``."""

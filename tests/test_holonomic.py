@@ -223,5 +223,72 @@ def test_holonomic_bad_input(car_urdf):
     with pytest.raises(gm.ConstraintError, match="swap them"):
         gm.NonholonomicSystem.from_urdf(car_urdf, wheels + [gm.AckermannSteering("steer_right", "steer_left")],
                                         root_joint="planar")
-    with pytest.raises(gm.GeomechInputError, match="holonomic rows"):
-        gm.OptimalControlProblem(s)
+    # an initial state off N: projected with a report when near, refused when far
+    ocp = gm.OptimalControlProblem(s)
+    with pytest.warns(gm.GeomechWarning, match="off N"):
+        z = ocp.state([0, 0, 0.5 + 1e-6, 0, 0, 0, 1], np.zeros(ocp.k))
+    assert z[2] == pytest.approx(0.5, abs=1e-15)
+    with pytest.raises(gm.ConstraintError, match="from the configuration manifold"):
+        ocp.state([0, 0, 0.6, 0, 0, 0, 1], np.zeros(ocp.k))
+
+
+def test_integrators_keep_the_manifold_and_the_midpoint_maps_keep_phi_d(disk):
+    """Every method keeps g(q_k) = 0 to round-off (the step ends at psi(s_1) in the chart of N),
+    the midpoint maps keep phi_d there too (measured: 1.1e-14 midpoint, 3.5e-15 projected midpoint;
+    rk4 0.075, gauss2 0.018 at h = 0.01)."""
+    ocp = gm.OptimalControlProblem(disk)
+    q = disk.project_configuration([0, 0, 0.5, 0, 0, 0, 1])
+    z0 = ocp.state(q, disk.adapted_velocity(q, disk.project_velocity(q, [3, 0, 0, 0.3, 6, 0])))
+    assert ocp.nz == 7 + 3 + 5 + 3 and ocp.n == 5
+    for method, keeps_phi_d in (("midpoint", True), ("projected-midpoint", True), ("stormer-verlet", True),
+                                ("rk4", False), ("gauss2", False)):
+        tr = gm.integrate(ocp, z0, 0.2, 0.02, method, backend="python")
+        assert np.abs(tr.holonomic_residual()).max() < 1e-15, method
+        phi = np.abs(tr.phi_d()).max()
+        assert (phi < 1e-13) if keeps_phi_d else (phi > 1e-6), (method, phi)
+    compiled = gm.integrate(ocp, z0, 0.2, 0.02, "midpoint", backend="compiled")
+    python = gm.integrate(ocp, z0, 0.2, 0.02, "midpoint", backend="python")
+    np.testing.assert_allclose(compiled.z, python.z, atol=1e-12)
+
+
+def _steady_turn(disk, lean=0.3, spin=15.0):
+    """A steady turn of the disk: leaning, spinning at ``spin`` about its axle, the yaw rate about
+    the vertical found so that the motion moves along the symmetries (linearize's off_orbit = 0)."""
+    import pinocchio as pin
+    from scipy.optimize import least_squares
+
+    R = pin.utils.rpyToMatrix(lean, 0, 0)
+    q = np.zeros(7)
+    q[2], q[3:] = 0.5 * np.cos(lean), pin.Quaternion(R).coeffs()
+    q = disk.project_configuration(q)
+
+    def y(yaw_rate):
+        w = np.array([0, spin, 0]) + yaw_rate * R.T @ [0, 0, 1]
+        return disk.adapted_velocity(q, disk.project_velocity(q, np.r_[0, 0, 0, w]))
+
+    fit = least_squares(lambda a: gm.linearize(disk, q, y(a[0])).off_orbit, [0.0], xtol=1e-15, ftol=1e-15, gtol=1e-15)
+    return q, y(fit.x[0])
+
+
+def test_steady_turning_of_the_disk_keeps_its_radius(disk):
+    q, y = _steady_turn(disk)
+    L = gm.linearize(disk, q, y)
+    assert L.steady and L.stable
+    a = L.velocity
+    rate = a["root_joint: world rotation about z"]
+    # the symmetry's eigenvalues are +-i times the yaw rate (and two zeros)
+    assert np.sort(np.abs(L.symmetry_eigenvalues.imag))[-1] == pytest.approx(abs(rate), rel=1e-9)
+    centre = np.array([-a["root_joint: world translation along y"], a["root_joint: world translation along x"]]) / rate
+    ocp = gm.OptimalControlProblem(disk)
+    z0 = ocp.state(q, y)
+    spread = []
+    for h in (0.02, 0.01):
+        tr = gm.integrate(ocp, z0, 1.0, h, "midpoint", backend="python")
+        radius = np.linalg.norm(tr.q[:, :2] - centre, axis=1)
+        spread.append(radius.max() - radius.min())
+        assert np.abs(tr.holonomic_residual()).max() < 1e-15
+    # the radius (3.0153 m) is kept up to the method's O(h^2) error (measured: 7.6e-4, 1.9e-4 m; a
+    # chart whose dependent coordinate stayed the body's z, which turns horizontal as the disk rolls,
+    # jumped to a far root after a quarter turn: 9.6e-2 m at h = 0.02, 2.1 m at h = 0.0025)
+    assert spread[1] < 2e-4 * radius[0]
+    assert 3.5 < spread[0] / spread[1] < 4.5

@@ -64,12 +64,14 @@ class LiftedIntegrator(Integrator):
         the step ends at ``q_1 = q (+) s_1``, ``(s_1, y_1) = R2``, ``mu_1 = Jr(s_1)^-T p1_s``.
         On ``R^n`` this is the coordinate formula (``q = q_0 + w`` the base point).
         """
-        N, nv = ocp.N, ocp.nv
+        N, nv = ocp.N, ocp.n
         space = ocp.system.space
         at_base = self.discretization_map.at_base(ocp.system)
         dH = ocp.chart_gradient_fn
         X_H = ocp.chart_vector_field_fn
         delta = self.discretization_map.delta
+        if ocp.system.h:
+            return [(make_kernel(ocp.symbol, ocp.nz, 3 * N, self._manifold_build(ocp, at_base)), 1.0)]
         if space.vector_space:
             moved = lambda q0, w: q0 + w  # noqa: E731
             jr_t = lambda w, p: p  # noqa: E731
@@ -106,3 +108,42 @@ class LiftedIntegrator(Integrator):
             return guess, r, z1
 
         return [(make_kernel(ocp.symbol, ocp.nz, 3 * N, build), 1.0)]
+
+    def _manifold_build(self, ocp, at_base):
+        """The kernel on a configuration manifold ``N = {g = 0}`` (:mod:`geomech.manifold`), in the
+        chart of ``N`` centred at the unknown base point ``q = psi_q0(w)``: the initial
+        configuration has the coordinates ``u_0 = E_I^T difference(q, q_0)`` there and the initial
+        costate ``p0 = T(u_0)^-T mu_0`` (``mu = T^T p`` is the chart's costate map); the step ends
+        at ``q_1 = psi_q(s_1)``, ``mu_1 = T(s_1)^T p1``. On a Lie group without holonomic rows these
+        are the formulas of :meth:`_kernels` (``u_0 = -w``, ``T = Jr^-1``)."""
+        N, n = ocp.N, ocp.n
+        chart = ocp.system.chart
+        dH, X_H = ocp.chart_gradient_fn, ocp.chart_vector_field_fn
+        delta = self.discretization_map.delta
+
+        def initial(q, q0, mu0):
+            u0 = chart.coordinates_fn(q, q0)
+            return u0, ca.solve(chart.costate_fn(q, u0).T, mu0)
+
+        def build(unknowns, z0, h):
+            w, y, pi, p1 = unknowns[:n], unknowns[n:N], unknowns[N:2 * N], unknowns[2 * N:]
+            q0, x0 = ocp.chart_point(z0)
+            y0, mu0, py0 = x0[n:N], x0[N:N + n], x0[N + n:]
+            q = chart.psi_fn(q0, w)
+            u0, p0_u = initial(q, q0, mu0)
+            p0 = ca.vertcat(p0_u, py0)
+            dH_dxi, dH_dpi = dH(q, ca.vertcat(ca.DM.zeros(n), y, pi))
+            xidot = h * dH_dpi
+            R1, R2, R1_x, R1_v, R2_x, R2_v = at_base(q, y, xidot)
+            r = ca.vertcat(R1 - ca.vertcat(u0, y0),
+                           -R1_x.T @ p0 + R2_x.T @ p1 + h * dH_dxi,
+                           -R1_v.T @ p0 + R2_v.T @ p1 - pi)
+            f = X_H(q0, x0)
+            w_guess = delta * h * f[:n]
+            p0_guess = ca.vertcat(initial(chart.psi_fn(q0, w_guess), q0, mu0)[1], py0)
+            guess = ca.vertcat(w_guess, y0 + delta * h * f[n:N], p0_guess + delta * h * f[N:], p0_guess + h * f[N:])
+            s1 = R2[:n]
+            z1 = ca.vertcat(chart.psi_fn(q, s1), R2[n:], chart.costate_fn(q, s1).T @ p1[:n], p1[n:])
+            return guess, r, z1
+
+        return build
