@@ -130,6 +130,18 @@ def _level(size: int) -> str:
     return "-O2" if size <= settings.O2_LIMIT else "-O1" if size <= settings.O0_LIMIT else "-O0"
 
 
+def casadi_code(functions) -> str:
+    """casadi's C for ``functions`` (static functions, no header), between pragmas that silence
+    the one warning of ``-Wall -Wextra`` it has: casadi's functions take the whole calling
+    convention (work arrays, memory) whether or not they use it (``-Wunused-parameter``). The
+    driver after it compiles without warnings."""
+    generator = ca.CodeGenerator("gm_kernels.c", {"with_header": False, "with_export": False})
+    for f in functions:
+        generator.add(f)
+    return ('#pragma GCC diagnostic push\n#pragma GCC diagnostic ignored "-Wunused-parameter"\n' + generator.dump()
+            + "#pragma GCC diagnostic pop\n")
+
+
 def _driver(pieces, functions, nz, mode, jacobian=False, entry="gm_run") -> str:
     """The C driver (``driver.c``) for the kernels' functions ``pieces`` (``[(kernel_functions(...),
     fraction), ...]``) and all the generated ``functions`` (for the work-space sizes): one
@@ -183,7 +195,10 @@ def _split(code: str, once_per_step: set):
     if not matches:
         return None
     preamble = code[:matches[0].start()]
-    helpers = _DEFINITION.sub(lambda m: "static " + m.group(0), preamble)
+    # the preamble's helpers and constants, static in each unit, are used by some units only
+    helpers = ('#pragma GCC diagnostic ignored "-Wunused-function"\n'
+               '#pragma GCC diagnostic ignored "-Wunused-const-variable"\n'
+               + _DEFINITION.sub(lambda m: "static " + m.group(0), preamble))
     units, kept, last = [], [], 0
     for m in matches:
         if len(m.group(0)) <= settings.SPLIT_LIMIT or re.search(r"\bcasadi_f\d+\(", m.group("body")):

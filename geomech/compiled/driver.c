@@ -4,13 +4,15 @@
 #include <string.h>
 
 #define GM_EXPORT __attribute__((visibility("default")))
+/* the helpers below serve some libraries only (implicit kernels, Anderson, the Jacobian) */
+#define GM_HELPER static __attribute__((unused))
 #define N2 @N2@
 
 /* The reference's test; for the chord a stall counts as round-off only if some iteration
    contracted the residual by CHORD_STALL or more (drop: the smallest ratio so far). */
 /* |r|_inf / max(1, |z|_inf), the reference's relative residual; a NaN anywhere gives NaN (a
    loop of comparisons, not libm's fmax, which drops NaNs and is a call per entry). */
-static double gm_norm(const double* r, long nr, const double* z) {
+GM_HELPER double gm_norm(const double* r, long nr, const double* z) {
   double m = 0, s = 1, a;
   long j;
   for (j = 0; j < nr; j++) { a = fabs(r[j]); if (!(a <= m)) m = a; }
@@ -23,7 +25,7 @@ static double gm_norm(const double* r, long nr, const double* z) {
    x2 + f2 - sum_j gamma_j (dx_j + df_j), gamma the least-squares solution of
    [df_0 df_1] gamma = f2 (df_0 = f1 - f0, df_1 = f2 - f1, likewise dx). Written into out;
    returns 0 (out untouched) where the 2x2 normal equations are ill-conditioned. */
-static int gm_anderson(long n, const double* x0, const double* x1, const double* x2, const double* f0,
+GM_HELPER int gm_anderson(long n, const double* x0, const double* x1, const double* x2, const double* f0,
                        const double* f1, const double* f2, double* out) {
   double a11 = 0, a12 = 0, a22 = 0, b1 = 0, b2 = 0, d1, d2, det, g1, g2;
   long j;
@@ -40,7 +42,7 @@ static int gm_anderson(long n, const double* x0, const double* x1, const double*
   return 1;
 }
 
-static int gm_converged(double rn, double rp, double drop, double tol, double floor_, int chord) {
+GM_HELPER int gm_converged(double rn, double rp, double drop, double tol, double floor_, int chord) {
   if (rn <= tol) return 1;
   if (rn <= floor_ && rn > 0.5 * rp) return chord ? (drop <= @STALL@) : 1;
   return 0;
@@ -52,7 +54,7 @@ typedef int (*gm_fn)(const casadi_real**, casadi_real**, casadi_int*, casadi_rea
 #define GM_FREE do { free(wrk); free(buf);@FREES@ } while (0)
 
 /* jac <- M jac (N2 x N2, column-major), skipping the zeros of jac; T is work space. */
-static void gm_left_multiply(const double* M, double* jac, double* T) {
+GM_HELPER void gm_left_multiply(const double* M, double* jac, double* T) {
   long i, j, k;
   double f;
   for (j = 0; j < N2; j++) {
@@ -70,7 +72,7 @@ static void gm_left_multiply(const double* M, double* jac, double* T) {
    theorem, from A = dr/dw (nw, nw), B = dr/dz0 (nw, N2), C = dz1/dw (N2, nw), E = dz1/dz0
    (N2, N2), all column-major; A and B are overwritten (Gaussian elimination with partial
    pivoting), T (N2, N2) is work space. Returns 0 if A is singular. */
-static int gm_chain(long nw, double* A, double* B, const double* C, double* E, double* jac, double* T,
+GM_HELPER int gm_chain(long nw, double* A, double* B, const double* C, double* E, double* jac, double* T,
                     double* piv) {
   long i, j, k, p;
   double s, a, f;
@@ -120,7 +122,7 @@ static int gm_chain(long nw, double* A, double* B, const double* C, double* E, d
 
 /* x <- A^-1 x from gm_chain's factors of A (row interchanges piv, multipliers below the diagonal,
    U on and above it). */
-static void gm_lu_solve(long n, const double* LU, const double* piv, double* x) {
+GM_HELPER void gm_lu_solve(long n, const double* LU, const double* piv, double* x) {
   long i, k, p;
   double s;
   for (k = 0; k < n; k++) {
@@ -140,7 +142,7 @@ static void gm_lu_solve(long n, const double* LU, const double* piv, double* x) 
 }
 
 /* out <- w - A^-1 r, from gm_chain's factors of A: a Newton step with a factored Jacobian. */
-static void gm_lu_step(long n, const double* LU, const double* piv, const double* w, const double* r,
+GM_HELPER void gm_lu_step(long n, const double* LU, const double* piv, const double* w, const double* r,
                        double* out) {
   long j;
   for (j = 0; j < n; j++) out[j] = r[j];
@@ -171,6 +173,7 @@ GM_EXPORT long @ENTRY@(const double* hs, long n, double tol, double floor_, long
   casadi_real* res[@RES@ + 1];
   long i, j;
 @DECLARATIONS@
+  (void) tol; (void) floor_; (void) max_iter;  /* an explicit method iterates nothing */
   info[0] = 0;
   for (i = 0; i < n; i++) {
     long total = 0;

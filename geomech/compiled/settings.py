@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import logging
 import os
+import shlex
 import shutil
 import threading
 from pathlib import Path
@@ -22,7 +23,7 @@ NEWTON_MODES = ("auto", "chord", "newton")
 #: first use), or C compiled first (``"compiled"``); see :mod:`geomech.arguments`
 BACKENDS = ("auto", "compiled")
 #: compiler flags for the generated C, besides the optimisation level (and ``-shared`` to link)
-CFLAGS = ("-fPIC", "-fvisibility=hidden", "-fno-math-errno")
+CFLAGS = ("-fPIC", "-fvisibility=hidden", "-fno-math-errno", "-Wall", "-Wextra")
 #: generated C larger than this (bytes) is compiled at -O1, smaller at -O2
 O2_LIMIT = 150_000
 #: bytes of generated C per casadi instruction of the gradient (for :attr:`MethodSource.rough`)
@@ -66,6 +67,12 @@ def compiler() -> str:
     """The C compiler the compiled path uses: ``$CC``, else gcc, cc or clang on the PATH; ``""``
     if there is none."""
     return os.environ.get("CC") or shutil.which("gcc") or shutil.which("cc") or shutil.which("clang") or ""
+
+
+def compiler_command(cc: str) -> list:
+    """The words of the compiler ``cc`` as a command, split as a shell would (``CC="ccache gcc"``
+    is ``["ccache", "gcc"]``)."""
+    return shlex.split(cc)
 
 
 def cache_dir() -> Path:

@@ -23,7 +23,7 @@ from .. import integrators
 from ..integrators import base
 from . import build, settings
 from .build import CompiledC, CompilerUnavailable, compile_estimate
-from .codegen import _basis_digest, _driver, _function_digest, _level, _once_per_step, _source_digest, _split
+from .codegen import _basis_digest, _driver, casadi_code, _function_digest, _level, _once_per_step, _source_digest, _split
 from .kernels import _gradient_size, basis_condition_function, kernel_functions, kernel_view
 from .settings import _LOCK, _state_size, _system_name, cache_dir, compiler, log
 
@@ -112,10 +112,7 @@ class MethodSource:
                 return
             pieces = self.pieces
             functions = [f for p, _ in pieces for f in p.values() if isinstance(f, ca.Function)] + [self.basis_gd]
-            generator = ca.CodeGenerator("gm_kernels.c", {"with_header": False, "with_export": False})
-            for f in functions:
-                generator.add(f)
-            code = generator.dump() + _driver(pieces, functions, self.nz, self.mode, self.jacobian, self.entry)
+            code = casadi_code(functions) + _driver(pieces, functions, self.nz, self.mode, self.jacobian, self.entry)
             units = _split(code, _once_per_step(pieces)) if len(code) > settings.O2_LIMIT else None
             self._units = units or [("gm.c", code, _level(len(code)))]
             self._code = "".join(text for _, text, _ in self._units)
