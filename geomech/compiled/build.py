@@ -31,7 +31,7 @@ import numpy as np
 from ..errors import GeomechWarning
 from ..integrators.base import NEWTON_FLOOR
 from . import settings
-from .settings import _LOCK
+from .settings import _LOCK, compiler_command
 
 #: libraries loaded in this process, by key: (ctypes library, entry point, memfd or None)
 _LOADED: dict = {}
@@ -97,6 +97,7 @@ def _compile(units, cc: str, path: Path, background=False) -> bytes:
     The sha256 record is written (atomically) first, then the library, fsynced, is renamed into
     place."""
     directory = path.parent
+    command = compiler_command(cc)
     try:
         directory.mkdir(parents=True, exist_ok=True)
         tmp = tempfile.mkdtemp(dir=directory, prefix=".gm-build-")
@@ -108,12 +109,12 @@ def _compile(units, cc: str, path: Path, background=False) -> bytes:
             Path(tmp, name).write_text(text)
         if len(units) == 1:
             name, _, level = units[0]
-            _run_compilers([[cc, level, *settings.CFLAGS, "-shared", name, "-o", "gm.so", "-lm"]], tmp, cc, background)
+            _run_compilers([[*command, level, *settings.CFLAGS, "-shared", name, "-o", "gm.so", "-lm"]], tmp, cc, background)
         else:
             largest_first = sorted(units, key=lambda unit: -len(unit[1]))
-            _run_compilers([[cc, level, *settings.CFLAGS, "-c", name, "-o", name[:-2] + ".o"]
+            _run_compilers([[*command, level, *settings.CFLAGS, "-c", name, "-o", name[:-2] + ".o"]
                             for name, _, level in largest_first], tmp, cc, background)
-            _run_compilers([[cc, "-shared", *[name[:-2] + ".o" for name, _, _ in units], "-o", "gm.so", "-lm"]],
+            _run_compilers([[*command, "-shared", *[name[:-2] + ".o" for name, _, _ in units], "-o", "gm.so", "-lm"]],
                            tmp, cc, background)
         target = Path(tmp, "gm.so")
         with open(target, "rb") as f:
