@@ -9,7 +9,6 @@ import os
 import subprocess
 import sys
 import textwrap
-import time
 from pathlib import Path
 
 import casadi as ca
@@ -113,13 +112,20 @@ def test_cache_is_reused_and_invalidated_when_the_model_changes(tmp_path, monkey
     assert not disk.compiled_now and disk.key == first.key and first.path.stat().st_mtime_ns == stamp
 
 
-def test_a_cached_lookup_takes_milliseconds(robots):
+def test_a_cached_lookup_generates_and_compiles_nothing(robots, monkeypatch):
+    """Once a problem's library is loaded, later runs on it neither generate C nor compile (the
+    lookup's time is measured in bench/first_use.py, not asserted here)."""
     ocp, z0, h = robots["disk"]
-    compiled.integrate_compiled(ocp, z0, 2 * h, h, "gauss2")  # compiled or loaded once
-    start = time.perf_counter()
-    for _ in range(20):
-        compiled.integrate_compiled(ocp, z0, 2 * h, h, "gauss2")
-    assert (time.perf_counter() - start) / 20 < 5e-3
+    first = compiled.integrate_compiled(ocp, z0, 2 * h, h, "gauss2")  # compiled or loaded once
+
+    def refuse(*args, **kwargs):
+        raise AssertionError("a cached lookup generated or compiled code")
+
+    monkeypatch.setattr(compiled.MethodSource, "_generate", refuse)
+    monkeypatch.setattr(compiled, "_compile", refuse)
+    for _ in range(3):
+        again = compiled.integrate_compiled(ocp, z0, 2 * h, h, "gauss2")
+        np.testing.assert_array_equal(again.z, first.z)
 
 
 _DAMAGED_RUN = textwrap.dedent("""
@@ -249,13 +255,27 @@ def test_large_code_path_calls_and_translation_units_agree(monkeypatch, tmp_path
     assert _relative_difference(newton.z, expected.z) < 1e-12
 
 
-def test_compile_estimate():
-    one = compiled.compile_estimate([(1_000_000, "-O1")])
-    fixed, per_mb = compiled.COMPILE_SECONDS["-O1"]
-    assert one == pytest.approx((fixed + per_mb) * compiled._SLOWDOWN[0])
-    assert compiled.compile_estimate([(1_000_000, "-O1")] * 2, jobs=2) == pytest.approx(one)
-    assert compiled.compile_estimate([(1_000_000, "-O1")] * 2, jobs=1) == pytest.approx(2 * one)
-    assert compiled.compile_estimate([(1_000_000, "-O0")]) < compiled.compile_estimate([(1_000_000, "-O2")])
+def test_compile_estimate_schedules_units_on_parallel_compilers():
+    """Properties of the time model, not its formula: one compiler takes the sum of the units'
+    times; enough compilers take the longest unit's; anything between lies within the bounds of
+    list scheduling (at least the total over the compilers and the longest unit, at most the
+    total over the compilers plus the longest unit); larger code and higher levels never take
+    less time."""
+    units = [(900_000, "-O0"), (400_000, "-O1"), (250_000, "-O1"), (120_000, "-O2"), (60_000, "-O2")]
+    alone = [compiled.compile_estimate([unit]) for unit in units]
+    assert compiled.compile_estimate(units, jobs=1) == pytest.approx(sum(alone))
+    assert compiled.compile_estimate(units, jobs=len(units)) == pytest.approx(max(alone))
+    for jobs in (2, 3):
+        estimate = compiled.compile_estimate(units, jobs=jobs)
+        assert max(max(alone), sum(alone) / jobs) <= estimate * (1 + 1e-12)
+        assert estimate <= sum(alone) / jobs + max(alone)
+    sizes = [10_000, 100_000, 1_000_000, 5_000_000]
+    for level in ("-O0", "-O1", "-O2"):
+        times = [compiled.compile_estimate([(size, level)]) for size in sizes]
+        assert all(a < b for a, b in zip(times, times[1:])), level
+    for size in sizes:
+        assert compiled.compile_estimate([(size, "-O0")]) <= compiled.compile_estimate([(size, "-O1")]) \
+            <= compiled.compile_estimate([(size, "-O2")])
 
 
 def test_newton_failure_is_reported_like_the_reference(robots):
@@ -366,13 +386,20 @@ def test_block_triangular_solve():
 
 def test_suspect_steps_are_flagged_on_the_compiled_path_too(paper_ocp):
     """A step far too large for the chord (the paper's sleigh at h = 3) is redone by the reference,
-    whose Newton contraction flags it: the same suspect steps and one warning as the Python loop."""
+    whose Newton contraction flags it: the same suspect steps and one warning as the Python loop.
+
+    Not on a knife edge (measured): over T = 18 (steps 0-5) Newton converges every step in at
+    most 7 iterations (max_iter = 50); the flagged steps 3 and 5 contract by 1.27 and 1.40, the
+    others by at most 0.07 (the limit is 0.5); the chord gives up on every step (the compiled
+    run's states equal the reference's). The next step, at t = 18 (the old T = 21), is the edge:
+    38 iterations with a contraction of 124, and on some machines no convergence at all."""
     z0 = [1, 1, np.pi, 0.05, 0.05, 0, 1, 0, 0, 0]
     with pytest.warns(gm.GeomechWarning, match="suspect"):
-        reference = gm.integrate(paper_ocp, z0, 21, 3.0, "midpoint", backend="python")
+        reference = gm.integrate(paper_ocp, z0, 18, 3.0, "midpoint", backend="python")
     with pytest.warns(gm.GeomechWarning, match="suspect"):
-        compiled = gm.integrate(paper_ocp, z0, 21, 3.0, "midpoint", backend="compiled")
-    assert reference.suspect_steps.size > 0
+        compiled = gm.integrate(paper_ocp, z0, 18, 3.0, "midpoint", backend="compiled")
+    assert reference.newton_iterations.max() <= 10  # far from max_iter
+    np.testing.assert_array_equal(reference.suspect_steps, [3, 5])
     np.testing.assert_array_equal(compiled.suspect_steps, reference.suspect_steps)
     assert compiled.metrics()["suspect_steps"] == reference.suspect_steps.size
 
@@ -401,3 +428,74 @@ def test_a_slow_chord_is_accelerated_to_the_same_root(tmp_path, monkeypatch):
     for run in (accelerated, plain):
         assert _relative_difference(run.z, expected.z) < 1e-12
     assert accelerated.newton_iterations.mean() < 0.75 * plain.newton_iterations.mean()
+
+
+@pytest.mark.parametrize("name, jacobian, inline", [("midpoint", False, True), ("projected-midpoint", True, True),
+                                                    ("rk4", True, False), ("stormer-verlet", False, False)])
+def test_the_shipped_c_compiles_without_warnings(tmp_path, monkeypatch, name, jacobian, inline):
+    """The driver and its kernel templates (geomech/compiled/*.c), filled for a generated kernel,
+    compile under -Werror -Wall -Wextra at the levels the library uses (explicit and implicit,
+    with and without the step Jacobians, inlined and in translation units of their own)."""
+    cc = compiled.compiler()
+    if not cc:
+        pytest.skip("no C compiler")
+    if not inline:
+        monkeypatch.setattr(compiled, "INLINE_LIMIT", 0)
+        monkeypatch.setattr(compiled, "SPLIT_LIMIT", 500)
+        monkeypatch.setattr(compiled, "O2_LIMIT", 1000)
+    ocp = gm.OptimalControlProblem(gm.models.chaplygin_sleigh(root="planar"))
+    source = compiled.method_source(ocp, name, "newton" if jacobian else "chord", jacobian=jacobian)
+    assert len(source.units) > 1 or inline
+    for unit, text, level in source.units:
+        path = tmp_path / unit
+        path.write_text(text)
+        proc = subprocess.run([*compiled.settings.compiler_command(cc), level, "-Werror", "-Wall", "-Wextra",
+                               "-fPIC", "-c", str(path), "-o", str(path.with_suffix(".o"))],
+                              capture_output=True, text=True)
+        assert proc.returncode == 0 and not proc.stderr, proc.stderr[-3000:]
+
+
+_RULE_HARNESS = r"""
+#include <math.h>
+#define GM_HELPER static
+@RULE@
+int gm_rule(double rn, double rp, double drop, double tol, double floor_, int chord) {
+  return gm_converged(rn, rp, drop, tol, floor_, chord);
+}
+"""
+
+
+def test_the_c_stopping_rule_is_the_python_rule(tmp_path):
+    """gm_converged of driver.c, compiled from the shipped file, and the Python rule
+    (integrators.base.converged) agree on a grid of residuals, previous residuals and drops
+    around every threshold of the rule (tol, floor, half the previous residual, CHORD_STALL),
+    with 0, inf and NaN, for the chord and for Newton."""
+    import ctypes
+    import itertools
+    import re
+
+    from geomech.compiled import codegen
+    from geomech.integrators import base
+
+    cc = compiled.compiler()
+    if not cc:
+        pytest.skip("no C compiler")
+    rule = re.search(r"^GM_HELPER int gm_converged\(.*?^\}\n", codegen.template("driver.c"), re.M | re.S).group(0)
+    source = codegen.fill(_RULE_HARNESS, RULE=codegen.fill(rule, STALL=repr(base.CHORD_STALL)))
+    (tmp_path / "rule.c").write_text(source)
+    subprocess.run([*compiled.settings.compiler_command(cc), "-O2", "-Wall", "-Wextra", "-Werror", "-shared",
+                    "-fPIC", "rule.c", "-o", "rule.so"], cwd=tmp_path, check=True)
+    c_rule = ctypes.CDLL(str(tmp_path / "rule.so")).gm_rule
+    c_rule.restype = ctypes.c_int
+    c_rule.argtypes = [ctypes.c_double] * 5 + [ctypes.c_int]
+    tol, floor = 1e-15, base.NEWTON_FLOOR
+    levels = [0.0, tol / 2, tol, np.nextafter(tol, 1), 1e-12, floor / 3, floor, np.nextafter(floor, 1), 1e-3, 1.0,
+              np.inf, np.nan]
+    drops = [0.0, base.CHORD_STALL / 2, base.CHORD_STALL, np.nextafter(base.CHORD_STALL, 1), 0.5, 1.0]
+    checked = 0
+    for rn, chord, drop in itertools.product(levels, (0, 1), drops):
+        for rp in levels + [2 * rn, np.nextafter(2 * rn, 0), np.nextafter(2 * rn, np.inf), 3 * rn, 1.5 * rn]:
+            expected = base.converged(rn, rp, drop, tol, floor, bool(chord))
+            assert bool(c_rule(rn, rp, drop, tol, floor, chord)) == expected, (rn, rp, drop, chord)
+            checked += 1
+    assert checked > 2000
