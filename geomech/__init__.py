@@ -17,6 +17,7 @@ from .integrate import integrate, integrate_batch
 from .linearize import Linearization, linearize
 from .model import RobotModel
 from .shooting import BoundaryValueProblem, ShootingResult, shoot
+from .simulate import SimulatedTrajectory, simulate
 from .system import NonholonomicSystem
 from .trajectory import Trajectory
 
