@@ -7,6 +7,8 @@ chart at ``c = q_k`` and the input ``u`` held over the step, the vector field is
 
     X(w, y) = (wdot, ydot) = (Jr(c, w)^-1 rho(q) y,  F(q, y) + B(q) u),    q = c (+) w      (N,)
 
+(on a configuration manifold ``N = {g = 0}`` the chart is ``N``'s, ``q = psi_c(w)``, ``w`` of
+size ``n = nv - h``, and ``wdot`` solves ``dpsi/dw wdot = rho y``)
 and the step solves the ``N`` equations ``R1(c, xi, h X(xi)) = (0, y_k)`` for ``xi`` and sets
 ``(w_1, y_1) = R2(c, xi, h X(xi))``, ``q_k+1 = c (+) w_1``. For the chart midpoint map this is::
 
@@ -54,15 +56,27 @@ def chart_vector_field(system):
     cache = system.__dict__.setdefault("_forced_cache", {})
     if "field" not in cache:
         space, q = system.space, system.robot.q
-        c, w = ca.SX.sym("c", system.nq), ca.SX.sym("w", system.nv)
-        if space.vector_space:
-            psi, jr_inv = c + w, ca.SX.eye(system.nv)
+        c, w = ca.SX.sym("c", system.nq), ca.SX.sym("w", system.n)
+        psi = _chart(system, c, w)
+        v = ca.substitute(system.distribution.rho, q, psi) @ system.y
+        if system.h:  # the chart of N: dpsi/dw (nv, n) has full rank and v is tangent to N
+            T = system.chart.tangent_fn(c, w)
+            wdot = ca.solve(T.T @ T, T.T @ v)
+        elif space.vector_space:
+            wdot = v
         else:
-            psi, jr_inv = space.integrate_expr(c, w), space.jr_inverse_expr(ca.DM(space.neutral()), w)
+            wdot = space.jr_inverse_expr(ca.DM(space.neutral()), w) @ v
         ydot = ca.substitute(system.F + system.B @ system.u, q, psi)
-        wdot = jr_inv @ ca.substitute(system.distribution.rho, q, psi) @ system.y
         cache["field"] = ca.Function("X_forced", [c, w, system.y, system.u], [wdot, ydot])
     return cache["field"]
+
+
+def _chart(system, c, w):
+    """The configuration ``psi_c(w)`` of the chart coordinates ``w`` ``(n,)`` at ``c``: ``c + w``,
+    ``c (+) w`` on a Lie group, the chart of ``N = {g = 0}`` (:mod:`geomech.manifold`)."""
+    if system.h:
+        return system.chart.psi_fn(c, w)
+    return c + w if system.space.vector_space else system.space.integrate_expr(c, w)
 
 
 def _kernel(system, nw, build):
@@ -75,12 +89,11 @@ def _kernel(system, nw, build):
 
 
 def _recentre(system, c, w1, y1):
-    space = system.space
-    return ca.vertcat(c + w1 if space.vector_space else space.integrate_expr(c, w1), y1)
+    return ca.vertcat(_chart(system, c, w1), y1)
 
 
 def _map_kernel(system, dmap: DiscretizationMap):
-    nq, nv, N = system.nq, system.nv, system.N
+    nq, nv, N = system.nq, system.n, system.N
     R = dmap.function(system)
     X = chart_vector_field(system)
     delta = dmap.delta
@@ -97,7 +110,7 @@ def _map_kernel(system, dmap: DiscretizationMap):
 
 
 def _runge_kutta_kernel(system, tableau):
-    nq, nv, N = system.nq, system.nv, system.N
+    nq, nv, N = system.nq, system.n, system.N
     X = chart_vector_field(system)
     A, b, s = tableau.A, tableau.b, tableau.stages
     f = lambda c, x, u: ca.vertcat(*X(c, x[:nv], x[nv:], u))  # noqa: E731

@@ -138,3 +138,30 @@ def test_bad_input(car, kwargs, error, match):
         gm.simulate(car, car.configuration([0.0, 0.0, 0.0, 0.0]), **args)
     with pytest.raises(GeomechInputError, match="NonholonomicSystem"):
         gm.simulate(gm.OptimalControlProblem(car), car.neutral())
+
+
+def test_on_a_configuration_manifold(tmp_path):
+    """The Ackermann RC car (steering hinges coupled by a holonomic linkage, N = {g = 0}): the
+    forced midpoint moves in the chart of N, keeps g(q_k) and phi_d at round-off, order 2."""
+    import warnings
+
+    from test_holonomic import WHEELS, _car_urdf
+
+    path = tmp_path / "rc_car.urdf"
+    path.write_text(_car_urdf())
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # the dropped dependent rolling rows, the projection onto N
+        rc = gm.NonholonomicSystem.from_urdf(
+            path, [gm.RollingWheel(f) for f in WHEELS] + [gm.AckermannSteering("steer_left", "steer_right")],
+            root_joint="planar", actuators=[gm.JointTorque("rear_left"), gm.JointTorque("rear_right")])
+        coordinates = np.zeros(rc.nv)
+        coordinates[5] = 0.3  # the left steering hinge; the right one follows on N
+        q0 = rc.project_configuration(rc.configuration(coordinates), tol=1.0)
+    assert rc.h == 1
+    reference = gm.simulate(rc, q0, None, 0.5, 0.0125, u=[0.02, 0.01])
+    hs = (0.1, 0.05, 0.025)
+    runs = [gm.simulate(rc, q0, None, 0.5, h, u=[0.02, 0.01]) for h in hs]
+    errors = [np.abs(rc.difference(r.q[-1], reference.q[-1])).max() for r in runs]
+    assert abs(testing.fit_order(hs, errors) - 2.0) < 0.2
+    assert np.abs(runs[-1].phi_d()).max() < 1e-14 and np.abs(runs[-1].holonomic_residual()).max() < 1e-14
+    assert rc.pose(runs[-1].q[-1])[2] > 0.01  # it turned
