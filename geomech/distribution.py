@@ -20,6 +20,7 @@ import numpy as np
 
 from .constraints import Constraint, as_sx_matrix, call_user
 from .errors import BasisError, ConstraintError, GeomechWarning
+from .hamel import spd_solver
 
 #: relative singular-value threshold under which rows / bases count as dependent
 RANK_TOLERANCE = 1e-9
@@ -116,8 +117,8 @@ def automatic_basis(robot, A: ca.SX, q_ref: np.ndarray) -> ca.SX:
                          "basis_reference=... (a configuration where they are), or basis=...")
     _, _, Vt = np.linalg.svd(A_ref)
     N0 = ca.DM(Vt[A.shape[0]:, :].T)
-    proj = ca.SX.eye(robot.nv) - A.T @ ca.solve(A @ A.T, A)
-    return proj @ N0
+    # (I - A^T (A A^T)^{-1} A) N0, with A A^T (c, c) positive definite where A has full rank
+    return N0 - A.T @ spd_solver(A @ A.T)(A @ N0)
 
 
 class Distribution:
@@ -157,17 +158,30 @@ class Distribution:
             raise BasisError(
                 f"basis has shape {self.rho.shape}, but D has rank k = {self.k} in nv = {n} "
                 f"velocity coordinates ({self.c} independent constraint rows): give an (nv, k) = ({n}, {self.k}) matrix")
-        G = robot.M
-        self.G_D = self.rho.T @ G @ self.rho
-        self.Pi = ca.solve(self.G_D, self.rho.T @ G)
-        self.P = self.rho @ self.Pi
-        self._fn = ca.Function("distribution", [q], [A, self.rho, self.Pi, self.P, self.G_D],
-                               ["q"], ["A", "rho", "Pi", "P", "G_D"])
+        self.G_rho = robot.M @ self.rho  # (nv, k)
+        self.G_D = self.rho.T @ self.G_rho
+        self._Pi = None
+        # Pi and P are computed from these numbers (a k x k solve), not expanded symbolically
+        self._fn = ca.Function("distribution", [q], [A, self.rho, self.G_D, self.G_rho],
+                               ["q"], ["A", "rho", "G_D", "G_rho"])
         for qs in samples:
             self._check_basis(qs)
 
+    @property
+    def Pi(self) -> ca.SX:
+        """The ``(k, nv)`` coefficient map ``G_D^{-1} rho^T G`` as an SX expression in ``robot.q``
+        (built on first use: a symbolic factorisation of ``G_D``)."""
+        if self._Pi is None:
+            self._Pi = spd_solver(self.G_D)(self.G_rho.T)
+        return self._Pi
+
+    @property
+    def P(self) -> ca.SX:
+        """The ``(nv, nv)`` projector ``rho Pi`` as an SX expression (built on first use)."""
+        return self.rho @ self.Pi
+
     def _check_basis(self, q):
-        A, rho, _, _, G_D = (np.array(v) for v in self._fn(q))
+        A, rho, G_D, _ = (np.array(v) for v in self._fn(q))
         if not (np.all(np.isfinite(A)) and np.all(np.isfinite(rho))):
             raise BasisError(f"the constraint matrix or the basis is not finite at q = {np.round(q, 6).tolist()}: "
                              "check the constraints (an axle along the normal?) and the basis")
@@ -217,38 +231,7 @@ class Distribution:
 
     def evaluate(self, q):
         """``(A, rho, Pi, P, G_D)`` as numpy arrays at ``q``; raises if the basis degenerates."""
-        values = [np.array(v) for v in self._fn(q)]
-        self._check_condition(q, values[4])
-        return values
-
-
-class Chart:
-    """The system in the retraction chart ``psi_q(w) = q (+) w`` at a configuration ``q``.
-
-    Symbols: ``q`` (``(nq,)``, the chart's centre: ``robot.q``) and ``w`` (``(nv,)``). With
-    ``Jr = Jr(q, w)`` (:meth:`~geomech.space.ConfigurationSpace.jr_expr`) the chart's data are::
-
-        rho~(w) = Jr^-1 rho(psi(w))        (nv, k)   basis of D in the chart
-        G~(w)   = Jr^T M(psi(w)) Jr        (nv, nv)  metric in the chart
-        G~_D(w) = rho~^T G~ rho~ = G_D(psi(w))        (k, k)
-        Pi~(w)  = G~_D^-1 rho~^T G~ = Pi(psi(w)) Jr   (k, nv)
-        V~(w)   = V(psi(w))
-
-    so that the chart is an ordinary vector-space system, on which Hamel's equations are written
-    (:class:`~geomech.system.NonholonomicSystem` on a Lie group). For ``R^n`` joints
-    ``psi(w) = q + w`` and ``Jr = I``.
-    """
-
-    def __init__(self, robot, distribution):
-        space = robot.space
-        self.q = q = robot.q
-        self.w = w = ca.SX.sym("w", robot.nv)
-        self.psi = space.integrate_expr(q, w)
-        self.Jr = space.jr_expr(q, w)
-        self.Jr_inv = space.jr_inverse_expr(q, w)
-        at = lambda e: ca.substitute(e, q, self.psi)  # noqa: E731  (expression of q at psi(w))
-        d = distribution
-        self.rho = self.Jr_inv @ at(d.rho)
-        self.G_D = at(d.G_D)
-        self.Pi = at(d.Pi) @ self.Jr
-        self.V = at(robot.V)
+        A, rho, G_D, G_rho = (np.array(v) for v in self._fn(q))
+        self._check_condition(q, G_D)
+        Pi = np.linalg.solve(G_D, G_rho.T) if self.k else np.zeros((0, G_rho.shape[0]))
+        return [A, rho, Pi, rho @ Pi, G_D]

@@ -84,6 +84,7 @@ class RobotModel:
         self.q = ca.SX.sym("q", self.nq)
         self._joints = self._forward_kinematics(self.q)
         self.M = _smaller(self._mass_matrix_world(), self._mass_matrix(), self.q)
+        self.gravity = bool(gravity)
         self.V = self._potential() if gravity else ca.SX(0)
         self._mass_fn = ca.Function("M", [self.q], [self.M])
         self._potential_fn = ca.Function("V", [self.q], [self.V])
@@ -223,6 +224,39 @@ class RobotModel:
                 M[cj, ci] = block.T
                 i = model.parents[i]
         return M
+
+    def inverse_dynamics_expr(self, v, a) -> ca.SX:
+        """``(nv,)`` joint forces ``M(q) a + C(q, v) v + dV/dq`` (Pinocchio's ``rnea``, with the
+        gravity of :attr:`V`) for velocity and acceleration expressions ``v``, ``a`` ``(nv,)``,
+        by the recursive Newton-Euler algorithm in the joints' own frames (``T_i`` of
+        :meth:`_local`, spatial vectors ``(linear; angular)``)::
+
+            v_i = T_i v_parent + S_i v[i],   a_i = T_i a_parent + S_i a[i] + v_i x (S_i v[i])
+            f_i = I_i a_i + v_i x* (I_i v_i),   tau[i] = S_i^T f_i,   f_parent += T_i^T f_i
+
+        with ``a_0 = (-g, 0)`` for gravity. Its size grows linearly with the number of joints
+        (the motion subspaces ``S_i`` are constant in every supported joint's frame, so no joint
+        adds a bias acceleration)."""
+        model, local = self.model, self._local()
+        g = np.asarray(self.model.gravity.linear, dtype=float) if self.gravity else np.zeros(3)
+        velocity, acceleration = [ca.SX.zeros(6)], [ca.SX(ca.DM(np.concatenate([-g, np.zeros(3)])))]
+        force = [None]
+        for i, joint in enumerate(self.joints, start=1):
+            S = ca.sparsify(ca.DM(joint.motion_subspace()))
+            T, parent = local[i][2], model.parents[i]
+            vj, aj = S @ v[joint.idx_v:joint.idx_v + joint.nv], S @ a[joint.idx_v:joint.idx_v + joint.nv]
+            vi = T @ velocity[parent] + vj
+            ai = T @ acceleration[parent] + aj + _motion_cross(vi) @ vj
+            inertia = ca.sparsify(ca.DM(_spatial_inertia(model.inertias[i])))
+            velocity.append(vi)
+            acceleration.append(ai)
+            force.append(inertia @ ai - _motion_cross(vi).T @ (inertia @ vi))
+        tau = [None] * model.njoints
+        for i in range(model.njoints - 1, 0, -1):
+            tau[i] = ca.sparsify(ca.DM(self.joints[i - 1].motion_subspace())).T @ force[i]
+            if model.parents[i] > 0:
+                force[model.parents[i]] = force[model.parents[i]] + local[i][2].T @ force[i]
+        return ca.vertcat(*tau[1:]) if self.joints else ca.SX.zeros(0)
 
     def _potential(self):
         g = ca.DM(np.asarray(self.model.gravity.linear))
@@ -367,6 +401,13 @@ def _motion_transform(R, p):
     placed at ``(R, p)`` in it."""
     Rt = R.T
     return ca.sparsify(ca.vertcat(ca.horzcat(Rt, -Rt @ skew(p)), ca.horzcat(ca.SX(3, 3), Rt)))
+
+
+def _motion_cross(m):
+    """``[m]x`` ``(6, 6)``: the cross product of motion vectors by ``m = (v, w)``,
+    ``[[[w]x, [v]x], [0, [w]x]]``; forces cross by ``-[m]x^T``."""
+    v, w = m[:3], m[3:]
+    return ca.vertcat(ca.horzcat(skew(w), skew(v)), ca.horzcat(ca.SX(3, 3), skew(w)))
 
 
 def _spatial_inertia(inertia) -> np.ndarray:

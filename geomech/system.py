@@ -10,9 +10,9 @@ import numpy as np
 import pinocchio as pin
 
 from .constraints import Constraint, as_sx_matrix, call_user
-from .distribution import Chart, Distribution, assemble_constraints
+from .distribution import Distribution, assemble_constraints
 from .errors import ConstraintError, GeomechInputError, GeomechWarning
-from .hamel import hamel_drift
+from .hamel import newton_euler_drift
 from .checks import as_vector
 from .manifold import CONFIGURATION_TOLERANCE, ConfigurationManifold, holonomic_rows
 from .model import RobotModel
@@ -139,13 +139,8 @@ class NonholonomicSystem:
 
         q, d = robot.q, self.distribution
         self.y = ca.SX.sym("y", self.k)
-        # Hamel's drift in the chart at q, at w = 0 (intrinsic). On R^n the chart is psi = q + w and
-        # this is the coordinate formula, written directly in q (the same expression, smaller)
-        if self.space.vector_space:
-            self.F = hamel_drift(q, self.y, d.rho, d.Pi, d.G_D, robot.V)
-        else:
-            c = Chart(robot, d)
-            self.F = ca.substitute(hamel_drift(c.w, self.y, c.rho, c.Pi, c.G_D, c.V), c.w, ca.DM.zeros(self.nv))
+        tangent = ca.SX.eye(self.nv) if self.space.vector_space else self.space.tangent_expr(q)
+        self.F = newton_euler_drift(q, self.y, d.rho, tangent, d.G_D, robot.inverse_dynamics_expr)
         self.B, self.S, self.actuators, self.input_names, self.limits = inputs(robot, d, input_matrix, actuators,
                                                                                limits)
         self.m = self.B.shape[1]

@@ -54,6 +54,28 @@ def test_casadi_model_matches_pinocchio(name):
     assert max(worst.values()) < 1e-12, worst
 
 
+@pytest.mark.parametrize("name", sorted(MODELS))
+def test_inverse_dynamics_matches_pinocchios_rnea(name):
+    """The symbolic Newton-Euler recursion (Hamel's drift is built on it) against Pinocchio's rnea,
+    on every joint type, with gravity."""
+    import casadi as ca
+
+    robot = MODELS[name]
+    model = robot.model
+    data = model.createData()
+    v, a = ca.SX.sym("v", robot.nv), ca.SX.sym("a", robot.nv)
+    tau = ca.Function("tau", [robot.q, v, a], [robot.inverse_dynamics_expr(v, a)])
+    rng = np.random.default_rng(12)
+    worst, size = 0.0, 0.0
+    for _ in range(20):
+        q = robot.random_configuration(rng, scale=2.0)
+        vs, as_ = rng.standard_normal(robot.nv), rng.standard_normal(robot.nv)
+        expected = pin.rnea(model, data, q, vs, as_)
+        worst = max(worst, np.abs(np.array(tau(q, vs, as_)).ravel() - expected).max())
+        size = max(size, np.abs(expected).max())
+    assert worst < 1e-12 * max(1.0, size), (worst, size)
+
+
 def test_the_lie_tree_has_every_joint_type():
     kinds = {j.kind for j in MODELS["lie_tree"].joints}
     assert kinds == {"prismatic", "revolute", "continuous", "planar", "spherical", "free_flyer"}

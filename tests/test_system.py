@@ -236,3 +236,50 @@ def test_base_kind_is_read_from_the_joints_not_from_nq_and_nv():
     assert body.base_kind is None
     with pytest.raises(gm.GeomechInputError, match="no planar base"):
         body.base_velocity_in_world
+
+
+def _serial_chain(links, tmp_path):
+    """A URDF chain of ``links`` revolute links (axes z, y, x in turn) on a fixed base."""
+    inertia = '<inertia ixx="0.02" iyy="0.02" izz="0.01" ixy="0" ixz="0" iyz="0"/>'
+    parts = ['<robot name="chain"><link name="l0"/>']
+    for i in range(1, links + 1):
+        parts.append(f'<link name="l{i}"><inertial><origin xyz="0.05 0 0.1"/><mass value="1"/>{inertia}</inertial></link>'
+                     f'<joint name="j{i}" type="revolute"><parent link="l{i - 1}"/><child link="l{i}"/>'
+                     f'<origin xyz="0 0 0.2" rpy="0 0.1 0"/><axis xyz="{["0 0 1", "0 1 0", "1 0 0"][i % 3]}"/>'
+                     '<limit lower="-3" upper="3" effort="1" velocity="1"/></joint>')
+    path = tmp_path / f"chain{links}.urdf"
+    path.write_text("".join(parts) + "</robot>")
+    return gm.NonholonomicSystem.from_urdf(path, [])
+
+
+def test_hamel_drift_of_a_long_chain_stays_the_size_of_its_mass_matrix_and_one_factorisation(tmp_path):
+    """Hamel's F is the Newton-Euler recursion (linear in the links), one directional derivative of
+    rho and one LDL^T of G_D (k^3 / 3 nodes): its size is about that of M plus k^3 / 3 (1.5 times
+    for 24 links); with full Jacobians of G_D and casadi's QR solve it was 22 times."""
+    system = _serial_chain(24, tmp_path)
+    q, y = system.robot.q, system.y
+    nodes = ca.Function("F", [q, y], [system.F]).n_nodes()
+    mass = system.robot._mass_fn.n_nodes()
+    assert nodes < 3 * (mass + system.k**3 / 3), (nodes, mass)
+    rng = np.random.default_rng(2)
+    for _ in range(3):  # and it is still Hamel's (Lagrange-d'Alembert's) vector field
+        qs, ys = rng.uniform(-1, 1, system.nq), rng.standard_normal(system.k)
+        ydot = system.hamel(qs, ys)
+        assert np.abs(ydot - testing.hamel_from_rnea(system, qs, ys, np.zeros(system.m))).max() < 1e-9 * max(
+            1, np.abs(ydot).max())
+
+
+@pytest.mark.parametrize("name", ["sleigh_offset", "disk", "chain"])
+def test_newton_euler_drift_is_hamels_coordinate_formula(systems, name):
+    """The system's F (Newton-Euler, projected on D) against Hamel's equations written with the
+    structure functions (gm.hamel.hamel_drift) in the same coordinates."""
+    from geomech.hamel import hamel_drift
+
+    system = _chain_system() if name == "chain" else systems[name]
+    d, robot = system.distribution, system.robot
+    F = ca.Function("F", [robot.q, system.y], [system.F, hamel_drift(robot.q, system.y, d.rho, d.Pi, d.G_D, robot.V)])
+    rng = np.random.default_rng(9)
+    for _ in range(5):
+        q = robot.random_configuration(rng, scale=0.3) * (0.3 if name == "chain" else 1.0)
+        ours, hamel = (np.array(v).ravel() for v in F(q, rng.standard_normal(system.k)))
+        assert np.abs(ours - hamel).max() < 1e-10 * max(1.0, np.abs(hamel).max())
