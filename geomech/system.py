@@ -398,9 +398,12 @@ class NonholonomicSystem:
         return Pi @ qdot
 
     def check_state(self, q, y):
-        """Validate a point ``(q, y)`` of ``D``: shapes, finiteness, normalised unit complex
-        numbers / quaternions, a non-degenerate basis."""
-        q, y = self._q(q), self._y(y)
+        """Validate a point ``(q, y)`` of ``D``: shapes, finiteness, entries at most
+        ``control.MAX_STATE_MAGNITUDE`` in magnitude (as every state of an optimal control
+        problem), normalised unit complex numbers / quaternions, a non-degenerate basis."""
+        from .control import _bounded  # the owner of the magnitude rule (control imports this module)
+
+        q, y = _bounded(self._q(q), "q"), _bounded(self._y(y), "y")
         self.distribution.evaluate(q)
         return q, y
 

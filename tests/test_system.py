@@ -205,6 +205,8 @@ def test_bad_constraints_and_bases(sleigh):
         sleigh.basis([1.0, 2.0])
     with pytest.raises(ValueError, match="non-finite"):
         sleigh.hamel([1.0, np.inf, 2.0], [0, 0])
+    with pytest.raises(gm.GeomechInputError, match="q has entries of magnitude up to 1e.300"):
+        sleigh.check_state([0.0, 1e300, 0.0], [0.0, 0.0])  # M is finite there, but no state is
     with pytest.raises(gm.ConstraintError, match="not in D"):
         sleigh.adapted_velocity([0, 0, 0], [0, 1, 0])
     np.testing.assert_allclose(sleigh.adapted_velocity([0, 0, 0], [2.0, 0, 3.0]), [3.0, 2.0])
