@@ -148,6 +148,17 @@ def _quaternion_log(u):
 
 
 def _rodrigues(axis, c, s):
+    """The rotation by the angle with cosine ``c`` and sine ``s`` about the unit ``axis``:
+    ``I + s [a]x + (1 - c) [a]x^2``; about a coordinate axis the plane rotation itself (its
+    entries ``c``, ``s``, ``1``, ``0`` exactly, where ``1 - (1 - c)`` would leave round-off)."""
+    a = np.asarray(axis, dtype=float)
+    if np.count_nonzero(a) == 1 and abs(abs(a).max() - 1.0) == 0.0:
+        i = int(np.flatnonzero(a)[0])
+        j, k = (i + 1) % 3, (i + 2) % 3
+        s = s * np.sign(a[i])
+        R = ca.SX.eye(3)
+        R[j, j], R[j, k], R[k, j], R[k, k] = c, -s, s, c
+        return R
     K = ca.DM(np.asarray(skew(axis)))
     return ca.DM.eye(3) + s * K + (1 - c) * (K @ K)
 
