@@ -499,3 +499,20 @@ def test_the_c_stopping_rule_is_the_python_rule(tmp_path):
             assert bool(c_rule(rn, rp, drop, tol, floor, chord)) == expected, (rn, rp, drop, chord)
             checked += 1
     assert checked > 2000
+
+
+@pytest.mark.parametrize("robot", ["sleigh", "disk", "trailer_chain"])
+def test_the_drivers_condition_bound_is_the_numeric_one(robots, robot):
+    """The driver's det(G_D) / trace(G_D)^k at each state (by its Cholesky, gm_condition_bound)
+    equals the numeric bound of basis_condition and the determinant over the trace^k by numpy,
+    and bounds 1 / cond(G_D) from below."""
+    ocp, z0, h = robots[robot]
+    hs = np.full(10, h)
+    Z, _, _, ratio = compiled.flow_compiled(ocp, z0, hs, "midpoint")
+    k = ocp.system.distribution.k
+    for z, bound in zip(Z[1:], ratio):
+        G = np.array(compiled.basis_metric_function(ocp)(z)).reshape(k, k, order="F")
+        assert bound == pytest.approx(np.linalg.det(G) / np.trace(G) ** k, rel=1e-10)
+        assert bound == pytest.approx(compiled.basis_condition(ocp, z), rel=1e-12)
+        s = np.linalg.svd(G, compute_uv=False)
+        assert 0 < bound <= s[-1] / s[0]

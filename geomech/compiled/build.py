@@ -263,7 +263,7 @@ class CompiledC:
 
     def run(self, Z, hs, tol, max_iter, its, ratio, jac=None):
         """Steps ``hs`` ``(n,)`` from ``Z[0]`` into ``Z[1:]`` (a C-contiguous ``(n+1, nz)`` view),
-        ``its`` and ``ratio`` (``basis_gd`` of each new state) ``(n,)``; returns the number of
+        ``its`` and ``ratio`` (the condition bound of ``G_D`` at each new state) ``(n,)``; returns the number of
         converged steps with finite states. ``jac`` ``(nz, nz)``, Fortran-ordered, a library built
         with the Jacobian only: multiplied from the left by the Jacobian of each step done."""
         hs = np.ascontiguousarray(hs, dtype=float)

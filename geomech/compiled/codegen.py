@@ -116,7 +116,7 @@ def _function_digest(ocp, f: ca.Function) -> str:
 
 
 def _basis_digest(ocp) -> str:
-    """sha256 of the serialized ``G_D(q)`` that ``basis_gd`` is made of (cached on the problem)."""
+    """sha256 of the serialized ``G_D(q)`` that ``basis_g`` is made of (cached on the problem)."""
     cache = ocp.__dict__.setdefault("_compiled_cache", {})
     with _LOCK:
         if "G_D" not in cache:
@@ -142,11 +142,12 @@ def casadi_code(functions) -> str:
             + "#pragma GCC diagnostic pop\n")
 
 
-def _driver(pieces, functions, nz, mode, jacobian=False, entry="gm_run") -> str:
+def _driver(pieces, functions, nz, k, mode, jacobian=False, entry="gm_run") -> str:
     """The C driver (``driver.c``) for the kernels' functions ``pieces`` (``[(kernel_functions(...),
     fraction), ...]``) and all the generated ``functions`` (for the work-space sizes): one
     kernel block per kernel (``kernel_implicit.c`` or ``kernel_explicit.c``, with its
-    ``chain_*.c`` step Jacobian if ``jacobian``), the entry point named ``entry``."""
+    ``chain_*.c`` step Jacobian if ``jacobian``), the entry point named ``entry``; ``k`` is the
+    size of ``G_D`` (the metric ``basis_g`` writes)."""
     sizes = np.array([(f.sz_arg(), f.sz_res(), f.sz_iw(), f.sz_w()) for f in functions])  # (arg, res, iw, w)
     nw = max([p.get("nw", 0) for p, _ in pieces] + [1])
     nj = max([p.get("nj", 0) for p, _ in pieces] + [1])
@@ -171,7 +172,7 @@ def _driver(pieces, functions, nz, mode, jacobian=False, entry="gm_run") -> str:
                                 ACCEL=repr(settings.CHORD_ACCELERATE), JAC=flag[jacobian], CHAIN=chain))
         else:
             kernels.append(fill(template("kernel_explicit.c"), K=index, FRAC=repr(float(fraction)), CHAIN=chain))
-    return fill(template("driver.c"), N2=nz, STALL=repr(base.CHORD_STALL), NW=nw, NJ=nj,
+    return fill(template("driver.c"), N2=nz, KD=k, STALL=repr(base.CHORD_STALL), NW=nw, NJ=nj,
                 ARG=max(sizes[:, 0].max(), 5), RES=max(sizes[:, 1].max(), 4), IW=sizes[:, 2].max(),
                 W=sizes[:, 3].max(), KERNELS="".join(kernels), JAC=flag[jacobian],
                 DECLARATIONS="".join(declarations), FREES="".join(f" free({name});" for name in frees), ENTRY=entry)

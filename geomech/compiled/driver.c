@@ -51,7 +51,33 @@ GM_HELPER int gm_converged(double rn, double rp, double drop, double tol, double
 typedef int (*gm_fn)(const casadi_real**, casadi_real**, casadi_int*, casadi_real*, int);
 
 /* the driver's work space, freed at each return */
-#define GM_FREE do { free(wrk); free(buf);@FREES@ } while (0)
+#define GM_FREE do { free(wrk); free(buf); free(metric);@FREES@ } while (0)
+
+/* det(G) / trace(G)^k of the symmetric k x k matrix G (column-major): a lower bound of
+   1 / cond(G) for a positive semi-definite G. By a Cholesky factorisation into T (k x k work
+   space), the product of the squared pivots each over the trace (no overflow); 0 where a pivot
+   is not positive (G not positive definite, or not finite), 1 for k = 0. */
+GM_HELPER double gm_condition_bound(const double* G, long k, double* T) {
+  double trace = 0, bound = 1, s, a;
+  long i, j, p;
+  if (k == 0) return 1;
+  for (i = 0; i < k; i++) trace += G[i + i * k];
+  memcpy(T, G, sizeof(double) * k * k);
+  for (j = 0; j < k; j++) {
+    s = T[j + j * k];
+    for (p = 0; p < j; p++) s -= T[j + p * k] * T[j + p * k];
+    if (!(s > 0) || !(trace > 0)) return 0;
+    bound *= s / trace;
+    s = sqrt(s);
+    T[j + j * k] = s;
+    for (i = j + 1; i < k; i++) {
+      a = T[i + j * k];
+      for (p = 0; p < j; p++) a -= T[i + p * k] * T[j + p * k];
+      T[i + j * k] = a / s;
+    }
+  }
+  return bound;
+}
 
 /* jac <- M jac (N2 x N2, column-major), skipping the zeros of jac; T is work space. */
 GM_HELPER void gm_left_multiply(const double* M, double* jac, double* T) {
@@ -162,6 +188,8 @@ GM_EXPORT long @ENTRY@(const double* hs, long n, double tol, double floor_, long
                         double* Z, long* its, double* info, double* gd, double* jac) {
   casadi_int iw[@IW@ + 1];
   double *wrk = (double*) malloc(sizeof(double) * (@W@ + 1));
+  /* G_D at a state and the work space of its condition bound */
+  double *metric = (double*) malloc(sizeof(double) * (2 * @KD@ * @KD@ + 1));
   double *buf = (double*) malloc(sizeof(double) * (9 * @NW@ + @NJ@ + 2 * N2 + 4
                                                    + (@JAC@ ? (@NW@ + N2) * (@NW@ + N2) + 2 * N2 * N2 : 0)));
   /* hist: the last three chord iterates and steps of a kernel, for gm_anderson */
@@ -184,8 +212,9 @@ GM_EXPORT long @ENTRY@(const double* hs, long n, double tol, double floor_, long
 @KERNELS@
     memcpy(zout, za, sizeof(double) * N2);
     its[i] = total;
-    arg[0] = zout; res[0] = gd + i;
-    basis_gd(arg, res, iw, wrk, 0);
+    arg[0] = zout; res[0] = metric;
+    basis_g(arg, res, iw, wrk, 0);
+    gd[i] = gm_condition_bound(metric, @KD@, metric + @KD@ * @KD@);
     if (!ok) { info[0] = 1; GM_FREE; return i; }
     for (j = 0; j < N2; j++) if (!isfinite(zout[j])) {
       if (@JAC@) memcpy(jac, sT + N2 * N2, sizeof(double) * N2 * N2);

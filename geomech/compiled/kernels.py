@@ -277,20 +277,35 @@ def _step_jacobian(sens: ca.Function, name: str) -> ca.Function:
     return ca.Function(name, args, [ca.densify(E - C @ ca.horzcat(*columns))], {"cse": True})
 
 
-def basis_condition_function(ocp) -> ca.Function:
-    """``basis_gd(z) = det(G_D) / trace(G_D)^k`` at ``q`` of ``z``: a lower bound of
-    ``1 / cond(G_D)`` (``G_D`` is symmetric positive semi-definite, so
-    ``lambda_min / lambda_max >= det / lambda_max^k >= det / trace^k``). Cached on the problem."""
+def basis_metric_function(ocp) -> ca.Function:
+    """``basis_g(z) -> G_D`` at ``q`` of ``z``, the metric on ``D``, ``(k*k,)`` column-major
+    (dense). The driver bounds its condition numerically at each state (``gm_condition_bound``,
+    as :func:`basis_condition`): a symbolic determinant of ``G_D`` grows exponentially with
+    ``k`` (a TIAGo with its arm free, ``k = 48``, did not finish in minutes). Cached on the problem."""
     cache = ocp.__dict__.setdefault("_compiled_cache", {})
     with _LOCK:
-        if "basis_gd" not in cache:
-            cache["basis_gd"] = _basis_condition_function(ocp)
-        return cache["basis_gd"]
+        if "basis_g" not in cache:
+            d = ocp.system.distribution
+            z = ca.SX.sym("z", _state_size(ocp))
+            G = ca.Function("G_D", [ocp.system.robot.q], [d.G_D])(z[:_configuration_size(ocp)])
+            cache["basis_g"] = ca.Function("basis_g", [z], [ca.densify(ca.vec(G))], {"cse": True})
+        return cache["basis_g"]
 
 
-def _basis_condition_function(ocp) -> ca.Function:
-    d = ocp.system.distribution
-    z = ca.SX.sym("z", _state_size(ocp))
-    G = ca.Function("G_D", [ocp.system.robot.q], [d.G_D])(z[:_configuration_size(ocp)])
-    ratio = ca.det(G) / ca.trace(G) ** d.k if d.k else ca.SX(1)
-    return ca.Function("basis_gd", [z], [ratio], {"cse": True})
+def basis_condition(ocp, z) -> float:
+    """``det(G_D) / trace(G_D)^k`` at ``q`` of ``z`` ``(nz,)``, in numbers: a lower bound of
+    ``1 / cond(G_D)`` (``G_D`` is symmetric positive semi-definite, so ``lambda_min / lambda_max
+    >= det / lambda_max^k >= det / trace^k``); 0 where ``G_D`` is not positive definite or not
+    finite, 1 for ``k = 0``. The driver's ``gm_condition_bound`` computes the same by a Cholesky
+    factorisation."""
+    k = ocp.system.distribution.k
+    if k == 0:
+        return 1.0
+    G = np.array(basis_metric_function(ocp)(z)).reshape(k, k, order="F")
+    trace = float(np.trace(G))
+    try:
+        L = np.linalg.cholesky(G)
+    except np.linalg.LinAlgError:
+        return 0.0
+    pivots = np.diag(L) ** 2
+    return float(np.prod(pivots / trace)) if np.all(np.isfinite(pivots)) and trace > 0 else 0.0

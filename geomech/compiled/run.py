@@ -31,7 +31,7 @@ from ..trajectory import Trajectory
 from . import settings
 from .build import CompiledC
 from .first_use import _first_use
-from .kernels import basis_condition_function
+from .kernels import basis_condition
 from .settings import _LOCK, _configuration_size, _state_size
 from .source import method_source
 
@@ -173,7 +173,7 @@ class _Run:
                 Z[i + 1], iterations[i], contraction[i] = self._reference_step(Z[i], i)
                 if not np.all(np.isfinite(Z[i + 1])):
                     self._non_finite(i + 1)
-                ratio[i] = float(basis_condition_function(self.ocp)(Z[i + 1]))
+                ratio[i] = basis_condition(self.ocp, Z[i + 1])
                 i += 1
                 fallbacks += 1
                 if self.escalate and mode == "chord" and fallbacks > max(10, settings.ESCALATE_FRACTION * i):

@@ -24,7 +24,7 @@ from ..integrators import base
 from . import build, settings
 from .build import CompiledC, CompilerUnavailable, compile_estimate
 from .codegen import _basis_digest, _driver, casadi_code, _function_digest, _level, _once_per_step, _source_digest, _split
-from .kernels import _gradient_size, basis_condition_function, kernel_functions, kernel_view
+from .kernels import _gradient_size, basis_metric_function, kernel_functions, kernel_view
 from .settings import _LOCK, _state_size, _system_name, cache_dir, compiler, log
 
 def method_source(ocp, integrator, mode="chord", jacobian=False) -> "MethodSource":
@@ -42,7 +42,7 @@ def method_source(ocp, integrator, mode="chord", jacobian=False) -> "MethodSourc
 class MethodSource:
     """A method on a problem, as the compiled path needs it. Cheap: its cache ``key`` (sha256 of
     the serialized SX kernels the Python loop runs, ``integrator.kernels(ocp)``, and of
-    ``basis_gd``, with the sources that shape the generated code: :func:`_source_digest`, the
+    ``G_D``, with the sources that shape the generated code: :func:`_source_digest`, the
     casadi version, the compiler and this module's limits), the library ``path`` and ``rough``,
     a compile-time estimate from the gradient's size. Built when asked for: ``pieces``
     ``[(kernel_functions(...), fraction), ...]`` (the MX kernels of :class:`KernelView`), the C
@@ -85,9 +85,9 @@ class MethodSource:
         self._pieces = self._code = None
 
     @property
-    def basis_gd(self) -> ca.Function:
-        """:func:`basis_condition_function` of the problem."""
-        return basis_condition_function(self.ocp)
+    def basis_g(self) -> ca.Function:
+        """:func:`~geomech.compiled.kernels.basis_metric_function` of the problem."""
+        return basis_metric_function(self.ocp)
 
     @property
     def pieces(self) -> list:
@@ -111,8 +111,9 @@ class MethodSource:
             if self._code is not None:
                 return
             pieces = self.pieces
-            functions = [f for p, _ in pieces for f in p.values() if isinstance(f, ca.Function)] + [self.basis_gd]
-            code = casadi_code(functions) + _driver(pieces, functions, self.nz, self.mode, self.jacobian, self.entry)
+            functions = [f for p, _ in pieces for f in p.values() if isinstance(f, ca.Function)] + [self.basis_g]
+            code = casadi_code(functions) + _driver(pieces, functions, self.nz, self.ocp.system.distribution.k, self.mode, self.jacobian,
+                                                      self.entry)
             units = _split(code, _once_per_step(pieces)) if len(code) > settings.O2_LIMIT else None
             self._units = units or [("gm.c", code, _level(len(code)))]
             self._code = "".join(text for _, text, _ in self._units)
