@@ -58,9 +58,46 @@ class Trajectory:
             return np.zeros((0, fn.size1_out(0)))
         return np.array(fn.map(X.shape[0])(X.T)).T
 
+    @property
+    def increments(self) -> np.ndarray:
+        """``(M, nv)`` each step's chart increment ``w_k``, ``q_k+1 = q_k (+) w_k``: the step's own
+        turn of each joint, not the short way. It is ``difference(q_k, q_k+1)`` with each planar
+        rotation (SO(2): a continuous joint such as a wheel, or a planar base's heading) taken on
+        the branch of ``log`` nearest to the step's trapezoidal increment ``h_k (v_k + v_k+1) / 2``
+        (``v = rho(q) y``, Pinocchio's velocity): the wrapped difference and the step's increment
+        differ by whole turns (a planar base's translation scales with its angle on another
+        branch, ``v (th + 2 pi m) / th``), and a step that resolves the motion at all turns a joint
+        by less than pi away from that estimate. A wheel turning 4 rad in a step has increment 4,
+        where ``difference`` gives 4 - 2 pi. (Spherical and free-flyer rotations are their
+        ``difference``.)"""
+        if "increments" not in self._cache:
+            system = self.ocp.system
+            space = system.space
+            q0, q1 = ca.SX.sym("q0", system.nq), ca.SX.sym("q1", system.nq)
+            fn = ca.Function("difference", [ca.vertcat(q0, q1)], [space.difference_expr(q0, q1)])
+            W = self._map(fn, np.hstack([self.q[:-1], self.q[1:]]))
+            angles = [(j.idx_v, j.kind) if j.kind == "continuous" else (j.idx_v + 2, j.kind)
+                      for j in space.joints if j.kind in ("continuous", "planar")]
+            rho = system.distribution.rho
+            if angles and self.steps and rho.shape == (system.nv, system.k):
+                v = ca.Function("v", [ca.vertcat(system.robot.q, system.y)], [rho @ system.y])
+                V = self._map(v, self.z[:, :system.nq + system.k])
+                estimate = np.diff(self.t)[:, None] * (V[:-1] + V[1:]) / 2
+                for i, kind in angles:
+                    th = W[:, i]
+                    turns = np.round((estimate[:, i] - th) / (2 * np.pi))
+                    if kind == "planar":  # the translation on the branch th + 2 pi m (none for th ~ 0)
+                        turns[np.abs(th) < 1e-9] = 0
+                        scale = np.where(turns != 0, (th + 2 * np.pi * turns) / np.where(turns != 0, th, 1), 1.0)
+                        W[:, i - 2:i] *= scale[:, None]
+                    W[:, i] = th + 2 * np.pi * turns
+            self._cache["increments"] = W
+        return self._cache["increments"]
+
     def phi_d(self, squeeze: bool = True) -> np.ndarray:
-        """Discrete constraint ``phi_d(q_k, q_k+1) = A~(w/2) w`` with ``w = difference(q_k,
-        q_k+1)`` and ``A~(w) = A(q_k (+) w) Jr(q_k, w)`` the constraint in the chart at ``q_k``:
+        """Discrete constraint ``phi_d(q_k, q_k+1) = A~(w/2) w`` with ``w`` the step's increment
+        (:attr:`increments`: ``difference(q_k, q_k+1)`` but a wheel's whole turns kept) and
+        ``A~(w) = A(q_k (+) w) Jr(q_k, w)`` the constraint in the chart at ``q_k``:
         ``(M, c)``, or ``(M,)`` when ``c = 1`` and ``squeeze``. On ``R^n`` it is
         ``A(q_mid) (q_k+1 - q_k)``; for the sleigh the paper's
         ``(x_k+1 - x_k) sin(th_mid) - (y_k+1 - y_k) cos(th_mid)``. On a configuration manifold
@@ -70,20 +107,21 @@ class Trajectory:
         if "phi_d" not in self._cache:
             system = self.ocp.system
             space = system.space
-            q0, q1 = ca.SX.sym("q0", system.nq), ca.SX.sym("q1", system.nq)
+            q0, w = ca.SX.sym("q0", system.nq), ca.SX.sym("w", system.nv)
             A = ca.Function("A", [system.robot.q], [system.distribution.A])
             if system.h:
                 from .manifold import discrete_constraint_fn
 
                 fn = discrete_constraint_fn(system)
+                self._cache["phi_d"] = self._map(fn, np.hstack([self.q[:-1], self.q[1:]]))
+            elif space.vector_space:  # no angle wraps: the paper's formula, in q_k+1 itself
+                q1 = ca.SX.sym("q1", system.nq)
+                fn = ca.Function("phi_d", [ca.vertcat(q0, q1)], [A((q0 + q1) / 2) @ (q1 - q0)])
+                self._cache["phi_d"] = self._map(fn, np.hstack([self.q[:-1], self.q[1:]]))
             else:
-                if space.vector_space:
-                    value = A((q0 + q1) / 2) @ (q1 - q0)
-                else:
-                    w = space.difference_expr(q0, q1)
-                    value = A(space.integrate_expr(q0, w / 2)) @ (space.jr_expr(q0, w / 2) @ w)
-                fn = ca.Function("phi_d", [ca.vertcat(q0, q1)], [value])
-            self._cache["phi_d"] = self._map(fn, np.hstack([self.q[:-1], self.q[1:]]))
+                value = A(space.integrate_expr(q0, w / 2)) @ (space.jr_expr(q0, w / 2) @ w)
+                fn = ca.Function("phi_d", [ca.vertcat(q0, w)], [value])
+                self._cache["phi_d"] = self._map(fn, np.hstack([self.q[:-1], self.increments]))
         out = self._cache["phi_d"]
         return out[:, 0] if squeeze and out.shape[1] == 1 else out
 

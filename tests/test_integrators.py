@@ -1,5 +1,6 @@
 """The integrator family: declared orders, symplecticity, symmetry, the paper's four claims."""
 
+import casadi as ca
 import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
@@ -225,3 +226,26 @@ def test_integration_into_a_degenerate_automatic_basis_is_reported():
         gm.integrate(ocp, z0, np.pi / 2, np.pi / 100, "rk4")
     with pytest.raises(gm.BasisError, match="degenerates at q"):
         ocp.state([0.0, 0.0, np.pi / 2], y=[1.0, 0.0])
+
+
+def test_increments_keep_whole_turns_and_phi_d_uses_them():
+    """The diff drive at h = 0.5 (wheels turning 10-14 rad and the base about pi per step):
+    each step's increment is its own turn, not difference's short way, so q_k (+) w_k = q_k+1
+    and phi_d stays at round-off on both paths; wrapped differences gave phi_d 0.63-2.8."""
+    system = gm.models.diff_drive()
+    ocp = gm.OptimalControlProblem(system)
+    z0 = ocp.state(system.configuration([0, 0, 0, 0, 0]), y=[2.0, 1.0])
+    for backend in ("python", "compiled"):
+        run = gm.integrate(ocp, z0, 5.0, 0.5, "midpoint", backend=backend)
+        W = run.increments
+        assert W.shape == (run.steps, system.nv)
+        assert np.abs(W[:, 3:]).max() > 2 * np.pi  # a wheel turns more than a whole turn in a step
+        for k in range(run.steps):  # the increment leads from q_k to q_k+1
+            np.testing.assert_allclose(system.space.integrate(run.q[k], W[k]), run.q[k + 1], atol=1e-9)
+        assert np.abs(run.phi_d(squeeze=False)).max() < 1e-12, backend
+    fine = gm.integrate(ocp, z0, 0.5, 0.01, "midpoint", backend="python")  # short steps: the difference itself
+    q0, q1 = ca.SX.sym("q0", system.nq), ca.SX.sym("q1", system.nq)
+    difference = ca.Function("d", [q0, q1], [system.space.difference_expr(q0, q1)])
+    for k in range(fine.steps):
+        np.testing.assert_allclose(fine.increments[k], np.array(difference(fine.q[k], fine.q[k + 1])).ravel(),
+                                   atol=1e-15)
