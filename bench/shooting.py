@@ -6,7 +6,7 @@ from the direct method's costates.
 - ``direct``: Hermite-Simpson collocation, 80 intervals, IPOPT (``geomech.direct``), from the
   tests' guesses; its cost is exact to ~1e-7 here.
 - ``shoot``: ``gm.shoot(bvp, "midpoint", h=0.05)`` from ``p0 = 0`` (the tests' setting), the
-  compiled flow loaded (``backend="c"``, compiled before timing): each evaluation of the
+  compiled flow loaded (``backend="compiled"``, compiled before timing): each evaluation of the
   residual is one C call per segment that runs the steps and chains their Jacobians.
 - ``python``: the same solve on the Python step Jacobians (``backend="python"``), one run.
 - The offset park is solved as in the tests, from ``p0="direct"`` at ``h = 0.1``: its shooting
@@ -106,10 +106,10 @@ def main(quick=False):
             guess = coarse_guess(bvp)
         direct_seconds, direct = best_time(lambda: direct_solve(bvp, guess, vector_space), repeat=3)
         assert direct.success, (name, direct.message)
-        shoot(bvp, h=h, p0=p0, backend="c")  # compiles the flow (not timed)
-        shoot(bvp, h=h / 2, p0=p0, backend="c")
-        shoot_seconds, result = best_time(lambda: shoot(bvp, h=h, p0=p0, backend="c"), repeat=REPEAT)
-        fine = shoot(bvp, h=h / 2, p0=p0, backend="c")
+        shoot(bvp, h=h, p0=p0, backend="compiled")  # compiles the flow (not timed)
+        shoot(bvp, h=h / 2, p0=p0, backend="compiled")
+        shoot_seconds, result = best_time(lambda: shoot(bvp, h=h, p0=p0, backend="compiled"), repeat=REPEAT)
+        fine = shoot(bvp, h=h / 2, p0=p0, backend="compiled")
         assert result.success and fine.success, (name, result.message, fine.message)
         python = float("nan")
         if not quick:

@@ -416,16 +416,24 @@ def test_the_compiled_flow_redoes_the_steps_the_chord_cannot_converge(tmp_path, 
 
 @pytest.mark.parametrize("segments", [1, 3])
 def test_compiled_and_python_shooting_agree(problems, segments, tmp_path, monkeypatch):
-    """backend="c" (the compiled flow, segments on threads) and backend="python" (the step
+    """backend="compiled" (the compiled flow, segments on threads) and backend="python" (the step
     Jacobians) solve the same discrete problem: the same costates, cost and trajectory."""
     monkeypatch.setenv("GEOMECH_CACHE", str(tmp_path))
     runs = {backend: shoot(problems["u-turn"], h=0.1, segments=segments, backend=backend)
-            for backend in ("c", "python")}
+            for backend in ("compiled", "python")}
     assert all(r.success for r in runs.values())
-    np.testing.assert_allclose(runs["c"].p0, runs["python"].p0, rtol=0, atol=1e-9)
-    assert abs(runs["c"].cost - runs["python"].cost) < 1e-10
-    np.testing.assert_allclose(runs["c"].trajectory.z, runs["python"].trajectory.z, rtol=0, atol=1e-9)
-    assert runs["c"].iterations == runs["python"].iterations
+    np.testing.assert_allclose(runs["compiled"].p0, runs["python"].p0, rtol=0, atol=1e-9)
+    assert abs(runs["compiled"].cost - runs["python"].cost) < 1e-10
+    np.testing.assert_allclose(runs["compiled"].trajectory.z, runs["python"].trajectory.z, rtol=0, atol=1e-9)
+    assert runs["compiled"].iterations == runs["python"].iterations
+
+
+def test_old_backend_names_are_deprecated(problems):
+    """shoot speaks geomech.arguments' vocabulary; "c" and "adaptive" still work, with a warning."""
+    for old, new in (("c", "compiled"), ("adaptive", "auto")):
+        with pytest.warns(DeprecationWarning, match=f"shoot\\(backend='{old}'\\) is deprecated: use backend='{new}'"):
+            result = shoot(problems["forward"], h=0.1, backend=old)
+        assert result.success
 
 
 def test_adaptive_shooting_compiles_in_the_background(tmp_path, monkeypatch):
@@ -474,14 +482,14 @@ def test_adaptive_shooting_compiles_only_once_the_python_flows_have_cost_enough(
 
 
 def test_shooting_without_a_working_compiler(problems, tmp_path, monkeypatch):
-    """backend="c" says what failed and the way out; "adaptive" warns once and solves in Python."""
+    """backend="compiled" says what failed and the way out; "auto" warns once and solves in Python."""
     monkeypatch.setenv("GEOMECH_CACHE", str(tmp_path))
     monkeypatch.setenv("CC", "/bin/false")
     monkeypatch.setattr(compiled, "FLOW_COMPILE_SHARE", 0.0)
     ocp = gm.OptimalControlProblem(gm.models.chaplygin_sleigh(m=1.0, J=1.0, a=0.05))
     bvp = BoundaryValueProblem(ocp, np.zeros(5), [1.0, 0.2, 0.1, 0.0, 0.0], 2.0)
     with pytest.raises(compiled.CompilerUnavailable, match="backend='python'"):
-        shoot(bvp, h=0.1, backend="c")
+        shoot(bvp, h=0.1, backend="compiled")
     with pytest.warns(gm.GeomechWarning, match="using the Python step Jacobians"):
         result = shoot(bvp, h=0.1)
         state = compiled._first_use(ocp, gm.integrators.get("midpoint"), shooting.FLOW_NEWTON, jacobian=True)

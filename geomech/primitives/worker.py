@@ -146,11 +146,11 @@ class WorkerProblem:
                     "start": "zero", "T": self.duration(key), "h": None, "iterations": 0, "residual": None,
                     "p0": None}
         h = self.step(bvp.T)
-        # the compiled flow, compiled before the first solve (not shooting's adaptive first use,
+        # the compiled flow, compiled before the first solve (not shooting's "auto" first use,
         # which would solve some primitives on the Python path while it compiles): every process
         # then solves every primitive the same way, and a library is the same to the bit whatever
         # ran where; without a C compiler, the Python step Jacobians everywhere
-        backend = "c" if compiled.compiler() else "python"
+        backend = "compiled" if compiled.compiler() else "python"
         options = dict(method=cfg["method"], h=h, tol=cfg["tol"], max_iter=cfg["max_iter"], backend=backend)
         result, start = None, "zero"
         if parent is not None and parent["success"]:

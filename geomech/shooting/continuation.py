@@ -62,7 +62,7 @@ class Horizons:
     """Shooting problems of the same ``bvp`` on horizons ``T_c = alpha T`` with step
     ``alpha h`` (the same grid in units of the horizon), built on demand."""
 
-    def __init__(self, bvp, integrator, h, segments, newton_tol, newton_max_iter, backend="adaptive"):
+    def __init__(self, bvp, integrator, h, segments, newton_tol, newton_max_iter, backend="auto"):
         self.bvp, self.args = bvp, (integrator, h, segments, newton_tol, newton_max_iter, backend)
         self.cache = {}
 

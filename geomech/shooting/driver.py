@@ -7,6 +7,7 @@ import time
 
 import numpy as np
 
+from .. import arguments
 from ..arguments import check_newton_options
 from ..checks import as_vector, positive_integer, real_number
 from ..errors import GeomechInputError
@@ -19,16 +20,13 @@ from .result import ShootingResult
 from .solver import inf_norm, levenberg_marquardt
 from .tolerances import TOLERANCES
 
-__all__ = ["SHOOTING_BACKENDS", "shoot"]
-
-#: how shoot computes the flow and its Jacobian (see shoot)
-SHOOTING_BACKENDS = ("adaptive", "c", "python")
+__all__ = ["shoot"]
 
 
 def shoot(bvp: BoundaryValueProblem, method="midpoint", h=0.05, segments: int = 1, p0=None, *,
           tol: float = TOLERANCES.shoot, max_iter: int = 100, continuation: bool = True,
           max_perturbations: int = 4, newton_tol=NEWTON_TOL, newton_max_iter=NEWTON_MAX_ITER,
-          backend: str = "adaptive") -> ShootingResult:
+          backend: str = "auto") -> ShootingResult:
     """Solve ``bvp`` by single (``segments = 1``) or multiple shooting with ``method`` and step ``h``.
 
     Parameters
@@ -49,14 +47,16 @@ def shoot(bvp: BoundaryValueProblem, method="midpoint", h=0.05, segments: int = 
     continuation : try the continuation in ``T`` when the direct solve fails.
     max_perturbations : deterministic perturbations allowed per solve (see the module text).
     newton_tol, newton_max_iter : tolerance and cap of Newton inside implicit steps.
-    backend : how the flow and its Jacobian are computed. ``"adaptive"`` (default): by the
-        compiled flow (:func:`geomech.compiled.flow_compiled`, one C call per segment) when its
-        library is in memory or in the cache; else it is compiled in the background while the
-        Python step Jacobians are used, and the solve switches to it when it is loaded.
-        The compile starts once the Python step Jacobians of the problem and method have taken a
-        quarter of its estimated compile time (see :func:`geomech.compiled.flow_compiled`).
-        ``"c"``: compile first (and wait). ``"python"``: the Python step Jacobians only. The
-        paths agree to round-off (the tests check 1e-12).
+    backend : how the flow and its Jacobian are computed, in the one vocabulary of
+        :mod:`geomech.arguments`. ``"auto"`` (default): by the compiled flow
+        (:func:`geomech.compiled.flow_compiled`, one C call per segment) when its library is in
+        memory or in the cache; else it is compiled in the background while the Python step
+        Jacobians are used, and the solve switches to it when it is loaded. The compile starts
+        once the Python step Jacobians of the problem and method have taken a quarter of its
+        estimated compile time (see :func:`geomech.compiled.flow_compiled`). ``"compiled"``:
+        compile first (and wait). ``"python"``: the Python step Jacobians only. The paths agree
+        to round-off (the tests check 1e-12). The old names ``"adaptive"`` and ``"c"`` are
+        accepted with a DeprecationWarning until the next release.
 
     Returns
     -------
@@ -79,8 +79,7 @@ def shoot(bvp: BoundaryValueProblem, method="midpoint", h=0.05, segments: int = 
         raise GeomechInputError(f"continuation must be True or False, got {continuation!r}")
     newton_tol, newton_max_iter = check_newton_options(newton_tol, newton_max_iter,
                                                        ("newton_tol", "newton_max_iter"))
-    if backend not in SHOOTING_BACKENDS:
-        raise GeomechInputError(f"backend must be one of {SHOOTING_BACKENDS}, got {backend!r}")
+    backend = arguments.backend(backend, "shoot")
     N = bvp.ocp.N
     clock = time.perf_counter()
     warm = ""

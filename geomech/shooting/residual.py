@@ -69,7 +69,7 @@ KEPT_RUNS = 16
 class Shooting:
     """The residual map ``x -> (r, J)`` of single/multiple shooting for one problem and grid."""
 
-    def __init__(self, bvp, integrator, h, segments, tol, max_iter, backend="adaptive"):
+    def __init__(self, bvp, integrator, h, segments, tol, max_iter, backend="auto"):
         self.bvp, self.ocp, self.integrator, self.h = bvp, bvp.ocp, integrator, h
         self.tol, self.max_iter = tol, max_iter
         self.backend = backend
@@ -135,12 +135,12 @@ class Shooting:
             try:
                 with np.errstate(over="ignore", invalid="ignore"):
                     run = compiled.flow_compiled(self.ocp, z, self.steps[s], method, tol=self.tol,
-                                                 max_iter=self.max_iter, block=self.backend == "c", check=False,
+                                                 max_iter=self.max_iter, block=self.backend == "compiled", check=False,
                                                  newton=FLOW_NEWTON)
             except compiled.CompilerUnavailable as error:
                 raise compiled.CompilerUnavailable(
-                    f"shoot(backend='c') compiles the flow and its Jacobian, and could not: {error}; use "
-                    "backend='python' (or 'adaptive', which falls back to it with a warning)") from None
+                    f"shoot(backend='compiled') compiles the flow and its Jacobian, and could not: {error}; use "
+                    "backend='python' (or 'auto', which falls back to it with a warning)") from None
             except NewtonConvergenceError as error:
                 raise EvaluationFailure(f"segment {s}: {error}") from None
             except (SolverError, GeomechInputError) as error:
@@ -154,7 +154,7 @@ class Shooting:
         try:
             return self._python_flow(s, z)
         finally:
-            if self.backend == "adaptive" and self.compiled:
+            if self.backend == "auto" and self.compiled:
                 compiled.note_python_flow(self.ocp, method, time.perf_counter() - clock, FLOW_NEWTON)
 
     def _python_flow(self, s, z):
