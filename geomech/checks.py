@@ -10,7 +10,7 @@ import numpy as np
 
 from .errors import GeomechInputError
 
-__all__ = ["as_vector", "casadi_message", "real_number", "positive_integer", "positive_real"]
+__all__ = ["as_vector", "casadi_message", "finite_real", "real_number", "positive_integer", "positive_real"]
 
 
 def as_vector(x, size, name: str) -> np.ndarray:
@@ -90,6 +90,15 @@ def real_number(value, name: str) -> float:
         return float(value)
     except OverflowError:  # an int beyond the float range
         return float("inf") if value > 0 else -float("inf")
+
+
+def finite_real(value, name: str, what: str = "") -> float:
+    """``value`` as a float if it is one real number and finite (any sign), else a
+    GeomechInputError naming ``name`` (``what``: words after the name)."""
+    x = real_number(value, name)
+    if not np.isfinite(x):
+        raise GeomechInputError(f"{name} must be a finite number{what}, got {name} = {value!r}")
+    return x
 
 
 def positive_integer(value, name: str, low: int = 1) -> int:
