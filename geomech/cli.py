@@ -33,6 +33,7 @@ import time
 import warnings
 from pathlib import Path
 
+from .checks import positive_real
 from .errors import GeomechInputError, SolverError
 
 class _Parser(argparse.ArgumentParser):
@@ -144,12 +145,6 @@ def _locks(items):
     return _assignments(items or (), "--lock", "JOINT=VALUE (e.g. --lock caster=0)", lambda name: f"joint {name!r}")
 
 
-def _positive(value, flag):
-    if not (value == value and abs(value) != float("inf") and value > 0):
-        raise GeomechInputError(f"{flag} must be a positive number, got {value}")
-    return value
-
-
 def _system(args):
     from .problem import MODELS, read_toml, urdf_system
 
@@ -218,8 +213,8 @@ def cmd_simulate(args):
     from .io import OutputFolder, write_json, write_trajectory
     from .problem import configuration
 
-    _positive(args.T, "--T")
-    _positive(args.h, "--h")
+    positive_real(args.T, "--T")
+    positive_real(args.h, "--h")
     system = _system(args)
     if (args.y0 is None) == (args.qdot0 is None):
         raise GeomechInputError("give the initial velocity once: --y0 (adapted coordinates) or --qdot0")

@@ -60,6 +60,7 @@ except ModuleNotFoundError:  # Python 3.10: the same parser as the tomli package
 import numpy as np
 
 from . import integrators, models
+from .checks import finite_real, positive_integer, positive_real
 from .control import OptimalControlProblem
 from .errors import ConstraintError, GeomechInputError, ModelFileError, UnsupportedJointError
 from .integrate import time_grid
@@ -105,16 +106,32 @@ def _number(value, field):
 
 
 def _finite(value, field, positive=False):
+    """A finite number (``> 0`` if ``positive``) from a TOML value (:func:`_number`), checked by
+    :mod:`geomech.checks`; the message starts with the field's name, as every problem-file error."""
     x = _number(value, field)
-    if not math.isfinite(x) or (positive and x <= 0):
+    try:
+        return positive_real(x, field) if positive else finite_real(x, field)
+    except GeomechInputError:
         _fail(field, f"must be a finite number{' > 0' if positive else ''}, got {value!r}")
-    return x
 
 
 def _integer(value, field, low=1):
-    if isinstance(value, bool) or not isinstance(value, int) or value < low:
+    """An integer ``>= low``, checked by :func:`geomech.checks.positive_integer`."""
+    try:
+        return positive_integer(value, field, low)
+    except GeomechInputError:
         _fail(field, f"must be an integer >= {low}, got {value!r}")
-    return value
+
+
+def _method(value, field="method"):
+    """The name of a registered integrator: :mod:`geomech.integrators` owns the names and the message."""
+    if not isinstance(value, str):
+        _fail(field, f"must be the name of an integration method ({', '.join(integrators.available())}), "
+                     f"got {value!r}")
+    try:
+        return integrators.get(value).name
+    except GeomechInputError as error:
+        _fail(field, error)
 
 
 def _vector(value, size, field, names):
@@ -301,9 +318,7 @@ def load_problem(path) -> tuple[BoundaryValueProblem, dict]:
     T = _finite(data["T"], "T", positive=True)
     start = _point(data["start"], ocp, "start")
     goal = _point(data["goal"], ocp, "goal")
-    method = data.get("method", "midpoint")
-    if not isinstance(method, str) or method not in integrators.available():
-        _fail("method", f"must be one of {', '.join(integrators.available())}, got {method!r}")
+    method = _method(data.get("method", "midpoint"))
     h = _finite(data.get("h", 0.05), "h", positive=True)
     segments = _integer(data.get("segments", 1), "segments")
     try:

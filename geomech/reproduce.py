@@ -9,8 +9,9 @@ import platform
 import numpy as np
 
 from . import __version__, integrators
+from .checks import positive_real
 from .control import OptimalControlProblem
-from .errors import GeomechInputError, SolverError
+from .errors import SolverError
 from .integrate import integrate, time_grid
 from .io import OutputFolder, write_json
 from .models import chaplygin_sleigh
@@ -166,6 +167,6 @@ def summary_table(metrics: dict) -> str:
 
 
 def check_settings(h, T):
+    """The step ``--h`` and horizon ``--T`` of ``geomech reproduce``: finite numbers > 0."""
     for name, value in (("--h", h), ("--T", T)):
-        if not np.isfinite(value) or value <= 0:
-            raise GeomechInputError(f"{name} must be a positive number, got {value}")
+        positive_real(value, name)

@@ -88,14 +88,14 @@ def test_simulate_urdf_with_constraints_file(tmp_path):
 
 
 @pytest.mark.parametrize("argv, fragment", [
-    (["reproduce", "--h", "-1"], "--h must be a positive number"),
+    (["reproduce", "--h", "-1"], "--h must be a finite number > 0"),
     (["reproduce", "--h", "abc"], "invalid float value"),
     (["reproduce", "--methods", "leapfrog"], "invalid choice"),
     (["frobnicate"], "invalid choice"),
     (["simulate", "--model", "tricycle", "--q0", "0"], "--model must be"),
     (["simulate", "--model", "sleigh", "--q0", "0,0", "--y0", "0,0"], "--q0: must have 3 entries"),
     (["simulate", "--model", "sleigh", "--q0", "0,0,0", "--qdot0", "0,1,0"], "not in D"),
-    (["simulate", "--model", "sleigh", "--q0", "0,0,0", "--y0", "0,0", "--h", "0"], "--h must be a positive number"),
+    (["simulate", "--model", "sleigh", "--q0", "0,0,0", "--y0", "0,0", "--h", "0"], "--h must be a finite number > 0"),
     (["simulate", "--model", "sleigh", "--q0", "0,0,0", "--y0", "0,0", "--params", "mass=2"], "--params"),
     (["simulate", "--model", "robot.urdf", "--q0", "0"], "--constraints FILE.toml is required"),
 ])

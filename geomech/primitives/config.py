@@ -6,9 +6,9 @@ import json
 import math
 from pathlib import Path
 
-from .. import integrators
 from .. import problem as problem_files
 from ..errors import GeomechInputError
+from .lattice import check_headings
 
 __all__ = ["MIN_STEPS", "load_config", "settings_key"]
 
@@ -100,11 +100,10 @@ def load_config(config) -> dict:
         out["constraint"], out["root"] = data["constraint"], root
 
     res = out["grid_resolution"] = finite(data["grid_resolution"], "grid_resolution", positive=True)
-    n = data["num_of_headings"]
-    if isinstance(n, bool) or not isinstance(n, int) or n < 8 or n % 8:
-        fail("num_of_headings", f"must be a multiple of 8 (8, 16, 32, ...: the headings are atan2 of grid "
-                                f"offsets on a square), got {n!r}")
-    out["num_of_headings"] = n
+    try:
+        out["num_of_headings"] = check_headings(data["num_of_headings"])
+    except GeomechInputError as error:
+        fail("num_of_headings", str(error).removeprefix("num_of_headings "))
     reach = out["reach"] = finite(data["reach"], "reach", positive=True)
     if reach < res * (1 - 1e-12):
         fail("reach", f"{reach:g} m is below one grid cell ({res:g} m); give a reach of at least "
@@ -112,10 +111,7 @@ def load_config(config) -> dict:
     max_turn = out["max_turn"] = finite(data.get("max_turn", "pi/4"), "max_turn", positive=True)
     if max_turn > math.pi / 2 + 1e-12:
         fail("max_turn", f"must be in (0, pi/2], got {max_turn:g}")
-    method = data.get("method", "midpoint")
-    if not isinstance(method, str) or method not in integrators.available():
-        fail("method", f"must be one of {', '.join(integrators.available())}, got {method!r}")
-    out["method"] = method
+    out["method"] = helpers._method(data.get("method", "midpoint"))
     out["h"] = finite(data.get("h", 0.05), "h", positive=True)
     out["tol"] = finite(data.get("tol", 1e-10), "tol", positive=True)
     out["max_iter"] = integer(data.get("max_iter", 100), "max_iter")

@@ -6,16 +6,22 @@ import math
 
 from ..errors import GeomechInputError
 
-__all__ = ["candidates", "direction", "heading_angles", "wrap"]
+__all__ = ["candidates", "check_headings", "direction", "heading_angles", "wrap"]
+
+
+def check_headings(n) -> int:
+    """The number of lattice headings ``n``: a multiple of 8 (else a GeomechInputError)."""
+    if isinstance(n, bool) or not isinstance(n, int) or n < 8 or n % 8:
+        raise GeomechInputError(f"num_of_headings must be a multiple of 8 (8, 16, 32, ...: the headings are atan2 "
+                                f"of grid offsets on a square), got {n!r}")
+    return n
 
 
 def heading_angles(n: int) -> list[float]:
     """The ``n`` lattice headings in ``[0, 2 pi)``, increasing: ``atan2(j, i)`` of the grid
     offsets on the boundary of the square of half-side ``n / 8`` (for 16: 0, atan(1/2), pi/4,
     atan(2), pi/2, ...), so a straight primitive along a heading ends on a grid point."""
-    if isinstance(n, bool) or not isinstance(n, int) or n < 8 or n % 8:
-        raise GeomechInputError(f"num_of_headings must be a multiple of 8, got {n!r}")
-    m = n // 8
+    m = check_headings(n) // 8
     points = {(i, s * m) for i in range(-m, m + 1) for s in (-1, 1)}
     points |= {(s * m, i) for i in range(-m, m + 1) for s in (-1, 1)}
     return sorted(math.atan2(j, i) % (2 * math.pi) for i, j in points)

@@ -9,7 +9,7 @@ import numpy as np
 
 from .. import arguments
 from ..arguments import check_newton_options
-from ..checks import as_vector, positive_integer, real_number
+from ..checks import as_vector, positive_integer, positive_real
 from ..errors import GeomechInputError
 from ..integrate import check_arguments
 from ..integrators.base import NEWTON_MAX_ITER, NEWTON_TOL
@@ -68,11 +68,7 @@ def shoot(bvp: BoundaryValueProblem, method="midpoint", h=0.05, segments: int = 
     if not isinstance(bvp, BoundaryValueProblem):
         raise GeomechInputError(f"bvp must be a BoundaryValueProblem, got {type(bvp).__name__}")
     integrator = check_arguments(bvp.ocp, method)
-    for name, value in (("h", h), ("tol", tol)):
-        number = real_number(value, name)
-        if not np.isfinite(number) or number <= 0:
-            raise GeomechInputError(f"{name} must be a finite number > 0, got {name} = {value!r}")
-    h, tol = float(h), float(tol)
+    h, tol = positive_real(h, "h"), positive_real(tol, "tol")
     segments, max_iter = positive_integer(segments, "segments"), positive_integer(max_iter, "max_iter")
     max_perturbations = positive_integer(max_perturbations, "max_perturbations", low=0)
     if not isinstance(continuation, (bool, np.bool_)):
