@@ -68,6 +68,8 @@ class KnifeEdge(Constraint):
     """
 
     def __init__(self, frame: str, axis="y", name: str | None = None):
+        if not isinstance(frame, str):
+            raise ConstraintError(f"KnifeEdge frame must be a frame name (a string), got {frame!r}")
         self.frame = frame
         self.axis = _unit(axis, "KnifeEdge axis")
         self.name = name or f"knife_edge[{frame}]"
