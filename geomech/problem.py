@@ -7,7 +7,7 @@ A problem file (see ``examples/park.toml``)::
     method = "midpoint"         # optional: any name of geomech.integrators.available()
     h = 0.05                    # optional (default 0.05): step
     segments = 1                # optional (default 1): shooting segments
-    tol = 1e-11                 # optional: residual tolerance of shooting
+    tol = 1e-11                 # optional: residual tolerance of shooting (in [2.2e-15, 1e-3])
     max_iter = 100              # optional: Levenberg-Marquardt iterations
 
     [parameters]                # optional model parameters
@@ -66,6 +66,7 @@ from .errors import ConstraintError, GeomechInputError, ModelFileError, Unsuppor
 from .integrate import time_grid
 from .io import OutputFolder, state_names, tangent_names, write_csv, write_with
 from .shooting import BoundaryValueProblem, ShootingResult, shoot
+from .shooting.tolerances import check_tolerance
 
 __all__ = ["load_problem", "read_toml", "configuration", "urdf_system", "solve_problem", "summary", "MODELS",
            "ROOTS"]
@@ -330,6 +331,10 @@ def load_problem(path) -> tuple[BoundaryValueProblem, dict]:
     options = {"method": method, "h": h, "segments": segments}
     if "tol" in data:
         options["tol"] = _finite(data["tol"], "tol", positive=True)
+        try:
+            check_tolerance(options["tol"])
+        except GeomechInputError as error:
+            _fail("tol", str(error).removeprefix("tol = "))
     if "max_iter" in data:
         options["max_iter"] = _integer(data["max_iter"], "max_iter")
     if "p0" in data:

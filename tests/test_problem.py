@@ -85,6 +85,9 @@ def test_defaults_and_pi_strings(tmp_path):
     ("h = 0.1", 'h = 0.1\nmethod = "leapfrog"', "method"),
     ("h = 0.1", "h = 0.1\nmax_iter = 0", "max_iter"),
     ("h = 0.1", "h = 0.1\ntol = -1", "tol"),
+    ("h = 0.1", "h = 0.1\ntol = 1", "tol"),  # not small: it would report success at once
+    ("h = 0.1", "h = 0.1\ntol = 1e308", "tol"),
+    ("h = 0.1", "h = 0.1\ntol = 1e-16", "tol"),  # below round-off
     ("[start]\nq = [0.0, 0.0, 0.0]\ny = [0.0, 0.0]\n", "", "start"),
     ("[start]\nq = [0.0, 0.0, 0.0]", "[start]\nq = [0.0, 0.0]", "start.q"),
     ("[start]\nq = [0.0, 0.0, 0.0]", '[start]\nq = [0.0, "x", 0.0]', "start.q[1]"),

@@ -245,6 +245,57 @@ def test_continuation_in_T_rescues_a_short_horizon(paper_ocp):
     assert abs(result.cost / 8.0 ** 3 - long.cost) < 1e-9 * long.cost
 
 
+def test_the_tolerance_is_relative_to_the_problem_scale(paper_ocp):
+    """A goal 1e6 m away is met to tol relative (the round-off of its positions is ~1e-10 m, so an
+    absolute 1e-11 was out of reach): the same double integrator as the 2 m forward move."""
+    far = BoundaryValueProblem(paper_ocp, np.zeros(5), [1e6, 0.0, 0.0, 0.0, 0.0], 2.0)
+    result = shoot(far, h=0.05)
+    assert far.scale == 1e6 and result.success, result.message
+    assert result.residual <= 1e-11 * 1e6  # the solve's own test; success allows the flow's round-off too
+    assert result.tolerance == max(1e-11 * 1e6, 1e-9 * np.abs(result.trajectory.z).max())
+    near = shoot(BoundaryValueProblem(paper_ocp, np.zeros(5), [2.0, 0.0, 0.0, 0.0, 0.0], 2.0), h=0.05)
+    assert near.tolerance == max(1e-11 * 2.0, 1e-9 * max(1.0, np.abs(near.trajectory.z).max()))
+    assert abs(result.cost / near.cost - (1e6 / 2.0) ** 2) < 1e-9 * (1e6 / 2.0) ** 2  # cost ~ distance^2
+
+
+def test_a_badly_scaled_problem_is_solved_with_scaled_unknowns(paper_ocp):
+    """A 1 m move in T = 1000 (costates ~1e-8, the Jacobian's columns from 5e5 to 2e8): the direct
+    solve stalls, the retry with the unknowns scaled by the columns converges, and its solution is
+    the time-scaled solution of the same move in T = 1 (exact for rest to rest, step h scaled too)."""
+    from geomech.shooting.continuation import time_scaled_costates
+
+    slow = shoot(BoundaryValueProblem(paper_ocp, np.zeros(5), [1.0, 0.0, 0.0, 0.0, 0.0], 1000.0), h=10.0)
+    assert slow.success and "badly scaled" in slow.message, slow.message
+    quick = shoot(BoundaryValueProblem(paper_ocp, np.zeros(5), [1.0, 0.0, 0.0, 0.0, 0.0], 1.0), h=0.01)
+    expected = time_scaled_costates(quick.p0, paper_ocp.nv, 1000.0)
+    np.testing.assert_allclose(slow.p0, expected, rtol=1e-6, atol=1e-6 * np.abs(expected).max())
+
+
+@pytest.mark.parametrize("tol, match", [(1.0, "not small against the problem's scale"), (1e308, "not small"),
+                                        (2e-3, "give tol <= 0.001"), (1e-16, "below the round-off"),
+                                        (0.0, "tol must be a finite number > 0")])
+def test_tolerances_outside_their_range_are_refused(problems, tol, match):
+    with pytest.raises(GeomechInputError, match=match):
+        shoot(problems["forward"], h=0.1, tol=tol)
+
+
+def test_a_fixed_goal_of_a_continuous_joint_is_taken_modulo_2_pi():
+    """The diff drive's own end state (wheels turned about four times) as a fixed goal fails, and
+    the message says why (the wheel angles are compared modulo 2 pi) and points to free=; freed,
+    the wheels' transversality condition gives the same maneuver a solution."""
+    system = gm.models.diff_drive()
+    ocp = gm.OptimalControlProblem(system)
+    q0 = system.configuration([0.0, 0.0, 0.0, 0.0, 0.0])
+    run = gm.integrate(ocp, ocp.state(q0, y=[0.0, 0.0], p_q=[-1.0, 0.0, 0.5, 0.0, 0.0], p_y=[2.0, 0.5]), 2.0, 0.05)
+    end = run.z[-1]
+    goal = (end[:system.nq], end[system.nq:system.nq + system.k])
+    fixed = shoot(BoundaryValueProblem(ocp, (q0, np.zeros(2)), goal, 2.0), h=0.05)
+    assert not fixed.success
+    assert "modulo 2 pi" in fixed.message and "free = ['left_wheel_joint', 'right_wheel_joint']" in fixed.message
+    freed = shoot(BoundaryValueProblem(ocp, (q0, np.zeros(2)), goal, 2.0, free="all but the base"), h=0.05)
+    assert freed.success, freed.message
+
+
 def test_failure_to_converge_is_a_result(problems):
     result = shoot(problems["park"], h=0.1, max_iter=5, continuation=False)
     assert isinstance(result, ShootingResult)

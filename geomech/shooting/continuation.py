@@ -22,7 +22,6 @@ import numpy as np
 from .problem import BoundaryValueProblem
 from .residual import Shooting
 from .solver import Solve, levenberg_marquardt
-from .tolerances import TOLERANCES
 
 __all__ = ["HORIZON_LADDER", "MIN_LOG_STEP", "TIME_SCALING", "Horizons", "continuation", "time_scaled",
            "time_scaled_costates"]
@@ -76,10 +75,12 @@ class Horizons:
         return self.cache[alpha]
 
 
-def continuation(horizons, x0, tol, max_iter, max_perturbations, budget):
+def continuation(horizons, x0, tol, loose, max_iter, max_perturbations, budget):
     """Continuation in the horizon: solve the problem on ``alpha T`` for ``alpha`` in
     ``HORIZON_LADDER`` (from the initial guess, time-scaled), and from the first one solved walk
-    ``log alpha`` to 0 (step halved on failure, the time-scaled last solution as predictor)."""
+    ``log alpha`` to 0 (step halved on failure, the time-scaled last solution as predictor).
+    ``tol``: the residual tolerance of the last solve (on ``T`` itself), ``loose`` that of the
+    intermediate horizons (both absolute: :func:`geomech.shooting.tolerances.residual_tolerances`)."""
     total = Solve(x=x0, r=None, converged=False, status="")
     target = horizons(1.0)
 
@@ -96,7 +97,7 @@ def continuation(horizons, x0, tol, max_iter, max_perturbations, budget):
     for alpha in HORIZON_LADDER:
         if total.iterations >= budget:
             break
-        sub = run(alpha, time_scaled(target, x0, alpha), max(tol, TOLERANCES.continuation))
+        sub = run(alpha, time_scaled(target, x0, alpha), loose)
         if sub.converged:
             solved = (alpha, sub.x)
             break
@@ -112,7 +113,7 @@ def continuation(horizons, x0, tol, max_iter, max_perturbations, budget):
         if following * position <= 0 or abs(following) < 1e-12:  # do not overshoot T
             following = 0.0
         nxt = float(np.exp(following)) if following else 1.0
-        sub = run(nxt, time_scaled(target, x, nxt / alpha), tol if following == 0.0 else max(tol, TOLERANCES.continuation))
+        sub = run(nxt, time_scaled(target, x, nxt / alpha), tol if following == 0.0 else loose)
         if sub.converged:
             position, alpha, x = following, nxt, sub.x
             if following == 0.0:

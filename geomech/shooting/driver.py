@@ -17,8 +17,8 @@ from .continuation import Horizons, continuation as continue_in_T
 from .problem import BoundaryValueProblem
 from .residual import assemble
 from .result import ShootingResult
-from .solver import inf_norm, levenberg_marquardt
-from .tolerances import TOLERANCES
+from .solver import ColumnScaled, column_norms, inf_norm, levenberg_marquardt
+from .tolerances import TOLERANCES, check_tolerance, residual_tolerances
 
 __all__ = ["shoot"]
 
@@ -40,8 +40,9 @@ def shoot(bvp: BoundaryValueProblem, method="midpoint", h=0.05, segments: int = 
         s), which leads shooting to one optimum of a maneuver between mirror-image optima
         without perturbations. For multiple shooting the segment states start with ``(q, y)``
         on the interpolation from start to goal (``(+)`` and ``difference``) and costates ``p0``.
-    tol : the inf-norm of the residual at which the solve stops (default ``TOLERANCES.shoot``,
-        1e-11; :mod:`geomech.shooting.tolerances`).
+    tol : the inf-norm of the residual, relative to the problem's scale ``bvp.scale`` (``max(1,
+        |start|, |goal|)``), at which the solve stops (default ``TOLERANCES.shoot``, 1e-11); in
+        ``[2.2e-15, 1e-3]`` (:mod:`geomech.shooting.tolerances`).
     max_iter : Levenberg-Marquardt iterations of the direct solve; the continuation in ``T``
         gets ``3 max_iter`` more in all.
     continuation : try the continuation in ``T`` when the direct solve fails.
@@ -68,7 +69,7 @@ def shoot(bvp: BoundaryValueProblem, method="midpoint", h=0.05, segments: int = 
     if not isinstance(bvp, BoundaryValueProblem):
         raise GeomechInputError(f"bvp must be a BoundaryValueProblem, got {type(bvp).__name__}")
     integrator = check_arguments(bvp.ocp, method)
-    h, tol = positive_real(h, "h"), positive_real(tol, "tol")
+    h, tol = positive_real(h, "h"), check_tolerance(tol)
     segments, max_iter = positive_integer(segments, "segments"), positive_integer(max_iter, "max_iter")
     max_perturbations = positive_integer(max_perturbations, "max_perturbations", low=0)
     if not isinstance(continuation, (bool, np.bool_)):
@@ -90,21 +91,38 @@ def shoot(bvp: BoundaryValueProblem, method="midpoint", h=0.05, segments: int = 
     horizons = Horizons(bvp, integrator, float(h), int(segments), newton_tol, newton_max_iter, backend)
     problem = horizons(1.0)
     x0 = problem.unknowns(p0)
+    absolute, loose = residual_tolerances(tol, bvp.scale)
 
-    solve = levenberg_marquardt(problem, x0, tol, max_iter, max_perturbations)
+    solve = levenberg_marquardt(problem, x0, absolute, max_iter, max_perturbations)
     iterations, evaluations, perturbations, steps = solve.iterations, solve.evaluations, solve.perturbations, 0
     history, message = list(solve.history), solve.status
+    spread = _column_spread(solve.first_jacobian)
+    if not solve.converged and spread > TOLERANCES.column_spread:
+        d = column_norms(solve.first_jacobian)
+        scaled = levenberg_marquardt(ColumnScaled(problem, d), d * x0, absolute, max_iter, max_perturbations)
+        scaled.x = scaled.x / d
+        iterations += scaled.iterations
+        evaluations += scaled.evaluations
+        perturbations += scaled.perturbations
+        why = f"the columns of the shooting Jacobian span a factor {spread:.2g}: a badly scaled problem"
+        if scaled.converged:
+            message = f"converged with the unknowns scaled by those columns ({why}); the direct solve had {message}"
+            history += scaled.history
+            solve = scaled
+        else:
+            message = f"{message}; with the unknowns scaled ({why}) {scaled.status}"
     if not solve.converged and continuation:
-        cont = continue_in_T(horizons, x0, tol, max_iter, max_perturbations, 3 * max_iter)
+        cont = continue_in_T(horizons, x0, absolute, loose, max_iter, max_perturbations, 3 * max_iter)
         iterations += cont.iterations
         evaluations += cont.evaluations
         perturbations += cont.perturbations
         steps = cont.steps
-        message = f"{solve.status}; {cont.status}"
         if cont.converged:
-            message = f"{cont.status}; the direct solve had {solve.status}"
+            message = f"{cont.status}; the direct solve had {message}"
             history += cont.history
             solve = cont
+        else:
+            message = f"{message}; {cont.status}"
     if solve.r is None:  # the flow of the initial guess itself failed, nothing better was found
         return ShootingResult(bvp=bvp, success=False, message=f"FAILED: {message}", p0=p0,
                               trajectory=None, residual=float("inf"), boundary_residual=np.full(N, np.nan),
@@ -113,19 +131,55 @@ def shoot(bvp: BoundaryValueProblem, method="midpoint", h=0.05, segments: int = 
                               continuation_steps=steps, seconds=time.perf_counter() - clock, history=history)
     W = problem.initial_states(solve.x)
     trajectory, residual, boundary = assemble(problem, W, newton_tol, newton_max_iter, problem.run_of(solve.x))
+    bound = absolute
     if trajectory is None:  # cannot happen for an iterate whose flow was computed; kept as a check
         success, message = False, f"{message}; {residual}"
         residual, boundary = inf_norm(solve.r), np.full(N, np.nan)
     else:
         # the trajectory is integrated anew (the reference loop): it may miss by the round-off of
         # the flow, which grows with the size of the state, not by more
-        scale = max(1.0, float(np.abs(trajectory.z).max()))
-        success = bool(solve.converged and residual <= max(tol, TOLERANCES.integrated * scale))
+        bound = max(absolute, TOLERANCES.integrated * max(1.0, float(np.abs(trajectory.z).max())))
+        success = bool(solve.converged and residual <= bound)
         if solve.converged and not success:
             message = f"{message}; but the integrated trajectory misses by {residual:.2e}"
+        if not success:
+            message += _failure_notes(bvp, trajectory, residual, tol)
     return ShootingResult(bvp=bvp, success=success, message=f"{'success' if success else 'FAILED'}: {warm}{message}",
                           p0=W[0, -N:].copy(), trajectory=trajectory, residual=float(residual),
                           boundary_residual=boundary, iterations=iterations, evaluations=evaluations,
                           method=integrator.name, h=float(h), segments=int(segments),
                           perturbations=perturbations, continuation_steps=steps,
-                          seconds=time.perf_counter() - clock, history=history)
+                          seconds=time.perf_counter() - clock, history=history, tolerance=float(bound))
+
+
+def _column_spread(J) -> float:
+    """The ratio of the largest to the smallest nonzero column norm of ``J`` (1 without ``J``)."""
+    if J is None or not J.size:
+        return 1.0
+    norms = np.linalg.norm(J, axis=0)
+    seen = norms[norms > 1e-12 * norms.max()] if norms.max() > 0 else norms[:0]
+    return float(seen.max() / seen.min()) if seen.size else 1.0
+
+
+def _failure_notes(bvp, trajectory, residual, tol) -> str:
+    """What a failed solve's message adds: a best residual at the round-off of the flow (``tol``
+    too small for this problem), and fixed goals of continuous joints that the trajectory turned
+    more than half a turn (taken modulo 2 pi: the residual jumps by 2 pi there)."""
+    notes = ""
+    if residual <= 1e3 * tol * bvp.scale and residual <= 1e-11 * bvp.scale:
+        notes += (f"; the best residual {residual:.1e} is at the round-off of this problem's flow: tol = {tol:g} "
+                  f"is below what it resolves here (try tol = {10 ** np.ceil(np.log10(residual / bvp.scale)):.0e})")
+    system = bvp.system
+    turned = []
+    for joint in system.robot.joints:
+        if joint.kind != "continuous" or joint.name in bvp.free:
+            continue
+        c, s = trajectory.q[:, joint.idx_q], trajectory.q[:, joint.idx_q + 1]
+        angle = np.unwrap(np.arctan2(s, c))
+        if np.abs(angle - angle[0]).max() > np.pi:
+            turned.append(joint.name)
+    if turned:
+        notes += (f"; the goal fixes continuous joints {turned} modulo 2 pi (an angle on a circle has no turn count) "
+                  f"and the best trajectory turns them more than half a turn, where the residual jumps by 2 pi: if "
+                  f"their final angles do not matter, free them (free = {turned}, or 'all but the base')")
+    return notes

@@ -34,7 +34,7 @@ class BoundaryValueProblem:
         ``"all but the base"`` frees every joint but a planar base's.
 
     Attributes ``start``, ``goal`` ``(nq + k,)`` (q then y), ``T``, ``ocp``, ``system``, ``free``
-    (joint names), ``free_velocities`` ``(nv,)`` (the mask of their velocity entries).
+    (joint names), ``free_velocities`` ``(nv,)`` (the mask of their velocity entries), ``scale``.
     """
 
     def __init__(self, ocp: OptimalControlProblem, start, goal, T, free=()):
@@ -54,6 +54,12 @@ class BoundaryValueProblem:
         self.free_velocities = mask
         for a in (self.start, self.goal, mask):
             a.setflags(write=False)
+
+    @property
+    def scale(self) -> float:
+        """``max(1, max |start|, max |goal|)``: the size of the problem's numbers, against which
+        shooting's residual tolerance is relative (:mod:`geomech.shooting.tolerances`)."""
+        return max(1.0, float(np.abs(self.start).max()), float(np.abs(self.goal).max()))
 
     def __repr__(self):
         return (f"BoundaryValueProblem({self.system.name!r}, start={np.round(self.start, 6).tolist()}, "

@@ -30,6 +30,8 @@ class ShootingResult:
     iterations : Levenberg-Marquardt iterations in all (accepted and rejected trial steps).
     evaluations : flows (with Jacobian) computed;  perturbations : perturbations applied;
     continuation_steps : solves of the continuation in T (0 if not needed).
+    tolerance : the residual bound ``success`` was judged against, ``max(tol s, 1e-9 max(1,
+        max |z|))`` (:mod:`geomech.shooting.tolerances`; nan without a trajectory).
     history : inf-norm of the residual after each accepted step.
     outputs : files written by :func:`geomech.problem.solve_problem` (name -> path or note).
     """
@@ -49,6 +51,7 @@ class ShootingResult:
     perturbations: int = 0
     continuation_steps: int = 0
     seconds: float = 0.0
+    tolerance: float = float("nan")
     history: list = field(default_factory=list, repr=False)
     outputs: dict = field(default_factory=dict, repr=False)
 

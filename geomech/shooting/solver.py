@@ -23,7 +23,8 @@ import numpy as np
 
 from .tolerances import TOLERANCES
 
-__all__ = ["EvaluationFailure", "PERTURBATIONS", "STALL_ITERATIONS", "Solve", "inf_norm", "levenberg_marquardt"]
+__all__ = ["ColumnScaled", "EvaluationFailure", "PERTURBATIONS", "STALL_ITERATIONS", "Solve", "column_norms",
+           "inf_norm", "levenberg_marquardt"]
 
 #: inf-norm (relative to max(1, |x|)) of the successive deterministic perturbations applied
 #: where Levenberg-Marquardt stops at a stationary point of |r|^2 that is no root, or stalls
@@ -52,6 +53,32 @@ class Solve:
     perturbations: int = 0
     steps: int = 0
     history: list = field(default_factory=list)
+    first_jacobian: np.ndarray | None = field(default=None, repr=False)
+
+
+def column_norms(J) -> np.ndarray:
+    """The 2-norms ``(n,)`` of the columns of ``J``; a column that vanishes (below 1e-12 of the
+    largest: an unknown the residual does not see at this point, as the sideways costate at rest)
+    gets the largest norm, so that scaling by them is defined."""
+    norms = np.linalg.norm(J, axis=0)
+    top = float(norms.max()) if norms.size else 0.0
+    if top == 0.0 or not np.isfinite(top):
+        return np.ones_like(norms)
+    return np.where(norms > 1e-12 * top, norms, top)
+
+
+class ColumnScaled:
+    """``evaluate`` in the unknowns ``xs = d x`` (``d`` ``(n,)`` > 0, e.g. :func:`column_norms` at
+    the initial guess): ``xs -> (r(xs / d), J(xs / d) / d)``, whose Jacobian has columns of equal
+    norm there. Levenberg-Marquardt's damping and perturbations then weigh every unknown alike,
+    whatever its units (for shooting: costates ``mu ~ T^-3`` beside ``p_y ~ T^-2``)."""
+
+    def __init__(self, evaluate, d):
+        self.evaluate, self.d = evaluate, np.asarray(d, float)
+
+    def __call__(self, xs):
+        r, J = self.evaluate(np.asarray(xs, float) / self.d)
+        return r, J / self.d
 
 
 def inf_norm(r) -> float:
@@ -81,7 +108,7 @@ def levenberg_marquardt(evaluate, x, tol, max_iter, max_perturbations):
         return out
     out.evaluations = 1
     x = out.x
-    out.r = r
+    out.r, out.first_jacobian = r, J
     rng = np.random.default_rng(PERTURBATION_SEED)
     n = x.size
     mu, nu = None, 2.0
