@@ -32,6 +32,21 @@ def config(**changes):
     return out
 
 
+def integrated_end_miss(settings, prim):
+    """The miss of a solved (first-quadrant, not rotated or mirrored) primitive's end pose, from a
+    fresh solve of its key: the largest difference of the integrated end pose from the lattice
+    pose (m, rad), independent of the poses the file holds."""
+    problem = worker_problem(settings)
+    H = P.heading_angles(settings["num_of_headings"])
+    s, e = prim["start_angle_index"], prim["end_angle_index"]
+    i, j = prim["geomech"]["end_cells"]
+    data = problem.solve((s, i, j, e))
+    assert data["success"], data["message"]
+    end = problem.poses(np.array(data["z"])[:, :problem.nq])[-1]
+    res = settings["grid_resolution"]
+    return max(abs(end[0] - i * res), abs(end[1] - j * res), abs(lattice.wrap(end[2] - H[s] - lattice.wrap(H[e] - H[s]))))
+
+
 @pytest.fixture(scope="module")
 def serial():
     return P.generate(config())
@@ -92,6 +107,7 @@ def test_arc_and_line_is_tangent_and_ends_on_the_pose():
 
 def test_output_file_has_every_field_the_planner_reads(serial, tmp_path):
     paths = P.write(serial, tmp_path)
+    top_settings = serial["geomech"]["settings"]
     assert {p.name for p in paths} >= {"output.json", "all_trajectories.png"}
     assert all(p.stat().st_size > 0 for p in paths)
     doc = json.loads((tmp_path / "output.json").read_text())
@@ -111,13 +127,21 @@ def test_output_file_has_every_field_the_planner_reads(serial, tmp_path):
         assert p["trajectory_id"] == tid
         s, e = p["start_angle_index"], p["end_angle_index"]
         assert 0 <= s < n and 0 <= e < n and isinstance(p["left_turn"], bool)
-        for field in ("trajectory_radius", "trajectory_length", "arc_length", "straight_length"):
-            assert p[field] >= 0
-        assert abs(p["arc_length"] + p["straight_length"] - p["trajectory_length"]) < 1e-9
         poses = np.array(p["poses"])
         assert poses.shape[1] == 3 and np.all((poses[:, 2] >= 0) & (poses[:, 2] < 2 * math.pi))
         i, j = p["geomech"]["end_cells"]
-        np.testing.assert_allclose(poses[-1], [i * RES, j * RES, H[e]], atol=1e-12)  # exactly the lattice pose
+        np.testing.assert_allclose(poses[-1], [i * RES, j * RES, H[e]], atol=1e-12)  # written as the lattice pose
+        assert p["geomech"]["end_miss"] < 1e-9  # ... because the integrated end state is on it
+        if p["geomech"]["source"] == "solved":  # the same, from the integrated end of a fresh solve
+            assert integrated_end_miss(top_settings, p) == p["geomech"]["end_miss"]
+        turning = abs((H[e] - H[s] + math.pi) % (2 * math.pi) - math.pi) > 1e-9
+        if turning:  # a smooth turn by D over a length L curves by at least |D| / L somewhere
+            D = abs((H[e] - H[s] + math.pi) % (2 * math.pi) - math.pi)
+            assert 0 < p["trajectory_radius"] <= p["trajectory_length"] / D + 1e-9
+            assert 0 < p["arc_length"] <= p["trajectory_length"] + 1e-12
+        elif abs(j * math.cos(H[s]) - i * math.sin(H[s])) < 1e-9:  # straight ahead: no arc at all
+            assert p["trajectory_radius"] == p["arc_length"] == 0.0
+            assert abs(p["straight_length"] - math.hypot(i, j) * RES) < 1e-9
         path = np.vstack([[0.0, 0.0], poses[:, :2]])
         gaps = np.hypot(*np.diff(path, axis=0).T)
         assert gaps.max() <= 1.5 * RES  # about one cell apart, from the start on
@@ -165,7 +189,19 @@ def test_rotated_primitives_are_the_rotations_of_the_solved_ones(serial):
         a, b = np.array(p["poses"]), np.array(q["poses"])
         np.testing.assert_allclose(b[:, 0], -a[:, 1], atol=1e-12)
         np.testing.assert_allclose(b[:, 1], a[:, 0], atol=1e-12)
-        assert q["geomech"]["cost"] == p["geomech"]["cost"]
+    # a rotated primitive is the solution of the rotated maneuver: solve a few of them directly
+    problem = worker_problem(P.load_config(config()))
+    H = P.heading_angles(n)
+    rotated = [k for k, p in by_key.items() if p["geomech"]["source"] == "rotated" and k[1:3] != (0, 0)][:4]
+    assert rotated
+    for key in rotated:
+        direct = problem.solve(key)
+        assert direct["success"], direct["message"]
+        cost = by_key[key]["geomech"]["cost"]
+        assert abs(direct["cost"] - cost) < 1e-8 * max(1.0, cost)
+        path = problem.poses(np.array(direct["z"])[:, :problem.nq])
+        np.testing.assert_allclose(path[-1, :2], np.array(by_key[key]["poses"][-1][:2]), atol=1e-9)
+        assert abs(lattice.wrap(path[-1, 2] - H[key[3]])) < 1e-9
 
 
 def test_mirrored_primitive_is_the_solution_of_the_mirrored_problem(serial):
@@ -255,6 +291,28 @@ def test_a_urdf_model_with_its_constraints(tmp_path):
     json.loads((tmp_path / "output.json").read_text(), parse_constant=pytest.fail)  # finite numbers only
     with pytest.raises(GeomechInputError, match="constraint: a URDF model needs"):
         P.load_config(config(model=str(urdf), parameters={}))
+
+
+def test_a_missed_end_pose_is_a_failure_never_written_over(serial, monkeypatch):
+    """A solve that reports success but whose integrated end state is 1 cm off its lattice pose
+    (forced here) is listed as failed with the miss; its pose is not replaced by the lattice's."""
+    from geomech.primitives.worker import WorkerProblem
+
+    def key_of(p):
+        return (p["start_angle_index"], *p["geomech"]["end_cells"], p["end_angle_index"])
+    off = next(key_of(p) for p in serial["primitives"] if p["geomech"]["source"] == "solved" and key_of(p)[1:3] != (0, 0))
+    solve = WorkerProblem.solve
+
+    def shifted(self, key, parent=None):
+        data = solve(self, key, parent)
+        if tuple(key) == off and data["success"]:
+            data["z"][-1][0] += 0.01
+        return data
+    monkeypatch.setattr(WorkerProblem, "solve", shifted)
+    doc = P.generate(config())
+    failed = {tuple(f["key"]): f for f in doc["geomech"]["failed"]}
+    assert sorted(failed) == [off] and "misses the lattice pose by 1.00e-02" in failed[off]["message"]
+    assert off not in {key_of(p) for p in doc["primitives"]}
 
 
 def test_failed_solves_are_listed_not_dropped():
@@ -351,6 +409,10 @@ def test_the_command_line_parts_moved_to_cli_with_their_old_names_deprecated():
     (dict(method="leapfrog"), "method"),
     (dict(warm_start="yes"), "warm_start: must be true or false"),
     (dict(lattice=1), "lattice: unknown field"),
+    (dict(tol=1.0), "tol: 1 is not small against the problem's scale"),
+    (dict(tol=1e308), "tol: 1e[+]308 is not small"),
+    (dict(tol=1e-16), "tol: 1e-16 is below the round-off"),
+    (dict(tol=1e-4), "tol: 0.0001 is too loose for a 0.05 m lattice"),
 ])
 def test_bad_input_is_one_clear_error_before_any_work(tmp_path, changes, match):
     path = _toml(tmp_path, **changes)
@@ -397,8 +459,12 @@ def test_a_wheeled_model_leaves_its_wheels_free():
     assert doc["primitives"]
     res = doc["lattice_metadata"]["grid_resolution"]
     for prim in doc["primitives"]:
-        x, y, _ = prim["poses"][-1]
-        assert abs(x / res - round(x / res)) < 1e-6 and abs(y / res - round(y / res)) < 1e-6
+        i, j = prim["geomech"]["end_cells"]
+        np.testing.assert_allclose(prim["poses"][-1][:2], [i * res, j * res], atol=1e-12)
+        assert prim["geomech"]["end_miss"] < 1e-9  # the integrated end state is on the lattice pose
+    solved = [prim for prim in doc["primitives"] if prim["geomech"]["source"] == "solved"][:3]
+    for prim in solved:  # and so is a fresh solve's, wheels free
+        assert integrated_end_miss(doc["geomech"]["settings"], prim) < 1e-9
 
 
 def test_unreachable_scheduler_is_an_input_error(tmp_path, monkeypatch):

@@ -8,6 +8,7 @@ from pathlib import Path
 
 from .. import problem as problem_files
 from ..errors import GeomechInputError
+from ..shooting.tolerances import TOLERANCES, check_tolerance
 from .lattice import check_headings
 
 __all__ = ["MIN_STEPS", "load_config", "settings_key"]
@@ -19,6 +20,8 @@ _FIELDS = ("model", "parameters", "constraint", "root", "grid_resolution", "num_
            "method", "h", "tol", "max_iter", "prune_factor", "prune_by", "warm_start", "mirror", "duration",
            "boundary")
 _REQUIRED = ("model", "grid_resolution", "num_of_headings", "reach", "duration")
+#: the largest shooting tolerance of a library, in cells (``tol <= MAX_TOL_CELLS grid_resolution``)
+MAX_TOL_CELLS = 1e-4
 
 
 def load_config(config) -> dict:
@@ -35,7 +38,7 @@ def load_config(config) -> dict:
         reach = 0.5                     # m, >= grid_resolution
         max_turn = "pi/4"               # largest heading change of a primitive, (0, pi/2]
         method = "midpoint"; h = 0.05   # integrator and step (at least MIN_STEPS steps)
-        tol = 1e-10; max_iter = 100     # shooting
+        tol = 1e-10; max_iter = 100     # shooting (tol <= 1e-4 grid_resolution)
         prune_factor = 1.1              # >= 1 (see prune)
         prune_by = "effort"             # the cost pruning compares: "effort" (int C dt) or "length"
         mirror = "auto"                 # "auto" (checked numerically) or false
@@ -113,7 +116,7 @@ def load_config(config) -> dict:
         fail("max_turn", f"must be in (0, pi/2], got {max_turn:g}")
     out["method"] = helpers._method(data.get("method", "midpoint"))
     out["h"] = finite(data.get("h", 0.05), "h", positive=True)
-    out["tol"] = finite(data.get("tol", 1e-10), "tol", positive=True)
+    out["tol"] = _tolerance(data.get("tol", TOLERANCES.primitives), res)
     out["max_iter"] = integer(data.get("max_iter", 100), "max_iter")
     factor = out["prune_factor"] = finite(data.get("prune_factor", 1.1), "prune_factor")
     if factor < 1:
@@ -167,6 +170,22 @@ def load_config(config) -> dict:
         out["boundary"] = {"velocity": "cruise",
                            "speed": finite(boundary.get("speed", default), "boundary.speed", positive=True)}
     return out
+
+
+def _tolerance(value, res):
+    """The shooting tolerance of the primitives: a tolerance shoot accepts
+    (:func:`geomech.shooting.tolerances.check_tolerance`) and at most :data:`MAX_TOL_CELLS`
+    cells, so that every primitive meets its lattice pose far inside :data:`.post.LATTICE_SNAP`."""
+    tol = problem_files._finite(value, "tol", positive=True)
+    try:
+        check_tolerance(tol)
+    except GeomechInputError as error:
+        problem_files._fail("tol", str(error).removeprefix("tol = "))
+    if tol > MAX_TOL_CELLS * res:
+        problem_files._fail("tol", f"{tol:g} is too loose for a {res:g} m lattice: a primitive must end on its lattice "
+                                   f"pose to a small fraction of a cell; give tol <= {MAX_TOL_CELLS * res:g} "
+                                   f"({MAX_TOL_CELLS:g} cell)")
+    return tol
 
 
 def settings_key(settings) -> str:

@@ -38,15 +38,19 @@ def generate(config, client=None, *, progress=None) -> dict:
         parent = dict.fromkeys(order)
     results = run_solves(settings, order, parent, client, progress)
 
-    entries, failed = {}, []
+    entries, failed, failed_images = {}, [], []
     for key in keys:
         rep = origin[key][0]
         data = results[rep]
-        if data["success"]:
-            entries[key] = primitive_entry(problem, key, data, origin[key])
+        entry, missed = primitive_entry(problem, key, data, origin[key]) if data["success"] else (None, None)
+        if entry is not None:
+            entries[key] = entry
         elif rep == key:
-            failed.append({"key": list(key), "message": data["message"], "residual": data["residual"]})
-    failed_images = sorted(list(k) for k in keys if not results[origin[k][0]]["success"] and origin[k][0] != k)
+            failed.append({"key": list(key), "message": data["message"] if missed is None else f"FAILED: {missed}",
+                           "residual": data["residual"]})
+        else:
+            failed_images.append(list(key))
+    failed_images.sort()
     kept, dropped = prune(entries, n, settings["prune_factor"], settings["prune_by"])
     return document(settings, problem, entries, kept, dropped, failed, failed_images,
                     {"candidates": len(keys), "solves": len(order), "mirror": note,

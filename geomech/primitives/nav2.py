@@ -38,7 +38,11 @@ def document(settings, problem, entries, kept, dropped, failed, failed_images, i
                 P[:, 2] = np.mod(P[:, 2], 2 * math.pi)
                 P[np.isclose(P[:, 2], 2 * math.pi), 2] = 0.0
                 s, i, j, e = rotate(key, n, r)
-                P[-1] = (i * settings["grid_resolution"], j * settings["grid_resolution"], H[e])
+                lattice = (i * settings["grid_resolution"], j * settings["grid_resolution"], H[e])
+                if np.abs(P[-1] - lattice).max() > 1e-9:  # the source's last pose is its lattice pose
+                    raise SolverError(f"the rotation of primitive {list(key)} ends at {P[-1].tolist()}, not on the "
+                                      f"lattice pose {list(lattice)} (a bug in geomech)")
+                P[-1] = lattice  # the rotation's round-off (the yaw's + pi/2 and mod 2 pi) only
                 entry["poses"] = P.tolist()
                 entry["start_angle_index"], entry["end_angle_index"] = s, e
                 entry["geomech"]["end_cells"] = [i, j]

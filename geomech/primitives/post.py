@@ -10,15 +10,21 @@ import numpy as np
 from .lattice import heading_angles, wrap
 from .symmetry import mirror_maps, mirror_state, rotate, transform
 
-__all__ = ["STRAIGHT_CURVATURE", "arc_fields", "curvature", "primitive_entry", "prune", "resample", "sample_controls"]
+__all__ = ["LATTICE_SNAP", "STRAIGHT_CURVATURE", "arc_fields", "curvature", "primitive_entry", "prune", "resample",
+           "sample_controls"]
 
 #: where ``|curvature|`` is below this (1/m) times ``1 / grid_resolution`` the path counts as straight
 STRAIGHT_CURVATURE = 1e-6
+#: a primitive's last pose is written as its lattice pose only where the integrated end pose is
+#: within this fraction of a cell of it (in m, and in rad); one that misses by more is a failed
+#: primitive with the miss in its message, never overwritten. A solve that meets its tolerance
+#: (``tol <= MAX_TOL_CELLS`` cells, :mod:`.config`) ends far inside it
+LATTICE_SNAP = 1e-3
 
 
 def resample(P, res, yaw_end, n_headings):
     """Poses about one cell apart along the path ``P`` ``(M+1, 3)`` (the first after the start,
-    the last exactly the lattice pose); a turn in place gets its yaw samples at the origin."""
+    the last ``P``'s end with the yaw ``yaw_end``); a turn in place gets its yaw samples at the origin."""
     steps = np.hypot(np.diff(P[:, 0]), np.diff(P[:, 1]))
     s = np.concatenate([[0.0], np.cumsum(steps)])
     L = float(s[-1])
@@ -76,8 +82,11 @@ def sample_controls(t, u, count=21):
 
 
 def primitive_entry(problem, key, data, origin_of_key):
-    """The file entry (without ``trajectory_id``) of a first-quadrant key from its
-    representative's solve ``data`` mapped by ``(r, m)``; None if the solve failed."""
+    """``(entry, None)``: the file entry (without ``trajectory_id``) of a first-quadrant key from
+    its representative's successful solve ``data`` mapped by ``(r, m)``; or ``(None, reason)``
+    if the integrated end pose misses the key's lattice pose by more than :data:`LATTICE_SNAP`
+    of a cell. The entry's last pose is the lattice pose (its ``geomech.end_miss`` says how far
+    the integrated end was from it)."""
     settings = problem.settings
     n, res = settings["num_of_headings"], settings["grid_resolution"]
     H = heading_angles(n)
@@ -86,6 +95,10 @@ def primitive_entry(problem, key, data, origin_of_key):
     P = transform(problem.poses(Z[:, :problem.nq]), r, m)
     s, i, j, e = key
     turn = wrap(H[e] - H[s])
+    miss = max(float(np.abs(P[-1, :2] - (i * res, j * res)).max()), abs(wrap(P[-1, 2] - H[s] - turn)))
+    if not miss <= LATTICE_SNAP * res:
+        return None, (f"the integrated end pose misses the lattice pose by {miss:.2e} (more than "
+                      f"{LATTICE_SNAP:g} of a cell): not written over; residual {data['residual']}")
     P[-1, :2] = (i * res, j * res)
     poses, L = resample(P, res, H[e], n)
     poses[:, 2] = np.mod(poses[:, 2], 2 * math.pi)
@@ -113,9 +126,9 @@ def primitive_entry(problem, key, data, origin_of_key):
             "max_abs_u": float(np.abs(u).max()), "controls": sample_controls(data["t"], u),
             "curvature": {"s": [float(sk[i]) for i in pick], "kappa": [float(kappa[i]) for i in pick]},
             "residual": data["residual"], "iterations": data["iterations"], "start": data["start"],
-            "source": source, "solved_as": list(rep), "end_cells": [i, j],
+            "source": source, "solved_as": list(rep), "end_cells": [i, j], "end_miss": miss,
         },
-    }
+    }, None
 
 
 def prune(entries, n, factor, by="effort"):
