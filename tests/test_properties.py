@@ -52,6 +52,62 @@ def call(fn, *args, **kwargs):
         return None
 
 
+def refuses(fn, *args, **kwargs) -> bool:
+    """Whether ``fn(*args, **kwargs)`` refuses its input: a GeomechInputError (one line, none of
+    numpy's or casadi's own text). A broken argument must be refused, not computed with."""
+    try:
+        fn(*args, **kwargs)
+    except gm.GeomechInputError as error:
+        assert str(error) and not FOREIGN.search(str(error)), str(error)
+        return True
+    return False
+
+
+# -- what "valid" means, independently of geomech's own checks -----------------------------------
+def is_real(v) -> bool:
+    """One real number: a Python or numpy int or float (or a 0-d array of one), not a bool."""
+    if isinstance(v, np.ndarray) and v.ndim == 0:
+        v = v[()]
+    return isinstance(v, (int, float, np.integer, np.floating)) and not isinstance(v, (bool, np.bool_))
+
+
+def is_finite(v) -> bool:
+    return is_real(v) and bool(np.isfinite(float(v))) if not (is_real(v) and isinstance(v, int) and abs(v) > 1e308) \
+        else False
+
+
+def is_positive(v) -> bool:
+    return is_finite(v) and float(v) > 0
+
+
+def is_integer(v, low=1) -> bool:
+    return isinstance(v, (int, np.integer)) and not isinstance(v, (bool, np.bool_)) and v >= low
+
+
+def _has_bool(v) -> bool:
+    return any(_has_bool(x) if isinstance(x, (list, tuple)) else isinstance(x, (bool, np.bool_)) for x in v)
+
+
+def is_vector(v, size) -> bool:
+    """``size`` finite real numbers: a list, tuple or array of shape (size,) (or a single row or column)."""
+    if v is None or isinstance(v, (str, bytes, dict, set)) or (isinstance(v, (list, tuple)) and _has_bool(v)):
+        return False
+    try:
+        a = np.asarray(v)
+    except (TypeError, ValueError):
+        return False
+    if a.dtype.kind not in "iuf":
+        return False
+    if a.ndim == 2 and 1 in a.shape:
+        a = a.ravel()
+    return a.shape == (size,) and bool(np.all(np.isfinite(a.astype(float))))
+
+
+def without_valid(strategy, valid):
+    """``strategy`` with the values that ``valid`` accepts left out: junk that is junk."""
+    return strategy.filter(lambda v: not valid(v))
+
+
 # -- strategies --------------------------------------------------------------------------------
 EXTREME = [float("nan"), float("inf"), -float("inf"), 1e300, -1e300, 1e-320, 0.0, -0.0, -1.0, 2.0 ** 63]
 # (no unbounded numbers: a horizon T = 123456 with h = 0.1 is valid, and a million steps long)
@@ -81,66 +137,96 @@ def junk_vectors(size):
 
 
 def arguments(data, valid: dict, junk: dict) -> tuple:
-    """Draw one value per argument: all valid, or one of them (or all) junk. Returns
-    ``(values, broken)`` with ``broken`` None (all valid), an argument name, or ``"all"``."""
-    broken = data.draw(st.sampled_from([None, "all"] + list(valid)), label="broken")
-    return {name: data.draw(junk[name] if broken in (name, "all") else valid[name], label=name)
-            for name in valid}, broken
+    """Draw one value per argument: all valid, or one of those with junk (or all of them) junk.
+    Returns ``(values, broken)`` with ``broken`` None (all valid), an argument name, or ``"all"``."""
+    which = data.draw(st.sampled_from([None, "all"] + list(junk)), label="broken")
+    return {name: data.draw(junk[name] if name in junk and which in (name, "all") else valid[name], label=name)
+            for name in valid}, which
 
 
 METHOD_NAMES = st.sampled_from(["midpoint", "rk4", "gauss1", "stormer-verlet", "projected-midpoint"])
 BAD_METHODS = st.sampled_from(["no-such-method", None, ["midpoint"], 3, b"midpoint", {"midpoint"}])
+#: junk scalars that are no finite number > 0, no integer >= 1 (>= 0), no time >= 0
+JUNK_POSITIVE = without_valid(junk_scalars, is_positive)
+JUNK_COUNT = without_valid(junk_scalars, is_integer)
+JUNK_COUNT0 = without_valid(junk_scalars, lambda v: is_integer(v, 0))
+JUNK_TIME = without_valid(junk_scalars, lambda v: is_finite(v) and float(v) >= 0)
 
 
 # -- integrate, ocp.state, the numeric OCP API --------------------------------------------------
+# Each case: ``(valid, junk, run)``: per argument a strategy of valid values and one of junk
+# (values that are no valid argument by the predicates above), and ``run(args)`` the call.
+
+def integrate_case(ocps, name="sleigh"):
+    ocp = ocps[name]
+    state = st.lists(moderate, min_size=ocp.nz - ocp.nq, max_size=ocp.nz - ocp.nq).map(
+        lambda rest: np.concatenate([ocp.system.neutral(), rest]))
+    valid = {"z0": state, "T": st.floats(0.0, 0.3), "h": st.floats(0.1, 0.3), "method": METHOD_NAMES,
+             "tol": st.floats(1e-12, 1e-6), "max_iter": st.integers(3, 50), "progress": st.just(None)}
+    junk = {"z0": without_valid(junk_vectors(ocp.nz), lambda v: is_vector(v, ocp.nz)), "T": JUNK_TIME,
+            "h": JUNK_POSITIVE, "method": BAD_METHODS, "tol": JUNK_POSITIVE, "max_iter": JUNK_COUNT,
+            "progress": junk_scalars.filter(lambda v: v is not None and not callable(v))}
+
+    def run(a):
+        return gm.integrate(ocp, a["z0"], a["T"], a["h"], a["method"], tol=a["tol"], max_iter=a["max_iter"],
+                            progress=a["progress"], backend="python")
+    return valid, junk, run
+
+
+def state_case(ocps, name="sleigh", velocity="y"):
+    ocp = ocps[name]
+    size = ocp.k if velocity == "y" else ocp.nv
+    valid = {"q": st.just(ocp.system.neutral()),
+             velocity: good_vectors(ocp.k) if velocity == "y"
+             else st.just(ocp.system.basis(ocp.system.neutral()) @ np.ones(ocp.k)),
+             "p_q": st.one_of(st.none(), good_vectors(ocp.nv)), "p_y": st.one_of(st.none(), good_vectors(ocp.k))}
+    junk = {"q": without_valid(junk_vectors(ocp.nq), lambda v: is_vector(v, ocp.nq)),
+            velocity: without_valid(junk_vectors(size), lambda v: is_vector(v, size)),
+            "p_q": without_valid(junk_vectors(ocp.nv), lambda v: v is None or is_vector(v, ocp.nv)),
+            "p_y": without_valid(junk_vectors(ocp.k), lambda v: v is None or is_vector(v, ocp.k))}
+
+    def run(a):
+        a = dict(a)
+        return ocp.state(a.pop("q"), **a)
+    return valid, junk, run
+
+
 @FAST
 @given(name=st.sampled_from(["sleigh", "sleigh_se2"]), data=st.data())
 def test_integrate(ocps, name, data):
     ocp = ocps[name]
-    state = st.lists(moderate, min_size=ocp.nz - ocp.nq, max_size=ocp.nz - ocp.nq).map(
-        lambda rest: np.concatenate([ocp.system.neutral(), rest]))
-    args, broken = arguments(data, {
-        "z0": state, "T": st.floats(0.0, 0.3), "h": st.floats(0.1, 0.3), "method": METHOD_NAMES,
-        "tol": st.floats(1e-12, 1e-6), "max_iter": st.integers(3, 50), "progress": st.just(None)}, {
-        "z0": junk_vectors(ocp.nz), "T": junk_scalars, "h": junk_scalars, "method": BAD_METHODS,
-        "tol": junk_scalars, "max_iter": junk_scalars, "progress": junk_scalars})
-    traj = call(gm.integrate, ocp, args["z0"], args["T"], args["h"], args["method"], tol=args["tol"],
-                max_iter=args["max_iter"], progress=args["progress"], backend="python")
-    if broken is None:
-        assert traj is not None  # valid input on a tiny horizon: a trajectory
-    if traj is not None:
-        T, h = float(args["T"]), float(args["h"])
-        assert traj.z.shape == (traj.t.size, ocp.nz) and np.all(np.isfinite(traj.z))
-        # time_grid absorbs T / h within 1e-9 of a whole number of steps
-        assert traj.t[0] == 0.0 and abs(traj.t[-1] - T) <= 1e-9 * h
-        assert traj.metrics()["suspect_steps"] == traj.suspect_steps.size
-        assert traj.phi_d(squeeze=False).shape == (traj.steps, ocp.system.c)
+    valid, junk, run = integrate_case(ocps, name)
+    args, broken = arguments(data, valid, junk)
+    if broken is not None:
+        assert refuses(run, args), (broken, args)
+        return
+    traj = run(args)  # valid input on a tiny horizon: a trajectory, no exception
+    T, h = float(args["T"]), float(args["h"])
+    assert traj.z.shape == (traj.t.size, ocp.nz) and np.all(np.isfinite(traj.z))
+    # time_grid absorbs T / h within 1e-9 of a whole number of steps
+    assert traj.t[0] == 0.0 and abs(traj.t[-1] - T) <= 1e-9 * h
+    assert traj.metrics()["suspect_steps"] == traj.suspect_steps.size
+    assert traj.phi_d(squeeze=False).shape == (traj.steps, ocp.system.c)
 
 
 @FAST
 @given(name=st.sampled_from(["sleigh", "sleigh_se2", "diff_drive"]), data=st.data())
 def test_state_and_numeric_api(ocps, name, data):
     ocp = ocps[name]
-    neutral = st.just(ocp.system.neutral())
     velocity = data.draw(st.sampled_from(["y", "qdot"]), label="velocity")
-    args, broken = arguments(data, {
-        "q": neutral, velocity: good_vectors(ocp.k if velocity == "y" else ocp.nv) if velocity == "y"
-        else st.just(ocp.system.basis(ocp.system.neutral()) @ np.ones(ocp.k)),
-        "p_q": st.one_of(st.none(), good_vectors(ocp.nv)), "p_y": st.one_of(st.none(), good_vectors(ocp.k))}, {
-        "q": junk_vectors(ocp.nq), velocity: junk_vectors(ocp.k if velocity == "y" else ocp.nv),
-        "p_q": junk_vectors(ocp.nv), "p_y": junk_vectors(ocp.k)})
-    q = args.pop("q")
-    z = call(ocp.state, q, **args)
-    if broken is None:
-        assert z is not None
-    if z is not None:
+    valid, junk, run = state_case(ocps, name, velocity)
+    args, broken = arguments(data, valid, junk)
+    if broken is not None:
+        assert refuses(run, args), (broken, args)
+    else:
+        z = run(args)
         assert z.shape == (ocp.nz,) and np.all(np.isfinite(z))
         np.testing.assert_array_equal(ocp.check_state(z), z)
         assert np.isfinite(ocp.hamiltonian(z)) and ocp.vector_field(z).shape == (2 * ocp.N,)
         assert ocp.control(z).shape == (ocp.m,)
-    bad = data.draw(junk_vectors(ocp.nz), label="bad z")
+    bad = data.draw(without_valid(junk_vectors(ocp.nz), lambda v: is_vector(v, ocp.nz)), label="bad z")
     for fn in (ocp.hamiltonian, ocp.vector_field, ocp.control, ocp.check_state):
-        call(fn, bad)
+        assert refuses(fn, bad), (fn, bad)
     call(ocp.cost, data.draw(junk_vectors(ocp.nq)), data.draw(good_vectors(ocp.k)), data.draw(junk_vectors(ocp.m)))
 
 
@@ -163,47 +249,90 @@ def test_optimal_control_problem(models, name, cost, input_matrix, seed):
 
 
 # -- boundary value problems and shooting -------------------------------------------------------
-@FAST
-@given(data=st.data())
-def test_boundary_value_problem(ocps, data):
+def bvp_case(ocps):
     ocp = ocps["sleigh"]
     n = ocp.nq + ocp.k
     point = st.one_of(good_vectors(n), st.builds(lambda q, y: {"q": q, "y": y}, good_vectors(3), good_vectors(2)),
                       st.tuples(st.lists(moderate, min_size=3, max_size=3).map(np.asarray),
                                 st.lists(moderate, min_size=2, max_size=2)))
-    junk_point = st.one_of(junk_vectors(n), st.dictionaries(st.sampled_from(["q", "y", "qdot", "x"]),
-                                                            junk_vectors(3), max_size=3))
-    args, broken = arguments(data, {"start": point, "goal": point, "T": st.floats(0.2, 1.0)},
-                             {"start": junk_point, "goal": junk_point, "T": junk_scalars})
-    bvp = call(gm.BoundaryValueProblem, ocp, args["start"], args["goal"], args["T"])
-    if broken is None:
-        assert bvp is not None
-    if bvp is not None:
-        assert bvp.start.shape == bvp.goal.shape == (n,) and bvp.T > 0
+
+    def is_point(v):
+        if isinstance(v, dict):
+            return set(v) in ({"q", "y"}, {"q", "qdot"}) and is_vector(v["q"], 3) and is_vector(
+                v.get("y", v.get("qdot")), 2 if "y" in v else 3)
+        return is_vector(v, n)
+    junk_point = without_valid(st.one_of(junk_vectors(n), st.dictionaries(
+        st.sampled_from(["q", "y", "qdot", "x"]), junk_vectors(3), max_size=3)), is_point)
+    valid = {"start": point, "goal": point, "T": st.floats(0.2, 1.0)}
+    junk = {"start": junk_point, "goal": junk_point, "T": JUNK_POSITIVE}
+    return valid, junk, lambda a: gm.BoundaryValueProblem(ocp, a["start"], a["goal"], a["T"])
+
+
+def shoot_case(ocps):
+    ocp = ocps["sleigh"]
+    bvp = gm.BoundaryValueProblem(ocp, np.zeros(5), [0.3, 0.0, 0.0, 0.0, 0.0], 0.5)
+    valid = {"method": st.sampled_from(["midpoint", "rk4", "stormer-verlet"]),
+             "h": st.floats(0.125, 0.25),  # two steps at least: segments = 2 is valid
+             "segments": st.integers(1, 2), "p0": st.one_of(st.none(), good_vectors(ocp.N)),
+             "tol": st.floats(1e-10, 1e-6), "max_iter": st.integers(1, 2), "continuation": st.just(False),
+             "max_perturbations": st.integers(0, 1), "newton_tol": st.floats(1e-14, 1e-8),
+             "newton_max_iter": st.integers(5, 30)}
+    junk = {"method": BAD_METHODS, "h": JUNK_POSITIVE, "segments": JUNK_COUNT,
+            "p0": without_valid(junk_vectors(ocp.N), lambda v: v is None or is_vector(v, ocp.N)),
+            "tol": JUNK_POSITIVE, "max_iter": JUNK_COUNT,
+            "continuation": junk_scalars.filter(lambda v: not isinstance(v, (bool, np.bool_))),
+            "max_perturbations": JUNK_COUNT0, "newton_tol": JUNK_POSITIVE, "newton_max_iter": JUNK_COUNT}
+    return valid, junk, lambda a: gm.shoot(bvp, **a)
+
+
+@FAST
+@given(data=st.data())
+def test_boundary_value_problem(ocps, data):
+    valid, junk, run = bvp_case(ocps)
+    args, broken = arguments(data, valid, junk)
+    if broken is not None:
+        assert refuses(run, args), (broken, args)
+        return
+    bvp = run(args)
+    assert bvp.start.shape == bvp.goal.shape == (5,) and bvp.T > 0
 
 
 @settings(max_examples=25, deadline=None, suppress_health_check=list(HealthCheck), derandomize=True)
 @given(data=st.data())
 def test_shoot(ocps, data):
-    ocp = ocps["sleigh"]
-    bvp = gm.BoundaryValueProblem(ocp, np.zeros(5), [0.3, 0.0, 0.0, 0.0, 0.0], 0.5)
-    args, broken = arguments(data, {
-        "method": st.sampled_from(["midpoint", "rk4", "stormer-verlet"]), "h": st.floats(0.125, 0.25),  # two steps at least: segments = 2 is valid
-        "segments": st.integers(1, 2), "p0": st.one_of(st.none(), good_vectors(ocp.N)),
-        "tol": st.floats(1e-10, 1e-6), "max_iter": st.integers(1, 2), "continuation": st.just(False),
-        "max_perturbations": st.integers(0, 1), "newton_tol": st.floats(1e-14, 1e-8),
-        "newton_max_iter": st.integers(5, 30)}, {
-        "method": BAD_METHODS, "h": junk_scalars, "segments": junk_scalars, "p0": junk_vectors(ocp.N),
-        "tol": junk_scalars, "max_iter": junk_scalars, "continuation": junk_scalars.filter(lambda v: v is not False),
-        "max_perturbations": junk_scalars, "newton_tol": junk_scalars, "newton_max_iter": junk_scalars})
-    if args["continuation"] is True and args["max_iter"] != 1:
-        args["continuation"] = False  # the continuation multiplies the budget: keep the example cheap
-    result = call(gm.shoot, bvp, **args)
-    if broken is None:
-        assert result is not None  # a failure to converge is a result, never an exception
-    if result is not None:
-        assert result.p0.shape == (ocp.N,) and result.iterations <= 3 * int(args["max_iter"]) + 4
-        assert result.success == (result.residual <= max(float(args["tol"]), 1e-9))
+    valid, junk, run = shoot_case(ocps)
+    args, broken = arguments(data, valid, junk)
+    if broken is not None:
+        assert refuses(run, args), (broken, args)
+        return
+    result = call(run, args)
+    assert result is not None  # a failure to converge is a result, never an exception
+    assert result.p0.shape == (ocps["sleigh"].N,) and result.iterations <= 3 * int(args["max_iter"]) + 4
+    # success is judged by the residual against tol times the problem's scale (1 here), or the
+    # flow's round-off 1e-9 max(1, |z|), and by nothing else
+    bound = max(float(args["tol"]) * result.bvp.scale, 1e-9 * max(1.0, np.abs(result.trajectory.z).max()))
+    assert result.tolerance == bound and result.success == (result.residual <= bound and "converged" in result.message)
+
+
+#: every case and its arguments: each argument broken alone must be refused
+CASES = {"integrate": (integrate_case, ("z0", "T", "h", "method", "tol", "max_iter", "progress")),
+         "state-y": (lambda ocps: state_case(ocps, "sleigh_se2", "y"), ("q", "y", "p_q", "p_y")),
+         "state-qdot": (lambda ocps: state_case(ocps, "diff_drive", "qdot"), ("q", "qdot", "p_q", "p_y")),
+         "bvp": (bvp_case, ("start", "goal", "T")),
+         "shoot": (shoot_case, ("method", "h", "segments", "p0", "tol", "max_iter", "continuation",
+                                "max_perturbations", "newton_tol", "newton_max_iter"))}
+
+
+@pytest.mark.parametrize("case, argument", [(case, a) for case, (_, names) in CASES.items() for a in names])
+@settings(max_examples=10, deadline=None, suppress_health_check=list(HealthCheck), derandomize=True)
+@given(data=st.data())
+def test_each_broken_argument_is_refused(ocps, case, argument, data):
+    """One argument junk, the others valid: refused with a GeomechInputError, every argument in
+    turn (the tests above draw which one is broken, and may not draw each)."""
+    valid, junk, run = CASES[case][0](ocps)
+    assert set(CASES[case][1]) == set(junk)
+    args = {name: data.draw(junk[name] if name == argument else valid[name], label=name) for name in valid}
+    assert refuses(run, args), (argument, args)
 
 
 # -- configurations, integrate / difference ------------------------------------------------------
@@ -228,30 +357,40 @@ def test_integrate_difference_round_trip(models, name, seed, data):
     # |angle| < pi: the logarithm returns the smallest rotation, so difference inverts integrate
     np.testing.assert_allclose(system.difference(q0, system.integrate(q0, v)), v, atol=1e-9)
     np.testing.assert_allclose(system.integrate(q0, system.difference(q0, q1)), q1, atol=1e-9)
-    call(system.integrate, data.draw(junk_vectors(system.nq)), v)
-    call(system.integrate, q0, data.draw(junk_vectors(system.nv)))
-    call(system.difference, data.draw(junk_vectors(system.nq)), q1)
+    junk_q = data.draw(without_valid(junk_vectors(system.nq), lambda q: is_vector(q, system.nq)), label="junk q")
+    assert refuses(system.integrate, junk_q, v) and refuses(system.difference, junk_q, q1)
+    junk_v = data.draw(without_valid(junk_vectors(system.nv), lambda w: is_vector(w, system.nv)), label="junk v")
+    assert refuses(system.integrate, q0, junk_v)
 
 
 # -- constraint constructors ---------------------------------------------------------------------
 @FAST
 @given(data=st.data())
 def test_constraint_constructors(data):
+    from geomech.constraints import _NAMED_AXES
+
     unit = st.one_of(st.sampled_from(["x", "-y", "z"]), st.lists(moderate, min_size=3, max_size=3).filter(
         lambda v: np.linalg.norm(v) > 1e-3))
-    bad_axis = st.one_of(st.sampled_from(["w", "0 0 0", "", [0, 0, 0]]), junk_vectors(3))
+    # junk axes: a bad name, or no 3-vector of finite numbers, or exactly zero (a finite non-zero
+    # 3-vector, however small or large, is an axis)
+    bad_axis = without_valid(st.one_of(st.sampled_from(["w", "0 0 0", "", [0, 0, 0]]), junk_vectors(3)),
+                             lambda v: (isinstance(v, str) and v in _NAMED_AXES)
+                             or (is_vector(v, 3) and np.any(np.asarray(v, float) != 0)))
     args, broken = arguments(data, {
         "frame": st.sampled_from(["blade", "left_wheel"]), "axis": unit,
         "radius": st.one_of(st.none(), st.floats(0.05, 1)), "normal": unit,
         "rows": st.sampled_from(["both", "forward"]), "name": st.one_of(st.none(), st.text(max_size=4))}, {
         "frame": junk_scalars.filter(lambda v: not isinstance(v, str)), "axis": bad_axis,
-        "radius": junk_scalars.filter(lambda v: v is not None),
+        "radius": without_valid(junk_scalars, lambda v: v is None or is_positive(v)),
         "normal": bad_axis,
-        "rows": junk_scalars.filter(lambda v: not (isinstance(v, str) and v in ("both", "forward"))),
-        "name": st.just(None)})
-    knife = call(gm.KnifeEdge, args["frame"], args["axis"], args["name"])
-    wheel = call(gm.RollingWheel, args["frame"], args["radius"], args["axis"], args["normal"], args["name"],
-                 args["rows"])
+        "rows": junk_scalars.filter(lambda v: not (isinstance(v, str) and v in ("both", "forward")))})
+    knife_args = (args["frame"], args["axis"], args["name"])
+    wheel_args = (args["frame"], args["radius"], args["axis"], args["normal"], args["name"], args["rows"])
+    if broken in ("all", "frame", "axis"):
+        assert refuses(gm.KnifeEdge, *knife_args), (broken, knife_args)
+    if broken is not None:
+        assert refuses(gm.RollingWheel, *wheel_args), (broken, wheel_args)
+    knife, wheel = call(gm.KnifeEdge, *knife_args), call(gm.RollingWheel, *wheel_args)
     if broken is None:
         assert knife is not None and wheel is not None
         assert abs(np.linalg.norm(knife.axis) - 1) < 1e-12 and abs(np.linalg.norm(wheel.normal) - 1) < 1e-12
