@@ -16,6 +16,7 @@ Pinocchio's ``q`` (``nq`` entries), velocities and every Jacobian column Pinocch
 from __future__ import annotations
 
 import os
+import warnings
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -23,8 +24,9 @@ import casadi as ca
 import numpy as np
 import pinocchio as pin
 
-from .errors import GeomechInputError, ModelFileError
+from .errors import GeomechInputError, GeomechWarning, ModelFileError
 from .space import ConfigurationSpace, skew
+from .urdf_checks import check_urdf, quiet_stderr
 from .urdf_visuals import visual_geometry
 
 _REFERENCE_FRAMES = ("local", "world", "local_world_aligned")
@@ -109,13 +111,17 @@ class RobotModel:
         if not path.is_file():
             raise ModelFileError(f"URDF file not found: '{path}' (give the path of an existing .urdf file)")
         root = _root_joint(root_joint)
-        _check_tree(path)
+        check_urdf(path, locked=set(lock) if isinstance(lock, dict) else ())
         try:
-            model = pin.buildModelFromUrdf(str(path), root) if root is not None else pin.buildModelFromUrdf(str(path))
+            with quiet_stderr() as printed:
+                model = pin.buildModelFromUrdf(str(path), root) if root is not None else pin.buildModelFromUrdf(str(path))
         except (ValueError, RuntimeError) as exc:
             lines = [line.strip() for line in str(exc).splitlines() if line.strip()]
-            reason = " ".join(line for line in lines if not line.startswith("at line"))  # urdfdom's source lines
+            reason = " ".join(line for line in printed + lines if not line.startswith("at line"))  # urdfdom's source lines
             raise ModelFileError(f"could not parse URDF '{path}': {reason}") from None
+        if printed:  # what urdfdom said of a file it still read: never dropped silently
+            warnings.warn(f"Pinocchio's URDF parser, reading '{path}': {' '.join(printed)}", GeomechWarning,
+                          stacklevel=2)
         geometry = {"root_joint": root, "package_dirs": _package_dirs(package_dirs), "full_model": model,
                     "locked": [], "lock_q": None}
         if lock:
@@ -377,8 +383,9 @@ class RobotModel:
         if kind == pin.GeometryType.VISUAL:
             geom = visual_geometry(full, self.urdf_path, dirs)
         else:
-            geom = pin.buildGeomFromUrdf(full, str(self.urdf_path), kind, None, dirs) if dirs \
-                else pin.buildGeomFromUrdf(full, str(self.urdf_path), kind)
+            with quiet_stderr():  # its complaints were said when the model was loaded
+                geom = pin.buildGeomFromUrdf(full, str(self.urdf_path), kind, None, dirs) if dirs \
+                    else pin.buildGeomFromUrdf(full, str(self.urdf_path), kind)
         if g.get("locked"):
             _, geom = pin.buildReducedModel(full, geom, g["locked"], g["lock_q"])
         return geom
@@ -421,39 +428,6 @@ def _spatial_inertia(inertia) -> np.ndarray:
 
 
 _ROOTS = {"planar": pin.JointModelPlanar, "free-flyer": pin.JointModelFreeFlyer}
-
-
-def _check_tree(path):
-    """The URDF's links and joints form one tree (before Pinocchio, whose parser prints its own
-    complaints to stderr): a ModelFileError names a link with two parents, a cycle, or the roots."""
-    import xml.etree.ElementTree as ET
-
-    try:
-        robot = ET.parse(path).getroot()
-    except ET.ParseError as exc:
-        raise ModelFileError(f"could not parse URDF '{path}': not well-formed XML ({exc})") from None
-    links = [link.get("name") for link in robot.iter("link")]
-    parent = {}
-    for joint in robot.iter("joint"):
-        p, c = joint.find("parent"), joint.find("child")
-        if p is None or c is None:
-            continue
-        child = c.get("link")
-        if child in parent:
-            raise ModelFileError(f"URDF '{path}' is not a tree: link '{child}' has two parent joints "
-                                 f"(from '{parent[child]}' and '{p.get('link')}')")
-        parent[child] = p.get("link")
-    for start in parent:
-        seen, link = {start}, parent[start]
-        while link in parent:
-            if link in seen:
-                raise ModelFileError(f"URDF '{path}' is not a tree: its joints form a cycle through link '{link}'")
-            seen.add(link)
-            link = parent[link]
-    roots = [name for name in links if name not in parent]
-    if links and len(roots) != 1:
-        raise ModelFileError(f"URDF '{path}' is not one tree: {len(roots)} links have no parent joint "
-                             f"({roots[:5]}); join them with joints")
 
 
 def _root_joint(root):

@@ -203,13 +203,80 @@ def test_continuous_urdf_joint_and_planar_root_load(tmp_path):
 
 def test_bad_inertias_are_refused_naming_the_link(tmp_path):
     text = gm.models.model_path("chaplygin_sleigh.urdf").read_text()
-    for old, new, what in (('<mass value="1.0"/>', '<mass value="-1"/>', "mass"),
+    for old, new, what in (('<mass value="1.0"/>', '<mass value="-1"/>', "<inertial/mass value=.-1.>: must be >= 0"),
                            ('izz="1.0"', 'izz="3.0"', "triangle inequality"),
                            ('ixx="0.5"', 'ixx="-0.5"', "triangle inequality|>= 0")):
         path = tmp_path / "bad_inertia.urdf"
         path.write_text(text.replace(old, new))
-        with pytest.raises(gm.GeomechInputError, match=f"link body.*({what})"):
+        with pytest.raises(gm.GeomechInputError, match=f"link.*body.*({what})"):
             RobotModel.from_urdf(path)
+
+
+_WHEELED = """<robot name="w">
+  <link name="base"><inertial><origin xyz="0 0 0.1" rpy="0 0 0"/><mass value="2.0"/>
+    <inertia ixx="0.1" iyy="0.1" izz="0.1" ixy="0" ixz="0" iyz="0"/></inertial></link>
+  <link name="wheel"><inertial><mass value="1"/><inertia ixx="0.01" iyy="0.02" izz="0.01" ixy="0" ixz="0" iyz="0"/></inertial>
+    <collision><geometry><cylinder radius="0.1" length="0.04"/></geometry></collision>
+    <visual><geometry><box size="0.1 0.1 0.1"/></geometry></visual></link>
+  <joint name="spin" type="continuous"><parent link="base"/><child link="wheel"/>
+    <origin xyz="0 0.2 0.1" rpy="0 0 0"/><axis xyz="0 1 0"/><dynamics damping="0.1"/></joint>
+  <link name="arm"><inertial><mass value="1"/><inertia ixx="0.01" iyy="0.01" izz="0.01" ixy="0" ixz="0" iyz="0"/></inertial></link>
+  <joint name="lift" type="prismatic"><parent link="base"/><child link="arm"/><axis xyz="0 0 1"/>
+    <limit lower="0" upper="0.3" effort="10" velocity="1"/></joint>
+</robot>"""
+
+
+@pytest.mark.parametrize("old, new, named", [
+    ('<mass value="2.0"/>', '<mass value="1O.0"/>', "link 'base' <inertial/mass value=\"1O.0\">: '1O.0' is not a number"),
+    ('<mass value="2.0"/>', '<mass value="inf"/>', "link 'base' <inertial/mass value=\"inf\">: 'inf' is not a finite number"),
+    ('<mass value="2.0"/>', '<mass value="nan"/>', "link 'base' <inertial/mass .*'nan' is not a finite number"),
+    ('<mass value="2.0"/>', '<mass/>', "link 'base' <inertial/mass> has no value="),
+    ('ixx="0.01" iyy="0.02"', 'ixx="O.01" iyy="0.02"', "link 'wheel' <inertial/inertia ixx=\"O.01\">"),
+    ('<origin xyz="0 0 0.1" rpy="0 0 0"/>', '<origin xyz="0 0 0.1" rpy="0 0"/>',
+     "link 'base' <inertial/origin rpy=\"0 0\">: has 2 entries, 3 expected"),
+    ('xyz="0 0.2 0.1"', 'xyz="0 0,2 0.1"', "joint 'spin' <origin xyz=.*'0,2' is not a number"),
+    ('<axis xyz="0 1 0"/>', '<axis xyz="0 0 0"/>', "joint 'spin' <axis xyz=\"0 0 0\">: must not be all zero"),
+    ('<axis xyz="0 0 1"/>', '<axis xyz="0 0 z"/>', "joint 'lift' <axis xyz=\"0 0 z\">"),
+    ('effort="10"', 'effort="ten"', "joint 'lift' <limit effort=\"ten\">"),
+    ('upper="0.3"', 'upper="1e999"', "joint 'lift' <limit upper=\"1e999\">: is out of the floating-point range"),
+    ('damping="0.1"', 'damping="0.1.0"', "joint 'spin' <dynamics damping="),
+    ('radius="0.1"', 'radius="-0.1"', "link 'wheel' <collision/geometry/cylinder radius=\"-0.1\">: must be > 0"),
+    ('length="0.04"', 'length="x"', "link 'wheel' <collision/geometry/cylinder length=\"x\">"),
+    ('size="0.1 0.1 0.1"', 'size="0.1 0.1"', "link 'wheel' <visual/geometry/box size="),
+])
+def test_every_unusable_urdf_number_is_named(tmp_path, capfd, old, new, named):
+    """Numbers urdfdom would skip (dropping the element: a typo in a mass left the link massless)
+    or misread are refused before Pinocchio parses the file, naming the link or joint, the element
+    and the attribute; nothing of urdfdom's reaches stderr."""
+    assert old in _WHEELED
+    path = tmp_path / "w.urdf"
+    path.write_text(_WHEELED.replace(old, new))
+    with pytest.raises(gm.ModelFileError, match=named):
+        RobotModel.from_urdf(path, root_joint="planar")
+    assert capfd.readouterr().err == ""
+    path.write_text(_WHEELED)  # the file as written is fine
+    assert RobotModel.from_urdf(path, root_joint="planar").nv == 5
+
+
+def test_urdfdom_messages_go_into_the_error_not_to_stderr(tmp_path, capfd):
+    path = tmp_path / "nolimit.urdf"
+    path.write_text(_WHEELED.replace('<limit lower="0" upper="0.3" effort="10" velocity="1"/>', ""))
+    with pytest.raises(gm.ModelFileError, match="could not parse URDF.*lift.*limits") as info:
+        RobotModel.from_urdf(path)
+    err = capfd.readouterr().err
+    assert "Error" not in err and ".cpp" not in err, err
+    assert "at line" not in str(info.value)
+
+
+def test_mimic_joints_are_refused_unless_locked(tmp_path):
+    """A <mimic> joint would be an independent degree of freedom (Pinocchio's default): refused,
+    naming it, its leader and the lock that makes the model usable."""
+    path = tmp_path / "mimic.urdf"
+    path.write_text(_WHEELED.replace('<dynamics damping="0.1"/>', '<mimic joint="lift" multiplier="2" offset="0.1"/>'))
+    with pytest.raises(gm.ModelFileError, match=r"joint\(s\), 'spin' = 2 'lift' \+ 0.1.*lock=\{'spin': 0.0\}"):
+        RobotModel.from_urdf(path, root_joint="planar")
+    robot = RobotModel.from_urdf(path, root_joint="planar", lock={"spin": 0.0})
+    assert [j.name for j in robot.joints] == ["root_joint", "lift"]
 
 
 def test_missing_and_malformed_urdf(tmp_path):
