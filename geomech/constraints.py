@@ -138,6 +138,11 @@ class RollingWheel(Constraint):
             placement = robot.model.frames[robot.frame_id(self.frame)].placement
             joint_axle = np.asarray(placement.rotation).T @ joint.axis
         if self.axle is None:
+            locked = robot.frame_locked_joint(self.frame)
+            if joint_axle is None and locked is not None:
+                raise ConstraintError(
+                    f"{self.name}: the joint '{locked}' that spins wheel '{self.frame}' is locked (lock=...), so the "
+                    "wheel cannot turn on it: unlock it, or give axle=... (in the frame) for a wheel that does not spin")
             if joint_axle is None:
                 kind = "no joint" if joint is None else f"a {joint.kind} joint"
                 raise ConstraintError(
@@ -234,12 +239,18 @@ def collision_cylinder_radius(robot, link: str, what: str) -> float:
         radii = [c.get("radius") for c in element.iterfind("collision/geometry/cylinder")]
         if len(radii) == 1:
             try:
-                return _positive_number(float(radii[0]), f"{what}: the collision cylinder radius of link '{link}'")
+                radius = float(radii[0])
             except (TypeError, ValueError):
                 raise ConstraintError(f"{what}: link '{link}' has a collision cylinder radius {radii[0]!r}, "
-                                      "not a number") from None
+                                      "not a number; give radius=...") from None
+            return _positive_number(radius, f"{what}: the collision cylinder radius of link '{link}'")
         reason = "no collision cylinder" if not radii else f"{len(radii)} collision cylinders"
         raise ConstraintError(f"{what}: link '{link}' of '{robot.urdf_path.name}' has {reason}; give radius=...")
+    joint = next((j for j in root.iter("joint") if j.get("name") == link), None)
+    if joint is not None and joint.find("child") is not None:
+        child = joint.find("child").get("link")
+        raise ConstraintError(f"{what}: '{link}' is a joint of '{robot.urdf_path.name}', not a link: a wheel is "
+                              f"named by its link, here '{child}' (the joint's child): RollingWheel('{child}')")
     raise ConstraintError(f"{what}: '{robot.urdf_path.name}' has no link named '{link}' (the wheel frame) to "
                           "read the radius from; give radius=...")
 

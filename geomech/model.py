@@ -290,6 +290,15 @@ class RobotModel:
         parent = self.model.frames[self.frame_id(name)].parentJoint
         return self.joints[parent - 1] if parent > 0 else None
 
+    def frame_locked_joint(self, name: str):
+        """The name of the joint that moves frame ``name`` in the URDF's full model when that joint
+        is held fixed by ``lock=`` (so another joint, or none, moves it here), else None."""
+        full, locked = self._geometry.get("full_model"), self._geometry.get("locked") or []
+        if full is None or not full.existFrame(name):
+            return None
+        joint = full.frames[full.getFrameId(name)].parentJoint
+        return full.names[joint] if joint in locked else None
+
     def frame_placement_expr(self, name: str):
         """Symbolic world placement ``(R (3,3), p (3,))`` of frame ``name``."""
         f = self.model.frames[self.frame_id(name)]
@@ -483,6 +492,22 @@ def _reduce(model, lock):
     return reduced, sorted(ids), q
 
 
+def link_label(model: pin.Model, joint: int) -> str:
+    """``link NAME (joint 'NAME')``: the link(s) that joint ``joint`` of ``model`` carries."""
+    links = [f.name for f in model.frames if f.parentJoint == joint and f.type == pin.FrameType.BODY] \
+        or [model.names[joint]]
+    return f"link {'/'.join(links)} (joint '{model.names[joint]}')"
+
+
+def mass_range(model: pin.Model) -> str:
+    """The heaviest and the lightest bodies of ``model`` (masses > 0), one phrase."""
+    masses = [(float(model.inertias[i].mass), i) for i in range(1, model.njoints) if model.inertias[i].mass > 0]
+    if not masses:
+        return "no body has a mass"
+    (heavy, i), (light, j) = max(masses), min(masses)
+    return f"the heaviest body is {link_label(model, i)}, {heavy:.3g} kg; the lightest {link_label(model, j)}, {light:.3g} kg"
+
+
 #: relative tolerance of the inertia checks (eigenvalues, triangle inequality)
 INERTIA_TOLERANCE = 1e-12
 
@@ -495,9 +520,7 @@ def check_inertias(model: pin.Model):
         inertia = model.inertias[i]
         m = float(inertia.mass)
         I = np.asarray(inertia.inertia, dtype=float)
-        links = [f.name for f in model.frames if f.parentJoint == i and f.type == pin.FrameType.BODY] \
-            or [model.names[i]]
-        where = f"link {'/'.join(links)} (joint '{model.names[i]}')"
+        where = link_label(model, i)
         if not np.isfinite(m) or m < 0 or not np.all(np.isfinite(I)):
             raise GeomechInputError(f"{where} has mass {m!r} and inertia {I.tolist()}: the mass must be a "
                                     "finite number >= 0 and the inertia finite; fix the URDF's <inertial>")

@@ -382,6 +382,9 @@ def joint_space(joint, name: str) -> JointSpace:
     axis = None
     if family in ("prismatic", "revolute", "continuous"):
         axis = np.array(_AXES[letter]) if letter else _joint_axis(joint)
+        if not np.all(np.isfinite(axis)) or np.linalg.norm(axis) < 1e-12:
+            raise GeomechInputError(f"joint '{name}' ({kind}) has the axis {np.asarray(axis).tolist()}, which gives "
+                                    "no direction of motion: give it a non-zero axis (URDF <axis xyz=...>)")
         if family != "prismatic":  # Pinocchio's rotations assume a unit axis; its translations do not
             axis = axis / np.linalg.norm(axis)
     return JointSpace(name, family, joint.idx_q, joint.nq, joint.idx_v, joint.nv, axis, _UNIT.get(family, ()))

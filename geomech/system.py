@@ -15,7 +15,7 @@ from .errors import ConstraintError, GeomechInputError, GeomechWarning
 from .hamel import newton_euler_drift
 from .checks import as_vector
 from .manifold import CONFIGURATION_TOLERANCE, ConfigurationManifold, holonomic_rows
-from .model import RobotModel
+from .model import RobotModel, mass_range
 from .actuators import actuation
 from .limits import build_limits
 
@@ -50,6 +50,12 @@ def inputs(robot, distribution, input_matrix, actuators, limits):
 
 #: number of random configurations at which constraints and bases are checked on construction
 N_SAMPLES = 8
+#: a singular M is blamed on the scaling (not on a massless motion) when the heaviest body is more
+#: than MASS_SPREAD times the lightest or heavier than MASS_LIMIT kg
+MASS_SPREAD, MASS_LIMIT = 1e8, 1e12
+#: a base whose velocity in every unit vector of D (Euclidean) is below this cannot move (URDF
+#: numbers such as rpy = 1.5708 leave ~1e-6 where it is exactly 0)
+MOBILITY_TOLERANCE = 1e-4
 #: relative distance (kinetic metric) of a velocity to D below which it is projected onto D
 VELOCITY_TOLERANCE = 1e-4
 
@@ -123,6 +129,8 @@ class NonholonomicSystem:
             leading = (self.manifold.names, self.manifold.dg)
             basis_reference = self.manifold.reference
         self.constraint_names, A = assemble_constraints(robot, constraints, samples, on_redundant, leading)
+        self._base = _planar_base(robot)
+        self._check_mobility(A, samples, constraints)
         self.distribution = Distribution(robot, A, basis, samples, basis_reference)
         self.nq, self.nv = robot.nq, robot.nv
         #: h holonomic rows; n = nv - h, the dimension of N (of the chart coordinates)
@@ -134,8 +142,6 @@ class NonholonomicSystem:
         self.trail_frame = trail_frame
         self.coordinate_names = list(coordinate_names or _coordinate_names(robot))
         self.velocity_names = list(velocity_names or [f"y{i + 1}" for i in range(self.k)])
-        self._base = _planar_base(robot)
-        self._check_mobility(samples, constraints)
 
         q, d = robot.q, self.distribution
         self.y = ca.SX.sym("y", self.k)
@@ -164,25 +170,27 @@ class NonholonomicSystem:
                                      lock=lock)
         return cls(robot, constraints, basis, **kwargs)
 
-    def _check_mobility(self, samples, constraints):
+    def _check_mobility(self, A, samples, constraints):
         """With a planar base, a D that cannot move the base at all is almost surely a modelling
-        error (four fixed wheels that all roll and do not slip, an Ackermann car with
-        independent steering): say so."""
-        d = self.distribution
-        if self._base is None or d.k == 0:
+        error (four fixed wheels that all roll and do not slip, a car with two independent
+        steering hinges): say so. Read from ``ker A(q)`` at the samples, before any basis is
+        built (an automatic basis of such a D degenerates, and its BasisError would hide why)."""
+        if self._base is None or A.shape[0] >= self.robot.nv:
             return
         base = slice(self._base[1], self._base[1] + 3)
-        fn = ca.Function("rho", [self.robot.q], [d.rho])
-        moves = max(float(np.abs(np.array(fn(q))[base]).max()) for q in samples)
-        if moves <= 1e-9:
+        fn = ca.Function("A", [self.robot.q], [A])
+        kernels = [_kernel(np.array(fn(q))) for q in samples]
+        if max(float(np.abs(N[base]).max(initial=0.0)) for N in kernels) <= MOBILITY_TOLERANCE:
             raise ConstraintError(
                 f"the constraints {self.constraint_names} leave the planar base of '{self.name}' unable to "
                 "move (D holds only joint motions): for fixed wheels that skid when turning use "
-                "gm.SkidSteer(base_frame, wheel_frames); for a car, a bicycle equivalent or steering "
-                "joints coupled by a LinearConstraint (README, 'Your robot from its URDF')")
+                "gm.SkidSteer(base_frame, wheel_frames); for a car with two steering hinges couple them with "
+                "gm.AckermannSteering(left_hinge, right_hinge), or model it as its bicycle equivalent (README, "
+                "'Your robot from its URDF')")
         wheels = [c for c in (constraints if isinstance(constraints, (list, tuple)) else [constraints])
                   if type(c).__name__ == "RollingWheel"]
-        if len(wheels) >= 3 and d.k == 1 and _base_rank(fn, samples, base) == 1:
+        base_rank = max(_rank(N[base], MOBILITY_TOLERANCE) for N in kernels)
+        if len(wheels) >= 3 and self.robot.nv - A.shape[0] == 1 and base_rank == 1:
             warnings.warn(
                 f"{len(wheels)} rolling wheels that may not slip sideways leave the base of '{self.name}' only "
                 "straight-line motion (its yaw rate is fixed by the rest): if the robot turns by skidding, "
@@ -443,27 +451,43 @@ def _planar_base(robot):
     return None
 
 
-def _base_rank(fn, samples, base):
-    ranks = []
-    for q in samples:
-        block = np.array(fn(q))[base]
-        s = np.linalg.svd(block, compute_uv=False)
-        ranks.append(int(np.sum(s > 1e-9 * max(1.0, s[0]))) if s.size else 0)
-    return max(ranks)
+def _rank(block, tol=1e-9) -> int:
+    s = np.linalg.svd(block, compute_uv=False) if block.size else np.zeros(0)
+    return int(np.sum(s > tol * max(1.0, s[0]))) if s.size else 0
+
+
+def _kernel(A) -> np.ndarray:
+    """An orthonormal basis ``(nv, nv - rank A)`` of ``ker A`` (numbers)."""
+    if A.shape[0] == 0:
+        return np.eye(A.shape[1])
+    return np.linalg.svd(A)[2][_rank(A):].T
 
 
 def _check_mass_matrix(robot, samples):
-    """``M(q)`` positive definite at the sampled configurations, else name the coordinate."""
+    """``M(q)`` finite and positive definite at the sampled configurations, else say why: a joint
+    whose motion carries no inertia (named), or inertias out of range / badly scaled (the
+    heaviest and lightest bodies named), which make ``M`` numerically singular."""
+    model = robot.model
+    masses = [float(model.inertias[i].mass) for i in range(1, model.njoints) if model.inertias[i].mass > 0]
+    spread = max(masses) / min(masses) if masses else 1.0
     for q in samples:
         M = robot.mass_matrix(q)
         if not np.all(np.isfinite(M)):
-            raise GeomechInputError(f"the mass matrix of '{robot.model.name}' is not finite at q = {np.round(q, 6).tolist()}")
+            raise GeomechInputError(
+                f"the mass matrix of '{model.name}' is not finite at q = {np.round(q, 6).tolist()}: its inertias "
+                f"are out of the floating-point range ({mass_range(model)}); give masses and inertias in SI units")
         eig, vec = np.linalg.eigh(0.5 * (M + M.T))
         if eig[0] <= 1e-12 * max(1.0, eig[-1]):
             worst = int(np.argmax(np.abs(vec[:, 0])))
             joint = next(j for j in robot.joints if j.idx_v <= worst < j.idx_v + j.nv)
+            if eig[0] > 0 and (spread > MASS_SPREAD or max(masses, default=0.0) > MASS_LIMIT):
+                raise GeomechInputError(
+                    f"the mass matrix of '{model.name}' is numerically singular: its eigenvalues range from "
+                    f"{eig[0]:.3e} to {eig[-1]:.3e} (condition {eig[-1] / eig[0]:.1e}) because the inertias are out "
+                    f"of range or badly scaled ({mass_range(model)}); give masses and inertias in SI units (at "
+                    f"most {MASS_LIMIT:.0e} kg, within a factor {MASS_SPREAD:.0e} of each other)")
             raise GeomechInputError(
-                f"the mass matrix of '{robot.model.name}' is not positive definite (smallest eigenvalue "
+                f"the mass matrix of '{model.name}' is not positive definite (smallest eigenvalue "
                 f"{eig[0]:.3e}): a motion of joint '{joint.name}' carries no inertia; give the links it moves "
                 "positive masses and inertias in the URDF (a link with a missing or invalid <inertial> is "
                 "massless)")

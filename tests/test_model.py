@@ -279,6 +279,14 @@ def test_mimic_joints_are_refused_unless_locked(tmp_path):
     assert [j.name for j in robot.joints] == ["root_joint", "lift"]
 
 
+def test_a_zero_joint_axis_is_named(tmp_path):
+    model = pin.Model()
+    joint = model.addJoint(0, pin.JointModelRevoluteUnaligned(np.zeros(3)), pin.SE3.Identity(), "hinge")
+    model.appendBodyToJoint(joint, pin.Inertia.FromBox(1.0, 0.1, 0.2, 0.3), pin.SE3.Identity())
+    with pytest.raises(gm.GeomechInputError, match=r"joint 'hinge'.*axis \[0.0, 0.0, 0.0\].*non-zero axis"):
+        RobotModel(model)
+
+
 def test_missing_and_malformed_urdf(tmp_path):
     with pytest.raises(gm.ModelFileError, match="not found"):
         RobotModel.from_urdf(tmp_path / "nope.urdf")

@@ -203,6 +203,53 @@ def test_constraints_that_freeze_the_base_are_refused(tmp_path):
                                         on_redundant="drop")
 
 
+def _racecar(tmp_path):
+    """The MIT racecar's conventions: wheels spinning about their z axis (placed with rpy 1.5708),
+    two independent steering hinges about their -x axis (placed with rpy 0 1.5708 0)."""
+    def wheel(name, parent, xyz, rpy="1.5707963267948966 0 0"):
+        return f"""
+  <link name="{name}"><inertial><mass value="0.34"/><inertia ixx="0.00026" ixy="0" ixz="0" iyy="0.00026" iyz="0" izz="0.0004"/></inertial>
+    <collision><geometry><cylinder radius="0.05" length="0.045"/></geometry></collision></link>
+  <joint name="{name}_joint" type="continuous"><parent link="{parent}"/><child link="{name}"/>
+    <origin xyz="{xyz}" rpy="{rpy}"/><axis xyz="0 0 1"/></joint>"""
+    body = wheel("left_rear_wheel", "base_link", "0 0.1 0") + wheel("right_rear_wheel", "base_link", "0 -0.1 0")
+    for side, y in (("left", 0.1), ("right", -0.1)):
+        body += f"""
+  <link name="{side}_steering_hinge"><inertial><mass value="0.1"/><inertia ixx="4e-6" ixy="0" ixz="0" iyy="4e-6" iyz="0" izz="4e-6"/></inertial></link>
+  <joint name="{side}_steering_hinge_joint" type="revolute"><parent link="base_link"/><child link="{side}_steering_hinge"/>
+    <origin xyz="0.325 {y} 0" rpy="0 1.5708 0"/><axis xyz="-1 0 0"/><limit lower="-1" upper="1" effort="10" velocity="100"/></joint>"""
+        body += wheel(f"{side}_front_wheel", f"{side}_steering_hinge", "0 0 0", "1.5708 0 0")
+    return _robot(tmp_path, body, "racecar")
+
+
+def test_a_racecar_with_independent_steering_gets_the_documented_error(tmp_path):
+    """Its four rolling wheels freeze the base (D holds the two steering rates): the ConstraintError
+    saying so and naming the recipes comes before the automatic basis of that D degenerates (it
+    was a BasisError asking for basis=)."""
+    wheels = ["left_rear_wheel", "right_rear_wheel", "left_front_wheel", "right_front_wheel"]
+    with pytest.raises(gm.ConstraintError, match="unable to move.*SkidSteer.*AckermannSteering.*bicycle"):
+        gm.NonholonomicSystem.from_urdf(_racecar(tmp_path), [gm.RollingWheel(w) for w in wheels], root_joint="planar",
+                                        on_redundant="drop")
+
+
+def test_wheel_messages_name_the_fix(tmp_path):
+    """A locked wheel, a wheel named by its joint, a negative collision radius: each error says what
+    is wrong and what to give."""
+    path = gm.models.model_path("diff_drive.urdf")
+    other = gm.RollingWheel("right_wheel")
+    with pytest.raises(gm.ConstraintError, match="joint 'left_wheel_joint' that spins wheel 'left_wheel' is locked.*unlock it.*axle="):
+        gm.NonholonomicSystem.from_urdf(path, [gm.RollingWheel("left_wheel"), other], root_joint="planar",
+                                        lock={"left_wheel_joint": 0.0})
+    with pytest.raises(gm.ConstraintError, match=r"'left_wheel_joint' is a joint.*its link, here 'left_wheel'.*RollingWheel\('left_wheel'\)"):
+        gm.NonholonomicSystem.from_urdf(path, [gm.RollingWheel("left_wheel_joint"), other], root_joint="planar")
+    copy = tmp_path / "cart.urdf"
+    copy.write_text(path.read_text())
+    robot = gm.RobotModel.from_urdf(copy, root_joint="planar")
+    copy.write_text(path.read_text().replace('radius="0.1"', 'radius="-0.1"'))  # edited after loading
+    with pytest.raises(gm.ConstraintError, match=r"cylinder radius of link 'left_wheel' must be a finite number > 0, got .*-0.1"):
+        gm.RollingWheel("left_wheel").wheel_radius(robot)
+
+
 def test_axle_and_radius_from_the_urdf(tmp_path):
     path = _robot(tmp_path, _wheel("left", 0, 0.2, axis="0 0 1") + _wheel("right", 0, -0.2, axis="0 0 1", radius=0.12),
                   "zaxle")

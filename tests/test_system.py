@@ -285,3 +285,21 @@ def test_newton_euler_drift_is_hamels_coordinate_formula(systems, name):
         q = robot.random_configuration(rng, scale=0.3) * (0.3 if name == "chain" else 1.0)
         ours, hamel = (np.array(v).ravel() for v in F(q, rng.standard_normal(system.k)))
         assert np.abs(ours - hamel).max() < 1e-10 * max(1.0, np.abs(hamel).max())
+
+
+def test_an_ill_scaled_mass_matrix_is_not_called_massless(tmp_path):
+    """A wheel of 1e300 kg makes M numerically singular: the error says the inertias are out of
+    range (naming the heaviest body), not that a joint carries no inertia; a massless link still
+    gets that message."""
+    text = gm.models.model_path("diff_drive.urdf").read_text()
+    start = text.index('<link name="left_wheel"')
+    at = text.index('<mass value="1.0"/>', start)
+    path = tmp_path / "heavy.urdf"
+    path.write_text(text[:at] + '<mass value="1e300"/>' + text[at + len('<mass value="1.0"/>'):])
+    wheels = [gm.RollingWheel("left_wheel"), gm.RollingWheel("right_wheel")]
+    with pytest.raises(gm.GeomechInputError, match=r"numerically singular.*out of range.*left_wheel.*1e\+300 kg"):
+        gm.NonholonomicSystem.from_urdf(path, wheels, root_joint="planar")
+    massless = text[:start] + text[start:].replace("<inertial>", "<!--", 1).replace("</inertial>", "-->", 1)
+    path.write_text(massless)
+    with pytest.raises(gm.GeomechInputError, match="joint 'left_wheel_joint' carries no inertia"):
+        gm.NonholonomicSystem.from_urdf(path, wheels, root_joint="planar")
