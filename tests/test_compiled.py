@@ -9,6 +9,7 @@ import os
 import subprocess
 import sys
 import textwrap
+import time
 from pathlib import Path
 
 import casadi as ca
@@ -516,3 +517,111 @@ def test_the_drivers_condition_bound_is_the_numeric_one(robots, robot):
         assert bound == pytest.approx(compiled.basis_condition(ocp, z), rel=1e-12)
         s = np.linalg.svd(G, compute_uv=False)
         assert 0 < bound <= s[-1] / s[0]
+
+
+_SLOW_COMPILER = """#!/bin/sh
+echo $$ >> "$GM_TEST_PIDS"
+exec sleep 120
+"""
+
+_COMPILE_ONCE = textwrap.dedent("""
+    import geomech as gm
+    from geomech import compiled, integrators
+    ocp = gm.OptimalControlProblem(gm.models.chaplygin_sleigh(m=1.23))
+    compiled.compiled_method(ocp, integrators.get("midpoint"), "chord")
+""")
+
+
+def _running(pid: int) -> bool:
+    try:
+        state = Path(f"/proc/{pid}/status").read_text()
+    except OSError:
+        return False
+    return "State:\tZ" not in state
+
+
+@pytest.mark.parametrize("signal_name", ["SIGINT", "SIGKILL"])
+def test_a_killed_compile_stops_its_compilers_and_leaves_no_build_folder(tmp_path, signal_name):
+    """A process killed while it compiles (interrupted, or killed outright) leaves no compiler
+    running and no .gm-build-* folder: the compile process stops its process group (for SIGKILL:
+    when it sees its parent gone)."""
+    import signal
+
+    if not Path("/proc").is_dir():
+        pytest.skip("needs /proc")
+    cache, pids = tmp_path / "cache", tmp_path / "pids"
+    compiler = tmp_path / "slowcc"
+    compiler.write_text(_SLOW_COMPILER)
+    compiler.chmod(0o755)
+    env = {**os.environ, "GEOMECH_CACHE": str(cache), "CC": str(compiler), "GM_TEST_PIDS": str(pids)}
+    proc = subprocess.Popen([sys.executable, "-c", _COMPILE_ONCE], env=env, stdout=subprocess.DEVNULL,
+                            stderr=subprocess.DEVNULL)
+    deadline = time.monotonic() + 120
+    while not pids.exists() and time.monotonic() < deadline and proc.poll() is None:
+        time.sleep(0.1)
+    assert pids.exists(), "the compiler never started"
+    compilers = [int(line) for line in pids.read_text().split()]
+    assert all(_running(pid) for pid in compilers)
+    proc.send_signal(getattr(signal, signal_name))
+    proc.wait(timeout=60)
+    deadline = time.monotonic() + 30
+    while any(_running(pid) for pid in compilers) or list(cache.glob(".gm-build-*")):
+        assert time.monotonic() < deadline, (compilers, list(cache.glob(".gm-build-*")))
+        time.sleep(0.1)
+    assert not list(cache.glob("*.so"))
+
+
+def test_stale_build_folders_are_removed_and_live_ones_kept(tmp_path):
+    """A build folder older than STALE_BUILD_SECONDS whose lock nobody holds (a killed process's)
+    is removed by the next build; a recent one, and an old one whose compile process holds its
+    lock, stay."""
+    import fcntl
+
+    from geomech.compiled import build
+
+    old = time.time() - build.STALE_BUILD_SECONDS - 60
+    stale, recent, alive = (tmp_path / f".gm-build-{name}" for name in ("stale", "recent", "alive"))
+    for folder in (stale, recent, alive):
+        folder.mkdir()
+        (folder / "gm.c").write_text("int x;")
+    os.utime(stale, (old, old))
+    os.utime(alive, (old, old))
+    with open(alive / "lock", "w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        os.utime(alive, (old, old))
+        assert build.clean_stale_builds(tmp_path) == [stale]
+    assert not stale.exists() and recent.is_dir() and alive.is_dir()
+
+
+_SHORT_RUN = textwrap.dedent("""
+    import logging, sys
+    import numpy as np
+    import geomech as gm
+    from geomech import compiled
+    logging.basicConfig(level=logging.INFO, format="%(message)s", stream=sys.stdout)
+    compiled.COMPILE_SECONDS = {level: (1e-6, 0.0) for level in compiled.COMPILE_SECONDS}  # always pays
+    compiled.ROUGH_MARGIN = 0.0
+    ocp = gm.OptimalControlProblem(gm.models.chaplygin_sleigh(m=1.37))
+    z0 = np.array([1.0, 1.0, np.pi, 0.05, 0.05, 0.0, 1.0, 0.0, 0.0, 0.0])
+    gm.integrate(ocp, z0, 0.2, 0.02, "midpoint")
+""")
+
+
+def test_a_background_compile_outlives_a_short_process_and_the_next_one_uses_it(tmp_path):
+    """A process that ends before its first-use compile does leaves the compile running: its log
+    says so (and never that anything was cached), the library appears in the cache, and the next
+    process loads it without compiling."""
+    env = {**os.environ, "GEOMECH_CACHE": str(tmp_path)}
+    first = subprocess.run([sys.executable, "-c", _SHORT_RUN], env=env, capture_output=True, text=True, timeout=300)
+    assert first.returncode == 0, first.stderr[-3000:]
+    lines = first.stdout.splitlines()
+    assert any(line.startswith("compiling midpoint for chaplygin_sleigh") for line in lines), lines
+    if not any("goes on in process" in line for line in lines):  # the compile won the race: it says so
+        assert any(line.startswith("compiled midpoint for chaplygin_sleigh") for line in lines), lines
+    deadline = time.monotonic() + 240
+    while not list(tmp_path.glob("*.so")) or list(tmp_path.glob(".gm-build-*")):
+        assert time.monotonic() < deadline, "the background compile did not finish into the cache"
+        time.sleep(0.2)
+    second = subprocess.run([sys.executable, "-c", _SHORT_RUN], env=env, capture_output=True, text=True, timeout=300)
+    assert second.returncode == 0, second.stderr[-3000:]
+    assert not [line for line in second.stdout.splitlines() if "compil" in line], second.stdout

@@ -17,12 +17,17 @@ from __future__ import annotations
 
 import atexit
 import ctypes
+import fcntl
 import hashlib
+import json
 import os
 import shutil
+import signal
 import subprocess
+import sys
 import tempfile
 import threading
+import time
 import warnings
 from pathlib import Path
 
@@ -31,7 +36,7 @@ import numpy as np
 from ..errors import GeomechWarning
 from ..integrators.base import NEWTON_FLOOR
 from . import settings
-from .settings import _LOCK, compiler_command
+from .settings import _LOCK, compiler_command, log
 
 #: libraries loaded in this process, by key: (ctypes library, entry point, memfd or None)
 _LOADED: dict = {}
@@ -41,7 +46,8 @@ _LOADED: dict = {}
 _BUILDS: dict = {}
 
 
-#: compiler processes running (killed at exit), with their temporary directories
+#: compile processes running: (build folder, background, library path); the foreground ones are
+#: stopped at exit
 _ACTIVE: dict = {}
 
 
@@ -77,99 +83,141 @@ def _record_path(path: Path) -> Path:
     return path.with_name(path.name + ".sha256")
 
 
-def _fsync_directory(directory: Path):
-    try:
-        fd = os.open(directory, os.O_RDONLY)
-    except OSError:
-        return
-    try:
-        os.fsync(fd)
-    except OSError:
-        pass
-    finally:
-        os.close(fd)
+#: a build folder older than this (seconds) whose compile process is gone is removed
+STALE_BUILD_SECONDS = 6 * 3600
 
 
-def _compile(units, cc: str, path: Path, background=False) -> bytes:
+def _compile(units, cc: str, path: Path, background=False, started=None) -> bytes:
     """Compile the translation units ``units`` (``[(file name, C, level), ...]``, in parallel on
     up to the CPU count; ``background``: on one CPU fewer, at a lower priority, ``nice``) and link
-    them into the library ``path``; returns the library's bytes.
-    The sha256 record is written (atomically) first, then the library, fsynced, is renamed into
-    place."""
+    them into the library ``path``; returns the library's bytes. ``started``: the compile process
+    :func:`start_compile` started for it (else it is started here).
+
+    The compilers run in a compile process of their own (:mod:`geomech.compiled.worker`, its own
+    session and process group) that installs the library into the cache atomically. A foreground
+    compile is stopped with all its compilers if this process is interrupted or exits (and by the
+    worker itself if this process dies); a background compile (``background``) goes on after this
+    process exits, and the next process finds the library in the cache (or the compile still
+    running, see :func:`running_build`)."""
+    proc, tmp = started or start_compile(units, cc, path, background)
+    try:
+        code = proc.wait()
+    except BaseException:  # interrupted: stop the compile process and its compilers
+        _stop(proc, tmp)
+        raise
+    finally:
+        with _LOCK:
+            _ACTIVE.pop(proc, None)
+    if code != 0:
+        try:
+            message = (tmp / "error.txt").read_text()
+        except OSError:
+            message = f"the compile process stopped (exit code {code}); nothing was cached"
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise CompilerUnavailable(message)
+    try:
+        return path.read_bytes()
+    except OSError as exc:
+        raise CompilerUnavailable(f"cannot read the compiled library {path} ({exc})") from None
+
+
+def start_compile(units, cc: str, path: Path, background=False):
+    """Write ``units`` into a new build folder of the cache and start the compile process on it
+    (after removing stale build folders, :func:`clean_stale_builds`): ``(process, folder)``."""
     directory = path.parent
     command = compiler_command(cc)
     try:
         directory.mkdir(parents=True, exist_ok=True)
-        tmp = tempfile.mkdtemp(dir=directory, prefix=".gm-build-")
-    except OSError as exc:
-        raise CompilerUnavailable(f"cannot write the cache directory {directory} ({exc}); set GEOMECH_CACHE "
-                                  "to a writable directory") from None
-    try:
+        clean_stale_builds(directory)
+        tmp = Path(tempfile.mkdtemp(dir=directory, prefix=f".gm-build-{path.stem}-"))
         for name, text, _ in units:
-            Path(tmp, name).write_text(text)
+            (tmp / name).write_text(text)
         if len(units) == 1:
             name, _, level = units[0]
-            _run_compilers([[*command, level, *settings.CFLAGS, "-shared", name, "-o", "gm.so", "-lm"]], tmp, cc, background)
+            batches = [[[*command, level, *settings.CFLAGS, "-shared", name, "-o", "gm.so", "-lm"]]]
         else:
             largest_first = sorted(units, key=lambda unit: -len(unit[1]))
-            _run_compilers([[*command, level, *settings.CFLAGS, "-c", name, "-o", name[:-2] + ".o"]
-                            for name, _, level in largest_first], tmp, cc, background)
-            _run_compilers([[*command, "-shared", *[name[:-2] + ".o" for name, _, _ in units], "-o", "gm.so", "-lm"]],
-                           tmp, cc, background)
-        target = Path(tmp, "gm.so")
-        with open(target, "rb") as f:
-            data = f.read()
-            os.fsync(f.fileno())
-        record = Path(tmp, "gm.sha256")
-        with open(record, "w") as f:
-            f.write(hashlib.sha256(data).hexdigest() + "\n")
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(record, _record_path(path))
-        os.replace(target, path)  # atomic: concurrent runs see the whole library or none
-        _fsync_directory(directory)
-        return data
+            batches = [[[*command, level, *settings.CFLAGS, "-c", name, "-o", name[:-2] + ".o"]
+                        for name, _, level in largest_first],
+                       [[*command, "-shared", *[name[:-2] + ".o" for name, _, _ in units], "-o", "gm.so", "-lm"]]]
+        nice = shutil.which("nice") if background else None
+        if nice:
+            batches = [[[nice, "-n", "5", *c] for c in batch] for batch in batches]
+        jobs = max(1, (os.cpu_count() or 1) - (1 if background else 0))
+        (tmp / "job.json").write_text(json.dumps({"batches": batches, "jobs": jobs, "foreground": not background,
+                                                  "library": str(path), "record": str(_record_path(path))}))
     except OSError as exc:
         raise CompilerUnavailable(f"cannot write the cache directory {directory} ({exc}); set GEOMECH_CACHE "
                                   "to a writable directory") from None
-    finally:
-        shutil.rmtree(tmp, ignore_errors=True)
+    proc = subprocess.Popen([sys.executable, "-I", str(Path(__file__).with_name("worker.py")), str(tmp)],
+                            start_new_session=True, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
+                            stderr=subprocess.DEVNULL)
+    with _LOCK:
+        _ACTIVE[proc] = (tmp, background, path)
+    return proc, tmp
 
 
-def _run_compilers(commands, cwd, cc, background=False):
-    """Run the compiler ``commands``, up to the CPU count at a time (``background``: one fewer,
-    under ``nice``); raise CompilerUnavailable with the first failure's message."""
-    jobs = max(1, (os.cpu_count() or 1) - (1 if background else 0))
-    nice = shutil.which("nice") if background else None
-    if nice:
-        commands = [[nice, "-n", "5", *command] for command in commands]
-    pending, running, failure = list(commands), [], None
+def _stop(proc, tmp):
+    """Stop the compile process ``proc`` (its compilers with it) and remove its folder ``tmp``."""
     try:
-        while (pending and failure is None) or running:
-            while pending and failure is None and len(running) < jobs:
-                command = pending.pop(0)
-                try:
-                    proc = subprocess.Popen(command, cwd=cwd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
-                                            text=True)
-                except OSError as exc:
-                    raise CompilerUnavailable(f"could not run the C compiler {cc!r}: {exc}") from None
-                with _LOCK:
-                    _ACTIVE[proc] = cwd
-                running.append((proc, command))
-            proc, command = running.pop(0)
-            _, stderr = proc.communicate()
-            with _LOCK:
-                _ACTIVE.pop(proc, None)
-            if proc.returncode != 0 and failure is None:
-                failure = f"the C compiler failed ({' '.join(command)}):\n{stderr[-2000:]}"
-    finally:
-        for proc, _ in running:
-            proc.kill()
-            proc.wait()
-            with _LOCK:
-                _ACTIVE.pop(proc, None)
-    if failure is not None:
-        raise CompilerUnavailable(failure)
+        os.killpg(proc.pid, signal.SIGTERM)
+        proc.wait(timeout=10)
+    except (OSError, subprocess.TimeoutExpired):
+        try:
+            os.killpg(proc.pid, signal.SIGKILL)
+        except OSError:
+            pass
+    shutil.rmtree(tmp, ignore_errors=True)
+
+
+def _locked(folder: Path) -> bool:
+    """Whether a compile process holds the lock of the build folder ``folder``."""
+    try:
+        with open(folder / "lock", "a") as f:
+            try:
+                fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except OSError:
+                return True
+            fcntl.flock(f, fcntl.LOCK_UN)
+            return False
+    except OSError:
+        return False
+
+
+def clean_stale_builds(directory: Path, age: float = None) -> list:
+    """Remove the build folders ``.gm-build-*`` of ``directory`` older than ``age`` seconds
+    (default :data:`STALE_BUILD_SECONDS`) whose compile process is gone (not locked): the
+    remains of a process killed while it compiled. Returns the folders removed."""
+    age = STALE_BUILD_SECONDS if age is None else age
+    removed = []
+    for folder in directory.glob(".gm-build-*"):
+        try:
+            old = time.time() - folder.stat().st_mtime > age
+        except OSError:
+            continue
+        if old and folder.is_dir() and not _locked(folder):
+            shutil.rmtree(folder, ignore_errors=True)
+            removed.append(folder)
+    return removed
+
+
+def running_build(path: Path):
+    """The build folder of a compile of the library ``path`` running in another process (its
+    lock held), or None."""
+    for folder in path.parent.glob(f".gm-build-{path.stem}-*"):
+        if folder.is_dir() and _locked(folder):
+            return folder
+    return None
+
+
+def wait_for_build(folder: Path):
+    """Wait until the compile process of the build folder ``folder`` releases its lock."""
+    try:
+        with open(folder / "lock", "a") as f:
+            fcntl.flock(f, fcntl.LOCK_EX)
+            fcntl.flock(f, fcntl.LOCK_UN)
+    except OSError:
+        pass
 
 
 def _load_cached(path: Path, entry: str):
@@ -233,16 +281,16 @@ def _dlopen(data: bytes, path: Path, entry: str):
 
 @atexit.register
 def _stop_compilers():
-    """Stop the compilers of background builds still running at exit and remove their files."""
+    """At exit: stop the foreground compiles still running (their compilers with them) and leave
+    the background ones to finish into the cache, saying so on the ``geomech`` logger."""
     with _LOCK:
         active = list(_ACTIVE.items())
-    for proc, tmp in active:
-        try:
-            proc.kill()
-            proc.wait(timeout=10)
-        except (OSError, subprocess.TimeoutExpired):
-            pass
-        shutil.rmtree(tmp, ignore_errors=True)
+    for proc, (tmp, background, path) in active:
+        if background:
+            log.info("a background compile goes on in process %d after this process exits; the next run finds it "
+                     "in %s", proc.pid, path)
+        else:
+            _stop(proc, tmp)
 
 
 class CompiledC:

@@ -16,6 +16,7 @@ estimate. Compiling logs ``compiling <method> for <system> (first use, about <s>
 
 from __future__ import annotations
 
+import time
 import warnings
 
 from ..errors import GeomechWarning
@@ -39,6 +40,7 @@ class _FirstUse:
         self._looked = False
         self._build = None
         self._failed = self._explained = False
+        self._elsewhere = None  # when a compile running in another process was last seen
 
     @property
     def source(self) -> "MethodSource":
@@ -67,11 +69,16 @@ class _FirstUse:
             if not self._looked:  # memory or disk, once; later only memory (or this process's build)
                 self._looked = True
                 self._method = source.compiled(block=False)
+                if self._method is None and build.running_build(source.path) is not None:
+                    self._elsewhere = time.monotonic()  # compiling in another process: look again
             elif source.key in build._LOADED:
+                self._method = source.compiled(block=False)
+            elif self._elsewhere is not None and time.monotonic() - self._elsewhere > 1.0:
+                self._elsewhere = time.monotonic() if build.running_build(source.path) is not None else None
                 self._method = source.compiled(block=False)
         except CompilerUnavailable:
             self._failed = True
-        return self._method is not None or self._failed
+        return self._method is not None or self._failed or self._elsewhere is not None
 
     def method(self, remaining, step_seconds):
         """The compiled method, or None (take a Python step): compiles in the background once the

@@ -150,6 +150,15 @@ class MethodSource:
             return job.result()
         path = self.path
         library = build._load_cached(path, self.entry)
+        if library is None:  # compiling in another process (one that started it, maybe gone)?
+            folder = build.running_build(path)
+            if folder is not None:
+                if not block:
+                    return None
+                log.info("waiting for the compile of %s for %s running in another process (%s)", self.name,
+                         self.system, folder.name)
+                build.wait_for_build(folder)
+                library = build._load_cached(path, self.entry)
         if library is not None:
             with _LOCK:
                 library = build._LOADED.setdefault(self.key, library)
@@ -165,7 +174,7 @@ class MethodSource:
             job = build._BUILDS.get(self.key)
             if job is None:
                 job = build._BUILDS[self.key] = _Build(self)
-                job.thread.start()
+                job.start()
             return job
 
     def _build(self):
@@ -175,22 +184,26 @@ class MethodSource:
             return job.result()
         return self._build_now()
 
-    def _build_now(self, background=False):
-        path = self.path
-        log.info("compiling %s for %s (first use, about %.0f s), cached in %s", self.name, self.system,
-                 self.estimate, path.parent)
-        start = time.perf_counter()
+    def start_compile(self, background=False):
+        """Log the compile and start its compile process: ``(time started, (process, folder))``."""
         if not self.cc:
             raise CompilerUnavailable("no C compiler found (set CC, or use backend='python')")
+        log.info("compiling %s for %s (first use, about %.0f s%s) into %s", self.name, self.system,
+                 self.estimate, ", in the background" if background else "", self.path.parent)
+        return time.perf_counter(), build.start_compile(self.units, self.cc, self.path, background)
+
+    def _build_now(self, background=False, started=None):
+        path = self.path
+        start, process = started or self.start_compile(background)
         try:
-            data = build._compile(self.units, self.cc, path, background)
+            data = build._compile(self.units, self.cc, path, background, process)
         except CompilerUnavailable as exc:
             raise CompilerUnavailable(f"{exc}\n(backend='python' runs without a compiler)") from None
         library = build._dlopen(data, path, self.entry)
         seconds = time.perf_counter() - start
         self.compile_seconds = seconds
         build._calibrate(seconds / self.estimate)
-        log.info("compiled %s for %s in %.1f s", self.name, self.system, seconds)
+        log.info("compiled %s for %s in %.1f s, cached as %s", self.name, self.system, seconds, path.name)
         with _LOCK:
             library = build._LOADED.setdefault(self.key, library)
         return CompiledC(self, library, compiled_now=True)
@@ -206,9 +219,22 @@ class _Build:
         self._value = self._error = None
         self.thread = threading.Thread(target=self._work, name=f"geomech-compile-{source.name}", daemon=True)
 
+    def start(self):
+        """Start the compile process now (so that it runs even if this process ends at once), then
+        the thread that waits for it; a compile that cannot start fails the build."""
+        try:
+            self._started = self.source.start_compile(background=True)
+        except BaseException as exc:  # noqa: BLE001 (handed to the thread that asks)
+            self._error = exc
+            with _LOCK:
+                build._BUILDS.pop(self.source.key, None)
+            self._event.set()
+            return
+        self.thread.start()
+
     def _work(self):
         try:
-            self._value = self.source._build_now(background=True)
+            self._value = self.source._build_now(background=True, started=self._started)
         except BaseException as exc:  # noqa: BLE001 (handed to the thread that asks)
             self._error = exc
         finally:
