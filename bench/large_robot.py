@@ -21,9 +21,9 @@ from pathlib import Path
 
 import numpy as np
 
-from common import machine
-
 import geomech as gm
+
+from common import machine
 
 
 def tiago():
@@ -38,6 +38,7 @@ def tiago():
 
 def main(steps: int = 10) -> bool:
     import os
+
     import pinocchio as pin
 
     os.environ["GEOMECH_CACHE"] = tempfile.mkdtemp(prefix="gm-large-robot-")  # a cold cache

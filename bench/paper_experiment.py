@@ -14,9 +14,24 @@ import sys
 import numpy as np
 from scipy.integrate import solve_ivp
 
-from common import HERE, IMPLICIT, PAPER_H, PAPER_T, PAPER_Z0, best_time, integrate_python, machine, paper_problem, sleigh_rhs, pyplot, save_figure, table, us
-
 from geomech import compiled
+
+from common import (
+    HERE,
+    IMPLICIT,
+    PAPER_H,
+    PAPER_T,
+    PAPER_Z0,
+    best_time,
+    integrate_python,
+    machine,
+    paper_problem,
+    pyplot,
+    save_figure,
+    sleigh_rhs,
+    table,
+    us,
+)
 
 
 def main(quick: bool = False):

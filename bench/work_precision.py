@@ -19,9 +19,9 @@ import casadi as ca
 import numpy as np
 from scipy.integrate import solve_ivp
 
-from common import HERE, PAPER_T, PAPER_Z0, best_time, machine, paper_problem, sleigh_rhs, pyplot, save_figure, table
-
 from geomech import compiled, integrators
+
+from common import HERE, PAPER_T, PAPER_Z0, best_time, machine, paper_problem, pyplot, save_figure, sleigh_rhs, table
 
 TARGETS = (1e-6, 1e-9)
 #: numbers of steps per method (the range where its error crosses both targets)
@@ -106,7 +106,7 @@ def main(quick=False):
         best = min(geo, key=geo.get)
         symplectic = min((n for n in geo if integrators.get(n).symplectic), key=geo.get)
         row = [f"{target:.0e}", f"{best} {geo[best] * 1e3:.2f} ms", f"{symplectic} {geo[symplectic] * 1e3:.2f} ms"]
-        for peer, curve in peers.items():
+        for _peer, curve in peers.items():
             tp = time_at(curve, target)
             row.append("not reached" if tp is None else f"{tp * 1e3:.1f} ms ({tp / geo[best]:.1f}x)")
             ok &= tp is None or tp > geo[best]

@@ -17,8 +17,14 @@ from .arguments import MAX_STEPS, MAX_TRAJECTORY_BYTES, check_newton_options, ch
 from .checks import positive_integer
 from .control import OptimalControlProblem
 from .errors import GeomechInputError, NewtonConvergenceError, SolverError
-from .integrators.base import NEWTON_MAX_ITER, NEWTON_TOL, Integrator, NewtonFailure, step_with_contraction, \
-    suspect_steps
+from .integrators.base import (
+    NEWTON_MAX_ITER,
+    NEWTON_TOL,
+    Integrator,
+    NewtonFailure,
+    step_with_contraction,
+    suspect_steps,
+)
 from .system import NonholonomicSystem
 from .trajectory import Trajectory
 

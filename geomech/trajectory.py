@@ -3,9 +3,13 @@
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import casadi as ca
 import numpy as np
+
+if TYPE_CHECKING:
+    from .control import OptimalControlProblem
 
 
 @dataclass
@@ -21,7 +25,7 @@ class Trajectory:
     check (the compiled path does not yet).
     """
 
-    ocp: object
+    ocp: "OptimalControlProblem"
     t: np.ndarray
     z: np.ndarray
     method: str
@@ -130,7 +134,9 @@ class Trajectory:
         system = self.ocp.system
         if not system.h:
             return np.zeros((self.t.size, 0))
-        return self._map(ca.Function("g", [system.robot.q], [system.manifold.g]), self.q)
+        manifold = system.manifold
+        assert manifold is not None  # h > 0
+        return self._map(ca.Function("g", [system.robot.q], [manifold.g]), self.q)
 
     def energy(self) -> np.ndarray:
         """``(M+1,)`` Hamiltonian ``H(z_k)``."""
@@ -160,7 +166,8 @@ class Trajectory:
         q, y = self.q, self.y
         fn = self.ocp.cost_fn
         C = np.array(fn.map(self.z.shape[0])(q.T, y.T, u.T)).ravel()
-        return float(np.trapezoid(C, self.t)) if hasattr(np, "trapezoid") else float(np.trapz(C, self.t))
+        rule = "trapezoid" if hasattr(np, "trapezoid") else "trapz"  # numpy >= 2, < 2
+        return float(getattr(np, rule)(C, self.t))
 
     def metrics(self) -> dict:
         """Summary numbers: max / final ``|phi_d|`` and ``|H - H0|``, mean Newton iterations, the

@@ -34,7 +34,7 @@ def problems():
                                  ("disk", gm.models.rolling_disk(m=1.3, r=0.4), 1.5)):
         ocp = gm.OptimalControlProblem(system)
         z0 = scale * np.random.default_rng(0).standard_normal(2 * ocp.N)
-        ref = solve_ivp(lambda t, z: ocp.vector_field(z), (0, 1.0), z0, method="DOP853",
+        ref = solve_ivp(lambda t, z, ocp=ocp: ocp.vector_field(z), (0, 1.0), z0, method="DOP853",
                         rtol=1e-13, atol=1e-13).y[:, -1]
         out[which] = (ocp, z0, ref)
     return out

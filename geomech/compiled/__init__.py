@@ -32,11 +32,35 @@ from .build import _ACTIVE, _BUILDS, _LOADED, _SLOWDOWN, CompiledC, CompilerUnav
 from .codegen import _DIGEST
 from .first_use import _first_use
 from .flow import flow_compiled, note_python_flow
-from .kernels import KernelView, basis_condition, basis_metric_function, kernel_functions, kernel_view, solve_block_triangular
+from .kernels import (
+    KernelView,
+    basis_condition,
+    basis_metric_function,
+    kernel_functions,
+    kernel_view,
+    solve_block_triangular,
+)
 from .run import applies, compiled_method, integrate_compiled, run_batch
-from .settings import (BACKENDS, BYTES_PER_INSTRUCTION, CFLAGS, CHORD_ACCELERATE, CHORD_SLOW, COMPILE_SECONDS,
-                       ESCALATE_FRACTION, FLOW_COMPILE_SHARE, FLOW_REUSE, INLINE_LIMIT, NEWTON_MODES, O0_LIMIT, O2_LIMIT,
-                       ROUGH_MARGIN, SPLIT_LIMIT, VIEWED, cache_dir, compiler)
+from .settings import (
+    BACKENDS,
+    BYTES_PER_INSTRUCTION,
+    CFLAGS,
+    CHORD_ACCELERATE,
+    CHORD_SLOW,
+    COMPILE_SECONDS,
+    ESCALATE_FRACTION,
+    FLOW_COMPILE_SHARE,
+    FLOW_REUSE,
+    INLINE_LIMIT,
+    NEWTON_MODES,
+    O0_LIMIT,
+    O2_LIMIT,
+    ROUGH_MARGIN,
+    SPLIT_LIMIT,
+    VIEWED,
+    cache_dir,
+    compiler,
+)
 from .source import MethodSource, method_source
 
 __all__ = ["integrate_compiled", "run_batch", "flow_compiled", "note_python_flow", "compiler", "applies", "cache_dir",

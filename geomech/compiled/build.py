@@ -184,7 +184,7 @@ def _locked(folder: Path) -> bool:
         return False
 
 
-def clean_stale_builds(directory: Path, age: float = None) -> list:
+def clean_stale_builds(directory: Path, age: float | None = None) -> list:
     """Remove the build folders ``.gm-build-*`` of ``directory`` older than ``age`` seconds
     (default :data:`STALE_BUILD_SECONDS`) whose compile process is gone (not locked): the
     remains of a process killed while it compiled. Returns the folders removed."""

@@ -25,6 +25,7 @@ from .build import CompilerUnavailable
 from .settings import _LOCK, log
 from .source import MethodSource, method_source
 
+
 class _FirstUse:
     """A library's first use in this process, for one problem, method and Newton mode: the
     compiled method once it is loaded (from memory, from the cache, looked up once, or from this

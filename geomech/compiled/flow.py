@@ -19,6 +19,7 @@ from .first_use import _first_use
 from .run import _newton_failure, applies, compiled_method
 from .settings import _LOCK, _state_size
 
+
 def flow_compiled(ocp, z0, hs, method="midpoint", *, tol=NEWTON_TOL, max_iter=NEWTON_MAX_ITER, block=True,
                   check=True, newton="chord"):
     """The discrete flow of ``method`` from ``z0`` ``(nz,)`` over the step sizes ``hs`` ``(n,)``

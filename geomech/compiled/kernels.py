@@ -43,6 +43,7 @@ import numpy as np
 from . import settings
 from .settings import _LOCK, _configuration_size, _state_size
 
+
 def solve_block_triangular(A: ca.SX, b: ca.SX) -> ca.SX:
     """``x`` with ``A x = b`` for a square SX ``A``: block by block along the block-triangular
     form of ``A``'s sparsity, each diagonal block by casadi's symbolic solve."""

@@ -35,6 +35,7 @@ from .kernels import basis_condition
 from .settings import _LOCK, _configuration_size, _state_size
 from .source import method_source
 
+
 def applies(ocp, method) -> bool:
     """Whether the compiled path can run ``method`` on ``ocp`` (an SX Hamiltonian)."""
     integrators.get(method)

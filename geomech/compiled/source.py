@@ -23,9 +23,19 @@ from .. import integrators
 from ..integrators import base
 from . import build, settings
 from .build import CompiledC, CompilerUnavailable, compile_estimate
-from .codegen import _basis_digest, _driver, casadi_code, _function_digest, _level, _once_per_step, _source_digest, _split
+from .codegen import (
+    _basis_digest,
+    _driver,
+    _function_digest,
+    _level,
+    _once_per_step,
+    _source_digest,
+    _split,
+    casadi_code,
+)
 from .kernels import _gradient_size, basis_metric_function, kernel_functions, kernel_view
 from .settings import _LOCK, _state_size, _system_name, cache_dir, compiler, log
+
 
 def method_source(ocp, integrator, mode="chord", jacobian=False) -> "MethodSource":
     """The generated functions and C of ``integrator`` on ``ocp`` (cached on the problem); with

@@ -79,7 +79,8 @@ def run(directory: Path) -> int:
 
 def _run_batch(commands, cwd, jobs, children) -> str:
     """Run ``commands`` up to ``jobs`` at a time; the first failure's message, or ``""``."""
-    pending, running, failure = list(commands), [], ""
+    pending, failure = list(commands), ""
+    running: list = []
     while (pending and not failure) or running:
         while pending and not failure and len(running) < jobs:
             command = pending.pop(0)
