@@ -58,14 +58,19 @@ class CompilerUnavailable(RuntimeError):
 def compile_estimate(units, jobs=None) -> float:
     """Estimated seconds to compile the translation units ``units`` (``[(bytes of C, level),
     ...]``, level ``"-O0"``, ``"-O1"`` or ``"-O2"``) on ``jobs`` parallel compilers (default: the
-    CPU count): each unit ``fixed + per_MB * MB`` (:data:`COMPILE_SECONDS`), the largest first,
-    each on the compiler that is free first."""
+    CPU count): each unit ``fixed + per_MB * MB + per_MB2 * MB^2`` (``COMPILE_SECONDS``; a
+    missing quadratic term is 0), the largest first, each on the compiler that is free first."""
     jobs = max(1, min(jobs or os.cpu_count() or 1, len(units) or 1))
     ends = [0.0] * jobs
     factor = _SLOWDOWN[0]
-    for seconds in sorted((settings.COMPILE_SECONDS[level][0] + settings.COMPILE_SECONDS[level][1] * size / 1e6
-                           for size, level in units), reverse=True):
-        ends[ends.index(min(ends))] += seconds * factor
+
+    def seconds(size, level):
+        fixed, per_mb, *quadratic = settings.COMPILE_SECONDS[level]
+        mb = size / 1e6
+        return fixed + per_mb * mb + (quadratic[0] * mb * mb if quadratic else 0.0)
+
+    for unit in sorted((seconds(size, level) for size, level in units), reverse=True):
+        ends[ends.index(min(ends))] += unit * factor
     return max(ends)
 
 

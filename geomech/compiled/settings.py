@@ -41,9 +41,12 @@ SPLIT_LIMIT = 60_000
 INLINE_LIMIT = 2000
 #: the (gradient, vector field) function attributes of a problem that :class:`KernelView` replaces
 VIEWED = (("chart_gradient_fn", "chart_vector_field_fn"), ("gradient_fn", "vector_field_fn"))
-#: the compile-time model of :func:`compile_estimate`: seconds = fixed + per_MB * (MB of C), per
-#: optimisation level (gcc 12 on the reference machine of bench/README.md, fitted by bench/first_use.py)
-COMPILE_SECONDS = {"-O0": (0.1, 3.0), "-O1": (0.2, 13.0), "-O2": (0.2, 20.0)}
+#: the compile-time model of :func:`compile_estimate`: seconds = fixed + per_MB * MB + per_MB2 * MB^2
+#: per translation unit (gcc's time grows faster than linearly in a function's size), per
+#: optimisation level; fitted by bench/compile_estimate.py on 16 libraries of 4 models (2 cores,
+#: gcc 12, load ~7.5, 2026-12-17): measured / estimated 0.37-1.83, 13 of 16 within 1.5x (the
+#: linear model before, 13 and 20 s/MB at -O1 and -O2: 0.95-5.36)
+COMPILE_SECONDS = {"-O0": (0.1, 14.0, 52.0), "-O1": (0.2, 21.4, 52.0), "-O2": (0.2, 21.4, 52.0)}
 #: a chord iteration that contracts the residual by less than this (from the third on) gives up
 CHORD_SLOW = 0.3
 #: a chord iteration that contracts the residual by less than this switches the rest of the step's

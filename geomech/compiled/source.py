@@ -13,6 +13,7 @@ the problem); the MX kernels and the C are generated only to compile.
 from __future__ import annotations
 
 import hashlib
+import os
 import threading
 import time
 from pathlib import Path
@@ -137,7 +138,9 @@ class MethodSource:
     @property
     def estimate(self) -> float:
         """:func:`compile_estimate` of the units (with this process's measured slowdown)."""
-        return compile_estimate([(len(text), level) for _, text, level in self.units])
+        # the first-use rule weighs a background compile: one compiler fewer than the CPUs
+        return compile_estimate([(len(text), level) for _, text, level in self.units],
+                                jobs=max(1, (os.cpu_count() or 1) - 1))
 
     @property
     def code(self) -> str:
