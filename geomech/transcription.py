@@ -1,0 +1,402 @@
+r"""The direct method: the controlled Hamel equations transcribed by the chart midpoint map.
+
+The forced midpoint integrator of :mod:`geomech.forced` is the transcription: with ``M`` steps
+of size ``h`` the unknowns are the node states ``(q_j, y_j)`` (``(nq,)``, ``(k,)``, ``j = 0..M``),
+the chart increments ``w_j`` (``(nv,)``) and the inputs ``u_j`` (``(m,)``, held over step ``j``),
+and the equations of step ``j`` are::
+
+    w_j - h rho(q_mid) y_mid = 0                                  (nv)
+    y_j+1 - y_j - h (F + B u_j)(q_mid, y_mid) = 0                 (k)
+    q_j+1 - q_j (+) w_j = 0                                       (nq)
+    q_mid = q_j (+) w_j / 2,    y_mid = (y_j + y_j+1) / 2
+
+so Lie-group configurations move by the group's ``(+)`` only and every iterate that satisfies the
+equations has ``phi_d = h A(q_mid) rho(q_mid) y_mid = 0``. The boundary conditions fix
+``(q_0, y_0)`` and ask ``difference(q_goal, q_M) = 0`` (but for free joints) and
+``y_M = y_goal``. The cost is the midpoint rule ``h sum_j C(q_mid, y_mid, u_j)``. The system's
+limits are the NLP's bounds: inputs and positions as bounds on the unknowns, joint speeds
+``lower <= (rho(q_j) y_j)_i <= upper`` at every node as constraints. casadi builds the NLP with
+its exact sparse first and second derivatives; IPOPT solves it.
+
+The solution's trajectory is the forced midpoint run (:func:`geomech.simulate`) with the solved
+inputs from the start, each step's Newton started at IPOPT's values: the very equations above,
+solved to round-off. Its distance to the goal is the solution's ``residual``.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Mapping
+from types import MappingProxyType
+
+import casadi as ca
+import numpy as np
+
+from .arguments import time_grid
+from .checks import positive_real
+from .errors import GeomechInputError
+from .forced import forced_kernels
+from .simulate import SimulatedTrajectory, _midpoints, _States
+
+__all__ = ["Transcription", "DEFAULT_IPOPT_OPTIONS", "FEASIBILITY_TOLERANCE"]
+
+#: IPOPT's options unless overridden: quiet, its tolerance tightened to 1e-9, MUMPS without its own
+#: scaling (see geomech.direct), the adaptive barrier update (the parallel-parking car at h = 0.25
+#: from the bent guess: 60 iterations, 154 with the monotone default; same optimum)
+DEFAULT_IPOPT_OPTIONS = MappingProxyType({"print_level": 0, "sb": "yes", "tol": 1e-9, "mumps_scaling": 0,
+                                         "mu_strategy": "adaptive", "max_iter": 500})
+#: the goal residual (inf-norm, relative to max(1, |goal|)) under which a solution counts as reached
+FEASIBILITY_TOLERANCE = 1e-6
+
+
+class Transcription:
+    """The NLP of a :class:`~geomech.shooting.BoundaryValueProblem` on the grid ``time_grid(T, h)``
+    (equal steps: ``h`` is rounded down so that ``T / h`` is whole), built once and solved from
+    any guess (:meth:`solve`). ``ipopt_options`` override :data:`DEFAULT_IPOPT_OPTIONS`.
+
+    ``expand``: False (default) keeps the NLP a graph of the one step function mapped over the
+    steps, whose derivatives casadi takes step by step: built in ~0.1 s, its Hessian about twice
+    as slow to evaluate as the expanded one; True expands it into one scalar graph (seconds to
+    build for a few hundred steps, faster iterations): for problems solved many times. Measured on
+    the parallel-parking car at h = 0.25 (120 steps, 33 iterations): 0.1 s + 1.47 s CPU against
+    3.5 s + 0.66 s."""
+
+    def __init__(self, bvp, h, ipopt_options=None, expand=False):
+        ocp, system = bvp.ocp, bvp.system
+        if system.h:
+            raise GeomechInputError(
+                f"the direct method runs on systems without holonomic constraints; '{system.name}' has {system.h} "
+                f"({', '.join(system.manifold.names)}): solve it by shooting (gm.shoot)")
+        h = positive_real(h, "h", what=" (the step)")
+        steps = max(1, int(np.ceil(bvp.T / h - 1e-9)))
+        time_grid(bvp.T, bvp.T / steps)  # the size checks of every time loop
+        if ipopt_options is not None and not isinstance(ipopt_options, Mapping):
+            raise GeomechInputError(f"ipopt_options must be a mapping of IPOPT options, got {ipopt_options!r}")
+        self.bvp, self.ocp, self.system = bvp, ocp, system
+        self.M, self.h = steps, bvp.T / steps
+        self.t = np.linspace(0.0, bvp.T, steps + 1)
+        limits = system.limits
+        q_start, v_start = bvp.start[:system.nq], system.velocity(bvp.start[:system.nq], bvp.start[system.nq:])
+        q_goal, v_goal = bvp.goal[:system.nq], system.velocity(bvp.goal[:system.nq], bvp.goal[system.nq:])
+        limits.check_state(q_start, v_start, "start")
+        limits.check_state(np.where(_free_configuration(bvp), 0.0, q_goal), np.where(bvp.free_velocities, 0.0, v_goal),
+                           "goal")
+        self.expand = bool(expand)
+        self.options = dict(DEFAULT_IPOPT_OPTIONS)
+        self.options.update(dict(ipopt_options or {}))
+        clock = time.perf_counter()
+        self._build()
+        self.build_seconds = time.perf_counter() - clock
+
+    # -- the NLP ------------------------------------------------------------------------
+    def _step_function(self):
+        """``(q0, y0, w, u, q1, y1) -> (equations (nv + k + nq,), cost)`` of one step, SX."""
+        system, ocp, h = self.system, self.ocp, self.h
+        space, q = system.space, system.robot.q
+        nq, nv, k, m = system.nq, system.nv, system.k, system.m
+        q0, y0, w, u, q1, y1 = (ca.SX.sym(s, n) for s, n in (("q0", nq), ("y0", k), ("w", nv), ("u", m),
+                                                              ("q1", nq), ("y1", k)))
+        move = (lambda a, b: a + b) if space.vector_space else space.integrate_expr  # noqa: E731
+        q_mid, y_mid = move(q0, w / 2), (y0 + y1) / 2
+        at_mid = ca.Function("at_mid", [q, system.y, system.u], [system.distribution.rho @ system.y,
+                                                                  system.F + system.B @ system.u])
+        v_mid, ydot = at_mid(q_mid, y_mid, u)
+        equations = ca.vertcat(w - h * v_mid, y1 - y0 - h * ydot, q1 - move(q0, w))
+        return ca.Function("step", [q0, y0, w, u, q1, y1], [equations, h * ocp.cost_fn(q_mid, y_mid, u)])
+
+    def _build(self):
+        system, bvp, M = self.system, self.bvp, self.M
+        nq, nv, k, m = system.nq, system.nv, system.k, system.m
+        sizes = {"q": (nq, M + 1), "y": (k, M + 1), "w": (nv, M), "u": (m, M)}
+        self._slices, offset = {}, 0
+        for name, (rows, cols) in sizes.items():
+            self._slices[name] = (offset, rows, cols)
+            offset += rows * cols
+        x = ca.MX.sym("x", offset)
+        Q, Y, W, U = (self._block(x, name) for name in sizes)
+        equations, costs = self._step_function().map(M, "serial")(Q[:, :-1], Y[:, :-1], W, U, Q[:, 1:], Y[:, 1:])
+        space = system.space
+        qs = ca.SX.sym("q", nq)
+        goal_q = bvp.goal[:nq]
+        miss = ca.Function("miss", [qs], [space.difference_expr(ca.DM(goal_q), qs)])(Q[:, -1])
+        keep = np.flatnonzero(~bvp.free_velocities)
+        boundary = ca.vertcat(miss[keep.tolist()], Y[:, -1] - bvp.goal[nq:])
+        speeds = [b for b in system.limits.of("velocity")]
+        g = [ca.vec(equations), boundary]
+        lbg = [np.zeros(equations.numel()), np.zeros(boundary.numel())]
+        ubg = list(lbg)
+        if speeds:
+            rows = [b.index for b in speeds]
+            v = ca.Function("v", [system.robot.q, system.y], [(system.distribution.rho @ system.y)[rows]])
+            V = v.map(M + 1, "serial")(Q, Y)
+            g.append(ca.vec(V))
+            lbg.append(np.tile([b.lower for b in speeds], M + 1))
+            ubg.append(np.tile([b.upper for b in speeds], M + 1))
+        self._lbg, self._ubg = np.concatenate(lbg), np.concatenate(ubg)
+        self._n_equations = equations.numel() + boundary.numel()
+        nlp = {"x": x, "f": ca.sum2(costs), "g": ca.vertcat(*g)}
+        self._g_fn = ca.Function("g", [x], [nlp["g"]])
+        self.solver = ca.nlpsol("geomech_direct", "ipopt", nlp,
+                                {"expand": self.expand, "print_time": False, "error_on_fail": False,
+                                 "show_eval_warnings": False,
+                                 "ipopt": self.options})
+        self._lbx, self._ubx = self._variable_bounds(offset)
+
+    def _block(self, x, name):
+        offset, rows, cols = self._slices[name]
+        return ca.reshape(x[offset:offset + rows * cols], rows, cols)
+
+    def _pack(self, **blocks):
+        x = np.zeros(sum(r * c for _, r, c in self._slices.values()))
+        for name, value in blocks.items():
+            offset, rows, cols = self._slices[name]
+            x[offset:offset + rows * cols] = np.asarray(value, float).reshape(rows, cols).ravel(order="F")
+        return x
+
+    def _unpack(self, x, name):
+        offset, rows, cols = self._slices[name]
+        return np.asarray(x[offset:offset + rows * cols]).reshape(rows, cols, order="F")
+
+    def _variable_bounds(self, size):
+        system, bvp, M = self.system, self.bvp, self.M
+        nq, k = system.nq, system.k
+        limits = system.limits
+        q_lo = np.tile(limits.position_lower[:, None], (1, M + 1))
+        q_hi = np.tile(limits.position_upper[:, None], (1, M + 1))
+        q_lo[:, 0] = q_hi[:, 0] = bvp.start[:nq]
+        y_lo, y_hi = np.full((k, M + 1), -np.inf), np.full((k, M + 1), np.inf)
+        y_lo[:, 0] = y_hi[:, 0] = bvp.start[nq:]
+        u_lo = np.tile(limits.control_lower[:, None], (1, M))
+        u_hi = np.tile(limits.control_upper[:, None], (1, M))
+        lo = self._pack(q=q_lo, y=y_lo, w=np.full((system.nv, M), -np.inf), u=u_lo)
+        hi = self._pack(q=q_hi, y=y_hi, w=np.full((system.nv, M), np.inf), u=u_hi)
+        return lo, hi
+
+    # -- guesses ------------------------------------------------------------------------
+    def straight_guess(self, bend=None):
+        """The start-to-goal interpolation ``q_j = q_0 (+) (s_j d + bend sin(pi s_j))``,
+        ``d = difference(q_0, q_goal)``, ``bend`` ``(nv,)`` or None, for the joints that are not
+        free; the free joints (a base's wheels) follow ``D``: each step's ``y`` is the least-squares
+        fit ``rho(q_j)[fixed] y = w_j[fixed] / h`` and the free coordinates move by
+        ``h (rho(q_j) y)[free]``. ``y`` at the nodes: the boundary values at the ends, the mean of
+        the adjacent steps' fits inside; ``u = 0``."""
+        system, bvp, h = self.system, self.bvp, self.h
+        nq = system.nq
+        free = bvp.free_velocities
+        q0, qT = bvp.start[:nq], bvp.goal[:nq]
+        d = np.where(free, 0.0, system.difference(q0, qT))
+        s = self.t / bvp.T
+        path = [s_j * d + (0.0 if bend is None else np.sin(np.pi * s_j) * np.where(free, 0.0, bend)) for s_j in s]
+        Q, fits = [q0], []
+        for j in range(self.M):
+            w = path[j + 1] - path[j]
+            rho = system.basis(Q[j])
+            y = np.linalg.lstsq(rho[~free], w[~free] / h, rcond=None)[0]
+            w[free] = h * (rho @ y)[free]
+            Q.append(system.integrate(Q[j], w))
+            fits.append(y)
+        fits = np.array(fits)
+        Y = np.vstack([bvp.start[nq:], 0.5 * (fits[:-1] + fits[1:]), bvp.goal[nq:]]) if self.M > 1 else \
+            np.vstack([bvp.start[nq:], bvp.goal[nq:]])
+        return self._from_states(np.array(Q), Y, np.zeros((self.M, system.m)))
+
+    def _from_states(self, Q, Y, U):
+        system = self.system
+        W = np.array([system.difference(Q[j], Q[j + 1]) for j in range(self.M)])
+        return self._pack(q=Q.T, y=Y.T, w=W.T, u=U.T)
+
+    def guess_from(self, guess):
+        """The unknowns from a guess: a Trajectory on any grid (``q``, ``y`` interpolated in
+        time; its ``controls()`` too where it has ``m`` columns), or ``x`` itself."""
+        system = self.system
+        if isinstance(guess, np.ndarray) and guess.shape == self._lbx.shape:
+            return guess
+        t, q, y = getattr(guess, "t", None), getattr(guess, "q", None), getattr(guess, "y", None)
+        if t is None or q is None or y is None:
+            raise GeomechInputError(f"guess must be a trajectory (t, q, y) or a solution of this problem, got "
+                                    f"{type(guess).__name__}")
+        t, q, y = np.asarray(t, float), np.asarray(q, float), np.asarray(y, float)
+        if q.shape[1:] != (system.nq,) or y.shape[1:] != (system.k,) or t.shape != (q.shape[0],):
+            raise GeomechInputError(f"guess: a trajectory of '{system.name}' has q (M, {system.nq}) and y (M, "
+                                    f"{system.k}), got q {q.shape}, y {y.shape}")
+        s = self.t * (t[-1] / self.bvp.T)
+        Q = np.array([_interpolate(system, t, q, si) for si in s])
+        Y = np.stack([np.interp(s, t, y[:, i]) for i in range(system.k)], axis=1)
+        U = np.zeros((self.M, system.m))
+        u = guess.controls() if hasattr(guess, "controls") else None
+        if u is not None and np.ndim(u) == 2 and u.shape[1] == system.m:
+            tu = t[:u.shape[0]] if u.shape[0] == t.size else 0.5 * (t[:-1] + t[1:])
+            mid = 0.5 * (s[:-1] + s[1:])
+            U = np.stack([np.interp(mid, tu, u[:, i]) for i in range(system.m)], axis=1)
+        return self._from_states(Q, Y, U)
+
+    # -- solving ------------------------------------------------------------------------
+    def solve(self, x0):
+        """IPOPT from the unknowns ``x0``: ``(x, stats, seconds, pushing)``, ``pushing`` the
+        descriptions of the bounds whose multipliers at IPOPT's last iterate do not vanish (the
+        bounds that hold the solution, or a failed iterate, where it is)."""
+        clock = time.perf_counter()
+        out = self.solver(x0=x0, lbx=self._lbx, ubx=self._ubx, lbg=self._lbg, ubg=self._ubg)
+        seconds = time.perf_counter() - clock
+        x, stats = np.array(out["x"]).ravel(), self.solver.stats()
+        lam_x = np.array(out["lam_x"]).ravel()
+        self.last_costates = self._costates(lam_x)
+        return x, stats, seconds, self._pushing(lam_x, np.array(out["lam_g"]).ravel())
+
+    def _costates(self, lam_x):
+        """``(mu, p_y)(0)`` ``(N,)`` from the multipliers of the fixed start ``(q_0, y_0)``:
+        ``mu = T(q_0)^T lambda_q``, ``p_y = lambda_y`` (``T = d(q (+) w)/dw`` at 0): the costates of
+        the lifted midpoint's discrete extremal (docs/math.md, section 13)."""
+        system = self.system
+        if getattr(self, "_tangent_fn", None) is None:
+            q = ca.SX.sym("q", system.nq)
+            T = ca.SX.eye(system.nq) if system.space.vector_space else system.space.tangent_expr(q)
+            self._tangent_fn = ca.Function("T", [q], [T])
+        T = np.array(self._tangent_fn(self.bvp.start[:system.nq]))
+        return np.concatenate([T.T @ self._unpack(lam_x, "q")[:, 0], self._unpack(lam_x, "y")[:, 0]])
+
+    def infeasibility(self, x) -> float:
+        """The largest violation of the NLP's constraints (equations and speed bounds) at ``x``."""
+        g = np.array(self._g_fn(x)).ravel()
+        return float(max(np.max(self._lbg - g, initial=0.0), np.max(g - self._ubg, initial=0.0)))
+
+    def _pushing(self, lam_x, lam_g):
+        limits = self.system.limits
+        lam_q, lam_u = np.abs(self._unpack(lam_x, "q"))[:, 1:], np.abs(self._unpack(lam_x, "u"))
+        scale = 1e-6 * max(1.0, float(np.abs(lam_x).max(initial=0.0)), float(np.abs(lam_g).max(initial=0.0)))
+        names = [b.describe() for b in limits.of("control") if lam_u[b.index].max() > scale]
+        names += [b.describe() for b in limits.of("position") if lam_q[b.index].max() > scale]
+        speeds = limits.of("velocity")
+        if speeds:
+            lam_v = np.abs(lam_g[self._n_equations:]).reshape(len(speeds), -1, order="F")
+            names += [b.describe() for b, lam in zip(speeds, lam_v) if lam.max() > scale]
+        return names
+
+    def nodes(self, x):
+        """``(Q (M+1, nq), Y (M+1, k), U (M, m), W (M, nv))`` of the unknowns ``x``."""
+        return (self._unpack(x, "q").T, self._unpack(x, "y").T, self._unpack(x, "u").T, self._unpack(x, "w").T)
+
+    def trajectory(self, x):
+        """The forced midpoint run with the inputs of ``x`` from the start, each step's Newton
+        started at ``x``'s values (see the module docstring): a SimulatedTrajectory."""
+        from .forced import _solve
+
+        system = self.system
+        Q, Y, U, W = self.nodes(x)
+        (kernel, _), = forced_kernels(system, "midpoint")
+        X = np.empty((self.M + 1, system.nq + system.k))
+        X[0] = self.bvp.start
+        iterations = np.zeros(self.M, dtype=int)
+        for j in range(self.M):
+            # the chart midpoint's unknowns: the base point (w / 2, y_mid) in the chart at q_j
+            start = np.concatenate([0.5 * W[j], 0.5 * (Y[j] + Y[j + 1])])
+            w, iterations[j] = _solve(kernel, X[j], U[j], self.h, 1e-15, 50, start)
+            X[j + 1] = np.array(kernel.output(w, X[j], U[j], self.h)).ravel()
+        return SimulatedTrajectory(_States(system), self.t.copy(), X, "midpoint", iterations, 0.0,
+                                   suspect_steps=None, u=U.copy())
+
+    def residual(self, trajectory):
+        """The inf-norm of ``(difference(q_goal, q_M), y_M - y_goal)`` (free joints' entries left out)."""
+        system, bvp = self.system, self.bvp
+        d = system.difference(bvp.goal[:system.nq], trajectory.q[-1])[~bvp.free_velocities]
+        return float(max(np.abs(d).max(initial=0.0), np.abs(trajectory.y[-1] - bvp.goal[system.nq:]).max()))
+
+
+def _free_configuration(bvp):
+    """``(nq,)`` mask of the configuration entries of free joints (not checked against bounds)."""
+    mask = np.zeros(bvp.system.nq, dtype=bool)
+    for joint in bvp.system.robot.joints:
+        if joint.name in bvp.free:
+            mask[joint.idx_q:joint.idx_q + joint.nq] = True
+    return mask
+
+
+def _interpolate(system, t, q, s):
+    """``q`` at time ``s`` on the geodesic between the samples around it."""
+    i = int(np.clip(np.searchsorted(t, s) - 1, 0, t.size - 2))
+    lam = 0.0 if t[i + 1] == t[i] else (s - t[i]) / (t[i + 1] - t[i])
+    return system.integrate(q[i], lam * system.difference(q[i], q[i + 1]))
+
+
+#: amplitude (in the chart, per unit of the basis direction) of the bent guesses tried when IPOPT
+#: fails from the straight one (a sideways move between mirror-image optima)
+GUESS_BUMP = 0.5
+
+
+def solve_direct(bvp, h, guess=None, ipopt_options=None):
+    """Solve ``bvp`` by the transcription of the module docstring with step ``h``:
+    a :class:`~geomech.solution.Solution`.
+
+    ``guess``: a trajectory (``t``, ``q``, ``y``; its ``controls()`` if it has ``m`` columns), a
+    Solution, or None: the start-to-goal interpolation and the same bent by
+    ``GUESS_BUMP sin(pi t / T)`` along each direction of the basis of ``D`` at the start, both
+    ways, tried in turn until IPOPT succeeds; the bent ones first where the displacement to the
+    goal lies mostly outside ``D`` (a sideways parking move, whose straight line IPOPT finds
+    infeasible). The NLP is built once per problem, step and options and kept on ``bvp``.
+    """
+    from .solution import Solution
+
+    clock = time.perf_counter()
+    cache = bvp.__dict__.setdefault("_transcriptions", {})
+    key = (float(h), tuple(sorted((dict(ipopt_options or {})).items())))
+    built = key in cache
+    if not built:
+        cache[key] = Transcription(bvp, h, ipopt_options)
+    problem = cache[key]
+    system = problem.system
+    if guess is not None:
+        guesses = [problem.guess_from(getattr(guess, "trajectory", guess))]
+    else:
+        q0 = bvp.start[:system.nq]
+        rho = system.basis(q0)
+        bends = [s * GUESS_BUMP * rho[:, i] / max(np.linalg.norm(rho[:, i]), 1e-300)
+                 for i in range(system.k) for s in (1.0, -1.0)]
+        d = np.where(bvp.free_velocities, 0.0, system.difference(q0, bvp.goal[:system.nq]))
+        sideways = np.linalg.norm(d - system.project_velocity(q0, d)) > 0.5 * np.linalg.norm(d)
+        bends = bends + [None] if sideways else [None] + bends
+        guesses = (problem.straight_guess(b) for b in bends)
+    iterations, tried, best, pushed = 0, 0, None, {}
+    for x0 in guesses:
+        attempt = problem.solve(x0) + (problem.last_costates,)
+        iterations += int(attempt[1].get("iter_count", 0))
+        tried += 1
+        if attempt[1].get("success", False):
+            best = attempt
+            break
+        for name in attempt[3]:
+            pushed[name] = pushed.get(name, 0) + 1
+        if best is None or problem.infeasibility(attempt[0]) < problem.infeasibility(best[0]):
+            best = attempt  # of failed attempts, the nearest to feasible
+    x, stats, _, _, p0 = best
+    status = str(stats.get("return_status", "unknown"))
+    trajectory = problem.trajectory(x)
+    residual = problem.residual(trajectory)
+    _, violation = system.limits.violations(trajectory.q, trajectory.velocities(), trajectory.u)
+    active = system.limits.active(trajectory.q, trajectory.velocities(), trajectory.u)
+    Q, Y, U, _ = problem.nodes(x)
+    qm = _midpoints(system, trajectory.q)
+    ym = 0.5 * (trajectory.y[:-1] + trajectory.y[1:])
+    cost = float(problem.h * np.sum(np.array(bvp.ocp.cost_fn.map(problem.M)(qm.T, ym.T, trajectory.u.T))))
+    scale = max(1.0, float(np.abs(bvp.goal).max()))
+    tolerance = 1e-6 * max(1.0, max((max(abs(b.lower), abs(b.upper)) for b in system.limits.bounds), default=1.0))
+    success = bool(stats.get("success", False)) and residual <= FEASIBILITY_TOLERANCE * scale \
+        and violation <= tolerance
+    if success:
+        message = f"success: IPOPT {status} in {iterations} iterations"
+    else:
+        message = f"FAILED: IPOPT {status} ({iterations} iterations, {tried} guess{'es' if tried > 1 else ''}); " \
+                  f"goal missed by {residual:.2e}, bounds broken by {violation:.2e}"
+        if pushed:
+            ranked = sorted(pushed, key=lambda name: -pushed[name])
+            message += (f"; the bounds that held IPOPT's iterates back (multipliers not zero; attempts of {tried}): "
+                        + "; ".join(f"{name} ({pushed[name]})" for name in ranked))
+    if tried > 1 and success:
+        message += f" (from guess {tried} of the {tried} tried)"
+    return Solution(bvp=bvp, solver="direct", method="midpoint", h=problem.h, success=success, message=message,
+                    trajectory=trajectory, u=trajectory.u, cost=cost, residual=residual,
+                    max_bound_violation=violation, iterations=iterations, seconds=time.perf_counter() - clock,
+                    build_seconds=0.0 if built else problem.build_seconds, active_bounds=active,
+                    extra={"ipopt": dict(stats), "x": x, "p0": p0,
+                           "nlp_states_deviation": float(max(np.abs(trajectory.q - Q).max(),
+                                                             np.abs(trajectory.y - Y).max()))})
+
