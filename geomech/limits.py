@@ -205,7 +205,7 @@ def build_limits(robot, actuators, spec) -> Limits:
     table = _model_bounds(robot)
     sources = {(name, kind): "URDF" for name, e in table.items() for kind in e if e[kind] is not None}
     control = {}
-    for name, (i, a) in by_actuator.items():
+    for name, (_, a) in by_actuator.items():
         pair = a.resolved_limit(robot)
         if pair is not None:
             control[name] = pair

@@ -5,12 +5,12 @@ import casadi as ca
 import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
+from test_actuators import car as make_car
+from test_actuators import cart as make_cart
 
 import geomech as gm
 from geomech import integrators, testing
 from geomech.errors import ConstraintError, GeomechInputError, GeomechWarning
-
-from test_actuators import car as make_car, cart as make_cart
 
 INPUT = np.array([200.0, 5.0])  # propulsion (N) and steering torque (N m)
 

@@ -2,13 +2,13 @@
 
 import numpy as np
 import pytest
+from test_actuators import car as make_car
+from test_actuators import cart as make_cart
 
 import geomech as gm
 from geomech.direct import solve_bvp_direct
 from geomech.errors import GeomechInputError
 from geomech.transcription import solve_direct
-
-from test_actuators import car as make_car, cart as make_cart
 
 
 def parking(system, T=30.0, sideways=2.0):
