@@ -18,6 +18,8 @@ from .linearize import Linearization, linearize
 from .model import RobotModel
 from .shooting import BoundaryValueProblem, ShootingResult, shoot
 from .simulate import SimulatedTrajectory, simulate
+from .solution import Solution
+from .solve import solve
 from .system import NonholonomicSystem
 from .trajectory import Trajectory
 

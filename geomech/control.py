@@ -31,6 +31,7 @@ import numpy as np
 
 from .checks import _short, as_vector as real_vector, casadi_message
 from .errors import CostError, GeomechInputError
+from .saturation import saturated_control
 from .system import NonholonomicSystem
 
 #: condition number of d2C/du2 above which a cost counts as not regular
@@ -48,6 +49,26 @@ def _bounded(arr: np.ndarray, name: str) -> np.ndarray:
             f"{name} has entries of magnitude up to {big:.3g}, above geomech.control.MAX_STATE_MAGNITUDE = "
             f"{MAX_STATE_MAGNITUDE:g} (the Hamiltonian's cubic terms overflow there); rescale the problem")
     return arr
+
+
+def _smoothing(eps, cost, W, system):
+    """``eps`` of the smoothed saturation (geomech.saturation), checked: the default cost with a
+    diagonal ``W``, a system with input bounds."""
+    if eps is None:
+        return None
+    try:
+        value = float(eps)
+    except (TypeError, ValueError):
+        value = float("nan")
+    if isinstance(eps, bool) or not (np.isfinite(value) and value > 0):
+        raise CostError(f"bound_smoothing must be a finite number > 0 (the eps of the smoothed saturation), got {eps!r}")
+    if cost is not None or np.abs(W - np.diag(np.diag(W))).max() > 0:
+        raise CostError("bound_smoothing needs the default cost 1/2 u^T W u with a diagonal W (weights= a vector): "
+                        "the saturated control of another cost has no closed form; solve it by the direct method")
+    if not system.limits.of("control"):
+        raise CostError(f"bound_smoothing saturates the inputs at their bounds, but '{system.name}' has none "
+                        "(give the actuators a limit, or drop bound_smoothing)")
+    return value
 
 
 def _weights(weights, m) -> np.ndarray:
@@ -82,6 +103,10 @@ class OptimalControlProblem:
         ``W`` of the default cost: positive weights of the inputs, or a symmetric positive
         definite matrix; default ``I``. With actuators ``u`` is in N and N m, so the cost is in
         physical units and does not depend on the basis of ``D``.
+    bound_smoothing : None or ``eps > 0``
+        The optimal control ignores the system's input bounds unless this is given: then ``u*`` is
+        the saturated control smoothed by ``eps`` (:mod:`geomech.saturation`), strictly inside the
+        bounds; :func:`geomech.solve` drives ``eps`` to 0 by continuation.
     input_matrix : not accepted
         ``B(q)`` belongs to the system (``NonholonomicSystem(..., input_matrix=...)``), so that
         Hamel's equations and the optimal control problem cannot disagree.
@@ -94,7 +119,8 @@ class OptimalControlProblem:
     :meth:`chart_gradient_fn`, :meth:`recentre_fn`).
     """
 
-    def __init__(self, system: NonholonomicSystem, cost=None, input_matrix=None, seed: int = 0, *, weights=None):
+    def __init__(self, system: NonholonomicSystem, cost=None, input_matrix=None, seed: int = 0, *, weights=None,
+                 bound_smoothing=None):
         if not isinstance(system, NonholonomicSystem):
             raise GeomechInputError(f"system must be a NonholonomicSystem, got {type(system).__name__}")
         if input_matrix is not None:
@@ -112,6 +138,7 @@ class OptimalControlProblem:
             raise CostError("give either cost= or weights= (the W of the default cost 1/2 u^T W u), not both")
         self.weights = _weights(weights, system.m)
         weighted = weights is not None
+        self.bound_smoothing = _smoothing(bound_smoothing, cost, self.weights, system)
         n = system.n  # the chart dimension: nv, or nv - h on a configuration manifold N = {g = 0}
         self.nq, self.nv, self.n, self.k, self.N = nq, nv, n, k, N
         self.nz = nq + k + n + k
@@ -155,7 +182,13 @@ class OptimalControlProblem:
         if system.h:  # mu pairs with the chart velocity E_I^T v of N at u = 0
             drift = ca.vertcat(system.chart.split_fn(q)[0].T @ drift[:nv], drift[nv:])
             nv = n
-        if not ca.depends_on(Cuu, u):
+        if self.bound_smoothing is not None:  # the smoothed saturated control (geomech.saturation)
+            limits = system.limits
+            u_star, H_u = saturated_control(B.T @ p_y, np.diag(self.weights), limits.control_lower,
+                                            limits.control_upper, self.bound_smoothing)
+            self.quadratic, self.symbol, z = True, ca.SX, self.z
+            H = ca.dot(mu, drift[:nv]) + ca.dot(p_y, drift[nv:]) + H_u
+        elif not ca.depends_on(Cuu, u):
             g = ca.substitute(ca.gradient(C, u), u, ca.SX.zeros(m))
             u_star = ca.solve(Cuu, B.T @ p_y - g)
             self.quadratic = True

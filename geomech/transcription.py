@@ -37,6 +37,7 @@ from .checks import positive_real
 from .errors import GeomechInputError
 from .forced import forced_kernels
 from .simulate import SimulatedTrajectory, _midpoints, _States
+from .solution import ACTIVE_TOLERANCE, TranscriptionSolution
 
 __all__ = ["Transcription", "DEFAULT_IPOPT_OPTIONS", "FEASIBILITY_TOLERANCE"]
 
@@ -325,7 +326,7 @@ GUESS_BUMP = 0.5
 
 def solve_direct(bvp, h, guess=None, ipopt_options=None):
     """Solve ``bvp`` by the transcription of the module docstring with step ``h``:
-    a :class:`~geomech.solution.Solution`.
+    a :class:`~geomech.solution.TranscriptionSolution`.
 
     ``guess``: a trajectory (``t``, ``q``, ``y``; its ``controls()`` if it has ``m`` columns), a
     Solution, or None: the start-to-goal interpolation and the same bent by
@@ -334,8 +335,6 @@ def solve_direct(bvp, h, guess=None, ipopt_options=None):
     goal lies mostly outside ``D`` (a sideways parking move, whose straight line IPOPT finds
     infeasible). The NLP is built once per problem, step and options and kept on ``bvp``.
     """
-    from .solution import Solution
-
     clock = time.perf_counter()
     cache = bvp.__dict__.setdefault("_transcriptions", {})
     key = (float(h), tuple(sorted((dict(ipopt_options or {})).items())))
@@ -371,9 +370,10 @@ def solve_direct(bvp, h, guess=None, ipopt_options=None):
     status = str(stats.get("return_status", "unknown"))
     trajectory = problem.trajectory(x)
     residual = problem.residual(trajectory)
-    _, violation = system.limits.violations(trajectory.q, trajectory.velocities(), trajectory.u)
-    active = system.limits.active(trajectory.q, trajectory.velocities(), trajectory.u)
-    Q, Y, U, _ = problem.nodes(x)
+    v = trajectory.velocities()
+    violation = system.limits.violations(trajectory.q, v, trajectory.u)[1]
+    active = system.limits.active(trajectory.q, v, trajectory.u, ACTIVE_TOLERANCE)
+    Q, Y, _, _ = problem.nodes(x)
     qm = _midpoints(system, trajectory.q)
     ym = 0.5 * (trajectory.y[:-1] + trajectory.y[1:])
     cost = float(problem.h * np.sum(np.array(bvp.ocp.cost_fn.map(problem.M)(qm.T, ym.T, trajectory.u.T))))
@@ -392,11 +392,12 @@ def solve_direct(bvp, h, guess=None, ipopt_options=None):
                         + "; ".join(f"{name} ({pushed[name]})" for name in ranked))
     if tried > 1 and success:
         message += f" (from guess {tried} of the {tried} tried)"
-    return Solution(bvp=bvp, solver="direct", method="midpoint", h=problem.h, success=success, message=message,
-                    trajectory=trajectory, u=trajectory.u, cost=cost, residual=residual,
-                    max_bound_violation=violation, iterations=iterations, seconds=time.perf_counter() - clock,
-                    build_seconds=0.0 if built else problem.build_seconds, active_bounds=active,
-                    extra={"ipopt": dict(stats), "x": x, "p0": p0,
-                           "nlp_states_deviation": float(max(np.abs(trajectory.q - Q).max(),
-                                                             np.abs(trajectory.y - Y).max()))})
+    solution = TranscriptionSolution(
+        bvp=bvp, method="midpoint", h=problem.h, success=success, message=message, trajectory=trajectory,
+        u=trajectory.u, cost=cost, residual=residual, iterations=iterations, seconds=time.perf_counter() - clock,
+        p0=p0, build_seconds=0.0 if built else problem.build_seconds,
+        extra={"ipopt": dict(stats), "x": x, "nlp_states_deviation": float(max(np.abs(trajectory.q - Q).max(),
+                                                                                np.abs(trajectory.y - Y).max()))})
+    solution.__dict__["_bound_report"] = (violation, active)
+    return solution
 

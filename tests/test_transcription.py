@@ -141,7 +141,7 @@ def test_multipliers_are_the_shooting_costates():
     bvp = gm.BoundaryValueProblem(ocp, (free.configuration([0, 0, 0, 0]), np.zeros(2)),
                                   (free.configuration([6.0, 1.0, 0.3, 0.0]), np.zeros(2)), 10.0)
     direct = solve_direct(bvp, 0.5)
-    p0 = direct.extra["p0"]
+    p0 = direct.p0
     shot = gm.shoot(bvp, h=0.5, p0=p0, backend="python")
     assert shot.success and shot.iterations <= 6
     assert np.abs(shot.p0 - p0).max() < 1e-12 * np.abs(p0).max()

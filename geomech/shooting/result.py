@@ -6,6 +6,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ..solution import Solution
 from ..trajectory import Trajectory
 from .problem import BoundaryValueProblem
 
@@ -13,8 +14,9 @@ __all__ = ["ShootingResult"]
 
 
 @dataclass(eq=False)
-class ShootingResult:
-    """The outcome of :func:`shoot`; ``success = False`` comes with the best iterate found.
+class ShootingResult(Solution):
+    """The outcome of :func:`shoot`; ``success = False`` comes with the best iterate found. A
+    :class:`~geomech.solution.Solution` (``solver = "shooting"``; ``u`` at the nodes ``t_u = t``).
 
     Attributes
     ----------
@@ -55,9 +57,15 @@ class ShootingResult:
     history: list = field(default_factory=list, repr=False)
     outputs: dict = field(default_factory=dict, repr=False)
 
+    solver = "shooting"
+
     @property
     def t(self) -> np.ndarray:
         return self.trajectory.t if self.trajectory is not None else np.zeros(0)
+
+    @property
+    def t_u(self) -> np.ndarray:
+        return self.t
 
     @property
     def u(self) -> np.ndarray:
