@@ -206,3 +206,39 @@ def actuation(robot, distribution, actuators):
     d = distribution
     B = ca.solve(d.G_D, d.rho.T @ S.T)
     return names, S, B
+
+
+def actuators_from_spec(entries, where: str = "actuator") -> list:
+    """Actuators from plain data (a TOML file's ``[[actuator]]`` tables)::
+
+        {"type": "joint_torque", "joint": "steer", "limit": 50}              # limit optional
+        {"type": "frame_force", "frame": "rear_axle", "axis": "x", "limit": 300}
+
+    ``limit``: a number ``L > 0`` or ``[lower, upper]``; ``name`` optional. Errors name the entry
+    and the field."""
+    if not isinstance(entries, list):
+        raise GeomechInputError(f"{where}: expected a list of actuator tables, got {entries!r}")
+    allowed = {"joint_torque": (JointTorque, {"joint"}, {"limit", "name"}),
+               "frame_force": (FrameForce, {"frame"}, {"axis", "limit", "name"})}
+    out = []
+    for i, entry in enumerate(entries):
+        label = f"{where}[{i}]"
+        if not isinstance(entry, dict):
+            raise GeomechInputError(f"{label}: expected a table with a 'type' field, got {entry!r}")
+        fields = dict(entry)
+        kind = fields.pop("type", None)
+        if kind not in allowed:
+            raise GeomechInputError(f"{label}.type: must be one of {sorted(allowed)}, got {kind!r}")
+        builder, required, optional = allowed[kind]
+        unknown = set(fields) - required - optional
+        if unknown:
+            raise GeomechInputError(f"{label}: unknown field(s) {sorted(unknown)} for type {kind!r}")
+        for key in sorted(required - set(fields)):
+            raise GeomechInputError(f"{label}.{key}: required for a {kind} actuator")
+        if isinstance(fields.get("limit"), bool):
+            raise GeomechInputError(f"{label}.limit: must be a number or [lower, upper], got {fields['limit']!r}")
+        try:
+            out.append(builder(**fields))
+        except GeomechInputError as exc:
+            raise GeomechInputError(f"{label}: {exc}") from None
+    return out

@@ -29,7 +29,7 @@ import numpy as np
 from .checks import real_number
 from .errors import GeomechInputError
 
-__all__ = ["Bound", "Limits", "build_limits", "model_value"]
+__all__ = ["Bound", "Limits", "build_limits", "model_value", "limits_from_spec"]
 
 #: magnitudes at or beyond this count as "no limit" in a Pinocchio model (it stores inf or DBL_MAX)
 ABSENT = 1e300
@@ -259,3 +259,36 @@ def build_limits(robot, actuators, spec) -> Limits:
             bounds.append(Bound("position", name, j.idx_q, *entry["position"], "rad" if angular else "m",
                                 sources[(name, "position")]))
     return Limits(bounds, m, nv, nq)
+
+
+def limits_from_spec(value, where: str = "limits"):
+    """The ``limits`` argument of a system from plain data (a TOML file): ``"urdf"``, ``"none"``
+    (no limits), or a table whose entries are ``[lower, upper]``, a number, ``"none"`` (that name's
+    bounds removed) or, for a joint, a table with ``position`` and ``velocity`` (each of them a value
+    or ``"none"``)."""
+    def plain(entry, label):
+        if isinstance(entry, str):
+            if entry != "none":
+                raise GeomechInputError(f"{label}: must be [lower, upper], a number or \"none\", got {entry!r}")
+            return None
+        if isinstance(entry, bool) or not isinstance(entry, (int, float, list)):
+            raise GeomechInputError(f"{label}: must be [lower, upper], a number or \"none\", got {entry!r}")
+        return entry
+
+    if value == "urdf":
+        return "urdf"
+    if value == "none":
+        return None
+    if not isinstance(value, Mapping):
+        raise GeomechInputError(f"{where}: must be \"urdf\", \"none\" or a table {{name = bounds}}, got {value!r}")
+    out = {}
+    for name, entry in value.items():
+        label = f"{where}.{name}"
+        if isinstance(entry, Mapping):
+            unknown = set(entry) - {"position", "velocity"}
+            if unknown:
+                raise GeomechInputError(f"{label}: unknown field(s) {sorted(unknown)}; use position and velocity")
+            out[name] = {key: plain(v, f"{label}.{key}") for key, v in entry.items()}
+        else:
+            out[name] = plain(entry, label)
+    return out

@@ -37,6 +37,23 @@ Optional shooting fields: ``free = "all but the base"`` (or a list of joint name
 final configuration is free, e.g. a mobile base's wheels; their costates vanish at ``T``) and
 ``p0 = "direct"`` (initial costates from a coarse direct solve) or a list of ``N`` numbers.
 
+Physical inputs and limits (URDF models; :mod:`geomech.actuators`, :mod:`geomech.limits`)::
+
+    [[actuator]]                # one table per input
+    type = "frame_force"        # a force at a frame's origin along an axis of the frame
+    frame = "rear_axle"
+    axis = "x"
+    limit = 300                 # optional: |u| <= 300 N (or [lower, upper])
+    [[actuator]]
+    type = "joint_torque"       # a torque on a joint; without limit the URDF's effort
+    joint = "steer"
+    limits = "urdf"             # optional: "urdf" (default), "none", or a table of changes:
+    # [limits]                  #   steer = [-0.5, 0.5]; steer_torque = 20; left_wheel = {velocity = 10}
+    weights = [1.0, 1.0]        # optional: the W of the default cost 1/2 u^T W u
+    solver = "auto"             # optional: "auto", "direct" or "shooting" (geomech.solve)
+
+With ``solver`` (or actuators) the problem is solved by :func:`geomech.solve`; without, by shooting.
+
 A configuration ``q`` has either Pinocchio's ``nq`` entries or ``nv`` coordinates, converted by
 ``system.configuration``: the angle of a continuous joint, ``(x, y, heading)`` of a planar
 root, a rotation vector for a spherical joint. ``qdot`` has ``nv`` entries.
@@ -79,9 +96,9 @@ MODELS = {
 }
 #: root joints a URDF model may be given (``root`` in a problem file, ``--root`` of simulate)
 ROOTS = ("planar", "free-flyer")
-_URDF_FIELDS = ("root", "package_dirs", "lock", "constraint")
+_URDF_FIELDS = ("root", "package_dirs", "lock", "constraint", "actuator", "limits")
 _TOP_LEVEL = ("model", "parameters", "urdf") + _URDF_FIELDS + ("start", "goal", "T", "method", "h", "segments",
-                                                                  "tol", "max_iter", "free", "p0")
+                                                                  "tol", "max_iter", "free", "p0", "weights", "solver")
 _PI_NUMBER = re.compile(r"^\s*([+-]?)\s*(\d+(?:\.\d*)?(?:[eE][+-]?\d+)?)?\s*\*?\s*pi\s*(?:/\s*(\d+(?:\.\d*)?))?\s*$")
 
 
@@ -170,17 +187,19 @@ def constraints(entries, field):
         _fail(field, f"cannot read the constraint tables: {error}")
 
 
-def urdf_system(urdf, entries, field="constraint", *, root=None, package_dirs=None, lock=None):
+def urdf_system(urdf, entries, field="constraint", *, root=None, package_dirs=None, lock=None, actuators=None,
+                limits="default"):
     """A :class:`~geomech.system.NonholonomicSystem` from a URDF file and ``[[constraint]]``
-    tables ``entries``. Errors are GeomechInputError: about the tables they start with
-    ``field``, about the model with ``urdf``."""
+    tables ``entries`` (and, optionally, actuators and limits as :class:`NonholonomicSystem`
+    takes them). Errors are GeomechInputError: about the tables they start with ``field``, about
+    the model with ``urdf``."""
     from .system import NonholonomicSystem
 
     found = constraints(entries, field)
     try:
         return NonholonomicSystem.from_urdf(Path(urdf), found, root_joint=root,
                                             package_dirs=[str(d) for d in package_dirs] if package_dirs else None,
-                                            lock=dict(lock) if lock else None)
+                                            lock=dict(lock) if lock else None, actuators=actuators, limits=limits)
     except (ModelFileError, UnsupportedJointError) as error:  # the URDF itself
         _fail("urdf", error)
     except GeomechInputError as error:
@@ -292,8 +311,21 @@ def _urdf_model(data, folder: Path):
     if "constraint" not in data:
         _fail("constraint", "missing: a URDF model needs [[constraint]] tables (type = 'knife_edge' | 'rolling' | "
                             "'skid_steer'), or constraint = [] for none")
-    return urdf_system(urdf_path, data["constraint"], "constraint", root=root, package_dirs=package_dirs,
-                       lock=values)
+    from .actuators import actuators_from_spec
+    from .limits import limits_from_spec
+
+    actuators = actuators_from_spec(data["actuator"], "actuator") if "actuator" in data else None
+    limits = limits_from_spec(data["limits"], "limits") if "limits" in data else "default"
+    try:
+        return urdf_system(urdf_path, data["constraint"], "constraint", root=root, package_dirs=package_dirs,
+                           lock=values, actuators=actuators, limits=limits)
+    except GeomechInputError as error:  # an actuator or a limit that does not fit the model: named
+        message = str(error).removeprefix("constraint (on " + urdf_path.name + "): ")
+        for word, field in (("limits", "limits"), ("JointTorque", "actuator"), ("FrameForce", "actuator"),
+                            ("actuators", "actuator")):
+            if message.startswith(word):
+                _fail(field, message)
+        raise
 
 
 def load_problem(path) -> tuple[BoundaryValueProblem, dict]:
@@ -311,7 +343,10 @@ def load_problem(path) -> tuple[BoundaryValueProblem, dict]:
         system = _urdf_model(data, Path(path).parent)
     else:
         system = _builtin_model(data)
-    ocp = OptimalControlProblem(system)
+    try:
+        ocp = OptimalControlProblem(system, weights=data["weights"] if "weights" in data else None)
+    except GeomechInputError as error:
+        _fail("weights", error)
 
     for field in ("start", "goal", "T"):
         if field not in data:
@@ -329,6 +364,15 @@ def load_problem(path) -> tuple[BoundaryValueProblem, dict]:
     if segments > steps:
         _fail("segments", f"{segments} segments exceed the {steps} steps of T = {T:g} with h = {h:g}")
     options = {"method": method, "h": h, "segments": segments}
+    if "solver" in data or system.actuators:
+        from .solve import SOLVERS
+
+        solver = data.get("solver", "auto")
+        if solver not in SOLVERS:
+            _fail("solver", f"must be one of {', '.join(repr(s) for s in SOLVERS)}, got {solver!r}")
+        options["solver"] = solver
+        if "segments" not in data:
+            del options["segments"]  # a shooting option: only where given
     if "tol" in data:
         options["tol"] = _finite(data["tol"], "tol", positive=True)
         try:
@@ -389,8 +433,8 @@ def _figure(result: ShootingResult, path: Path):
     ax_path.legend(loc="best", fontsize="small")
     ax_path.grid(True, alpha=0.3)
     axes = [fig.add_subplot(grid[i, 1]) for i in range(3)]
-    for j in range(u.shape[1]):
-        axes[0].plot(t, u[:, j], label=f"u{j + 1}")
+    for j, name in enumerate(system.input_names):
+        axes[0].plot(result.t_u, u[:, j], label=name)
     for j, name in enumerate(coordinates):
         axes[1].plot(t, traj.q[:, j], label=name)
     for j, name in enumerate(velocities):
@@ -424,7 +468,12 @@ def solve_problem(path, out_dir, replay: bool = True) -> ShootingResult:
     """
     bvp, options = load_problem(path)
     with OutputFolder(out_dir, "solve") as folder:
-        result = shoot(bvp, **options)
+        if "solver" in options:
+            from .solve import solve
+
+            result = solve(bvp, **options)
+        else:
+            result = shoot(bvp, **options)
         outputs = result.outputs
         if result.trajectory is None:
             for name in ("trajectory.npz", "trajectory.csv", "control.csv", "solution.png", "replay.html"):
@@ -433,15 +482,16 @@ def solve_problem(path, out_dir, replay: bool = True) -> ShootingResult:
         traj, system = result.trajectory, bvp.system
         u = result.u
         coordinates, velocities, costates = state_names(system)
-        arrays = dict(t=traj.t, z=traj.z, q=traj.q, y=traj.y, p_q=traj.p_q, p_y=traj.p_y, u=u, p0=result.p0,
-                      cost=result.cost, residual=result.residual, success=result.success,
-                      method=result.method, h=result.h, segments=result.segments,
-                      start=bvp.start, goal=bvp.goal, T=bvp.T)
+        costates = costates if traj.z.shape[1] > system.nq + system.k else []  # the direct method has none
+        arrays = dict(t=traj.t, z=traj.z, q=traj.q, y=traj.y, p_q=traj.p_q, p_y=traj.p_y, u=u, t_u=result.t_u,
+                      p0=result.p0, cost=result.cost, residual=result.residual, success=result.success,
+                      solver=result.solver, method=result.method, h=result.h, segments=getattr(result, "segments", 1),
+                      max_bound_violation=result.max_bound_violation, start=bvp.start, goal=bvp.goal, T=bvp.T)
         write_with(folder.file("trajectory.npz"), lambda f: np.savez(f, **arrays))
         write_csv(folder.file("trajectory.csv"), ["t"] + coordinates + velocities + costates,
                   np.column_stack([traj.t, traj.z]))
-        write_csv(folder.file("control.csv"), ["t"] + [f"u{j + 1}" for j in range(u.shape[1])],
-                  np.column_stack([traj.t, u]))
+        write_csv(folder.file("control.csv"), ["t"] + list(system.input_names),
+                  np.column_stack([result.t_u, u]))
         _figure(result, folder.file("solution.png"))
         if replay:
             from .viz import replay_html
@@ -465,18 +515,24 @@ def summary(result: ShootingResult) -> str:
     lines = [
         f"{system.name}: (q, y) {fmt(bvp.start[:n])}, {fmt(bvp.start[n:])} -> {fmt(bvp.goal[:n])}, "
         f"{fmt(bvp.goal[n:])} in T = {bvp.T:g}",
-        f"shooting: {result.method}, h = {result.h:g}, {result.segments} segment(s)",
+        (f"shooting: {result.method}, h = {result.h:g}, {result.segments} segment(s)" if result.solver == "shooting"
+         else f"direct method: {result.method}, h = {result.h:g}"),
         result.message,
-        f"iterations {result.iterations} ({result.perturbations} perturbations, "
-        f"{result.continuation_steps} continuation solves), {result.evaluations} flows, {result.seconds:.2f} s",
+        (f"iterations {result.iterations} ({result.perturbations} perturbations, "
+         f"{result.continuation_steps} continuation solves), {result.evaluations} flows, {result.seconds:.2f} s"
+         if result.solver == "shooting" else f"IPOPT iterations {result.iterations}, {result.seconds:.2f} s"),
         f"residual |r|_inf = {result.residual:.3e}",
         f"p0 = (p_q, p_y)(0) = {fmt(result.p0)}",
     ]
     if result.trajectory is not None:
         metrics = result.trajectory.metrics()
         lines.append(f"cost int C dt = {result.cost:.10g}")
+        balance = "H - H0" if result.solver == "shooting" else "E - E0 - work"
         lines.append(f"max |u| = {np.abs(result.u).max():.6g}, max |phi_d| = {metrics['max_abs_phi_d']:.3e}, "
-                     f"max |H - H0| = {metrics['max_abs_energy_error']:.3e}")
+                     f"max |{balance}| = {metrics['max_abs_energy_error']:.3e}")
+        if bvp.system.limits:
+            lines.append(f"limits: {bvp.system.limits.describe()}; worst violation {result.max_bound_violation:.2e}; "
+                         f"active: {'; '.join(result.active_bounds) or 'none'}")
     for name, where in result.outputs.items():
         lines.append(f"{name}: {where}")
     return "\n".join(lines)

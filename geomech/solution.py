@@ -77,7 +77,8 @@ class TranscriptionSolution(Solution):
     :class:`~geomech.simulate.SimulatedTrajectory` of ``(q, y)``; ``u`` ``(M, m)``: the inputs held
     over each step, sampled at the step midpoints ``t_u``; ``cost``: ``h sum_j C(q_mid, y_mid, u_j)``;
     ``p0``: the initial costates ``(mu, p_y)(0)`` from IPOPT's multipliers (the lifted midpoint's:
-    a warm start for shooting); ``build_seconds``: building the NLP, included in ``seconds``.
+    a warm start for shooting); ``build_seconds``: building the NLP, included in ``seconds``;
+    ``outputs``: the files written by :func:`geomech.problem.solve_problem`.
     """
 
     bvp: object
@@ -94,6 +95,7 @@ class TranscriptionSolution(Solution):
     p0: np.ndarray
     build_seconds: float = 0.0
     extra: dict = field(default_factory=dict, repr=False)
+    outputs: dict = field(default_factory=dict, repr=False)
 
     solver = "direct"
 
