@@ -309,6 +309,43 @@ class NonholonomicSystem:
             [x, y, np.cos(yaw), np.sin(yaw)] if kind == "planar" else [x, y, yaw]
         return q
 
+    def velocity_from_base(self, q, vx, vy=0.0, omega=0.0) -> np.ndarray:
+        """``qdot`` ``(nv,)`` in ``D_q`` that moves the planar base with the twist ``(vx, vy, omega)``:
+        the forward and leftward speed of the base frame (m/s, along its own x and y axes) and the
+        yaw rate (rad/s), whatever the base's coordinates (:attr:`base_kind`). The other velocities
+        (wheel and steering rates) are solved from the constraints ``A(q) qdot = 0`` by least
+        squares; joints the constraints leave free get the least-norm rates (0 for an arm). A
+        result within ``VELOCITY_TOLERANCE`` of ``D`` (URDF numbers such as ``rpy = 1.5708``
+        leave ~1e-6) is projected onto it; farther, the twist is not a motion of ``D`` (a
+        differential drive cannot move sideways: ``vy = 0``) and a ConstraintError names the rows
+        it breaks. ``adapted_velocity(q, qdot)`` gives ``y``; ``ocp.state(q, qdot=...)`` a state."""
+        kind, iv, iq = self._require_base()
+        q = self._q(q)
+        twist = as_vector([vx, vy, omega], 3, "the base twist (vx, vy, omega)")
+        rates = twist.copy()
+        if kind == "xy_theta":  # world-frame rates of x and y
+            c, s = np.cos(q[iq + 2]), np.sin(q[iq + 2])
+            rates[:2] = [c * twist[0] - s * twist[1], s * twist[0] + c * twist[1]]
+        A, _, _, P, _ = self.distribution.evaluate(q)
+        base = np.arange(iv, iv + 3)
+        rest = np.setdiff1d(np.arange(self.nv), base)
+        qdot = np.zeros(self.nv)
+        qdot[base] = rates
+        if A.size and rest.size:
+            qdot[rest] = np.linalg.lstsq(A[:, rest], -A[:, base] @ qdot[base], rcond=None)[0]
+        M = self.robot.mass_matrix(q)
+        off = qdot - P @ qdot
+        size, distance = (float(np.sqrt(max(x @ M @ x, 0.0))) for x in (qdot, off))
+        if distance > VELOCITY_TOLERANCE * max(size, 1e-300) and distance > 1e-14:
+            broken = A @ qdot
+            worst = [self.constraint_names[i] for i in np.argsort(-np.abs(broken))[:3] if abs(broken[i]) > 1e-12]
+            raise ConstraintError(
+                f"the base twist (vx, vy, omega) = {tuple(float(t) for t in twist)} is not a motion of D at q = "
+                f"{np.round(q, 6).tolist()}: no wheel or joint rates satisfy the constraints {worst} with it "
+                f"(relative distance to D {distance / max(size, 1e-300):.2e}); a base on fixed wheels cannot "
+                "move sideways (vy = 0)")
+        return P @ qdot
+
     def _require_base(self):
         if self._base is None:
             raise GeomechInputError(

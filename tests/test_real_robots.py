@@ -48,24 +48,22 @@ def test_tiago_loads_as_published(tiago):
 
 
 def test_tiago_rolls_from_heading_zero(tiago):
-    """Free motion from heading 0 (automatic basis), turning: phi_d at round-off, the energy kept."""
+    """Free motion from heading 0 (automatic basis), turning: phi_d at round-off, the mechanical
+    energy kept (the Hamiltonian H of trajectory.energy() is 0 all along: zero costates)."""
     system, *_ = tiago
     ocp = gm.OptimalControlProblem(system)
     q0 = system.configuration_at_pose(0.0, 0.0, 0.0)
     r, b = 0.0985, 0.2022
     v, w = 0.4, 0.5
-    qdot = np.array([v, 0.0, w, (v - b * w) / r, (v + b * w) / r])  # TIAGo's wheels spin about their z
-    A = system.constraint_matrix(q0)
-    if np.abs(A @ qdot).max() > 1e-9:  # the left wheel's axis points the other way: flip its rate
-        qdot[3] *= -1
-        qdot[4] *= -1
-    if np.abs(A @ qdot).max() > 1e-9:
-        qdot[3] *= -1
-    assert np.abs(A @ qdot).max() < 1e-5  # rpy = -1.57079632679 in the file: a velocity near D
+    qdot = system.velocity_from_base(q0, v, omega=w)  # the wheel rates from the constraints
+    np.testing.assert_allclose(np.abs(qdot[3:]), [(v - b * w) / r, (v + b * w) / r], rtol=1e-3)
+    assert np.abs(system.constraint_matrix(q0) @ qdot).max() < 1e-12
     z0 = ocp.state(q0, qdot=qdot)
     run = gm.integrate(ocp, z0, 2.0, 0.01, "midpoint", backend="python")
     assert np.abs(run.phi_d()).max() < 1e-13
-    assert np.abs(run.energy_error()).max() < 1e-11
+    E = np.array([system.energy(q, y) for q, y in zip(run.q, run.y)])
+    assert np.abs(E - E[0]).max() < 1e-12 * E[0] and E[0] > 1.0
+    assert np.abs(run.energy()).max() == 0.0  # H, the control Hamiltonian, with zero costates
     poses = np.array([system.pose(q) for q in run.q])
     assert poses[-1, 2] > 0.5 and poses[-1, 0] > 0.3  # it drove forward and turned left
     assert np.abs(run.constraint_residual()).max() < 1e-13

@@ -287,6 +287,25 @@ def test_newton_euler_drift_is_hamels_coordinate_formula(systems, name):
         assert np.abs(ours - hamel).max() < 1e-10 * max(1.0, np.abs(hamel).max())
 
 
+def test_velocity_from_a_base_twist(diff_drive, sleigh_offset):
+    """The wheel rates of a base twist, solved from the constraints, on both kinds of base; a twist
+    outside D (sideways for fixed wheels, a knife edge) is refused naming the broken row."""
+    r, b = 0.1, 0.2
+    q = diff_drive.configuration_at_pose(0.3, 0.1, 0.7)
+    qdot = diff_drive.velocity_from_base(q, 0.5, omega=0.4)
+    np.testing.assert_allclose(qdot, [0.5, 0.0, 0.4, (0.5 - b * 0.4) / r, (0.5 + b * 0.4) / r], atol=1e-12)
+    np.testing.assert_allclose(diff_drive.adapted_velocity(q, qdot), [0.5, 0.4], atol=1e-12)
+    with pytest.raises(gm.ConstraintError, match=r"\(0.5, 0.1, 0.4\) is not a motion of D.*sideways"):
+        diff_drive.velocity_from_base(q, 0.5, 0.1, 0.4)
+    th = 0.7  # x, y, theta base: world-frame rates of the body's forward speed
+    qdot = sleigh_offset.velocity_from_base([1.0, 2.0, th], 1.5, omega=0.3)
+    np.testing.assert_allclose(qdot, [1.5 * np.cos(th), 1.5 * np.sin(th), 0.3], atol=1e-12)
+    with pytest.raises(gm.ConstraintError, match=r"knife_edge"):
+        sleigh_offset.velocity_from_base([1.0, 2.0, th], 1.5, 0.2)
+    with pytest.raises(gm.GeomechInputError, match="no planar base"):
+        gm.models.suslov().velocity_from_base([0, 0, 0, 1], 1.0)
+
+
 def test_an_ill_scaled_mass_matrix_is_not_called_massless(tmp_path):
     """A wheel of 1e300 kg makes M numerically singular: the error says the inertias are out of
     range (naming the heaviest body), not that a joint carries no inertia; a massless link still
