@@ -10,7 +10,8 @@ from .actuators import FrameForce, JointTorque
 from .constraints import (AckermannSteering, HolonomicConstraint, KnifeEdge, LinearConstraint, RollingWheel,
                           SkidSteer)
 from .errors import (BasisError, ConstraintError, CostError, GeomechInputError, GeomechWarning,
-                     ModelFileError, NewtonConvergenceError, SolverError, UnsupportedJointError)
+                     ModelFileError, ModelTooLargeError, NewtonConvergenceError, SolverError,
+                     UnsupportedJointError)
 from .control import OptimalControlProblem
 from .discretization import ChartMap, DiscretizationMap, ProjectedMap
 from .integrate import integrate, integrate_batch

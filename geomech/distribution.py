@@ -19,7 +19,7 @@ import casadi as ca
 import numpy as np
 
 from .constraints import Constraint, as_sx_matrix, call_user
-from .errors import BasisError, ConstraintError, GeomechWarning
+from .errors import BasisError, ConstraintError, GeomechWarning, symbolic_memory
 from .hamel import spd_solver
 
 #: relative singular-value threshold under which rows / bases count as dependent
@@ -137,6 +137,7 @@ class Distribution:
         Configurations at which the basis is checked (``A rho = 0``, rank ``k``).
     """
 
+    @symbolic_memory("building the basis of D and its metric")
     def __init__(self, robot, A: ca.SX, basis=None, samples=(), basis_reference=None):
         self.robot = robot
         q = robot.q

@@ -4,6 +4,8 @@ Bad input raises a subclass of :class:`ValueError`; a numerical solver that fail
 subclass of :class:`RuntimeError`. Every message names the offending input and what would fix it.
 """
 
+import functools
+
 
 class GeomechInputError(ValueError):
     """Bad input: a model, constraint, basis, cost, state or option that cannot be used."""
@@ -15,6 +17,49 @@ class UnsupportedJointError(GeomechInputError):
 
 class ModelFileError(GeomechInputError):
     """A model file is missing or cannot be parsed."""
+
+
+class ModelTooLargeError(GeomechInputError):
+    """A model whose symbolic expressions do not fit in memory (see :func:`symbolic_memory`)."""
+
+
+def out_of_memory(exc: BaseException) -> bool:
+    """Whether ``exc`` is memory exhaustion: a MemoryError, or casadi's C++ ``std::bad_alloc``
+    (which reaches Python as a RuntimeError)."""
+    return isinstance(exc, MemoryError) or (isinstance(exc, RuntimeError) and "bad_alloc" in str(exc))
+
+
+class symbolic_memory:
+    """Memory exhaustion while casadi expressions are built becomes a :class:`ModelTooLargeError`
+    saying ``what`` was being built, the model's size (``nv`` velocities) and what to try. A
+    context manager (``with symbolic_memory("...", nv):``, which leaves the stack, hence warnings'
+    locations, as it is) or a decorator (the size from an argument that has ``nv``: a Pinocchio
+    model, a RobotModel, a system)."""
+
+    def __init__(self, what: str, nv=None):
+        self.what, self.nv = what, nv
+
+    def __call__(self, function):
+        @functools.wraps(function)
+        def guarded(*args, **kwargs):
+            sized = next((a for a in args + tuple(kwargs.values()) if isinstance(getattr(a, "nv", None), int)), None)
+            with symbolic_memory(self.what, None if sized is None else sized.nv):
+                return function(*args, **kwargs)
+        return guarded
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, kind, exc, traceback):
+        if exc is None or not out_of_memory(exc):
+            return False
+        size = f" ({self.nv} velocities)" if self.nv is not None else ""
+        raise ModelTooLargeError(
+            f"out of memory while {self.what}{size}: the model is too large for geomech's symbolic path (its "
+            "expressions grow with the number of links and as k^3 / 3 with the k free velocities, for the "
+            "factorisation of the metric on D; the integrators' derivatives multiply them by about "
+            "2 (nv + k)). Hold the joints that do not take part in the motion fixed "
+            "(from_urdf(..., lock={joint: value})), or free memory for this process") from None
 
 
 class ConstraintError(GeomechInputError):

@@ -32,6 +32,8 @@ from __future__ import annotations
 
 import casadi as ca
 
+from .errors import symbolic_memory
+
 
 def directional_derivative(expr: ca.SX, x: ca.SX, v) -> ca.SX:
     """``d expr(x) [v]``, of the same shape as ``expr`` (one forward sweep, ``jtimes``)."""
@@ -65,6 +67,7 @@ def hamel_drift(q: ca.SX, y: ca.SX, rho: ca.SX, Pi: ca.SX, G_D: ca.SX, V: ca.SX)
     return spd_solver(G_D)(rhs)
 
 
+@symbolic_memory("building Hamel's equations of the system")
 def newton_euler_drift(q: ca.SX, y: ca.SX, rho: ca.SX, tangent: ca.SX, G_D: ca.SX, inverse_dynamics) -> ca.SX:
     """The ``(k,)`` drift ``F(q, y) = -G_D^{-1} rho^T ID(q, v, rhodot y)`` (see the module
     docstring): ``rho`` ``(nv, k)`` and ``G_D`` ``(k, k)`` expressions in ``q`` ``(nq,)``,

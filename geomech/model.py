@@ -24,7 +24,7 @@ import casadi as ca
 import numpy as np
 import pinocchio as pin
 
-from .errors import GeomechInputError, GeomechWarning, ModelFileError
+from .errors import GeomechInputError, GeomechWarning, ModelFileError, symbolic_memory
 from .space import ConfigurationSpace, skew
 from .urdf_checks import check_urdf, quiet_stderr
 from .urdf_visuals import visual_geometry
@@ -72,6 +72,7 @@ class RobotModel:
         The potential energy expression.
     """
 
+    @symbolic_memory("translating the model into casadi expressions")
     def __init__(self, model: pin.Model, urdf_path=None, gravity: bool = True, geometry=None):
         self.model = model.copy()
         self.urdf_path = None if urdf_path is None else Path(urdf_path)

@@ -11,7 +11,7 @@ import pinocchio as pin
 
 from .constraints import Constraint, as_sx_matrix, call_user
 from .distribution import Distribution, assemble_constraints
-from .errors import ConstraintError, GeomechInputError, GeomechWarning
+from .errors import ConstraintError, GeomechInputError, GeomechWarning, symbolic_memory
 from .hamel import newton_euler_drift
 from .checks import as_vector
 from .manifold import CONFIGURATION_TOLERANCE, ConfigurationManifold, holonomic_rows
@@ -153,10 +153,11 @@ class NonholonomicSystem:
         _check_input_matrix(self.B, q, samples)
         self.u = ca.SX.sym("u", self.m)
         self.energy_expr = 0.5 * ca.dot(self.y, d.G_D @ self.y) + robot.V
-        self._hamel_fn = ca.Function("hamel", [q, self.y, self.u], [self.F + self.B @ self.u])
-        self._energy_fn = ca.Function("energy", [q, self.y], [self.energy_expr])
-        # the work rate of the inputs, d/dt energy = y^T G_D B u (= v^T S^T u with actuators)
-        self._power_fn = ca.Function("power", [q, self.y, self.u], [ca.dot(d.G_D @ self.y, self.B @ self.u)])
+        with symbolic_memory("building the system's casadi Functions", self.nv):
+            self._hamel_fn = ca.Function("hamel", [q, self.y, self.u], [self.F + self.B @ self.u])
+            self._energy_fn = ca.Function("energy", [q, self.y], [self.energy_expr])
+            # the work rate of the inputs, d/dt energy = y^T G_D B u (= v^T S^T u with actuators)
+            self._power_fn = ca.Function("power", [q, self.y, self.u], [ca.dot(d.G_D @ self.y, self.B @ self.u)])
 
     # -- construction -----------------------------------------------------------------
     @classmethod

@@ -287,6 +287,26 @@ def test_a_zero_joint_axis_is_named(tmp_path):
         RobotModel(model)
 
 
+def test_memory_exhaustion_in_casadi_is_a_named_error(monkeypatch):
+    """casadi's std::bad_alloc (a RuntimeError) and MemoryError while the expressions are built
+    become ModelTooLargeError, with the model's size and what to try; other errors pass through."""
+    import geomech.model as model_module
+
+    def exhausted(*args):
+        raise RuntimeError("Error in Function::Function for 'M' [SXFunction]: std::bad_alloc")
+
+    model = random_chain_model()
+    monkeypatch.setattr(model_module.RobotModel, "_mass_matrix", exhausted)
+    with pytest.raises(gm.ModelTooLargeError, match=r"out of memory while translating.*\(8 velocities\).*lock="):
+        RobotModel(model)
+    monkeypatch.setattr(model_module.RobotModel, "_mass_matrix", lambda self: (_ for _ in ()).throw(MemoryError()))
+    with pytest.raises(gm.ModelTooLargeError):
+        RobotModel(model)
+    monkeypatch.setattr(model_module.RobotModel, "_mass_matrix", lambda self: (_ for _ in ()).throw(RuntimeError("other")))
+    with pytest.raises(RuntimeError, match="other"):
+        RobotModel(model)
+
+
 def test_missing_and_malformed_urdf(tmp_path):
     with pytest.raises(gm.ModelFileError, match="not found"):
         RobotModel.from_urdf(tmp_path / "nope.urdf")

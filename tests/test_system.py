@@ -322,3 +322,18 @@ def test_an_ill_scaled_mass_matrix_is_not_called_massless(tmp_path):
     path.write_text(massless)
     with pytest.raises(gm.GeomechInputError, match="joint 'left_wheel_joint' carries no inertia"):
         gm.NonholonomicSystem.from_urdf(path, wheels, root_joint="planar")
+
+
+def test_memory_exhaustion_building_a_system_is_a_named_error(sleigh, monkeypatch):
+    import geomech.hamel as hamel
+
+    def exhausted(*args):
+        raise RuntimeError(".../casadi/core/function_internal.cpp:156: std::bad_alloc")
+
+    monkeypatch.setattr(hamel, "spd_solver", exhausted)
+    with pytest.raises(gm.ModelTooLargeError, match=r"out of memory while building Hamel's equations.*lock="):
+        gm.NonholonomicSystem(sleigh.robot, [gm.KnifeEdge("blade", axis="-y")])
+    import geomech.distribution as distribution
+    monkeypatch.setattr(distribution, "automatic_basis", exhausted)
+    with pytest.raises(gm.ModelTooLargeError, match=r"out of memory while building the basis of D.*\(3 velocities\)"):
+        gm.NonholonomicSystem(sleigh.robot, [gm.KnifeEdge("blade", axis="-y")])
