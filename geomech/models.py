@@ -21,6 +21,7 @@ import casadi as ca
 import numpy as np
 import pinocchio as pin
 
+from .checks import positive_real, real_number
 from .constraints import KnifeEdge, LinearConstraint, RollingWheel
 from .errors import GeomechInputError
 from .model import RobotModel
@@ -38,13 +39,6 @@ def model_path(name: str) -> Path:
     if not path.is_file():
         raise GeomechInputError(f"no model file {name!r} shipped with geomech (looked at {path})")
     return path
-
-
-def _positive(value, name):
-    value = float(value)
-    if not np.isfinite(value) or value <= 0:
-        raise GeomechInputError(f"{name} must be a positive number, got {value!r}")
-    return value
 
 
 def _set_inertia(robot_model: pin.Model, joint: str, mass, lever, inertia):
@@ -69,10 +63,10 @@ def chaplygin_sleigh(m: float = 1.0, J: float = 1.0, a: float = 0.0, basis="pape
 
     ``basis=None`` builds the automatic basis; a callable gives your own.
     """
-    m, J = _positive(m, "m"), _positive(J, "J")
-    a = float(a)
+    m, J = positive_real(m, "m"), positive_real(J, "J")
+    a = real_number(a, "a")
     if not np.isfinite(a):
-        raise GeomechInputError(f"a must be a finite number, got {a!r}")
+        raise GeomechInputError(f"a must be a finite number, got a = {a!r}")
     if root not in (None, "planar"):
         raise GeomechInputError(f"root must be None (R^3: x, y, theta joints) or 'planar' (SE(2)), got {root!r}")
     if root == "planar":
@@ -113,7 +107,7 @@ def rolling_disk(m: float = 1.0, r: float = 0.5, basis="natural") -> Nonholonomi
     (roll), so ``y = (phidot, psidot)``. Inertia: ``m r^2 / 2`` about the axle, ``m r^2 / 4``
     about a diameter.
     """
-    m, r = _positive(m, "m"), _positive(r, "r")
+    m, r = positive_real(m, "m"), positive_real(r, "r")
     robot = RobotModel.from_urdf(model_path("rolling_disk.urdf"))
     model = robot.model
     roll = model.getJointId("roll")
@@ -152,8 +146,8 @@ def diff_drive(base_mass: float = 10.0, wheel_mass: float = 1.0, radius: float =
     ``basis=None`` builds the automatic basis. ``base_mass``, ``wheel_mass``, ``radius`` and
     ``track`` rescale the file's bodies (the base a box, the wheels discs).
     """
-    M, mw = _positive(base_mass, "base_mass"), _positive(wheel_mass, "wheel_mass")
-    r, track = _positive(radius, "radius"), _positive(track, "track")
+    M, mw = positive_real(base_mass, "base_mass"), positive_real(wheel_mass, "wheel_mass")
+    r, track = positive_real(radius, "radius"), positive_real(track, "track")
     b = track / 2
     robot = RobotModel.from_urdf(model_path("diff_drive.urdf"), root_joint="planar")
     model = robot.model

@@ -324,3 +324,13 @@ def test_newton_contraction_of_one_kernel(paper_ocp):
     traj = run(paper_ocp, T=9.0, h=3.0)
     _, _, far = step_with_contraction(method, paper_ocp, traj.z[-1], 3.0)
     assert far > 1.0
+
+
+@pytest.mark.parametrize("builder, name", [(gm.models.chaplygin_sleigh, "m"), (gm.models.rolling_disk, "r"),
+                                           (gm.models.diff_drive, "wheel_mass")])
+@pytest.mark.parametrize("value", ["2", True, 0.0, -1.0, np.inf, np.nan, 1j])
+def test_model_parameters_are_positive_real_numbers(builder, name, value):
+    """The builders' sizes and masses: one rule (checks.positive_real), no string or boolean taken
+    for a number (float("2") and float(True) were)."""
+    with pytest.raises(gm.GeomechInputError, match=f"{name} must be a finite number > 0, got {name} = "):
+        builder(**{name: value})
