@@ -182,22 +182,27 @@ def _system_class():
             super().__init__(robot, wheels, name="benchmark_bicycle", trail_frame="rear_frame")
             self.parameters = dict(p)
 
-        def upright(self, speed):
-            """``(q, y)`` of upright straight running at ``speed`` m/s along the world's ``x``:
-            ``q`` the reference configuration (``(nq,)``, the rear wheel centre at height ``rR``),
-            ``y`` ``(k,)`` the adapted velocity of ``v`` = rear frame moving at ``speed``,
-            wheels turning at ``speed / r``."""
-            speed = float(speed)
-            if not np.isfinite(speed):
-                raise GeomechInputError(f"speed must be a finite number, got {speed!r}")
+        def upright(self, speed, lean_rate=0.0, steer_rate=0.0):
+            """``(q, y)`` of the upright bicycle in its reference configuration (``q`` ``(nq,)``,
+            the rear wheel centre at height ``rR``, heading along the world's ``x``) with the
+            velocity of ``D`` ``(k,)`` whose rear wheel turns at ``speed / rR`` (``speed`` m/s
+            forward), whose rear frame leans at ``lean_rate`` (rad/s, about its ``x`` axis,
+            positive to the right) and whose steering turns at ``steer_rate`` (the paper's
+            ``delta_dot``). With the rates zero: upright straight running at ``speed``."""
+            values = []
+            for name, value in (("speed", speed), ("lean_rate", lean_rate), ("steer_rate", steer_rate)):
+                if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, float, np.integer, np.floating)) \
+                        or not np.isfinite(value):
+                    raise GeomechInputError(f"{name} must be a finite number, got {value!r}")
+                values.append(float(value))
             p = self.parameters
             q = self.neutral()
             q[2] = p["rR"]
-            v = np.zeros(self.nv)
-            v[0] = speed
-            for joint, rate in (("rear_hub", speed / p["rR"]), ("front_hub", speed / p["rF"])):
-                v[self.robot.joints[self.robot.model.getJointId(joint) - 1].idx_v] = rate
-            return q, self.adapted_velocity(q, v)
+            index = {j.name: j.idx_v for j in self.robot.joints}
+            rows = [index["rear_hub"], index["root_joint"] + 3, index["steer"]]
+            rho = self.basis(q)
+            y = np.linalg.solve(rho[rows, :], [values[0] / p["rR"], values[1], values[2]])
+            return q, self.adapted_velocity(q, rho @ y)
 
     return BenchmarkBicycle
 

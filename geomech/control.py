@@ -236,11 +236,22 @@ class OptimalControlProblem:
         self.chart_vector_field_fn = ca.Function("X_H_chart", [qc, x], [ca.vertcat(grad[N:], -grad[:N])],
                                                  ["q", "x"], ["xdot"])
         self.recentre_fn = ca.Function("recentre", [qc, x], [z], ["q", "x"], ["z"])
+        self.base_gradient_fn = self.chart_gradient_fn
+        if self.system.h:
+            # at the chart's centre (w = 0, where the lifted kernels use the gradient) the chart with
+            # one Newton iteration has exact derivatives up to third order: the same gradient and
+            # Newton Jacobian from smaller expressions (the bicycle's kernel: 524k -> see bench)
+            light = self.system.map_chart
+            psi_l, T_l = light.psi_fn(qc, w), light.costate_fn(qc, w)
+            H_l = self.hamiltonian_fn(ca.vertcat(psi_l, y, ca.mtimes(T_l.T, p_w), p_y))
+            grad_l = ca.gradient(H_l, x)
+            self.base_gradient_fn = ca.Function("dH_base", [qc, x], [grad_l[:N], grad_l[N:]],
+                                                ["q", "x"], ["dH_dxi", "dH_dpi"])
         zs = S.sym("z", self.nz)
         q0, x0 = self.chart_point(zs)
-        g = self.chart_gradient_fn(q0, x0)
+        g = self.base_gradient_fn(q0, x0)
         self.gradient_fn = ca.Function("dH", [zs], list(g), ["z"], ["dH_dxi", "dH_dpi"])
-        self.vector_field_fn = ca.Function("X_H", [zs], [self.chart_vector_field_fn(q0, x0)], ["z"], ["xdot"])
+        self.vector_field_fn = ca.Function("X_H", [zs], [ca.vertcat(g[1], -g[0])], ["z"], ["xdot"])
 
     def chart_point(self, z):
         """``(q, x0)`` for a state ``z`` ``(nz,)`` (numbers or symbols): the chart's centre

@@ -432,10 +432,23 @@ def chart_problem(ocp, center):
     Returns ``(dynamics, cost, to_chart, from_chart)``: casadi Functions
     ``(w, y, u) -> (wdot, ydot)`` and ``(w, y, u) -> C`` for :func:`solve_direct`, and numeric
     maps ``q (nq,) -> w (nv,)`` (``difference(center, q)``) and ``w -> q``. On ``R^n`` the chart at
-    ``center = 0`` is the coordinates themselves.
+    ``center = 0`` is the coordinates themselves. On a configuration manifold ``N = {g = 0}`` the
+    chart is ``N``'s (:mod:`geomech.manifold`): ``q = psi_center(w)``, ``w`` ``(n,)``,
+    ``wdot = E_I^T Jr(W)^-1 rho(q) y`` and ``w = E_I^T difference(center, q)``.
     """
     space = ocp.system.space
     center = space.check(center, "center")
+    if ocp.system.h:
+        chart = ocp.system.chart
+        c = ca.DM(ocp.system.project_configuration(center))
+        w, y, u = ca.SX.sym("w", ocp.n), ca.SX.sym("y", ocp.k), ca.SX.sym("u", ocp.m)
+        q = chart.psi_fn(c, w)
+        qdot, ydot = ocp.dynamics_fn(q, y, u)
+        wdot = ca.substitute(chart.to_chart, ca.vertcat(chart.c, chart.u), ca.vertcat(c, w)) @ qdot
+        dynamics = ca.Function("chart_dynamics", [w, y, u], [wdot, ydot], ["q", "y", "u"], ["qdot", "ydot"])
+        cost = ca.Function("chart_cost", [w, y, u], [ocp.cost_fn(q, y, u)], ["q", "y", "u"], ["C"])
+        return (dynamics, cost, lambda qv: chart.coordinates(c, space.check(qv)),
+                lambda wv: np.array(chart.psi_fn(c, np.asarray(wv, float))).ravel())
     w, y, u = ca.SX.sym("w", ocp.nv), ca.SX.sym("y", ocp.k), ca.SX.sym("u", ocp.m)
     q = space.integrate_expr(ca.DM(center), w)
     qdot, ydot = ocp.dynamics_fn(q, y, u)
@@ -491,6 +504,11 @@ def initial_costates(bvp, intervals: int = 40, ipopt_options=None):
     y0, yT = bvp.start[nq:], bvp.goal[nq:]
     rho = system.basis(bvp.start[:nq])
     Pi = system.coefficient_map(bvp.start[:nq])
+    if system.h:  # chart coordinates of N at the start: u_dot = E_I^T v, v = dpsi(0) u_dot
+        c = system.project_configuration(bvp.start[:nq])
+        E_I = np.array(system.chart.split_fn(c)[0])
+        Pi = Pi @ np.array(system.chart.tangent_fn(c, np.zeros(system.n)))
+        rho = E_I.T @ rho
     T = bvp.T
 
     def bent(direction):

@@ -181,3 +181,40 @@ def test_parameters_are_named_as_in_the_paper():
     assert longer.parameters["c"] == 0.1
     lam = gm.linearize(longer, *longer.upright(4.3)).shape_eigenvalues
     assert lam[np.abs(lam.imag) > 1e-6].real.max() > 0.1
+
+
+def test_stability_example_quick_mode(tmp_path):
+    """examples/bicycle_stability.py (the README's figure) in quick mode: 11 speeds."""
+    import importlib.util
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parent.parent / "examples" / "bicycle_stability.py"
+    spec = importlib.util.spec_from_file_location("bicycle_stability", path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    figure = tmp_path / "stability.png"
+    result = module.main(quick=True, output=figure)
+    assert result["table_2_relative_error"] < 1e-9
+    assert result["weave_speed"] == pytest.approx(WEAVE_SPEED, abs=1e-8)
+    assert result["capsize_speed"] == pytest.approx(CAPSIZE_SPEED, abs=1e-8)
+    assert figure.stat().st_size > 10_000 and figure.read_bytes()[:4] == b"\x89PNG"
+
+
+def test_iftomm_maneuver_keeps_energy_the_manifold_and_phi_d(bike, tmp_path):
+    """The IFToMM "uncontrolled bicycle" maneuver (upright at 4.6 m/s, lean rate 0.5 rad/s, no
+    input), its first half second with the midpoint method at h = 0.01: the mechanical energy
+    range 100 (max E - min E) / E0 below 1e-3 % (measured over the whole 20 s: 1.41e-5 %, bench/),
+    g(q_k) and phi_d at round-off; and its replay."""
+    ocp = gm.OptimalControlProblem(bike)
+    q, y = bike.upright(4.6, lean_rate=0.5)
+    v = bike.velocity(q, y)
+    assert v[3] == pytest.approx(0.5, abs=1e-14) and v[6] * 0.3 == pytest.approx(4.6, rel=1e-14)
+    tr = gm.integrate(ocp, ocp.state(q, y), 0.5, 0.01, "midpoint", backend="python")
+    E = np.array([bike.energy(qk, yk) for qk, yk in zip(tr.q, tr.y)])
+    assert 100 * (E.max() - E.min()) / E[0] < 1e-3
+    assert np.abs(tr.holonomic_residual()).max() < 1e-15
+    assert np.abs(tr.phi_d()).max() < 1e-13
+    assert tr.q[-1][0] > 2.2  # it rode forward
+    path = tmp_path / "iftomm.html"
+    gm.viz.replay_html(bike, tr, path)
+    assert path.stat().st_size > 100_000

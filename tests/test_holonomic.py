@@ -292,3 +292,37 @@ def test_steady_turning_of_the_disk_keeps_its_radius(disk):
     # jumped to a far root after a quarter turn: 9.6e-2 m at h = 0.02, 2.1 m at h = 0.0025)
     assert spread[1] < 2e-4 * radius[0]
     assert 3.5 < spread[0] / spread[1] < 4.5
+
+
+def test_ackermann_car_shoots_to_a_pose(car):
+    """Single shooting of the car as published, from rest to rest at (0.5, 0.05, 0.2) in T = 2
+    (the wheels and the steering free at the goal): it converges (by continuation in T), the pose
+    is reached, and the linkage holds along the run (measured g 5e-18, phi_d 2.4e-16)."""
+    ocp = gm.OptimalControlProblem(car)
+    goal = car.configuration_at_pose(0.5, 0.05, 0.2)
+    bvp = gm.BoundaryValueProblem(ocp, (car.neutral(), np.zeros(2)), (goal, np.zeros(2)), T=2.0,
+                                  free="all but the base")
+    result = gm.shoot(bvp, method="midpoint", h=0.1, segments=1, backend="python")
+    assert result.success, result.message
+    tr = result.trajectory
+    np.testing.assert_allclose(car.pose(tr.q[-1]), [0.5, 0.05, 0.2], atol=1e-9)
+    assert np.abs(tr.holonomic_residual()).max() < 1e-15
+    assert np.abs(tr.phi_d()).max() < 1e-13
+    joints = {j.name: j for j in car.robot.joints}
+    left, right = (tr.q[:, joints[n].idx_q] for n in ("steer_left", "steer_right"))
+    assert np.abs(left).max() > 0.05  # it steered
+
+
+def test_lifted_steps_are_symplectic_on_the_manifold(disk):
+    """The cotangent lifts of the maps of N are exactly symplectic between canonical chart
+    coordinates (measured 6e-16 midpoint, 1.3e-15 projected midpoint, 8.9e-16 Stormer-Verlet with
+    nonzero costates); a Runge-Kutta step in the moving chart is not (rk4 3.7e-5 at h = 0.05)."""
+    from geomech import testing
+
+    ocp = gm.OptimalControlProblem(disk)
+    q = disk.project_configuration([0, 0, 0.5, 0, 0, 0, 1])
+    rng = np.random.default_rng(0)
+    z0 = ocp.state(q, disk.adapted_velocity(q, disk.project_velocity(q, [3, 0, 0, 0.3, 6, 0])),
+                   p_q=0.3 * rng.standard_normal(ocp.n), p_y=0.3 * rng.standard_normal(ocp.k))
+    assert testing.symplecticity_defect("midpoint", ocp, z0, 0.05) < 1e-13
+    assert testing.symplecticity_defect("rk4", ocp, z0, 0.05) > 1e-8

@@ -291,17 +291,22 @@ def step_jacobian(integrator: Integrator, ocp, z0, h, tol=NEWTON_TOL, max_iter=N
 
 def _embedding(ocp, z):
     """``E(z)`` ``(nz, 2N)``: the derivative of ``(q (+) d, y, mu, p_y)`` in ``(d, y, mu, p_y)``
-    at ``d = 0``, and ``E^+(z)`` ``(2N, nz)``, its left inverse ``(E^T E)^-1 E^T``."""
+    at ``d = 0`` (on a configuration manifold ``N``: of ``(psi_q(d), y, mu, p_y)``, ``d`` ``(n,)``), and
+    ``E^+(z)`` ``(2N, nz)``, its left inverse ``(E^T E)^-1 E^T``."""
     cache = ocp.__dict__.setdefault("_kernel_cache", {})
     if "embedding" not in cache:
         space = ocp.system.space
         q = ca.SX.sym("q", ocp.nq)
-        T = space.tangent_expr(q) if not space.vector_space else ca.SX.eye(ocp.nq)
+        if ocp.system.h:
+            d = ca.SX.sym("d", ocp.n)
+            T = ca.substitute(ca.jacobian(ocp.system.chart.psi_fn(q, d), d), d, ca.DM.zeros(ocp.n))
+        else:
+            T = space.tangent_expr(q) if not space.vector_space else ca.SX.eye(ocp.nq)
         cache["embedding"] = ca.Function("T", [q], [T, ca.solve(T.T @ T, T.T)])
     T, T_plus = (np.array(v) for v in cache["embedding"](z[:ocp.nq]))
     rest = ocp.nz - ocp.nq
-    E = np.block([[T, np.zeros((ocp.nq, rest))], [np.zeros((rest, ocp.nv)), np.eye(rest)]])
-    E_plus = np.block([[T_plus, np.zeros((ocp.nv, rest))], [np.zeros((rest, ocp.nq)), np.eye(rest)]])
+    E = np.block([[T, np.zeros((ocp.nq, rest))], [np.zeros((rest, ocp.n)), np.eye(rest)]])
+    E_plus = np.block([[T_plus, np.zeros((ocp.n, rest))], [np.zeros((rest, ocp.nq)), np.eye(rest)]])
     return E, E_plus
 
 

@@ -118,7 +118,7 @@ class LiftedIntegrator(Integrator):
         are the formulas of :meth:`_kernels` (``u_0 = -w``, ``T = Jr^-1``)."""
         N, n = ocp.N, ocp.n
         chart = ocp.system.chart
-        dH, X_H = ocp.chart_gradient_fn, ocp.chart_vector_field_fn
+        dH = ocp.base_gradient_fn  # the gradient at the chart's centre, w = 0 (see control.py)
         delta = self.discretization_map.delta
 
         def initial(q, q0, mu0):
@@ -138,7 +138,8 @@ class LiftedIntegrator(Integrator):
             r = ca.vertcat(R1 - ca.vertcat(u0, y0),
                            -R1_x.T @ p0 + R2_x.T @ p1 + h * dH_dxi,
                            -R1_v.T @ p0 + R2_v.T @ p1 - pi)
-            f = X_H(q0, x0)
+            dxi, dpi = dH(q0, x0)
+            f = ca.vertcat(dpi, -dxi)
             w_guess = delta * h * f[:n]
             p0_guess = ca.vertcat(initial(chart.psi_fn(q0, w_guess), q0, mu0)[1], py0)
             guess = ca.vertcat(w_guess, y0 + delta * h * f[n:N], p0_guess + delta * h * f[N:], p0_guess + h * f[N:])

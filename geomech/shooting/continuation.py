@@ -47,7 +47,7 @@ def time_scaled(problem, x, alpha) -> np.ndarray:
     """The unknowns ``x`` of the shooting ``problem`` mapped from horizon ``T`` to ``alpha T``:
     the costates by :func:`time_scaled_costates`, each segment state's ``y`` divided by ``alpha``
     (configurations unchanged)."""
-    n, N = problem.ocp.nv, problem.N
+    n, N = problem.ocp.n, problem.N
     x = np.array(x, float)
     x[:N] = time_scaled_costates(x[:N], n, alpha)
     for s in range(problem.S - 1):

@@ -114,6 +114,7 @@ def _point(ocp, value, name) -> np.ndarray:
         xi = as_vector(value, n + k, f"{name} (q then y)")
         q, y = ocp.system.space.check(xi[:n], f"{name}.q"), xi[n:]
     try:
+        q = ocp.system.project_configuration(q)  # on N = {g = 0}: reported when near, refused when far
         ocp.system.check_state(q, y)
     except GeomechInputError as error:
         raise type(error)(f"{name}: {error}") from None

@@ -6,6 +6,10 @@ t_M = T`` of :func:`geomech.arguments.time_grid`::
 
     r(pi_0) = (difference(q_goal, q_M), y_M - y_goal) = 0      ((N,) boundary residual)
 
+(on a configuration manifold ``N = {g = 0}``, ``N = n + k`` and ``difference`` are the chart's: the
+coordinates ``E_I^T difference(q_goal, q_M)`` of ``q_M`` in the chart of ``N`` at the goal, and
+``qbar (+) d`` below is ``psi_qbar(d)``)
+
 On ``R^n`` ``difference(q_goal, q_M) = q_M - q_goal``: every coordinate of the goal is compared as
 given (a revolute heading ``pi`` and ``-pi`` are different problems); on a Lie group it is the
 group's logarithm: a continuous joint or a planar root needs no angle wrapping (a goal heading
@@ -47,7 +51,7 @@ from ..integrate import integrate
 from ..integrators.base import NewtonFailure
 from ..trajectory import Trajectory
 from .solver import EvaluationFailure, inf_norm
-from .states import SegmentStates
+from .states import SegmentStates, configuration_maps
 from .threads import POOL_SIZE, THREADED_SEGMENT_SECONDS, pool
 
 __all__ = ["FLOW_NEWTON", "KEPT_RUNS", "Shooting", "assemble"]
@@ -95,7 +99,7 @@ class Shooting:
         self.S = segments
         self.size = N + 2 * N * (segments - 1)
         self.states = SegmentStates(bvp.ocp)
-        nq, space = self.ocp.nq, self.ocp.system.space
+        nq, space = self.ocp.nq, configuration_maps(self.ocp.system)
         # reference configurations and velocities of the segment states: start to goal
         self.references = []
         for s in range(self.S):
@@ -120,7 +124,7 @@ class Shooting:
         nq = self.ocp.nq
         for s in range(1, self.S):
             if W is None:
-                parts.append(np.concatenate([np.zeros(self.ocp.nv), self.references[s][nq:], p0]))
+                parts.append(np.concatenate([np.zeros(self.ocp.n), self.references[s][nq:], p0]))
             else:
                 parts.append(self.states.local(self.references[s][:nq], W[s]))
         return np.concatenate(parts)
@@ -205,12 +209,15 @@ class Shooting:
     def boundary(self, z):
         """``(difference(q_goal, q), y - y_goal)`` ``(N,)`` of a state ``z`` and its Jacobian in
         ``z`` ``(N, nz)``; for the velocity entries of free joints, ``mu`` (transversality)."""
-        nq, k, nv = self.ocp.nq, self.ocp.k, self.ocp.nv
-        d, _, d_q = self.ocp.system.space.difference_derivatives(self.bvp.goal[:nq], z[:nq])
+        nq, k, nv = self.ocp.nq, self.ocp.k, self.ocp.n
+        d, _, d_q = configuration_maps(self.ocp.system).difference_derivatives(self.bvp.goal[:nq], z[:nq])
         J = np.zeros((self.N, self.ocp.nz))
         J[:nv, :nq] = d_q
         J[nv:, nq:nq + k] = np.eye(k)
         free = self.bvp.free_velocities
+        if self.ocp.system.h:  # the chart coordinates at the goal: its independent velocities
+            E_I = np.array(self.ocp.system.chart.split_fn(self.bvp.goal[:nq])[0])
+            free = free[np.argmax(E_I, axis=0)]
         if free.any():
             mu = z[nq + k:nq + k + nv]
             d = np.where(free, mu, d)
