@@ -172,25 +172,25 @@ class RobotModel:
         local = self._local()
         composite = [ca.SX(6, 6)] + [ca.SX(ca.sparsify(ca.DM(_spatial_inertia(model.inertias[i]))))
                                      for i in range(1, model.njoints)]
+        T_t = [None] + [local[i][2].T for i in range(1, model.njoints)]
+        S_t = [None] + [ca.sparsify(ca.DM(joint.motion_subspace())).T for joint in self.joints]
         for i in range(model.njoints - 1, 0, -1):
             parent = model.parents[i]
             if parent > 0:
-                T = local[i][2]
-                composite[parent] = composite[parent] + T.T @ composite[i] @ T
+                composite[parent] = composite[parent] + T_t[i] @ composite[i] @ local[i][2]
+        # per joint i, the forces F of every column of its subtree, in i's frame, in one matrix:
+        # G_i = [I^c_i S_i, T_c^T G_c for each child c] (children come after their parent)
         M = ca.SX.zeros(n, n)
-        for i in range(1, model.njoints):
-            S = ca.sparsify(ca.DM(self.joints[i - 1].motion_subspace()))
-            F = composite[i] @ S
-            ci = slice(model.joints[i].idx_v, model.joints[i].idx_v + model.joints[i].nv)
-            M[ci, ci] = S.T @ F
-            j = i
-            while model.parents[j] > 0:
-                F = local[j][2].T @ F
-                j = model.parents[j]
-                cj = slice(model.joints[j].idx_v, model.joints[j].idx_v + model.joints[j].nv)
-                block = ca.sparsify(ca.DM(self.joints[j - 1].motion_subspace())).T @ F
-                M[cj, ci] = block
-                M[ci, cj] = block.T
+        G, columns = [None] * model.njoints, [None] * model.njoints
+        for i in range(model.njoints - 1, 0, -1):
+            children = [c for c in range(i + 1, model.njoints) if model.parents[c] == i]
+            G[i] = ca.horzcat(composite[i] @ S_t[i].T, *[T_t[c] @ G[c] for c in children])
+            columns[i] = list(range(model.joints[i].idx_v, model.joints[i].idx_v + model.joints[i].nv)) \
+                + [col for c in children for col in columns[c]]
+            ci = columns[i][:model.joints[i].nv]
+            block = S_t[i] @ G[i]
+            M[ci, columns[i]] = block
+            M[columns[i], ci] = block.T
         return M
 
     def _mass_matrix_world(self):
@@ -221,15 +221,15 @@ class RobotModel:
                 composite[model.parents[i]] += composite[i]
         M = ca.SX.zeros(n, n)
         for j in range(1, model.njoints):
-            F = composite[j] @ twists[j]
-            cj = slice(model.joints[j].idx_v, model.joints[j].idx_v + model.joints[j].nv)
-            i = j
+            cj = list(range(model.joints[j].idx_v, model.joints[j].idx_v + model.joints[j].nv))
+            support, i = [], j  # j and its ancestors
             while i > 0:
-                ci = slice(model.joints[i].idx_v, model.joints[i].idx_v + model.joints[i].nv)
-                block = twists[i].T @ F
-                M[ci, cj] = block
-                M[cj, ci] = block.T
+                support.append(i)
                 i = model.parents[i]
+            rows = [r for i in support for r in range(model.joints[i].idx_v, model.joints[i].idx_v + model.joints[i].nv)]
+            block = ca.horzcat(*[twists[i] for i in support]).T @ (composite[j] @ twists[j])
+            M[rows, cj] = block
+            M[cj, rows] = block.T
         return M
 
     def inverse_dynamics_expr(self, v, a) -> ca.SX:
