@@ -106,15 +106,15 @@ def check_urdf(path, locked=()):
         raise ModelFileError(f"could not parse URDF '{path}': not well-formed XML ({exc})") from None
     _check_tree(path, robot)
     problems = []
-    for link in robot.iter("link"):
+    for link in robot.findall("link"):
         _check_numbers(f"link '{link.get('name')}'", link, _LINK_NUMBERS, problems)
-    for joint in robot.iter("joint"):
+    for joint in robot.findall("joint"):
         _check_numbers(f"joint '{joint.get('name')}'", joint, _JOINT_NUMBERS, problems)
     if problems:
         shown = "; ".join(problems[:_SHOWN]) + (f"; and {len(problems) - _SHOWN} more" if len(problems) > _SHOWN else "")
         raise ModelFileError(f"URDF '{path}' has values that cannot be used: {shown}. (Pinocchio's parser would "
                              "skip or misread them: a link whose <inertial> it cannot read becomes massless.)")
-    mimics = [(j.get("name"), j.find("mimic")) for j in robot.iter("joint") if j.find("mimic") is not None]
+    mimics = [(j.get("name"), j.find("mimic")) for j in robot.findall("joint") if j.find("mimic") is not None]
     free = [(name, mimic) for name, mimic in mimics if name not in locked]
     if free:
         couplings = ", ".join(f"'{name}' = {mimic.get('multiplier', '1')} '{mimic.get('joint')}' + "
@@ -130,9 +130,9 @@ def check_urdf(path, locked=()):
 def _check_tree(path, robot):
     """The links and joints form one tree: a ModelFileError names a link with two parents, a
     cycle, or the roots."""
-    links = [link.get("name") for link in robot.iter("link")]
+    links = [link.get("name") for link in robot.findall("link")]
     parent = {}
-    for joint in robot.iter("joint"):
+    for joint in robot.findall("joint"):
         p, c = joint.find("parent"), joint.find("child")
         if p is None or c is None:
             continue

@@ -258,6 +258,18 @@ def test_every_unusable_urdf_number_is_named(tmp_path, capfd, old, new, named):
     assert RobotModel.from_urdf(path, root_joint="planar").nv == 5
 
 
+def test_only_the_robots_own_links_and_joints_are_read(tmp_path):
+    """<transmission> and <gazebo> elements hold <joint> and <link> elements of their own, which
+    urdfdom ignores: so does the check (a nested <link> counted as a second root before)."""
+    extra = ('<transmission name="t"><joint name="spin"><hardwareInterface>E</hardwareInterface></joint>'
+             '<actuator name="motor"><mechanicalReduction>1</mechanicalReduction></actuator></transmission>'
+             '<gazebo><plugin name="p" filename="x.so"><link name="ghost"/><joint name="ghost_joint">'
+             '<axis xyz="0 0 0"/></joint></plugin></gazebo></robot>')
+    path = tmp_path / "w.urdf"
+    path.write_text(_WHEELED.replace("</robot>", extra))
+    assert RobotModel.from_urdf(path, root_joint="planar").nv == 5
+
+
 def test_urdfdom_messages_go_into_the_error_not_to_stderr(tmp_path, capfd):
     path = tmp_path / "nolimit.urdf"
     path.write_text(_WHEELED.replace('<limit lower="0" upper="0.3" effort="10" velocity="1"/>', ""))
