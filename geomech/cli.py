@@ -25,6 +25,7 @@ geomech's warnings are shown on stderr, one line each.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import logging
 import signal
 import sys
@@ -80,11 +81,34 @@ class _Progress:
         self.stream.flush()
 
 
-class _OneLine(logging.Formatter):
-    """A record as one line: the message only, whitespace collapsed, never a traceback."""
+class OneLineFormatter(logging.Formatter):
+    """A record as one line: ``geomech: `` and ``prefix``, then the message only, whitespace
+    collapsed, never a traceback."""
+
+    def __init__(self, prefix=""):
+        super().__init__()
+        self.prefix = prefix
 
     def format(self, record):
-        return "geomech: " + " ".join(record.getMessage().split())
+        return f"geomech: {self.prefix}" + " ".join(record.getMessage().split())
+
+
+@contextlib.contextmanager
+def dask_logs_one_line(level=logging.WARNING, where="dask"):
+    """dask.distributed's log records in this process as one line each on stderr (``geomech:
+    dask: ...``, no timestamp, no traceback) from ``level`` on, inside the block; yields the
+    logger, whose level a caller may raise (to silence an interrupted cluster's shutdown)."""
+    logger = logging.getLogger("distributed")
+    saved = logger.handlers[:], logger.propagate, logger.level
+    handler = logging.StreamHandler(sys.stderr)
+    handler.setFormatter(OneLineFormatter(f"{where}: "))
+    handler.setLevel(level)
+    logger.handlers, logger.propagate = [handler], False
+    try:
+        yield logger
+    finally:
+        logger.handlers, logger.propagate = saved[0], saved[1]
+        logger.setLevel(saved[2])
 
 
 def _numbers(text, flag, size=None):
@@ -267,37 +291,56 @@ def cmd_solve(args):
 def configure_primitives_parser(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
     """The arguments of ``geomech primitives CONFIG.toml --out DIR [--scheduler ADDRESS]
     [--workers N] [--no-figures]`` on ``parser`` (a sub-parser), with ``func``."""
+    from .primitives.solve import CONNECT_TIMEOUT, cores
+
     parser.add_argument("config", help="library config (TOML), e.g. examples/primitives_sleigh.toml")
-    parser.add_argument("--out", default="geomech-primitives", help="output folder (default ./geomech-primitives)")
+    parser.add_argument("--out", default="geomech-primitives",
+                        help="output folder (default ./geomech-primitives), checked before any solve; replaced as a "
+                             "whole when the library is complete, files geomech does not write are kept")
     parser.add_argument("--scheduler", metavar="ADDRESS",
-                        help="a running dask scheduler, e.g. tcp://10.0.0.5:8786 (default: a local cluster)")
+                        help="a running dask scheduler, tcp://HOST:PORT (e.g. tcp://10.0.0.5:8786), that must answer "
+                             f"within {CONNECT_TIMEOUT:g} s (default: a local cluster)")
     parser.add_argument("--workers", type=int, default=None, metavar="N",
-                        help="worker processes of the local cluster (default 2; not with --scheduler)")
+                        help=f"worker processes of the local cluster, 1 to the cores of this machine ({cores()}) "
+                             "(default 2, or 1 on one core; not with --scheduler)")
     parser.add_argument("--no-figures", action="store_true", help="write output.json only")
     parser.set_defaults(func=cmd_primitives)
     return parser
 
 
 def cmd_primitives(args):
-    """``geomech primitives``: a library for a state-lattice planner (:mod:`geomech.primitives`)."""
-    from .primitives import connect, generate, load_config, write
+    """``geomech primitives``: a library for a state-lattice planner (:mod:`geomech.primitives`).
+    Every input (the config, the model, the lattice's size, --workers, --scheduler, --out) is
+    checked before the first solve; the library is published as a set (:class:`geomech.io.OutputFolder`)."""
+    from .io import OutputFolder
+    from .primitives import connect, generate, load_config
+    from .primitives.nav2 import write_into
+    from .primitives.solve import check_workers, cores
     from .primitives.worker import worker_problem
 
     settings = load_config(args.config)
-    worker_problem(settings)  # the model: a planar base, parameters, constraints, checked before any solve
+    worker_problem(settings)  # the model: a planar base that can turn, parameters, constraints
     if args.scheduler is not None and args.workers is not None:
         raise GeomechInputError("--workers applies to the local cluster only, not with --scheduler")
-    client, cluster = connect(args.scheduler, 2 if args.workers is None else args.workers)
-    clock = time.perf_counter()
-    progress = _Progress(unit="solves")
-    try:
-        doc = generate(settings, client, progress=lambda done, total: progress("primitives", done, total))
-    finally:
-        client.close()
-        if cluster is not None:
-            cluster.close()
-    seconds = time.perf_counter() - clock
-    paths = write(doc, args.out, figures=not args.no_figures)
+    workers = None if args.scheduler is not None else check_workers(
+        min(2, cores()) if args.workers is None else args.workers)
+    progress, stage = _Progress(unit="solves"), _Progress(unit="start headings")
+    with OutputFolder(args.out, "primitives") as folder, dask_logs_one_line() as dask_log:
+        client, cluster = connect(args.scheduler, workers)
+        clock = time.perf_counter()
+        try:
+            doc = generate(settings, client, progress=lambda done, total: progress("primitives", done, total),
+                           stage=lambda done, total: stage("candidates", done, total))
+        except BaseException:  # interrupted or failed: the cluster's shutdown has nothing to tell
+            dask_log.setLevel(logging.CRITICAL + 1)
+            raise
+        finally:
+            client.close()
+            if cluster is not None:
+                cluster.close()
+        seconds = time.perf_counter() - clock
+        write_into(doc, folder, figures=not args.no_figures)
+        paths = folder.publish()
     g = doc["geomech"]
     print(f"{doc['lattice_metadata']['number_of_trajectories']} primitives ({g['first_quadrant_kept']} in the first "
           f"quadrant, {len(g['pruned'])} pruned) from {g['solves']} solves ({g['warm_starts']} warm-started, "
@@ -375,6 +418,11 @@ def build_parser():
     return parser
 
 
+def show_warning(message, category=None, filename=None, lineno=None, file=None, line=None):
+    """A warning as one line on stderr, without its source line (``warnings.showwarning``)."""
+    print(f"geomech: warning: {' '.join(str(message).split())}", file=sys.stderr)
+
+
 def _one_line(prefix, exc):
     print(f"geomech: {prefix}{' '.join(str(exc).split()) or type(exc).__name__}", file=sys.stderr)
 
@@ -416,7 +464,7 @@ def main(argv=None) -> int:
     one line each."""
     logger = logging.getLogger("geomech")
     handler = logging.StreamHandler(sys.stderr)
-    handler.setFormatter(_OneLine())
+    handler.setFormatter(OneLineFormatter())
     handler.setLevel(logging.INFO)
     level = logger.level
     logger.addHandler(handler)
@@ -426,8 +474,7 @@ def main(argv=None) -> int:
     previous = signal.signal(signal.SIGTERM, _raise_terminated) if main_thread else None
     try:
         with warnings.catch_warnings():
-            warnings.showwarning = lambda message, category, *rest: print(
-                f"geomech: warning: {' '.join(str(message).split())}", file=sys.stderr)
+            warnings.showwarning = show_warning
             return _run(argv)
     finally:
         if main_thread:

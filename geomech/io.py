@@ -35,11 +35,13 @@ import numpy as np
 from .errors import GeomechInputError, GeomechWarning
 
 MANIFEST = "manifest.json"
-#: every file name a geomech command writes into its output folder (reproduce, simulate, solve)
+#: every file name a geomech command writes into its output folder (reproduce, simulate, solve,
+#: primitives)
 OUTPUT_NAMES = frozenset({
     MANIFEST, "metrics.json", "sleigh.html", "replay.html", "trajectory.npz", "trajectory.csv",
     "control.csv", "solution.png", "fig1_phi_d_runge_kutta_vs_midpoint.png", "fig2_phi_d_symplectic.png",
-    "fig3_energy_midpoint_vs_rk4.png", "fig4_energy_order4.png"})
+    "fig3_energy_midpoint_vs_rk4.png", "fig4_energy_order4.png", "output.json", "all_trajectories.png",
+    "heading_0_geomech_vs_arc_and_line.png", "heading_1_geomech_vs_arc_and_line.png"})
 _STALE = re.compile(r"^\.(.+)\.[^.]+\.tmp$")  # a temporary file of atomic_path left by a killed run
 
 

@@ -19,7 +19,7 @@ import geomech.primitives as P
 from geomech import cli
 from geomech.primitives import lattice, solve, symmetry
 from geomech.primitives.worker import worker_problem
-from geomech.errors import GeomechInputError
+from geomech.errors import GeomechInputError, SolverError
 
 RES = 0.05
 TINY = dict(model="sleigh", parameters=dict(m=1.0, J=1.0, a=0.0), grid_resolution=RES, num_of_headings=8,
@@ -279,10 +279,15 @@ def test_the_se2_sleigh_gives_the_same_library(serial, monkeypatch):
 
 def test_a_urdf_model_with_its_constraints(tmp_path):
     """The sleigh's URDF with a knife edge and geomech's automatic basis of D, which degenerates
-    at heading pi/2: the maneuvers that end there are listed as failed, the rest is a library."""
+    at heading pi/2: the maneuvers that end there are listed as failed, the rest is a library.
+    Solved without the reflection: with it, heading pi/4's left turn (which fails) would take its
+    right turn's place, leaving heading pi/4 no turn at all, a disconnected lattice (an error)."""
     urdf = Path(__file__).resolve().parent.parent / "models" / "chaplygin_sleigh.urdf"
-    doc = P.generate(config(model=str(urdf), parameters={},
-                            constraint=[{"type": "knife_edge", "frame": "blade", "axis": "-y"}]))
+    knife = [{"type": "knife_edge", "frame": "blade", "axis": "-y"}]
+    with pytest.raises(SolverError, match="the lattice is disconnected: no chains of primitives join heading 0 and "
+                                          r"headings \[1, 2, 3, 4, 5, 6, 7\]"):
+        P.generate(config(model=str(urdf), parameters={}, constraint=knife))
+    doc = P.generate(config(model=str(urdf), parameters={}, constraint=knife, mirror=False))
     assert doc["geomech"]["model"]["source"] == str(urdf)
     failed = doc["geomech"]["failed"]
     assert failed and all("degenerates" in f["message"] and f["residual"] is None for f in failed)
@@ -315,13 +320,25 @@ def test_a_missed_end_pose_is_a_failure_never_written_over(serial, monkeypatch):
     assert off not in {key_of(p) for p in doc["primitives"]}
 
 
-def test_failed_solves_are_listed_not_dropped():
-    doc = P.generate(config(max_iter=1))
+def test_failed_solves_are_listed_not_dropped(monkeypatch):
+    """Every solve of a turn fails with one iteration: the lattice's headings do not connect, which
+    is an error naming the failed solves. One failed turn among others (forced) is listed in the
+    file, not dropped, and the library is written without it."""
+    with pytest.raises(SolverError, match="the lattice is disconnected.*4 failed solves"):
+        P.generate(config(max_iter=1))
+    from geomech.primitives.worker import WorkerProblem
+
+    solve, lost = WorkerProblem.solve, (0, 3, 1, 1)  # a left turn from heading 0; (0, 2, 1, 1) stays
+
+    def failing(self, key, parent=None):
+        data = solve(self, key, parent)
+        return dict(data, success=False, message="FAILED: forced") if tuple(key) == lost else data
+    monkeypatch.setattr(WorkerProblem, "solve", failing)
+    doc = P.generate(config(mirror=False, reach=0.2))
     failed = {tuple(f["key"]) for f in doc["geomech"]["failed"]}
-    assert failed  # one iteration cannot solve a turn
+    assert failed == {lost} and doc["geomech"]["failed"][0]["message"] == "FAILED: forced"
     present = {(p["start_angle_index"], *p["geomech"]["end_cells"], p["end_angle_index"]) for p in doc["primitives"]}
-    assert not failed & present
-    assert all("FAILED" in f["message"] for f in doc["geomech"]["failed"])
+    assert not failed & present and (0, 2, 1, 1) in present
 
 
 # -- dask ---------------------------------------------------------------------------------------
@@ -413,6 +430,10 @@ def test_the_command_line_parts_moved_to_cli_with_their_old_names_deprecated():
     (dict(tol=1e308), "tol: 1e[+]308 is not small"),
     (dict(tol=1e-16), "tol: 1e-16 is below the round-off"),
     (dict(tol=1e-4), "tol: 0.0001 is too loose for a 0.05 m lattice"),
+    (dict(num_of_headings=8000), "config: the lattice would have about 3.54e[+]06 candidate primitives"),  # minutes
+    (dict(reach=1e6), "reach: 1e[+]06 m is 2e[+]07 cells of 0.05 m; a lattice primitive reaches at most 500"),
+    (dict(grid_resolution=1e-6), "reach: 0.15 m is 1.5e[+]05 cells"),
+    (dict(reach=1e308), "reach: 1e[+]308 m is inf cells"),  # an internal OverflowError before
 ])
 def test_bad_input_is_one_clear_error_before_any_work(tmp_path, changes, match):
     path = _toml(tmp_path, **changes)
@@ -443,7 +464,7 @@ def test_command_line_on_a_running_scheduler(tmp_path, cluster, serial):
     assert args.func(args) == 0
     doc = json.loads((tmp_path / "out" / "output.json").read_text())
     assert json.dumps(doc["primitives"]) == json.dumps(serial["primitives"])
-    assert sorted(p.name for p in (tmp_path / "out").iterdir()) == ["output.json"]
+    assert sorted(p.name for p in (tmp_path / "out").iterdir()) == ["manifest.json", "output.json"]
     assert cluster.run(lambda: 1)  # the user's cluster is left running
     args = _parser().parse_args(["primitives", str(_toml(tmp_path)), "--scheduler", address, "--workers", "3"])
     with pytest.raises(GeomechInputError, match="--workers applies to the local cluster only"):
@@ -472,11 +493,180 @@ def test_unreachable_scheduler_is_an_input_error(tmp_path, monkeypatch):
     out = tmp_path / "out"
     args = _parser().parse_args(["primitives", str(_toml(tmp_path)), "--out", str(out),
                                  "--scheduler", "tcp://127.0.0.1:9"])
-    with pytest.raises(GeomechInputError, match="--scheduler: cannot reach a dask scheduler at tcp://127.0.0.1:9"):
+    with pytest.raises(GeomechInputError, match="--scheduler: no dask scheduler answered at tcp://127.0.0.1:9 within 1 s"):
         args.func(args)
     assert not out.exists()
     with pytest.raises(GeomechInputError, match="--scheduler: expected an address"):
         P.connect("localhost", 2)
+
+
+@pytest.fixture
+def silent_listener():
+    """A TCP listener on 127.0.0.1 that accepts and never answers; yields its address."""
+    import socket
+    import threading
+
+    server = socket.socket()
+    server.bind(("127.0.0.1", 0))
+    server.listen(8)
+    accepted, stop = [], threading.Event()
+
+    def serve():
+        server.settimeout(0.1)
+        while not stop.is_set():
+            try:
+                accepted.append(server.accept()[0])
+            except OSError:
+                continue
+    thread = threading.Thread(target=serve, daemon=True)
+    thread.start()
+    yield f"tcp://127.0.0.1:{server.getsockname()[1]}", accepted
+    stop.set()
+    thread.join(5)
+    for conn in accepted:
+        conn.close()
+    server.close()
+
+
+@pytest.fixture
+def http_server():
+    """A plain HTTP server on 127.0.0.1 (http.server); yields its address as tcp://."""
+    import http.server
+    import threading
+
+    class Quiet(http.server.SimpleHTTPRequestHandler):
+        def log_message(self, *args):  # not on the test's stderr
+            pass
+    server = http.server.ThreadingHTTPServer(("127.0.0.1", 0), Quiet)
+    thread = threading.Thread(target=server.serve_forever, daemon=True)
+    thread.start()
+    yield f"tcp://127.0.0.1:{server.server_address[1]}"
+    server.shutdown()
+    server.server_close()
+
+
+def _primitives_in_a_thread(argv, seconds=60):
+    """cli.main(argv) in a thread: its exit code, or a test failure if it has not returned in
+    ``seconds`` (a hang, which the listeners below used to cause)."""
+    import threading
+
+    out = []
+    thread = threading.Thread(target=lambda: out.append(cli.main(argv)), daemon=True)
+    thread.start()
+    thread.join(seconds)
+    if thread.is_alive():
+        pytest.fail(f"geomech {' '.join(argv)} did not return in {seconds} s")
+    return out[0]
+
+
+@pytest.mark.parametrize("server", ["silent_listener", "http_server"])
+def test_a_scheduler_address_that_does_not_answer_is_exit_2(tmp_path, monkeypatch, capsys, request, server):
+    """A listener that accepts and never answers, and an HTTP server, at --scheduler: exit 2 with
+    one line within the stated timeout (both hung for minutes: the Client's timeout covered only
+    the TCP connect)."""
+    monkeypatch.setattr(solve, "CONNECT_TIMEOUT", 1.0)
+    address = request.getfixturevalue(server)
+    address = address[0] if isinstance(address, tuple) else address
+    out = tmp_path / "out"
+    code = _primitives_in_a_thread(["primitives", str(_toml(tmp_path)), "--out", str(out), "--scheduler", address])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == 2 and err == [err[-1]] and err[-1].startswith(
+        f"geomech: error: --scheduler: no dask scheduler answered at {address} within 1 s"), err
+    assert not out.exists()
+
+
+@pytest.mark.parametrize("address", ["tls://127.0.0.1:8786", "ucx://127.0.0.1:8786", "inproc://x"])
+def test_other_scheduler_protocols_are_exit_2(tmp_path, capsys, address):
+    """tls:// and ucx:// gave exit 3 (an internal error); only tcp:// is taken, with the way out."""
+    code = cli.main(["primitives", str(_toml(tmp_path)), "--out", str(tmp_path / "out"), "--scheduler", address])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == 2 and len(err) == 1 and "only tcp://HOST:PORT" in err[0], err
+
+
+def test_workers_beyond_the_cores_are_refused(tmp_path, capsys):
+    """--workers above the cores of the machine is refused with the core count (16 on 2 cores
+    took 1.1 GB more and 30 s instead of 3-8 s), before the cluster starts."""
+    many = solve.cores() + 1
+    code = cli.main(["primitives", str(_toml(tmp_path)), "--out", str(tmp_path / "out"), "--workers", str(many)])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == 2 and err == [f"geomech: error: --workers {many} is more than the {solve.cores()} cores of this "
+                                 f"machine: worker processes beyond the cores only add memory and time; give "
+                                 f"--workers <= {solve.cores()}"]
+    for bad in ("0", "-1"):
+        assert cli.main(["primitives", str(_toml(tmp_path)), "--workers", bad]) == 2
+    assert "--workers must be an integer >= 1" in capsys.readouterr().err
+
+
+def test_out_is_checked_before_any_solve(tmp_path, monkeypatch, capsys):
+    """--out . (the current folder) is refused before the first solve; a run that fails leaves
+    --out as it was; a complete run publishes the set with its manifest."""
+    from geomech.primitives import library
+
+    solves = []
+    real = library.run_solves
+    monkeypatch.setattr(library, "run_solves", lambda *a, **k: solves.append(1) or real(*a, **k))
+    monkeypatch.chdir(tmp_path)
+    config_path = _toml(tmp_path)
+    assert cli.main(["primitives", str(config_path), "--out", ".", "--workers", "1"]) == 2
+    assert "is the current folder or contains it" in capsys.readouterr().err and not solves
+    out = tmp_path / "lib"
+    out.mkdir()
+    (out / "output.json").write_text("an earlier library")
+    (out / "notes.txt").write_text("mine")
+    monkeypatch.setattr(library, "document", lambda *a, **k: (_ for _ in ()).throw(SolverError("forced")))
+    assert cli.main(["primitives", str(config_path), "--out", str(out), "--workers", "1"]) == 1
+    assert sorted(p.name for p in out.iterdir()) == ["notes.txt", "output.json"]
+    assert (out / "output.json").read_text() == "an earlier library"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["lattice.toml", "lib"]  # no staging folder left
+    monkeypatch.undo()
+    monkeypatch.chdir(tmp_path)
+    assert cli.main(["primitives", str(config_path), "--out", str(out), "--workers", "1", "--no-figures"]) == 0
+    assert sorted(p.name for p in out.iterdir()) == ["manifest.json", "notes.txt", "output.json"]
+    manifest = json.loads((out / "manifest.json").read_text())
+    assert manifest["command"] == "primitives" and sorted(manifest["files"]) == ["output.json"]
+    assert json.loads((out / "output.json").read_text())["lattice_metadata"]["num_of_headings"] == 8
+
+
+#: a base on a planar root with four wheels on two fixed axles, each rolling without slipping:
+#: it can move straight ahead only
+FOUR_WHEELS = """<?xml version="1.0"?>
+<robot name="four_wheels">
+  <link name="base"><inertial><mass value="10"/><inertia ixx="0.2" ixy="0" ixz="0" iyy="0.3" iyz="0" izz="0.4"/>
+  </inertial></link>
+""" + "".join(f"""  <link name="{name}"><inertial><mass value="0.5"/><inertia ixx="0.002" ixy="0" ixz="0" iyy="0.003"
+    iyz="0" izz="0.002"/></inertial>
+    <collision><origin rpy="1.5707963 0 0"/><geometry><cylinder radius="0.1" length="0.04"/></geometry></collision></link>
+  <joint name="{name}_joint" type="continuous"><parent link="base"/><child link="{name}"/>
+    <origin xyz="{x} {y} 0"/><axis xyz="0 1 0"/></joint>
+""" for name, x, y in (("front_left", 0.2, 0.15), ("front_right", 0.2, -0.15), ("rear_left", -0.2, 0.15),
+                      ("rear_right", -0.2, -0.15))) + "</robot>\n"
+
+
+def test_a_model_that_cannot_turn_is_refused(tmp_path):
+    """Four wheels rolling on two fixed axles cannot turn: refused before any solve, with the
+    reason (it was a library of 8 straight primitives, labelled ackermann, turning radius 0)."""
+    urdf = tmp_path / "four_wheels.urdf"
+    urdf.write_text(FOUR_WHEELS)
+    wheels = [{"type": "rolling", "frame": f"{side}"} for side in ("front_left", "front_right", "rear_left", "rear_right")]
+    with pytest.warns(Warning):  # the two sideways rows of each axle repeat each other
+        with pytest.raises(GeomechInputError, match="model: 'four_wheels' cannot turn: the yaw rate of its base vanishes"):
+            P.generate(config(model=str(urdf), parameters={}, root="planar", constraint=wheels))
+
+
+def test_a_disconnected_lattice_is_an_error(monkeypatch):
+    """Turning solves that all fail leave headings that no chain of primitives joins: a
+    SolverError naming them, not a library."""
+    from geomech.primitives.worker import WorkerProblem
+
+    solve_ = WorkerProblem.solve
+
+    def straight_only(self, key, parent=None):
+        data = solve_(self, key, parent)
+        return data if key[0] == key[3] else dict(data, success=False, message="FAILED: forced")
+    monkeypatch.setattr(WorkerProblem, "solve", straight_only)
+    with pytest.raises(SolverError, match=r"the lattice is disconnected: no chains of primitives join heading 0 and "
+                                          r"headings \[1, 2, 3, 4, 5, 6, 7\] both ways"):
+        P.generate(config(mirror=False))
 
 
 #: the sleigh's URDF with one more joint: a continuous rotor on the body (nq = 5, nv = 4). Its base

@@ -223,6 +223,72 @@ def test_out_may_not_be_the_current_folder(tmp_path, monkeypatch):
     assert check_output_folder("sub/out") == tmp_path.resolve() / "sub" / "out"
 
 
+#: a library long enough to interrupt (32 headings, reach 1 m: ~1400 solves) of the sleigh's URDF
+#: with its knife edge given twice, so that every process that builds the model warns (the
+#: repeated row is dropped)
+TWICE = """
+model = "{urdf}"
+grid_resolution = 0.05
+num_of_headings = 32
+reach = 1.0
+warm_start = false
+mirror = false
+[[constraint]]
+type = "knife_edge"
+frame = "blade"
+axis = "-y"
+[[constraint]]
+type = "knife_edge"
+frame = "blade"
+axis = "-y"
+name = "again"
+[duration]
+speed = 0.5
+"""
+
+
+def test_interrupted_primitives_prints_one_line_and_its_workers_warn_in_one_line(tmp_path):
+    """Ctrl-C (SIGINT to the whole process group, as a terminal sends it) while the workers solve:
+    exit 130 and one line (it printed 73 lines and 10 dask tracebacks); the workers' warnings are
+    one line each without source lines; no \\r progress updates into a pipe; --out untouched."""
+    import signal
+    import threading
+
+    from geomech.primitives.solve import cores
+
+    config = tmp_path / "twice.toml"
+    config.write_text(TWICE.format(urdf=SLEIGH_URDF))
+    out = tmp_path / "out"
+    process = subprocess.Popen([sys.executable, "-m", "geomech", "primitives", str(config), "--out", str(out),
+                                "--workers", str(min(2, cores()))], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                               cwd=ROOT, start_new_session=True)
+    lines, warned = [], threading.Event()
+
+    def read():
+        for raw in process.stderr:
+            lines.append(raw.decode())
+            if sum("are dependent on the rows" in line for line in lines) >= 1 + min(2, cores()):
+                warned.set()  # the main process and every worker have built the model: solving
+    reader = threading.Thread(target=read, daemon=True)
+    reader.start()
+    try:
+        assert warned.wait(300), "".join(lines)
+        os.killpg(process.pid, signal.SIGINT)
+        process.wait(120)
+    finally:
+        if process.poll() is None:
+            os.killpg(process.pid, signal.SIGKILL)
+    reader.join(30)
+    text = "".join(lines)
+    assert process.returncode == 130, text
+    # one line each (progress lines are indented): no tracebacks, no source lines, no dask log records
+    assert all(line.startswith(("geomech: ", "  ")) for line in lines), text
+    assert lines[-1] == "geomech: interrupted\n" and "\r" not in text
+    assert sum("geomech: warning: constraint rows ['again'] are dependent" in line for line in lines) >= 3
+    assert not out.exists()
+    no_leftovers(tmp_path, "twice.toml")
+
+
 # -- 2. a method that fails does not lose the others ---------------------------------------------
 def failing(methods):
     """``integrate`` with a Newton failure at step 7 for ``methods``."""

@@ -9,7 +9,7 @@ from pathlib import Path
 from .. import problem as problem_files
 from ..errors import GeomechInputError
 from ..shooting.tolerances import TOLERANCES, check_tolerance
-from .lattice import check_headings
+from .lattice import check_headings, check_size
 
 __all__ = ["MIN_STEPS", "load_config", "settings_key"]
 
@@ -169,6 +169,7 @@ def load_config(config) -> dict:
             fail("boundary.speed", "required for a cruise boundary with a fixed T")
         out["boundary"] = {"velocity": "cruise",
                            "speed": finite(boundary.get("speed", default), "boundary.speed", positive=True)}
+    check_size(out)
     return out
 
 

@@ -11,10 +11,12 @@ from .reference import arc_and_line, arc_line_effort
 __all__ = ["write_figures"]
 
 
-def write_figures(doc, problem, out):
+def write_figures(doc, problem, place) -> list:
+    """Write ``all_trajectories.png`` and ``heading_S_geomech_vs_arc_and_line.png`` (S = 1 with 16
+    headings or more, else 0) to ``place(name)`` (e.g. :meth:`geomech.io.OutputFolder.file`);
+    returns their paths. matplotlib's Agg canvas, no pyplot."""
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
-
 
     meta = doc["lattice_metadata"]
     n, res = meta["num_of_headings"], meta["grid_resolution"]
@@ -33,8 +35,7 @@ def write_figures(doc, problem, out):
     ax.set_ylabel("y (m)")
     ax.set_title(f"{doc['geomech']['model']['name']}: {meta['number_of_trajectories']} primitives, "
                  f"{n} headings, {res:g} m grid (colour: start heading)")
-    write_with(out / "all_trajectories.png", lambda f: fig.savefig(f, format="png", dpi=100))
-    written.append(out / "all_trajectories.png")
+    written.append(write_with(place("all_trajectories.png"), lambda f: fig.savefig(f, format="png", dpi=100)))
 
     start = 1 if n >= 16 else 0
     chosen = [p for p in doc["primitives"] if p["start_angle_index"] == start and p["trajectory_length"] > 0]
@@ -77,6 +78,5 @@ def write_figures(doc, problem, out):
     for a in (ax_path, ax_k, ax_u):
         a.grid(True, alpha=0.3)
     name = f"heading_{start}_geomech_vs_arc_and_line.png"
-    write_with(out / name, lambda f: fig.savefig(f, format="png", dpi=100))
-    written.append(out / name)
+    written.append(write_with(place(name), lambda f: fig.savefig(f, format="png", dpi=100)))
     return written

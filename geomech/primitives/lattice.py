@@ -4,9 +4,18 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
+
 from ..errors import GeomechInputError
 
-__all__ = ["candidates", "check_headings", "direction", "heading_angles", "wrap"]
+__all__ = ["MAX_CANDIDATES", "MAX_REACH_CELLS", "candidate_estimate", "candidates", "check_headings", "check_size",
+           "direction", "heading_angles", "wrap"]
+
+#: the farthest end position of a primitive, in cells (``reach / grid_resolution``)
+MAX_REACH_CELLS = 500
+#: the most candidate primitives of a library, as :func:`candidate_estimate` counts them (each is
+#: a solve: the sleigh's 16-heading example has 219, 118 solves, 3 s on 2 workers)
+MAX_CANDIDATES = 20_000
 
 
 def check_headings(n) -> int:
@@ -43,9 +52,40 @@ def wrap(a):
     return (a + math.pi) % (2 * math.pi) - math.pi
 
 
-def candidates(settings, turn_in_place: bool = False) -> list[tuple]:
+def candidate_estimate(settings) -> float:
+    """About how many candidates :func:`candidates` gives, from the sizes alone: per start heading
+    ``R`` on the straight ray and, for the ``~ n max_turn / pi`` end headings that turn by ``D``,
+    the ``|D| R^2 / 4`` positions of the band (``R = reach / grid_resolution`` cells), so
+    ``n/4 (R + n max_turn^2 R^2 / (8 pi))``."""
+    n, mt = settings["num_of_headings"], settings["max_turn"]
+    R = settings["reach"] / settings["grid_resolution"]
+    return n / 4 * (R + n * mt ** 2 * R ** 2 / (8 * math.pi))
+
+
+def check_size(settings):
+    """Refuse, before any work, a lattice too large to enumerate or to solve: a reach of more than
+    :data:`MAX_REACH_CELLS` cells, or about more than :data:`MAX_CANDIDATES` candidates
+    (:func:`candidate_estimate`); GeomechInputError naming the sizes."""
+    reach, res, n = settings["reach"], settings["grid_resolution"], settings["num_of_headings"]
+    R = reach / res
+    if not (math.isfinite(R) and R <= MAX_REACH_CELLS):
+        raise GeomechInputError(
+            f"reach: {reach:g} m is {R:.3g} cells of {res:g} m; a lattice primitive reaches at most "
+            f"{MAX_REACH_CELLS} cells (geomech.primitives.lattice.MAX_REACH_CELLS; planners use 5-20): use a "
+            "shorter reach or a coarser grid")
+    count = candidate_estimate(settings)
+    if count > MAX_CANDIDATES:
+        raise GeomechInputError(
+            f"config: the lattice would have about {count:.3g} candidate primitives ({n // 4} start headings, end "
+            f"headings within max_turn = {settings['max_turn']:.3g}, end positions within {R:.3g} cells), more than "
+            f"{MAX_CANDIDATES:,} (geomech.primitives.lattice.MAX_CANDIDATES; each one a solve): use fewer headings, "
+            "a shorter reach, a coarser grid or a smaller max_turn")
+
+
+def candidates(settings, turn_in_place: bool = False, progress=None) -> list[tuple]:
     """The candidate primitives of the first quadrant: keys ``(s, i, j, e)`` (start heading
-    index ``s < n/4``, end position ``(i, j)`` in cells, end heading index ``e``).
+    index ``s < n/4``, end position ``(i, j)`` in cells, end heading index ``e``), in the order
+    of ``s``, ``e``, ``i``, ``j``.
 
     For a heading change ``D = wrap(theta_e - theta_s)`` with ``|D| <= max_turn``, the end
     positions within the reach (``1 <= |(i, j)| <= reach / res`` cells) whose chord direction
@@ -53,29 +93,36 @@ def candidates(settings, turn_in_place: bool = False) -> list[tuple]:
     (a circular arc has ``phi = D / 2`` exactly); for ``D = 0`` the grid points on the ray.
     With ``turn_in_place``, the turns by one heading either way at the origin. The rule is
     symmetric under the reflection, so the set is mapped to itself by the lattice symmetries.
+    The sizes are checked first (:func:`check_size`); ``progress(done, total)``, if given, is
+    called with the start headings enumerated.
     """
+    check_size(settings)
     n, res = settings["num_of_headings"], settings["grid_resolution"]
     H = heading_angles(n)
     R = settings["reach"] / res
     Ri = int(math.floor(R + 1e-9))
+    I, J = (a.ravel() for a in np.meshgrid(np.arange(-Ri, Ri + 1), np.arange(-Ri, Ri + 1), indexing="ij"))
+    r = np.hypot(I, J)
+    inside = (r >= 1 - 1e-9) & (r <= R + 1e-9)
+    I, J, r = I[inside], J[inside], r[inside]
+    angle = np.arctan2(J, I)
     out = []
-    for s in range(n // 4):
+    starts = n // 4
+    if progress:
+        progress(0, starts)
+    for s in range(starts):
+        phi = (angle - H[s] + math.pi) % (2 * math.pi) - math.pi  # wrap(atan2(j, i) - theta_s)
         for e in range(n):
             D = wrap(H[e] - H[s])
             if abs(D) > settings["max_turn"] + 1e-9:
                 continue
-            for i in range(-Ri, Ri + 1):
-                for j in range(-Ri, Ri + 1):
-                    r = math.hypot(i, j)
-                    if r < 1 - 1e-9 or r > R + 1e-9:
-                        continue
-                    phi = wrap(math.atan2(j, i) - H[s])
-                    if abs(D) < 1e-12:
-                        ok = abs(r * math.sin(phi)) < 1e-9 and math.cos(phi) > 0
-                    else:
-                        ok = abs(phi - D / 2) <= abs(D) / 4 + 1e-9
-                    if ok:
-                        out.append((s, i, j, e))
+            if abs(D) < 1e-12:
+                ok = (np.abs(r * np.sin(phi)) < 1e-9) & (np.cos(phi) > 0)
+            else:
+                ok = np.abs(phi - D / 2) <= abs(D) / 4 + 1e-9
+            out += [(s, int(i), int(j), e) for i, j in zip(I[ok], J[ok])]
         if turn_in_place:
             out += [(s, 0, 0, (s + 1) % n), (s, 0, 0, (s - 1) % n)]
+        if progress:
+            progress(s + 1, starts)
     return out

@@ -13,7 +13,7 @@ from .worker import worker_problem
 __all__ = ["generate"]
 
 
-def generate(config, client=None, *, progress=None) -> dict:
+def generate(config, client=None, *, progress=None, stage=None) -> dict:
     """Build a primitive library: the contents of Nav2's ``output.json`` (a dict).
 
     Parameters
@@ -21,16 +21,19 @@ def generate(config, client=None, *, progress=None) -> dict:
     config : dict or path of a TOML file (see :func:`load_config`).
     client : a ``distributed.Client`` (each solve a task) or None (in-process, the same tasks in
         the same order: the same numbers).
-    progress : optional callable ``(solves_done, solves_total)``.
+    progress : optional callable ``(solves_done, solves_total)``, called with 0 at the start.
+    stage : optional callable ``(done, total)``: the start headings whose candidates are
+        enumerated (before the solves).
 
-    Raises GeomechInputError for bad input (before any solve) and SolverError if a start
-    heading is left without any primitive (every solve from it failed).
+    Raises GeomechInputError for bad input (before any solve: the config, the lattice's size, a
+    model without a planar base or that cannot turn) and SolverError if a start heading is left
+    without any primitive (every solve from it failed) or the headings are not connected.
     """
     settings = load_config(config)
     problem = worker_problem(settings)
     n = settings["num_of_headings"]
     in_place = settings["boundary"]["velocity"] == "rest" and problem.can_turn_in_place()
-    keys = candidates(settings, turn_in_place=in_place)
+    keys = candidates(settings, turn_in_place=in_place, progress=stage)
     symmetric, note = mirror_check(problem, keys)
     reps, origin = orbits(keys, n, symmetric)
     order, parent = neighbours(reps)

@@ -9,17 +9,36 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import GeomechInputError, SolverError
-from ..io import write_json
+from ..errors import SolverError
+from ..io import OutputFolder, write_json
 from .figures import write_figures
 from .lattice import heading_angles
 from .symmetry import rotate, transform
 from .worker import worker_problem
 
-__all__ = ["FORMAT_VERSION", "document", "write"]
+__all__ = ["FORMAT_VERSION", "document", "unreachable_headings", "write", "write_into"]
 
 #: the ``version`` field of the output file (Nav2's lattice generator writes 1.0)
 FORMAT_VERSION = 1.0
+
+
+def unreachable_headings(n, edges) -> list[int]:
+    """The headings not connected both ways with heading 0 by chains of primitives (``edges``: the
+    ``(start, end)`` heading pairs of the primitives): empty exactly when the lattice is strongly
+    connected, every heading reachable from every other (heading 0 reaches all, and all reach it)."""
+    def reached(pairs):
+        out = {a: [] for a in range(n)}
+        for a, b in pairs:
+            out[a].append(b)
+        seen, frontier = {0}, [0]
+        while frontier:
+            for b in out[frontier.pop()]:
+                if b not in seen:
+                    seen.add(b)
+                    frontier.append(b)
+        return seen
+    both = reached(edges) & reached([(b, a) for a, b in edges])
+    return sorted(set(range(n)) - both)
 
 
 def document(settings, problem, entries, kept, dropped, failed, failed_images, info) -> dict:
@@ -55,6 +74,11 @@ def document(settings, problem, entries, kept, dropped, failed, failed_images, i
     if missing:
         raise SolverError(f"start headings {missing} have no primitive: every solve from them failed "
                           f"({len(failed)} failed solves); try a longer duration, a smaller h or a larger reach")
+    unreached = unreachable_headings(n, {(row[0][0], row[0][1]) for row in rows})
+    if unreached:
+        raise SolverError(f"the lattice is disconnected: no chains of primitives join heading 0 and headings "
+                          f"{unreached} both ways ({len(failed)} failed solves: the turning ones failed?); try a longer "
+                          "duration, a larger reach or max_turn")
     primitives = []
     for tid, (_, entry) in enumerate(rows):
         primitives.append({"trajectory_id": tid, **entry})
@@ -90,18 +114,22 @@ def document(settings, problem, entries, kept, dropped, failed, failed_images, i
 
 
 def write(doc, out_dir, figures=True) -> list[Path]:
-    """Write ``output.json`` (whole: temporary file, then rename) and, with ``figures``,
-    ``all_trajectories.png`` and ``heading_S_geomech_vs_arc_and_line.png`` into ``out_dir``."""
-    out = Path(out_dir)
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-    except OSError as error:
-        raise GeomechInputError(f"--out: cannot create {str(out)!r}: {error.strerror or error}") from None
+    """Publish ``output.json`` and, with ``figures``, ``all_trajectories.png`` and
+    ``heading_S_geomech_vs_arc_and_line.png`` into ``out_dir`` as a set, as every geomech command
+    does (:class:`geomech.io.OutputFolder`: written into a staging folder beside ``out_dir``,
+    swapped in with ``manifest.json``; a failure or an interrupt leaves ``out_dir`` as it was).
+    Returns the published paths, the manifest last."""
+    with OutputFolder(out_dir, "primitives") as folder:
+        write_into(doc, folder, figures)
+        return folder.publish()
+
+
+def write_into(doc, folder, figures=True) -> None:
+    """Write the library's files into an :class:`~geomech.io.OutputFolder` (not yet published)."""
     try:
         json.dumps(doc, allow_nan=False)  # the planner's JSON parser takes finite numbers only
     except ValueError:
         raise SolverError("the library holds a non-finite number (a diverged solve?); it is not written") from None
-    paths = [write_json(out / "output.json", doc)]
+    write_json(folder.file("output.json"), doc)
     if figures:
-        paths += write_figures(doc, worker_problem(doc["geomech"]["settings"]), out)
-    return paths
+        write_figures(doc, worker_problem(doc["geomech"]["settings"]), folder.file)

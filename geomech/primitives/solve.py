@@ -3,12 +3,14 @@ on dask.distributed, and the connection to a scheduler or an embedded local clus
 
 from __future__ import annotations
 
+import os
 import uuid
 
+from ..checks import positive_integer
 from ..errors import GeomechInputError
 from .worker import solve_task
 
-__all__ = ["CONNECT_TIMEOUT", "connect", "neighbours", "run_solves"]
+__all__ = ["CONNECT_TIMEOUT", "check_workers", "connect", "cores", "dask_setup", "neighbours", "run_solves"]
 
 #: seconds to wait for a dask scheduler given by address
 CONNECT_TIMEOUT = 10.0
@@ -61,10 +63,55 @@ def run_solves(settings, order, parent, client, progress):
 
 
 
+def cores() -> int:
+    """The cores this process may run on (its CPU affinity where the system says, else the count)."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except (AttributeError, OSError):
+        return os.cpu_count() or 1
+
+
+def check_workers(workers) -> int:
+    """``--workers``: an integer from 1 to the cores of this machine (:func:`cores`). Each worker
+    process runs one solve at a time and holds its own model and compiled flow (~70 MB): more
+    processes than cores add memory and time, never speed (16 on 2 cores: +1.1 GB, 30 s instead
+    of 3-8 s), so they are refused rather than clipped."""
+    workers = positive_integer(workers, "--workers")
+    if workers > cores():
+        raise GeomechInputError(f"--workers {workers} is more than the {cores()} cores of this machine: worker "
+                                f"processes beyond the cores only add memory and time; give --workers <= {cores()}")
+    return workers
+
+
+def _probe(address, timeout):
+    """The identity of the dask server at ``address``, asked over its own protocol within
+    ``timeout`` seconds in all (connect, handshake and reply: a listener that accepts and never
+    answers, or an HTTP server, fails here instead of hanging the Client). Runs in a thread of
+    its own, so that a caller's running event loop is no obstacle."""
+    import asyncio
+    from concurrent.futures import ThreadPoolExecutor
+
+    from distributed.comm import connect as comm_connect
+
+    async def identity():
+        comm = await comm_connect(address, timeout=timeout)
+        try:
+            await comm.write({"op": "identity", "reply": True})
+            return await comm.read()
+        finally:
+            comm.abort()
+
+    with ThreadPoolExecutor(max_workers=1) as pool:
+        return pool.submit(asyncio.run, asyncio.wait_for(identity(), timeout)).result()
+
+
 def connect(scheduler=None, workers=2):
     """``(client, cluster)``: a Client of the scheduler at ``scheduler`` (cluster None), or of an
-    embedded LocalCluster of ``workers`` processes on 127.0.0.1 without a dashboard. An
-    unreachable address is a GeomechInputError."""
+    embedded LocalCluster of ``workers`` processes (:func:`check_workers`) on 127.0.0.1 without a
+    dashboard, whose workers ignore Ctrl-C (the caller stops them) and print warnings one line
+    each (:func:`dask_setup`). ``scheduler`` is a ``tcp://HOST:PORT`` address, checked to answer as
+    a dask scheduler within :data:`CONNECT_TIMEOUT` seconds: anything else is a
+    GeomechInputError."""
     try:
         from distributed import Client, LocalCluster
     except ImportError:
@@ -73,14 +120,54 @@ def connect(scheduler=None, workers=2):
     if scheduler is not None:
         if not isinstance(scheduler, str) or "://" not in scheduler:
             raise GeomechInputError(f"--scheduler: expected an address like tcp://HOST:8786, got {scheduler!r}")
+        scheme = scheduler.split("://", 1)[0]
+        if scheme != "tcp":
+            raise GeomechInputError(
+                f"--scheduler: {scheme}:// is not supported here, only tcp://HOST:PORT (a tls:// scheduler needs "
+                "certificates, ucx:// the UCX library): connect a distributed.Client yourself and pass it to "
+                "geomech.primitives.generate")
+        try:
+            info = _probe(scheduler, CONNECT_TIMEOUT)
+        except Exception as error:  # noqa: BLE001 (refused, closed, garbled, silent: all mean no scheduler)
+            why = "no answer" if isinstance(error, TimeoutError) else f"{type(error).__name__}: {error}"
+            raise GeomechInputError(f"--scheduler: no dask scheduler answered at {scheduler} within {CONNECT_TIMEOUT:g} "
+                                    f"s ({' '.join(why.split())[:200]}); start one (dask scheduler) or drop "
+                                    "--scheduler for a local cluster") from None
+        if not isinstance(info, dict) or info.get("type") != "Scheduler":
+            what = info.get("type") if isinstance(info, dict) else type(info).__name__
+            raise GeomechInputError(f"--scheduler: {scheduler} answers as a dask {what}, not a scheduler")
         try:
             return Client(scheduler, timeout=CONNECT_TIMEOUT), None
         except (OSError, TimeoutError, ValueError) as error:
             raise GeomechInputError(f"--scheduler: cannot reach a dask scheduler at {scheduler} ({error}); start one "
                                     "(dask scheduler) or drop --scheduler for a local cluster") from None
-    if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
-        raise GeomechInputError(f"--workers: must be an integer >= 1, got {workers!r}")
+    workers = check_workers(workers)
     # no dashboard; the scheduler's small HTTP server (health checks) on a free local port
     cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, host="127.0.0.1",
-                           dashboard_address=None, scheduler_kwargs={"dashboard_address": "127.0.0.1:0"})
+                           dashboard_address=None, scheduler_kwargs={"dashboard_address": "127.0.0.1:0"},
+                           preload=[__name__])
     return Client(cluster), cluster
+
+
+def dask_setup(worker):
+    """Dask's preload hook, run in each worker process of :func:`connect`'s local cluster as it
+    starts (also one the nanny restarts): Ctrl-C from the terminal, which reaches the whole
+    process group, is ignored there (the command stops the cluster itself, instead of ten
+    tracebacks), warnings are one line each, as the command line prints its own, and dask's own
+    records in the worker are errors only, one line each."""
+    import logging
+    import signal
+    import sys
+    import threading
+    import warnings
+
+    from ..cli import OneLineFormatter, show_warning
+
+    if threading.current_thread() is threading.main_thread():
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+    warnings.showwarning = show_warning
+    handler = logging.StreamHandler(sys.stderr)  # the worker's own records: errors only, one line
+    handler.setFormatter(OneLineFormatter("dask worker: "))
+    handler.setLevel(logging.ERROR)
+    logger = logging.getLogger("distributed")
+    logger.handlers, logger.propagate = [handler], False

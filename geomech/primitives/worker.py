@@ -63,6 +63,12 @@ class WorkerProblem:
         # the base's velocity rows of rho (the first three: the base joints come first): world-frame
         # rates for x, y, theta joints, body-frame (vx, vy, omega) for a planar root
         self.world_frame_velocity = system.base_velocity_in_world
+        if not self.can_turn():
+            raise GeomechInputError(
+                f"model: {system.name!r} cannot turn: the yaw rate of its base vanishes for every velocity in D "
+                "(e.g. four wheels that roll without slipping on two fixed axles), so no primitive changes heading "
+                "and the lattice's headings would not connect; model the wheels' slip (type = \"skid_steer\") or "
+                "its steering")
 
     # poses and points of D
     def configuration(self, x, y, yaw) -> np.ndarray:
@@ -86,6 +92,11 @@ class WorkerProblem:
             target = np.array([forward, 0.0, yaw_rate])
         y = np.linalg.lstsq(rho, target, rcond=None)[0]
         return y, float(np.abs(rho @ y - target).max())
+
+    def can_turn(self) -> bool:
+        """Whether some velocity in ``D`` turns the base: the yaw row of ``rho(q)`` is not zero."""
+        q = self.configuration(0.0, 0.0, 0.3)
+        return bool(np.abs(np.asarray(self.system.basis(q), float)[2]).max() > 1e-9)
 
     def can_turn_in_place(self) -> bool:
         q = self.configuration(0.0, 0.0, 0.3)
