@@ -47,7 +47,7 @@ def test_the_compiled_runner_refuses_the_python_backend(paper_ocp):
         compiled.integrate_compiled(paper_ocp, PAPER_Z0, 0.2, 0.05, backend="python")
 
 
-@pytest.mark.parametrize("backend", arguments.BACKENDS)
+@pytest.mark.parametrize("backend", ["compiled", "python"])  # "auto": below, on a cold cache
 def test_batch_backends_equal_separate_runs(paper_ocp, backend):
     Z0 = PAPER_Z0 + 0.05 * np.random.default_rng(3).standard_normal((3, PAPER_Z0.size))
     runs = gm.integrate_batch(paper_ocp, Z0, 0.3, 0.05, "midpoint", backend=backend)

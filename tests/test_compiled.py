@@ -355,7 +355,7 @@ def test_mx_problems_are_refused_with_the_way_out(robots):
 def test_batch_equals_separate_runs(robots, threads):
     ocp, z0, h = robots["sleigh"]
     Z0 = z0 + 0.05 * np.random.default_rng(3).standard_normal((5, z0.size))
-    runs = gm.integrate_batch(ocp, Z0, STEPS * h, h, "stormer-verlet", threads=threads)
+    runs = gm.integrate_batch(ocp, Z0, STEPS * h, h, "stormer-verlet", threads=threads, backend="compiled")
     assert len(runs) == 5
     for b, run in enumerate(runs):
         alone = compiled.integrate_compiled(ocp, Z0[b], STEPS * h, h, "stormer-verlet")
