@@ -6,6 +6,7 @@ import hashlib
 import json
 import logging
 import os
+import shutil
 import subprocess
 import sys
 import textwrap
@@ -625,3 +626,18 @@ def test_a_background_compile_outlives_a_short_process_and_the_next_one_uses_it(
     second = subprocess.run([sys.executable, "-c", _SHORT_RUN], env=env, capture_output=True, text=True, timeout=300)
     assert second.returncode == 0, second.stderr[-3000:]
     assert not [line for line in second.stdout.splitlines() if "compil" in line], second.stdout
+
+
+def test_a_compiler_command_with_words_is_split(tmp_path, monkeypatch):
+    """CC is split as a shell would: CC="env gcc" (as CC="ccache gcc") runs env with gcc as its
+    argument, where the whole string was taken for one program name."""
+    cc = compiled.compiler()
+    if not cc or not shutil.which("env"):
+        pytest.skip("no C compiler")
+    monkeypatch.setenv("GEOMECH_CACHE", str(tmp_path))
+    monkeypatch.setenv("CC", f"env {cc}")
+    monkeypatch.setattr(compiled, "_LOADED", {})
+    assert compiled.settings.compiler_command(compiled.compiler()) == ["env", cc]
+    method = compiled.compiled_method(gm.OptimalControlProblem(gm.models.chaplygin_sleigh(m=1.41)),
+                                      integrators.get("rk4"), "chord")
+    assert method.compiled_now and method.path.is_file()
