@@ -213,13 +213,13 @@ def _system(args):
 def cmd_reproduce(args):
     from .integrate import time_grid
     from .io import check_output_folder
-    from .reproduce import PAPER_Z0, check_settings, reproduce, summary_table
+    from .reproduce import PAPER_Z0, check_settings, methods_to_run, reproduce, summary_table
 
     check_settings(args.h, args.T)
     time_grid(args.T, args.h, state_size=len(PAPER_Z0))
     check_output_folder(args.out)
     print(f"geomech reproduce: Chaplygin sleigh (m = J = 1, a = 0), T = {args.T:g}, h = {args.h:g}, "
-          f"methods: {', '.join(args.methods)}", file=sys.stderr)
+          f"methods: {', '.join(methods_to_run(args.methods, args.replay_method))}", file=sys.stderr)
     progress = _Progress()
     metrics = reproduce(args.out, h=args.h, T=args.T, methods=args.methods, replay_method=args.replay_method,
                         replay=not args.no_replay, progress=progress, log=progress.log)
@@ -353,7 +353,7 @@ def cmd_primitives(args):
 
 def build_parser():
     from . import __version__, integrators
-    from .problem import ROOTS
+    from .problem import MODELS, ROOTS
     from .reproduce import PAPER_METHODS
 
     parser = _Parser(prog="geomech", description="Optimal control of nonholonomic systems with geometric integrators.")
@@ -382,19 +382,26 @@ def build_parser():
                        description="Integrate the PMP equations of a model from a given state with a given method; "
                                    "write trajectory.npz, trajectory.csv, metrics.json, replay.html and "
                                    "manifest.json into --out. Numbers may be multiples of pi (pi/2, -0.5*pi).")
-    p.add_argument("--model", required=True, help="'sleigh', 'rolling-disk' or PATH.urdf (then --constraints)")
-    p.add_argument("--constraints", help="TOML file with [[constraint]] tables (type = 'knife_edge' | 'rolling')")
+    p.add_argument("--model", required=True,
+                   help=f"{', '.join(repr(m) for m in MODELS)} or PATH.urdf (then --constraints)")
+    p.add_argument("--constraints", help="TOML file with [[constraint]] tables (type = 'knife_edge' | 'rolling' | "
+                                         "'skid_steer'), for a URDF model")
     p.add_argument("--root", choices=ROOTS, help="root joint of a URDF model: 'planar' (x, y, heading) or "
                                                  "'free-flyer' (default: the URDF's root is fixed)")
     p.add_argument("--package-dir", action="append", metavar="DIR",
                    help="folder where a URDF's package:// meshes are found (repeatable)")
     p.add_argument("--lock", action="append", metavar="JOINT=VALUE",
                    help="lock a URDF joint at a value, removing it from the model (repeatable)")
-    p.add_argument("--params", help="built-in model parameters, e.g. 'm=2,J=0.5,a=0.3' or 'm=1,r=0.5'")
+    p.add_argument("--params", help="built-in model parameters, NAME=VALUE,...: " + "; ".join(
+        f"{name}: {', '.join(allowed)}" for name, (_, allowed) in MODELS.items()))
     p.add_argument("--q0", required=True, help="initial configuration, comma-separated: nv coordinates "
                                                "(angles for rotations) or Pinocchio's nq numbers")
-    p.add_argument("--y0", help="initial velocity in adapted coordinates (k numbers)")
-    p.add_argument("--qdot0", help="initial velocity qdot (nv numbers; must satisfy the constraints)")
+    p.add_argument("--y0", help="initial velocity in adapted coordinates y (k numbers): the coefficients of qdot in "
+                                "the model's basis of the constrained velocities, qdot = rho(q) y (the sleigh's y = "
+                                "(J thetadot, m times its forward speed)); or give --qdot0")
+    p.add_argument("--qdot0", help="initial joint velocities qdot instead of --y0 (nv numbers, Pinocchio's v: a planar "
+                                   "root's (vx, vy, omega) in its own frame, then one rate per joint); must satisfy "
+                                   "the constraints")
     p.add_argument("--p0", help="initial costates p_q then p_y (N numbers; default zeros)")
     p.add_argument("--T", type=float, default=1.0, help="final time, > 0 (default 1)")
     p.add_argument("--h", type=float, default=0.01, help="time step (default 0.01)")

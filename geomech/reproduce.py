@@ -48,6 +48,16 @@ def _failure_label(failure) -> str:
     return f"{failure['method']}: FAILED{where}"
 
 
+def methods_to_run(methods=PAPER_METHODS, replay_method="midpoint") -> list:
+    """The methods :func:`reproduce` runs: ``methods`` (once each, in order), then those the
+    figures and the replay need that ``methods`` lacks. Unknown names raise here."""
+    methods = list(dict.fromkeys(methods))
+    for name in methods + [replay_method]:
+        integrators.get(name)  # unknown names fail here, before any work
+    needed = {m for fig in FIGURES.values() for m in fig[0]} | {replay_method}
+    return methods + sorted(needed - set(methods))
+
+
 def reproduce(out="geomech-out", h=0.005, T=20.0, methods=PAPER_METHODS, replay_method="midpoint",
               replay=True, progress=None, log=None, backend="compiled") -> dict:
     """Run the paper's experiment and write into ``out``: the four figures (PNG),
@@ -69,11 +79,7 @@ def reproduce(out="geomech-out", h=0.005, T=20.0, methods=PAPER_METHODS, replay_
     the metrics, iteration counts included, do not depend on when a background compile ends.
     Returns the metrics dict, with the trajectories under ``"_runs"``.
     """
-    methods = list(dict.fromkeys(methods))
-    for name in methods + [replay_method]:
-        integrators.get(name)  # unknown names fail here, before any work
-    needed = {m for fig in FIGURES.values() for m in fig[0]} | {replay_method}
-    run_list = methods + sorted(needed - set(methods))
+    run_list = methods_to_run(methods, replay_method)
     z0 = np.array(PAPER_Z0)
     steps = time_grid(T, h, state_size=z0.size).size - 1
     with OutputFolder(out, "reproduce") as folder:

@@ -156,3 +156,30 @@ def test_bad_urdf_options_give_one_line(tmp_path, capsys, extra, fragment):
     err = [line for line in capsys.readouterr().err.strip().splitlines()
            if not line.startswith("geomech: warning: constraint rows")]  # two wheels: a dependent row
     assert len(err) == 1 and fragment in err[-1], err
+
+
+def test_help_names_the_models_constraints_and_velocities():
+    """The help a newcomer reads: every built-in model, every constraint type, what --y0 is and
+    that --qdot0 is its alternative; the primitives' --scheduler and --workers bounds."""
+    from geomech.cli import build_parser
+    from geomech.primitives.solve import cores
+
+    sub = next(a for a in build_parser()._actions if a.dest == "command").choices
+    simulate, primitives = sub["simulate"].format_help(), sub["primitives"].format_help()
+    flat = " ".join(simulate.split())
+    for fragment in ("'sleigh', 'rolling-disk', 'diff-drive' or PATH.urdf", "'skid_steer'", "--qdot0",
+                     "qdot = rho(q) y", "instead of --y0", "diff-drive: base_mass, wheel_mass, radius, track"):
+        assert fragment in flat, fragment
+    flat = " ".join(primitives.split())
+    assert "tcp://HOST:PORT" in flat and f"1 to the cores of this machine ({cores()})" in flat
+
+
+def test_reproduce_header_lists_every_method_it_runs(tmp_path, capsys):
+    """The header names the methods that run (the figures' too), as metrics.json records them."""
+    out = tmp_path / "out"
+    assert main(["reproduce", "--out", str(out), "--T", "0.05", "--h", "0.01", "--methods", "rk4",
+                 "--no-replay"]) == 0
+    header = capsys.readouterr().err.splitlines()[0]
+    listed = header.split("methods: ", 1)[1].split(", ")
+    assert listed == json.loads((out / "metrics.json").read_text())["settings"]["methods"]
+    assert listed[0] == "rk4" and "stormer-verlet-reversed" in listed and len(listed) == 6
