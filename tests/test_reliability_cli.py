@@ -473,29 +473,33 @@ def test_pi_strings_in_flags(tmp_path):
 
 
 # -- 5. Python 3.10: tomli where tomllib is missing ----------------------------------------------
-def test_problem_files_without_tomllib():
-    pytest.importorskip("tomli")
-    code = textwrap.dedent("""
-        import sys
-        sys.modules["tomllib"] = None  # as on Python 3.10
-        import geomech.problem as problem
-        assert problem.tomllib.__name__ == "tomli", problem.tomllib
-        bvp, options = problem.load_problem("examples/park.toml")
-        assert bvp.T == 4.0 and options["h"] == 0.05
-        from geomech.cli import main
-        sys.exit(main(["simulate", "--model", sys.argv[1], "--constraints", sys.argv[2], "--q0", "0,0,0",
-                       "--qdot0", "1,0,0.5", "--T", "0.05", "--h", "0.05", "--out", sys.argv[3], "--no-replay"]))
-    """)
-    constraints = ROOT / "tests" / "_tomli_constraints.toml"
-    out = Path(os.environ.get("TMPDIR", "/tmp")) / f"geomech-tomli-{os.getpid()}"
-    try:
-        constraints.write_text('[[constraint]]\ntype = "knife_edge"\nframe = "blade"\naxis = "-y"\n')
-        res = subprocess.run([sys.executable, "-c", code, SLEIGH_URDF, str(constraints), str(out)],
-                             capture_output=True, text=True, timeout=300, cwd=ROOT)
-        assert res.returncode == 0, res.stderr
-    finally:
-        constraints.unlink(missing_ok=True)
-        subprocess.run(["rm", "-rf", str(out)], check=True)
+@pytest.mark.skipif(sys.version_info >= (3, 11), reason="tomllib is in the standard library from Python 3.11: "
+                    "tomli is needed, and this test runs, on Python 3.10 (.ci/run's 3.10 leg)")
+def test_toml_files_are_read_by_tomli_where_tomllib_is_missing(tmp_path):
+    """On Python 3.10 (no tomllib) every TOML file geomech reads goes through tomli, a dependency
+    there (pyproject: tomli>=2; python_version < '3.11'): a problem file, a constraints file and a
+    primitives config. Not skipped where tomli is needed: without it, importing geomech.problem
+    fails and so does this test."""
+    import geomech.problem as problem
+    from geomech.primitives import load_config
+
+    assert problem.tomllib.__name__ == "tomli", problem.tomllib
+    bvp, options = problem.load_problem(ROOT / "examples" / "park.toml")
+    assert bvp.T == 4.0 and options["h"] == 0.05
+    assert load_config(ROOT / "examples" / "primitives_sleigh.toml")["num_of_headings"] == 16
+    constraints = tmp_path / "constraints.toml"
+    constraints.write_text('[[constraint]]\ntype = "knife_edge"\nframe = "blade"\naxis = "-y"\n')
+    assert main(["simulate", "--model", SLEIGH_URDF, "--constraints", str(constraints), "--q0", "0,0,0",
+                 "--qdot0", "1,0,0.5", "--T", "0.05", "--h", "0.05", "--out", str(tmp_path / "out"),
+                 "--no-replay"]) == 0
+    with pytest.raises(GeomechInputError, match="not valid TOML"):
+        problem.read_toml(_bad_toml(tmp_path), "file", "problem file")
+
+
+def _bad_toml(tmp_path):
+    path = tmp_path / "bad.toml"
+    path.write_text("T = = 2\n")
+    return path
 
 
 # -- 6. the geomech logger on stderr --------------------------------------------------------------
