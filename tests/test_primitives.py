@@ -705,3 +705,22 @@ def test_a_sleigh_with_a_rotor_cruises_along_any_heading(tmp_path):
     end = problem.poses(np.array(data["z"])[:, :system.nq])[-1]
     H = P.heading_angles(8)
     np.testing.assert_allclose(end, [key[1] * RES, key[2] * RES, H[1] + lattice.wrap(H[key[3]] - H[1])], atol=1e-9)
+
+
+def test_the_documented_python_block_runs_as_written(tmp_path):
+    """docs/primitives.md's Python block, run as a script (its workers re-import it: the
+    __main__ guard is what lets them), builds and publishes the example library."""
+    import re
+    import subprocess
+    import sys
+
+    root = Path(__file__).resolve().parent.parent
+    block = re.search(r"```python\n(.*?)```", (root / "docs" / "primitives.md").read_text(), re.S).group(1)
+    assert 'if __name__ == "__main__":' in block
+    (tmp_path / "examples").symlink_to(root / "examples")
+    script = tmp_path / "build_lattice.py"
+    script.write_text(block)
+    res = subprocess.run([sys.executable, str(script)], cwd=tmp_path, capture_output=True, text=True, timeout=600)
+    assert res.returncode == 0, res.stderr[-3000:]
+    doc = json.loads((tmp_path / "lattice" / "output.json").read_text())
+    assert doc["lattice_metadata"]["num_of_headings"] == 16 and (tmp_path / "lattice" / "manifest.json").is_file()
