@@ -19,50 +19,22 @@ def disk():
                                            root_joint="free-flyer")
 
 
-# a small RC car (1:10 scale): wheelbase 0.26 m, track 0.18 m, wheels of radius 0.05 m; two
-# steering hinges about z carry the front wheels
+# models/rc_car.urdf, a small RC car (1:10 scale): wheelbase 0.26 m, track 0.18 m, wheels of radius
+# 0.05 m; two steering hinges about z carry the front wheels
 L_CAR, T_CAR, R_CAR = 0.26, 0.18, 0.05
 
 
 def _car_urdf():
-    def wheel(name):
-        return (f'<link name="{name}"><inertial><origin xyz="0 0 0"/><mass value="0.05"/>'
-                '<inertia ixx="3.5e-5" ixy="0" ixz="0" iyy="6.25e-5" iyz="0" izz="3.5e-5"/></inertial>'
-                f'<collision><origin xyz="0 0 0" rpy="1.5707963267948966 0 0"/><geometry><cylinder radius="{R_CAR}" '
-                'length="0.04"/></geometry></collision></link>')
-
-    def knuckle(name):
-        return (f'<link name="{name}"><inertial><origin xyz="0 0 0"/><mass value="0.02"/>'
-                '<inertia ixx="2e-6" ixy="0" ixz="0" iyy="2e-6" iyz="0" izz="2e-6"/></inertial></link>')
-
-    def joint(name, kind, parent, child, xyz, axis, limit=""):
-        return (f'<joint name="{name}" type="{kind}"><parent link="{parent}"/><child link="{child}"/>'
-                f'<origin xyz="{xyz}"/><axis xyz="{axis}"/>{limit}</joint>')
-
-    limit = '<limit lower="-0.6" upper="0.6" effort="1" velocity="5"/>'
-    return "".join([
-        '<?xml version="1.0"?><robot name="rc_car"><link name="base_link"><inertial>'
-        f'<origin xyz="{L_CAR / 2} 0 0.02"/><mass value="1.5"/>'
-        '<inertia ixx="0.004" ixy="0" ixz="0" iyy="0.01" iyz="0" izz="0.012"/></inertial></link>',
-        *[wheel(f"{a}_{s}_wheel") for a in ("rear", "front") for s in ("left", "right")],
-        knuckle("front_left_knuckle"), knuckle("front_right_knuckle"),
-        joint("rear_left", "continuous", "base_link", "rear_left_wheel", f"0 {T_CAR / 2} 0", "0 1 0"),
-        joint("rear_right", "continuous", "base_link", "rear_right_wheel", f"0 {-T_CAR / 2} 0", "0 1 0"),
-        joint("steer_left", "revolute", "base_link", "front_left_knuckle", f"{L_CAR} {T_CAR / 2} 0", "0 0 1", limit),
-        joint("steer_right", "revolute", "base_link", "front_right_knuckle", f"{L_CAR} {-T_CAR / 2} 0", "0 0 1", limit),
-        joint("front_left", "continuous", "front_left_knuckle", "front_left_wheel", "0 0 0", "0 1 0"),
-        joint("front_right", "continuous", "front_right_knuckle", "front_right_wheel", "0 0 0", "0 1 0"),
-        "</robot>"])
+    """The RC car's URDF text (tests/test_simulate.py writes it where it needs it)."""
+    return gm.models.model_path("rc_car.urdf").read_text()
 
 
 WHEELS = ("rear_left_wheel", "rear_right_wheel", "front_left_wheel", "front_right_wheel")
 
 
 @pytest.fixture(scope="module")
-def car_urdf(tmp_path_factory):
-    path = tmp_path_factory.mktemp("car") / "rc_car.urdf"
-    path.write_text(_car_urdf())
-    return path
+def car_urdf():
+    return gm.models.model_path("rc_car.urdf")
 
 
 @pytest.fixture(scope="module")
@@ -311,6 +283,11 @@ def test_ackermann_car_shoots_to_a_pose(car):
     joints = {j.name: j for j in car.robot.joints}
     left, right = (tr.q[:, joints[n].idx_q] for n in ("steer_left", "steer_right"))
     assert np.abs(left).max() > 0.05  # it steered
+    # along the turn: yaw rate = v tan(delta) / wheelbase, cot(delta) = (cot(delta_l) + cot(delta_r)) / 2
+    turning = np.abs(left) > 1e-3
+    delta = np.arctan(2 / (1 / np.tan(left[turning]) + 1 / np.tan(right[turning])))
+    V = np.array([car.velocity(q, y) for q, y in zip(tr.q[turning], tr.y[turning])])
+    np.testing.assert_allclose(V[:, 2], V[:, 0] * np.tan(delta) / L_CAR, rtol=1e-9, atol=1e-14)
 
 
 def test_lifted_steps_are_symplectic_on_the_manifold(disk):
