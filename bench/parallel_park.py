@@ -50,16 +50,29 @@ def geomech_problem(system):
                                    (system.configuration([0, SIDEWAYS, 0, 0]), np.zeros(2)), DURATION)
 
 
-def run_geomech(system, h):
+def run_geomech(system, h, backend):
+    """One gm.solve on a fresh problem: its numbers, wall and CPU seconds (build included)."""
     bvp = geomech_problem(system)
     wall, cpu = time.perf_counter(), time.process_time()
-    sol = gm.solve(bvp, h=h, solver="direct")
+    sol = gm.solve(bvp, h=h, solver="direct", backend=backend)
     wall, cpu = time.perf_counter() - wall, time.process_time() - cpu
     return {"objective": 2 * sol.cost, "success": sol.success, "wall": wall, "cpu": cpu,
             "build": sol.build_seconds, "iterations": sol.iterations, "violation": sol.max_bound_violation,
             "phi_d": float(np.abs(sol.trajectory.phi_d()).max()), "residual": sol.residual,
             "F": float(np.abs(sol.u[:, 0]).max()), "T": float(np.abs(sol.u[:, 1]).max()),
             "delta": float(np.abs(sol.trajectory.q[:, 4]).max()), "message": sol.message}
+
+
+def run_geomech_both(system, h):
+    """The virtual machine's solve, then the compiled library's: compiled once (its seconds are the
+    build of the 'compiled' row), then a solve of a fresh problem that loads it from the cache."""
+    vm = run_geomech(system, h, "python")
+    first = time.perf_counter()
+    run_geomech(system, h, "compiled")  # compiles (or finds the library cached by an earlier run)
+    compile_seconds = time.perf_counter() - first
+    warm = run_geomech(system, h, "auto")
+    warm["build"] = compile_seconds
+    return vm, warm
 
 
 def opty_problem(num_nodes):
@@ -141,10 +154,11 @@ def main(argv=None):
     hs = (1.0, 0.5) if args.quick else (1.0, 0.5, 0.25, 0.2, 0.125)
     nodes = (121,) if args.quick else (121, 501)
     rows, results = [], {}
+    compiled = {}
     for basis in ("automatic", "closed-form"):
         system = geomech_car(basis)
         for h in hs:
-            results[(basis, h)] = run_geomech(system, h)
+            results[(basis, h)], compiled[(basis, h)] = run_geomech_both(system, h)
     try:
         import opty  # noqa: F401
         peers = {n: run_opty(n) for n in nodes}
@@ -155,8 +169,10 @@ def main(argv=None):
     # the converged value: Richardson extrapolation of the midpoint's O(h^2) error from h and h / 2
     pair = [h for h in hs if h / 2 in hs][-1]
     converged = (4 * results[("automatic", pair / 2)]["objective"] - results[("automatic", pair)]["objective"]) / 3
-    for (basis, h), r in results.items():
-        rows.append([f"geomech midpoint, {basis} basis", f"h = {h:g} ({int(round(DURATION / h))} steps)",
+    labelled = [((basis, h, "virtual machine"), r) for (basis, h), r in results.items()]
+    labelled += [((basis, h, "compiled"), r) for (basis, h), r in compiled.items()]
+    for (basis, h, how), r in labelled:
+        rows.append([f"geomech midpoint, {basis} basis, {how}", f"h = {h:g} ({int(round(DURATION / h))} steps)",
                      f"{r['objective']:.1f}", f"{100 * (r['objective'] / converged - 1):+.3f} %", f"{r['wall']:.2f}",
                      f"{r['cpu']:.2f}", f"{r['build']:.2f}", r["iterations"], f"{r['violation']:.1e}",
                      f"{r['F']:.1f} / {r['T']:.1f} / {np.rad2deg(r['delta']):.2f}", "yes" if r["success"] else "NO"])
@@ -165,16 +181,21 @@ def main(argv=None):
                      f"{100 * (r['objective'] / converged - 1):+.3f} %", f"{r['wall']:.2f}", f"{r['cpu']:.2f}",
                      f"{r['build']:.1f}", "-", f"{r['violation']:.1e}",
                      f"{r['F']:.1f} / {r['T']:.1f} / {np.rad2deg(r['delta']):.2f}", "yes" if r["success"] else "NO"])
-    print(table(["solver", "grid", "int F^2 + T^2", "vs converged", "wall s", "CPU s", "build s", "iterations",
+    print(table(["solver", "grid", "int F^2 + T^2", "vs converged", "wall s", "CPU s", "build / compile s", "iterations",
                  "worst bound violation", "max F N / T N m / delta deg", "success"], rows))
     print(f"converged value {converged:.1f}: Richardson from geomech at h = {pair:g} and {pair / 2:g} "
           f"(automatic basis); geomech's objective by h: {', '.join(f'{v:.1f}' for v in auto)}")
     if 121 in peers:
-        within = [(h, results[(b, h)]) for b in ("automatic", "closed-form") for h in hs
-                  if abs(results[(b, h)]["objective"] / converged - 1) < 1e-3]
-        for h, r in within:
-            print(f"within 0.1 % at h = {h:g}: {r['wall']:.2f} s wall ({r['cpu']:.2f} s CPU) against opty's 121-node "
-                  f"solve {peers[121]['wall']:.2f} s ({peers[121]['cpu']:.2f} s CPU): ratio {r['wall'] / peers[121]['wall']:.2f}")
+        for how, table_ in (("virtual machine", results), ("compiled", compiled)):
+            for b in ("automatic", "closed-form"):
+                within = [h for h in hs if abs(table_[(b, h)]["objective"] / converged - 1) < 1e-3]
+                if not within:
+                    continue
+                h = within[0]  # the coarsest step within 0.1 %
+                r = table_[(b, h)]
+                print(f"{b} basis, {how}: within 0.1 % from h = {h:g}, {r['wall']:.2f} s wall ({r['cpu']:.2f} s CPU) "
+                      f"against opty's 121-node solve {peers[121]['wall']:.2f} s ({peers[121]['cpu']:.2f} s CPU): "
+                      f"ratios {r['wall'] / peers[121]['wall']:.2f} wall, {r['cpu'] / peers[121]['cpu']:.2f} CPU")
     print(f"load after the run: {os.getloadavg()[0]:.1f}")
     return 0
 

@@ -54,15 +54,17 @@ def _state_bounds(system):
     return [b.describe() for b in system.limits.bounds if b.kind != "control"]
 
 
-def solve(bvp, method="midpoint", h=0.05, solver="auto", *, guess=None, ipopt_options=None, **shooting):
+def solve(bvp, method="midpoint", h=0.05, solver="auto", *, backend="auto", guess=None, ipopt_options=None,
+          **shooting):
     """Solve ``bvp`` (a :class:`~geomech.shooting.BoundaryValueProblem`) with step ``h``.
 
     ``method``: the discretization (``"midpoint"``, the chart midpoint map, for the direct
     method; any registered integrator for shooting). ``solver``: ``"auto"``, ``"direct"`` or
     ``"shooting"`` (see the module docstring). ``guess``: a trajectory or a solution to start the
     direct method from. ``ipopt_options``: the direct method's IPOPT options. Other keyword
-    arguments go to :func:`geomech.shoot` (``segments``, ``p0``, ``tol``, ``max_iter``, ``backend``,
-    ...). Returns a :class:`~geomech.solution.Solution` whose ``solver`` says which ran.
+    arguments go to :func:`geomech.shoot` (``segments``, ``p0``, ``tol``, ``max_iter``, ...).
+    ``backend``: ``"auto"``, ``"compiled"`` or ``"python"`` (:mod:`geomech.arguments`), for either
+    solver. Returns a :class:`~geomech.solution.Solution` whose ``solver`` says which ran.
     """
     if not isinstance(bvp, BoundaryValueProblem):
         raise GeomechInputError(f"bvp must be a BoundaryValueProblem, got {type(bvp).__name__}")
@@ -83,7 +85,7 @@ def solve(bvp, method="midpoint", h=0.05, solver="auto", *, guess=None, ipopt_op
         if method not in ("midpoint", "chart-midpoint"):
             raise GeomechInputError(f"the direct method transcribes with the chart midpoint map (method='midpoint'); "
                                     f"method={method!r} is for solver='shooting'")
-        result = solve_direct(bvp, h, guess=guess, ipopt_options=ipopt_options)
+        result = solve_direct(bvp, h, guess=guess, ipopt_options=ipopt_options, backend=backend)
     else:
         if states:
             raise GeomechInputError(
@@ -91,7 +93,7 @@ def solve(bvp, method="midpoint", h=0.05, solver="auto", *, guess=None, ipopt_op
                 "boundary arc): use solver='direct' (or 'auto'), or remove them (limits={name: None})")
         if guess is not None or ipopt_options is not None:
             raise GeomechInputError("guess and ipopt_options are options of the direct method; shooting takes p0")
-        result = _shoot(bvp, method, h, shooting)
+        result = _shoot(bvp, method, h, {**shooting, "backend": backend})
     result.message = f"{why}{result.message}"
     return result
 
@@ -103,7 +105,7 @@ def _shoot(bvp, method, h, options):
         return shoot(bvp, method, h, **options)
     clock = time.perf_counter()
     if options.get("p0") is None:
-        warm = solve_direct(bvp, h)
+        warm = solve_direct(bvp, h, backend=options["backend"])
         options = {**options, "p0": warm.p0}
         start = "the costates of the bounded direct solution" if warm.success else "the costates of a failed direct solve"
     else:

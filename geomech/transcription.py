@@ -32,8 +32,11 @@ from types import MappingProxyType
 import casadi as ca
 import numpy as np
 
+from . import nlp_library
+from .arguments import backend as check_backend
 from .arguments import time_grid
 from .checks import positive_real
+from .compiled.build import CompilerUnavailable
 from .errors import GeomechInputError
 from .forced import forced_kernels
 from .simulate import SimulatedTrajectory, _midpoints, _States
@@ -55,14 +58,17 @@ class Transcription:
     (equal steps: ``h`` is rounded down so that ``T / h`` is whole), built once and solved from
     any guess (:meth:`solve`). ``ipopt_options`` override :data:`DEFAULT_IPOPT_OPTIONS`.
 
-    ``expand``: False (default) keeps the NLP a graph of the one step function mapped over the
-    steps, whose derivatives casadi takes step by step: built in ~0.1 s, its Hessian about twice
-    as slow to evaluate as the expanded one; True expands it into one scalar graph (seconds to
-    build for a few hundred steps, faster iterations): for problems solved many times. Measured on
-    the parallel-parking car at h = 0.25 (120 steps, 33 iterations): 0.1 s + 1.47 s CPU against
-    3.5 s + 0.66 s."""
+    ``backend``: ``"auto"`` (default) solves with the NLP's compiled library where the cache holds
+    it (:mod:`geomech.nlp_library`), else in casadi's virtual machine; once the solves of one NLP
+    shape (the system, the number of steps, the free joints and bounded speeds; not the goal, the
+    horizon or the bounds' values) have taken ``nlp_library.COMPILE_AFTER_SECONDS`` in this process,
+    its library compiles in the background for the solves that follow (rent or buy);
+    ``"compiled"`` compiles first and waits; ``"python"`` never compiles. Measured on the parallel-parking car at
+    h = 0.25 (120 steps, 33 IPOPT iterations, load 8): 0.43 s CPU in the virtual machine, 0.13 s
+    compiled; the library (2.3 MB of C) compiles in 16 s at -O1.
+    """
 
-    def __init__(self, bvp, h, ipopt_options=None, expand=False):
+    def __init__(self, bvp, h, ipopt_options=None, backend="auto"):
         ocp, system = bvp.ocp, bvp.system
         if system.h:
             raise GeomechInputError(
@@ -73,6 +79,7 @@ class Transcription:
         time_grid(bvp.T, bvp.T / steps)  # the size checks of every time loop
         if ipopt_options is not None and not isinstance(ipopt_options, Mapping):
             raise GeomechInputError(f"ipopt_options must be a mapping of IPOPT options, got {ipopt_options!r}")
+        self.backend = check_backend(backend, "the direct method")
         self.bvp, self.ocp, self.system = bvp, ocp, system
         self.M, self.h = steps, bvp.T / steps
         self.t = np.linspace(0.0, bvp.T, steps + 1)
@@ -82,28 +89,28 @@ class Transcription:
         limits.check_state(q_start, v_start, "start")
         limits.check_state(np.where(_free_configuration(bvp), 0.0, q_goal), np.where(bvp.free_velocities, 0.0, v_goal),
                            "goal")
-        self.expand = bool(expand)
         self.options = dict(DEFAULT_IPOPT_OPTIONS)
         self.options.update(dict(ipopt_options or {}))
+        self._p = np.concatenate([bvp.goal, [self.h]])
         clock = time.perf_counter()
         self._build()
         self.build_seconds = time.perf_counter() - clock
 
     # -- the NLP ------------------------------------------------------------------------
     def _step_function(self):
-        """``(q0, y0, w, u, q1, y1) -> (equations (nv + k + nq,), cost)`` of one step, SX."""
-        system, ocp, h = self.system, self.ocp, self.h
+        """``(q0, y0, w, u, q1, y1, h) -> (equations (nv + k + nq,), cost)`` of one step, SX."""
+        system, ocp = self.system, self.ocp
         space, q = system.space, system.robot.q
         nq, nv, k, m = system.nq, system.nv, system.k, system.m
-        q0, y0, w, u, q1, y1 = (ca.SX.sym(s, n) for s, n in (("q0", nq), ("y0", k), ("w", nv), ("u", m),
-                                                              ("q1", nq), ("y1", k)))
+        q0, y0, w, u, q1, y1, h = (ca.SX.sym(s, n) for s, n in (("q0", nq), ("y0", k), ("w", nv), ("u", m),
+                                                                 ("q1", nq), ("y1", k), ("h", 1)))
         move = (lambda a, b: a + b) if space.vector_space else space.integrate_expr  # noqa: E731
         q_mid, y_mid = move(q0, w / 2), (y0 + y1) / 2
         at_mid = ca.Function("at_mid", [q, system.y, system.u], [system.distribution.rho @ system.y,
                                                                   system.F + system.B @ system.u])
         v_mid, ydot = at_mid(q_mid, y_mid, u)
         equations = ca.vertcat(w - h * v_mid, y1 - y0 - h * ydot, q1 - move(q0, w))
-        return ca.Function("step", [q0, y0, w, u, q1, y1], [equations, h * ocp.cost_fn(q_mid, y_mid, u)])
+        return ca.Function("step", [q0, y0, w, u, q1, y1, h], [equations, h * ocp.cost_fn(q_mid, y_mid, u)])
 
     def _build(self):
         system, bvp, M = self.system, self.bvp, self.M
@@ -113,15 +120,15 @@ class Transcription:
         for name, (rows, cols) in sizes.items():
             self._slices[name] = (offset, rows, cols)
             offset += rows * cols
-        x = ca.MX.sym("x", offset)
+        x, p = ca.MX.sym("x", offset), ca.MX.sym("p", nq + k + 1)  # p: the goal (q, y) and the step h
         Q, Y, W, U = (self._block(x, name) for name in sizes)
-        equations, costs = self._step_function().map(M, "serial")(Q[:, :-1], Y[:, :-1], W, U, Q[:, 1:], Y[:, 1:])
+        equations, costs = self._step_function().map(M, "serial")(Q[:, :-1], Y[:, :-1], W, U, Q[:, 1:], Y[:, 1:],
+                                                                  ca.repmat(p[-1], 1, M))
         space = system.space
-        qs = ca.SX.sym("q", nq)
-        goal_q = bvp.goal[:nq]
-        miss = ca.Function("miss", [qs], [space.difference_expr(ca.DM(goal_q), qs)])(Q[:, -1])
+        qa, qb = ca.SX.sym("qa", nq), ca.SX.sym("qb", nq)
+        miss = ca.Function("miss", [qa, qb], [space.difference_expr(qa, qb)])(p[:nq], Q[:, -1])
         keep = np.flatnonzero(~bvp.free_velocities)
-        boundary = ca.vertcat(miss[keep.tolist()], Y[:, -1] - bvp.goal[nq:])
+        boundary = ca.vertcat(miss[keep.tolist()], Y[:, -1] - p[nq:nq + k])
         speeds = [b for b in system.limits.of("velocity")]
         g = [ca.vec(equations), boundary]
         lbg = [np.zeros(equations.numel()), np.zeros(boundary.numel())]
@@ -135,12 +142,21 @@ class Transcription:
             ubg.append(np.tile([b.upper for b in speeds], M + 1))
         self._lbg, self._ubg = np.concatenate(lbg), np.concatenate(ubg)
         self._n_equations = equations.numel() + boundary.numel()
-        nlp = {"x": x, "f": ca.sum2(costs), "g": ca.vertcat(*g)}
-        self._g_fn = ca.Function("g", [x], [nlp["g"]])
-        self.solver = ca.nlpsol("geomech_direct", "ipopt", nlp,
-                                {"expand": self.expand, "print_time": False, "error_on_fail": False,
-                                 "show_eval_warnings": False,
-                                 "ipopt": self.options})
+        nlp = {"x": x, "p": p, "f": ca.sum2(costs), "g": ca.vertcat(*g)}
+        self._g_fn = ca.Function("g", [x, p], [nlp["g"]])
+        self._solver_options = options = {"print_time": False, "error_on_fail": False, "show_eval_warnings": False,
+                                          "ipopt": self.options}
+        self._oracle = ca.Function("nlp", [x, p], [nlp["f"], nlp["g"]], ["x", "p"], ["f", "g"])
+        self.key = nlp_library.library_key(self._oracle)
+        self.compiled = False
+        if self.backend != "python":
+            self.solver = nlp_library.load(self.key, options)
+            self.compiled = self.solver is not None
+        if not self.compiled:
+            self.solver = ca.nlpsol("geomech_direct", "ipopt", nlp, options)
+            if self.backend == "compiled":
+                nlp_library.build(self.solver, self._oracle, self.key, background=False)
+                self.solver, self.compiled = nlp_library.load(self.key, options), True
         self._lbx, self._ubx = self._variable_bounds(offset)
 
     def _block(self, x, name):
@@ -236,9 +252,18 @@ class Transcription:
         """IPOPT from the unknowns ``x0``: ``(x, stats, seconds, pushing)``, ``pushing`` the
         descriptions of the bounds whose multipliers at IPOPT's last iterate do not vanish (the
         bounds that hold the solution, or a failed iterate, where it is)."""
+        if self.backend == "auto" and not self.compiled:  # the library a background compile left meanwhile
+            loaded = nlp_library.load(self.key, self._solver_options)
+            if loaded is not None:
+                self.solver, self.compiled = loaded, True
         clock = time.perf_counter()
-        out = self.solver(x0=x0, lbx=self._lbx, ubx=self._ubx, lbg=self._lbg, ubg=self._ubg)
+        out = self.solver(x0=x0, p=self._p, lbx=self._lbx, ubx=self._ubx, lbg=self._lbg, ubg=self._ubg)
         seconds = time.perf_counter() - clock
+        if self.backend == "auto" and not self.compiled and nlp_library.worth_compiling(self.key, seconds):
+            try:
+                nlp_library.build(self.solver, self._oracle, self.key, background=True)
+            except CompilerUnavailable:
+                pass  # the virtual machine goes on
         x, stats = np.array(out["x"]).ravel(), self.solver.stats()
         lam_x = np.array(out["lam_x"]).ravel()
         self.last_costates = self._costates(lam_x)
@@ -258,7 +283,7 @@ class Transcription:
 
     def infeasibility(self, x) -> float:
         """The largest violation of the NLP's constraints (equations and speed bounds) at ``x``."""
-        g = np.array(self._g_fn(x)).ravel()
+        g = np.array(self._g_fn(x, self._p)).ravel()
         return float(max(np.max(self._lbg - g, initial=0.0), np.max(g - self._ubg, initial=0.0)))
 
     def _pushing(self, lam_x, lam_g):
@@ -324,7 +349,7 @@ def _interpolate(system, t, q, s):
 GUESS_BUMP = 0.5
 
 
-def solve_direct(bvp, h, guess=None, ipopt_options=None):
+def solve_direct(bvp, h, guess=None, ipopt_options=None, backend="auto"):
     """Solve ``bvp`` by the transcription of the module docstring with step ``h``:
     a :class:`~geomech.solution.TranscriptionSolution`.
 
@@ -333,14 +358,15 @@ def solve_direct(bvp, h, guess=None, ipopt_options=None):
     ``GUESS_BUMP sin(pi t / T)`` along each direction of the basis of ``D`` at the start, both
     ways, tried in turn until IPOPT succeeds; the bent ones first where the displacement to the
     goal lies mostly outside ``D`` (a sideways parking move, whose straight line IPOPT finds
-    infeasible). The NLP is built once per problem, step and options and kept on ``bvp``.
+    infeasible). The NLP is built once per problem, step and options and kept on ``bvp``;
+    ``backend`` as for :class:`Transcription` (the compiled library where it pays).
     """
     clock = time.perf_counter()
     cache = bvp.__dict__.setdefault("_transcriptions", {})
-    key = (float(h), tuple(sorted((dict(ipopt_options or {})).items())))
+    key = (float(h), tuple(sorted((dict(ipopt_options or {})).items())), backend)
     built = key in cache
     if not built:
-        cache[key] = Transcription(bvp, h, ipopt_options)
+        cache[key] = Transcription(bvp, h, ipopt_options, backend)
     problem = cache[key]
     system = problem.system
     if guess is not None:

@@ -146,3 +146,23 @@ def test_multipliers_are_the_shooting_costates():
     assert shot.success and shot.iterations <= 6
     assert np.abs(shot.p0 - p0).max() < 1e-12 * np.abs(p0).max()
     assert np.abs(shot.trajectory.q - direct.trajectory.q).max() < 1e-9
+
+
+def test_the_compiled_nlp_is_the_same_nlp(car, tmp_path, monkeypatch):
+    """backend='compiled' compiles casadi's C of IPOPT's functions and caches it by the NLP's
+    digest: the same iterates as the virtual machine; 'auto' then loads it for another goal and
+    horizon of the same shape; a library that does not match its sha256 record is not loaded."""
+    from geomech import nlp_library
+
+    monkeypatch.setenv("GEOMECH_CACHE", str(tmp_path))
+    python = solve_direct(parking(car), 2.0, backend="python")
+    compiled = solve_direct(parking(car), 2.0, backend="compiled")
+    assert compiled.success and compiled.iterations == python.iterations
+    np.testing.assert_allclose(compiled.trajectory.z, python.trajectory.z, rtol=0, atol=1e-10)
+    other = parking(car, T=20.0, sideways=1.5)
+    again = solve_direct(other, 20.0 / 15, backend="auto")
+    problem = next(iter(other._transcriptions.values()))
+    assert problem.compiled and again.success
+    path = nlp_library.library_path(problem.key)
+    path.write_bytes(path.read_bytes()[:-10])  # truncated
+    assert nlp_library.load(problem.key, {}) is None
