@@ -92,11 +92,12 @@ def _record_path(path: Path) -> Path:
 STALE_BUILD_SECONDS = 6 * 3600
 
 
-def _compile(units, cc: str, path: Path, background=False, started=None) -> bytes:
+def _compile(units, cc: str, path: Path, background=False, started=None, flags=(), libraries=()) -> bytes:
     """Compile the translation units ``units`` (``[(file name, C, level), ...]``, in parallel on
     up to the CPU count; ``background``: on one CPU fewer, at a lower priority, ``nice``) and link
     them into the library ``path``; returns the library's bytes. ``started``: the compile process
-    :func:`start_compile` started for it (else it is started here).
+    :func:`start_compile` started for it (else it is started here, with ``flags`` added to each
+    compile and ``libraries`` to the link, as in :func:`start_compile`).
 
     The compilers run in a compile process of their own (:mod:`geomech.compiled.worker`, its own
     session and process group) that installs the library into the cache atomically. A foreground
@@ -104,7 +105,7 @@ def _compile(units, cc: str, path: Path, background=False, started=None) -> byte
     worker itself if this process dies); a background compile (``background``) goes on after this
     process exits, and the next process finds the library in the cache (or the compile still
     running, see :func:`running_build`)."""
-    proc, tmp = started or start_compile(units, cc, path, background)
+    proc, tmp = started or start_compile(units, cc, path, background, flags, libraries)
     try:
         code = proc.wait()
     except BaseException:  # interrupted: stop the compile process and its compilers
@@ -126,9 +127,11 @@ def _compile(units, cc: str, path: Path, background=False, started=None) -> byte
         raise CompilerUnavailable(f"cannot read the compiled library {path} ({exc})") from None
 
 
-def start_compile(units, cc: str, path: Path, background=False):
+def start_compile(units, cc: str, path: Path, background=False, flags=(), libraries=()):
     """Write ``units`` into a new build folder of the cache and start the compile process on it
-    (after removing stale build folders, :func:`clean_stale_builds`): ``(process, folder)``."""
+    (after removing stale build folders, :func:`clean_stale_builds`): ``(process, folder)``.
+    ``flags`` are added to each compile (include paths), ``libraries`` to the link (``-L``, ``-l``,
+    ``-Wl,-rpath,...``); the defaults add nothing."""
     directory = path.parent
     command = compiler_command(cc)
     try:
@@ -139,12 +142,13 @@ def start_compile(units, cc: str, path: Path, background=False):
             (tmp / name).write_text(text)
         if len(units) == 1:
             name, _, level = units[0]
-            batches = [[[*command, level, *settings.CFLAGS, "-shared", name, "-o", "gm.so", "-lm"]]]
+            batches = [[[*command, level, *settings.CFLAGS, *flags, "-shared", name, "-o", "gm.so", *libraries, "-lm"]]]
         else:
             largest_first = sorted(units, key=lambda unit: -len(unit[1]))
-            batches = [[[*command, level, *settings.CFLAGS, "-c", name, "-o", name[:-2] + ".o"]
+            batches = [[[*command, level, *settings.CFLAGS, *flags, "-c", name, "-o", name[:-2] + ".o"]
                         for name, _, level in largest_first],
-                       [[*command, "-shared", *[name[:-2] + ".o" for name, _, _ in units], "-o", "gm.so", "-lm"]]]
+                       [[*command, "-shared", *[name[:-2] + ".o" for name, _, _ in units], "-o", "gm.so", *libraries,
+                         "-lm"]]]
         nice = shutil.which("nice") if background else None
         if nice:
             batches = [[[nice, "-n", "5", *c] for c in batch] for batch in batches]
