@@ -130,7 +130,7 @@ def rolling_disk(m: float = 1.0, r: float = 0.5, basis="natural") -> Nonholonomi
 
 
 def diff_drive(base_mass: float = 10.0, wheel_mass: float = 1.0, radius: float = 0.1, track: float = 0.4,
-               basis="closed-form") -> NonholonomicSystem:
+               basis="closed-form", *, frames=None, **options) -> NonholonomicSystem:
     """A two-wheel differential-drive cart from ``models/diff_drive.urdf``, as published robot
     descriptions are written: ``continuous`` wheels and a planar root joint.
 
@@ -144,7 +144,10 @@ def diff_drive(base_mass: float = 10.0, wheel_mass: float = 1.0, radius: float =
         e_v = (1, 0, 0, 1/r, 1/r),    e_w = (0, 0, 1, -b/r, b/r)      (b = track / 2)
 
     ``basis=None`` builds the automatic basis. ``base_mass``, ``wheel_mass``, ``radius`` and
-    ``track`` rescale the file's bodies (the base a box, the wheels discs).
+    ``track`` rescale the file's bodies (the base a box, the wheels discs). ``frames``: extra frames
+    fixed to the base, ``{name: (x, y, z)}`` in the base frame (a point to push at, for
+    :class:`~geomech.actuators.FrameForce`). ``options`` go to :class:`NonholonomicSystem`
+    (``actuators``, ``limits``, ``name``).
     """
     M, mw = positive_real(base_mass, "base_mass"), positive_real(wheel_mass, "wheel_mass")
     r, track = positive_real(radius, "radius"), positive_real(track, "track")
@@ -160,14 +163,19 @@ def diff_drive(base_mass: float = 10.0, wheel_mass: float = 1.0, radius: float =
         placement.translation = np.array([0.0, sign * b, r])
         model.jointPlacements[jid] = placement
         _set_inertia(model, f"{side}_wheel_joint", mw, [0.0, 0.0, 0.0], wheel)
+    root, base_frame = model.getJointId("root_joint"), model.getFrameId("base_link")
+    for name, point in (frames or {}).items():
+        placement = pin.SE3(np.eye(3), np.asarray(point, float).reshape(3))
+        model.addFrame(pin.Frame(str(name), root, base_frame, placement, pin.FrameType.OP_FRAME))
     robot = RobotModel(model, urdf_path=robot.urdf_path, geometry=robot._geometry)
     if basis == "closed-form":
         def basis(q):
             return ca.DM([[1, 0], [0, 0], [0, 1], [1 / r, -b / r], [1 / r, b / r]])
+    options = {"name": "diff_drive", **options}
     return NonholonomicSystem(
         robot, [RollingWheel("left_wheel", radius=r), RollingWheel("right_wheel", radius=r)], basis,
-        name="diff_drive", velocity_names=["v", "w"], trail_frame="base_link",
-        on_redundant="drop")  # the two wheels' sideways rows are one row (see the docstring)
+        velocity_names=["v", "w"], trail_frame="base_link",
+        on_redundant="drop", **options)  # the two wheels' sideways rows are one row (see the docstring)
 
 
 def suslov(inertia=((1.0, 0.0, 0.0), (0.0, 2.0, 0.0), (0.0, 0.0, 3.0)), e=(0.0, 0.0, 1.0),
