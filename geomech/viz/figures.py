@@ -51,3 +51,40 @@ def series_figure(path, series, ylabel, title, xlabel="iteration k"):
         fig.savefig(tmp, format="png")
     plt.close(fig)
     return path
+
+
+def tracking_figure(path, report, title="closed-loop tracking"):
+    """Write a PNG of a closed-loop run (:class:`geomech.tracking.closedloop.TrackingReport`): the
+    tracking error (position in mm and heading in degrees for a planar base, else the chart
+    error) and the controller's wall-clock and CPU time per call, against time."""
+    plt = _pyplot()
+    fig, (top, bottom) = plt.subplots(2, 1, figsize=(7.5, 6.0), dpi=110, sharex=True)
+    t = report.t
+    if report.position_error is not None:
+        top.plot(t, 1e3 * report.position_error, lw=1.0, label="position error (mm)")
+        top.plot(t, np.degrees(report.heading_error), lw=1.0, label="heading error (deg)")
+    else:
+        top.plot(t, report.configuration_error, lw=1.0, label="configuration error (chart, inf-norm)")
+    top.set_ylabel("tracking error")
+    top.set_yscale("log")
+    top.grid(True, alpha=0.3)
+    top.legend(fontsize=8, loc="best")
+    stats = report.controller_statistics
+    if stats is not None and stats.calls:
+        calls = np.asarray(stats.t)
+        bottom.plot(calls, 1e3 * np.asarray(stats.seconds), lw=0.8, label="wall clock")
+        bottom.plot(calls, 1e3 * np.asarray(stats.cpu_seconds), lw=0.8, label="CPU (thread)")
+        missed = np.asarray(stats.fallback, bool)
+        if missed.any():
+            bottom.plot(calls[missed], 1e3 * np.asarray(stats.seconds)[missed], "rx", label="fallback")
+        bottom.legend(fontsize=8, loc="best")
+    bottom.set_ylabel("controller time per call (ms)")
+    bottom.set_xlabel("t (s)")
+    bottom.grid(True, alpha=0.3)
+    load = ", ".join(f"{x:.1f}" for x in report.load)
+    top.set_title(f"{title} (load averages {load})", fontsize=10)
+    fig.tight_layout()
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, format="png")
+    plt.close(fig)
+    return path
