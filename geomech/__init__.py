@@ -5,7 +5,7 @@ Hamel equations) -> :class:`OptimalControlProblem` (Pontryagin Hamiltonian on T*
 discretization maps -> integrators -> :class:`Trajectory` -> figures, replays, shooting.
 """
 
-from . import constraints, integrators, models, primitives, viz
+from . import constraints, integrators, models, primitives, tracking, viz
 from .actuators import FrameForce, JointTorque
 from .constraints import (AckermannSteering, HolonomicConstraint, KnifeEdge, LinearConstraint, RollingWheel,
                           SkidSteer)
@@ -23,5 +23,7 @@ from .solution import Solution
 from .solve import solve
 from .system import NonholonomicSystem
 from .trajectory import Trajectory
+from .tracking import MPC
+from .tracking import lqr
 
 __version__ = "0.1.0"
