@@ -52,6 +52,8 @@ __all__ = [
     "ROOT_PATH",
     "TRAIL_PATH",
     "TRAIL_COLOR",
+    "GHOST_PATH",
+    "GHOST_TRAIL_PATH",
     "COMMANDS_ELEMENT_ID",
     "MESHES_ELEMENT_ID",
     "MAX_FRAMES",
@@ -61,6 +63,13 @@ __all__ = [
 ROOT_PATH = "/geomech/visuals"
 #: meshcat path of the trail line.
 TRAIL_PATH = "/geomech/trail"
+#: meshcat path under which the ghost's geometry objects are drawn (``replay_html(ghost=...)``).
+GHOST_PATH = "/geomech/ghost"
+#: meshcat path of the ghost's trail line.
+GHOST_TRAIL_PATH = "/geomech/ghost_trail"
+#: opacity of the ghost's materials, and the colour of its trail (grey).
+GHOST_OPACITY = 0.3
+GHOST_TRAIL_COLOR = 0x7F7F7F
 #: id of the ``<script type="application/json">`` element that holds the packed commands.
 COMMANDS_ELEMENT_ID = "geomech-replay-commands"
 #: id of the ``<script type="application/json">`` element that holds the distinct mesh files.
@@ -81,9 +90,9 @@ _BACKGROUND_TOP = [0.93, 0.93, 0.93]
 _BACKGROUND_BOTTOM = [0.70, 0.70, 0.72]
 
 
-def visual_path(name: str) -> str:
+def visual_path(name: str, root: str = ROOT_PATH) -> str:
     """The meshcat path of the geometry object called ``name`` (``/`` is replaced by ``_``)."""
-    return f"{ROOT_PATH}/{name.replace('/', '_')}"
+    return f"{root}/{name.replace('/', '_')}"
 
 
 def _rgb_int(rgba) -> int:
@@ -111,7 +120,7 @@ def _meshcat_shape(geom):
     return None
 
 
-def _set_object_command(geom_obj, path, meshes):
+def _set_object_command(geom_obj, path, meshes, opacity=None):
     """(lowered ``set_object`` dict, mesh index or None) of a GeometryObject, or None.
 
     None if its shape is not drawn: an unsupported primitive, or a mesh whose file ``meshes``
@@ -134,7 +143,8 @@ def _set_object_command(geom_obj, path, meshes):
             return None
         geometry, intrinsic = shape
     rgba = np.asarray(geom_obj.meshColor, dtype=float).ravel()
-    opacity = float(rgba[3]) if rgba.size > 3 else 1.0
+    if opacity is None:
+        opacity = float(rgba[3]) if rgba.size > 3 else 1.0
     material = mc_geom.MeshPhongMaterial(color=_rgb_int(rgba), opacity=opacity)
     cmd = mc_cmd.SetObject(geometry, material, _McPath().append(path)).lower()
     if mesh_index is not None:
@@ -312,7 +322,7 @@ def _pack(cmd, mesh_index):
     return [b64(raw[:at]), mesh_index, b64(raw[at + len(packed_marker):])]
 
 
-def replay_html(system, trajectory, path, fps=30, trail_frame=None, title=None):
+def replay_html(system, trajectory, path, fps=30, trail_frame=None, title=None, ghost=None):
     """Write a standalone HTML file that replays ``trajectory`` of ``system`` in meshcat's viewer.
 
     Parameters
@@ -348,6 +358,12 @@ def replay_html(system, trajectory, path, fps=30, trail_frame=None, title=None):
         ``system.trail_frame``. No trail if both are None.
     title : str, optional
         The page title (default: ``"geomech replay: <model name>"``).
+    ghost : optional
+        A second motion of the same model (``ghost.t``, ``ghost.q`` as for ``trajectory``; a
+        reference to compare the run with), drawn at :data:`GHOST_PATH` with every material at
+        opacity :data:`GHOST_OPACITY`, at the same replay times (holding its last configuration
+        past its end, its first before its start), and its trail (the same frame) in grey at
+        :data:`GHOST_TRAIL_PATH`.
 
     Returns
     -------
@@ -376,6 +392,7 @@ def replay_html(system, trajectory, path, fps=30, trail_frame=None, title=None):
     """
     path = _target(path)
     model, gmodel, t, q, increments, fps, frame_id = _validate(system, trajectory, fps, trail_frame)
+    ghost_samples = None if ghost is None else samples(model, ghost)
     if title is None:
         title = f"geomech replay: {model.name}"
 
@@ -418,19 +435,32 @@ def replay_html(system, trajectory, path, fps=30, trail_frame=None, title=None):
         used.add(p)
         drawn.append((i, p))
         commands.append(made)
+    drawn_models = len(drawn)
+    if ghost_samples is not None:  # the same objects again, faint, at their own paths
+        for i, p in list(drawn):
+            g = visual_path(gmodel.geometryObjects[i].name, GHOST_PATH) + p[len(visual_path(gmodel.geometryObjects[i].name)):]
+            drawn.append((i, g))
+            commands.append(_set_object_command(gmodel.geometryObjects[i], g, meshes, opacity=GHOST_OPACITY))
     message = meshes.failure_message()
     if message is not None:
         warnings.warn(message, GeomechWarning, stacklevel=2)
 
     placements = np.zeros((times.size, len(drawn), 4, 4))
     trail = np.zeros((times.size, 3))
-    for k, qk in enumerate(qs):
-        pin.forwardKinematics(model, data, qk)
-        pin.updateGeometryPlacements(model, data, gmodel, gdata)
-        for j, (i, _) in enumerate(drawn):
-            placements[k, j] = gdata.oMg[i].homogeneous
-        if frame_id is not None:
-            trail[k] = pin.updateFramePlacement(model, data, frame_id).translation
+    ghost_trail = np.zeros((times.size if ghost_samples is not None else 0, 3))
+    motions = [(qs, slice(0, drawn_models), trail)]
+    if ghost_samples is not None:
+        tg, qg, incg = ghost_samples
+        motions.append((configurations(model, tg, qg, np.clip(times, tg[0], tg[-1]), incg),
+                        slice(drawn_models, len(drawn)), ghost_trail))
+    for configs, objects, line in motions:
+        for k, qk in enumerate(configs):
+            pin.forwardKinematics(model, data, qk)
+            pin.updateGeometryPlacements(model, data, gmodel, gdata)
+            for j in range(objects.start, objects.stop):
+                placements[k, j] = gdata.oMg[drawn[j][0]].homogeneous
+            if frame_id is not None:
+                line[k] = pin.updateFramePlacement(model, data, frame_id).translation
 
     for j, (_, p) in enumerate(drawn):
         first = mc_cmd.SetTransform(placements[0, j], _McPath().append(p)).lower()
@@ -442,6 +472,10 @@ def replay_html(system, trajectory, path, fps=30, trail_frame=None, title=None):
             mc_geom.LineBasicMaterial(color=TRAIL_COLOR, linewidth=2.0),
         )
         commands.append((mc_cmd.SetObject(line, path=_McPath().append(TRAIL_PATH)).lower(), None))
+        if ghost_samples is not None:
+            faint = mc_geom.Line(mc_geom.PointsGeometry(ghost_trail.T.astype(np.float32)),
+                                 mc_geom.LineBasicMaterial(color=GHOST_TRAIL_COLOR, linewidth=1.0))
+            commands.append((mc_cmd.SetObject(faint, path=_McPath().append(GHOST_TRAIL_PATH)).lower(), None))
     if drawn and times.size > 1:  # a one-key clip has duration 0, which three.js cannot loop
         commands.append((_animation(drawn, frames, placements, used_fps), None))
 
