@@ -54,6 +54,11 @@ class Reference:
         self._hold = None
 
     @property
+    def q(self) -> np.ndarray:
+        """``(M+1, nq)`` the configurations (a replay's ``ghost``: ``gm.viz.replay_html(..., ghost=ref)``)."""
+        return self.X[:, :self.system.nq]
+
+    @property
     def duration(self) -> float:
         return float(self.t[-1] - self.t[0])
 
@@ -75,8 +80,11 @@ class Reference:
         frac = np.clip((times - self.t[j]) / (self.t[j + 1] - self.t[j]), 0.0, 1.0)
         a, b = self.X[j], self.X[j + 1]
         y = a[:, s.nq:] + frac[:, None] * (b[:, s.nq:] - a[:, s.nq:])
-        q = _group_interpolation(s)(a[:, :s.nq].T, b[:, :s.nq].T, frac[None, :])
-        return np.hstack([np.array(q).T, y])
+        q = np.array(_group_interpolation(s)(a[:, :s.nq].T, b[:, :s.nq].T, frac[None, :])).T
+        out = np.hstack([q, y])
+        out[frac <= 0.0] = a[frac <= 0.0]  # the nodes themselves, not their round-off image
+        out[frac >= 1.0] = b[frac >= 1.0]
+        return out
 
     def inputs(self, starts, h) -> np.ndarray:
         """``(K, m)`` the mean input over ``[t_i, t_i + h]`` for the ``starts`` ``t_i`` ``(K,)``
