@@ -136,6 +136,9 @@ def test_wheel_angles_are_left_out_of_the_qp(model, reference, mpc):
     Q = mpc.Q.copy()
     Q[3, 3] = 1.0  # the left wheel's angle weighted: it must stay
     assert ignorable(functions, X, U, H, Q) == [4]
+    Q = mpc.Q.copy()
+    Q[2, 2] = 0.0  # the heading unweighted, but the position's step depends on it: it must stay
+    assert ignorable(functions, X, U, H, Q) == [3, 4]
 
 
 def test_mpc_first_control_is_lqr_first_control(ocp, reference):
@@ -186,10 +189,13 @@ def test_perturbed_plant_final_error_within_the_goal(ocp, reference):
     assert np.max(report.position_error) > 0.005  # the push and the mismatch did move it
     u = report.trajectory.u[:, :2]
     assert np.all(np.abs(u) <= 2.0)
+    # the QPs start from the last solution shifted: a few interior-point iterations per call (from
+    # HPIPM's own start they take 8 to 14 here); iterations, not seconds
+    assert np.mean(mpc.statistics.qp_iterations) < 5
 
 
 def test_inputs_never_leave_their_bounds(ocp, reference):
-    """A start far from the reference asks for more torque than the motors have: the MPC saturates
+    """A start 0.5 m from the reference asks for more torque than the motors have: the MPC saturates
     (the QP's box), and never returns an input outside it."""
     model = ocp.system
     mpc = gm.MPC(ocp, reference, 1.0, H)
@@ -197,6 +203,9 @@ def test_inputs_never_leave_their_bounds(ocp, reference):
     u = report.trajectory.u
     assert np.all(u >= model.limits.control_lower) and np.all(u <= model.limits.control_upper)
     assert np.sum(np.isclose(np.abs(u), 2.0, rtol=0, atol=1e-9)) > 10  # it did saturate
+    # planning within the bounds (not clipping an unbounded plan) still brings it onto the reference
+    # from 0.5 m away by the maneuver's end (measured 2.0 cm; clipped unbounded plans end 29 cm off)
+    assert report.final["position"] < 0.05
 
 
 def test_budget_fallback_returns_the_previous_plan(ocp, reference):

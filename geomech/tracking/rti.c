@@ -39,7 +39,6 @@
 #include "hpipm_d_ocp_qp_dim.h"
 #include "hpipm_d_ocp_qp_ipm.h"
 #include "hpipm_d_ocp_qp_sol.h"
-#include "blasfeo_d_aux.h"
 
 #define GM_EXPORT __attribute__((visibility("default")))
 #define GM_NXQ (GM_NQ + GM_NK)
@@ -278,39 +277,6 @@ GM_EXPORT void *gm_mpc_create(long N, const double *Q, const double *R, const do
     return s;
 }
 
-/* The warm start of the next QP from the last one's solution: multipliers, slacks (t) and the
- * soft constraints' slacks moved one stage earlier when the plan was shifted (``shift``), the
- * deviations u, x set to zero. The plan already moved by the last solution, so at d = du = 0 the
- * shifted slacks t are the constraints' distances to their bounds, as the solution left them.
- * HPIPM stores per stage lam = t = [lb (nb), lg (ng), ub (nb), ug (ng), ls (ns), us (ns)] (inputs'
- * bounds first among the nb) and ux = [u, x, sl, su]; stage 0 has nb = nbu + NX (d_0 fixed), no ng,
- * stage N no inputs. */
-static void gm_warm_start(gm_mpc *s, int shift) {
-    struct d_ocp_qp_sol *sol = &s->sol;
-    long N = s->N;
-    int nbu = s->nbu, ng = GM_NG;
-    if (shift)
-        for (long k = 0; k < N; ++k) {
-            int nb = k == 0 ? nbu + GM_NX : nbu, nb1 = k + 1 < N ? nbu : 0, ngk = k ? ng : 0;
-            int nu1 = k + 1 < N ? GM_NM : 0;
-            struct blasfeo_dvec *v[2] = {sol->lam + k, sol->t + k}, *v1[2] = {sol->lam + k + 1, sol->t + k + 1};
-            for (int j = 0; j < 2; ++j) {
-                if (nb1) {
-                    blasfeo_dveccp(nbu, v1[j], 0, v[j], 0);
-                    blasfeo_dveccp(nbu, v1[j], nb1 + ng, v[j], nb + ngk);
-                }
-                if (ngk) {
-                    blasfeo_dveccp(ng, v1[j], nb1, v[j], nb);
-                    blasfeo_dveccp(ng, v1[j], 2 * nb1 + ng, v[j], 2 * nb + ng);
-                    blasfeo_dveccp(2 * ng, v1[j], 2 * nb1 + 2 * ng, v[j], 2 * nb + 2 * ng);
-                }
-            }
-            if (ngk) blasfeo_dveccp(2 * ng, sol->ux + k + 1, nu1 + GM_NX, sol->ux + k, GM_NM + GM_NX);
-            if (k + 1 < N) blasfeo_dveccp(GM_NX, sol->pi + k + 1, 0, sol->pi + k, 0);
-        }
-    for (long k = 0; k <= N; ++k) blasfeo_dvecse((k < N ? GM_NM : 0) + GM_NX, 0.0, sol->ux + k, 0);
-}
-
 /* y = Pi(q) v: the measured velocity v (nv) as its nearest motion in D, in the basis */
 GM_EXPORT int gm_mpc_measure(void *mem, const double *q, const double *v, double *y) {
     gm_mpc *s = mem;
@@ -440,12 +406,14 @@ GM_EXPORT long gm_mpc_iterate(void *mem, double *X, double *U, double *W, const 
             d_ocp_qp_set_ug(k, hi, &s->qp);
         }
     }
-    /* the QP: from the last solution shifted (HPIPM's hot start) within S_HOT_ITERATIONS
+    /* the QP: hot-started from the last QP (HPIPM's warm_start = 3) within S_HOT_ITERATIONS
      * iterations, else (or when there is none) from HPIPM's own initial point with the rest of
-     * the budget; a hot start stalls now and then where the active set changes */
+     * the budget; a hot start stalls now and then where the active set changes. (Moving the last
+     * solution's multipliers and slacks one stage earlier first, to match the shifted plan,
+     * changed nothing measurable: 2.24 iterations a call with it and without, on the perturbed
+     * cart of tests/test_mpc.py; 7.2 from HPIPM's own start.) */
     int status = 1, iterations = 0, used = 0;
     if (warm) {
-        gm_warm_start(s, (int)extend);
         int mode = 3, iter_max = (int)fmin((double)qp_iter_max, s->settings[S_HOT_ITERATIONS]);
         d_ocp_qp_ipm_arg_set_warm_start(&mode, &s->arg);
         d_ocp_qp_ipm_arg_set_iter_max(&iter_max, &s->arg);
