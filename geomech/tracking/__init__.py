@@ -17,8 +17,10 @@ One job per module, in the order the data flows:
 The mathematics is in ``docs/tracking.md``.
 """
 
-from .riccati import LQR, lqr
+from .closedloop import TrackingReport, closed_loop, push
 from .mpc import MPC, ControllerStatistics
 from .reference import Reference, as_reference
+from .riccati import LQR, lqr
 
-__all__ = ["MPC", "lqr", "LQR", "ControllerStatistics", "Reference", "as_reference"]
+__all__ = ["MPC", "lqr", "LQR", "ControllerStatistics", "Reference", "as_reference", "closed_loop", "push",
+           "TrackingReport"]
