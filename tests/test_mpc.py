@@ -225,6 +225,10 @@ def test_budget_fallback_returns_the_previous_plan(ocp, reference):
     for i in range(3):
         late.step(i * H, q, np.zeros(5))
     assert late.statistics.summary()["missed_time_budget"] == 3
+    cheap = gm.MPC(ocp, reference, 1.0, H, qp_iterations=1, fallback="lqr")  # the LQR's input instead
+    v = np.array([0.1, 0.0, 0.2, 1.0, 1.0])
+    np.testing.assert_array_equal(cheap.step(0.0, q1, v), cheap.lqr.control(0.0, q1, v))
+    assert cheap.statistics.fallbacks == 1
 
 
 @pytest.mark.parametrize("change, message", [
