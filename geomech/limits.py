@@ -173,7 +173,7 @@ def _model_bounds(robot):
     return out
 
 
-def build_limits(robot, actuators, spec) -> Limits:
+def build_limits(robot, actuators, spec, m=None) -> Limits:
     """The :class:`Limits` of a system.
 
     ``spec``: ``"urdf"`` (the robot description's limits and the actuators' own), ``None`` (no
@@ -181,9 +181,10 @@ def build_limits(robot, actuators, spec) -> Limits:
     description's limits per name: a joint name to ``(lower, upper)`` (its position bounds), to
     ``{"position": (lower, upper) or None, "velocity": L or (lower, upper) or None}``, or to None
     (none of its bounds); an actuator name to ``L``, ``(lower, upper)`` or None (its input bounds).
+    ``m``: the number of inputs (default: of the actuators; a system without actuators has ``k``).
     """
     actuators = list(actuators or [])
-    m, nv, nq = len(actuators), robot.nv, robot.nq
+    m, nv, nq = (len(actuators) if m is None else m), robot.nv, robot.nq
     if spec is None:
         explicit = [a.name for a in actuators if a.limit is not None]
         if explicit:

@@ -207,6 +207,10 @@ def urdf_system(urdf, entries, field="constraint", *, root=None, package_dirs=No
         for prefix, name in (("root_joint", "root"), ("package_dirs", "package_dirs"), ("lock", "lock")):
             if message.startswith(prefix):  # the option's own message: under the problem file's name
                 raise GeomechInputError(name + message[len(prefix):]) from None
+        for prefix, name in (("limits", "limits"), ("JointTorque", "actuator"), ("FrameForce", "actuator"),
+                             ("actuators", "actuator")):
+            if message.startswith(prefix):  # an actuator or a limit that does not fit the model
+                _fail(name, message)
         _fail(f"{field} (on {Path(urdf).name})", error)  # the constraints do not fit the model (a frame, a rank)
     except (TypeError, ValueError, KeyError, AttributeError) as error:  # a value the tables let through
         _fail(field, f"cannot build the constraints on {Path(urdf).name}: {type(error).__name__}: {error}")
@@ -316,16 +320,8 @@ def _urdf_model(data, folder: Path):
 
     actuators = actuators_from_spec(data["actuator"], "actuator") if "actuator" in data else None
     limits = limits_from_spec(data["limits"], "limits") if "limits" in data else "default"
-    try:
-        return urdf_system(urdf_path, data["constraint"], "constraint", root=root, package_dirs=package_dirs,
-                           lock=values, actuators=actuators, limits=limits)
-    except GeomechInputError as error:  # an actuator or a limit that does not fit the model: named
-        message = str(error).removeprefix("constraint (on " + urdf_path.name + "): ")
-        for word, field in (("limits", "limits"), ("JointTorque", "actuator"), ("FrameForce", "actuator"),
-                            ("actuators", "actuator")):
-            if message.startswith(word):
-                _fail(field, message)
-        raise
+    return urdf_system(urdf_path, data["constraint"], "constraint", root=root, package_dirs=package_dirs,
+                       lock=values, actuators=actuators, limits=limits)
 
 
 def load_problem(path) -> tuple[BoundaryValueProblem, dict]:

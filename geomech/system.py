@@ -9,15 +9,15 @@ import casadi as ca
 import numpy as np
 import pinocchio as pin
 
+from .actuators import actuation
 from .constraints import Constraint, as_sx_matrix, call_user
 from .distribution import Distribution, assemble_constraints
 from .errors import ConstraintError, GeomechInputError, GeomechWarning, symbolic_memory
 from .hamel import newton_euler_drift
 from .checks import as_vector
+from .limits import build_limits
 from .manifold import CONFIGURATION_TOLERANCE, ConfigurationManifold, holonomic_rows
 from .model import RobotModel, mass_range
-from .actuators import actuation
-from .limits import build_limits
 
 
 def input_matrix_expr(input_matrix, q, k) -> ca.SX:
@@ -45,7 +45,7 @@ def inputs(robot, distribution, input_matrix, actuators, limits):
         B = ca.SX.eye(k) if input_matrix is None else input_matrix_expr(input_matrix, q, k)
         S, actuators, names = None, (), [f"u{i + 1}" for i in range(B.shape[1])]
     spec = ("urdf" if actuators else None) if isinstance(limits, str) and limits == "default" else limits
-    return B, S, actuators, names, build_limits(robot, actuators, spec)
+    return B, S, actuators, names, build_limits(robot, actuators, spec, B.shape[1])
 
 
 #: number of random configurations at which constraints and bases are checked on construction

@@ -35,6 +35,7 @@ import numpy as np
 from . import nlp_library
 from .arguments import backend as check_backend
 from .arguments import time_grid
+from .base_limits import base_report, base_velocity, check_base_limits
 from .checks import positive_real
 from .compiled.build import CompilerUnavailable
 from .errors import GeomechInputError
@@ -68,7 +69,7 @@ class Transcription:
     compiled; the library (2.3 MB of C) compiles in 16 s at -O1.
     """
 
-    def __init__(self, bvp, h, ipopt_options=None, backend="auto"):
+    def __init__(self, bvp, h, ipopt_options=None, backend="auto", base_limits=None):
         ocp, system = bvp.ocp, bvp.system
         if system.h:
             raise GeomechInputError(
@@ -80,6 +81,7 @@ class Transcription:
         if ipopt_options is not None and not isinstance(ipopt_options, Mapping):
             raise GeomechInputError(f"ipopt_options must be a mapping of IPOPT options, got {ipopt_options!r}")
         self.backend = check_backend(backend, "the direct method")
+        self.base_limits = check_base_limits(base_limits, system)
         self.bvp, self.ocp, self.system = bvp, ocp, system
         self.M, self.h = steps, bvp.T / steps
         self.t = np.linspace(0.0, bvp.T, steps + 1)
@@ -140,6 +142,14 @@ class Transcription:
             g.append(ca.vec(V))
             lbg.append(np.tile([b.lower for b in speeds], M + 1))
             ubg.append(np.tile([b.upper for b in speeds], M + 1))
+        if self.base_limits:
+            move = (lambda a, b: a + b) if space.vector_space else space.integrate_expr  # noqa: E731
+            qs, ws = ca.SX.sym("q", nq), ca.SX.sym("w", nv)
+            q_mid = ca.Function("q_mid", [qs, ws], [move(qs, ws / 2)]).map(M, "serial")(Q[:, :-1], W)
+            extra, lo, hi = self._base_constraints(Q, Y, q_mid)
+            g += extra
+            lbg += lo
+            ubg += hi
         self._lbg, self._ubg = np.concatenate(lbg), np.concatenate(ubg)
         self._n_equations = equations.numel() + boundary.numel()
         nlp = {"x": x, "p": p, "f": ca.sum2(costs), "g": ca.vertcat(*g)}
@@ -158,6 +168,40 @@ class Transcription:
                 nlp_library.build(self.solver, self._oracle, self.key, background=False)
                 self.solver, self.compiled = nlp_library.load(self.key, options), True
         self._lbx, self._ubx = self._variable_bounds(offset)
+
+    def _base_constraints(self, Q, Y, Q_mid):
+        """The planner's limits on the planar base (``base_limits``, :mod:`geomech.base_limits`), at
+        every node and at every step's midpoint ``(q_mid, y_mid)``, whose velocity is the step's own
+        (a step moves along one one-parameter subgroup, so its path's curvature is that midpoint's
+        ``omega / v``): with the base's body-frame velocity ``(f, l, omega)`` (forward, lateral, yaw
+        rate), ``f^2 + l^2 <= max_speed^2``, ``|omega| <= max_yaw_rate``, the turning radius
+        ``|omega| R <= f`` (linear in ``y``: the base drives forward and curves at most ``1/R``), and
+        per step ``|f_j+1 - f_j| <= max_acceleration h``.
+        Returns ``(constraints, lower, upper)``."""
+        system, M, limits = self.system, self.M, self.base_limits
+        forward, lateral, omega = base_velocity(system)
+        fn = ca.Function("base", [system.robot.q, system.y], [ca.vertcat(forward, lateral, omega)])
+        nodes = fn.map(M + 1, "serial")(Q, Y)
+        V = ca.horzcat(nodes, fn.map(M, "serial")(Q_mid, (Y[:, :-1] + Y[:, 1:]) / 2))
+        F, L, W = V[0, :], V[1, :], V[2, :]
+        out, lo, hi = [], [], []
+
+        def add(expr, lower, upper):
+            out.append(ca.vec(expr))
+            lo.append(np.full(expr.numel(), lower))
+            hi.append(np.full(expr.numel(), upper))
+
+        if limits.get("max_speed") is not None:
+            add(F ** 2 + L ** 2, -np.inf, limits["max_speed"] ** 2)
+        if limits.get("max_yaw_rate") is not None:
+            add(W, -limits["max_yaw_rate"], limits["max_yaw_rate"])
+        if limits.get("turning_radius") is not None:  # |omega| R <= f: forward, curving at most 1/R
+            R = limits["turning_radius"]
+            add(ca.horzcat(W * R - F, -W * R - F), -np.inf, 0.0)
+        if limits.get("max_acceleration") is not None:
+            a = limits["max_acceleration"] * self.h
+            add(nodes[0, 1:] - nodes[0, :-1], -a, a)
+        return out, lo, hi
 
     def _block(self, x, name):
         offset, rows, cols = self._slices[name]
@@ -349,7 +393,7 @@ def _interpolate(system, t, q, s):
 GUESS_BUMP = 0.5
 
 
-def solve_direct(bvp, h, guess=None, ipopt_options=None, backend="auto"):
+def solve_direct(bvp, h, guess=None, ipopt_options=None, backend="auto", base_limits=None):
     """Solve ``bvp`` by the transcription of the module docstring with step ``h``:
     a :class:`~geomech.solution.TranscriptionSolution`.
 
@@ -359,14 +403,18 @@ def solve_direct(bvp, h, guess=None, ipopt_options=None, backend="auto"):
     ways, tried in turn until IPOPT succeeds; the bent ones first where the displacement to the
     goal lies mostly outside ``D`` (a sideways parking move, whose straight line IPOPT finds
     infeasible). The NLP is built once per problem, step and options and kept on ``bvp``;
-    ``backend`` as for :class:`Transcription` (the compiled library where it pays).
+    ``backend`` as for :class:`Transcription` (the compiled library where it pays); ``base_limits``:
+    a planner's limits on a planar base, ``{"max_speed": m/s, "max_yaw_rate": rad/s,
+    "turning_radius": m, "max_acceleration": m/s^2}`` (any of them), constraints of the NLP at
+    every node (:meth:`Transcription._base_constraints`).
     """
     clock = time.perf_counter()
     cache = bvp.__dict__.setdefault("_transcriptions", {})
-    key = (float(h), tuple(sorted((dict(ipopt_options or {})).items())), backend)
+    key = (float(h), tuple(sorted((dict(ipopt_options or {})).items())), backend,
+           tuple(sorted((base_limits or {}).items())))
     built = key in cache
     if not built:
-        cache[key] = Transcription(bvp, h, ipopt_options, backend)
+        cache[key] = Transcription(bvp, h, ipopt_options, backend, base_limits)
     problem = cache[key]
     system = problem.system
     if guess is not None:
@@ -399,6 +447,9 @@ def solve_direct(bvp, h, guess=None, ipopt_options=None, backend="auto"):
     v = trajectory.velocities()
     violation = system.limits.violations(trajectory.q, v, trajectory.u)[1]
     active = system.limits.active(trajectory.q, v, trajectory.u, ACTIVE_TOLERANCE)
+    if problem.base_limits:
+        base_violation, base_active = base_report(system, trajectory, problem.h, problem.base_limits)
+        violation, active = max(violation, base_violation), active + base_active
     Q, Y, _, _ = problem.nodes(x)
     qm = _midpoints(system, trajectory.q)
     ym = 0.5 * (trajectory.y[:-1] + trajectory.y[1:])

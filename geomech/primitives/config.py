@@ -11,14 +11,19 @@ from ..errors import GeomechInputError
 from ..shooting.tolerances import TOLERANCES, check_tolerance
 from .lattice import check_headings, check_size
 
-__all__ = ["MIN_STEPS", "load_config", "settings_key"]
+__all__ = ["MIN_STEPS", "BASE_FIELDS", "MOTION_MODELS", "has_limits", "load_config", "settings_key"]
 
 #: fewest integration steps per primitive (a short primitive gets ``h = T / MIN_STEPS``)
 MIN_STEPS = 8
 #: the config's fields; the required ones
 _FIELDS = ("model", "parameters", "constraint", "root", "grid_resolution", "num_of_headings", "reach", "max_turn",
            "method", "h", "tol", "max_iter", "prune_factor", "prune_by", "warm_start", "mirror", "duration",
-           "boundary")
+           "boundary", "turning_radius", "max_speed", "max_yaw_rate", "max_acceleration", "motion_model", "actuator",
+           "limits")
+#: the planner's limits on the base (geomech.base_limits): with any of them, or with the system's own
+#: limits (a URDF's actuators), every primitive is solved by the direct method under them
+BASE_FIELDS = ("turning_radius", "max_speed", "max_yaw_rate", "max_acceleration")
+MOTION_MODELS = ("auto", "diff", "ackermann")
 _REQUIRED = ("model", "grid_resolution", "num_of_headings", "reach", "duration")
 #: the largest shooting tolerance of a library, in cells (``tol <= MAX_TOL_CELLS grid_resolution``)
 MAX_TOL_CELLS = 1e-4
@@ -45,6 +50,11 @@ def load_config(config) -> dict:
         warm_start = true               # first from the neighbour's costates (false: from p0 = 0 only)
         [duration]                      # T = 2.0, or speed = 0.5 (m/s) and yaw_rate = 1.0 (rad/s)
         [boundary]                      # velocity = "rest" | "cruise"; speed (cruise, m/s)
+        turning_radius = 0.5            # optional limits of the base along every primitive (m, m/s,
+        max_speed = 0.5                 #   rad/s, m/s^2): the primitives are then solved by the
+        max_yaw_rate = 1.0              #   direct method under them (and under the URDF's limits
+        max_acceleration = 1.0          #   of its [[actuator]] tables, URDF only; limits = ...)
+        motion_model = "auto"           # "diff": also turns in place; "ackermann": none; "auto": where it can
 
     Returns a plain dict (JSON-serialisable; the key of the worker-side cache). Raises
     GeomechInputError naming the field for any bad input, before any work.
@@ -101,6 +111,7 @@ def load_config(config) -> dict:
             fail("root", f"must be 'planar' or 'free-flyer' (or absent), got {root!r}")
         out["model"], out["parameters"] = str(path), {}
         out["constraint"], out["root"] = data["constraint"], root
+    out["actuator"], out["limits"] = _actuation(data, model in helpers.MODELS)
 
     res = out["grid_resolution"] = finite(data["grid_resolution"], "grid_resolution", positive=True)
     try:
@@ -169,8 +180,39 @@ def load_config(config) -> dict:
             fail("boundary.speed", "required for a cruise boundary with a fixed T")
         out["boundary"] = {"velocity": "cruise",
                            "speed": finite(boundary.get("speed", default), "boundary.speed", positive=True)}
+    for name in BASE_FIELDS:
+        out[name] = finite(data[name], name, positive=True) if data.get(name) is not None else None
+    model_name = data.get("motion_model", "auto")
+    if model_name not in MOTION_MODELS:
+        fail("motion_model", f"must be one of {', '.join(repr(m) for m in MOTION_MODELS)}, got {model_name!r}")
+    out["motion_model"] = model_name
+    if model_name == "diff" and out["boundary"]["velocity"] != "rest":
+        fail("motion_model", "\"diff\" turns in place, which starts and ends at rest: give boundary velocity = \"rest\"")
     check_size(out)
     return out
+
+
+def _actuation(data, builtin):
+    """The ``[[actuator]]`` tables and ``limits`` of a URDF config, checked as plain data (the
+    model checks them against its joints and frames when it is built)."""
+    from ..actuators import actuators_from_spec
+    from ..limits import limits_from_spec
+
+    if builtin:  # (a checked config holds them as None: it is read again on the workers)
+        for key in ("actuator", "limits"):
+            if data.get(key) is not None:
+                problem_files._fail(key, "only for a URDF model (it names the URDF's joints and frames)")
+        return None, None
+    if data.get("actuator") is not None:
+        actuators_from_spec(data["actuator"], "actuator")
+    if data.get("limits") is not None:
+        limits_from_spec(data["limits"], "limits")
+    return data.get("actuator"), data.get("limits")
+
+
+def has_limits(settings, system) -> bool:
+    """Whether a library's primitives are solved under limits (the base's or the system's)."""
+    return any(settings.get(name) is not None for name in BASE_FIELDS) or bool(system.limits)
 
 
 def _tolerance(value, res):

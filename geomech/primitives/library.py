@@ -2,15 +2,37 @@
 
 from __future__ import annotations
 
+import math
+
+from ..errors import GeomechInputError
 from .config import load_config
-from .lattice import candidates
+from .lattice import candidates, heading_angles, wrap
 from .nav2 import document
 from .post import primitive_entry, prune
 from .solve import neighbours, run_solves
 from .symmetry import mirror_check, orbits
 from .worker import worker_problem
 
-__all__ = ["generate"]
+__all__ = ["generate", "within_turning_radius"]
+
+
+def within_turning_radius(settings, keys) -> list:
+    """The candidates whose circular arc (chord ``d``, heading change ``D``: radius
+    ``d / (2 sin(|D| / 2))``) is at least the config's ``turning_radius`` (all of them without
+    one; turns in place are the planner's own kind and stay). A tighter arc cannot meet the bound;
+    the solve then checks the whole path against it."""
+    R = settings.get("turning_radius")
+    if R is None:
+        return keys
+    H = heading_angles(settings["num_of_headings"])
+    res = settings["grid_resolution"]
+    out = []
+    for key in keys:
+        s, i, j, e = key
+        D = abs(wrap(H[e] - H[s]))
+        if (i, j) == (0, 0) or D < 1e-12 or res * math.hypot(i, j) / (2 * math.sin(D / 2)) >= R * (1 - 1e-12):
+            out.append(key)
+    return out
 
 
 def generate(config, client=None, *, progress=None, stage=None) -> dict:
@@ -33,8 +55,15 @@ def generate(config, client=None, *, progress=None, stage=None) -> dict:
     problem = worker_problem(settings)
     n = settings["num_of_headings"]
     in_place = settings["boundary"]["velocity"] == "rest" and problem.can_turn_in_place()
-    keys = candidates(settings, turn_in_place=in_place, progress=stage)
-    symmetric, note = mirror_check(problem, keys)
+    if settings["motion_model"] == "diff" and not in_place:
+        raise GeomechInputError(f"motion_model: \"diff\" turns in place, and '{problem.system.name}' cannot (no velocity "
+                                "in D turns its base without moving it); use \"ackermann\" or \"auto\"")
+    in_place = in_place and settings["motion_model"] != "ackermann"
+    keys = within_turning_radius(settings, candidates(settings, turn_in_place=in_place, progress=stage))
+    if problem.limited:  # the reflection is checked on the Hamiltonian flow, which the direct method has not
+        symmetric, note = False, "solved under limits by the direct method: every first-quadrant primitive solved"
+    else:
+        symmetric, note = mirror_check(problem, keys)
     reps, origin = orbits(keys, n, symmetric)
     order, parent = neighbours(reps)
     if not settings["warm_start"]:

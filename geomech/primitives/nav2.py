@@ -84,12 +84,13 @@ def document(settings, problem, entries, kept, dropped, failed, failed_images, i
         primitives.append({"trajectory_id": tid, **entry})
     radii = [p["trajectory_radius"] for p in primitives if p["trajectory_radius"] > 0]
     in_place = any(p["trajectory_length"] == 0.0 for p in primitives)
+    bound = settings.get("turning_radius")  # the bound the primitives were solved under, if any
     return {
         "version": FORMAT_VERSION,
         "date_generated": datetime.date.today().isoformat(),
         "lattice_metadata": {
             "motion_model": "diff" if in_place else "ackermann",
-            "turning_radius": min(radii) if radii else 0.0,
+            "turning_radius": bound if bound is not None else (min(radii) if radii else 0.0),
             "grid_resolution": settings["grid_resolution"],
             "stopping_threshold": int(math.floor(settings["reach"] / settings["grid_resolution"] + 1e-9)),
             "num_of_headings": n,

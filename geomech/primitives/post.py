@@ -123,12 +123,23 @@ def primitive_entry(problem, key, data, origin_of_key):
         "geomech": {
             "cost": data["cost"], "duration": data["T"], "h": data["h"], "integrator": settings["method"],
             "steps": len(data["t"]) - 1, "max_abs_phi_d": data["max_abs_phi_d"],
-            "max_abs_u": float(np.abs(u).max()), "controls": sample_controls(data["t"], u),
+            "max_abs_u": float(np.abs(u).max()), "controls": sample_controls(data.get("t_u", data["t"]), u),
             "curvature": {"s": [float(sk[i]) for i in pick], "kappa": [float(kappa[i]) for i in pick]},
             "residual": data["residual"], "iterations": data["iterations"], "start": data["start"],
             "source": source, "solved_as": list(rep), "end_cells": [i, j], "end_miss": miss,
+            **_limits_fields(data),
         },
     }, None
+
+
+def _limits_fields(data) -> dict:
+    """A primitive solved under limits: its base's velocity at the solution's nodes (``t``, forward
+    and lateral speed, yaw rate: invariant under the lattice's rotations), the worst violation and
+    the active bounds, for the planner and for checks."""
+    if "base" not in data:
+        return {}
+    return {"base_velocity": {"t": data["t"], **data["base"]}, "max_bound_violation": data["max_bound_violation"],
+            "active_bounds": data["active_bounds"]}
 
 
 def prune(entries, n, factor, by="effort"):

@@ -14,7 +14,8 @@ from ..control import OptimalControlProblem
 from ..errors import GeomechInputError
 from ..shooting import BoundaryValueProblem, shoot
 from ..shooting.continuation import time_scaled_costates
-from .config import MIN_STEPS, settings_key
+from ..transcription import solve_direct
+from .config import BASE_FIELDS, MIN_STEPS, has_limits, settings_key
 from .lattice import heading_angles, wrap
 
 __all__ = ["BUILDS", "WorkerProblem", "solve_task", "worker_problem"]
@@ -42,7 +43,14 @@ def build_system(settings):
             return builder(**settings["parameters"])
         except GeomechInputError as error:
             helpers._fail("parameters", error)
-    return helpers.urdf_system(name, settings["constraint"], "constraint", root=settings["root"])
+    from ..actuators import actuators_from_spec
+    from ..limits import limits_from_spec
+
+    actuators = settings.get("actuator")
+    limits = settings.get("limits")
+    return helpers.urdf_system(name, settings["constraint"], "constraint", root=settings["root"],
+                               actuators=actuators_from_spec(actuators, "actuator") if actuators else None,
+                               limits=limits_from_spec(limits, "limits") if limits is not None else "default")
 
 
 class WorkerProblem:
@@ -52,6 +60,9 @@ class WorkerProblem:
         self.settings = settings
         self.system = system = build_system(settings)
         self.ocp = OptimalControlProblem(system)
+        #: solved under limits by the direct method (else by shooting)
+        self.limited = has_limits(settings, system)
+        self.base_limits = {name: settings[name] for name in BASE_FIELDS if settings.get(name) is not None}
         self.nq, self.nv, self.k = system.nq, system.nv, system.k
         if not system.has_planar_base:
             raise GeomechInputError(
@@ -157,6 +168,8 @@ class WorkerProblem:
                     "start": "zero", "T": self.duration(key), "h": None, "iterations": 0, "residual": None,
                     "p0": None}
         h = self.step(bvp.T)
+        if self.limited:
+            return self._solve_limited(key, bvp, h)
         # the compiled flow, compiled before the first solve (not shooting's "auto" first use,
         # which would solve some primitives on the Python path while it compiles): every process
         # then solves every primitive the same way, and a library is the same to the bit whatever
@@ -179,6 +192,36 @@ class WorkerProblem:
             out.update(cost=float(result.cost), t=traj.t.tolist(), z=traj.z.tolist(),
                        u=result.u.tolist(), max_abs_phi_d=float(np.abs(traj.phi_d(squeeze=False)).max()))
         return out
+
+
+    def _solve_limited(self, key, bvp, h) -> dict:
+        """The primitive under the limits: the direct method (the base's limits as constraints at
+        every node; a turn in place keeps its yaw rate bound but not the turning radius, which it
+        is exempt from as the planner's in-place turns are)."""
+        limits = dict(self.base_limits)
+        if key[1] == 0 and key[2] == 0:
+            limits.pop("turning_radius", None)
+        result = solve_direct(bvp, h, base_limits=limits or None, backend="python")
+        out = {"key": list(key), "success": bool(result.success), "message": result.message, "start": "direct",
+               "T": bvp.T, "h": result.h, "iterations": int(result.iterations),
+               "residual": float(result.residual) if np.isfinite(result.residual) else None, "p0": None,
+               "max_bound_violation": result.max_bound_violation, "active_bounds": result.active_bounds}
+        traj = result.trajectory
+        forward, lateral, omega = self.base_velocities(traj)
+        out.update(cost=float(result.cost), t=traj.t.tolist(), z=traj.z.tolist(), u=result.u.tolist(),
+                   t_u=result.t_u.tolist(), max_abs_phi_d=float(np.abs(traj.phi_d(squeeze=False)).max()),
+                   base={"forward": forward.tolist(), "lateral": lateral.tolist(), "yaw_rate": omega.tolist()})
+        return out
+
+    def base_velocities(self, trajectory):
+        """``(forward, lateral, yaw rate)`` of the base at the nodes (its own frame)."""
+        import casadi as ca
+
+        from ..base_limits import base_velocity
+
+        system = self.system
+        fn = ca.Function("base", [system.robot.q, system.y], [ca.vertcat(*base_velocity(system))])
+        return tuple(np.array(fn.map(trajectory.q.shape[0])(trajectory.q.T, trajectory.y.T)))
 
 
 def solve_task(settings, key, parent=None) -> dict:
