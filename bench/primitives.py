@@ -18,10 +18,10 @@ import json
 import time
 from pathlib import Path
 
-from common import HERE, machine
-
 from geomech import primitives, problem
 from geomech.errors import GeomechInputError
+
+from common import HERE, machine
 
 EXAMPLE = HERE.parent / "examples" / "primitives_sleigh.toml"
 

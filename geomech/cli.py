@@ -37,6 +37,7 @@ from pathlib import Path
 from .checks import positive_real
 from .errors import GeomechInputError, SolverError
 
+
 class _Parser(argparse.ArgumentParser):
     def error(self, message):  # one line, exit code 2
         raise GeomechInputError(f"{self.prog}: {message}")

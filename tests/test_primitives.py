@@ -17,9 +17,9 @@ import pytest
 
 import geomech.primitives as P
 from geomech import cli
+from geomech.errors import GeomechInputError, SolverError
 from geomech.primitives import lattice, solve, symmetry
 from geomech.primitives.worker import worker_problem
-from geomech.errors import GeomechInputError, SolverError
 
 RES = 0.05
 TINY = dict(model="sleigh", parameters=dict(m=1.0, J=1.0, a=0.0), grid_resolution=RES, num_of_headings=8,
@@ -411,8 +411,7 @@ def test_the_command_line_parts_moved_to_cli_with_their_old_names_deprecated():
         assert P.cmd_primitives is cli.cmd_primitives
     with pytest.warns(DeprecationWarning, match="geomech.cli.configure_primitives_parser"):
         assert P.configure_parser is cli.configure_primitives_parser
-    with pytest.raises(AttributeError):
-        P.no_such_name
+    assert not hasattr(P, "no_such_name")  # other names are still unknown
 
 
 @pytest.mark.parametrize("changes, match", [

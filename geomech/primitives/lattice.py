@@ -101,11 +101,11 @@ def candidates(settings, turn_in_place: bool = False, progress=None) -> list[tup
     H = heading_angles(n)
     R = settings["reach"] / res
     Ri = int(math.floor(R + 1e-9))
-    I, J = (a.ravel() for a in np.meshgrid(np.arange(-Ri, Ri + 1), np.arange(-Ri, Ri + 1), indexing="ij"))
-    r = np.hypot(I, J)
+    ci, cj = (a.ravel() for a in np.meshgrid(np.arange(-Ri, Ri + 1), np.arange(-Ri, Ri + 1), indexing="ij"))
+    r = np.hypot(ci, cj)
     inside = (r >= 1 - 1e-9) & (r <= R + 1e-9)
-    I, J, r = I[inside], J[inside], r[inside]
-    angle = np.arctan2(J, I)
+    ci, cj, r = ci[inside], cj[inside], r[inside]  # the cells within the reach, i then j increasing
+    angle = np.arctan2(cj, ci)
     out = []
     starts = n // 4
     if progress:
@@ -120,7 +120,7 @@ def candidates(settings, turn_in_place: bool = False, progress=None) -> list[tup
                 ok = (np.abs(r * np.sin(phi)) < 1e-9) & (np.cos(phi) > 0)
             else:
                 ok = np.abs(phi - D / 2) <= abs(D) / 4 + 1e-9
-            out += [(s, int(i), int(j), e) for i, j in zip(I[ok], J[ok])]
+            out += [(s, int(i), int(j), e) for i, j in zip(ci[ok], cj[ok])]
         if turn_in_place:
             out += [(s, 0, 0, (s + 1) % n), (s, 0, 0, (s - 1) % n)]
         if progress:

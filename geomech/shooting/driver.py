@@ -13,7 +13,8 @@ from ..checks import as_vector, positive_integer, positive_real
 from ..errors import GeomechInputError
 from ..integrate import check_arguments
 from ..integrators.base import NEWTON_MAX_ITER, NEWTON_TOL
-from .continuation import Horizons, continuation as continue_in_T
+from .continuation import Horizons
+from .continuation import continuation as continue_in_T
 from .problem import BoundaryValueProblem
 from .residual import assemble
 from .result import ShootingResult
