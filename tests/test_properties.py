@@ -285,14 +285,24 @@ def shoot_case(ocps):
     return valid, junk, lambda a: gm.shoot(bvp, **a)
 
 
-@FAST
-@given(data=st.data())
-def test_boundary_value_problem(ocps, data):
-    valid, junk, run = bvp_case(ocps)
+def valid_or_refused(data, case):
+    """Draw a case's arguments (:func:`arguments`): ``(run, args)`` if all are valid; None after
+    asserting that the call refuses them if one (or all) is broken."""
+    valid, junk, run = case
     args, broken = arguments(data, valid, junk)
     if broken is not None:
         assert refuses(run, args), (broken, args)
+        return None
+    return run, args
+
+
+@FAST
+@given(data=st.data())
+def test_boundary_value_problem(ocps, data):
+    drawn = valid_or_refused(data, bvp_case(ocps))
+    if drawn is None:
         return
+    run, args = drawn
     bvp = run(args)
     assert bvp.start.shape == bvp.goal.shape == (5,) and bvp.T > 0
 
@@ -300,14 +310,14 @@ def test_boundary_value_problem(ocps, data):
 @settings(max_examples=25, deadline=None, suppress_health_check=list(HealthCheck), derandomize=True)
 @given(data=st.data())
 def test_shoot(ocps, data):
-    valid, junk, run = shoot_case(ocps)
-    args, broken = arguments(data, valid, junk)
-    if broken is not None:
-        assert refuses(run, args), (broken, args)
+    drawn = valid_or_refused(data, shoot_case(ocps))
+    if drawn is None:
         return
+    run, args = drawn
     result = call(run, args)
     assert result is not None  # a failure to converge is a result, never an exception
-    assert result.p0.shape == (ocps["sleigh"].N,) and result.iterations <= 3 * int(args["max_iter"]) + 4
+    # the direct solve, a scaled retry (a badly scaled problem only): max_iter each, and the perturbations
+    assert result.p0.shape == (ocps["sleigh"].N,) and result.iterations <= 2 * (int(args["max_iter"]) + 4)
     # success is judged by the residual against tol times the problem's scale (1 here), or the
     # flow's round-off 1e-9 max(1, |z|), and by nothing else
     bound = max(float(args["tol"]) * result.bvp.scale, 1e-9 * max(1.0, np.abs(result.trajectory.z).max()))

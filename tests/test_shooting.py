@@ -166,6 +166,13 @@ def test_grid_with_a_short_last_step(problems):
 
 # -- the Jacobian ------------------------------------------------------------------------------
 
+def assert_jacobian_is_central_differences(problem, x, eps=1e-6):
+    """The residual map's Jacobian at ``x`` against central differences of its residual."""
+    _, J = problem(x)
+    fd = np.column_stack([(problem(x + eps * e)[0] - problem(x - eps * e)[0]) / (2 * eps) for e in np.eye(x.size)])
+    assert np.abs(J - fd).max() < 1e-7 * max(1.0, np.abs(J).max())
+
+
 @pytest.mark.parametrize("method, segments", [("midpoint", 1), ("midpoint", 3), ("rk4", 2),
                                               ("stormer-verlet", 2)])
 def test_jacobian_is_the_derivative_of_the_discrete_flow(method, segments, paper_ocp):
@@ -173,11 +180,7 @@ def test_jacobian_is_the_derivative_of_the_discrete_flow(method, segments, paper
     problem = Shooting(bvp, integrators.get(method), 0.1, segments, 1e-15, 50)
     rng = np.random.default_rng(1)
     x = 0.5 * rng.standard_normal(problem.size)
-    r, J = problem(x)
-    eps = 1e-6
-    fd = np.column_stack([(problem(x + eps * e)[0] - problem(x - eps * e)[0]) / (2 * eps)
-                          for e in np.eye(x.size)])
-    assert np.abs(J - fd).max() < 1e-7 * max(1.0, np.abs(J).max())
+    assert_jacobian_is_central_differences(problem, x)
 
 
 def test_jacobian_on_a_lie_group_is_the_derivative_of_the_discrete_flow():
@@ -192,12 +195,8 @@ def test_jacobian_on_a_lie_group_is_the_derivative_of_the_discrete_flow():
                        "python")
     rng = np.random.default_rng(2)
     x = 0.3 * rng.standard_normal(problem.size)
-    r, J = problem(x)
-    eps = 1e-6
-    fd = np.column_stack([(problem(x + eps * e)[0] - problem(x - eps * e)[0]) / (2 * eps)
-                          for e in np.eye(x.size)])
-    assert np.abs(J - fd).max() < 1e-7 * max(1.0, np.abs(J).max())
-    space = system.space
+    assert_jacobian_is_central_differences(problem, x)
+    space, eps = system.space, 1e-6
     q0, q1 = system.random_configuration(3), system.random_configuration(4)
     d, d0, d1 = space.difference_derivatives(q0, q1)
     np.testing.assert_allclose(d, space.difference(q0, q1), atol=1e-15)

@@ -44,8 +44,8 @@ def shoot(bvp: BoundaryValueProblem, method="midpoint", h=0.05, segments: int = 
     tol : the inf-norm of the residual, relative to the problem's scale ``bvp.scale`` (``max(1,
         |start|, |goal|)``), at which the solve stops (default ``TOLERANCES.shoot``, 1e-11); in
         ``[2.2e-15, 1e-3]`` (:mod:`geomech.shooting.tolerances`).
-    max_iter : Levenberg-Marquardt iterations of the direct solve; the continuation in ``T``
-        gets ``3 max_iter`` more in all.
+    max_iter : Levenberg-Marquardt iterations of the direct solve; a badly scaled problem's
+        retry gets ``max_iter`` more, the continuation in ``T`` ``3 max_iter`` more in all.
     continuation : try the continuation in ``T`` when the direct solve fails.
     max_perturbations : deterministic perturbations allowed per solve (see the module text).
     newton_tol, newton_max_iter : tolerance and cap of Newton inside implicit steps.
@@ -95,35 +95,34 @@ def shoot(bvp: BoundaryValueProblem, method="midpoint", h=0.05, segments: int = 
     absolute, loose = residual_tolerances(tol, bvp.scale)
 
     solve = levenberg_marquardt(problem, x0, absolute, max_iter, max_perturbations)
-    iterations, evaluations, perturbations, steps = solve.iterations, solve.evaluations, solve.perturbations, 0
-    history, message = list(solve.history), solve.status
+    spent = {"iterations": solve.iterations, "evaluations": solve.evaluations, "perturbations": solve.perturbations}
+    history, message, steps = list(solve.history), solve.status, 0
+
+    def fall_back(sub, success, failure):
+        """Count the fallback solve ``sub``; if it converged, it is the solve (message ``success``)."""
+        nonlocal solve, message
+        for key in spent:
+            spent[key] += getattr(sub, key)
+        if sub.converged:
+            message = f"{success}; the direct solve had {message}"
+            history.extend(sub.history)
+            solve = sub
+        else:
+            message = f"{message}; {failure}"
+
     spread = _column_spread(solve.first_jacobian)
     if not solve.converged and spread > TOLERANCES.column_spread:
         d = column_norms(solve.first_jacobian)
         scaled = levenberg_marquardt(ColumnScaled(problem, d), d * x0, absolute, max_iter, max_perturbations)
         scaled.x = scaled.x / d
-        iterations += scaled.iterations
-        evaluations += scaled.evaluations
-        perturbations += scaled.perturbations
         why = f"the columns of the shooting Jacobian span a factor {spread:.2g}: a badly scaled problem"
-        if scaled.converged:
-            message = f"converged with the unknowns scaled by those columns ({why}); the direct solve had {message}"
-            history += scaled.history
-            solve = scaled
-        else:
-            message = f"{message}; with the unknowns scaled ({why}) {scaled.status}"
+        fall_back(scaled, f"converged with the unknowns scaled by those columns ({why})",
+                  f"with the unknowns scaled ({why}) {scaled.status}")
     if not solve.converged and continuation:
         cont = continue_in_T(horizons, x0, absolute, loose, max_iter, max_perturbations, 3 * max_iter)
-        iterations += cont.iterations
-        evaluations += cont.evaluations
-        perturbations += cont.perturbations
         steps = cont.steps
-        if cont.converged:
-            message = f"{cont.status}; the direct solve had {message}"
-            history += cont.history
-            solve = cont
-        else:
-            message = f"{message}; {cont.status}"
+        fall_back(cont, cont.status, cont.status)
+    iterations, evaluations, perturbations = spent["iterations"], spent["evaluations"], spent["perturbations"]
     if solve.r is None:  # the flow of the initial guess itself failed, nothing better was found
         return ShootingResult(bvp=bvp, success=False, message=f"FAILED: {message}", p0=p0,
                               trajectory=None, residual=float("inf"), boundary_residual=np.full(N, np.nan),
