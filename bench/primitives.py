@@ -6,9 +6,8 @@ starts, the same with effort pruning and the rest-to-rest variant with effort pr
 the first against a serial run of the same config, and writes each library (output.json and
 figures) under ``--out``.
 
-The two-wheel cart (``gm.models.diff_drive``) is built as well once it is a model name of the
-problem files ("diff-drive") and the two-point problem can leave its goal wheel angles free;
-until then the run says why it is skipped.
+The two-wheel cart (``gm.models.diff_drive``, its wheel angles free at the goal) is built as
+well, with the sleigh's config.
 """
 
 from __future__ import annotations
@@ -18,8 +17,7 @@ import json
 import time
 from pathlib import Path
 
-from geomech import primitives, problem
-from geomech.errors import GeomechInputError
+from geomech import primitives
 
 from common import HERE, machine
 
@@ -61,13 +59,7 @@ def main():
         docs["sleigh-cruise-cold"], _ = build("sleigh-cruise-cold", dict(base, warm_start=False), client, out)
         docs["sleigh-cruise-effort"], _ = build("sleigh-cruise-effort", dict(base, prune_by="effort"), client, out)
         docs["sleigh-rest"], _ = build("sleigh-rest", rest, client, out)
-        if "diff-drive" in problem.MODELS:
-            try:
-                build("diff-drive-cruise", dict(base, model="diff-drive", parameters={}), client, out)
-            except GeomechInputError as error:
-                print(f"diff-drive: skipped: {error}")
-        else:
-            print("diff-drive: skipped: not a model name of geomech.problem.MODELS yet")
+        build("diff-drive-cruise", dict(base, model="diff-drive", parameters={}), client, out)
     finally:
         client.close()
         cluster.close()
