@@ -399,13 +399,16 @@ class ConfigurationSpace:
     :meth:`difference`, :meth:`jr`, with first derivatives :meth:`difference_derivatives` and
     :meth:`integrate_derivative`; and :meth:`neutral`, :meth:`random`,
     :meth:`from_coordinates`, :meth:`check`. ``vector_space`` is True when every joint has one
-    coordinate (``q (+) w = q + w``, ``Jr = I``).
+    coordinate (``q (+) w = q + w``, ``Jr = I``); ``abelian`` when every joint is one-dimensional
+    (prismatic, revolute or continuous: a product of ``R`` and ``SO(2)``), so that the charts
+    ``c (+) w`` at any two centres differ by a translation of ``w``.
     """
 
     def __init__(self, model):
         self.joints = [joint_space(model.joints[i], model.names[i]) for i in range(1, model.njoints)]
         self.nq, self.nv = model.nq, model.nv
         self.vector_space = all(j.kind in ("prismatic", "revolute") for j in self.joints)
+        self.abelian = all(j.kind in ("prismatic", "revolute", "continuous") for j in self.joints)
         q, w, q1 = ca.SX.sym("q", self.nq), ca.SX.sym("w", self.nv), ca.SX.sym("q1", self.nq)
         self._integrate_fn = ca.Function("integrate", [q, w], [self._integrate_sx(q, w)])
         self._difference_fn = ca.Function("difference", [q, q1], [self._difference_sx(q, q1)])

@@ -93,3 +93,52 @@ def paper_ocp(sleigh):
 
 
 PAPER_Z0 = np.array([1.0, 1.0, np.pi, 0.05, 0.05, 0.0, 1.0, 0.0, 0.0, 0.0])
+
+
+def terrain_sleigh_model(continuous_heading=False) -> pin.Model:
+    """A sleigh that also moves vertically, ``q = (x, y, z, theta)`` (prismatic x, y, z and a
+    revolute or, with ``continuous_heading``, a continuous heading joint), its blade at the
+    heading joint's origin (the body's centre of mass 0.3 ahead of it)."""
+    model = pin.Model()
+    model.name = "terrain_sleigh"
+    joint = 0
+    kinds = [pin.JointModelPX(), pin.JointModelPY(), pin.JointModelPZ(),
+             pin.JointModelRUBZ() if continuous_heading else pin.JointModelRZ()]
+    for name, kind in zip(("x", "y", "z", "theta"), kinds):
+        joint = model.addJoint(joint, kind, pin.SE3.Identity(), name)
+        inertia = (pin.Inertia(2.0, np.array([0.3, 0.0, 0.0]), np.diag([0.25, 0.25, 0.5])) if name == "theta"
+                   else pin.Inertia(1e-3, np.zeros(3), 1e-3 * np.eye(3)))
+        model.appendBodyToJoint(joint, inertia, pin.SE3.Identity())
+    model.addFrame(pin.Frame("blade", joint, pin.SE3.Identity(), pin.FrameType.OP_FRAME))
+    return model
+
+
+def terrain_sleigh(continuous_heading=False) -> gm.NonholonomicSystem:
+    """The sleigh of :func:`terrain_sleigh_model` held to the curved terrain
+    ``z - 0.3 x^2 - 0.2 y^2 + 0.05 x y + 0.1 z^2 = 0`` (a holonomic row, nonlinear in the
+    dependent coordinate z) with a knife edge: ``nv = 4``, ``h = 1``, ``n = 3``, ``k = 2``."""
+    terrain = gm.HolonomicConstraint(lambda q: q[2] - 0.3 * q[0] ** 2 - 0.2 * q[1] ** 2 + 0.05 * q[0] * q[1]
+                                     + 0.1 * q[2] ** 2, name="terrain")
+    return gm.NonholonomicSystem(terrain_sleigh_model(continuous_heading),
+                                 [terrain, gm.KnifeEdge("blade", axis="-y")])
+
+
+@pytest.fixture(scope="session")
+def terrain_sleigh_r4():
+    """The terrain sleigh on ``Q = R^4``: a vector space with a holonomic row."""
+    return terrain_sleigh()
+
+
+@pytest.fixture(scope="session")
+def terrain_sleigh_so2():
+    """The terrain sleigh with a continuous heading, ``Q = R^3 x SO(2)`` (abelian)."""
+    return terrain_sleigh(continuous_heading=True)
+
+
+@pytest.fixture(scope="session")
+def ground_disk():
+    """A disk on a free-flyer root touching the ground (``models/disk.urdf``): ``N`` in ``SE(3)``,
+    ``nv = 6``, ``h = 1``, ``k = 3``."""
+    return gm.NonholonomicSystem.from_urdf(gm.models.model_path("disk.urdf"),
+                                           [gm.RollingWheel("disk", axle="y", ground_contact=True)],
+                                           root_joint="free-flyer")

@@ -293,7 +293,9 @@ def test_ackermann_car_shoots_to_a_pose(car):
 def test_lifted_steps_are_symplectic_on_the_manifold(disk):
     """The cotangent lifts of the maps of N are exactly symplectic between canonical chart
     coordinates (measured 6e-16 midpoint, 1.3e-15 projected midpoint, 8.9e-16 Stormer-Verlet with
-    nonzero costates); a Runge-Kutta step in the moving chart is not (rk4 3.7e-5 at h = 0.05)."""
+    nonzero costates); a Runge-Kutta step in the moving chart is not (rk4 3.7e-5 at h = 0.05).
+    Every symplectic method on this disk and on a configuration manifold of R^4 is checked by
+    tests/test_manifolds.py (test_symplectic_in_canonical_chart_coordinates)."""
     from geomech import testing
 
     ocp = gm.OptimalControlProblem(disk)

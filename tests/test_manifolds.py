@@ -3,6 +3,8 @@ classical sleigh, convergence orders and symplecticity of every method on SE(2),
 constraint on SE(2) and on a diff-drive cart, a goal heading of 2 pi, Suslov's problem on SO(3),
 and the bad input of configurations."""
 
+import warnings
+
 import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
@@ -85,28 +87,78 @@ SYMPLECTIC = [m for m in gm.integrators.available() if gm.integrators.get(m).sym
 
 
 def _random_state(system, seed=8):
+    """A random state: on ``N = {g = 0}`` a random configuration projected onto it."""
     ocp = gm.OptimalControlProblem(system)
     rng = np.random.default_rng(seed)
-    z = ocp.state(system.random_configuration(rng), rng.standard_normal(system.k) * 0.5,
-                  p_q=rng.standard_normal(system.nv) * 0.5, p_y=rng.standard_normal(system.k) * 0.5)
+    q = system.random_configuration(rng)
+    if system.h:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", gm.GeomechWarning)  # "off N; using its projection"
+            q = system.project_configuration(q, tol=np.inf)
+    z = ocp.state(q, rng.standard_normal(system.k) * 0.5,
+                  p_q=rng.standard_normal(system.n) * 0.5, p_y=rng.standard_normal(system.k) * 0.5)
     return ocp, z
 
 
-@pytest.mark.parametrize("name", SYMPLECTIC)
-@pytest.mark.parametrize("which", ["sleigh_se2", "diff_drive", "suslov"])
-def test_symplectic_in_canonical_chart_coordinates(systems, which, name):
-    """Every method declared symplectic on the space has a symplectic step between the canonical
-    coordinates of the charts at its two ends; the Gauss-Legendre (Munthe-Kaas) methods declare
-    that they are not, and their defect is small but real, O(h^(2s+1))."""
-    system = systems[which]
-    ocp, z = _random_state(system)
+def _rolling_disk_state(disk, lean=0.3, seed=8):
+    """The disk on the ground leaning by ``lean``, rolling and turning, with random costates."""
+    import pinocchio as pin
+
+    ocp = gm.OptimalControlProblem(disk)
+    rng = np.random.default_rng(seed)
+    q = np.zeros(7)
+    q[2], q[3:] = 0.5 * np.cos(lean), pin.Quaternion(pin.utils.rpyToMatrix(lean, 0, 0)).coeffs()
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", gm.GeomechWarning)
+        q = disk.project_configuration(q)
+    y = disk.adapted_velocity(q, disk.project_velocity(q, [2, 0, 0, 0.3, 4, 0.5]))
+    return ocp, ocp.state(q, y, p_q=0.5 * rng.standard_normal(disk.n), p_y=0.5 * rng.standard_normal(disk.k))
+
+
+#: the system fixtures of the symplecticity test, each with the steps (h, h/2) at which the defect of
+#: a method not symplectic there is measured: non-abelian groups (SE(2), SE(2) x SO(2)^2, SO(3), and
+#: N = {g = 0} in SE(3), the disk rolling on the ground), and configuration manifolds N of R^4 and
+#: R^3 x SO(2) (the terrain sleigh), where every symplectic tableau stays exactly symplectic
+SYMPLECTICITY_SYSTEMS = {"sleigh_se2": (0.2, 0.1), "diff_drive": (0.2, 0.1), "suslov": (0.2, 0.1),
+                         "ground_disk": (0.1, 0.05), "terrain_sleigh_r4": None, "terrain_sleigh_so2": None}
+#: the disk's kernels take seconds to build: on it a lifted map, a composition and two tableaus
+#: (gauss3's defect there: 5.8e-8, 4.2e-10 at h = 0.1, 0.05, measured; 20 s)
+ON_THE_DISK = ("midpoint", "stormer-verlet", "gauss1", "gauss2")
+SYMPLECTICITY_CASES = [(which, name) for which in SYMPLECTICITY_SYSTEMS for name in SYMPLECTIC
+                       if which != "ground_disk" or name in ON_THE_DISK]
+
+
+@pytest.mark.parametrize("which, name", SYMPLECTICITY_CASES)
+def test_symplectic_in_canonical_chart_coordinates(request, which, name):
+    """Every method declared symplectic on the system has a symplectic step between the canonical
+    coordinates of the charts at its two ends, holonomic rows or not; the Gauss-Legendre
+    (Munthe-Kaas) methods declare that they are not where the charts differ by more than a
+    translation, and their defect there is small but real, O(h^(2s+1)) (measured on the disk on
+    the ground at h = 0.1, 0.05: gauss1 5.4e-3, 7.0e-4; gauss2 2.2e-5, 6.3e-7; gauss3 5.8e-8,
+    4.2e-10; on the terrain sleigh, N in R^4 or R^3 x SO(2), gauss1-3 below 5e-16). The exact
+    steps measure at most 8.6e-14 at h = 0.2 (the triple jump on the terrain sleigh); a tableau
+    declared symplectic where it is not fails the check (gauss3 on SE(2): 4.1e-10)."""
+    system = request.getfixturevalue(which)
+    ocp, z = _rolling_disk_state(system) if which == "ground_disk" else _random_state(system)
     method = gm.integrators.get(name)
-    if method.symplectic_on(system.space):
-        testing.check_symplectic(name, ocp, z, 0.1, tol=1e-10)
+    if method.symplectic_on(system):
+        testing.check_symplectic(name, ocp, z, 0.2, tol=1e-12)
     else:
         assert name.startswith("gauss")
-        defects = [testing.symplecticity_defect(name, ocp, z, h) for h in (0.2, 0.1)]
-        assert 1e-14 < defects[1] < defects[0] / 2 ** (2 * method.order // 2 + 1 - 0.5), defects
+        hs = SYMPLECTICITY_SYSTEMS[which]
+        defects = [testing.symplecticity_defect(name, ocp, z, h) for h in hs]
+        assert min(defects) > 1e-13, defects  # above round-off: the ratio measures the defect
+        assert np.log2(defects[0] / defects[1]) == pytest.approx(method.order + 1, abs=0.5), defects
+
+
+def test_symplectic_on_reads_the_space_not_the_holonomic_rows(terrain_sleigh_r4, terrain_sleigh_so2, ground_disk,
+                                                             sleigh_se2):
+    gauss = gm.integrators.get("gauss2")
+    assert terrain_sleigh_r4.h == terrain_sleigh_so2.h == ground_disk.h == 1
+    assert gauss.symplectic_on(terrain_sleigh_r4) and gauss.symplectic_on(terrain_sleigh_so2)
+    assert not gauss.symplectic_on(ground_disk) and not gauss.symplectic_on(sleigh_se2.space)
+    assert gm.integrators.get("midpoint").symplectic_on(ground_disk)
+    assert not gm.integrators.get("rk4").symplectic_on(terrain_sleigh_r4)
 
 
 def test_the_canonical_check_is_not_trivial(sleigh_se2):

@@ -160,12 +160,14 @@ class Integrator(abc.ABC):
     def cache_key(self):
         return (type(self).__name__, self.name, repr(self))
 
-    def symplectic_on(self, space) -> bool:
-        """Whether the step is exactly symplectic on the configuration space ``space`` (a
+    def symplectic_on(self, system) -> bool:
+        """Whether the step is exactly symplectic on the phase space of ``system`` (a
+        :class:`~geomech.system.NonholonomicSystem`, with or without holonomic rows, or its
         :class:`~geomech.space.ConfigurationSpace`); ``symplectic`` is the declaration for
-        ``R^n``. The lifted maps are global maps and stay symplectic on every space; a
-        Runge-Kutta method runs in the chart at the current point (Munthe-Kaas) and is symplectic
-        on ``R^n`` only."""
+        ``R^n``. The lifted maps are global maps (of ``D``, on ``Q`` or on ``N = {g = 0}``) and stay
+        symplectic on every space; a Runge-Kutta method runs in the chart at the current point
+        (Munthe-Kaas) and is symplectic where those charts are translates of one another, on a
+        product of ``R`` and ``SO(2)`` (:meth:`RungeKutta.symplectic_on`)."""
         return self.symplectic
 
     @abc.abstractmethod

@@ -45,8 +45,8 @@ class Composition(Integrator):
     def cache_key(self):
         return ("compose",) + tuple((m.cache_key(), w) for m, w in self.steps)
 
-    def symplectic_on(self, space) -> bool:
-        return all(m.symplectic_on(space) for m, _ in self.steps)
+    def symplectic_on(self, system) -> bool:
+        return all(m.symplectic_on(system) for m, _ in self.steps)
 
     def _kernels(self, ocp):
         return [(kernel, w * fraction) for m, w in self.steps for kernel, fraction in m.kernels(ocp)]

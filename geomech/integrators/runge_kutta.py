@@ -11,11 +11,16 @@ canonical coordinates ``x`` ``(2N,)`` of the retraction chart at the step's init
 configuration (``f`` the chart vector field, ``x0 = (0, y, mu, p_y)``) and then recentres (see
 :mod:`geomech.integrators.lifted`): on a Lie group this is a Runge-Kutta-Munthe-Kaas method, of
 the same order; on ``R^n`` it is the method itself. Since the chart moves with the state, a
-Gauss-Legendre method is exactly symplectic on ``R^n`` only: on a Lie group its step is
-symplectic up to ``O(h^(2s+1))`` (measured: gauss2 on the SE(2) sleigh, ``|J^T Omega J - Omega|``
-= 3.6e-9 at h = 0.1, 1.3e-10 at h = 0.05), which :meth:`RungeKutta.symplectic_on` declares. The
-lifted discretization maps are global maps and stay exactly symplectic on every space. Gauss-Legendre with ``s``
-stages has order ``2s`` and is symplectic (it preserves quadratic invariants).
+Gauss-Legendre method is exactly symplectic only where the charts at different centres are
+translates of one another: on products of ``R`` and ``SO(2)``, and on a configuration manifold
+``N = {g = 0}`` of such a product (measured on a sleigh held to a curved terrain by a holonomic
+row, ``Q = R^4`` or ``R^3 x SO(2)``: gauss1 and gauss2 below 5e-16 at h = 0.2, 0.1, 0.05). On a
+non-abelian group its step is symplectic up to ``O(h^(2s+1))`` (measured: gauss2 on the SE(2)
+sleigh, ``|J^T Omega J - Omega|`` = 3.6e-9 at h = 0.1, 1.3e-10 at h = 0.05; on a disk rolling on
+the ground, ``N`` in ``SE(3)``, gauss1 / gauss2 / gauss3 fall by 7.2 / 30.6 / 127 from h = 0.1 to
+0.05), which :meth:`RungeKutta.symplectic_on` declares. The lifted discretization maps are global
+maps and stay exactly symplectic on every space. Gauss-Legendre with ``s`` stages has order
+``2s`` and is symplectic (it preserves quadratic invariants).
 """
 
 from __future__ import annotations
@@ -124,8 +129,20 @@ class RungeKutta(Integrator):
         t = self.tableau
         return ("rk", t.A.tobytes(), t.b.tobytes())
 
-    def symplectic_on(self, space) -> bool:
-        return self.symplectic and space.vector_space
+    def symplectic_on(self, system) -> bool:
+        """A symplectic tableau (Gauss-Legendre) run in the chart at the step's initial point is
+        exactly symplectic when the charts at any two centres differ by a translation of their
+        coordinates (Runge-Kutta methods commute with translations, so every step is then the
+        method in one global chart): on an abelian configuration space, a product of ``R`` and
+        ``SO(2)`` (``c (+) w = c exp(w)`` and ``exp`` adds angles). That holds on a configuration
+        manifold ``N = {g = 0}`` of such a space too, holonomic rows or not: its chart
+        ``psi_c(u) = c (+) (E_I u + E_D s(u))`` has the coordinates ``E_I^T difference(c', psi_c(u))
+        = u + E_I^T difference(c', c)`` at another centre ``c'`` (a graph over the independent
+        coordinates; the split is piecewise constant in the centre, so each step is the method in
+        one graph chart). On ``SE(2)``, ``SO(3)``, ``SE(3)`` factors the transition is not a
+        translation and the defect is ``O(h^(2s+1))`` (module docstring). ``system``: a
+        NonholonomicSystem or its ConfigurationSpace."""
+        return self.symplectic and getattr(system, "space", system).abelian
 
     def _kernels(self, ocp):
         X_H = ocp.chart_vector_field_fn
