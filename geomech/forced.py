@@ -22,7 +22,12 @@ Runge-Kutta methods run on ``X`` in the chart at ``q_k`` (Munthe-Kaas); composit
 
 Each method becomes a list of kernels ``(kernel, fraction)``: a kernel with ``nw`` unknowns is
 ``r(w; x0, u, h) = 0`` (Newton, exact Jacobian by AD) followed by ``x1 = out(w; x0, u, h)``,
-``x = (q, y)`` ``(nq + k,)``.
+``x = (q, y)`` ``(nq + k,)``, each written once by its ``build(w, x0, u, h) -> (w_guess, r, x1)``.
+
+The compiled path (:mod:`geomech.compiled.forced`) runs the same builds: :class:`ForcedProblem`
+and :class:`ForcedMethod` present the forced equations as a problem and a method of the
+compiled machinery, with the kernels' argument ``z = (x, u)`` ``(nq + k + m,)`` (the input held
+over the step rides after the state, and each kernel passes it on unchanged).
 """
 
 from __future__ import annotations
@@ -35,19 +40,22 @@ import numpy as np
 from . import integrators
 from .discretization import DiscretizationMap
 from .errors import GeomechInputError
-from .integrators.base import NEWTON_FLOOR, NEWTON_MAX_ITER, NEWTON_TOL, NewtonFailure
+from .integrators.base import NEWTON_MAX_ITER, NEWTON_TOL, Integrator, NewtonFailure, converged, make_kernel
 
-__all__ = ["ForcedKernel", "forced_kernels", "forced_step", "chart_vector_field"]
+__all__ = ["ForcedKernel", "ForcedMethod", "ForcedProblem", "forced_kernels", "forced_problem", "forced_step",
+           "chart_vector_field"]
 
 
 @dataclass
 class ForcedKernel:
-    """``guess(x0, u, h) -> w``, ``newton(w, x0, u, h) -> (r, dr/dw)``, ``output(w, x0, u, h) -> x1``."""
+    """``guess(x0, u, h) -> w``, ``newton(w, x0, u, h) -> (r, dr/dw)``, ``output(w, x0, u, h) -> x1``,
+    all made from ``build(w, x0, u, h) -> (w_guess, r, x1)`` (casadi expressions of any symbols)."""
 
     nw: int
     guess: ca.Function
     newton: ca.Function
     output: ca.Function
+    build: object = None
 
 
 def chart_vector_field(system):
@@ -85,7 +93,7 @@ def _kernel(system, nw, build):
     guess, r, x1 = build(w, x0, u, h)
     return ForcedKernel(nw, ca.Function("guess", [x0, u, h], [guess]),
                         ca.Function("newton", [w, x0, u, h], [r, ca.jacobian(r, w)]),
-                        ca.Function("output", [w, x0, u, h], [x1]))
+                        ca.Function("output", [w, x0, u, h], [x1]), build)
 
 
 def _recentre(system, c, w1, y1):
@@ -162,8 +170,9 @@ def _kernels_of(system, integrator):
 
 
 def _solve(kernel, x0, u, h, tol, max_iter, w=None):
-    """Newton on one kernel: ``(w, iterations)``; converged when ``|r|_inf <= tol max(1, |x0|)``
-    or the residual stalls below ``NEWTON_FLOOR max(1, |x0|)`` (round-off). Raises NewtonFailure."""
+    """Newton on one kernel: ``(w, iterations)``, stopped by
+    :func:`~geomech.integrators.base.converged` on ``|r|_inf / max(1, |x0|_inf)`` (the state's
+    size, not the input's). Raises NewtonFailure."""
     if kernel.nw == 0:
         return np.zeros(0), 0
     scale = max(1.0, float(np.max(np.abs(x0))))
@@ -175,7 +184,7 @@ def _solve(kernel, x0, u, h, tol, max_iter, w=None):
         rn = float(np.max(np.abs(r)))
         if not np.isfinite(rn):
             raise NewtonFailure(rn, it)
-        if rn <= tol * scale or (rn <= NEWTON_FLOOR * scale and rn > 0.5 * previous):
+        if converged(rn / scale, previous, tol=tol):
             return w, it
         if it == max_iter:
             break
@@ -183,7 +192,7 @@ def _solve(kernel, x0, u, h, tol, max_iter, w=None):
             w = w - np.linalg.solve(np.array(J), r)
         except np.linalg.LinAlgError:
             raise NewtonFailure(rn, it) from None
-        previous = rn
+        previous = rn / scale
     raise NewtonFailure(rn, max_iter)
 
 
@@ -197,3 +206,55 @@ def forced_step(kernels, x0, u, h, tol=NEWTON_TOL, max_iter=NEWTON_MAX_ITER):
         x = np.array(kernel.output(w, x, u, fraction * h)).ravel()
         total += its
     return x, total
+
+
+class ForcedProblem:
+    """The forced equations of ``system`` as the compiled path sees a problem: states
+    ``x = (q, y)`` (``nz = nq + k``), inputs ``u`` (``nu = m``) held over each step and carried
+    after the state in the kernels' argument ``z = (x, u)``; ``symbol`` SX, ``vector_field_fn``
+    the forced field of :func:`chart_vector_field` (its size sizes the compile estimate).
+    Made once per system (:func:`forced_problem`), so the compiled path's caches live as long."""
+
+    symbol = ca.SX
+
+    def __init__(self, system):
+        self.system = system
+        self.nq, self.k, self.m = system.nq, system.k, system.m
+        self.nz, self.nu = system.nq + system.k, system.m
+        self.vector_field_fn = chart_vector_field(system)
+
+
+def forced_problem(system) -> ForcedProblem:
+    """The :class:`ForcedProblem` of ``system`` (cached on the system)."""
+    cache = system.__dict__.setdefault("_forced_cache", {})
+    if "problem" not in cache:
+        cache["problem"] = ForcedProblem(system)
+    return cache["problem"]
+
+
+class ForcedMethod(Integrator):
+    """The forced form of a registered method as a method of the compiled path: its kernels on a
+    :class:`ForcedProblem` are :class:`~geomech.integrators.base.Kernel` s of ``z = (x, u)``
+    (``(nq + k + m,)``) whose output is ``(x1, u)``, made from the same builds as
+    :func:`forced_kernels`. The declarations are the method's."""
+
+    def __init__(self, method):
+        self.method = integrators.get(method)
+        self.name = f"forced {self.method.name}"
+        for name in ("order", "symplectic", "implicit", "symmetric"):
+            setattr(self, name, getattr(self.method, name))
+
+    def cache_key(self):
+        return ("forced",) + tuple(self.method.cache_key())
+
+    def _kernels(self, problem):
+        nx = problem.nz
+
+        def carried(build):
+            def build_z(w, z, h):
+                guess, r, x1 = build(w, z[:nx], z[nx:], h)
+                return guess, r, ca.vertcat(x1, z[nx:])
+            return build_z
+
+        return [(make_kernel(problem.symbol, nx + problem.nu, kernel.nw, carried(kernel.build)), fraction)
+                for kernel, fraction in forced_kernels(problem.system, self.method)]

@@ -16,9 +16,11 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
+from . import arguments, compiled, integrators
 from .arguments import check_newton_options, check_progress, time_grid
 from .checks import as_vector
-from .errors import GeomechInputError, GeomechWarning, NewtonConvergenceError, SolverError
+from .compiled.forced import forced_newton_failure
+from .errors import GeomechInputError, GeomechWarning, SolverError
 from .forced import forced_kernels, forced_step
 from .integrators.base import NEWTON_MAX_ITER, NEWTON_TOL, NewtonFailure
 from .system import NonholonomicSystem
@@ -93,9 +95,7 @@ class SimulatedTrajectory(Trajectory):
 
     def velocities(self) -> np.ndarray:
         """``(M+1, nv)`` Pinocchio velocities ``v_k = rho(q_k) y_k``."""
-        system = self.ocp.system
-        fn = ca.Function("v", [system.robot.q, system.y], [system.distribution.rho @ system.y])
-        return np.array(fn.map(self.z.shape[0])(self.q.T, self.y.T)).T
+        return np.array(_velocity_fn(self.ocp.system).map(self.z.shape[0])(self.q.T, self.y.T)).T
 
     def bound_violations(self):
         """``(violations, worst)`` of the system's limits along the trajectory (nodes and inputs):
@@ -106,6 +106,33 @@ class SimulatedTrajectory(Trajectory):
         out = super().metrics()
         out["max_bound_violation"] = self.bound_violations()[1]
         return out
+
+
+def _velocity_fn(system) -> ca.Function:
+    """``v(q, y) = rho(q) y`` ``(nv,)`` (cached on the system)."""
+    cache = system.__dict__.setdefault("_forced_cache", {})
+    if "velocity" not in cache:
+        cache["velocity"] = ca.Function("v", [system.robot.q, system.y], [system.distribution.rho @ system.y])
+    return cache["velocity"]
+
+
+def _velocity_evaluator(system):
+    """``(q, y) -> v = rho(q) y`` ``(nv,)`` through casadi's buffer interface (about 0.6 us a
+    call on the parking car, where a Function call costs 70 us): a controller's ``v`` at every
+    step."""
+    q, y, v = np.zeros(system.nq), np.zeros(system.k), np.zeros(system.nv)
+    buffer, evaluate = _velocity_fn(system).buffer()
+    buffer.set_arg(0, memoryview(q))
+    buffer.set_arg(1, memoryview(y))
+    buffer.set_res(0, memoryview(v))
+
+    def velocity(qi, yi):
+        q[:], y[:] = qi, yi
+        evaluate()
+        return v.copy()
+
+    velocity.buffer = buffer  # kept alive with the closure
+    return velocity
 
 
 def _midpoints(system, Q):
@@ -145,7 +172,7 @@ def _inputs(system, u, steps):
 
 
 def simulate(system, q0, v0=None, T=1.0, h=0.01, method="midpoint", u=None, *, tol=NEWTON_TOL,
-             max_iter=NEWTON_MAX_ITER, progress=None) -> SimulatedTrajectory:
+             max_iter=NEWTON_MAX_ITER, progress=None, backend="auto") -> SimulatedTrajectory:
     """Simulate ``system`` under the inputs ``u`` from ``(q0, v0)`` over ``[0, T]`` with step ``h``.
 
     ``q0``: ``(nq,)`` or ``nv`` coordinates with angles (:meth:`NonholonomicSystem.configuration`).
@@ -157,9 +184,21 @@ def simulate(system, q0, v0=None, T=1.0, h=0.01, method="midpoint", u=None, *, t
     ``u(t, q, v) -> (m,)`` called at the start of each step with the state there and held over the
     step (sample and hold). Inputs beyond the system's control limits are applied as given (never
     clipped) and named in a :class:`~geomech.errors.GeomechWarning`.
+
+    ``backend`` (:mod:`geomech.arguments`): ``"auto"`` (default) runs the compiled forced step of
+    :mod:`geomech.compiled.forced` from a cached library at once, and on a cold cache starts on
+    this Python loop and switches to the library when a background compile, started only if the
+    run is long enough to repay it, is ready; ``"compiled"`` compiles first
+    (:class:`~geomech.compiled.CompilerUnavailable` without a C compiler, naming
+    ``backend='python'``); ``"python"`` is the reference loop. An input array runs in one call of
+    the library; a controller is called from Python before each step, each step one call. The
+    compiled and Python runs agree to round-off (the tests: 1e-12); a step the library does not
+    converge is redone by the reference, and a step that does not converge there raises
+    :class:`~geomech.errors.NewtonConvergenceError` naming the step, its time and the residual.
     """
     if not isinstance(system, NonholonomicSystem):
         raise GeomechInputError(f"system must be a NonholonomicSystem, got {type(system).__name__}")
+    backend = arguments.backend(backend, "simulate")
     kernels = forced_kernels(system, method)
     t = time_grid(T, h, system.nq + system.k)
     tol, max_iter = check_newton_options(tol, max_iter)
@@ -170,35 +209,56 @@ def simulate(system, q0, v0=None, T=1.0, h=0.01, method="midpoint", u=None, *, t
     steps = t.size - 1
     inputs = _inputs(system, u, steps)
     controller = callable(inputs)
-    U = np.empty((steps, system.m)) if controller else inputs
-    X = np.empty((steps + 1, system.nq + system.k))
-    X[0] = np.concatenate([q, y])
-    iterations = np.zeros(steps, dtype=int)
-    name = getattr(method, "name", method)
+    U = np.empty((steps, system.m)) if controller else np.ascontiguousarray(inputs, dtype=float)
+    x0 = np.concatenate([q, y])
+    name = integrators.get(method).name
+    label = f"simulate ({name})"
+
+    velocity = _velocity_evaluator(system)
+
+    def sample(i, X):
+        """``U[i] = u(t_i, q_i, v_i)``, ``v_i = rho(q_i) y_i`` (the controller's input, held; the
+        basis is checked along the whole run afterwards)."""
+        qi, yi = X[i, :system.nq], X[i, system.nq:]
+        U[i] = as_vector(inputs(float(t[i]), qi.copy(), velocity(qi, yi)), system.m,
+                         f"u(t, q, v) at step {i} (t = {t[i]:.6g})")
+
     start = time.perf_counter()
-    report = max(1, steps // 100)
-    for i in range(steps):
-        hi = t[i + 1] - t[i]
-        if controller:
-            qi, yi = X[i, :system.nq], X[i, system.nq:]
-            U[i] = as_vector(inputs(float(t[i]), qi.copy(), system.basis(qi) @ yi), system.m,
-                             f"u(t, q, v) at step {i} (t = {t[i]:.6g})")
-        try:
-            X[i + 1], iterations[i] = forced_step(kernels, X[i], U[i], hi, tol, max_iter)
-        except NewtonFailure as failure:
-            raise NewtonConvergenceError(
-                f"simulate ({name}): Newton did not converge at step {i} (t = {t[i]:.6g}, h = {hi:.3g}): "
-                f"residual {failure.residual:.3e} after {failure.iterations} iterations; try a smaller h",
-                step=i, time=float(t[i]), residual=failure.residual, iterations=failure.iterations) from None
-        if not np.all(np.isfinite(X[i + 1])):
-            raise SolverError(f"simulate ({name}): non-finite state at step {i + 1} (t = {t[i + 1]:.6g}); "
-                              "try a smaller h")
-        if progress is not None and ((i + 1) % report == 0 or i + 1 == steps):
-            progress(i + 1, steps)
+    if backend == "python":
+        X, iterations = _python_loop(system, kernels, t, x0, U, sample if controller else None, tol, max_iter,
+                                     progress, label)
+    else:
+        X, iterations = compiled.simulate_compiled(system, method, t, x0, U, sample if controller else None, tol=tol,
+                                                   max_iter=max_iter, progress=progress, backend=backend, label=label)
     seconds = time.perf_counter() - start
-    system.distribution.check_along(X[:, :system.nq], t)
     bad, worst = system.limits.violations(u=U)
     if worst > 0:
         warnings.warn(f"simulate: the inputs exceed the system's limits (applied as given): "
                       f"{bad[0][0].describe()} is exceeded by {worst:.3g}", GeomechWarning, stacklevel=2)
     return SimulatedTrajectory(_States(system), t, X, str(name), iterations, seconds, suspect_steps=None, u=U)
+
+
+def _python_loop(system, kernels, t, x0, U, sample, tol, max_iter, progress, label):
+    """The reference loop: ``(X (M+1, nq + k), iterations (M,))`` over the grid ``t`` from
+    ``x0``, the inputs ``U`` ``(M, m)`` (filled step by step by ``sample(i, X)`` for a
+    controller), one :func:`~geomech.forced.forced_step` per step, then the basis check along
+    the run."""
+    steps = t.size - 1
+    X = np.empty((steps + 1, x0.size))
+    X[0] = x0
+    iterations = np.zeros(steps, dtype=int)
+    report = max(1, steps // 100)
+    for i in range(steps):
+        hi = t[i + 1] - t[i]
+        if sample is not None:
+            sample(i, X)
+        try:
+            X[i + 1], iterations[i] = forced_step(kernels, X[i], U[i], hi, tol, max_iter)
+        except NewtonFailure as failure:
+            raise forced_newton_failure(label, i, float(t[i]), hi, failure) from None
+        if not np.all(np.isfinite(X[i + 1])):
+            raise SolverError(f"{label}: non-finite state at step {i + 1} (t = {t[i + 1]:.6g}); try a smaller h")
+        if progress is not None and ((i + 1) % report == 0 or i + 1 == steps):
+            progress(i + 1, steps)
+    system.distribution.check_along(X[:, :system.nq], t)
+    return X, iterations

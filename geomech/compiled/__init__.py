@@ -14,7 +14,8 @@ per module, in the order the data flows:
 - :mod:`~geomech.compiled.build`: compiling, the disk cache and its integrity, loading;
 - :mod:`~geomech.compiled.first_use`: the rent-or-buy rule on a cold cache;
 - :mod:`~geomech.compiled.run`: the runs (the loop with its fallback to the reference);
-- :mod:`~geomech.compiled.flow`: the flow with its Jacobian, for shooting.
+- :mod:`~geomech.compiled.flow`: the flow with its Jacobian, for shooting;
+- :mod:`~geomech.compiled.forced`: the forced equations' runs, for :func:`geomech.simulate`.
 
 The settings (``INLINE_LIMIT``, ``FLOW_COMPILE_SHARE``, ...) and the process-wide state
 (``_LOADED``, ``_BUILDS``, ...) can be set on this package: an assignment here is forwarded to
@@ -27,11 +28,12 @@ import sys
 import types
 
 from ..integrators.base import CHORD_STALL
-from . import build, codegen, first_use, flow, kernels, run, settings, source
+from . import build, codegen, first_use, flow, forced, kernels, run, settings, source
 from .build import _ACTIVE, _BUILDS, _LOADED, _SLOWDOWN, CompiledC, CompilerUnavailable, _compile, compile_estimate
 from .codegen import _DIGEST
 from .first_use import _first_use
 from .flow import flow_compiled, note_python_flow
+from .forced import simulate_compiled
 from .kernels import (
     KernelView,
     basis_condition,
@@ -63,7 +65,7 @@ from .settings import (
 )
 from .source import MethodSource, method_source
 
-__all__ = ["integrate_compiled", "run_batch", "flow_compiled", "note_python_flow", "compiler", "applies", "cache_dir",
+__all__ = ["integrate_compiled", "run_batch", "flow_compiled", "simulate_compiled", "note_python_flow", "compiler", "applies", "cache_dir",
            "compile_estimate", "compiled_method", "method_source", "kernel_view", "kernel_functions",
            "solve_block_triangular", "basis_condition", "basis_metric_function", "KernelView", "MethodSource", "CompiledC",
            "CompilerUnavailable", "CHORD_STALL"]

@@ -284,7 +284,7 @@ def _dlopen(data: bytes, path: Path, entry: str):
     fn = getattr(library, entry)
     fn.restype = ctypes.c_long
     fn.argtypes = [ctypes.c_void_p, ctypes.c_long, ctypes.c_double, ctypes.c_double, ctypes.c_long,
-                   ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p]
+                   ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p]
     return library, fn, fd
 
 
@@ -310,6 +310,7 @@ class CompiledC:
 
     def __init__(self, source, library, compiled_now):
         self.N2, self.mode, self.jacobian = source.nz, source.mode, source.jacobian
+        self.nu = getattr(source, "nu", 0)
         self.key, self.path, self.compiled_now = source.key, source.path, compiled_now
         self._library, self._fn, self._fd = library
         self._local = threading.local()
@@ -318,11 +319,13 @@ class CompiledC:
     def last_converged(self):
         return getattr(self._local, "converged", True)
 
-    def run(self, Z, hs, tol, max_iter, its, ratio, jac=None):
+    def run(self, Z, hs, tol, max_iter, its, ratio, jac=None, U=None):
         """Steps ``hs`` ``(n,)`` from ``Z[0]`` into ``Z[1:]`` (a C-contiguous ``(n+1, nz)`` view),
         ``its`` and ``ratio`` (the condition bound of ``G_D`` at each new state) ``(n,)``; returns the number of
         converged steps with finite states. ``jac`` ``(nz, nz)``, Fortran-ordered, a library built
-        with the Jacobian only: multiplied from the left by the Jacobian of each step done."""
+        with the Jacobian only: multiplied from the left by the Jacobian of each step done. ``U``
+        ``(n, nu)`` C-contiguous, a library with inputs only (``nu > 0``, the forced equations):
+        the input held over each step."""
         hs = np.ascontiguousarray(hs, dtype=float)
         out_its = np.zeros(hs.size, dtype=np.int64)
         out_ratio = np.empty(hs.size)
@@ -332,9 +335,11 @@ class CompiledC:
             jac = np.asfortranarray(np.eye(self.N2))
         if jac is not None:
             assert self.jacobian and jac.flags.f_contiguous and jac.dtype == np.float64 and jac.shape == (self.N2,) * 2
+        if self.nu:
+            assert U is not None and U.flags.c_contiguous and U.dtype == np.float64 and U.shape == (hs.size, self.nu)
         done = self._fn(hs.ctypes.data, hs.size, tol, NEWTON_FLOOR, max_iter, Z.ctypes.data,
                         out_its.ctypes.data, info.ctypes.data, out_ratio.ctypes.data,
-                        None if jac is None else jac.ctypes.data)
+                        None if jac is None else jac.ctypes.data, None if U is None else U.ctypes.data)
         its[:done] = out_its[:done]
         ratio[:done] = out_ratio[:done]
         self._local.converged = info[0] == 0

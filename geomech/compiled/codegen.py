@@ -59,7 +59,7 @@ from .settings import _LOCK
 
 #: the modules whose source shapes the generated code (with the serialized kernels: the cache key);
 #: a package stands for its Python and C files
-_SOURCES = ("compiled", "control.py", "discretization.py", "integrators")
+_SOURCES = ("compiled", "control.py", "discretization.py", "forced.py", "integrators")
 #: the C files of the driver and its kernel templates, beside this module
 _HERE = Path(__file__).resolve().parent
 _TEMPLATES: dict = {}
@@ -142,12 +142,15 @@ def casadi_code(functions) -> str:
             + "#pragma GCC diagnostic pop\n")
 
 
-def _driver(pieces, functions, nz, k, mode, jacobian=False, entry="gm_run") -> str:
+def _driver(pieces, functions, nz, k, mode, jacobian=False, entry="gm_run", nu=0) -> str:
     """The C driver (``driver.c``) for the kernels' functions ``pieces`` (``[(kernel_functions(...),
     fraction), ...]``) and all the generated ``functions`` (for the work-space sizes): one
     kernel block per kernel (``kernel_implicit.c`` or ``kernel_explicit.c``, with its
     ``chain_*.c`` step Jacobian if ``jacobian``), the entry point named ``entry``; ``k`` is the
-    size of ``G_D`` (the metric ``basis_g`` writes)."""
+    size of ``G_D`` (the metric ``basis_g`` writes), ``nu`` the inputs per step that the kernels
+    take after the state of size ``nz`` (the forced equations; 0 for Hamilton's)."""
+    if jacobian and nu:
+        raise ValueError("the step Jacobians are chained for states without inputs only (nu = 0)")
     sizes = np.array([(f.sz_arg(), f.sz_res(), f.sz_iw(), f.sz_w()) for f in functions])  # (arg, res, iw, w)
     nw = max([p.get("nw", 0) for p, _ in pieces] + [1])
     nj = max([p.get("nj", 0) for p, _ in pieces] + [1])
@@ -172,7 +175,7 @@ def _driver(pieces, functions, nz, k, mode, jacobian=False, entry="gm_run") -> s
                                 ACCEL=repr(settings.CHORD_ACCELERATE), JAC=flag[jacobian], CHAIN=chain))
         else:
             kernels.append(fill(template("kernel_explicit.c"), K=index, FRAC=repr(float(fraction)), CHAIN=chain))
-    return fill(template("driver.c"), N2=nz, KD=k, STALL=repr(base.CHORD_STALL), NW=nw, NJ=nj,
+    return fill(template("driver.c"), N2=nz, NU=nu, KD=k, STALL=repr(base.CHORD_STALL), NW=nw, NJ=nj,
                 ARG=max(sizes[:, 0].max(), 5), RES=max(sizes[:, 1].max(), 4), IW=sizes[:, 2].max(),
                 W=sizes[:, 3].max(), KERNELS="".join(kernels), JAC=flag[jacobian],
                 DECLARATIONS="".join(declarations), FREES="".join(f" free({name});" for name in frees), ENTRY=entry)

@@ -7,6 +7,9 @@
 /* the helpers below serve some libraries only (implicit kernels, Anderson, the Jacobian) */
 #define GM_HELPER static __attribute__((unused))
 #define N2 @N2@
+/* inputs per step (the forced equations' u, held over a step and carried after the state in the
+   kernels' argument z = (state, u)); 0 for Hamilton's equations */
+#define NU @NU@
 
 /* The reference's test; for the chord a stall counts as round-off only if some iteration
    contracted the residual by CHORD_STALL or more (drop: the smallest ratio so far). */
@@ -176,7 +179,8 @@ GM_HELPER void gm_lu_step(long n, const double* LU, const double* piv, const dou
   for (j = 0; j < n; j++) out[j] = w[j] - out[j];
 }
 
-/* Run n steps from Z[0] (row-major (n+1, N2)) with step sizes hs (n,). Writes Z[1..], the
+/* Run n steps from Z[0] (row-major (n+1, N2)) with step sizes hs (n,) and, where NU > 0, the
+   inputs U (row-major (n, NU)) held over each step (else U is not used). Writes Z[1..], the
    iterations of each step (its), det(G_D) / trace(G_D)^k at each new state (gd), and
    info[0] = 1 if the last step stopped by non-convergence (or, with the Jacobian, at a
    singular dr/dw). In a library built with the Jacobian, jac (N2, N2, column-major) is
@@ -185,29 +189,30 @@ GM_HELPER void gm_lu_step(long n, const double* LU, const double* piv, const dou
    converge or whose state is not finite (that state is written, and jac holds the product of
    the steps done). */
 GM_EXPORT long @ENTRY@(const double* hs, long n, double tol, double floor_, long max_iter,
-                        double* Z, long* its, double* info, double* gd, double* jac) {
+                        double* Z, long* its, double* info, double* gd, double* jac, const double* U) {
   casadi_int iw[@IW@ + 1];
   double *wrk = (double*) malloc(sizeof(double) * (@W@ + 1));
   /* G_D at a state and the work space of its condition bound */
   double *metric = (double*) malloc(sizeof(double) * (2 * @KD@ * @KD@ + 1));
-  double *buf = (double*) malloc(sizeof(double) * (9 * @NW@ + @NJ@ + 2 * N2 + 4
+  double *buf = (double*) malloc(sizeof(double) * (9 * @NW@ + @NJ@ + 2 * (N2 + NU) + 4
                                                    + (@JAC@ ? (@NW@ + N2) * (@NW@ + N2) + 2 * N2 * N2 : 0)));
   /* hist: the last three chord iterates and steps of a kernel, for gm_anderson */
   double *hist = buf, *w = hist + 6 * @NW@, *w2 = w + @NW@, *r = w2 + @NW@, *jn = r + @NW@;
-  double *za = jn + @NJ@, *zb = za + N2;
+  double *za = jn + @NJ@, *zb = za + N2 + NU;
   /* the sensitivities dr/dw, dr/dz0, dz1/dw, dz1/dz0 and a product (column-major), for jac */
-  double *sA = zb + N2, *sB = sA + @NW@ * @NW@, *sC = sB + @NW@ * N2, *sE = sC + N2 * @NW@, *sT = sE + N2 * N2;
+  double *sA = zb + N2 + NU, *sB = sA + @NW@ * @NW@, *sC = sB + @NW@ * N2, *sE = sC + N2 * @NW@, *sT = sE + N2 * N2;
   const casadi_real* arg[@ARG@ + 1];
   casadi_real* res[@RES@ + 1];
   long i, j;
 @DECLARATIONS@
-  (void) tol; (void) floor_; (void) max_iter;  /* an explicit method iterates nothing */
+  (void) tol; (void) floor_; (void) max_iter; (void) U;  /* an explicit method iterates nothing */
   info[0] = 0;
   for (i = 0; i < n; i++) {
     long total = 0;
     int ok = 1;
     double *zout = Z + (i + 1) * N2;
     memcpy(za, Z + i * N2, sizeof(double) * N2);
+    if (NU) memcpy(za + N2, U + i * NU, sizeof(double) * NU);
     if (@JAC@) memcpy(sT + N2 * N2, jac, sizeof(double) * N2 * N2);  /* restored if the step fails */
 @KERNELS@
     memcpy(zout, za, sizeof(double) * N2);

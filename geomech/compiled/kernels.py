@@ -134,12 +134,15 @@ class KernelView:
 
 
 def _gradient_size(ocp) -> int:
-    """Instructions of the first gradient of :data:`VIEWED` that ``ocp`` has (the one the kernels call)."""
+    """Instructions of the function the kernels call: the first gradient of :data:`VIEWED` that
+    ``ocp`` has, else its ``vector_field_fn`` (a problem without a Hamiltonian: the forced
+    equations of :class:`~geomech.forced.ForcedProblem`)."""
     for gradient_name, _ in settings.VIEWED:
         gradient = getattr(ocp, gradient_name, None)
         if isinstance(gradient, ca.Function):
             return gradient.n_instructions()
-    return 0
+    field = getattr(ocp, "vector_field_fn", None)
+    return field.n_instructions() if isinstance(field, ca.Function) else 0
 
 
 def kernel_view(ocp, symbol=ca.MX) -> KernelView:

@@ -116,9 +116,17 @@ def _check_method(ocp, method, newton):
 
 
 class _Run:
-    """A run of one method on one time grid; ``run(z0)`` is thread-safe once prepared."""
+    """A run of one method on one time grid; ``run(z0)`` is thread-safe once prepared (without
+    inputs).
 
-    def __init__(self, ocp, integrator, t, tol, max_iter, newton, backend, progress):
+    The forced equations (:mod:`geomech.compiled.forced`) add ``inputs`` ``U`` ``(M, nu)``
+    (C-contiguous, the input held over each step), ``controller(i, Z)`` (fills ``U[i]`` from
+    the state ``Z[i]`` before step ``i``: the run then goes one step per C call), their own
+    ``reference(z, i) -> (z1, iterations, contraction)`` step and the ``label`` their errors
+    start with."""
+
+    def __init__(self, ocp, integrator, t, tol, max_iter, newton, backend, progress, inputs=None, controller=None,
+                 reference=None, label=None):
         self.ocp, self.integrator, self.t = ocp, integrator, t
         self.tol, self.max_iter, self.progress = tol, max_iter, progress
         self.mode = "chord" if newton in ("auto", "chord") else "newton"
@@ -126,6 +134,9 @@ class _Run:
         self.backend = backend
         self.hs = np.diff(t)
         self.queued = 0  # steps of other runs still to come (a batch), for the first-use rule
+        self.inputs, self.controller = inputs, controller
+        self.reference = reference or self._reference_step
+        self.label = label or integrator.name
 
     def prepare(self):
         return compiled_method(self.ocp, self.integrator, self.mode)
@@ -148,11 +159,14 @@ class _Run:
         mode, fallbacks, i, warm = self.mode, 0, 0, False
         chunk = steps if self.progress is None else max(1, steps // 100)
         python_steps, python_seconds = 0, 0.0  # Python steps after the first (a warm-up) and their seconds
+        U = self.inputs
         while i < steps:
+            if self.controller is not None:
+                self.controller(i, Z)
             method = self._method(mode, steps - i, python_seconds / python_steps if python_steps >= 2 else None)
             if method is None:  # first use: the Python reference until the library is ready
                 start = time.perf_counter()
-                Z[i + 1], iterations[i], contraction[i] = self._reference_step(Z[i], i)
+                Z[i + 1], iterations[i], contraction[i] = self.reference(Z[i], i)
                 if not np.all(np.isfinite(Z[i + 1])):
                     self._non_finite(i + 1)
                 seconds = time.perf_counter() - start
@@ -164,14 +178,14 @@ class _Run:
                 if self.progress is not None and (i % chunk == 0 or i == steps):
                     self.progress(i, steps)
                 continue
-            n = min(chunk - i % chunk, steps - i)
+            n = 1 if self.controller is not None else min(chunk - i % chunk, steps - i)
             done = method.run(Z[i:i + n + 1], self.hs[i:i + n], self.tol, self.max_iter, iterations[i:i + n],
-                              ratio[i:i + n])
+                              ratio[i:i + n], U=None if U is None else U[i:i + n])
             i += done
             if done < n:  # step i did not converge, or its state is not finite: redo it by the reference
                 if not np.all(np.isfinite(Z[i + 1])) and method.last_converged:
                     self._non_finite(i + 1)
-                Z[i + 1], iterations[i], contraction[i] = self._reference_step(Z[i], i)
+                Z[i + 1], iterations[i], contraction[i] = self.reference(Z[i], i)
                 if not np.all(np.isfinite(Z[i + 1])):
                     self._non_finite(i + 1)
                 ratio[i] = basis_condition(self.ocp, Z[i + 1])
@@ -179,7 +193,7 @@ class _Run:
                 fallbacks += 1
                 if self.escalate and mode == "chord" and fallbacks > max(10, settings.ESCALATE_FRACTION * i):
                     mode = "newton"
-            if self.progress is not None:
+            if self.progress is not None and (i % chunk == 0 or i == steps):
                 self.progress(i, steps)
         # the reference's check that the basis does not degenerate along the trajectory: exact
         # (an SVD per state) unless the cheap bound 1 / cond(G_D) >= det(G_D) / trace(G_D)^k clears every state
@@ -195,8 +209,7 @@ class _Run:
             raise _newton_failure(self.integrator, i, float(self.t[i]), hi, failure) from None
 
     def _non_finite(self, i):
-        raise SolverError(f"{self.integrator.name}: non-finite state at step {i} (t = {self.t[i]:.6g}); "
-                          "try a smaller h")
+        raise SolverError(f"{self.label}: non-finite state at step {i} (t = {self.t[i]:.6g}); try a smaller h")
 
 
 def _newton_failure(integrator, i, t, h, failure) -> NewtonConvergenceError:

@@ -85,11 +85,11 @@ def cache_dir() -> Path:
 
 
 def _state_size(ocp) -> int:
-    return getattr(ocp, "nz", 2 * ocp.N)
+    return ocp.nz if hasattr(ocp, "nz") else 2 * ocp.N
 
 
 def _configuration_size(ocp) -> int:
-    return getattr(ocp, "nq", ocp.n)
+    return ocp.nq if hasattr(ocp, "nq") else ocp.n
 
 
 def _system_name(ocp) -> str:

@@ -68,6 +68,7 @@ class MethodSource:
         self.name, self.system = integrator.name + (" with its Jacobian" if jacobian else ""), _system_name(ocp)
         self.mode, self.jacobian = mode, jacobian
         self.nz = _state_size(ocp)
+        self.nu = getattr(ocp, "nu", 0)  # inputs per step after the state (the forced equations)
         kernels = integrator.kernels(ocp)
         self.cc = compiler()
         digest = hashlib.sha256()
@@ -75,7 +76,7 @@ class MethodSource:
                  repr((settings.CFLAGS, settings.O2_LIMIT, settings.O0_LIMIT, settings.SPLIT_LIMIT,
                        settings.INLINE_LIMIT, base.CHORD_STALL, settings.CHORD_SLOW, settings.CHORD_ACCELERATE,
                        settings.FLOW_REUSE)),
-                 _source_digest(), repr(integrator.cache_key()), mode, str(self.nz), _basis_digest(ocp),
+                 _source_digest(), repr(integrator.cache_key()), mode, str((self.nz, self.nu)), _basis_digest(ocp),
                  "jacobian" if jacobian else ""]
         for kernel, fraction in kernels:
             parts += [repr((kernel.nw, float(fraction)))] + [_function_digest(ocp, f) for f in (
@@ -112,7 +113,7 @@ class MethodSource:
                     log.debug("%s for %s: the kernel cannot be built in MX (%s); expanding it in SX", self.name,
                               self.system, exc)
                     kernels, symbol = self.integrator.kernels(kernel_view(self.ocp, ca.SX)), ca.SX
-                self._pieces = [(kernel_functions(k, i, self.nz, self.mode, inline=view.inline, symbol=symbol,
+                self._pieces = [(kernel_functions(k, i, self.nz + self.nu, self.mode, inline=view.inline, symbol=symbol,
                                                   jacobian=self.jacobian), fraction)
                                 for i, (k, fraction) in enumerate(kernels)]
             return self._pieces
@@ -124,7 +125,7 @@ class MethodSource:
             pieces = self.pieces
             functions = [f for p, _ in pieces for f in p.values() if isinstance(f, ca.Function)] + [self.basis_g]
             code = casadi_code(functions) + _driver(pieces, functions, self.nz, self.ocp.system.distribution.k, self.mode, self.jacobian,
-                                                      self.entry)
+                                                      self.entry, self.nu)
             units = _split(code, _once_per_step(pieces)) if len(code) > settings.O2_LIMIT else None
             self._units = units or [("gm.c", code, _level(len(code)))]
             self._code = "".join(text for _, text, _ in self._units)
