@@ -11,10 +11,10 @@ import time
 
 import numpy as np
 
+from common import HERE, IMPLICIT, PAPER_H, PAPER_T, PAPER_Z0, machine, paper_problem, pyplot, save_figure, table
+
 import geomech as gm
 from geomech import compiled
-
-from common import HERE, IMPLICIT, PAPER_H, PAPER_T, PAPER_Z0, machine, paper_problem, pyplot, save_figure, table
 
 
 def main(quick=False):

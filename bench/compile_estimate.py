@@ -18,10 +18,10 @@ import time
 import warnings
 from pathlib import Path
 
+from common import machine, table
+
 import geomech as gm
 from geomech import compiled, integrators
-
-from common import machine, table
 
 
 def tiago_base():

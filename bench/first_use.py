@@ -30,12 +30,12 @@ import warnings
 import numpy as np
 import pinocchio as pin
 
+from common import HERE, machine, pyplot, save_figure, table
+
 import geomech as gm
 from geomech import compiled
 from geomech.constraints import SkidSteer
 from geomech.model import RobotModel
-
-from common import HERE, machine, pyplot, save_figure, table
 
 STEPS, H = 100, 0.01
 

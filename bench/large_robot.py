@@ -21,9 +21,9 @@ from pathlib import Path
 
 import numpy as np
 
-import geomech as gm
-
 from common import machine
+
+import geomech as gm
 
 
 def tiago():

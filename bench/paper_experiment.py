@@ -14,8 +14,6 @@ import sys
 import numpy as np
 from scipy.integrate import solve_ivp
 
-from geomech import compiled
-
 from common import (
     HERE,
     IMPLICIT,
@@ -32,6 +30,8 @@ from common import (
     table,
     us,
 )
+
+from geomech import compiled
 
 
 def main(quick: bool = False):

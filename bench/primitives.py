@@ -17,9 +17,9 @@ import json
 import time
 from pathlib import Path
 
-from geomech import primitives
-
 from common import HERE, machine
+
+from geomech import primitives
 
 EXAMPLE = HERE.parent / "examples" / "primitives_sleigh.toml"
 

@@ -31,11 +31,11 @@ import sys
 
 import numpy as np
 
+from common import HERE, best_time, machine, pyplot, save_figure, table
+
 import geomech as gm
 from geomech.direct import initial_costates, solve_bvp_direct, solve_direct
 from geomech.shooting import BoundaryValueProblem, shoot
-
-from common import HERE, best_time, machine, pyplot, save_figure, table
 
 H, INTERVALS, REPEAT = 0.05, 80, 5
 

@@ -22,9 +22,9 @@ import casadi as ca
 import numpy as np
 from scipy.integrate import solve_ivp
 
-import geomech as gm
-
 from common import best_time, machine, table
+
+import geomech as gm
 
 
 def systems():

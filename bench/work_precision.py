@@ -19,9 +19,9 @@ import casadi as ca
 import numpy as np
 from scipy.integrate import solve_ivp
 
-from geomech import compiled, integrators
-
 from common import HERE, PAPER_T, PAPER_Z0, best_time, machine, paper_problem, pyplot, save_figure, sleigh_rhs, table
+
+from geomech import compiled, integrators
 
 TARGETS = (1e-6, 1e-9)
 #: numbers of steps per method (the range where its error crosses both targets)

@@ -7,13 +7,21 @@ discretization maps -> integrators -> :class:`Trajectory` -> figures, replays, s
 
 from . import constraints, integrators, models, primitives, tracking, viz
 from .actuators import FrameForce, JointTorque
-from .constraints import (AckermannSteering, HolonomicConstraint, KnifeEdge, LinearConstraint, RollingWheel,
-                          SkidSteer)
-from .errors import (BasisError, ConstraintError, CostError, GeomechInputError, GeomechWarning,
-                     ModelFileError, ModelTooLargeError, NewtonConvergenceError, SolverError,
-                     UnsupportedJointError)
+from .constraints import AckermannSteering, HolonomicConstraint, KnifeEdge, LinearConstraint, RollingWheel, SkidSteer
 from .control import OptimalControlProblem
 from .discretization import ChartMap, DiscretizationMap, ProjectedMap
+from .errors import (
+                          BasisError,
+                          ConstraintError,
+                          CostError,
+                          GeomechInputError,
+                          GeomechWarning,
+                          ModelFileError,
+                          ModelTooLargeError,
+                          NewtonConvergenceError,
+                          SolverError,
+                          UnsupportedJointError,
+)
 from .integrate import integrate, integrate_batch
 from .linearize import Linearization, linearize
 from .model import RobotModel
@@ -22,8 +30,7 @@ from .simulate import SimulatedTrajectory, simulate
 from .solution import Solution
 from .solve import solve
 from .system import NonholonomicSystem
+from .tracking import MPC, lqr
 from .trajectory import Trajectory
-from .tracking import MPC
-from .tracking import lqr
 
 __version__ = "0.1.0"

@@ -103,12 +103,12 @@ def _candidates(robot):
         i0, iq = root.idx_v, root.idx_q
         if root.kind == "free_flyer":
             p, R = q[iq:iq + 3], quaternion_matrix(q[iq + 3:iq + 7])
-            rows, dims = list(range(6)), 3
+            rows = list(range(6))
         else:
             c, s = q[iq + 2], q[iq + 3]
             p = ca.vertcat(q[iq], q[iq + 1], 0)
             R = ca.vertcat(ca.horzcat(c, -s, 0), ca.horzcat(s, c, 0), ca.horzcat(0, 0, 1))
-            rows, dims = [0, 1, 5], 2
+            rows = [0, 1, 5]
         for a in range(3):
             e = ca.DM(np.eye(3)[a])
             for kind, twist in (("translation", ca.vertcat(R.T @ e, ca.DM.zeros(3))),

@@ -21,13 +21,13 @@ import casadi as ca
 import numpy as np
 import pinocchio as pin
 
+from .bicycle import benchmark_bicycle  # noqa: F401  (re-exported)
 from .checks import positive_real, real_number
 from .constraints import KnifeEdge, LinearConstraint, RollingWheel
 from .errors import GeomechInputError
 from .model import RobotModel
 from .system import NonholonomicSystem
 from .trailers import trailer_chain  # noqa: F401  (re-exported)
-from .bicycle import benchmark_bicycle  # noqa: F401  (re-exported)
 
 
 def model_path(name: str) -> Path:

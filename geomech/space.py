@@ -454,7 +454,7 @@ class ConfigurationSpace:
         (:meth:`JointSpace.jr`), else ``T^+(e (+) w) d(e (+) w)/dw`` at the neutral ``e`` by AD
         (``Jr`` does not depend on ``q``)."""
         blocks = []
-        for j, qj, wj in self._blocks(q, w):
+        for j, _, wj in self._blocks(q, w):
             block = j.jr_inverse(wj) if inverse else j.jr(wj)
             if block is None:
                 end = j.integrate(ca.DM(j.neutral()), wj)

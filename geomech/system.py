@@ -10,11 +10,11 @@ import numpy as np
 import pinocchio as pin
 
 from .actuators import actuation
+from .checks import as_vector
 from .constraints import Constraint, as_sx_matrix, call_user
 from .distribution import Distribution, assemble_constraints
 from .errors import ConstraintError, GeomechInputError, GeomechWarning, symbolic_memory
 from .hamel import newton_euler_drift
-from .checks import as_vector
 from .limits import build_limits
 from .manifold import CONFIGURATION_TOLERANCE, ConfigurationManifold, holonomic_rows
 from .model import RobotModel, mass_range

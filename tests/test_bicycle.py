@@ -137,7 +137,7 @@ def test_nonlinear_equations_match_basu_mandal(bike):
     q[joints["steer"].idx_q] = -BASU["psif"]
     assert np.abs(bike.configuration_residual(q)).max() < 1e-13  # the published state is on N
     rates = BASU_RATES
-    yaw, lean, pitch = BASU["theta"], np.pi / 2 - BASU["psi"], BASU["phi"] - np.pi
+    lean, pitch = np.pi / 2 - BASU["psi"], BASU["phi"] - np.pi
     Ry, Rx = _rot(1, pitch), _rot(0, lean)
     omega = Ry.T @ Rx.T @ [0, 0, rates["theta"]] + Ry.T @ [-rates["psi"], 0, 0] + [0, rates["phi"], 0]
     v = np.zeros(bike.nv)

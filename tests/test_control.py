@@ -76,7 +76,9 @@ def test_weighted_cost_and_input_matrix(sleigh_offset):
 
 
 def test_non_quadratic_regular_cost(sleigh_offset):
-    cost = lambda q, y, u: 0.5 * ca.dot(u, u) + 0.25 * u[0] ** 4 + 0.1 * ca.cos(q[2]) * u[1] ** 2
+    def cost(q, y, u):
+        return 0.5 * ca.dot(u, u) + 0.25 * u[0] ** 4 + 0.1 * ca.cos(q[2]) * u[1] ** 2
+
     ocp = gm.OptimalControlProblem(sleigh_offset, cost=cost)
     assert not ocp.quadratic
     z = np.random.default_rng(3).standard_normal(10)

@@ -5,8 +5,6 @@ import re
 import sys
 from pathlib import Path
 
-import geomech as gm
-
 ROOT = Path(__file__).resolve().parent.parent
 
 

@@ -7,10 +7,10 @@ import warnings
 
 import numpy as np
 import pytest
+from test_replay import chromium_screenshot, near, needs_chromium, tiago_or_skip
 
 import geomech as gm
 
-from test_replay import chromium_screenshot, near, needs_chromium, tiago_or_skip
 
 @pytest.fixture(scope="module")
 def tiago():

@@ -15,7 +15,6 @@ import pytest
 
 import geomech as gm
 from geomech import io
-from geomech.integrate import time_grid
 
 PAPER_Z0 = np.array([1.0, 1.0, np.pi, 0.05, 0.05, 0.0, 1.0, 0.0, 0.0, 0.0])
 #: text of numpy's and casadi's own errors, which must never reach the user

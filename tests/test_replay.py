@@ -15,13 +15,12 @@ from pathlib import Path
 import numpy as np
 import pinocchio as pin
 import pytest
-
 import umsgpack  # meshcat's own dependency: a missing one is a broken install, not a skip
 
 from geomech.errors import GeomechWarning
 from geomech.viz import frames as fr
-from geomech.viz import replay_html  # noqa: E402
 from geomech.viz import replay as rp  # noqa: E402
+from geomech.viz import replay_html  # noqa: E402
 
 MODELS = Path(__file__).resolve().parents[1] / "models"
 CHROMIUM = "/usr/bin/chromium"
@@ -147,7 +146,7 @@ def test_file_is_standalone_and_animates_every_geometry(case, fps, times, reques
     assert "<title>a &lt;b&gt; replay</title>" in html
 
     commands = decode_commands(html)
-    model, gmodel = system.robot.model, system.robot.visual_model
+    gmodel = system.robot.visual_model
     paths = [rp.visual_path(g.name) for g in gmodel.geometryObjects]
     objects = {c["path"]: c["object"] for c in by_type(commands, "set_object")}
     assert set(paths) <= set(objects)

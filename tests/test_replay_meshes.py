@@ -10,17 +10,26 @@ from pathlib import Path
 import numpy as np
 import pinocchio as pin
 import pytest
-
 import umsgpack
+from test_replay import (
+    by_type,
+    chromium_screenshot,
+    clips_of,
+    color_of,
+    decode_commands,
+    embedded,
+    find_tiago,
+    keyframe_placements,
+    near,
+    needs_chromium,
+    placements_at,
+    tiago_or_skip,
+)
 
 from geomech.errors import GeomechWarning
 from geomech.viz import meshes as mx
 from geomech.viz import replay as rp
 from geomech.viz import replay_html
-
-from test_replay import (by_type, chromium_screenshot, clips_of, color_of, decode_commands, embedded,
-                         find_tiago, keyframe_placements, near, needs_chromium, placements_at, tiago_or_skip)
-
 
 # -------------------------------------------------------------------------------- meshes
 

@@ -1,10 +1,8 @@
 """Systems: the sleigh builder vs its URDF, distribution identities, Hamel equations, bad input."""
 
-import warnings
 
 import casadi as ca
 import numpy as np
-import pinocchio as pin
 import pytest
 from scipy.integrate import solve_ivp
 
@@ -237,7 +235,7 @@ def test_base_kind_is_read_from_the_joints_not_from_nq_and_nv():
     body = gm.models.suslov()
     assert body.base_kind is None
     with pytest.raises(gm.GeomechInputError, match="no planar base"):
-        body.base_velocity_in_world
+        _ = body.base_velocity_in_world
 
 
 def _serial_chain(links, tmp_path):

@@ -3,14 +3,13 @@ and solve time; the reference's sources."""
 
 import numpy as np
 import pytest
+from test_mpc import H, cart, maneuver_inputs
+from test_replay import by_type, decode_commands
 
 import geomech as gm
 import geomech.viz.replay as rp
 from geomech.errors import GeomechInputError
 from geomech.tracking import as_reference, closedloop, compiled
-
-from test_mpc import H, cart, maneuver_inputs
-from test_replay import by_type, decode_commands
 
 needs_mpc = pytest.mark.skipif(bool(compiled.available()), reason=f"the compiled MPC: {compiled.available()}")
 

@@ -14,16 +14,25 @@ from pathlib import Path
 import numpy as np
 import pinocchio as pin
 import pytest
+from test_replay import (
+    by_type,
+    chromium_screenshot,
+    clips_of,
+    decode_commands,
+    embedded,
+    keyframe_placements,
+    near,
+    needs_chromium,
+    placements_at,
+    tiago_or_skip,
+)
+from test_replay_meshes import write_ascii_stl, write_binary_stl, write_obj
 
 import geomech as gm
 from geomech import urdf_visuals as uv
 from geomech.errors import GeomechWarning
 from geomech.viz import replay as rp
 from geomech.viz import replay_html
-
-from test_replay import (by_type, chromium_screenshot, clips_of, decode_commands, embedded,
-                         keyframe_placements, near, needs_chromium, placements_at, tiago_or_skip)
-from test_replay_meshes import write_ascii_stl, write_binary_stl, write_obj
 
 ROBOTS = Path(__file__).resolve().parent / "robots"
 

@@ -37,8 +37,8 @@ from ..checks import as_vector
 from ..control import OptimalControlProblem
 from ..errors import GeomechInputError
 from . import compiled
-from .riccati import LQR, grid_step
 from .reference import as_reference
+from .riccati import LQR, grid_step
 from .stage import _batch, linearize_along, stage_functions
 
 __all__ = ["MPC", "ControllerStatistics", "ignorable", "SOLVERS"]

@@ -24,7 +24,7 @@ import numpy as np
 from ..checks import as_vector
 from ..errors import GeomechInputError
 from .reference import Reference, as_reference
-from .stage import linearize_along, stage_functions, _batch
+from .stage import _batch, linearize_along, stage_functions
 from .weights import tracking_weights
 
 __all__ = ["LQR", "lqr", "riccati", "grid_step"]

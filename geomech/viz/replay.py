@@ -32,12 +32,11 @@ import uuid
 import warnings
 from pathlib import Path as _FsPath
 
+import meshcat.commands as mc_cmd
+import meshcat.geometry as mc_geom
 import numpy as np
 import pinocchio as pin
 import umsgpack
-
-import meshcat.commands as mc_cmd
-import meshcat.geometry as mc_geom
 from meshcat.path import Path as _McPath
 
 from ..errors import GeomechInputError, GeomechWarning
