@@ -30,7 +30,7 @@ import casadi as ca
 import numpy as np
 
 from .checks import _short, as_vector as real_vector, casadi_message
-from .errors import CostError, GeomechInputError
+from .errors import CostError, GeomechInputError, symbolic_memory
 from .saturation import saturated_control
 from .system import NonholonomicSystem
 
@@ -119,6 +119,7 @@ class OptimalControlProblem:
     :meth:`chart_gradient_fn`, :meth:`recentre_fn`).
     """
 
+    @symbolic_memory("building the optimal control problem (its Hamiltonian and the Hamiltonian's derivatives)")
     def __init__(self, system: NonholonomicSystem, cost=None, input_matrix=None, seed: int = 0, *, weights=None,
                  bound_smoothing=None):
         if not isinstance(system, NonholonomicSystem):

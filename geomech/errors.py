@@ -34,16 +34,17 @@ class symbolic_memory:
     saying ``what`` was being built, the model's size (``nv`` velocities) and what to try. A
     context manager (``with symbolic_memory("...", nv):``, which leaves the stack, hence warnings'
     locations, as it is) or a decorator (the size from an argument that has ``nv``: a Pinocchio
-    model, a RobotModel, a system)."""
+    model, a RobotModel, a system). ``advice``: what else to try at this stage, a clause ending
+    in ", " put before "or free memory for this process"."""
 
-    def __init__(self, what: str, nv=None):
-        self.what, self.nv = what, nv
+    def __init__(self, what: str, nv=None, advice: str = ""):
+        self.what, self.nv, self.advice = what, nv, advice
 
     def __call__(self, function):
         @functools.wraps(function)
         def guarded(*args, **kwargs):
             sized = next((a for a in args + tuple(kwargs.values()) if isinstance(getattr(a, "nv", None), int)), None)
-            with symbolic_memory(self.what, None if sized is None else sized.nv):
+            with symbolic_memory(self.what, None if sized is None else sized.nv, self.advice):
                 return function(*args, **kwargs)
         return guarded
 
@@ -53,13 +54,18 @@ class symbolic_memory:
     def __exit__(self, kind, exc, traceback):
         if exc is None or not out_of_memory(exc):
             return False
+        raise self.error() from None
+
+    def error(self, detail: str = "") -> ModelTooLargeError:
+        """The :class:`ModelTooLargeError` of this stage; ``detail`` (what ran out, e.g. the
+        compiler's message) is put after the stage."""
         size = f" ({self.nv} velocities)" if self.nv is not None else ""
-        raise ModelTooLargeError(
-            f"out of memory while {self.what}{size}: the model is too large for geomech's symbolic path (its "
-            "expressions grow with the number of links and as k^3 / 3 with the k free velocities, for the "
-            "factorisation of the metric on D; the integrators' derivatives multiply them by about "
-            "2 (nv + k)). Hold the joints that do not take part in the motion fixed "
-            "(from_urdf(..., lock={joint: value})), or free memory for this process") from None
+        return ModelTooLargeError(
+            f"out of memory while {self.what}{size}{detail}: the model is too large for geomech's symbolic path "
+            "(its expressions grow with the number of links and as k^3 / 3 with the k free velocities, for the "
+            "factorisation of the metric on D; the Hamiltonian's gradient and the integrators' derivatives grow "
+            "faster still). Hold the joints that do not take part in the motion fixed "
+            f"(from_urdf(..., lock={{joint: value}})), {self.advice}or free memory for this process")
 
 
 class ConstraintError(GeomechInputError):

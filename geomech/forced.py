@@ -39,7 +39,7 @@ import numpy as np
 
 from . import integrators
 from .discretization import DiscretizationMap
-from .errors import GeomechInputError
+from .errors import GeomechInputError, symbolic_memory
 from .integrators.base import NEWTON_MAX_ITER, NEWTON_TOL, Integrator, NewtonFailure, converged, make_kernel
 
 __all__ = ["ForcedKernel", "ForcedMethod", "ForcedProblem", "forced_kernels", "forced_problem", "forced_step",
@@ -153,7 +153,8 @@ def forced_kernels(system, method):
     cache = system.__dict__.setdefault("_forced_cache", {})
     key = ("kernels", integrator.cache_key())
     if key not in cache:
-        cache[key] = _kernels_of(system, integrator)
+        with symbolic_memory(f"building the forced kernels of {integrator.name}", system.nv):
+            cache[key] = _kernels_of(system, integrator)
     return cache[key]
 
 

@@ -19,7 +19,7 @@ from __future__ import annotations
 import time
 import warnings
 
-from ..errors import GeomechWarning
+from ..errors import GeomechWarning, ModelTooLargeError
 from . import build, settings
 from .build import CompilerUnavailable
 from .settings import _LOCK, log
@@ -92,9 +92,14 @@ class _FirstUse:
         expected = self.python_seconds + step_seconds * remaining
         # generating the C (for the better estimate) holds the GIL for up to seconds: only for runs
         # that the rough estimate says are much longer than the compile
-        if expected >= settings.ROUGH_MARGIN * source.rough and expected >= source.estimate:
-            self._build = source.start_build()
-        elif not self._explained:
+        try:  # the estimate generates the C
+            compile_now = expected >= settings.ROUGH_MARGIN * source.rough and expected >= source.estimate
+            if compile_now:
+                self._build = source.start_build()
+        except ModelTooLargeError as exc:  # out of memory generating the C: the Python loop may still fit
+            self._fail(exc)
+            return None
+        if not compile_now and not self._explained:
             self._explained = True
             log.debug("running %s for %s in Python: %d steps of %.2g s, compiling would take about %.1f s",
                       source.name, source.system, remaining, step_seconds,

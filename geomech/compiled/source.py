@@ -21,6 +21,7 @@ from pathlib import Path
 import casadi as ca
 
 from .. import integrators
+from ..errors import out_of_memory, symbolic_memory
 from ..integrators import base
 from . import build, settings
 from .build import CompiledC, CompilerUnavailable, compile_estimate
@@ -36,6 +37,11 @@ from .codegen import (
 )
 from .kernels import _gradient_size, basis_metric_function, kernel_functions, kernel_view
 from .settings import _LOCK, _state_size, _system_name, cache_dir, compiler, log
+
+#: what gcc and clang print when they run out of memory (gcc's cc1 under a memory limit, clang's
+#: LLVM, either driver when the kernel's OOM killer stopped the compiler)
+COMPILER_OUT_OF_MEMORY = ("out of memory allocating", "virtual memory exhausted", "Cannot allocate memory",
+                          "Killed signal terminated program", "LLVM ERROR: out of memory", "std::bad_alloc")
 
 
 def method_source(ocp, integrator, mode="chord", jacobian=False) -> "MethodSource":
@@ -78,9 +84,10 @@ class MethodSource:
                        settings.FLOW_REUSE)),
                  _source_digest(), repr(integrator.cache_key()), mode, str((self.nz, self.nu)), _basis_digest(ocp),
                  "jacobian" if jacobian else ""]
-        for kernel, fraction in kernels:
-            parts += [repr((kernel.nw, float(fraction)))] + [_function_digest(ocp, f) for f in (
-                kernel.guess, kernel.residual, kernel.output)]
+        with self._memory("serializing the kernels (the cache key)"):
+            for kernel, fraction in kernels:
+                parts += [repr((kernel.nw, float(fraction)))] + [_function_digest(ocp, f) for f in (
+                    kernel.guess, kernel.residual, kernel.output)]
         for part in parts:
             digest.update(part.encode())
             digest.update(b"\0")
@@ -96,6 +103,11 @@ class MethodSource:
             self.rough = compile_estimate([(size, "-O1"), (size, "-O1"), (3 * size, _level(3 * size))])
         self._pieces = self._code = None
 
+    def _memory(self, what: str) -> symbolic_memory:
+        """Memory exhaustion while ``what`` (a stage of the library) as a ModelTooLargeError."""
+        return symbolic_memory(f"{what} of the compiled library of {self.name} for {self.system}",
+                               getattr(self.ocp, "nv", None), "run backend='python' (it needs no library), ")
+
     @property
     def basis_g(self) -> ca.Function:
         """:func:`~geomech.compiled.kernels.basis_metric_function` of the problem."""
@@ -106,16 +118,19 @@ class MethodSource:
         """``[(kernel_functions(...), fraction), ...]`` on the problem's :class:`KernelView`."""
         with _LOCK:
             if self._pieces is None:
-                view = kernel_view(self.ocp)
-                try:
-                    kernels, symbol = self.integrator.kernels(view), ca.MX
-                except (TypeError, NotImplementedError, RuntimeError) as exc:  # a kernel written for SX only
-                    log.debug("%s for %s: the kernel cannot be built in MX (%s); expanding it in SX", self.name,
-                              self.system, exc)
-                    kernels, symbol = self.integrator.kernels(kernel_view(self.ocp, ca.SX)), ca.SX
-                self._pieces = [(kernel_functions(k, i, self.nz + self.nu, self.mode, inline=view.inline, symbol=symbol,
-                                                  jacobian=self.jacobian), fraction)
-                                for i, (k, fraction) in enumerate(kernels)]
+                with self._memory("building the casadi functions"):
+                    view = kernel_view(self.ocp)
+                    try:
+                        kernels, symbol = self.integrator.kernels(view), ca.MX
+                    except (TypeError, NotImplementedError, RuntimeError) as exc:  # a kernel written for SX only
+                        if out_of_memory(exc):
+                            raise
+                        log.debug("%s for %s: the kernel cannot be built in MX (%s); expanding it in SX", self.name,
+                                  self.system, exc)
+                        kernels, symbol = self.integrator.kernels(kernel_view(self.ocp, ca.SX)), ca.SX
+                    self._pieces = [(kernel_functions(k, i, self.nz + self.nu, self.mode, inline=view.inline,
+                                                      symbol=symbol, jacobian=self.jacobian), fraction)
+                                    for i, (k, fraction) in enumerate(kernels)]
             return self._pieces
 
     def _generate(self):
@@ -123,10 +138,11 @@ class MethodSource:
             if self._code is not None:
                 return
             pieces = self.pieces
-            functions = [f for p, _ in pieces for f in p.values() if isinstance(f, ca.Function)] + [self.basis_g]
-            code = casadi_code(functions) + _driver(pieces, functions, self.nz, self.ocp.system.distribution.k, self.mode, self.jacobian,
-                                                      self.entry, self.nu)
-            units = _split(code, _once_per_step(pieces)) if len(code) > settings.O2_LIMIT else None
+            with self._memory("generating the C"):
+                functions = [f for p, _ in pieces for f in p.values() if isinstance(f, ca.Function)] + [self.basis_g]
+                code = casadi_code(functions) + _driver(pieces, functions, self.nz, self.ocp.system.distribution.k, self.mode, self.jacobian,
+                                                          self.entry, self.nu)
+                units = _split(code, _once_per_step(pieces)) if len(code) > settings.O2_LIMIT else None
             self._units = units or [("gm.c", code, _level(len(code)))]
             self._code = "".join(text for _, text, _ in self._units)
 
@@ -212,6 +228,9 @@ class MethodSource:
         try:
             data = build._compile(self.units, self.cc, path, background, process)
         except CompilerUnavailable as exc:
+            said = [line.strip() for line in str(exc).splitlines() if any(s in line for s in COMPILER_OUT_OF_MEMORY)]
+            if said:
+                raise self._memory("compiling the C").error(f" (the compiler: {said[0]})") from None
             raise CompilerUnavailable(f"{exc}\n(backend='python' runs without a compiler)") from None
         library = build._dlopen(data, path, self.entry)
         seconds = time.perf_counter() - start

@@ -20,7 +20,7 @@ from dataclasses import dataclass, field
 import casadi as ca
 import numpy as np
 
-from ..errors import GeomechWarning
+from ..errors import GeomechWarning, symbolic_memory
 
 #: residual tolerance of Newton, relative to max(1, |z0|_inf)
 NEWTON_TOL = 1e-15
@@ -154,7 +154,8 @@ class Integrator(abc.ABC):
         cache = ocp.__dict__.setdefault("_kernel_cache", {})
         key = self.cache_key()
         if key not in cache:
-            cache[key] = self._kernels(ocp)
+            with symbolic_memory(f"building the kernels of {self.name}", getattr(ocp, "nv", None)):
+                cache[key] = self._kernels(ocp)
         return cache[key]
 
     def cache_key(self):
@@ -261,10 +262,12 @@ def step_with_contraction(integrator: Integrator, ocp, z0, h, tol=NEWTON_TOL, ma
     root may not be the continuation of the step from ``h = 0``."""
     z = np.asarray(z0, dtype=float)
     total, theta = 0, 0.0
-    for kernel, fraction in integrator.kernels(ocp):
-        z, its, th = _newton_output(kernel, z, fraction * h, tol, max_iter)
-        total += its
-        theta = max(theta, th)
+    with symbolic_memory(f"building Newton's derivatives of {integrator.name}'s kernels or taking its steps",
+                         getattr(ocp, "nv", None)):
+        for kernel, fraction in integrator.kernels(ocp):
+            z, its, th = _newton_output(kernel, z, fraction * h, tol, max_iter)
+            total += its
+            theta = max(theta, th)
     return z, total, theta
 
 
@@ -279,15 +282,17 @@ def step_jacobian(integrator: Integrator, ocp, z0, h, tol=NEWTON_TOL, max_iter=N
     z = np.asarray(z0, dtype=float)
     Jac = np.eye(z.size)
     total = 0
-    for kernel, fraction in integrator.kernels(ocp):
-        hk = fraction * h
-        w, its = solve_unknowns(kernel, z, hk, tol, max_iter)
-        total += its
-        z1 = np.array(kernel.output(w, z, hk)).ravel()
-        rw, rz, ow, oz = (np.array(v) for v in kernel.sensitivities()(w, z, hk))
-        D = oz - ow @ np.linalg.solve(rw, rz) if kernel.nw else oz
-        Jac = D @ Jac
-        z = z1
+    with symbolic_memory(f"building the derivatives of {integrator.name}'s kernels or taking its steps with their "
+                         "Jacobians", getattr(ocp, "nv", None)):
+        for kernel, fraction in integrator.kernels(ocp):
+            hk = fraction * h
+            w, its = solve_unknowns(kernel, z, hk, tol, max_iter)
+            total += its
+            z1 = np.array(kernel.output(w, z, hk)).ravel()
+            rw, rz, ow, oz = (np.array(v) for v in kernel.sensitivities()(w, z, hk))
+            D = oz - ow @ np.linalg.solve(rw, rz) if kernel.nw else oz
+            Jac = D @ Jac
+            z = z1
     return (z, Jac, total) if iterations else (z, Jac)
 
 

@@ -46,7 +46,7 @@ import numpy as np
 from .. import compiled, integrators
 from ..arguments import time_grid
 from ..distribution import DEGENERACY_CONDITION
-from ..errors import ConstraintError, GeomechInputError, NewtonConvergenceError, SolverError
+from ..errors import ConstraintError, GeomechInputError, ModelTooLargeError, NewtonConvergenceError, SolverError
 from ..integrate import integrate
 from ..integrators.base import NewtonFailure
 from ..trajectory import Trajectory
@@ -147,6 +147,8 @@ class Shooting:
                     "backend='python' (or 'auto', which falls back to it with a warning)") from None
             except NewtonConvergenceError as error:
                 raise EvaluationFailure(f"segment {s}: {error}") from None
+            except ModelTooLargeError:  # not a rejected trial point: no other point fits either
+                raise
             except (SolverError, GeomechInputError) as error:
                 raise EvaluationFailure(f"the flow of segment {s} failed ({error})") from None
             if run is not None:
@@ -281,6 +283,8 @@ def assemble(problem, W, newton_tol, newton_max_iter, runs=None):
             else:
                 seg = integrate(ocp, W[s], problem.durations[s], problem.h, problem.integrator,
                                 tol=newton_tol, max_iter=newton_max_iter, backend="python")
+        except ModelTooLargeError:
+            raise
         except (NewtonConvergenceError, SolverError, GeomechInputError, ConstraintError) as error:
             return None, f"the flow fails on segment {s}: {error}", None
         if s + 1 < problem.S:
