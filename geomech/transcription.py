@@ -21,6 +21,10 @@ its exact sparse first and second derivatives; IPOPT solves it.
 The solution's trajectory is the forced midpoint run (:func:`geomech.simulate`) with the solved
 inputs from the start, each step's Newton started at IPOPT's values: the very equations above,
 solved to round-off. Its distance to the goal is the solution's ``residual``.
+
+On a configuration manifold ``N = {g = 0}`` (holonomic constraints) the step is the forced
+midpoint map of ``N`` and its unknowns ``w_j`` are the map's base point in the chart of ``N``
+(:mod:`geomech.transcription_manifold`): every node is on ``N`` to round-off.
 """
 
 from __future__ import annotations
@@ -42,6 +46,7 @@ from .errors import GeomechInputError
 from .forced import forced_kernels
 from .simulate import SimulatedTrajectory, _midpoints, _States
 from .solution import ACTIVE_TOLERANCE, TranscriptionSolution
+from .transcription_manifold import ManifoldSteps
 
 __all__ = ["Transcription", "DEFAULT_IPOPT_OPTIONS", "FEASIBILITY_TOLERANCE"]
 
@@ -71,10 +76,7 @@ class Transcription:
 
     def __init__(self, bvp, h, ipopt_options=None, backend="auto", base_limits=None):
         ocp, system = bvp.ocp, bvp.system
-        if system.h:
-            raise GeomechInputError(
-                f"the direct method runs on systems without holonomic constraints; '{system.name}' has {system.h} "
-                f"({', '.join(system.manifold.names)}): solve it by shooting (gm.shoot)")
+        self.on_manifold = ManifoldSteps(system) if system.h else None
         h = positive_real(h, "h", what=" (the step)")
         steps = max(1, int(np.ceil(bvp.T / h - 1e-9)))
         time_grid(bvp.T, bvp.T / steps)  # the size checks of every time loop
@@ -100,8 +102,11 @@ class Transcription:
 
     # -- the NLP ------------------------------------------------------------------------
     def _step_function(self):
-        """``(q0, y0, w, u, q1, y1, h) -> (equations (nv + k + nq,), cost)`` of one step, SX."""
+        """``(q0, y0, w, u, q1, y1, h) -> (equations (nv + k + nq,), cost)`` of one step, SX (on
+        ``N``: :meth:`ManifoldSteps.step_function`)."""
         system, ocp = self.system, self.ocp
+        if self.on_manifold is not None:
+            return self.on_manifold.step_function(ocp)
         space, q = system.space, system.robot.q
         nq, nv, k, m = system.nq, system.nv, system.k, system.m
         q0, y0, w, u, q1, y1, h = (ca.SX.sym(s, n) for s, n in (("q0", nq), ("y0", k), ("w", nv), ("u", m),
@@ -117,7 +122,8 @@ class Transcription:
     def _build(self):
         system, bvp, M = self.system, self.bvp, self.M
         nq, nv, k, m = system.nq, system.nv, system.k, system.m
-        sizes = {"q": (nq, M + 1), "y": (k, M + 1), "w": (nv, M), "u": (m, M)}
+        steps = self.on_manifold
+        sizes = {"q": (nq, M + 1), "y": (k, M + 1), "w": (nv if steps is None else steps.rows, M), "u": (m, M)}
         self._slices, offset = {}, 0
         for name, (rows, cols) in sizes.items():
             self._slices[name] = (offset, rows, cols)
@@ -128,8 +134,11 @@ class Transcription:
                                                                   ca.repmat(p[-1], 1, M))
         space = system.space
         qa, qb = ca.SX.sym("qa", nq), ca.SX.sym("qb", nq)
-        miss = ca.Function("miss", [qa, qb], [space.difference_expr(qa, qb)])(p[:nq], Q[:, -1])
-        keep = np.flatnonzero(~bvp.free_velocities)
+        if steps is None:
+            miss = ca.Function("miss", [qa, qb], [space.difference_expr(qa, qb)])(p[:nq], Q[:, -1])
+            keep = np.flatnonzero(~bvp.free_velocities)
+        else:  # the coordinates of q_M in the chart of N at the goal
+            miss, keep = steps.goal_miss(p[:nq], Q[:, -1]), steps.kept_goal_entries(bvp)
         boundary = ca.vertcat(miss[keep.tolist()], Y[:, -1] - p[nq:nq + k])
         speeds = [b for b in system.limits.of("velocity")]
         g = [ca.vec(equations), boundary]
@@ -143,10 +152,8 @@ class Transcription:
             lbg.append(np.tile([b.lower for b in speeds], M + 1))
             ubg.append(np.tile([b.upper for b in speeds], M + 1))
         if self.base_limits:
-            move = (lambda a, b: a + b) if space.vector_space else space.integrate_expr  # noqa: E731
-            qs, ws = ca.SX.sym("q", nq), ca.SX.sym("w", nv)
-            q_mid = ca.Function("q_mid", [qs, ws], [move(qs, ws / 2)]).map(M, "serial")(Q[:, :-1], W)
-            extra, lo, hi = self._base_constraints(Q, Y, q_mid)
+            q_mid, y_mid = self._midpoint_fn().map(M, "serial")(Q[:, :-1], Y[:, :-1], W, Y[:, 1:])
+            extra, lo, hi = self._base_constraints(Q, Y, q_mid, y_mid)
             g += extra
             lbg += lo
             ubg += hi
@@ -169,7 +176,20 @@ class Transcription:
                 self.solver, self.compiled = nlp_library.load(self.key, options), True
         self._lbx, self._ubx = self._variable_bounds(offset)
 
-    def _base_constraints(self, Q, Y, Q_mid):
+    def _midpoint_fn(self):
+        """``(q0, y0, w, y1) -> (q_mid, y_mid)`` of a step: ``q0 (+) w/2`` and the mean of the ``y``,
+        on ``N`` the map's base point ``psi_q0(b)`` and its ``y``."""
+        system, space = self.system, self.system.space
+        qs, ya, yb = ca.SX.sym("q", system.nq), ca.SX.sym("ya", system.k), ca.SX.sym("yb", system.k)
+        ws = ca.SX.sym("w", self._slices["w"][1])
+        if self.on_manifold is not None:
+            q_mid, y_mid = self.on_manifold.midpoint_fn()(qs, ws)
+        else:
+            q_mid = qs + ws / 2 if space.vector_space else space.integrate_expr(qs, ws / 2)
+            y_mid = (ya + yb) / 2
+        return ca.Function("midpoint", [qs, ya, ws, yb], [q_mid, y_mid])
+
+    def _base_constraints(self, Q, Y, Q_mid, Y_mid):
         """The planner's limits on the planar base (``base_limits``, :mod:`geomech.base_limits`), at
         every node and at every step's midpoint ``(q_mid, y_mid)``, whose velocity is the step's own
         (a step moves along one one-parameter subgroup, so its path's curvature is that midpoint's
@@ -182,7 +202,7 @@ class Transcription:
         forward, lateral, omega = base_velocity(system)
         fn = ca.Function("base", [system.robot.q, system.y], [ca.vertcat(forward, lateral, omega)])
         nodes = fn.map(M + 1, "serial")(Q, Y)
-        V = ca.horzcat(nodes, fn.map(M, "serial")(Q_mid, (Y[:, :-1] + Y[:, 1:]) / 2))
+        V = ca.horzcat(nodes, fn.map(M, "serial")(Q_mid, Y_mid))
         F, L, W = V[0, :], V[1, :], V[2, :]
         out, lo, hi = [], [], []
 
@@ -229,8 +249,9 @@ class Transcription:
         y_lo[:, 0] = y_hi[:, 0] = bvp.start[nq:]
         u_lo = np.tile(limits.control_lower[:, None], (1, M))
         u_hi = np.tile(limits.control_upper[:, None], (1, M))
-        lo = self._pack(q=q_lo, y=y_lo, w=np.full((system.nv, M), -np.inf), u=u_lo)
-        hi = self._pack(q=q_hi, y=y_hi, w=np.full((system.nv, M), np.inf), u=u_hi)
+        rows = self._slices["w"][1]
+        lo = self._pack(q=q_lo, y=y_lo, w=np.full((rows, M), -np.inf), u=u_lo)
+        hi = self._pack(q=q_hi, y=y_hi, w=np.full((rows, M), np.inf), u=u_hi)
         return lo, hi
 
     # -- guesses ------------------------------------------------------------------------
@@ -240,7 +261,10 @@ class Transcription:
         free; the free joints (a base's wheels) follow ``D``: each step's ``y`` is the least-squares
         fit ``rho(q_j)[fixed] y = w_j[fixed] / h`` and the free coordinates move by
         ``h (rho(q_j) y)[free]``. ``y`` at the nodes: the boundary values at the ends, the mean of
-        the adjacent steps' fits inside; ``u = 0``."""
+        the adjacent steps' fits inside; ``u = 0``. The fit drops directions of singular values below
+        1e-10 of the largest (the RC car's steering moves no base coordinate, and fitting its
+        round-off gave y ~ 1e15). On ``N`` each node is projected onto ``N`` and ``d`` is
+        ``difference(q_0, q_goal)`` of the ambient space."""
         system, bvp, h = self.system, self.bvp, self.h
         nq = system.nq
         free = bvp.free_velocities
@@ -252,9 +276,10 @@ class Transcription:
         for j in range(self.M):
             w = path[j + 1] - path[j]
             rho = system.basis(Q[j])
-            y = np.linalg.lstsq(rho[~free], w[~free] / h, rcond=None)[0]
+            y = np.linalg.lstsq(rho[~free], w[~free] / h, rcond=1e-10)[0]
             w[free] = h * (rho @ y)[free]
-            Q.append(system.integrate(Q[j], w))
+            Q.append(system.integrate(Q[j], w) if self.on_manifold is None else
+                     self.on_manifold.project(system.integrate(Q[j], w)))
             fits.append(y)
         fits = np.array(fits)
         Y = np.vstack([bvp.start[nq:], 0.5 * (fits[:-1] + fits[1:]), bvp.goal[nq:]]) if self.M > 1 else \
@@ -263,7 +288,10 @@ class Transcription:
 
     def _from_states(self, Q, Y, U):
         system = self.system
-        W = np.array([system.difference(Q[j], Q[j + 1]) for j in range(self.M)])
+        if self.on_manifold is not None:
+            W = self.on_manifold.unknowns_between(Q, Y)
+        else:
+            W = np.array([system.difference(Q[j], Q[j + 1]) for j in range(self.M)])
         return self._pack(q=Q.T, y=Y.T, w=W.T, u=U.T)
 
     def guess_from(self, guess):
@@ -282,6 +310,8 @@ class Transcription:
                                     f"{system.k}), got q {q.shape}, y {y.shape}")
         s = self.t * (t[-1] / self.bvp.T)
         Q = np.array([_interpolate(system, t, q, si) for si in s])
+        if self.on_manifold is not None:
+            Q = np.array([self.on_manifold.project(qj) for qj in Q])
         Y = np.stack([np.interp(s, t, y[:, i]) for i in range(system.k)], axis=1)
         U = np.zeros((self.M, system.m))
         u = guess.controls() if hasattr(guess, "controls") else None
@@ -318,11 +348,14 @@ class Transcription:
         ``mu = T(q_0)^T lambda_q``, ``p_y = lambda_y`` (``T = d(q (+) w)/dw`` at 0): the costates of
         the lifted midpoint's discrete extremal (docs/math.md, section 13)."""
         system = self.system
-        if getattr(self, "_tangent_fn", None) is None:
-            q = ca.SX.sym("q", system.nq)
-            T = ca.SX.eye(system.nq) if system.space.vector_space else system.space.tangent_expr(q)
-            self._tangent_fn = ca.Function("T", [q], [T])
-        T = np.array(self._tangent_fn(self.bvp.start[:system.nq]))
+        if self.on_manifold is not None:  # the chart of N: mu = dpsi_q0(0)^T lambda_q (n,)
+            T = self.on_manifold.start_tangent(self.bvp.start[:system.nq])
+        else:
+            if getattr(self, "_tangent_fn", None) is None:
+                q = ca.SX.sym("q", system.nq)
+                T = ca.SX.eye(system.nq) if system.space.vector_space else system.space.tangent_expr(q)
+                self._tangent_fn = ca.Function("T", [q], [T])
+            T = np.array(self._tangent_fn(self.bvp.start[:system.nq]))
         return np.concatenate([T.T @ self._unpack(lam_x, "q")[:, 0], self._unpack(lam_x, "y")[:, 0]])
 
     def infeasibility(self, x) -> float:
@@ -343,12 +376,18 @@ class Transcription:
         return names
 
     def nodes(self, x):
-        """``(Q (M+1, nq), Y (M+1, k), U (M, m), W (M, nv))`` of the unknowns ``x``."""
+        """``(Q (M+1, nq), Y (M+1, k), U (M, m), W (M, nv))`` of the unknowns ``x`` (on ``N``: ``W``
+        ``(M, n + k)``, the steps' base points)."""
         return (self._unpack(x, "q").T, self._unpack(x, "y").T, self._unpack(x, "u").T, self._unpack(x, "w").T)
 
     def trajectory(self, x):
         """The forced midpoint run with the inputs of ``x`` from the start, each step's Newton
         started at ``x``'s values (see the module docstring): a SimulatedTrajectory."""
+        return self.replay(x)[0]
+
+    def replay(self, x):
+        """:meth:`trajectory` and the steps' midpoints ``(q_mid (M, nq), y_mid (M, k))``: the
+        forced midpoint map's base points, at which the cost's midpoint rule is taken."""
         from .forced import _solve
 
         system = self.system
@@ -357,18 +396,29 @@ class Transcription:
         X = np.empty((self.M + 1, system.nq + system.k))
         X[0] = self.bvp.start
         iterations = np.zeros(self.M, dtype=int)
+        bases = np.empty((self.M, kernel.nw))
         for j in range(self.M):
-            # the chart midpoint's unknowns: the base point (w / 2, y_mid) in the chart at q_j
-            start = np.concatenate([0.5 * W[j], 0.5 * (Y[j] + Y[j + 1])])
-            w, iterations[j] = _solve(kernel, X[j], U[j], self.h, 1e-15, 50, start)
-            X[j + 1] = np.array(kernel.output(w, X[j], U[j], self.h)).ravel()
-        return SimulatedTrajectory(_States(system), self.t.copy(), X, "midpoint", iterations, 0.0,
-                                   suspect_steps=None, u=U.copy())
+            # the chart midpoint's unknowns: the base point in the chart at q_j, (w / 2, y_mid) on a
+            # group, the NLP's own (b, y_mid) on N
+            start = W[j] if self.on_manifold is not None else np.concatenate([0.5 * W[j], 0.5 * (Y[j] + Y[j + 1])])
+            bases[j], iterations[j] = _solve(kernel, X[j], U[j], self.h, 1e-15, 50, start)
+            X[j + 1] = np.array(kernel.output(bases[j], X[j], U[j], self.h)).ravel()
+        trajectory = SimulatedTrajectory(_States(system), self.t.copy(), X, "midpoint", iterations, 0.0,
+                                         suspect_steps=None, u=U.copy())
+        if self.on_manifold is not None:
+            midpoints = self.on_manifold.midpoint_fn().map(self.M)(X[:-1, :system.nq].T, bases.T)
+            return trajectory, tuple(np.array(v).T for v in midpoints)
+        return trajectory, (_midpoints(system, trajectory.q), 0.5 * (trajectory.y[:-1] + trajectory.y[1:]))
 
     def residual(self, trajectory):
-        """The inf-norm of ``(difference(q_goal, q_M), y_M - y_goal)`` (free joints' entries left out)."""
+        """The inf-norm of ``(difference(q_goal, q_M), y_M - y_goal)`` (free joints' entries left out;
+        on ``N`` the coordinates of ``q_M`` in the chart of ``N`` at the goal)."""
         system, bvp = self.system, self.bvp
-        d = system.difference(bvp.goal[:system.nq], trajectory.q[-1])[~bvp.free_velocities]
+        if self.on_manifold is not None:
+            steps = self.on_manifold
+            d = np.array(steps.goal_miss(bvp.goal[:system.nq], trajectory.q[-1])).ravel()[steps.kept_goal_entries(bvp)]
+        else:
+            d = system.difference(bvp.goal[:system.nq], trajectory.q[-1])[~bvp.free_velocities]
         return float(max(np.abs(d).max(initial=0.0), np.abs(trajectory.y[-1] - bvp.goal[system.nq:]).max()))
 
 
@@ -442,7 +492,7 @@ def solve_direct(bvp, h, guess=None, ipopt_options=None, backend="auto", base_li
             best = attempt  # of failed attempts, the nearest to feasible
     x, stats, _, _, p0 = best
     status = str(stats.get("return_status", "unknown"))
-    trajectory = problem.trajectory(x)
+    trajectory, (qm, ym) = problem.replay(x)
     residual = problem.residual(trajectory)
     v = trajectory.velocities()
     violation = system.limits.violations(trajectory.q, v, trajectory.u)[1]
@@ -451,8 +501,6 @@ def solve_direct(bvp, h, guess=None, ipopt_options=None, backend="auto", base_li
         base_violation, base_active = base_report(system, trajectory, problem.h, problem.base_limits)
         violation, active = max(violation, base_violation), active + base_active
     Q, Y, _, _ = problem.nodes(x)
-    qm = _midpoints(system, trajectory.q)
-    ym = 0.5 * (trajectory.y[:-1] + trajectory.y[1:])
     cost = float(problem.h * np.sum(np.array(bvp.ocp.cost_fn.map(problem.M)(qm.T, ym.T, trajectory.u.T))))
     scale = max(1.0, float(np.abs(bvp.goal).max()))
     tolerance = 1e-6 * max(1.0, max((max(abs(b.lower), abs(b.upper)) for b in system.limits.bounds), default=1.0))
