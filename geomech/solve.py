@@ -13,7 +13,12 @@ limits before any work.
   problem, docs/math.md section 13), so that Newton starts within ``O(eps)`` of the root; if that
   fails, from the same costates through the ladder ``SMOOTHING_LADDER``, each solve warm-started
   from the last. State bounds (joint speeds, steering angles) have no closed-form Pontryagin
-  control: shooting refuses a system that has them.
+  control: shooting refuses a system that has them. On a configuration manifold ``N = {g = 0}``
+  (holonomic constraints) shooting starts from the direct solution's costates too, unless ``p0``
+  is given: the transcription is the same discrete problem (its optimality conditions are the
+  lifted midpoint's), so they are the root itself (the RC car's turn at h = 0.1: no iteration;
+  from zero 58 iterations and a continuation in ``T``). Multiple shooting gains little: only its
+  first segment starts from them (docs/math.md, section 13).
 - ``"auto"``: direct when the system has state bounds (one may be active), shooting otherwise;
   the message says which ran and why.
 """
@@ -101,9 +106,16 @@ def solve(bvp, method="midpoint", h=0.05, solver="auto", *, backend="auto", gues
 def _shoot(bvp, method, h, options):
     """Shooting, with the input bounds through the smoothed saturation (module docstring)."""
     system, ocp = bvp.system, bvp.ocp
-    if not system.limits.of("control"):
-        return shoot(bvp, method, h, **options)
     clock = time.perf_counter()
+    if not system.limits.of("control"):
+        if not system.h or options.get("p0") is not None:
+            return shoot(bvp, method, h, **options)
+        warm = solve_direct(bvp, h, backend=options["backend"])
+        result = shoot(bvp, method, h, **{**options, "p0": warm.p0 if warm.success else None})
+        result.message += ("; started from the costates of the direct solution" if warm.success else
+                           f"; started from p0 = 0 (the direct solve failed: {warm.message})")
+        result.seconds = time.perf_counter() - clock
+        return result
     if options.get("p0") is None:
         warm = solve_direct(bvp, h, backend=options["backend"])
         options = {**options, "p0": warm.p0}

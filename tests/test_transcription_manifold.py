@@ -119,3 +119,14 @@ def test_a_steered_start(car):
     assert shot.success, shot.message
     assert np.abs(shot.p0 - direct.p0).max() < 1e-8 * np.abs(direct.p0).max()
     assert np.abs(shot.trajectory.q - direct.trajectory.q).max() < 1e-10
+
+
+def test_shooting_on_N_starts_from_the_direct_costates(car, turn, direct):
+    """gm.solve(solver='shooting') on N runs the direct method first and shoots from its costates:
+    the root at once (from p0 = 0 it took 58 iterations and a continuation)."""
+    result = gm.solve(turn, h=H, solver="shooting", backend="python")
+    assert result.success, result.message
+    assert "started from the costates of the direct solution" in result.message
+    assert result.iterations <= 2
+    assert np.abs(result.p0 - direct.p0).max() < 1e-8 * np.abs(direct.p0).max()
+    assert np.abs(result.trajectory.q - direct.trajectory.q).max() < 1e-10
