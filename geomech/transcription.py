@@ -44,6 +44,7 @@ from .checks import positive_real
 from .compiled.build import CompilerUnavailable
 from .errors import GeomechInputError
 from .forced import forced_kernels
+from .integrators.base import NewtonFailure
 from .simulate import SimulatedTrajectory, _midpoints, _States
 from .solution import ACTIVE_TOLERANCE, TranscriptionSolution
 from .transcription_manifold import ManifoldSteps
@@ -386,8 +387,11 @@ class Transcription:
         return self.replay(x)[0]
 
     def replay(self, x):
-        """:meth:`trajectory` and the steps' midpoints ``(q_mid (M, nq), y_mid (M, k))``: the
-        forced midpoint map's base points, at which the cost's midpoint rule is taken."""
+        """``(trajectory, (q_mid (M, nq), y_mid (M, k)), failure)``: :meth:`trajectory`, the steps'
+        midpoints (the forced midpoint map's base points, at which the cost's midpoint rule is
+        taken) and None; where a step's Newton fails (from ``x``'s values and from the step's own
+        guess: a failed IPOPT iterate far from the equations) the NLP's own nodes and midpoints and
+        the failure's description."""
         from .forced import _solve
 
         system = self.system
@@ -401,14 +405,30 @@ class Transcription:
             # the chart midpoint's unknowns: the base point in the chart at q_j, (w / 2, y_mid) on a
             # group, the NLP's own (b, y_mid) on N
             start = W[j] if self.on_manifold is not None else np.concatenate([0.5 * W[j], 0.5 * (Y[j] + Y[j + 1])])
-            bases[j], iterations[j] = _solve(kernel, X[j], U[j], self.h, 1e-15, 50, start)
+            try:
+                bases[j], iterations[j] = _solve(kernel, X[j], U[j], self.h, 1e-15, 50, start)
+            except NewtonFailure:
+                try:
+                    bases[j], iterations[j] = _solve(kernel, X[j], U[j], self.h, 1e-15, 50)
+                except NewtonFailure as failure:
+                    return (*self._nodes_trajectory(x), f"the replay of the solved inputs failed at step {j} ({failure})")
             X[j + 1] = np.array(kernel.output(bases[j], X[j], U[j], self.h)).ravel()
         trajectory = SimulatedTrajectory(_States(system), self.t.copy(), X, "midpoint", iterations, 0.0,
                                          suspect_steps=None, u=U.copy())
         if self.on_manifold is not None:
             midpoints = self.on_manifold.midpoint_fn().map(self.M)(X[:-1, :system.nq].T, bases.T)
-            return trajectory, tuple(np.array(v).T for v in midpoints)
-        return trajectory, (_midpoints(system, trajectory.q), 0.5 * (trajectory.y[:-1] + trajectory.y[1:]))
+            return trajectory, tuple(np.array(v).T for v in midpoints), None
+        return trajectory, (_midpoints(system, trajectory.q), 0.5 * (trajectory.y[:-1] + trajectory.y[1:])), None
+
+    def _nodes_trajectory(self, x):
+        """``(trajectory, midpoints)`` of the NLP's own nodes of ``x`` (see :meth:`replay`)."""
+        system = self.system
+        Q, Y, U, W = self.nodes(x)
+        trajectory = SimulatedTrajectory(_States(system), self.t.copy(), np.hstack([Q, Y]), "midpoint",
+                                         np.zeros(self.M, dtype=int), 0.0, suspect_steps=None, u=U.copy())
+        if self.on_manifold is not None:
+            return trajectory, tuple(np.array(v).T for v in self.on_manifold.midpoint_fn().map(self.M)(Q[:-1].T, W.T))
+        return trajectory, (_midpoints(system, Q), 0.5 * (Y[:-1] + Y[1:]))
 
     def residual(self, trajectory):
         """The inf-norm of ``(difference(q_goal, q_M), y_M - y_goal)`` (free joints' entries left out;
@@ -492,7 +512,7 @@ def solve_direct(bvp, h, guess=None, ipopt_options=None, backend="auto", base_li
             best = attempt  # of failed attempts, the nearest to feasible
     x, stats, _, _, p0 = best
     status = str(stats.get("return_status", "unknown"))
-    trajectory, (qm, ym) = problem.replay(x)
+    trajectory, (qm, ym), broken = problem.replay(x)
     residual = problem.residual(trajectory)
     v = trajectory.velocities()
     violation = system.limits.violations(trajectory.q, v, trajectory.u)[1]
@@ -505,7 +525,7 @@ def solve_direct(bvp, h, guess=None, ipopt_options=None, backend="auto", base_li
     scale = max(1.0, float(np.abs(bvp.goal).max()))
     tolerance = 1e-6 * max(1.0, max((max(abs(b.lower), abs(b.upper)) for b in system.limits.bounds), default=1.0))
     success = bool(stats.get("success", False)) and residual <= FEASIBILITY_TOLERANCE * scale \
-        and violation <= tolerance
+        and violation <= tolerance and broken is None
     if success:
         message = f"success: IPOPT {status} in {iterations} iterations"
     else:
@@ -515,6 +535,8 @@ def solve_direct(bvp, h, guess=None, ipopt_options=None, backend="auto", base_li
             ranked = sorted(pushed, key=lambda name: -pushed[name])
             message += (f"; the bounds that held IPOPT's iterates back (multipliers not zero; attempts of {tried}): "
                         + "; ".join(f"{name} ({pushed[name]})" for name in ranked))
+        if broken is not None:
+            message += f"; {broken}: the trajectory is the NLP's nodes"
     if tried > 1 and success:
         message += f" (from guess {tried} of the {tried} tried)"
     solution = TranscriptionSolution(

@@ -130,3 +130,18 @@ def test_shooting_on_N_starts_from_the_direct_costates(car, turn, direct):
     assert result.iterations <= 2
     assert np.abs(result.p0 - direct.p0).max() < 1e-8 * np.abs(direct.p0).max()
     assert np.abs(result.trajectory.q - direct.trajectory.q).max() < 1e-10
+
+
+def test_a_failed_solve_whose_replay_breaks_is_reported(car, turn):
+    """IPOPT stopped at once on a guess far from the equations (base points and inputs 1e3): the
+    replay's Newton fails on those inputs, and solve_direct says so in a failed solution (it
+    raised NewtonFailure) whose trajectory is the NLP's own nodes."""
+    problem = Transcription(turn, 0.25, backend="python")
+    x0 = problem.straight_guess()
+    for name in ("w", "u"):
+        offset, rows, cols = problem._slices[name]
+        x0[offset:offset + rows * cols] = 1e3
+    sol = solve_direct(turn, 0.25, guess=x0, ipopt_options={"max_iter": 0}, backend="python")
+    assert not sol.success
+    assert "the replay of the solved inputs failed at step" in sol.message
+    np.testing.assert_array_equal(sol.trajectory.q, problem.nodes(x0)[0])
