@@ -1,9 +1,11 @@
 """Large models: memory exhaustion at each stage of the path from a problem to its steps is a
 ModelTooLargeError naming the stage and what to try (never casadi's raw std::bad_alloc or a bare
-MemoryError), and an ordinary error at the same place passes through as it was.
+MemoryError), and an ordinary error at the same place passes through as it was; the
+matrix-free Newton of large kernels takes the expanded Newton's steps.
 
 The exhaustion is simulated (a casadi call made to raise what casadi raises when it runs out),
-so that no test eats memory; bench/trees.py runs real chains into the limit."""
+so that no test eats memory; bench/trees.py runs real chains into the limit. The matrix-free
+path is forced on a small chain (EXPAND_LIMIT = 0)."""
 
 import warnings
 
@@ -16,7 +18,7 @@ from geomech.compiled import source as source_module
 from geomech.integrators import base
 from geomech.shooting import BoundaryValueProblem, shoot
 
-from conftest import PAPER_Z0
+from conftest import PAPER_Z0, random_chain_model
 
 BAD_ALLOC = "Error in Function::Function for 'jac_r' [SXFunction] at .../casadi/core/function.cpp:241: std::bad_alloc"
 
@@ -180,3 +182,103 @@ def test_an_ordinary_runtime_error_mentioning_memory_is_not_exhaustion():
         with pytest.raises(RuntimeError, match="memory of the solver"):
             with symbolic_memory("testing", 3):
                 raise RuntimeError("the memory of the solver was released")
+
+
+# the matrix-free Newton of large kernels (integrators/matrix_free.py), forced on a small chain
+
+
+@pytest.fixture(scope="module")
+def chain():
+    """The 8-joint random chain (revolute and prismatic joints, random placements and
+    inertias), unconstrained, and a state with non-zero costates."""
+    system = gm.NonholonomicSystem(gm.RobotModel(random_chain_model()), [])
+    rng = np.random.default_rng(5)
+    ocp = gm.OptimalControlProblem(system)
+    z0 = np.concatenate([0.3 * rng.standard_normal(ocp.nq), 0.3 * rng.standard_normal(system.k),
+                         0.2 * rng.standard_normal(ocp.nz - ocp.nq - system.k)])
+    return system, z0
+
+
+def chain_steps(system, z0, method, h, expand_limit, monkeypatch, jacobian=True):
+    """``(z1, iterations, dz1/dz0 or None, kernels)`` of one step on a fresh problem with
+    EXPAND_LIMIT set."""
+    monkeypatch.setattr(base, "EXPAND_LIMIT", expand_limit)
+    ocp = gm.OptimalControlProblem(system)
+    integrator = integrators.get(method)
+    z1, its, _ = base.step_with_contraction(integrator, ocp, z0, h)
+    kernels = [kernel for kernel, _ in integrator.kernels(ocp)]
+    if not jacobian:
+        return z1, its, None, kernels
+    return z1, its, integrators.step_jacobian(integrator, ocp, z0, h)[1], kernels
+
+
+@pytest.mark.parametrize("method", ["midpoint", "stormer-verlet", "gauss2"])
+def test_matrix_free_newton_takes_the_expanded_newtons_steps(chain, monkeypatch, method):
+    """Forced matrix-free (EXPAND_LIMIT = 0), Newton on GMRES products takes the expanded
+    Jacobian's steps: the same iterations and the same step to 1e-12, and the step Jacobian
+    (shooting's, by directional derivatives) the same to 1e-10."""
+    system, z0 = chain
+    expanded = chain_steps(system, z0, method, 0.05, 10**15, monkeypatch)
+    free = chain_steps(system, z0, method, 0.05, 0, monkeypatch)
+    assert not any(k.matrix_free for k in expanded[3]) and all(k.matrix_free for k in free[3] if k.nw)
+    assert all(k._free.products > 0 for k in free[3] if k.nw)  # it ran on products, not on dr/dw
+    assert all(k._newton is None for k in free[3])  # and never built the expanded Jacobian
+    assert free[1] == expanded[1] > 0
+    assert np.abs(free[0] - expanded[0]).max() <= 1e-12 * max(1.0, np.abs(expanded[0]).max())
+    assert np.abs(free[2] - expanded[2]).max() <= 1e-10 * max(1.0, np.abs(expanded[2]).max())
+
+
+def test_matrix_free_newton_stops_by_the_convergence_rule(chain, monkeypatch):
+    """integrators.base.converged decides when the matrix-free Newton stops: each iterate is
+    put to it, the iteration stops at the first it accepts, and a looser rule stops sooner."""
+    system, z0 = chain
+    calls = []
+    rule = base.converged
+
+    def recorded(residual, previous, **options):
+        calls.append(rule(residual, previous, **options))
+        return calls[-1]
+
+    monkeypatch.setattr(base, "converged", recorded)
+    _, its, _, kernels = chain_steps(system, z0, "midpoint", 0.05, 0, monkeypatch, jacobian=False)
+    assert kernels[0].matrix_free and calls == [False] * its + [True] and its >= 3
+    calls.clear()
+    monkeypatch.setattr(base, "converged", lambda residual, previous, **options: residual <= 1e-6)
+    _, loose, _, _ = chain_steps(system, z0, "midpoint", 0.05, 0, monkeypatch, jacobian=False)
+    assert loose < its
+
+
+def test_a_kernel_that_cannot_be_written_in_mx_is_expanded(chain, monkeypatch):
+    """Where the matrix-free products cannot be built (a kernel written for SX only), Newton
+    goes on with the expanded Jacobian; exhaustion there stays a ModelTooLargeError."""
+    system, z0 = chain
+    expanded = chain_steps(system, z0, "midpoint", 0.05, 10**15, monkeypatch)
+    monkeypatch.setattr(base, "MatrixFreeNewton", raising(NotImplementedError("SX only")))
+    z1, its, _, kernels = chain_steps(system, z0, "midpoint", 0.05, 0, monkeypatch)
+    assert kernels[0]._free is False and not kernels[0].matrix_free and kernels[0]._newton is not None
+    assert its == expanded[1] and np.abs(z1 - expanded[0]).max() <= 1e-14
+    monkeypatch.setattr(base, "MatrixFreeNewton", raising(RuntimeError(BAD_ALLOC)))
+    with pytest.raises(gm.ModelTooLargeError, match="Newton's derivatives of midpoint"):
+        chain_steps(system, z0, "midpoint", 0.05, 0, monkeypatch)
+
+
+def test_ordinary_models_keep_the_expanded_newton():
+    """The models of the examples are far below EXPAND_LIMIT: their Python steps are unchanged."""
+    for system in (gm.models.chaplygin_sleigh(), gm.models.rolling_disk()):
+        ocp = gm.OptimalControlProblem(system)
+        for method in ("midpoint", "gauss2", "stormer-verlet"):
+            assert not any(k.matrix_free for k, _ in integrators.get(method).kernels(ocp))
+
+
+def test_gmres_solves_to_its_tolerance_and_preconditioning_shortens_it():
+    from geomech.integrators.matrix_free import gmres
+
+    rng = np.random.default_rng(2)
+    A = np.eye(40) + 0.3 * rng.standard_normal((40, 40)) / np.sqrt(40)
+    P = A + 0.01 * rng.standard_normal((40, 40))  # a preconditioner near A
+    b = rng.standard_normal(40)
+    x, its = gmres(lambda v: A @ v, b, lambda v: np.linalg.solve(P, v))
+    assert np.linalg.norm(A @ x - b) <= 1e-12 * np.linalg.norm(b) and its < 15
+    x, plain = gmres(lambda v: A @ v, b, lambda v: v)
+    assert np.linalg.norm(A @ x - b) <= 1e-12 * np.linalg.norm(b) and plain > its
+    assert gmres(lambda v: A @ v, np.zeros(40), lambda v: v)[0].tolist() == [0.0] * 40

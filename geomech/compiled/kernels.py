@@ -32,7 +32,7 @@ for small (inlined) kernels one SX function ``dz1/dz0 = dz1/dz0|_w - dz1/dw (dr/
 with the solve written along ``dr/dw``'s block-triangular sparsity (when it has fewer
 instructions than the alternative), else the four sensitivities for the driver's dense
 elimination; the large kernels' derivatives are taken one direction at a time
-(:func:`_jacobian_by_directions`).
+(:func:`jacobian_by_directions`).
 """
 
 from __future__ import annotations
@@ -40,6 +40,7 @@ from __future__ import annotations
 import casadi as ca
 import numpy as np
 
+from ..integrators.matrix_free import jacobian_by_directions
 from . import settings
 from .settings import _LOCK, _configuration_size, _state_size
 
@@ -184,9 +185,7 @@ def kernel_functions(kernel, index: int, N2: int, mode: str, inline: bool = True
         return pieces
     rw = symbol.sym("r", nw)
     if mode == "chord":
-        ws, zs = ca.SX.sym("w", nw), ca.SX.sym("z", N2)
-        _, r0, _ = kernel.build(ws, zs, ca.SX(0))  # the residual at h = 0: no vector field left in it
-        J0 = ca.jacobian(r0, ws)
+        ws, zs, J0 = kernel.chord_matrix()  # dr/dw at h = 0: no vector field left in it
         if J0.is_constant():
             inverse = np.linalg.inv(np.array(ca.DM(J0)))
             inverse[np.abs(inverse) <= 1e-14 * np.abs(inverse).max()] = 0.0
@@ -200,7 +199,7 @@ def kernel_functions(kernel, index: int, N2: int, mode: str, inline: bool = True
             dw = solve(jn, rw)
     else:
         # a large kernel's library for shooting: coloured one-direction derivatives (as its sens)
-        J = ca.jacobian(r, w) if inline or not jacobian else _jacobian_by_directions(r, w)
+        J = ca.jacobian(r, w) if inline or not jacobian else jacobian_by_directions(r, w)
         A, rs = ca.SX.sym("A", J.sparsity()), ca.SX.sym("r", nw)
         solve = ca.Function(f"{name}_solve", [A, rs], [solve_block_triangular(A, rs)], {"cse": True})
         jn, data, dw = symbol.sym("J", 0), symbol(0, 1), solve(J, rw)
@@ -216,7 +215,7 @@ def kernel_functions(kernel, index: int, N2: int, mode: str, inline: bool = True
         if inline:
             blocks = [ca.jacobian(r, w), ca.jacobian(r, z), ca.jacobian(z1, w), ca.jacobian(z1, z)]
         else:  # one colouring of the whole d(r, z1)/d(w, z0), its four blocks
-            whole = _jacobian_by_directions(ca.vertcat(r, z1), ca.vertcat(w, z))
+            whole = jacobian_by_directions(ca.vertcat(r, z1), ca.vertcat(w, z))
             blocks = [whole[:nw, :nw], whole[:nw, nw:], whole[nw:, :nw], whole[nw:, nw:]]
         sens = finish(ca.Function(f"{name}_sens", [w, z, h], [ca.densify(b) for b in blocks]))
         pieces["sens"] = sens
@@ -228,41 +227,6 @@ def kernel_functions(kernel, index: int, N2: int, mode: str, inline: bool = True
                 del pieces["sens"]
                 pieces["step_jacobian"] = step
     return pieces
-
-
-def _jacobian_by_directions(e: ca.MX, x: ca.MX) -> ca.MX:
-    """``de/dx`` by forward directional derivatives (``jtimes``), one per colour of the columns:
-    columns whose row patterns do not overlap (greedy colouring of ``de/dx``'s sparsity) share
-    one seed, and each column takes its rows from its colour's derivative. The functions ``e``
-    calls are differentiated along one direction at a time (``fwd1_...``, generated once and
-    called once per colour) instead of casadi's batches (``fwd11_...``, ``fwd7_...``: a copy of
-    the gradient's derivative code per batch). Measured on the diff drive with its automatic
-    basis (a 15k-instruction gradient): the sensitivities' C 14.2 MB with ``ca.jacobian`` of each
-    block, 1.6 MB one column at a time, and the four blocks of ``d(r, z1)/d(w, z0)`` (38 x 38)
-    in 19 colours; the same values."""
-    pattern = np.array(ca.DM(ca.jacobian_sparsity(e, x), 1)) != 0
-    n = x.shape[0]
-    colours, rows = [], []  # the columns of each colour, and the rows they cover
-    for j in range(n):
-        if not pattern[:, j].any():
-            continue
-        for c, covered in enumerate(rows):
-            if not (covered & pattern[:, j]).any():
-                colours[c].append(j)
-                rows[c] = covered | pattern[:, j]
-                break
-        else:
-            colours.append([j])
-            rows.append(pattern[:, j].copy())
-    columns = [ca.MX(e.shape[0], 1)] * n
-    for colour in colours:
-        seed = ca.DM.zeros(n)
-        for j in colour:
-            seed[j] = 1.0
-        derivative = ca.jtimes(e, x, seed)
-        for j in colour:
-            columns[j] = derivative * ca.DM(pattern[:, j].astype(float)) if len(colour) > 1 else derivative
-    return ca.horzcat(*columns) if n else ca.MX(e.shape[0], 0)
 
 
 def _step_jacobian(sens: ca.Function, name: str) -> ca.Function:

@@ -5,6 +5,9 @@ for an optimal control problem, builds a list of :class:`Kernel` s with step fra
 kernel for a plain method, several for a composition. A kernel with ``nw`` unknowns ``w`` is
 the implicit system ``r(w; z0, h) = 0`` (solved by Newton with the exact Jacobian from AD)
 followed by the explicit output ``z1 = out(w; z0, h)``; an explicit kernel has ``nw = 0``.
+Newton's linear systems are solved with ``dr/dw`` expanded into one SX function for small
+kernels and matrix-free for large ones (:meth:`Kernel.linearize`, ``EXPAND_LIMIT``,
+:mod:`geomech.integrators.matrix_free`).
 
 :func:`newton_step` is the reference Python path (one casadi call per Newton iteration);
 :func:`step_jacobian` is the derivative ``dz1/dz0`` of a whole step by the implicit function
@@ -20,7 +23,8 @@ from dataclasses import dataclass, field
 import casadi as ca
 import numpy as np
 
-from ..errors import GeomechWarning, symbolic_memory
+from ..errors import GeomechWarning, out_of_memory, symbolic_memory
+from .matrix_free import MatrixFreeNewton, chord_matrix, jacobian_by_directions
 
 #: residual tolerance of Newton, relative to max(1, |z0|_inf)
 NEWTON_TOL = 1e-15
@@ -33,6 +37,13 @@ CONTRACTION_LIMIT = 0.5
 #: a chord iteration (compiled path) takes a stalled residual for round-off only after some
 #: iteration contracted it by this factor or more (see :func:`converged`)
 CHORD_STALL = 0.1
+#: a kernel whose Newton Jacobian, expanded into one SX function, would have more than this many
+#: casadi instructions (estimated as ``nw`` times the residual's; measured, the expanded Jacobian
+#: has about half that) solves Newton's linear systems matrix-free (:meth:`Kernel.linearize`).
+#: Serial chains of revolute links (bench/trees.py, midpoint): 20 links (nw = 120, 4.7e6)
+#: expanded, 40 links (nw = 240, 3.5e7; expanded, 1.8e7 instructions built in 8 s and 1.7 GB)
+#: matrix-free
+EXPAND_LIMIT = 20_000_000
 
 
 def converged(residual, previous, drop=1.0, tol=NEWTON_TOL, floor=NEWTON_FLOOR, chord=False) -> bool:
@@ -98,6 +109,43 @@ class Kernel:
     build: object = field(repr=False, default=None)
     _sens: ca.Function | None = field(default=None, repr=False)
     _newton: ca.Function | None = field(default=None, repr=False)
+    _free: MatrixFreeNewton | bool | None = field(default=None, repr=False)  # False: expanded; None: undecided
+
+    @property
+    def matrix_free(self) -> bool:
+        """Whether Newton's linear systems are solved without expanding ``dr/dw`` (decided at the
+        first :meth:`linearize`): a kernel written by ``build`` whose residual is an SX function
+        (the problems with a quadratic cost) and whose expanded Jacobian is estimated above
+        ``EXPAND_LIMIT`` instructions (``nw`` times the residual's), unless its residual cannot
+        be written in MX."""
+        if self._free is not None:
+            return self._free is not False
+        return self.build is not None and self.residual.is_a("SXFunction") and \
+            self.nw * self.residual.n_instructions() > EXPAND_LIMIT
+
+    def linearize(self, w, z0, h):
+        """``(r, solve)`` at the iterate ``w`` ``(nw,)``: the residual ``r`` ``(nw,)`` and
+        ``solve(b) = (dr/dw)^-1 b`` ``(nw,)``; numpy's LinAlgError for a singular ``dr/dw``.
+        Small kernels: ``dr/dw`` from :attr:`newton` (one expanded SX function), by LU; large
+        ones (:attr:`matrix_free`): GMRES on ``dr/dw`` products
+        (:class:`~geomech.integrators.matrix_free.MatrixFreeNewton`)."""
+        if self._free is None:
+            try:
+                self._free = self.matrix_free and MatrixFreeNewton(self.build, self.nw, self.residual)
+            except (TypeError, NotImplementedError, RuntimeError) as exc:  # a kernel written for SX only
+                if out_of_memory(exc):
+                    raise
+                self._free = False
+        if self._free is False:
+            r, J = self.newton(w, z0, h)
+            J = np.array(J)
+            return np.array(r).ravel(), lambda b: np.linalg.solve(J, b)
+        return np.array(self.residual(w, z0, h)).ravel(), self._free.solver(w, z0, h)
+
+    def chord_matrix(self):
+        """``(w, z0, M)``: :func:`~geomech.integrators.matrix_free.chord_matrix` of the kernel,
+        ``M = dr/dw`` at ``h = 0`` in the SX symbols ``w`` and ``z0``."""
+        return chord_matrix(self.build, self.nw, self.residual)
 
     @property
     def newton(self) -> ca.Function:
@@ -110,13 +158,19 @@ class Kernel:
         return self._newton
 
     def sensitivities(self) -> ca.Function:
-        """``(w, z0, h) -> (dr/dw, dr/dz0, dz1/dw, dz1/dz0)``."""
+        """``(w, z0, h) -> (dr/dw, dr/dz0, dz1/dw, dz1/dz0)``; for a :attr:`matrix_free` kernel
+        by :func:`~geomech.integrators.matrix_free.jacobian_by_directions` of the kernel written
+        in MX (the functions it calls differentiated one direction at a time)."""
         if self._sens is None:
             w, z0, h = (ca.MX.sym(s, *self.residual.size_in(i)) for i, s in enumerate(("w", "z0", "h")))
-            r = self.residual(w, z0, h)
-            z1 = self.output(w, z0, h)
-            self._sens = ca.Function("sens", [w, z0, h], [
-                ca.jacobian(r, w), ca.jacobian(r, z0), ca.jacobian(z1, w), ca.jacobian(z1, z0)])
+            if self.matrix_free:
+                _, r, z1 = self.build(w, z0, h)
+                whole, nw = jacobian_by_directions(ca.vertcat(r, z1), ca.vertcat(w, z0)), self.nw
+                blocks = [whole[:nw, :nw], whole[:nw, nw:], whole[nw:, :nw], whole[nw:, nw:]]
+            else:
+                r, z1 = self.residual(w, z0, h), self.output(w, z0, h)
+                blocks = [ca.jacobian(r, w), ca.jacobian(r, z0), ca.jacobian(z1, w), ca.jacobian(z1, z0)]
+            self._sens = ca.Function("sens", [w, z0, h], blocks)
         return self._sens
 
 
@@ -227,8 +281,7 @@ def _newton(kernel, z0, h, tol, max_iter):
     previous = np.inf
     last_step, theta = 0.0, 0.0
     for it in range(max_iter + 1):
-        r, J = kernel.newton(w, z0, h)
-        r = np.array(r).ravel()
+        r, solve = kernel.linearize(w, z0, h)
         rn = float(np.max(np.abs(r)))
         if not np.isfinite(rn):
             raise NewtonFailure(rn, it)
@@ -237,7 +290,7 @@ def _newton(kernel, z0, h, tol, max_iter):
         if it == max_iter:
             break
         try:
-            dw = np.linalg.solve(np.array(J), r)
+            dw = solve(r)
         except np.linalg.LinAlgError:
             raise NewtonFailure(rn, it) from None
         size = float(np.max(np.abs(dw)))
