@@ -3,14 +3,22 @@
 ``python bench/trees.py [--repo PATH]``: serial chains of N = 10, 20, 40, 100, 200 revolute links
 from a generated URDF (axes z, y, x in turn, each link 0.2 m long with a tilted joint placement
 and an offset centre of mass; gravity on; no constraints, so ``k = n = N``). For each N, in a
-fresh process limited to ``MEMORY`` bytes of address space (as ``ulimit -v 12000000``) and
-``SECONDS`` seconds: ``RobotModel.from_urdf``, ``NonholonomicSystem(robot, [])`` and a two-step
-``gm.integrate`` (midpoint, ``backend="python"``, h = 0.01, which builds the optimal control
-problem and the step's Newton kernels), with the seconds of each stage, the process's peak
-resident memory (``/usr/bin/time``; at the limit when it ran out, unknown after a timeout) and
-the size of Hamel's drift ``F`` in casadi nodes. ``--repo PATH`` runs the children on another
-checkout's geomech (to measure a "before"); given twice or more, each size runs on each checkout
-in turn (ratios under the same load); ``--sizes 10,20`` picks the sizes.
+fresh process limited to ``MEMORY`` bytes of address space (as ``ulimit -v 12000000``; less
+under a shell's own ``ulimit -v``) and ``SECONDS`` seconds: ``RobotModel.from_urdf``,
+``NonholonomicSystem(robot, [])``, the ``OptimalControlProblem`` (its Hamiltonian's gradient) and
+a two-step ``gm.integrate`` (midpoint, ``backend="python"``, h = 0.01, which builds the step's
+Newton kernels), with the seconds of each stage, Newton's iterations and (matrix-free kernels)
+GMRES's products, the process's peak resident memory (``/usr/bin/time``; at the limit when it
+ran out, unknown after a timeout), the size of Hamel's drift ``F`` in casadi nodes, and how a
+failure ended (memory exhaustion named by ``gm.ModelTooLargeError`` or raw). Measured
+(bench/README.md, "Large trees"; 2026-12-17, load 4-6 on 2 cores, 7.6 GiB limit): two steps of
+40 / 100 / 200 links in 1.4 / 16 / 135 s and 0.23 / 1.0 / 6.3 GB with the matrix-free Newton
+(the expanded Jacobian: 54 s and 1.9 GB at 40 links, out of memory at 100); the time grows as
+n^2.7 to n^3, the memory as n^1.7 to n^2.6, as the Hamiltonian's gradient does.
+
+``--repo PATH`` runs the children on another checkout's geomech (to measure a "before"); given
+twice or more, each size runs on each checkout in turn (ratios under the same load); ``--sizes
+10,20`` picks the sizes.
 """
 
 from __future__ import annotations
@@ -48,7 +56,9 @@ def child(links: int, folder: str):
     """One chain in this process: a JSON line after each stage."""
     import resource
 
-    resource.setrlimit(resource.RLIMIT_AS, (MEMORY, MEMORY))
+    hard = resource.getrlimit(resource.RLIMIT_AS)[1]  # under a shell's ulimit -v, that limit
+    limit = MEMORY if hard == resource.RLIM_INFINITY else min(MEMORY, hard)
+    resource.setrlimit(resource.RLIMIT_AS, (limit, hard))
     import casadi as ca
     import numpy as np
 
@@ -67,9 +77,15 @@ def child(links: int, folder: str):
     print(json.dumps({"system": seconds, "F nodes": nodes}), flush=True)
     t0 = time.perf_counter()
     ocp = gm.OptimalControlProblem(system)
+    print(json.dumps({"ocp": time.perf_counter() - t0}), flush=True)
+    t1 = time.perf_counter()
     z0 = ocp.state(np.zeros(robot.nq), np.full(system.k, 0.1))
-    gm.integrate(ocp, z0, 0.02, 0.01, "midpoint", backend="python")
-    print(json.dumps({"integrate": time.perf_counter() - t0}), flush=True)
+    run = gm.integrate(ocp, z0, 0.02, 0.01, "midpoint", backend="python")
+    kernel = gm.integrators.get("midpoint").kernels(ocp)[0][0]
+    products = getattr(getattr(kernel, "_free", None), "products", None)  # GMRES products, matrix-free
+    print(json.dumps({"steps": time.perf_counter() - t1, "integrate": time.perf_counter() - t0,
+                      "Newton": int(run.newton_iterations.sum()),
+                      "products": "-" if products is None else products}), flush=True)
 
 
 def run(sizes, repos=()):
@@ -77,9 +93,14 @@ def run(sizes, repos=()):
 
     roots = [Path(repo).resolve() for repo in repos] or [HERE.parent]
     print(machine())
-    print(f"serial chains from generated URDFs, k = n; each in a process limited to {MEMORY / 2**30:.1f} GiB "
+    import resource
+
+    hard = resource.getrlimit(resource.RLIMIT_AS)[1]
+    limit = MEMORY if hard == resource.RLIM_INFINITY else min(MEMORY, hard)
+    print(f"serial chains from generated URDFs, k = n; each in a process limited to {limit / 2**30:.1f} GiB "
           f"and {SECONDS} s; geomech from {', '.join(str(r) for r in roots)}\n")
-    headers = ["links", "geomech", "from_urdf s", "system s", "F nodes", "2-step integrate s", "peak GB", "outcome"]
+    headers = ["links", "geomech", "from_urdf s", "system s", "F nodes", "ocp s", "2 steps s", "Newton its",
+               "GMRES products", "peak GB", "outcome"]
     rows = []
     for links, root in ((links, root) for links in sizes for root in roots):
         env = dict(os.environ, PYTHONPATH=str(root))
@@ -103,10 +124,12 @@ def run(sizes, repos=()):
         if outcome == "failed":
             last = [line.strip() for line in err.splitlines() if line.strip() and not line.startswith(("PEAK_KB", "Command"))]
             reason = last[-1][:110] if last else "?"
-            outcome = ("out of memory: " if "bad_alloc" in err or "MemoryError" in err else "failed: ") + reason
+            named = "ModelTooLargeError" in err
+            exhausted = named or "bad_alloc" in err or "MemoryError" in err
+            outcome = (("out of memory, named: " if named else "out of memory, raw: ") if exhausted else "failed: ") + reason
         cell = lambda key: f"{stages[key]:.2f}" if key in stages else "-"  # noqa: E731
-        rows.append([links, root.name, cell("from_urdf"), cell("system"), stages.get("F nodes", "-"),
-                     cell("integrate"), cell("GB"), outcome])
+        rows.append([links, root.name, cell("from_urdf"), cell("system"), stages.get("F nodes", "-"), cell("ocp"),
+                     cell("steps"), stages.get("Newton", "-"), stages.get("products", "-"), cell("GB"), outcome])
         print(table(headers, rows[-1:]).splitlines()[-1], flush=True)
     print()
     print(table(headers, rows))
