@@ -25,11 +25,11 @@ casadi root finder (Newton), differentiable to any order through the implicit fu
 
 from __future__ import annotations
 
-
 import casadi as ca
 import numpy as np
 
-from .checks import _short, as_vector as real_vector, casadi_message
+from .checks import _short, casadi_message
+from .checks import as_vector as real_vector
 from .errors import CostError, GeomechInputError, symbolic_memory
 from .saturation import saturated_control
 from .system import NonholonomicSystem
