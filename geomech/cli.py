@@ -1,4 +1,5 @@
-"""The ``geomech`` command line: ``reproduce``, ``simulate``, ``solve`` and ``primitives``.
+"""The ``geomech`` command line: ``reproduce``, ``simulate`` (the PMP equations, or Hamel's under
+given inputs), ``solve`` and ``primitives``.
 
 Exit codes: 0 done; 1 a solver failed (for ``reproduce``: at least one method failed; the
 others are kept); 2 bad input (arguments, files, the output folder), one line on stderr and no
@@ -199,14 +200,22 @@ def _system(args):
     if params:
         raise GeomechInputError("--params applies to the built-in models only")
     spec = read_toml(args.constraints, "--constraints", "constraints file")
-    unknown = sorted(set(spec) - {"constraint"})
+    unknown = sorted(set(spec) - {"constraint", "actuator", "limits"})
     if unknown:
         raise GeomechInputError(f"--constraints: {args.constraints}: unknown field {unknown[0]!r}; "
-                                "the file holds [[constraint]] tables")
+                                "the file holds [[constraint]] tables and, optionally, [[actuator]] tables and limits")
     try:
+        if "actuator" in spec:  # the problem files' tables, by the same parsers
+            from .actuators import actuators_from_spec
+
+            urdf_options["actuators"] = actuators_from_spec(spec["actuator"], "actuator")
+        if "limits" in spec:
+            from .limits import limits_from_spec
+
+            urdf_options["limits"] = limits_from_spec(spec["limits"], "limits")
         return urdf_system(path, spec.get("constraint"), "constraint", **urdf_options)
     except GeomechInputError as error:
-        if str(error).startswith("constraint"):  # about the constraints file: name it
+        if str(error).startswith(("constraint", "actuator", "limits")):  # about the constraints file: name it
             raise GeomechInputError(f"--constraints {args.constraints}: {error}") from None
         raise GeomechInputError(f"--model {args.model}: {error}") from None
 
@@ -232,15 +241,67 @@ def cmd_reproduce(args):
     return 1 if metrics["failures"] else 0
 
 
+def _input_rows(path, steps, system):
+    """``--u-csv FILE``: the inputs ``(steps, m)``, one row of ``m`` numbers per step of the grid
+    (comma-separated; blank lines, lines starting with ``#`` and a first row without a number, the
+    names, are skipped). Errors name the file, the line and what it should hold."""
+    import csv
+
+    def number(cell):
+        try:
+            return _one_number(cell, "--u-csv")
+        except GeomechInputError:
+            return None
+
+    expected = f"expected {system.m} finite numbers ({', '.join(system.input_names)})"
+    rows, first = [], True
+    try:
+        with open(path, newline="", encoding="utf-8") as fh:
+            reader = csv.reader(fh)
+            for row in reader:
+                if not any(c.strip() for c in row) or row[0].lstrip().startswith("#"):
+                    continue
+                values = [number(c) for c in row]
+                if first and all(v is None for v in values):
+                    first = False
+                    continue  # the names
+                first = False
+                if len(values) != system.m or None in values:
+                    raise GeomechInputError(f"--u-csv {path}, line {reader.line_num}: {expected}, got {row!r}")
+                rows.append(values)
+    except (OSError, UnicodeDecodeError, csv.Error) as error:
+        raise GeomechInputError(f"--u-csv: cannot read {str(path)!r} ({error})") from None
+    if len(rows) != steps:
+        raise GeomechInputError(f"--u-csv {path}: {len(rows)} rows of inputs, the grid of --T, --h has {steps} "
+                                "steps (one row per step, the input held over it)")
+    return rows
+
+
 def cmd_simulate(args):
+    from . import arguments
     from .control import OptimalControlProblem
     from .integrate import integrate, time_grid
     from .io import OutputFolder, write_json, write_trajectory
     from .problem import configuration
+    from .simulate import simulate
 
     positive_real(args.T, "--T")
     positive_real(args.h, "--h")
+    arguments.backend(args.backend, "geomech simulate")
+    forced = args.u is not None or args.u_csv is not None
+    if args.u is not None and args.u_csv is not None:
+        raise GeomechInputError("give the inputs once: --u (a constant input) or --u-csv (one row per step)")
+    if forced and args.p0 is not None:
+        raise GeomechInputError("--p0 is for the optimal control (PMP) equations; with inputs (--u, --u-csv) "
+                                "simulate integrates Hamel's equations under them, without costates")
     system = _system(args)
+    if forced and not system.actuators:
+        where = (f"the built-in model '{args.model}' has none" if args.constraints is None
+                 else f"{args.constraints} has no [[actuator]] tables")
+        flag = "--u" if args.u is not None else "--u-csv"
+        raise GeomechInputError(f"{flag} needs actuators (inputs in N and N m), and {where}: give a URDF model "
+                                "and, in its --constraints file, one [[actuator]] table per input (type = "
+                                "'joint_torque' with joint, or 'frame_force' with frame and axis; optional limit)")
     if (args.y0 is None) == (args.qdot0 is None):
         raise GeomechInputError("give the initial velocity once: --y0 (adapted coordinates) or --qdot0")
     ocp = OptimalControlProblem(system)
@@ -250,17 +311,32 @@ def cmd_simulate(args):
     p0 = _numbers(args.p0, "--p0", size=system.N) if args.p0 else [0.0] * system.N
     z0 = ocp.state(q0, **velocity, p_q=p0[:system.nv], p_y=p0[system.nv:])
     try:
-        steps = time_grid(args.T, args.h, state_size=z0.size).size - 1
+        steps = time_grid(args.T, args.h, state_size=system.nq + system.k if forced else z0.size).size - 1
     except GeomechInputError as error:
         raise GeomechInputError(f"--T, --h: {error}") from None
+    if forced:
+        names = f" ({', '.join(system.input_names)})"
+        u = (_numbers(args.u, f"--u{names}", size=system.m) if args.u is not None
+             else _input_rows(args.u_csv, steps, system))
+        x0 = z0[:system.nq + system.k]
+        v0 = velocity["qdot"] if args.qdot0 is not None else system.basis(x0[:system.nq]) @ x0[system.nq:]
     progress = _Progress()
     with OutputFolder(args.out, "simulate") as folder:
         progress(args.method, 0, steps)
-        trajectory = integrate(ocp, z0, args.T, args.h, args.method,
-                               progress=lambda i, n: progress(args.method, i, n))
+        if forced:
+            trajectory = simulate(system, x0[:system.nq], v0, args.T, args.h, args.method, u=u,
+                                  progress=lambda i, n: progress(args.method, i, n), backend=args.backend)
+        else:
+            trajectory = integrate(ocp, z0, args.T, args.h, args.method, backend=args.backend,
+                                   progress=lambda i, n: progress(args.method, i, n))
         write_trajectory(trajectory, folder.file("trajectory.npz").with_suffix(""))
         metrics = dict(trajectory.metrics(), model=args.model, method=trajectory.method, T=args.T, h=args.h,
-                       nq=system.nq, z0=z0.tolist(), outputs={})
+                       nq=system.nq, z0=(x0 if forced else z0).tolist(), outputs={})
+        if forced:  # bounds are reported, never enforced: the inputs were applied as given
+            violations = [{"bound": b.describe(), "amount": amount} for b, amount in trajectory.bound_violations()[0]]
+            metrics.update(equations="forced (Hamel's equations under the inputs)", inputs=list(system.input_names),
+                           u=args.u_csv if args.u is None else u, work=float(trajectory.work()[-1]),
+                           limits=system.limits.describe(), bound_violations=violations)
         if args.no_replay:
             metrics["outputs"]["replay.html"] = "skipped: --no-replay"
         else:
@@ -274,7 +350,8 @@ def cmd_simulate(args):
                 progress.log(f"replay.html {metrics['outputs']['replay.html']}")
         write_json(folder.file("metrics.json"), metrics)
         files = folder.publish()
-    for key in ("max_abs_phi_d", "max_abs_energy_error", "newton_iterations_mean", "seconds"):
+    keys = ("max_abs_phi_d", "max_abs_energy_error", "newton_iterations_mean", "seconds")
+    for key in keys + (("work", "max_bound_violation") if forced else ()):
         print(f"{key:<24} {metrics[key]:.3e}")
     for f in files:
         print(f"wrote {f}")
@@ -354,6 +431,7 @@ def cmd_primitives(args):
 
 def build_parser():
     from . import __version__, integrators
+    from .arguments import BACKENDS
     from .problem import MODELS, ROOTS
     from .reproduce import PAPER_METHODS
 
@@ -380,13 +458,17 @@ def build_parser():
     p.set_defaults(func=cmd_reproduce)
 
     p = sub.add_parser("simulate", help="integrate a model from a given state",
-                       description="Integrate the PMP equations of a model from a given state with a given method; "
-                                   "write trajectory.npz, trajectory.csv, metrics.json, replay.html and "
-                                   "manifest.json into --out. Numbers may be multiples of pi (pi/2, -0.5*pi).")
+                       description="Integrate the PMP equations of a model from a given state with a given method "
+                                   "or, with inputs (--u or --u-csv), Hamel's equations under those inputs (no "
+                                   "costates; the actuators from the constraints file); write trajectory.npz, "
+                                   "trajectory.csv, metrics.json, replay.html and manifest.json into --out. Numbers "
+                                   "may be multiples of pi (pi/2, -0.5*pi).")
     p.add_argument("--model", required=True,
                    help=f"{', '.join(repr(m) for m in MODELS)} or PATH.urdf (then --constraints)")
     p.add_argument("--constraints", help="TOML file with [[constraint]] tables (type = 'knife_edge' | 'rolling' | "
-                                         "'skid_steer'), for a URDF model")
+                                         "'skid_steer'), for a URDF model; optionally [[actuator]] tables (type = "
+                                         "'joint_torque' with joint, or 'frame_force' with frame and axis; limit) "
+                                         "and limits, as in a problem file")
     p.add_argument("--root", choices=ROOTS, help="root joint of a URDF model: 'planar' (x, y, heading) or "
                                                  "'free-flyer' (default: the URDF's root is fixed)")
     p.add_argument("--package-dir", action="append", metavar="DIR",
@@ -403,7 +485,17 @@ def build_parser():
     p.add_argument("--qdot0", help="initial joint velocities qdot instead of --y0 (nv numbers, Pinocchio's v: a planar "
                                    "root's (vx, vy, omega) in its own frame, then one rate per joint); must satisfy "
                                    "the constraints")
-    p.add_argument("--p0", help="initial costates p_q then p_y (N numbers; default zeros)")
+    p.add_argument("--p0", help="initial costates p_q then p_y (N numbers; default zeros); not with inputs")
+    p.add_argument("--u", help="a constant input, m numbers (N and N m of the [[actuator]] tables of a URDF's "
+                               "constraints file, in their order): simulate Hamel's equations under it instead of "
+                               "the PMP equations; inputs beyond the limits are applied as given and reported "
+                               "(a negative first number needs '=': --u=-100,5)")
+    p.add_argument("--u-csv", metavar="FILE", help="inputs over the steps instead: a CSV file of one row of m numbers "
+                                                   "per step of the grid (held over the step; a first row of names "
+                                                   "and lines starting with # are skipped)")
+    p.add_argument("--backend", default="auto", choices=BACKENDS,
+                   help="'auto' (default: the compiled C where it pays, never waiting for a compiler), 'compiled' "
+                        "(compile first) or 'python' (the reference loop)")
     p.add_argument("--T", type=float, default=1.0, help="final time, > 0 (default 1)")
     p.add_argument("--h", type=float, default=0.01, help="time step (default 0.01)")
     p.add_argument("--method", default="midpoint", choices=methods, metavar="METHOD",

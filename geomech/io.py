@@ -111,12 +111,15 @@ def state_names(system) -> tuple[list, list, list]:
 
 
 def write_trajectory(trajectory, stem) -> list[Path]:
-    """``STEM.npz`` (t, z, controls, phi_d, energy, newton_iterations) and ``STEM.csv`` (t, z, u)."""
+    """``STEM.npz`` (t, z, controls, phi_d, energy, newton_iterations) and ``STEM.csv`` (t, z, u).
+    A forced simulation's states have no costates, and its inputs ``(M, m)`` are held over the
+    steps: the CSV's last row (``t = T``, no step after it) has empty inputs (``nan``)."""
     stem = Path(stem)
     ocp, system = trajectory.ocp, trajectory.ocp.system
     u = trajectory.controls()
     q_names, y_names, costates = state_names(system)
-    names = q_names + y_names + costates
+    names = q_names + y_names + (costates if trajectory.z.shape[1] > len(q_names) + len(y_names) else [])
+    rows = np.vstack([u, np.full((trajectory.t.size - len(u), u.shape[1]), np.nan)])
     npz = stem.with_suffix(".npz")
     with atomic_path(npz) as tmp:
         with open(tmp, "wb") as fh:
@@ -124,7 +127,7 @@ def write_trajectory(trajectory, stem) -> list[Path]:
                      energy=trajectory.energy(), newton_iterations=trajectory.newton_iterations,
                      state_names=np.array(names), method=np.array(trajectory.method))
     csv_path = write_csv(stem.with_suffix(".csv"), ["t"] + names + [f"u{i + 1}" for i in range(ocp.m)],
-                         np.column_stack([trajectory.t, trajectory.z, u]))
+                         np.column_stack([trajectory.t, trajectory.z, rows]))
     return [npz, csv_path]
 
 
