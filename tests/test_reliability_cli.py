@@ -267,14 +267,18 @@ def test_interrupted_primitives_prints_one_line_and_its_workers_warn_in_one_line
     def read():
         for raw in process.stderr:
             lines.append(raw.decode())
-            if sum("are dependent on the rows" in line for line in lines) >= 1 + min(2, cores()):
-                warned.set()  # the main process and every worker have built the model: solving
+            if sum("are dependent on the rows" in line for line in lines) >= 2:
+                warned.set()  # the main process and a worker have built the model: solving
+        warned.set()  # stderr closed: the run ended (the assertions below say how)
     reader = threading.Thread(target=read, daemon=True)
     reader.start()
     try:
-        assert warned.wait(300), "".join(lines)
+        # not every worker: under load dask may hand the first one all the work before the second
+        # has built its model; the waits are generous for a loaded machine (they are not timings)
+        assert warned.wait(600), "".join(lines)
+        assert process.poll() is None, "the library finished before it could be interrupted:\n" + "".join(lines)
         os.killpg(process.pid, signal.SIGINT)
-        process.wait(120)
+        process.wait(300)
     finally:
         if process.poll() is None:
             os.killpg(process.pid, signal.SIGKILL)
@@ -284,7 +288,7 @@ def test_interrupted_primitives_prints_one_line_and_its_workers_warn_in_one_line
     # one line each (progress lines are indented): no tracebacks, no source lines, no dask log records
     assert all(line.startswith(("geomech: ", "  ")) for line in lines), text
     assert lines[-1] == "geomech: interrupted\n" and "\r" not in text
-    assert sum("geomech: warning: constraint rows ['again'] are dependent" in line for line in lines) >= 3
+    assert sum("geomech: warning: constraint rows ['again'] are dependent" in line for line in lines) >= 2
     assert not out.exists()
     no_leftovers(tmp_path, "twice.toml")
 
