@@ -390,7 +390,9 @@ def test_screenshot_shows_the_disk(disk, tmp_path):
     img = chromium_screenshot(replay_html(system, traj, tmp_path / "disk.html"), tmp_path / "d.png")
     assert img.std() > 5.0
     assert near(img, color_of(system, "wheel_0")).sum() > 300  # the tyre (its pixel count depends on the pose)
-    assert near(img, color_of(system, "wheel_1")).sum() > 30  # the spoke
+    # the spoke: a thin bar whose visible area depends on its angle at the frame chromium's virtual
+    # clock lands on (28 px seen under load, far more at rest); absent it is 0
+    assert near(img, color_of(system, "wheel_1")).sum() > 8
 
 
 # ------------------------------------------------------------------ Lie-group configurations
