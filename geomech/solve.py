@@ -17,8 +17,12 @@ limits before any work.
   (holonomic constraints) shooting starts from the direct solution's costates too, unless ``p0``
   is given: the transcription is the same discrete problem (its optimality conditions are the
   lifted midpoint's), so they are the root itself (the RC car's turn at h = 0.1: no iteration;
-  from zero 58 iterations and a continuation in ``T``). Multiple shooting gains little: only its
-  first segment starts from them (docs/math.md, section 13).
+  from zero 58 iterations and a continuation in ``T``). Multiple shooting (``segments > 1``)
+  starts its segment states from the direct solution too, wherever a direct warm start is taken
+  (here and for input bounds): ``(q, y)`` at the segment starts from its trajectory, the costates
+  carried from its ``p0`` by the flow (:mod:`geomech.shooting.seeding`); on the interpolation
+  from start to goal with costates ``p0`` it did not converge (the RC car's turn in 4 segments:
+  residual 2.0 after 60 iterations; seeded, 2 iterations).
 - ``"auto"``: direct when the system has state bounds (one may be active), shooting otherwise;
   the message says which ran and why.
 """
@@ -66,7 +70,8 @@ def solve(bvp, method="midpoint", h=0.05, solver="auto", *, backend="auto", gues
     ``method``: the discretization (``"midpoint"``, the chart midpoint map, for the direct
     method; any registered integrator for shooting). ``solver``: ``"auto"``, ``"direct"`` or
     ``"shooting"`` (see the module docstring). ``guess``: a trajectory or a solution to start the
-    direct method from. ``ipopt_options``: the direct method's IPOPT options. Other keyword
+    direct method from; for shooting, a solution (or a trajectory with costates) to start from
+    (:func:`geomech.shoot`'s ``guess``), in place of the direct warm start. ``ipopt_options``: the direct method's IPOPT options. Other keyword
     arguments go to :func:`geomech.shoot` (``segments``, ``p0``, ``tol``, ``max_iter``, ...).
     ``backend``: ``"auto"``, ``"compiled"`` or ``"python"`` (:mod:`geomech.arguments`), for either
     solver. Returns a :class:`~geomech.solution.Solution` whose ``solver`` says which ran.
@@ -96,9 +101,9 @@ def solve(bvp, method="midpoint", h=0.05, solver="auto", *, backend="auto", gues
             raise GeomechInputError(
                 f"shooting cannot hold the state bounds {states} (the Pontryagin control has no closed form on a "
                 "boundary arc): use solver='direct' (or 'auto'), or remove them (limits={name: None})")
-        if guess is not None or ipopt_options is not None:
-            raise GeomechInputError("guess and ipopt_options are options of the direct method; shooting takes p0")
-        result = _shoot(bvp, method, h, {**shooting, "backend": backend})
+        if ipopt_options is not None:
+            raise GeomechInputError("ipopt_options are options of the direct method; shooting takes p0 and guess")
+        result = _shoot(bvp, method, h, {**shooting, "backend": backend, "guess": guess})
     result.message = f"{why}{result.message}"
     return result
 
@@ -107,37 +112,41 @@ def _shoot(bvp, method, h, options):
     """Shooting, with the input bounds through the smoothed saturation (module docstring)."""
     system, ocp = bvp.system, bvp.ocp
     clock = time.perf_counter()
+    seeded = options.get("segments", 1) != 1  # multiple shooting: the segment states from the warm start
     if not system.limits.of("control"):
-        if not system.h or options.get("p0") is not None:
+        if not system.h or options.get("p0") is not None or options.get("guess") is not None:
             return shoot(bvp, method, h, **options)
         warm = solve_direct(bvp, h, backend=options["backend"])
-        result = shoot(bvp, method, h, **{**options, "p0": warm.p0 if warm.success else None})
-        result.message += ("; started from the costates of the direct solution" if warm.success else
-                           f"; started from p0 = 0 (the direct solve failed: {warm.message})")
+        result = shoot(bvp, method, h, **{**options, "p0": warm.p0 if warm.success else None,
+                                          "guess": warm if warm.success and seeded else None})
+        result.message += (f"; started from the {'states and ' if seeded else ''}costates of the direct solution"
+                           if warm.success else f"; started from p0 = 0 (the direct solve failed: {warm.message})")
         result.seconds = time.perf_counter() - clock
         return result
-    if options.get("p0") is None:
+    if options.get("p0") is None and options.get("guess") is None:
         warm = solve_direct(bvp, h, backend=options["backend"])
-        options = {**options, "p0": warm.p0}
-        start = "the costates of the bounded direct solution" if warm.success else "the costates of a failed direct solve"
+        options = {**options, "p0": warm.p0, "guess": warm if seeded else None}
+        start = (f"the {'states and ' if seeded else ''}costates of the bounded direct solution" if warm.success else
+                 f"the {'states and ' if seeded else ''}costates of a failed direct solve")
     else:
-        start = "the given p0"
+        start = "the given p0" if options.get("guess") is None else "the given guess"
     weights = np.diag(ocp.weights)
 
-    def at(eps, p0):
+    def at(eps, p0, guess):
         smoothed = OptimalControlProblem(system, weights=weights, bound_smoothing=eps)
         problem = BoundaryValueProblem(smoothed, bvp.start, bvp.goal, bvp.T, bvp.free)
-        return shoot(problem, method, h, **{**options, "p0": p0})
+        return shoot(problem, method, h, **{**options, "p0": p0, "guess": guess})
 
-    result = at(SMOOTHING, options["p0"])
+    result = at(SMOOTHING, options["p0"], options["guess"])
     route = f"eps = {SMOOTHING:g} from {start}"
     if not result.success:
-        p0, steps = options["p0"], 0
+        p0, guess, steps = options["p0"], options["guess"], 0
         for eps in SMOOTHING_LADDER:
-            attempt = at(eps, p0)
+            attempt = at(eps, p0, guess)
             steps += 1
             if attempt.success:
                 p0, result = attempt.p0, attempt
+                guess = attempt if guess is not None else None  # the last solution's segment states
         route = f"the continuation eps = {SMOOTHING_LADDER[0]:g} ... {SMOOTHING_LADDER[-1]:g} ({steps} solves) from {start}"
         if result.success and result.bvp.ocp.bound_smoothing != SMOOTHING:
             result.success = False

@@ -12,6 +12,7 @@ One job per module, in the order the data flows:
 - :mod:`.tolerances`: the one table of shooting's tolerances and the check of ``tol``;
 - :mod:`.states`: segment states in local coordinates around reference configurations (the
   group's ``(+)`` and ``difference`` are the configuration space's, :mod:`geomech.space`);
+- :mod:`.seeding`: multiple shooting's segment states from a guess trajectory or solution;
 - :mod:`.residual`: the residual map ``x -> (r, J)`` of single and multiple shooting and the
   trajectory of a solution;
 - :mod:`.threads`: the thread pool that runs the segments of multiple shooting;

@@ -18,6 +18,7 @@ from .continuation import continuation as continue_in_T
 from .problem import BoundaryValueProblem
 from .residual import assemble
 from .result import ShootingResult
+from .seeding import segment_states
 from .solver import ColumnScaled, column_norms, inf_norm, levenberg_marquardt
 from .tolerances import TOLERANCES, check_tolerance, residual_tolerances
 
@@ -27,7 +28,7 @@ __all__ = ["shoot"]
 def shoot(bvp: BoundaryValueProblem, method="midpoint", h=0.05, segments: int = 1, p0=None, *,
           tol: float = TOLERANCES.shoot, max_iter: int = 100, continuation: bool = True,
           max_perturbations: int = 4, newton_tol=NEWTON_TOL, newton_max_iter=NEWTON_MAX_ITER,
-          backend: str = "auto") -> ShootingResult:
+          backend: str = "auto", guess=None) -> ShootingResult:
     """Solve ``bvp`` by single (``segments = 1``) or multiple shooting with ``method`` and step ``h``.
 
     Parameters
@@ -40,7 +41,8 @@ def shoot(bvp: BoundaryValueProblem, method="midpoint", h=0.05, segments: int = 
         coarse trapezoidal collocation solve (:func:`geomech.direct.initial_costates`, about 0.1
         s), which leads shooting to one optimum of a maneuver between mirror-image optima
         without perturbations. For multiple shooting the segment states start with ``(q, y)``
-        on the interpolation from start to goal (``(+)`` and ``difference``) and costates ``p0``.
+        on the interpolation from start to goal (``(+)`` and ``difference``) and costates ``p0``,
+        unless ``guess`` is given.
     tol : the inf-norm of the residual, relative to the problem's scale ``bvp.scale`` (``max(1,
         |start|, |goal|)``), at which the solve stops (default ``TOLERANCES.shoot``, 1e-11); in
         ``[2.2e-15, 1e-3]`` (:mod:`geomech.shooting.tolerances`).
@@ -59,6 +61,12 @@ def shoot(bvp: BoundaryValueProblem, method="midpoint", h=0.05, segments: int = 
         compile first (and wait). ``"python"``: the Python step Jacobians only. The paths agree
         to round-off (the tests check 1e-12). The old names ``"adaptive"`` and ``"c"`` are
         accepted with a DeprecationWarning until the next release.
+    guess : a solution or trajectory of ``bvp`` to start from (:mod:`geomech.shooting.seeding`):
+        a shooting solution or a trajectory with costates (``z = (q, y, mu, p_y)``), or the direct
+        method's solution (its ``p0`` and its ``(q, y)``; the costates at the segment starts are
+        carried from ``p0`` by the flow). Multiple shooting's segment states start from it
+        instead of the interpolation; ``p0``, where given, is still the start's costates, else
+        the guess's.
 
     Returns
     -------
@@ -88,10 +96,17 @@ def shoot(bvp: BoundaryValueProblem, method="midpoint", h=0.05, segments: int = 
 
         p0, _ = initial_costates(bvp)
         warm = "p0 from a coarse direct solve; " if p0 is not None else "p0 = 0 (the coarse direct solve failed); "
-    p0 = np.zeros(N) if p0 is None else as_vector(p0, N, "p0")
+    p0 = p0 if p0 is None else as_vector(p0, N, "p0")
     horizons = Horizons(bvp, integrator, float(h), int(segments), newton_tol, newton_max_iter, backend)
     problem = horizons(1.0)
-    x0 = problem.unknowns(p0)
+    if guess is None:
+        p0 = np.zeros(N) if p0 is None else p0
+        x0 = problem.unknowns(p0)
+    else:
+        W0, note = segment_states(problem, guess, p0)
+        p0 = as_vector(W0[0, -N:], N, "the guess's p0")
+        x0 = problem.unknowns(p0, W0)
+        warm += f"{note}; "
     absolute, loose = residual_tolerances(tol, bvp.scale)
 
     solve = levenberg_marquardt(problem, x0, absolute, max_iter, max_perturbations)
