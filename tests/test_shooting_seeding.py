@@ -89,6 +89,10 @@ def test_a_shooting_solution_seeds_with_its_costates(turn, direct, problem):
     assert "costates" in note and "carried" not in note
     nodes = np.searchsorted(shot.trajectory.t, problem.starts, side="left")
     np.testing.assert_array_equal(W[1:], shot.trajectory.z[nodes[1:]])
+    # the costates are the columns after (q, y): nq = 14 > n = 8 here (circles as cos/sin, the
+    # chart of N), so they are not z[:, N:]
+    assert shot.costates.shape == (21, problem.N)
+    np.testing.assert_array_equal(shot.costates[nodes[1:]], W[1:, problem.ocp.nq + problem.ocp.k:])
     again = gm.shoot(turn, h=H, segments=SEGMENTS, guess=shot, backend="python")
     # its states at the segment starts are the previous segments' ends (within the gaps, 1e-11)
     assert again.success and again.iterations <= 3, again.message

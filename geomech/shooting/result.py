@@ -79,7 +79,8 @@ class ShootingResult(Solution):
         """``(M+1, N)`` costates ``(p_q, p_y)`` at the grid times."""
         if self.trajectory is None:
             return np.zeros((0, self.bvp.ocp.N))
-        return self.trajectory.z[:, self.bvp.ocp.N:]
+        ocp = self.bvp.ocp
+        return self.trajectory.z[:, ocp.nq + ocp.k:]
 
     @property
     def cost(self) -> float:
