@@ -125,9 +125,10 @@ def _shoot(bvp, method, h, options):
         return result
     if options.get("p0") is None and options.get("guess") is None:
         warm = solve_direct(bvp, h, backend=options["backend"])
+        seeded = seeded and warm.success
         options = {**options, "p0": warm.p0, "guess": warm if seeded else None}
         start = (f"the {'states and ' if seeded else ''}costates of the bounded direct solution" if warm.success else
-                 f"the {'states and ' if seeded else ''}costates of a failed direct solve")
+                 "the costates of a failed direct solve")
     else:
         start = "the given p0" if options.get("guess") is None else "the given guess"
     weights = np.diag(ocp.weights)
