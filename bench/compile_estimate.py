@@ -2,8 +2,10 @@
 drive (its closed-form basis), TIAGo's base (example-robot-data, everything but the wheels
 locked) and the diff drive with its automatic basis; the plain library of three methods and the
 library with the Jacobian (shooting's flow) of the midpoint. Prints measured / estimated per
-library and the range; the estimate (:func:`geomech.compiled.compile_estimate`) includes the
-machine's load at the start of each compile. Foreground compiles (all CPUs), one at a time.
+library and the range; the estimate (:func:`geomech.compiled.compile_estimate`, CPU seconds
+stretched by the load) is given the machine's load at the start of each compile. Also the
+compile's CPU seconds (its compilers and compile process). Foreground compiles (all CPUs), one at
+a time.
 
 Run: ``python bench/compile_estimate.py`` (the numbers go to bench/README.md).
 """
@@ -12,6 +14,7 @@ from __future__ import annotations
 
 import importlib.metadata
 import os
+import resource
 import sys
 import tempfile
 import time
@@ -45,6 +48,11 @@ LIBRARIES = [("midpoint", "chord", False), ("projected-midpoint", "chord", False
              ("midpoint", "newton", True)]
 
 
+def _children_cpu() -> float:
+    usage = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return usage.ru_utime + usage.ru_stime
+
+
 def main() -> bool:
     print(machine())
     rows, ratios = [], []
@@ -58,18 +66,20 @@ def main() -> bool:
                 source = compiled.method_source(gm.OptimalControlProblem(system), method, mode, jacobian=jacobian)
                 units = [(len(text), level) for _, text, level in source.units]
                 load = os.getloadavg()[0]
-                estimate = compiled.compile_estimate(units)
-                start = time.perf_counter()
+                estimate = compiled.compile_estimate(units, load=load)
+                cpu, start = _children_cpu(), time.perf_counter()
                 compiled.compiled_method(source.ocp, integrators.get(method), mode, jacobian=jacobian)
-                measured = time.perf_counter() - start
+                measured, cpu = time.perf_counter() - start, _children_cpu() - cpu
                 ratios.append(measured / estimate)
                 rows.append([model, method + (" + Jacobian" if jacobian else ""), f"{sum(u[0] for u in units) / 1e3:.0f}",
                              " ".join(level for _, level in units), f"{load:.1f}", f"{estimate:.1f}",
-                             f"{measured:.1f}", f"{measured / estimate:.2f}"])
+                             f"{measured:.1f}", f"{cpu:.1f}", f"{measured / estimate:.2f}"])
                 print(" | ".join(rows[-1]), flush=True)
     print()
-    print(table(["model", "library", "C kB", "units", "load", "estimate s", "measured s", "measured / estimate"], rows))
-    print(f"\nmeasured / estimated: {min(ratios):.2f} - {max(ratios):.2f} (target within 1/1.5 - 1.5)")
+    print(table(["model", "library", "C kB", "units", "load", "estimate s", "measured s", "CPU s",
+                 "measured / estimate"], rows))
+    inside = sum(1 / 1.5 <= r <= 1.5 for r in ratios)
+    print(f"\nmeasured / estimated: {min(ratios):.2f} - {max(ratios):.2f}, {inside} of {len(ratios)} within 1.5x")
     return 1 / 1.5 <= min(ratios) and max(ratios) <= 1.5
 
 

@@ -262,22 +262,28 @@ def test_compile_estimate_schedules_units_on_parallel_compilers():
     times; enough compilers take the longest unit's; anything between lies within the bounds of
     list scheduling (at least the total over the compilers and the longest unit, at most the
     total over the compilers plus the longest unit); larger code and higher levels never take
-    less time."""
+    less time; a loaded machine never takes less time than an idle one, and a load that leaves
+    the compilers a CPU each costs nothing (the time model at a fixed load: ``load=0``)."""
     units = [(900_000, "-O0"), (400_000, "-O1"), (250_000, "-O1"), (120_000, "-O2"), (60_000, "-O2")]
-    alone = [compiled.compile_estimate([unit]) for unit in units]
-    assert compiled.compile_estimate(units, jobs=1) == pytest.approx(sum(alone))
-    assert compiled.compile_estimate(units, jobs=len(units)) == pytest.approx(max(alone))
+    alone = [compiled.compile_estimate([unit], load=0) for unit in units]
+    assert compiled.compile_estimate(units, jobs=1, load=0) == pytest.approx(sum(alone))
+    assert compiled.compile_estimate(units, jobs=len(units), load=0) == pytest.approx(max(alone))
     for jobs in (2, 3):
-        estimate = compiled.compile_estimate(units, jobs=jobs)
+        estimate = compiled.compile_estimate(units, jobs=jobs, load=0)
         assert max(max(alone), sum(alone) / jobs) <= estimate * (1 + 1e-12)
         assert estimate <= sum(alone) / jobs + max(alone)
     sizes = [10_000, 100_000, 1_000_000, 5_000_000]
     for level in ("-O0", "-O1", "-O2"):
-        times = [compiled.compile_estimate([(size, level)]) for size in sizes]
+        times = [compiled.compile_estimate([(size, level)], load=0) for size in sizes]
         assert all(a < b for a, b in zip(times, times[1:])), level
     for size in sizes:
-        assert compiled.compile_estimate([(size, "-O0")]) <= compiled.compile_estimate([(size, "-O1")]) \
-            <= compiled.compile_estimate([(size, "-O2")])
+        by_level = [compiled.compile_estimate([(size, level)], load=0) for level in ("-O0", "-O1", "-O2")]
+        assert by_level[0] <= by_level[1] <= by_level[2]
+    cpus = os.cpu_count() or 1
+    idle = compiled.compile_estimate(units, jobs=1, load=0)
+    assert compiled.compile_estimate(units, jobs=1, load=cpus - 1) == pytest.approx(idle)
+    loaded = [compiled.compile_estimate(units, jobs=1, load=load) for load in (cpus, 2 * cpus, 8 * cpus)]
+    assert idle < loaded[0] < loaded[1] < loaded[2]
 
 
 def test_newton_failure_is_reported_like_the_reference(robots):

@@ -55,14 +55,19 @@ class CompilerUnavailable(RuntimeError):
     """No working C compiler (set ``CC``, or use ``backend="python"``)."""
 
 
-def compile_estimate(units, jobs=None) -> float:
+def compile_estimate(units, jobs=None, load=None) -> float:
     """Estimated seconds to compile the translation units ``units`` (``[(bytes of C, level),
     ...]``, level ``"-O0"``, ``"-O1"`` or ``"-O2"``) on ``jobs`` parallel compilers (default: the
-    CPU count): each unit ``fixed + per_MB * MB + per_MB2 * MB^2`` (``COMPILE_SECONDS``; a
-    missing quadratic term is 0), the largest first, each on the compiler that is free first."""
-    jobs = max(1, min(jobs or os.cpu_count() or 1, len(units) or 1))
+    CPU count) while ``load`` other processes run (default: the machine's 1-minute load average).
+    Each unit takes ``fixed + per_MB * MB + per_MB2 * MB^2`` CPU seconds (``COMPILE_SECONDS``; a
+    missing quadratic term is 0), the largest first, each on the compiler that is free first; the
+    compilers (at most one per CPU, as :func:`start_compile` runs them) share the CPUs with the
+    load, which stretches every unit by ``max(1, (load + compilers) / CPUs)``."""
+    cpus = os.cpu_count() or 1
+    jobs = max(1, min(jobs or cpus, len(units) or 1))
+    load = _load() if load is None else float(load)
     ends = [0.0] * jobs
-    factor = _SLOWDOWN[0]
+    factor = _SLOWDOWN[0] * max(1.0, (load + min(jobs, cpus)) / cpus)
 
     def seconds(size, level):
         fixed, per_mb, *quadratic = settings.COMPILE_SECONDS[level]
@@ -72,6 +77,14 @@ def compile_estimate(units, jobs=None) -> float:
     for unit in sorted((seconds(size, level) for size, level in units), reverse=True):
         ends[ends.index(min(ends))] += unit * factor
     return max(ends)
+
+
+def _load() -> float:
+    """The machine's 1-minute load average (0 where the system does not report one)."""
+    try:
+        return os.getloadavg()[0]
+    except OSError:
+        return 0.0
 
 
 #: measured / estimated compile seconds so far in this process (a moving average, in [0.5, 5]):

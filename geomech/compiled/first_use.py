@@ -5,13 +5,14 @@ starts on the Python reference loop, which measures its seconds per step (after 
 warm-up step). Once the Python seconds this run is expected to take (plus those already spent
 on this problem and method in this process) reach ``ROUGH_MARGIN`` times a rough compile
 estimate (:attr:`MethodSource.rough`, from the gradient's size) and then the estimate of the
-generated C (:func:`~geomech.compiled.build.compile_estimate`, per translation unit), the
-library is compiled in a background thread while the run goes on in Python, and the run
-switches to it when it is loaded. A short run on a cold cache thus compiles nothing and costs
-the Python loop plus the key; a long one pays no wait. Shooting's flow (:meth:`_FirstUse.flow`)
-compiles once its Python step Jacobians have cost ``FLOW_COMPILE_SHARE`` times the rough
-estimate. Compiling logs ``compiling <method> for <system> (first use, about <s> s)`` and
-``compiled <method> for <system> in <s> s`` at INFO on the ``geomech`` logger.
+generated C (:func:`~geomech.compiled.build.compile_estimate`, per translation unit, at the
+machine's load), the library is compiled in a background thread while the run goes on in
+Python, and the run switches to it when it is loaded. A short run on a cold cache thus
+compiles nothing and costs the Python loop plus the key; a long one pays no wait. Shooting's
+flow (:meth:`_FirstUse.flow`) compiles once its Python step Jacobians have cost
+``FLOW_COMPILE_SHARE`` times the rough estimate. Compiling logs ``compiling <method> for
+<system> (first use, about <s> s)`` and ``compiled <method> for <system> in <s> s`` at INFO on
+the ``geomech`` logger.
 """
 
 from __future__ import annotations

@@ -41,13 +41,14 @@ SPLIT_LIMIT = 60_000
 INLINE_LIMIT = 2000
 #: the (gradient, vector field) function attributes of a problem that :class:`KernelView` replaces
 VIEWED = (("chart_gradient_fn", "chart_vector_field_fn"), ("gradient_fn", "vector_field_fn"))
-#: the compile-time model of :func:`compile_estimate`: seconds = fixed + per_MB * MB + per_MB2 * MB^2
-#: per translation unit, per optimisation level: gcc's register allocation at -O1 and -O2 grows
-#: faster than linearly in a function's size, -O0 stays linear (1.6 MB in 2 s). Fitted by
-#: bench/compile_estimate.py on 16 libraries of 4 models (2 cores, gcc 12, load ~7.5,
-#: 2026-12-17): measured / estimated 0.38-1.96, 12 of 16 within 1.5x (the linear model before,
-#: 13 and 20 s/MB at -O1 and -O2: 0.95-5.36)
-COMPILE_SECONDS = {"-O0": (0.1, 3.0), "-O1": (0.2, 23.6, 45.0), "-O2": (0.2, 23.6, 45.0)}
+#: the compile-time model of :func:`compile_estimate`: CPU seconds = fixed + per_MB * MB + per_MB2 * MB^2
+#: per translation unit, per optimisation level (an idle machine; compile_estimate stretches them by
+#: the load): gcc's register allocation at -O1 and -O2 grows faster than linearly in a function's
+#: size, -O0 stays linear. Fitted (relative error) to the CPU seconds of the 34 units of
+#: bench/compile_estimate.py's 16 libraries, each compiled alone (2 cores, gcc 12, 2026-12-17);
+#: units of the same size and level differ over 5x (gcc's hard-register assignment on the
+#: Jacobian's one-direction derivative), which no model of the size alone removes
+COMPILE_SECONDS = {"-O0": (0.013, 1.43), "-O1": (0.039, 5.35, 10.5), "-O2": (0.039, 5.35, 10.5)}
 #: a chord iteration that contracts the residual by less than this (from the third on) gives up
 CHORD_SLOW = 0.3
 #: a chord iteration that contracts the residual by less than this switches the rest of the step's
