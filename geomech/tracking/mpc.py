@@ -39,7 +39,7 @@ from ..errors import GeomechInputError
 from . import compiled
 from .reference import as_reference
 from .riccati import LQR, grid_step
-from .stage import _batch, linearize_along, stage_functions
+from .stage import _batch, linearize_along, measured_configuration, stage_functions
 
 __all__ = ["MPC", "ControllerStatistics", "ignorable", "SOLVERS"]
 
@@ -241,9 +241,7 @@ class MPC:
 
     def _measured(self, q, v):
         s = self.system
-        q = s.space.check(np.asarray(q, float), "q")
-        if s.h:
-            q = s.project_configuration(q, tol=np.inf)
+        q = measured_configuration(s, q)
         v = np.ascontiguousarray(as_vector(v, s.nv, "v"))
         x = np.empty(s.nq + s.k)
         x[:s.nq] = q

@@ -24,7 +24,7 @@ import numpy as np
 from ..checks import as_vector
 from ..errors import GeomechInputError
 from .reference import Reference, as_reference
-from .stage import _batch, linearize_along, stage_functions
+from .stage import _batch, linearize_along, measured_configuration, stage_functions
 from .weights import tracking_weights
 
 __all__ = ["LQR", "lqr", "riccati", "grid_step"]
@@ -90,10 +90,11 @@ class LQR:
 
     def control(self, t, q, v) -> np.ndarray:
         """``(m,)`` ``uref_i - K_i (x (-) xref_i)`` at the grid step ``i`` of ``t``, saturated at the
-        control bounds; ``x = (q, Pi(q) v)``."""
+        control bounds; ``x = (q, Pi(q) v)``, ``q`` read on ``N`` with holonomic constraints
+        (:func:`.stage.measured_configuration`)."""
         s = self.system
         i = self.index(float(t))
-        q = s.space.check(np.asarray(q, float), "q")
+        q = measured_configuration(s, q)
         y = s.coefficient_map(q) @ as_vector(v, s.nv, "v")
         d = np.array(self.functions.local(self.X[i], np.concatenate([q, y]))).ravel()
         u = self.U[i] - self.K[i] @ d

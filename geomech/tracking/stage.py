@@ -25,17 +25,33 @@ Pinocchio's joint velocities), so that a weight on it does not depend on the bas
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass
 
 import casadi as ca
 import numpy as np
 
 from .. import integrators
-from ..errors import GeomechInputError
+from ..errors import GeomechInputError, GeomechWarning
 from ..forced import forced_kernels
 from ..integrators.base import NEWTON_FLOOR, NEWTON_MAX_ITER, NEWTON_TOL, NewtonFailure
 
-__all__ = ["StageFunctions", "stage_functions", "bounded_quantities", "linearize_along", "newton_along"]
+__all__ = ["StageFunctions", "stage_functions", "bounded_quantities", "linearize_along", "newton_along",
+           "measured_configuration"]
+
+
+def measured_configuration(system, q) -> np.ndarray:
+    """A measured configuration ``q`` ``(nq,)`` checked and, with holonomic constraints, read on
+    ``N = {g = 0}``: its projection (Gauss-Newton, minimum-norm steps). A sensor's reading is off
+    ``N`` by its noise, so this is the measurement's meaning, not a user's mistake: no warning. The
+    chart coordinates ``E_I^T difference(c, q)`` of a point off ``N`` would instead drop its
+    dependent part and keep the rest, an error that is not the distance to any configuration."""
+    q = system.space.check(np.asarray(q, float), "q")
+    if not system.h:
+        return q
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", GeomechWarning)
+        return system.manifold.project(q, tol=np.inf)[0]
 
 
 @dataclass
