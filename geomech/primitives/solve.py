@@ -3,7 +3,10 @@ on dask.distributed, and the connection to a scheduler or an embedded local clus
 
 from __future__ import annotations
 
+import contextlib
 import os
+import signal
+import threading
 import uuid
 
 from ..checks import positive_integer
@@ -46,20 +49,52 @@ def run_solves(settings, order, parent, client, progress):
 
     run = uuid.uuid4().hex[:12]
     futures = {}
-    for key in order:
-        dep = futures[parent[key]] if parent[key] else None
-        futures[key] = client.submit(solve_task, settings, list(key), dep, pure=False,
-                                     key=f"geomech-primitive-{run}-{'_'.join(map(str, key))}")
-    back = {f.key: k for k, f in futures.items()}
-    done = 0
-    if progress:
-        progress(0, total)
-    for future in as_completed(list(futures.values())):
-        results[back[future.key]] = future.result()
-        done += 1
+    with _interrupt_flag() as interrupted:
+        for key in order:
+            if interrupted.is_set():
+                raise KeyboardInterrupt
+            dep = futures[parent[key]] if parent[key] else None
+            futures[key] = client.submit(solve_task, settings, list(key), dep, pure=False,
+                                         key=f"geomech-primitive-{run}-{'_'.join(map(str, key))}")
+        back = {f.key: k for k, f in futures.items()}
+        done = 0
         if progress:
-            progress(done, total)
+            progress(0, total)
+        pending = as_completed(list(futures.values()))
+        while not pending.is_empty():
+            if interrupted.is_set():
+                raise KeyboardInterrupt
+            batch = pending.next_batch(block=False)
+            if not batch:
+                interrupted.wait(POLL_SECONDS)
+            for future in batch:
+                results[back[future.key]] = future.result()
+                done += 1
+                if progress:
+                    progress(done, total)
     return results
+
+
+#: seconds between two looks at the finished solves (and at Ctrl-C) while dask runs them
+POLL_SECONDS = 0.05
+
+
+@contextlib.contextmanager
+def _interrupt_flag():
+    """Ctrl-C (SIGINT) while dask runs the solves as a flag the waiting loop reads, not as a
+    KeyboardInterrupt raised wherever the main thread is: raised inside one of dask's own
+    garbage-collection callbacks in this process (its scheduler runs here) the exception is
+    "ignored", two tracebacks are printed and the run goes on to the end with exit 0 (seen once in
+    a full test run). Outside the main thread nothing is installed."""
+    interrupted = threading.Event()
+    if threading.current_thread() is not threading.main_thread():
+        yield interrupted
+        return
+    previous = signal.signal(signal.SIGINT, lambda signum, frame: interrupted.set())
+    try:
+        yield interrupted
+    finally:
+        signal.signal(signal.SIGINT, previous)
 
 
 
