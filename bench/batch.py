@@ -35,15 +35,38 @@ def main(quick=False):
             runs = gm.integrate_batch(ocp, Z0, T, PAPER_H, name, threads=threads)
             times[threads] = time.perf_counter() - t0
         t0 = time.perf_counter()
-        equal = all(np.array_equal(run.z, compiled.integrate_compiled(ocp, Z0[b], T, PAPER_H, name).z)
-                    for b, run in enumerate(runs))
+        equal = all(
+            np.array_equal(run.z, compiled.integrate_compiled(ocp, Z0[b], T, PAPER_H, name).z)
+            for b, run in enumerate(runs)
+        )
         t_separate = time.perf_counter() - t0
         del runs
         per_step[name] = {th: t / (B * steps) for th, t in times.items()}
-        rows.append([name, f"{times[1]:.2f}", f"{times[2]:.2f}", f"{times[1] / times[2]:.2f}x",
-                     f"{per_step[name][2] * 1e6:.2f}", f"{t_separate:.2f}", "yes" if equal else "NO"])
-    print(table(["method", "1 thread s", "2 threads s", "speed-up", "us/step/trajectory (2 threads)",
-                 f"{B} separate runs s", "equal to separate runs"], rows))
+        rows.append(
+            [
+                name,
+                f"{times[1]:.2f}",
+                f"{times[2]:.2f}",
+                f"{times[1] / times[2]:.2f}x",
+                f"{per_step[name][2] * 1e6:.2f}",
+                f"{t_separate:.2f}",
+                "yes" if equal else "NO",
+            ]
+        )
+    print(
+        table(
+            [
+                "method",
+                "1 thread s",
+                "2 threads s",
+                "speed-up",
+                "us/step/trajectory (2 threads)",
+                f"{B} separate runs s",
+                "equal to separate runs",
+            ],
+            rows,
+        )
+    )
     ok = all(v[2] <= 5e-6 for v in per_step.values()) and all(r[-1] == "yes" for r in rows)
     print(f"\ntarget (<= 5 us per step per trajectory on both cores, equal results): {'met' if ok else 'NOT met'}")
     _figure(per_step)

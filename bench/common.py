@@ -62,10 +62,13 @@ def machine() -> str:
         pass
     import casadi
     import scipy
+
     load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
-    return (f"{cpu}, {os.cpu_count()} cores (load {load:.1f}), Python {platform.python_version()}, "
-            f"numpy {np.__version__}, scipy {scipy.__version__}, casadi {casadi.__version__}, "
-            f"{datetime.datetime.now(datetime.timezone.utc):%Y-%m-%d %H:%M} UTC")
+    return (
+        f"{cpu}, {os.cpu_count()} cores (load {load:.1f}), Python {platform.python_version()}, "
+        f"numpy {np.__version__}, scipy {scipy.__version__}, casadi {casadi.__version__}, "
+        f"{datetime.datetime.now(datetime.timezone.utc):%Y-%m-%d %H:%M} UTC"
+    )
 
 
 def table(headers, rows) -> str:
@@ -73,7 +76,9 @@ def table(headers, rows) -> str:
     cells = [[str(h) for h in headers]] + [[str(c) for c in row] for row in rows]
     widths = [max(len(r[i]) for r in cells) for i in range(len(headers))]
     line = lambda r: "| " + " | ".join(c.rjust(w) for c, w in zip(r, widths)) + " |"  # noqa: E731
-    return "\n".join([line(cells[0]), "|" + "|".join("-" * (w + 2) for w in widths) + "|"] + [line(r) for r in cells[1:]])
+    return "\n".join(
+        [line(cells[0]), "|" + "|".join("-" * (w + 2) for w in widths) + "|"] + [line(r) for r in cells[1:]]
+    )
 
 
 def us(seconds, steps) -> str:

@@ -31,21 +31,37 @@ def tiago_base():
     import pinocchio as pin
 
     dist = importlib.metadata.distribution("example-robot-data")
-    urdf = next(Path(dist.locate_file(f)) for f in dist.files
-                if str(f).replace("\\", "/").endswith("tiago_description/robots/tiago.urdf"))
+    urdf = next(
+        Path(dist.locate_file(f))
+        for f in dist.files
+        if str(f).replace("\\", "/").endswith("tiago_description/robots/tiago.urdf")
+    )
     full = pin.buildModelFromUrdf(str(urdf), pin.JointModelPlanar())
     keep = {"root_joint", "wheel_left_joint", "wheel_right_joint"}
     lock = {full.names[i]: 0.0 for i in range(1, full.njoints) if full.names[i] not in keep}
     lock["torso_lift_joint"] = 0.15
-    return gm.NonholonomicSystem.from_urdf(urdf, [gm.RollingWheel("wheel_left_link"), gm.RollingWheel("wheel_right_link")],
-                                           root_joint="planar", package_dirs=[urdf.parents[4]], lock=lock,
-                                           name="tiago_base")
+    return gm.NonholonomicSystem.from_urdf(
+        urdf,
+        [gm.RollingWheel("wheel_left_link"), gm.RollingWheel("wheel_right_link")],
+        root_joint="planar",
+        package_dirs=[urdf.parents[4]],
+        lock=lock,
+        name="tiago_base",
+    )
 
 
-MODELS = {"sleigh": lambda: gm.models.chaplygin_sleigh(), "diff drive": lambda: gm.models.diff_drive(),
-          "TIAGo base": tiago_base, "automatic-basis cart": lambda: gm.models.diff_drive(basis=None)}
-LIBRARIES = [("midpoint", "chord", False), ("projected-midpoint", "chord", False), ("rk4", "chord", False),
-             ("midpoint", "newton", True)]
+MODELS = {
+    "sleigh": lambda: gm.models.chaplygin_sleigh(),
+    "diff drive": lambda: gm.models.diff_drive(),
+    "TIAGo base": tiago_base,
+    "automatic-basis cart": lambda: gm.models.diff_drive(basis=None),
+}
+LIBRARIES = [
+    ("midpoint", "chord", False),
+    ("projected-midpoint", "chord", False),
+    ("rk4", "chord", False),
+    ("midpoint", "newton", True),
+]
 
 
 def _children_cpu() -> float:
@@ -71,13 +87,27 @@ def main() -> bool:
                 compiled.compiled_method(source.ocp, integrators.get(method), mode, jacobian=jacobian)
                 measured, cpu = time.perf_counter() - start, _children_cpu() - cpu
                 ratios.append(measured / estimate)
-                rows.append([model, method + (" + Jacobian" if jacobian else ""), f"{sum(u[0] for u in units) / 1e3:.0f}",
-                             " ".join(level for _, level in units), f"{load:.1f}", f"{estimate:.1f}",
-                             f"{measured:.1f}", f"{cpu:.1f}", f"{measured / estimate:.2f}"])
+                rows.append(
+                    [
+                        model,
+                        method + (" + Jacobian" if jacobian else ""),
+                        f"{sum(u[0] for u in units) / 1e3:.0f}",
+                        " ".join(level for _, level in units),
+                        f"{load:.1f}",
+                        f"{estimate:.1f}",
+                        f"{measured:.1f}",
+                        f"{cpu:.1f}",
+                        f"{measured / estimate:.2f}",
+                    ]
+                )
                 print(" | ".join(rows[-1]), flush=True)
     print()
-    print(table(["model", "library", "C kB", "units", "load", "estimate s", "measured s", "CPU s",
-                 "measured / estimate"], rows))
+    print(
+        table(
+            ["model", "library", "C kB", "units", "load", "estimate s", "measured s", "CPU s", "measured / estimate"],
+            rows,
+        )
+    )
     inside = sum(1 / 1.5 <= r <= 1.5 for r in ratios)
     print(f"\nmeasured / estimated: {min(ratios):.2f} - {max(ratios):.2f}, {inside} of {len(ratios)} within 1.5x")
     return 1 / 1.5 <= min(ratios) and max(ratios) <= 1.5

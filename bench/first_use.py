@@ -66,8 +66,9 @@ def four_wheel_base(radius=0.1, mass=20.0, wheel_mass=1.0):
         model.addFrame(pin.Frame(f"wheel_{i}", j, eye, pin.FrameType.OP_FRAME))
         wheels.append(f"wheel_{i}")
     robot = RobotModel(model, gravity=False)
-    return gm.NonholonomicSystem(robot, [SkidSteer("base", wheels, radius=radius, axle="y")], None,
-                                 name="four_wheel_base")
+    return gm.NonholonomicSystem(
+        robot, [SkidSteer("base", wheels, radius=radius, axle="y")], None, name="four_wheel_base"
+    )
 
 
 MODELS = {"two-wheel cart": two_wheel_cart, "four-wheel base": four_wheel_base}
@@ -101,8 +102,9 @@ def measure(model, name, cold_adaptive, cold_compile):
     ocp = gm.OptimalControlProblem(make())
     z0 = start_state(ocp)
     try:
-        row["adaptive cold"], _ = seconds(lambda: compiled.integrate_compiled(ocp, z0, STEPS * H, H, name,
-                                                                              backend="auto"))
+        row["adaptive cold"], _ = seconds(
+            lambda: compiled.integrate_compiled(ocp, z0, STEPS * H, H, name, backend="auto")
+        )
     except gm.SolverError:
         row["adaptive cold"] = None
     row["compiled during it"] = bool(compiled._BUILDS)
@@ -124,17 +126,21 @@ def measure(model, name, cold_adaptive, cold_compile):
     row["compile"], method = seconds(lambda: compiled.compiled_method(ocp, gm.integrators.get(name), "chord"))
     assert method.compiled_now
     try:
-        row["compiled"] = min(seconds(lambda: compiled.integrate_compiled(ocp, z0, STEPS * H, H, name,
-                                                                           backend="compiled"))[0] for _ in range(3))
+        row["compiled"] = min(
+            seconds(lambda: compiled.integrate_compiled(ocp, z0, STEPS * H, H, name, backend="compiled"))[0]
+            for _ in range(3)
+        )
     except gm.SolverError:
         row["compiled"] = None
     compiled._LOADED.clear()  # a new process: nothing loaded
     fresh = gm.OptimalControlProblem(make())
     try:
-        row["cached first"], _ = seconds(lambda: compiled.integrate_compiled(fresh, z0, STEPS * H, H, name,
-                                                                             backend="auto"))
-        row["lookup"] = min(seconds(lambda: compiled.integrate_compiled(fresh, z0, H, H, name, backend="auto"))[0]
-                            for _ in range(5))
+        row["cached first"], _ = seconds(
+            lambda: compiled.integrate_compiled(fresh, z0, STEPS * H, H, name, backend="auto")
+        )
+        row["lookup"] = min(
+            seconds(lambda: compiled.integrate_compiled(fresh, z0, H, H, name, backend="auto"))[0] for _ in range(5)
+        )
     except gm.SolverError:
         row["cached first"] = row["lookup"] = None
     return row
@@ -147,8 +153,10 @@ def fmt(value, digits=2):
 def main(quick=False):
     methods = ["midpoint", "projected-midpoint", "rk4"] if quick else gm.integrators.available()
     print(machine())
-    print(f"{STEPS} steps of h = {H}; compile = gcc {', '.join(compiled.CFLAGS)} per unit, "
-          f"{os.cpu_count()} parallel compilers; cold caches in fresh temporary directories\n")
+    print(
+        f"{STEPS} steps of h = {H}; compile = gcc {', '.join(compiled.CFLAGS)} per unit, "
+        f"{os.cpu_count()} parallel compilers; cold caches in fresh temporary directories\n"
+    )
     results = {}
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", gm.GeomechWarning)
@@ -158,8 +166,11 @@ def main(quick=False):
             try:
                 for name in methods:
                     results[model, name] = row = measure(model, name, cold_adaptive, cold_compile)
-                    print(f"{model}, {name}: compile {row['compile']:.1f} s (estimate {row['estimate']:.1f} s), "
-                          f"python {fmt(row['python'])} s, adaptive cold {fmt(row['adaptive cold'])} s", flush=True)
+                    print(
+                        f"{model}, {name}: compile {row['compile']:.1f} s (estimate {row['estimate']:.1f} s), "
+                        f"python {fmt(row['python'])} s, adaptive cold {fmt(row['adaptive cold'])} s",
+                        flush=True,
+                    )
             finally:
                 wait_for_builds()
                 shutil.rmtree(cold_adaptive, ignore_errors=True)
@@ -167,12 +178,42 @@ def main(quick=False):
     rows = []
     for (model, name), r in results.items():
         adaptive = fmt(r["adaptive cold"]) + (" *" if r["compiled during it"] else "")
-        rows.append([model, name, f"{r['kB']:.0f}", r["levels"], f"{r['generate']:.2f}", f"{r['estimate']:.1f}",
-                     f"{r['compile']:.1f}", fmt(r["python"]), adaptive, fmt(r["cached first"]), fmt(r["compiled"], 4),
-                     fmt(r["lookup"] and r["lookup"] * 1e3, 1)])
+        rows.append(
+            [
+                model,
+                name,
+                f"{r['kB']:.0f}",
+                r["levels"],
+                f"{r['generate']:.2f}",
+                f"{r['estimate']:.1f}",
+                f"{r['compile']:.1f}",
+                fmt(r["python"]),
+                adaptive,
+                fmt(r["cached first"]),
+                fmt(r["compiled"], 4),
+                fmt(r["lookup"] and r["lookup"] * 1e3, 1),
+            ]
+        )
     print()
-    print(table(["model", "method", "C kB", "units' -O", "generate s", "estimate s", "compile s", "python s",
-                 "adaptive cold s", "cached first s", "compiled s", "lookup ms"], rows))
+    print(
+        table(
+            [
+                "model",
+                "method",
+                "C kB",
+                "units' -O",
+                "generate s",
+                "estimate s",
+                "compile s",
+                "python s",
+                "adaptive cold s",
+                "cached first s",
+                "compiled s",
+                "lookup ms",
+            ],
+            rows,
+        )
+    )
     print("\n(*: the adaptive run started a background compile)")
     limits = {"two-wheel cart": 10.0, "four-wheel base": 30.0}
     ok = all(r["compile"] <= limits[model] for (model, _), r in results.items())
@@ -202,8 +243,9 @@ def _figure(results, methods):
         for j, key in enumerate(keys):
             offset = (i * len(keys) + j - (len(keys) * len(MODELS) - 1) / 2) * width
             values = [results[model, n][key] or np.nan for n in methods]
-            axes[1].bar(x + offset, values, width, color=f"C{j}", alpha=1.0 if i == 0 else 0.5,
-                        label=f"{key} ({model})")
+            axes[1].bar(
+                x + offset, values, width, color=f"C{j}", alpha=1.0 if i == 0 else 0.5, label=f"{key} ({model})"
+            )
     axes[1].set_yscale("log")
     axes[1].set_ylabel(f"{STEPS}-step run [s]")
     axes[1].set_xticks(x, methods, rotation=60, ha="right", fontsize=8)

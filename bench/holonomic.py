@@ -45,9 +45,14 @@ def iftomm(bike, T, h, backend, replay=None):
     if replay is not None:
         gm.viz.replay_html(bike, tr, replay, title="IFToMM uncontrolled bicycle, 4.6 m/s")
     E = np.array([bike.energy(q, y) for q, y in zip(tr.q, tr.y)])
-    return {"seconds": seconds, "energy_range_percent": 100 * (E.max() - E.min()) / E[0],
-            "g": float(np.abs(tr.holonomic_residual()).max()), "phi_d": float(np.abs(tr.phi_d()).max()),
-            "lean_final": float(tr.q[-1][3]), "E0": float(E[0])}
+    return {
+        "seconds": seconds,
+        "energy_range_percent": 100 * (E.max() - E.min()) / E[0],
+        "g": float(np.abs(tr.holonomic_residual()).max()),
+        "phi_d": float(np.abs(tr.phi_d()).max()),
+        "lean_final": float(tr.q[-1][3]),
+        "E0": float(E[0]),
+    }
 
 
 def disk(ground_contact):
@@ -63,8 +68,9 @@ def step_cost(backend, steps):
         q = np.array([0, 0, 0.5, 0, 0, 0, 1.0])
         z0 = ocp.state(q, system.adapted_velocity(q, system.project_velocity(q, [3, 0, 0, 0.3, 6, 0])))
         gm.integrate(ocp, z0, 0.02, 0.01, "midpoint", backend=backend)  # build (and compile) once
-        seconds, tr = best_time(lambda: gm.integrate(ocp, z0, steps * 0.01, 0.01, "midpoint", backend=backend),
-                                repeat=3)
+        seconds, tr = best_time(
+            lambda: gm.integrate(ocp, z0, steps * 0.01, 0.01, "midpoint", backend=backend), repeat=3
+        )
         nodes = gm.integrators.get("midpoint").kernels(ocp)[0][0].residual.n_nodes()
         rows.append((system.h, system.n, system.k, nodes, seconds / steps * 1e6))
     return rows
@@ -79,8 +85,18 @@ def main(quick=False, compiled=False, replay=None):
     rows = []
     for backend in backends:
         r = iftomm(bike, T, 0.01, backend, replay if backend == "python" else None)
-        rows.append((backend, f"{T:g}", "0.01", f"{r['seconds']:.1f}", f"{r['energy_range_percent']:.2e}",
-                     f"{r['g']:.1e}", f"{r['phi_d']:.1e}", f"{r['lean_final']:.6f}"))
+        rows.append(
+            (
+                backend,
+                f"{T:g}",
+                "0.01",
+                f"{r['seconds']:.1f}",
+                f"{r['energy_range_percent']:.2e}",
+                f"{r['g']:.1e}",
+                f"{r['phi_d']:.1e}",
+                f"{r['lean_final']:.6f}",
+            )
+        )
     print(f"\nIFToMM uncontrolled bicycle (4.6 m/s, lean rate 0.5 rad/s), midpoint, E0 = {r['E0']:.3f} J:")
     print(table(["backend", "T (s)", "h (s)", "seconds", "100 dE/E0 (%)", "max |g|", "max |phi_d|", "q_qx(T)"], rows))
     rows = []

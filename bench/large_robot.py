@@ -52,14 +52,20 @@ def main(steps: int = 10) -> bool:
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         system = gm.NonholonomicSystem.from_urdf(
-            urdf, [gm.RollingWheel("wheel_left_link"), gm.RollingWheel("wheel_right_link")], root_joint="planar",
-            package_dirs=[package], lock=lock, name="tiago_arm")
+            urdf,
+            [gm.RollingWheel("wheel_left_link"), gm.RollingWheel("wheel_right_link")],
+            root_joint="planar",
+            package_dirs=[package],
+            lock=lock,
+            name="tiago_arm",
+        )
         ocp = gm.OptimalControlProblem(system)
     built = time.perf_counter() - start
     print(f"TIAGo with its arm: nq = {system.nq}, nv = {system.nv}, k = {system.k}; model and problem {built:.1f} s")
     rng = np.random.default_rng(0)
-    z0 = ocp.state(pin.neutral(system.robot.model), y=0.1 * rng.standard_normal(system.k),
-                   p_y=0.1 * rng.standard_normal(system.k))
+    z0 = ocp.state(
+        pin.neutral(system.robot.model), y=0.1 * rng.standard_normal(system.k), p_y=0.1 * rng.standard_normal(system.k)
+    )
     first = []
     clock = time.perf_counter()
 
@@ -70,8 +76,10 @@ def main(steps: int = 10) -> bool:
 
     run = gm.integrate(ocp, z0, steps * 0.01, 0.01, "midpoint", progress=progress)
     total = time.perf_counter() - clock
-    print(f"gm.integrate, {steps} steps of h = 0.01 (defaults): first step at {first[0]:.1f} s, all {total:.1f} s; "
-          f"max |phi_d| = {run.metrics()['max_abs_phi_d']:.1e}")
+    print(
+        f"gm.integrate, {steps} steps of h = 0.01 (defaults): first step at {first[0]:.1f} s, all {total:.1f} s; "
+        f"max |phi_d| = {run.metrics()['max_abs_phi_d']:.1e}"
+    )
     return True
 
 

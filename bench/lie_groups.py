@@ -54,25 +54,46 @@ def main(quick=False):
         for _ in range(repeat):
             for label, (ocp, z0) in problems.items():
                 seconds, runs[label] = best_time(
-                    lambda: gm.integrate(ocp, z0, PAPER_T, PAPER_H, method, backend="compiled"), 1)
+                    lambda: gm.integrate(ocp, z0, PAPER_T, PAPER_H, method, backend="compiled"), 1
+                )
                 times[(label, method)] = min(times[(label, method)], seconds)
         for label, (ocp, _) in problems.items():
             run, seconds = runs[label], times[(label, method)]
-            rows.append([label, method, f"{seconds * 1e3:.2f}", us(seconds, run.steps),
-                         f"{np.mean(run.newton_iterations):.2f}", residual_nodes(ocp, method),
-                         f"{np.abs(run.phi_d()).max():.1e}"])
+            rows.append(
+                [
+                    label,
+                    method,
+                    f"{seconds * 1e3:.2f}",
+                    us(seconds, run.steps),
+                    f"{np.mean(run.newton_iterations):.2f}",
+                    residual_nodes(ocp, method),
+                    f"{np.abs(run.phi_d()).max():.1e}",
+                ]
+            )
     cart = gm.OptimalControlProblem(gm.models.diff_drive())
     zc = cart.state(cart.system.configuration_at_pose(0, 0, 0), [0.5, 0.2], p_y=[0.02, 0.0])  # a gentle turn
     for method in METHODS:
         gm.integrate(cart, zc, PAPER_T, PAPER_H, method, backend="compiled")
         seconds, run = best_time(lambda: gm.integrate(cart, zc, PAPER_T, PAPER_H, method, backend="compiled"), repeat)
-        rows.append(["diff drive", method, f"{seconds * 1e3:.2f}", us(seconds, run.steps),
-                     f"{np.mean(run.newton_iterations):.2f}", residual_nodes(cart, method),
-                     f"{np.abs(run.phi_d()).max():.1e}"])
+        rows.append(
+            [
+                "diff drive",
+                method,
+                f"{seconds * 1e3:.2f}",
+                us(seconds, run.steps),
+                f"{np.mean(run.newton_iterations):.2f}",
+                residual_nodes(cart, method),
+                f"{np.abs(run.phi_d()).max():.1e}",
+            ]
+        )
     print(table(["Q", "method", "ms (4000 steps)", "us/step", "iter/step", "residual nodes", "max |phi_d|"], rows))
     print()
-    print(table(["method", "SE(2) / R^3 time per step"],
-                [[m, f"{times[('SE(2)', m)] / times[('R^3', m)]:.2f}x"] for m in METHODS]))
+    print(
+        table(
+            ["method", "SE(2) / R^3 time per step"],
+            [[m, f"{times[('SE(2)', m)] / times[('R^3', m)]:.2f}x"] for m in METHODS],
+        )
+    )
 
 
 if __name__ == "__main__":

@@ -62,8 +62,15 @@ def cart(mass=1.0, radius=R, push=False, name="diff_drive"):
     actuators = [gm.JointTorque("left_wheel_joint", limit=2.0), gm.JointTorque("right_wheel_joint", limit=2.0)]
     if push:
         actuators.append(gm.FrameForce("bumper", "y", name="push"))
-    return gm.models.diff_drive(base_mass=10 * mass, wheel_mass=mass, radius=radius, frames={"bumper": (0.25, 0, 0.1)},
-                                actuators=actuators, limits=SPEED, name=name)
+    return gm.models.diff_drive(
+        base_mass=10 * mass,
+        wheel_mass=mass,
+        radius=radius,
+        frames={"bumper": (0.25, 0, 0.1)},
+        actuators=actuators,
+        limits=SPEED,
+        name=name,
+    )
 
 
 def maneuver(ocp, goal, T):
@@ -113,7 +120,9 @@ class IpoptMPC:
         cost = 0.5 * ca.dot(e, Q @ e) + 0.5 * ca.dot(us - ur, Rw @ (us - ur))
         v = rho(xs[:nq]) @ xs[nq:]
         speeds = ca.vertcat(*[v[b.index] for b in s.limits.of("velocity")])
-        compiled = {"jit": True, "compiler": "shell", "jit_options": {"flags": ["-O2"], "verbose": False}} if jit else {}
+        compiled = (
+            {"jit": True, "compiler": "shell", "jit_options": {"flags": ["-O2"], "verbose": False}} if jit else {}
+        )
         stage = ca.Function("stage", [xs, us, xr, ur], [x_next, cost, speeds], compiled)
         terminal = ca.Function("terminal", [xs, xr], [eps])
         X, U = ca.MX.sym("X", nq + k, N + 1), ca.MX.sym("U", m, N)
@@ -124,10 +133,16 @@ class IpoptMPC:
         objective = ca.sum2(costs) + 0.5 * ca.dot(eN, ca.mtimes(P, eN))
         ng = speeds.size1()
         constraints = ca.vertcat(X[:, 0] - X0, ca.vec(nxt - X[:, 1:]), ca.vec(g[:, 1:]) if N > 1 else ca.MX(0, 1))
-        nlp = {"x": ca.vertcat(ca.vec(X), ca.vec(U)), "p": ca.vertcat(X0, ca.vec(Xr), ca.vec(Ur), ca.vec(P)),
-               "f": objective, "g": constraints}
-        opts = {"ipopt": {"print_level": 0, "tol": 1e-6, "max_iter": 100, "warm_start_init_point": "yes",
-                          "sb": "yes"}, "print_time": False}
+        nlp = {
+            "x": ca.vertcat(ca.vec(X), ca.vec(U)),
+            "p": ca.vertcat(X0, ca.vec(Xr), ca.vec(Ur), ca.vec(P)),
+            "f": objective,
+            "g": constraints,
+        }
+        opts = {
+            "ipopt": {"print_level": 0, "tol": 1e-6, "max_iter": 100, "warm_start_init_point": "yes", "sb": "yes"},
+            "print_time": False,
+        }
         self.solver = ca.nlpsol("mpc", "ipopt", nlp, opts)
         neq = (nq + k) * (N + 1)
         lo = np.tile([b.lower for b in s.limits.of("velocity")], N - 1)
@@ -155,29 +170,42 @@ class IpoptMPC:
         s, N, mpc = self.system, self.N, self.mpc
         i = mpc._index(t)
         x0 = np.concatenate([q, s.coefficient_map(q) @ v])
-        Xr, Ur, P = mpc.lqr.X[i:i + N + 1], mpc.lqr.U[i:i + N], mpc.lqr.P[i + N]
+        Xr, Ur, P = mpc.lqr.X[i : i + N + 1], mpc.lqr.U[i : i + N], mpc.lqr.P[i + N]
         if self.x is None:
             X, U = Xr.T.copy(), np.clip(Ur, s.limits.control_lower, s.limits.control_upper).T.copy()
             lam = {}
         else:  # the previous solution shifted by one step (primal and dual)
-            X = self.x[:self.nx_all].reshape(self.shape, order="F")
-            U = self.x[self.nx_all:].reshape(s.m, N, order="F")
+            X = self.x[: self.nx_all].reshape(self.shape, order="F")
+            U = self.x[self.nx_all :].reshape(s.m, N, order="F")
             X = np.hstack([X[:, 1:], X[:, -1:]])
             U = np.hstack([U[:, 1:], U[:, -1:]])
             lam = {"lam_g0": self.lam_g, "lam_x0": self.lam_x}
         X[:, 0] = x0
         p = np.concatenate([x0, Xr.T.ravel(order="F"), Ur.T.ravel(order="F"), P.ravel(order="F")])
-        sol = self.solver(x0=np.concatenate([X.ravel(order="F"), U.ravel(order="F")]), p=p, lbx=self.lbx,
-                          ubx=self.ubx, lbg=self.lbg, ubg=self.ubg, **lam)
+        sol = self.solver(
+            x0=np.concatenate([X.ravel(order="F"), U.ravel(order="F")]),
+            p=p,
+            lbx=self.lbx,
+            ubx=self.ubx,
+            lbg=self.lbg,
+            ubg=self.ubg,
+            **lam,
+        )
         stats = self.solver.stats()
         ok = stats["success"]
         if ok or self.x is None:
             self.x = np.array(sol["x"]).ravel()
             self.lam_g, self.lam_x = np.array(sol["lam_g"]).ravel(), np.array(sol["lam_x"]).ravel()
-        u = self.x[self.nx_all:self.nx_all + s.m]
+        u = self.x[self.nx_all : self.nx_all + s.m]
         u = np.clip(u, s.limits.control_lower, s.limits.control_upper)
-        self.statistics.record(t, time.perf_counter() - start, time.thread_time() - cpu, 0 if ok else 1,
-                               stats["iter_count"], None if ok else "budget")
+        self.statistics.record(
+            t,
+            time.perf_counter() - start,
+            time.thread_time() - cpu,
+            0 if ok else 1,
+            stats["iter_count"],
+            None if ok else "budget",
+        )
         return u
 
 
@@ -187,23 +215,51 @@ def run(name, plant, ocp, reference, T, quick, ipopt):
     if ipopt[0] is None:
         t0 = time.perf_counter()
         ipopt[0] = IpoptMPC(mpc, jit=True)
-        print(f"IPOPT MPC built (casadi's jit of the stage function and its derivatives) in "
-              f"{time.perf_counter() - t0:.0f} s")
+        print(
+            f"IPOPT MPC built (casadi's jit of the stage function and its derivatives) in "
+            f"{time.perf_counter() - t0:.0f} s"
+        )
     for label, controller in (("geomech", mpc), ("ipopt", ipopt[0].track(mpc))):
         duration = 1.0 if (quick and label == "ipopt") else T
-        report = closedloop.closed_loop(plant, controller, ocp.system.neutral(), None, duration, h=H,
-                                        reference=reference, noise=NOISE, disturbance=PUSH, seed=SEED)
+        report = closedloop.closed_loop(
+            plant,
+            controller,
+            ocp.system.neutral(),
+            None,
+            duration,
+            h=H,
+            reference=reference,
+            noise=NOISE,
+            disturbance=PUSH,
+            seed=SEED,
+        )
         st = report.statistics
         wall, cpu = st["seconds"], st["cpu_seconds"]
-        rows.append([name, label, f"{1e3 * wall['p50']:.2f}", f"{1e3 * wall['p99']:.2f}", f"{1e3 * wall['max']:.2f}",
-                     f"{1e3 * cpu['p50']:.2f}", f"{1e3 * cpu['p99']:.2f}", f"{1e3 * cpu['max']:.2f}",
-                     f"{1e3 * report.final['position']:.2f}", f"{np.degrees(report.final['heading']):.3f}",
-                     f"{report.bound_violation:.2g}", f"{st['fallbacks']}/{st['calls']}",
-                     f"{st['qp_iterations_mean']:.1f}", " ".join(f"{x:.1f}" for x in os.getloadavg())])
+        rows.append(
+            [
+                name,
+                label,
+                f"{1e3 * wall['p50']:.2f}",
+                f"{1e3 * wall['p99']:.2f}",
+                f"{1e3 * wall['max']:.2f}",
+                f"{1e3 * cpu['p50']:.2f}",
+                f"{1e3 * cpu['p99']:.2f}",
+                f"{1e3 * cpu['max']:.2f}",
+                f"{1e3 * report.final['position']:.2f}",
+                f"{np.degrees(report.final['heading']):.3f}",
+                f"{report.bound_violation:.2g}",
+                f"{st['fallbacks']}/{st['calls']}",
+                f"{st['qp_iterations_mean']:.1f}",
+                " ".join(f"{x:.1f}" for x in os.getloadavg()),
+            ]
+        )
         reports[label] = report
     g, i = reports["geomech"].statistics, reports["ipopt"].statistics
-    ratio = (i["cpu_seconds"]["p50"] / g["cpu_seconds"]["p50"], i["cpu_seconds"]["p99"] / g["cpu_seconds"]["p99"],
-             i["seconds"]["p50"] / g["seconds"]["p50"])
+    ratio = (
+        i["cpu_seconds"]["p50"] / g["cpu_seconds"]["p50"],
+        i["cpu_seconds"]["p99"] / g["cpu_seconds"]["p99"],
+        i["seconds"]["p50"] / g["seconds"]["p50"],
+    )
     return rows, reports, ratio, mpc
 
 
@@ -215,19 +271,41 @@ def main(quick=False):
     rows, ratios, shown, ipopt = [], [], None, [None]
     for name, goal, T in maneuvers:
         reference, seconds = maneuver(ocp, goal, T)
-        print(f"{name}: reference by the direct method in {seconds:.1f} s (load {os.getloadavg()[0]:.1f}), max |u| "
-              f"{np.abs(reference.u).max():.2f} N m")
+        print(
+            f"{name}: reference by the direct method in {seconds:.1f} s (load {os.getloadavg()[0]:.1f}), max |u| "
+            f"{np.abs(reference.u).max():.2f} N m"
+        )
         r, reports, ratio, mpc = run(name, plant, ocp, reference, T + 2.0, quick, ipopt)
         rows += r
         ratios.append((name, ratio))
         if shown is None:
             shown = (name, reports["geomech"], mpc)
-    print(table(["maneuver", "controller", "wall p50 ms", "p99", "max", "CPU p50 ms", "p99", "max",
-                 "final pos mm", "final heading deg", "bound viol.", "fallbacks", "QP/NLP iters per call",
-                 "load 1/5/15"], rows))
+    print(
+        table(
+            [
+                "maneuver",
+                "controller",
+                "wall p50 ms",
+                "p99",
+                "max",
+                "CPU p50 ms",
+                "p99",
+                "max",
+                "final pos mm",
+                "final heading deg",
+                "bound viol.",
+                "fallbacks",
+                "QP/NLP iters per call",
+                "load 1/5/15",
+            ],
+            rows,
+        )
+    )
     for name, (cpu50, cpu99, wall50) in ratios:
-        print(f"{name}: IPOPT / geomech time per call: CPU median {cpu50:.1f}x, CPU p99 {cpu99:.1f}x, wall median "
-              f"{wall50:.1f}x")
+        print(
+            f"{name}: IPOPT / geomech time per call: CPU median {cpu50:.1f}x, CPU p99 {cpu99:.1f}x, wall median "
+            f"{wall50:.1f}x"
+        )
     name, report, mpc = shown
     report.figure(HERE / "mpc.png", f"geomech MPC on the perturbed cart: {name}")
     gm.viz.replay_html(plant, report.trajectory, HERE / "mpc_replay.html", ghost=mpc.reference)

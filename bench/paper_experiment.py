@@ -40,10 +40,13 @@ def main(quick: bool = False):
     steps = int(round(T / PAPER_H))
     print(machine())
     print(f"sleigh, h = {PAPER_H}, T = {T}: {steps} steps\n")
-    t_dop, sol = best_time(lambda: solve_ivp(sleigh_rhs, (0, T), PAPER_Z0, method="DOP853", rtol=1e-10, atol=1e-10),
-                           repeat=5)
-    print(f"scipy DOP853 (rtol = atol = 1e-10, numpy rhs): {t_dop * 1e3:.1f} ms, {sol.nfev} evaluations, "
-          f"{sol.t.size - 1} steps\n")
+    t_dop, sol = best_time(
+        lambda: solve_ivp(sleigh_rhs, (0, T), PAPER_Z0, method="DOP853", rtol=1e-10, atol=1e-10), repeat=5
+    )
+    print(
+        f"scipy DOP853 (rtol = atol = 1e-10, numpy rhs): {t_dop * 1e3:.1f} ms, {sol.nfev} evaluations, "
+        f"{sol.t.size - 1} steps\n"
+    )
     rows, results = [], {}
     for name in IMPLICIT + ["rk4"]:
         compiled.integrate_compiled(ocp, PAPER_Z0, T, PAPER_H, name)  # compile (or load from the cache)
@@ -52,14 +55,44 @@ def main(quick: bool = False):
         diff = np.abs(run.z - ref.z).max() / np.abs(ref.z).max()
         err = np.abs(run.z[-1] - sol.y[:, -1]).max()
         results[name] = (t_c, t_p)
-        rows.append([name, f"{t_c * 1e3:.2f}", us(t_c, steps), f"{run.newton_iterations.mean():.2f}",
-                     f"{t_dop / t_c:.1f}x", f"{t_p * 1e3:.0f}", f"{t_p / t_c:.0f}x", f"{diff:.1e}", f"{err:.1e}"])
-    print(table(["method", "compiled ms", "us/step", "iter/step", "vs DOP853", "python ms", "vs python",
-                 "|compiled - python|", "|z(T) - DOP853|"], rows))
-    ok = all(t_dop / t_c >= 10 and t_p / t_c >= 20 and t_c / steps <= 2e-6
-             for name, (t_c, t_p) in results.items() if name in IMPLICIT)
-    print(f"\ntargets (>= 10x DOP853, >= 20x python, <= 2 us/step) for {', '.join(IMPLICIT)}: "
-          f"{'met' if ok else 'NOT met'}")
+        rows.append(
+            [
+                name,
+                f"{t_c * 1e3:.2f}",
+                us(t_c, steps),
+                f"{run.newton_iterations.mean():.2f}",
+                f"{t_dop / t_c:.1f}x",
+                f"{t_p * 1e3:.0f}",
+                f"{t_p / t_c:.0f}x",
+                f"{diff:.1e}",
+                f"{err:.1e}",
+            ]
+        )
+    print(
+        table(
+            [
+                "method",
+                "compiled ms",
+                "us/step",
+                "iter/step",
+                "vs DOP853",
+                "python ms",
+                "vs python",
+                "|compiled - python|",
+                "|z(T) - DOP853|",
+            ],
+            rows,
+        )
+    )
+    ok = all(
+        t_dop / t_c >= 10 and t_p / t_c >= 20 and t_c / steps <= 2e-6
+        for name, (t_c, t_p) in results.items()
+        if name in IMPLICIT
+    )
+    print(
+        f"\ntargets (>= 10x DOP853, >= 20x python, <= 2 us/step) for {', '.join(IMPLICIT)}: "
+        f"{'met' if ok else 'NOT met'}"
+    )
     _figure(results, t_dop, steps)
     return ok
 

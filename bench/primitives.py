@@ -30,11 +30,22 @@ def build(name, config, client, out):
     seconds = time.perf_counter() - t0
     primitives.write(doc, out / name)
     g, meta = doc["geomech"], doc["lattice_metadata"]
-    row = (name, seconds, g["solves"], g["warm_starts"], len(g["failed"]), g["candidates"],
-           g["first_quadrant_kept"], meta["number_of_trajectories"], meta["turning_radius"])
-    print(f"{name:<22} {seconds:7.1f} s  {g['solves']:4d} solves ({g['warm_starts']} warm, {len(g['failed'])} failed) "
-          f"of {g['candidates']} candidates; {g['first_quadrant_kept']} kept per quadrant, "
-          f"{meta['number_of_trajectories']} primitives, min radius {meta['turning_radius']:.3f} m")
+    row = (
+        name,
+        seconds,
+        g["solves"],
+        g["warm_starts"],
+        len(g["failed"]),
+        g["candidates"],
+        g["first_quadrant_kept"],
+        meta["number_of_trajectories"],
+        meta["turning_radius"],
+    )
+    print(
+        f"{name:<22} {seconds:7.1f} s  {g['solves']:4d} solves ({g['warm_starts']} warm, {len(g['failed'])} failed) "
+        f"of {g['candidates']} candidates; {g['first_quadrant_kept']} kept per quadrant, "
+        f"{meta['number_of_trajectories']} primitives, min radius {meta['turning_radius']:.3f} m"
+    )
     for failure in g["failed"]:
         print(f"    failed {failure['key']}: {failure['message']}")
     return doc, row

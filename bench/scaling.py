@@ -28,7 +28,7 @@ def initial_state(ocp):
     """The paper's initial condition, the trailers aligned behind the tractor and at rest."""
     z0 = np.zeros(2 * ocp.N)
     z0[:3] = [1.0, 1.0, np.pi]
-    z0[ocp.n:ocp.n + 2] = [0.05, 0.05]
+    z0[ocp.n : ocp.n + 2] = [0.05, 0.05]
     z0[ocp.N + 1] = 1.0  # p_y
     return z0
 
@@ -46,27 +46,72 @@ def main(quick=False):
         method = compiled.compiled_method(ocp, gm.integrators.get("midpoint"), "chord")
         t_compile = time.perf_counter() - t0
         z0 = initial_state(ocp)
-        seconds, run = best_time(lambda: compiled.integrate_compiled(ocp, z0, STEPS * PAPER_H, PAPER_H, "midpoint"),
-                                 repeat=5, budget=10.0)
+        seconds, run = best_time(
+            lambda: compiled.integrate_compiled(ocp, z0, STEPS * PAPER_H, PAPER_H, "midpoint"), repeat=5, budget=10.0
+        )
         n, cost = ocp.n, seconds / STEPS
         ns.append(n)
         costs.append(cost)
         its = run.newton_iterations.mean()
-        rows.append([N, n, ocp.N, f"{t_build:.1f}", f"{t_compile:.1f}{'' if method.compiled_now else ' (cached)'}",
-                     f"{cost * 1e6:.2f}", f"{its:.2f}", f"{cost / its * 1e6:.2f}", f"{cost / costs[0]:.0f}",
-                     f"{(n / ns[0]) ** 3:.0f}"])
-        print(table(["N", "n", "dim D", "build s", "compile s", "us/step", "iter/step", "us/iteration",
-                     "cost / cost(N=0)", "(n / 3)^3"], rows[-1:]).splitlines()[-1], flush=True)
+        rows.append(
+            [
+                N,
+                n,
+                ocp.N,
+                f"{t_build:.1f}",
+                f"{t_compile:.1f}{'' if method.compiled_now else ' (cached)'}",
+                f"{cost * 1e6:.2f}",
+                f"{its:.2f}",
+                f"{cost / its * 1e6:.2f}",
+                f"{cost / costs[0]:.0f}",
+                f"{(n / ns[0]) ** 3:.0f}",
+            ]
+        )
+        print(
+            table(
+                [
+                    "N",
+                    "n",
+                    "dim D",
+                    "build s",
+                    "compile s",
+                    "us/step",
+                    "iter/step",
+                    "us/iteration",
+                    "cost / cost(N=0)",
+                    "(n / 3)^3",
+                ],
+                rows[-1:],
+            ).splitlines()[-1],
+            flush=True,
+        )
     ns, costs = np.array(ns, float), np.array(costs)
     slope = np.polyfit(np.log(ns), np.log(costs), 1)[0]
     upper = ns >= np.median(ns)
     slope_upper = np.polyfit(np.log(ns[upper]), np.log(costs[upper]), 1)[0] if upper.sum() >= 2 else float("nan")
     end_to_end = np.log(costs[-1] / costs[0]) / np.log(ns[-1] / ns[0])
     print()
-    print(table(["N", "n", "dim D", "build s", "compile s", "us/step", "iter/step", "us/iteration",
-                 "cost / cost(N=0)", "(n / 3)^3"], rows))
-    print(f"\nfitted exponent of cost per step against n: {slope:.2f} (all N), {slope_upper:.2f} (n >= {np.median(ns):g}), "
-          f"end to end {end_to_end:.2f}")
+    print(
+        table(
+            [
+                "N",
+                "n",
+                "dim D",
+                "build s",
+                "compile s",
+                "us/step",
+                "iter/step",
+                "us/iteration",
+                "cost / cost(N=0)",
+                "(n / 3)^3",
+            ],
+            rows,
+        )
+    )
+    print(
+        f"\nfitted exponent of cost per step against n: {slope:.2f} (all N), {slope_upper:.2f} (n >= {np.median(ns):g}), "
+        f"end to end {end_to_end:.2f}"
+    )
     ok = slope <= 3.0 and end_to_end <= 3.0
     print(f"target (grows no worse than n^3): {'met' if ok else 'NOT met'}")
     _figure(ns, costs, slope)

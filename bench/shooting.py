@@ -43,10 +43,15 @@ H, INTERVALS, REPEAT = 0.05, 80, 5
 def turning_guess(T):
     """The tests' direct-method guess for a sideways move (the straight line is a critical point
     of the constraint violation there)."""
+
     def guess(t):
         s = t / T
-        return ([0.0, s, math.sin(math.pi * s)], [math.pi / T * math.cos(math.pi * s), math.sin(math.pi * s)],
-                [0.0, 0.0])
+        return (
+            [0.0, s, math.sin(math.pi * s)],
+            [math.pi / T * math.cos(math.pi * s), math.sin(math.pi * s)],
+            [0.0, 0.0],
+        )
+
     return guess
 
 
@@ -63,13 +68,26 @@ def maneuvers():
         "park": (BoundaryValueProblem(sleigh, np.zeros(5), [0, 1.0, 0, 0, 0], 4.0), turning_guess(4.0), None, True),
         "u-turn": (BoundaryValueProblem(sleigh, np.zeros(5), [0, 1.0, math.pi, 0, 0], 4.0), None, None, True),
         "rotate": (BoundaryValueProblem(sleigh, np.zeros(5), [0, 0, math.pi / 2, 0, 0], 1.0), None, None, True),
-        "disk-turn": (BoundaryValueProblem(disk, np.zeros(6), [1.0, 1.0, math.pi / 2, math.pi, 0, 0], 2.0),
-                      None, None, True),
-        "u-turn SE(2)": (BoundaryValueProblem(se2, (planar.configuration([0, 0, 0]), rest),
-                                              (planar.configuration([0, 1.0, math.pi]), rest), 4.0),
-                         None, None, False),
-        "offset park T=20": (BoundaryValueProblem(offset, np.zeros(5), [0, 2.0, 0, 0, 0], 20.0), "coarse",
-                             "direct", True),
+        "disk-turn": (
+            BoundaryValueProblem(disk, np.zeros(6), [1.0, 1.0, math.pi / 2, math.pi, 0, 0], 2.0),
+            None,
+            None,
+            True,
+        ),
+        "u-turn SE(2)": (
+            BoundaryValueProblem(
+                se2, (planar.configuration([0, 0, 0]), rest), (planar.configuration([0, 1.0, math.pi]), rest), 4.0
+            ),
+            None,
+            None,
+            False,
+        ),
+        "offset park T=20": (
+            BoundaryValueProblem(offset, np.zeros(5), [0, 2.0, 0, 0, 0], 20.0),
+            "coarse",
+            "direct",
+            True,
+        ),
     }
     return out
 
@@ -81,16 +99,28 @@ def coarse_guess(bvp):
     assert coarse.success, coarse.message
 
     def guess(t):
-        return tuple(np.array([np.interp(t, coarse.t, column) for column in np.atleast_2d(a.T)])
-                     for a in (coarse.q, coarse.y, coarse.u))
+        return tuple(
+            np.array([np.interp(t, coarse.t, column) for column in np.atleast_2d(a.T)])
+            for a in (coarse.q, coarse.y, coarse.u)
+        )
+
     return guess
 
 
 def direct_solve(bvp, guess, vector_space):
     if vector_space:
         ocp = bvp.ocp
-        return solve_direct(ocp.dynamics_fn, ocp.cost_fn, bvp.start, bvp.goal, bvp.T, INTERVALS,
-                            "hermite-simpson", guess=guess, ipopt_options={"print_level": 0})
+        return solve_direct(
+            ocp.dynamics_fn,
+            ocp.cost_fn,
+            bvp.start,
+            bvp.goal,
+            bvp.T,
+            INTERVALS,
+            "hermite-simpson",
+            guess=guess,
+            ipopt_options={"print_level": 0},
+        )
     return solve_bvp_direct(bvp, INTERVALS, "hermite-simpson", guess=guess, ipopt_options={"print_level": 0})
 
 
@@ -116,17 +146,61 @@ def main(quick=False):
             python, slow = best_time(lambda: shoot(bvp, h=h, p0=p0, backend="python"), repeat=1)
             assert abs(slow.cost - result.cost) < 1e-9 * result.cost, (name, slow.cost, result.cost)
         richardson = (4 * fine.cost - result.cost) / 3
-        rows.append([name, f"{h:g}", f"{direct_seconds * 1e3:.1f}", f"{shoot_seconds * 1e3:.1f}",
-                     f"{direct_seconds / shoot_seconds:.1f}x", f"{python * 1e3:.0f}", result.iterations,
-                     f"{direct.cost:.7f}", f"{result.cost:.7f}", f"{result.cost / direct.cost - 1:.1e}",
-                     f"{abs(richardson / direct.cost - 1):.1e}"])
+        rows.append(
+            [
+                name,
+                f"{h:g}",
+                f"{direct_seconds * 1e3:.1f}",
+                f"{shoot_seconds * 1e3:.1f}",
+                f"{direct_seconds / shoot_seconds:.1f}x",
+                f"{python * 1e3:.0f}",
+                result.iterations,
+                f"{direct.cost:.7f}",
+                f"{result.cost:.7f}",
+                f"{result.cost / direct.cost - 1:.1e}",
+                f"{abs(richardson / direct.cost - 1):.1e}",
+            ]
+        )
         names.append(name)
         times.append((direct_seconds, shoot_seconds, python))
-        print(table(["maneuver", "h", "direct ms", "shoot ms", "direct / shoot", "python ms", "LM its", "J direct",
-                     "J shoot", "gap", "Richardson"], rows[-1:]), flush=True)
+        print(
+            table(
+                [
+                    "maneuver",
+                    "h",
+                    "direct ms",
+                    "shoot ms",
+                    "direct / shoot",
+                    "python ms",
+                    "LM its",
+                    "J direct",
+                    "J shoot",
+                    "gap",
+                    "Richardson",
+                ],
+                rows[-1:],
+            ),
+            flush=True,
+        )
     print()
-    print(table(["maneuver", "h", "direct ms", "shoot ms", "direct / shoot", "python ms", "LM its", "J direct",
-                 "J shoot", "gap", "Richardson"], rows))
+    print(
+        table(
+            [
+                "maneuver",
+                "h",
+                "direct ms",
+                "shoot ms",
+                "direct / shoot",
+                "python ms",
+                "LM its",
+                "J direct",
+                "J shoot",
+                "gap",
+                "Richardson",
+            ],
+            rows,
+        )
+    )
     worst = min(d / s for (d, s, _), name in zip(times, names) if not name.startswith("offset"))
     print(f"\nslowest ratio direct / shoot: {worst:.1f}x (target >= 5x)")
     plt = pyplot()

@@ -32,15 +32,30 @@ def systems():
     sleigh = gm.models.chaplygin_sleigh(m=1.0, J=1.0, a=0.1)
     cart = gm.models.diff_drive(actuators=[gm.JointTorque("left_wheel_joint"), gm.JointTorque("right_wheel_joint")])
     car = gm.NonholonomicSystem.from_urdf(
-        gm.models.model_path("parallel_park_car.urdf"), [gm.KnifeEdge("rear_axle", "y"), gm.KnifeEdge("front_wheel", "y")],
-        root_joint="planar", actuators=[gm.FrameForce("rear_axle", "x", limit=300), gm.JointTorque("steer")])
+        gm.models.model_path("parallel_park_car.urdf"),
+        [gm.KnifeEdge("rear_axle", "y"), gm.KnifeEdge("front_wheel", "y")],
+        root_joint="planar",
+        actuators=[gm.FrameForce("rear_axle", "x", limit=300), gm.JointTorque("steer")],
+    )
     return {
-        "sleigh (R^3)": (sleigh, sleigh.neutral(), sleigh.basis(sleigh.neutral()) @ [0.5, 1.0],
-                         lambda t: np.array([0.3 * np.cos(t), 0.2 * np.sin(0.5 * t)])),
-        "cart (SE(2), wheel torques)": (cart, cart.neutral(), cart.basis(cart.neutral()) @ [0.5, 0.2],
-                                        lambda t: np.array([0.4 * np.cos(0.7 * t), 0.3 * np.sin(0.9 * t)])),
-        "car (SE(2) x R)": (car, car.configuration([0.0, 0.0, 0.0, 0.2]), None,
-                            lambda t: np.array([250.0 * np.cos(0.7 * t), 3.0 * np.sin(1.3 * t)])),
+        "sleigh (R^3)": (
+            sleigh,
+            sleigh.neutral(),
+            sleigh.basis(sleigh.neutral()) @ [0.5, 1.0],
+            lambda t: np.array([0.3 * np.cos(t), 0.2 * np.sin(0.5 * t)]),
+        ),
+        "cart (SE(2), wheel torques)": (
+            cart,
+            cart.neutral(),
+            cart.basis(cart.neutral()) @ [0.5, 0.2],
+            lambda t: np.array([0.4 * np.cos(0.7 * t), 0.3 * np.sin(0.9 * t)]),
+        ),
+        "car (SE(2) x R)": (
+            car,
+            car.configuration([0.0, 0.0, 0.0, 0.2]),
+            None,
+            lambda t: np.array([250.0 * np.cos(0.7 * t), 3.0 * np.sin(1.3 * t)]),
+        ),
     }
 
 
@@ -48,9 +63,12 @@ def hamel_ode(system, u_of_t):
     """Hamel's equations as an ODE on ``(q, y)`` for scipy (a casadi function per evaluation)."""
     q = system.robot.q
     T = system.space.tangent_expr(q) if not system.space.vector_space else ca.SX.eye(system.nq)
-    f = ca.Function("f", [q, system.y, system.u],
-                    [ca.vertcat(T @ system.distribution.rho @ system.y, system.F + system.B @ system.u)])
-    return lambda t, x: np.array(f(x[:system.nq], x[system.nq:], u_of_t(t))).ravel()
+    f = ca.Function(
+        "f",
+        [q, system.y, system.u],
+        [ca.vertcat(T @ system.distribution.rho @ system.y, system.F + system.B @ system.u)],
+    )
+    return lambda t, x: np.array(f(x[: system.nq], x[system.nq :], u_of_t(t))).ravel()
 
 
 def distance(x, reference):
@@ -76,25 +94,56 @@ def main(quick: bool = False):
         controller = lambda ti, q, v: u_of_t(ti + h / 2)  # noqa: E731  (the same inputs, called per step)
         x0 = np.concatenate([q0, np.zeros(system.k) if v0 is None else system.adapted_velocity(q0, v0)])
         ode = hamel_ode(system, u_of_t)
-        t_ode, sol = best_time(lambda: solve_ivp(ode, (0, T), x0, method="DOP853", rtol=1e-10, atol=1e-10),
-                               repeat=1 if quick else 3)
+        t_ode, sol = best_time(
+            lambda: solve_ivp(ode, (0, T), x0, method="DOP853", rtol=1e-10, atol=1e-10), repeat=1 if quick else 3
+        )
         gm.simulate(system, q0, v0, T, h, u=U, backend="compiled")  # compile (or load from the cache)
         t_c, run_c = best_time(lambda: gm.simulate(system, q0, v0, T, h, u=U, backend="compiled"), repeat=10)
-        t_cc, run_cc = best_time(lambda: gm.simulate(system, q0, v0, T, h, u=controller, backend="compiled"),
-                                 repeat=1 if quick else 3)
+        t_cc, run_cc = best_time(
+            lambda: gm.simulate(system, q0, v0, T, h, u=controller, backend="compiled"), repeat=1 if quick else 3
+        )
         t_p, run_p = best_time(lambda: gm.simulate(system, q0, v0, T, h, u=U, backend="python"), repeat=1)
         t_pc, run_pc = best_time(lambda: gm.simulate(system, q0, v0, T, h, u=controller, backend="python"), repeat=1)
         assert np.array_equal(run_cc.u, run_c.u)
         diff = max(np.abs(r.z - run_p.z).max() / max(1.0, np.abs(run_p.z).max()) for r in (run_c, run_cc, run_pc))
         rate = lambda s: f"{steps / s:,.0f}"  # noqa: E731
-        rows.append([name, rate(t_c), rate(t_cc), rate(t_p), rate(t_pc), f"{rate(t_ode)} ({sol.t.size - 1})",
-                     f"{t_p / t_c:.0f}x", f"{t_ode / t_c:.1f}x", f"{t_pc / t_cc:.1f}x", f"{diff:.1e}",
-                     f"{distance(run_c.z[-1], sol.y[:, -1]):.1e}"])
-    print(table(["system", "compiled array", "compiled controller", "python array", "python controller",
-                 "DOP853 (its steps)", "compiled / python", "compiled / DOP853", "controller: compiled / python",
-                 "|compiled - python|", "|x(T) - DOP853|"], rows))
-    print("\n(steps per second of gm.simulate's h-grid; DOP853's column is the same grid's steps per second of"
-          " its wall time, its own step count in brackets)")
+        rows.append(
+            [
+                name,
+                rate(t_c),
+                rate(t_cc),
+                rate(t_p),
+                rate(t_pc),
+                f"{rate(t_ode)} ({sol.t.size - 1})",
+                f"{t_p / t_c:.0f}x",
+                f"{t_ode / t_c:.1f}x",
+                f"{t_pc / t_cc:.1f}x",
+                f"{diff:.1e}",
+                f"{distance(run_c.z[-1], sol.y[:, -1]):.1e}",
+            ]
+        )
+    print(
+        table(
+            [
+                "system",
+                "compiled array",
+                "compiled controller",
+                "python array",
+                "python controller",
+                "DOP853 (its steps)",
+                "compiled / python",
+                "compiled / DOP853",
+                "controller: compiled / python",
+                "|compiled - python|",
+                "|x(T) - DOP853|",
+            ],
+            rows,
+        )
+    )
+    print(
+        "\n(steps per second of gm.simulate's h-grid; DOP853's column is the same grid's steps per second of"
+        " its wall time, its own step count in brackets)"
+    )
     print("load after:", uptime())
 
 

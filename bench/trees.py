@@ -40,15 +40,21 @@ SECONDS = 900
 def chain_urdf(links: int) -> str:
     """A serial chain of ``links`` revolute links on a fixed base link."""
     inertia = '<inertia ixx="{0}" iyy="{0}" izz="{1}" ixy="0" ixz="0" iyz="0"/>'
-    parts = [f'<robot name="chain{links}">',
-             f'<link name="link0"><inertial><mass value="1"/>{inertia.format(0.1, 0.1)}</inertial></link>']
+    parts = [
+        f'<robot name="chain{links}">',
+        f'<link name="link0"><inertial><mass value="1"/>{inertia.format(0.1, 0.1)}</inertial></link>',
+    ]
     axes = ["0 0 1", "0 1 0", "1 0 0"]
     for i in range(1, links + 1):
-        parts.append(f'<link name="link{i}"><inertial><origin xyz="0.05 0 0.1"/><mass value="1"/>'
-                     f'{inertia.format(0.02, 0.01)}</inertial></link>')
-        parts.append(f'<joint name="j{i}" type="revolute"><parent link="link{i - 1}"/><child link="link{i}"/>'
-                     f'<origin xyz="0 0 0.2" rpy="0 0.1 0"/><axis xyz="{axes[i % 3]}"/>'
-                     '<limit lower="-3" upper="3" effort="1" velocity="1"/></joint>')
+        parts.append(
+            f'<link name="link{i}"><inertial><origin xyz="0.05 0 0.1"/><mass value="1"/>'
+            f"{inertia.format(0.02, 0.01)}</inertial></link>"
+        )
+        parts.append(
+            f'<joint name="j{i}" type="revolute"><parent link="link{i - 1}"/><child link="link{i}"/>'
+            f'<origin xyz="0 0 0.2" rpy="0 0.1 0"/><axis xyz="{axes[i % 3]}"/>'
+            '<limit lower="-3" upper="3" effort="1" velocity="1"/></joint>'
+        )
     return "\n".join(parts + ["</robot>"])
 
 
@@ -83,9 +89,17 @@ def child(links: int, folder: str):
     run = gm.integrate(ocp, z0, 0.02, 0.01, "midpoint", backend="python")
     kernel = gm.integrators.get("midpoint").kernels(ocp)[0][0]
     products = getattr(getattr(kernel, "_free", None), "products", None)  # GMRES products, matrix-free
-    print(json.dumps({"steps": time.perf_counter() - t1, "integrate": time.perf_counter() - t0,
-                      "Newton": int(run.newton_iterations.sum()),
-                      "products": "-" if products is None else products}), flush=True)
+    print(
+        json.dumps(
+            {
+                "steps": time.perf_counter() - t1,
+                "integrate": time.perf_counter() - t0,
+                "Newton": int(run.newton_iterations.sum()),
+                "products": "-" if products is None else products,
+            }
+        ),
+        flush=True,
+    )
 
 
 def run(sizes, repos=()):
@@ -97,18 +111,36 @@ def run(sizes, repos=()):
 
     hard = resource.getrlimit(resource.RLIMIT_AS)[1]
     limit = MEMORY if hard == resource.RLIM_INFINITY else min(MEMORY, hard)
-    print(f"serial chains from generated URDFs, k = n; each in a process limited to {limit / 2**30:.1f} GiB "
-          f"and {SECONDS} s; geomech from {', '.join(str(r) for r in roots)}\n")
-    headers = ["links", "geomech", "from_urdf s", "system s", "F nodes", "ocp s", "2 steps s", "Newton its",
-               "GMRES products", "peak GB", "outcome"]
+    print(
+        f"serial chains from generated URDFs, k = n; each in a process limited to {limit / 2**30:.1f} GiB "
+        f"and {SECONDS} s; geomech from {', '.join(str(r) for r in roots)}\n"
+    )
+    headers = [
+        "links",
+        "geomech",
+        "from_urdf s",
+        "system s",
+        "F nodes",
+        "ocp s",
+        "2 steps s",
+        "Newton its",
+        "GMRES products",
+        "peak GB",
+        "outcome",
+    ]
     rows = []
     for links, root in ((links, root) for links in sizes for root in roots):
         env = dict(os.environ, PYTHONPATH=str(root))
         with tempfile.TemporaryDirectory() as folder:
             try:
                 command = [sys.executable, str(Path(__file__).resolve()), "--child", str(links), folder]
-                done = subprocess.run(["/usr/bin/time", "-f", "PEAK_KB %M"] + command, env=env, capture_output=True,
-                                      text=True, timeout=SECONDS)
+                done = subprocess.run(
+                    ["/usr/bin/time", "-f", "PEAK_KB %M"] + command,
+                    env=env,
+                    capture_output=True,
+                    text=True,
+                    timeout=SECONDS,
+                )
                 out, err = done.stdout, done.stderr
                 outcome = "ok" if done.returncode == 0 else "failed"
             except subprocess.TimeoutExpired as exc:
@@ -122,14 +154,33 @@ def run(sizes, repos=()):
             if line.startswith("PEAK_KB"):
                 stages["GB"] = int(line.split()[1]) * 1024 / 1e9
         if outcome == "failed":
-            last = [line.strip() for line in err.splitlines() if line.strip() and not line.startswith(("PEAK_KB", "Command"))]
+            last = [
+                line.strip()
+                for line in err.splitlines()
+                if line.strip() and not line.startswith(("PEAK_KB", "Command"))
+            ]
             reason = last[-1][:110] if last else "?"
             named = "ModelTooLargeError" in err
             exhausted = named or "bad_alloc" in err or "MemoryError" in err
-            outcome = (("out of memory, named: " if named else "out of memory, raw: ") if exhausted else "failed: ") + reason
+            outcome = (
+                ("out of memory, named: " if named else "out of memory, raw: ") if exhausted else "failed: "
+            ) + reason
         cell = lambda key: f"{stages[key]:.2f}" if key in stages else "-"  # noqa: E731
-        rows.append([links, root.name, cell("from_urdf"), cell("system"), stages.get("F nodes", "-"), cell("ocp"),
-                     cell("steps"), stages.get("Newton", "-"), stages.get("products", "-"), cell("GB"), outcome])
+        rows.append(
+            [
+                links,
+                root.name,
+                cell("from_urdf"),
+                cell("system"),
+                stages.get("F nodes", "-"),
+                cell("ocp"),
+                cell("steps"),
+                stages.get("Newton", "-"),
+                stages.get("products", "-"),
+                cell("GB"),
+                outcome,
+            ]
+        )
         print(table(headers, rows[-1:]).splitlines()[-1], flush=True)
     print()
     print(table(headers, rows))

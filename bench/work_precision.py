@@ -35,7 +35,7 @@ STEPS = {
     "triple-jump": [400, 800, 1600, 3200, 6400, 12800],
     "gauss3": [200, 300, 400, 600, 800, 1200, 1600, 2400, 3200],
 }
-TOLERANCES = [10.0 ** -e for e in range(5, 14)]
+TOLERANCES = [10.0**-e for e in range(5, 14)]
 
 
 def _error(z, ref):
@@ -81,20 +81,29 @@ def main(quick=False):
     curves = {}
     for name, steps in STEPS.items():
         compiled.integrate_compiled(ocp, PAPER_Z0, T, T / steps[0], name)  # compile once
-        curves[name] = _runs(lambda n, name=name: compiled.integrate_compiled(ocp, PAPER_Z0, T, T / n, name).z[-1],
-                             [s * T / PAPER_T for s in steps], ref)
+        curves[name] = _runs(
+            lambda n, name=name: compiled.integrate_compiled(ocp, PAPER_Z0, T, T / n, name).z[-1],
+            [s * T / PAPER_T for s in steps],
+            ref,
+        )
         print(f"{name}: " + ", ".join(f"{e:.1e} in {t * 1e3:.2f} ms" for t, e in curves[name]))
     peers = {}
     for method in ("DOP853", "Radau"):
         peers[f"scipy {method}"] = _runs(
-            lambda tol, method=method: solve_ivp(sleigh_rhs, (0, T), PAPER_Z0, method=method, rtol=tol, atol=tol).y[:, -1],
-            TOLERANCES, ref, budget=30.0)
+            lambda tol, method=method: solve_ivp(sleigh_rhs, (0, T), PAPER_Z0, method=method, rtol=tol, atol=tol).y[
+                :, -1
+            ],
+            TOLERANCES,
+            ref,
+            budget=30.0,
+        )
     z = ca.SX.sym("z", 10)
     ode = {"x": z, "ode": ocp.vector_field_fn(z)}
 
     def cvodes(tol):
         F = ca.integrator("F", "cvodes", ode, 0.0, T, {"abstol": tol, "reltol": tol, "max_num_steps": 10**7})
         return np.array(F(x0=PAPER_Z0)["xf"]).ravel()
+
     peers["casadi cvodes"] = _runs(cvodes, TOLERANCES, ref, budget=30.0)
     for name, curve in peers.items():
         print(f"{name}: " + ", ".join(f"{e:.1e} in {t * 1e3:.1f} ms" for t, e in curve))

@@ -11,16 +11,16 @@ from .constraints import AckermannSteering, HolonomicConstraint, KnifeEdge, Line
 from .control import OptimalControlProblem
 from .discretization import ChartMap, DiscretizationMap, ProjectedMap
 from .errors import (
-                          BasisError,
-                          ConstraintError,
-                          CostError,
-                          GeomechInputError,
-                          GeomechWarning,
-                          ModelFileError,
-                          ModelTooLargeError,
-                          NewtonConvergenceError,
-                          SolverError,
-                          UnsupportedJointError,
+    BasisError,
+    ConstraintError,
+    CostError,
+    GeomechInputError,
+    GeomechWarning,
+    ModelFileError,
+    ModelTooLargeError,
+    NewtonConvergenceError,
+    SolverError,
+    UnsupportedJointError,
 )
 from .integrate import integrate, integrate_batch
 from .linearize import Linearization, linearize

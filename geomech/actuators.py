@@ -39,8 +39,9 @@ def _limit(limit, owner):
     if isinstance(limit, (tuple, list, np.ndarray)):
         values = list(limit)
         if len(values) != 2:
-            raise GeomechInputError(f"{owner}: limit must be a number L > 0 (|u| <= L) or a pair (lower, upper), "
-                                    f"got {limit!r}")
+            raise GeomechInputError(
+                f"{owner}: limit must be a number L > 0 (|u| <= L) or a pair (lower, upper), got {limit!r}"
+            )
         lower, upper = (real_number(v, f"{owner} limit") for v in values)
         if not (np.isfinite(lower) and np.isfinite(upper)):
             raise GeomechInputError(f"{owner}: limit must be finite, got {limit!r}")
@@ -50,11 +51,13 @@ def _limit(limit, owner):
     try:
         value = real_number(limit, f"{owner} limit")
     except GeomechInputError:
-        raise GeomechInputError(f"{owner}: limit must be None, a number L > 0 (|u| <= L) or a pair (lower, "
-                                f"upper), got {limit!r}") from None
+        raise GeomechInputError(
+            f"{owner}: limit must be None, a number L > 0 (|u| <= L) or a pair (lower, upper), got {limit!r}"
+        ) from None
     if not (np.isfinite(value) and value > 0):
-        raise GeomechInputError(f"{owner}: limit must be a finite number > 0 (|u| <= limit), got {limit!r}; "
-                                "for no limit leave it None")
+        raise GeomechInputError(
+            f"{owner}: limit must be a finite number > 0 (|u| <= limit), got {limit!r}; for no limit leave it None"
+        )
     return -float(value), float(value)
 
 
@@ -104,14 +107,16 @@ class JointTorque(Actuator):
     def _joint(self, robot):
         names = [j.name for j in robot.joints]
         if self.joint not in names:
-            raise GeomechInputError(f"JointTorque: no joint named {self.joint!r} in '{robot.model.name}'; its joints "
-                                    f"are {names}")
+            raise GeomechInputError(
+                f"JointTorque: no joint named {self.joint!r} in '{robot.model.name}'; its joints are {names}"
+            )
         joint = robot.joints[names.index(self.joint)]
         if joint.nv != 1:
             raise GeomechInputError(
                 f"JointTorque({self.joint!r}): the joint is {joint.kind} with nv = {joint.nv}; a joint torque acts on "
                 "a one-degree-of-freedom joint (prismatic, revolute, continuous); for a force on a body use "
-                "gm.FrameForce(frame, axis)")
+                "gm.FrameForce(frame, axis)"
+            )
         return joint
 
     def bind(self, robot):
@@ -160,8 +165,10 @@ class FrameForce(Actuator):
     def bind(self, robot):
         robot.frame_id(self.frame)
         if robot.frame_joint(self.frame) is None:
-            raise GeomechInputError(f"FrameForce({self.frame!r}): the frame is fixed to the world, so a force on it "
-                                    "moves nothing; put it on a frame of a moving body")
+            raise GeomechInputError(
+                f"FrameForce({self.frame!r}): the frame is fixed to the world, so a force on it "
+                "moves nothing; put it on a frame of a moving body"
+            )
         return self
 
     def row(self, robot):
@@ -191,8 +198,9 @@ def actuation(robot, distribution, actuators):
     if isinstance(actuators, Actuator):
         actuators = [actuators]
     if not isinstance(actuators, (list, tuple)) or not actuators:
-        raise GeomechInputError(f"actuators must be a non-empty list of gm.JointTorque / gm.FrameForce, got "
-                                f"{actuators!r}")
+        raise GeomechInputError(
+            f"actuators must be a non-empty list of gm.JointTorque / gm.FrameForce, got {actuators!r}"
+        )
     for a in actuators:
         if not isinstance(a, Actuator):
             raise GeomechInputError(f"actuators must be gm.JointTorque or gm.FrameForce objects, got {a!r}")
@@ -200,8 +208,10 @@ def actuation(robot, distribution, actuators):
     names = [a.name for a in actuators]
     repeated = sorted({n for n in names if names.count(n) > 1})
     if repeated:
-        raise GeomechInputError(f"actuators: the names {repeated} are used twice; give each actuator its own "
-                                "name= (two forces on one frame need two names)")
+        raise GeomechInputError(
+            f"actuators: the names {repeated} are used twice; give each actuator its own "
+            "name= (two forces on one frame need two names)"
+        )
     S = ca.vertcat(*[a.row(robot) for a in actuators])
     d = distribution
     B = ca.solve(d.G_D, d.rho.T @ S.T)
@@ -218,8 +228,10 @@ def actuators_from_spec(entries, where: str = "actuator") -> list:
     and the field."""
     if not isinstance(entries, list):
         raise GeomechInputError(f"{where}: expected a list of actuator tables, got {entries!r}")
-    allowed = {"joint_torque": (JointTorque, {"joint"}, {"limit", "name"}),
-               "frame_force": (FrameForce, {"frame"}, {"axis", "limit", "name"})}
+    allowed = {
+        "joint_torque": (JointTorque, {"joint"}, {"limit", "name"}),
+        "frame_force": (FrameForce, {"frame"}, {"axis", "limit", "name"}),
+    }
     out = []
     for i, entry in enumerate(entries):
         label = f"{where}[{i}]"

@@ -41,8 +41,16 @@ import numpy as np
 from .checks import positive_integer, positive_real, real_number
 from .errors import GeomechInputError
 
-__all__ = ["BACKENDS", "DEPRECATED", "MAX_STEPS", "MAX_TRAJECTORY_BYTES", "backend", "check_newton_options",
-           "check_progress", "time_grid"]
+__all__ = [
+    "BACKENDS",
+    "DEPRECATED",
+    "MAX_STEPS",
+    "MAX_TRAJECTORY_BYTES",
+    "backend",
+    "check_newton_options",
+    "check_progress",
+    "time_grid",
+]
 
 #: the backend names (see the module docstring)
 BACKENDS = ("auto", "compiled", "python")
@@ -52,7 +60,7 @@ DEPRECATED = {"c": "compiled", "adaptive": "auto", "casadi": "python"}
 MAX_STEPS = 10_000_000
 #: the most bytes a trajectory on the grid may take, ``(steps + 1) * state_size * 8``, where
 #: :func:`time_grid` is given the state size
-MAX_TRAJECTORY_BYTES = 2 * 1024 ** 3
+MAX_TRAJECTORY_BYTES = 2 * 1024**3
 
 
 def backend(value, where: str = "integrate", stacklevel: int = 2) -> str:
@@ -65,8 +73,12 @@ def backend(value, where: str = "integrate", stacklevel: int = 2) -> str:
     if isinstance(value, str) and value in DEPRECATED:
         new = DEPRECATED[value]
         gone = " (casadi's virtual-machine runner is removed)" if value == "casadi" else ""
-        warnings.warn(f"{where}(backend={value!r}) is deprecated{gone}: use backend={new!r}; the old name is "
-                      "accepted until the next release", DeprecationWarning, stacklevel=stacklevel + 1)
+        warnings.warn(
+            f"{where}(backend={value!r}) is deprecated{gone}: use backend={new!r}; the old name is "
+            "accepted until the next release",
+            DeprecationWarning,
+            stacklevel=stacklevel + 1,
+        )
         return new
     raise GeomechInputError(f"backend must be one of {BACKENDS}, got {value!r}")
 
@@ -81,8 +93,10 @@ def check_progress(progress):
 def check_newton_options(tol, max_iter, names=("tol", "max_iter")):
     """Newton's tolerance must be a finite real number > 0 and its iteration cap an integer >= 1
     (GeomechInputError naming ``names`` otherwise); returns ``(tol, max_iter)`` as float, int."""
-    return (positive_real(tol, names[0], what=" (Newton's relative residual tolerance)"),
-            positive_integer(max_iter, names[1]))
+    return (
+        positive_real(tol, names[0], what=" (Newton's relative residual tolerance)"),
+        positive_integer(max_iter, names[1]),
+    )
 
 
 def time_grid(T, h, state_size=None) -> np.ndarray:
@@ -104,14 +118,20 @@ def time_grid(T, h, state_size=None) -> np.ndarray:
     if ratio - 1e-9 > MAX_STEPS:
         raise GeomechInputError(
             f"T = {T:g} with h = {h:g} is {count} steps, more than geomech.arguments.MAX_STEPS = "
-            f"{MAX_STEPS:,}" + (f" (a trajectory of {(ratio + 1) * state_size * 8 / 1e9:.3g} GB)"
-                                 if state_size and np.isfinite(ratio) else "")
-            + "; use a larger h or a shorter T")
+            f"{MAX_STEPS:,}"
+            + (
+                f" (a trajectory of {(ratio + 1) * state_size * 8 / 1e9:.3g} GB)"
+                if state_size and np.isfinite(ratio)
+                else ""
+            )
+            + "; use a larger h or a shorter T"
+        )
     if state_size is not None and (ratio + 1) * state_size * 8 > MAX_TRAJECTORY_BYTES:
         raise GeomechInputError(
             f"T = {T:g} with h = {h:g} is {ratio:.3g} steps, a trajectory of {(ratio + 1) * state_size * 8 / 1e9:.3g} "
             f"GB ({state_size} floats per sample), more than geomech.arguments.MAX_TRAJECTORY_BYTES = "
-            f"{MAX_TRAJECTORY_BYTES / 1e9:.3g} GB; use a larger h or a shorter T")
+            f"{MAX_TRAJECTORY_BYTES / 1e9:.3g} GB; use a larger h or a shorter T"
+        )
     steps = int(np.ceil(ratio - 1e-9))
     t = np.minimum(np.arange(steps + 1) * h, T)
     if steps:

@@ -68,8 +68,11 @@ def base_report(system, trajectory, h, limits):
         q, y = np.vstack([q, _midpoints(system, q)]), np.vstack([y, 0.5 * (y[:-1] + y[1:])])
     F, L, W = np.array(fn.map(q.shape[0])(q.T, y.T))
     speed = np.hypot(F, L)
-    checks = {"max_speed": (speed, "m/s"), "max_yaw_rate": (np.abs(W), "rad/s"),
-              "max_acceleration": (np.abs(np.diff(F0)) / h, "m/s^2")}
+    checks = {
+        "max_speed": (speed, "m/s"),
+        "max_yaw_rate": (np.abs(W), "rad/s"),
+        "max_acceleration": (np.abs(np.diff(F0)) / h, "m/s^2"),
+    }
     worst, active = 0.0, []
     for name, bound in limits.items():
         if name == "turning_radius":  # |omega| R <= forward speed
@@ -83,5 +86,3 @@ def base_report(system, trajectory, h, limits):
         if values.size and values.max() >= bound * (1 - ACTIVE_TOLERANCE):
             active.append(f"base {name.replace('_', ' ')} {bound:.6g} {unit}")
     return worst, active
-
-

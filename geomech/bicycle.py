@@ -36,26 +36,70 @@ from .errors import GeomechInputError
 
 #: Meijaard et al. (2007), Table 1: the benchmark bicycle (SI units; the paper's z-down frame)
 BENCHMARK = {
-    "w": 1.02, "c": 0.08, "lam": math.pi / 10, "g": 9.81,
-    "rR": 0.3, "mR": 2.0, "IRxx": 0.0603, "IRyy": 0.12,
-    "xB": 0.3, "zB": -0.9, "mB": 85.0, "IBxx": 9.2, "IByy": 11.0, "IBzz": 2.8, "IBxz": 2.4,
-    "xH": 0.9, "zH": -0.7, "mH": 4.0, "IHxx": 0.05892, "IHyy": 0.06, "IHzz": 0.00708, "IHxz": -0.00756,
-    "rF": 0.35, "mF": 3.0, "IFxx": 0.1405, "IFyy": 0.28,
+    "w": 1.02,
+    "c": 0.08,
+    "lam": math.pi / 10,
+    "g": 9.81,
+    "rR": 0.3,
+    "mR": 2.0,
+    "IRxx": 0.0603,
+    "IRyy": 0.12,
+    "xB": 0.3,
+    "zB": -0.9,
+    "mB": 85.0,
+    "IBxx": 9.2,
+    "IByy": 11.0,
+    "IBzz": 2.8,
+    "IBxz": 2.4,
+    "xH": 0.9,
+    "zH": -0.7,
+    "mH": 4.0,
+    "IHxx": 0.05892,
+    "IHyy": 0.06,
+    "IHzz": 0.00708,
+    "IHxz": -0.00756,
+    "rF": 0.35,
+    "mF": 3.0,
+    "IFxx": 0.1405,
+    "IFyy": 0.28,
 }
-_POSITIVE = ("w", "g", "rR", "mR", "IRxx", "IRyy", "mB", "IBxx", "IByy", "IBzz", "mH", "IHxx", "IHyy", "IHzz",
-             "rF", "mF", "IFxx", "IFyy")
+_POSITIVE = (
+    "w",
+    "g",
+    "rR",
+    "mR",
+    "IRxx",
+    "IRyy",
+    "mB",
+    "IBxx",
+    "IByy",
+    "IBzz",
+    "mH",
+    "IHxx",
+    "IHyy",
+    "IHzz",
+    "rF",
+    "mF",
+    "IFxx",
+    "IFyy",
+)
 
 
 def parameters(**overrides) -> dict:
     """The benchmark parameters with ``overrides`` (names of :data:`BENCHMARK`), checked."""
     unknown = sorted(set(overrides) - set(BENCHMARK))
     if unknown:
-        raise GeomechInputError(f"unknown bicycle parameter(s) {unknown}; the parameters of Meijaard et al. "
-                                f"(2007), Table 1, are {list(BENCHMARK)}")
+        raise GeomechInputError(
+            f"unknown bicycle parameter(s) {unknown}; the parameters of Meijaard et al. "
+            f"(2007), Table 1, are {list(BENCHMARK)}"
+        )
     p = dict(BENCHMARK)
     for name, value in overrides.items():
-        if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, float, np.integer, np.floating)) \
-                or not np.isfinite(value):
+        if (
+            isinstance(value, (bool, np.bool_))
+            or not isinstance(value, (int, float, np.integer, np.floating))
+            or not np.isfinite(value)
+        ):
             raise GeomechInputError(f"bicycle parameter {name} must be a finite number, got {value!r}")
         p[name] = float(value)
     for name in _POSITIVE:
@@ -166,8 +210,10 @@ def benchmark_bicycle(**params):
     model = robot.model
     model.gravity = pin.Motion(np.array([0.0, 0.0, -p["g"], 0.0, 0.0, 0.0]))
     robot = RobotModel(model, urdf_path=robot.urdf_path, geometry=robot._geometry)
-    wheels = [RollingWheel("rear_wheel", radius=p["rR"], ground_contact=True, name="rear"),
-              RollingWheel("front_wheel", radius=p["rF"], ground_contact=True, name="front")]
+    wheels = [
+        RollingWheel("rear_wheel", radius=p["rR"], ground_contact=True, name="rear"),
+        RollingWheel("front_wheel", radius=p["rF"], ground_contact=True, name="front"),
+    ]
     return BenchmarkBicycle(robot, wheels, p)
 
 
@@ -191,8 +237,11 @@ def _system_class():
             ``delta_dot``). With the rates zero: upright straight running at ``speed``."""
             values = []
             for name, value in (("speed", speed), ("lean_rate", lean_rate), ("steer_rate", steer_rate)):
-                if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, float, np.integer, np.floating)) \
-                        or not np.isfinite(value):
+                if (
+                    isinstance(value, (bool, np.bool_))
+                    or not isinstance(value, (int, float, np.integer, np.floating))
+                    or not np.isfinite(value)
+                ):
                     raise GeomechInputError(f"{name} must be a finite number, got {value!r}")
                 values.append(float(value))
             p = self.parameters

@@ -26,8 +26,9 @@ def as_vector(x, size, name: str) -> np.ndarray:
     except (TypeError, ValueError):
         raise GeomechInputError(f"{name} must be a vector of real numbers, got {x!r}") from None
     if arr.dtype.kind not in "iuf":
-        what = {"b": "booleans", "c": "complex numbers", "U": "strings", "S": "strings"}.get(arr.dtype.kind,
-                                                                                          arr.dtype.name)
+        what = {"b": "booleans", "c": "complex numbers", "U": "strings", "S": "strings"}.get(
+            arr.dtype.kind, arr.dtype.name
+        )
         raise GeomechInputError(f"{name} must be a vector of real numbers, got {what}: {_short(x)}")
     arr = arr.astype(float)
     if arr.ndim == 2 and 1 in arr.shape:
@@ -69,8 +70,11 @@ def casadi_message(error) -> str:
     called = re.search(r"Function::call for '([^']*)'", text)
     if "Possible prototypes are" in text:
         given = re.search(r"You have: '([^']*)'", text)
-        return ("a value casadi cannot use here" + (f" (arguments {given.group(1)})" if given else "")
-                + f" ({type(error).__name__})")
+        return (
+            "a value casadi cannot use here"
+            + (f" (arguments {given.group(1)})" if given else "")
+            + f" ({type(error).__name__})"
+        )
     for pattern in _CASADI_NOISE:
         text = pattern.sub("", text)
     for cut in ("Allowed dimensions", "Set option"):

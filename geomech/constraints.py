@@ -19,8 +19,12 @@ from .errors import ConstraintError, GeomechInputError, GeomechWarning
 from .model import RobotModel, skew
 
 _NAMED_AXES = {
-    "x": (1.0, 0.0, 0.0), "y": (0.0, 1.0, 0.0), "z": (0.0, 0.0, 1.0),
-    "-x": (-1.0, 0.0, 0.0), "-y": (0.0, -1.0, 0.0), "-z": (0.0, 0.0, -1.0),
+    "x": (1.0, 0.0, 0.0),
+    "y": (0.0, 1.0, 0.0),
+    "z": (0.0, 0.0, 1.0),
+    "-x": (-1.0, 0.0, 0.0),
+    "-y": (0.0, -1.0, 0.0),
+    "-z": (0.0, 0.0, -1.0),
 }
 
 
@@ -108,8 +112,17 @@ class RollingWheel(Constraint):
     whose height the joints already fix (a planar base) must not have it (its row would vanish).
     """
 
-    def __init__(self, frame: str, radius=None, axle=None, normal=(0.0, 0.0, 1.0), name: str | None = None,
-                 rows: str = "both", ground_contact: bool = False, ground_height: float = 0.0):
+    def __init__(
+        self,
+        frame: str,
+        radius=None,
+        axle=None,
+        normal=(0.0, 0.0, 1.0),
+        name: str | None = None,
+        rows: str = "both",
+        ground_contact: bool = False,
+        ground_height: float = 0.0,
+    ):
         if not isinstance(frame, str):
             raise ConstraintError(f"RollingWheel frame must be a frame name (a string), got {frame!r}")
         self.frame = frame
@@ -142,17 +155,23 @@ class RollingWheel(Constraint):
             if joint_axle is None and locked is not None:
                 raise ConstraintError(
                     f"{self.name}: the joint '{locked}' that spins wheel '{self.frame}' is locked (lock=...), so the "
-                    "wheel cannot turn on it: unlock it, or give axle=... (in the frame) for a wheel that does not spin")
+                    "wheel cannot turn on it: unlock it, or give axle=... (in the frame) for a wheel that does not spin"
+                )
             if joint_axle is None:
                 kind = "no joint" if joint is None else f"a {joint.kind} joint"
                 raise ConstraintError(
                     f"{self.name}: frame '{self.frame}' is moved by {kind}, not a revolute or continuous "
-                    "joint, so its axle cannot be taken from the joint: give axle=... (in the frame)")
+                    "joint, so its axle cannot be taken from the joint: give axle=... (in the frame)"
+                )
             return joint_axle
         if joint_axle is not None and abs(float(joint_axle @ self.axle)) < 1 - 1e-6:
-            warnings.warn(f"{self.name}: the given axle {self.axle.tolist()} differs from the axis "
-                          f"{np.round(joint_axle, 6).tolist()} of joint '{joint.name}' that spins the wheel "
-                          "(axle=None takes the joint's)", GeomechWarning, stacklevel=4)
+            warnings.warn(
+                f"{self.name}: the given axle {self.axle.tolist()} differs from the axis "
+                f"{np.round(joint_axle, 6).tolist()} of joint '{joint.name}' that spins the wheel "
+                "(axle=None takes the joint's)",
+                GeomechWarning,
+                stacklevel=4,
+            )
         return self.axle
 
     def wheel_radius(self, robot) -> float:
@@ -164,7 +183,7 @@ class RollingWheel(Constraint):
     def rows(self, robot):
         V = self.contact_velocity_rows(robot)
         names = [f"{self.name}.forward"] + ([f"{self.name}.sideways"] if self.which == "both" else [])
-        return names, V[:len(names), :]
+        return names, V[: len(names), :]
 
     def contact_velocity_rows(self, robot):
         """``(3, nv)``: the velocity of the wheel's material point at the contact, along the
@@ -204,13 +223,25 @@ class SkidSteer(Constraint):
     straight motion. ``radius`` / ``axle``: one value for every wheel, or None (from the URDF
     and the joints)."""
 
-    def __init__(self, base_frame: str, wheel_frames, radius=None, axle=None, lateral="y",
-                 normal=(0.0, 0.0, 1.0), name: str = "skid_steer"):
+    def __init__(
+        self,
+        base_frame: str,
+        wheel_frames,
+        radius=None,
+        axle=None,
+        lateral="y",
+        normal=(0.0, 0.0, 1.0),
+        name: str = "skid_steer",
+    ):
         if isinstance(wheel_frames, str) or not wheel_frames:
-            raise ConstraintError(f"SkidSteer wheel_frames must be a non-empty list of frame names, got {wheel_frames!r}")
+            raise ConstraintError(
+                f"SkidSteer wheel_frames must be a non-empty list of frame names, got {wheel_frames!r}"
+            )
         self.base = KnifeEdge(base_frame, axis=lateral, name=f"{name}.no_side_slip[{base_frame}]")
-        self.wheels = [RollingWheel(f, radius=radius, axle=axle, normal=normal, rows="forward",
-                                    name=f"{name}.rolling[{f}]") for f in wheel_frames]
+        self.wheels = [
+            RollingWheel(f, radius=radius, axle=axle, normal=normal, rows="forward", name=f"{name}.rolling[{f}]")
+            for f in wheel_frames
+        ]
 
     def rows(self, robot):
         names, rows = [], []
@@ -227,8 +258,10 @@ def collision_cylinder_radius(robot, link: str, what: str) -> float:
     import xml.etree.ElementTree as ET
 
     if robot.urdf_path is None:
-        raise ConstraintError(f"{what}: radius=None needs a URDF with a collision cylinder on link "
-                              f"'{link}'; this model has no URDF: give radius=...")
+        raise ConstraintError(
+            f"{what}: radius=None needs a URDF with a collision cylinder on link "
+            f"'{link}'; this model has no URDF: give radius=..."
+        )
     try:
         root = ET.parse(robot.urdf_path).getroot()
     except (ET.ParseError, OSError) as exc:
@@ -241,18 +274,23 @@ def collision_cylinder_radius(robot, link: str, what: str) -> float:
             try:
                 radius = float(radii[0])
             except (TypeError, ValueError):
-                raise ConstraintError(f"{what}: link '{link}' has a collision cylinder radius {radii[0]!r}, "
-                                      "not a number; give radius=...") from None
+                raise ConstraintError(
+                    f"{what}: link '{link}' has a collision cylinder radius {radii[0]!r}, not a number; give radius=..."
+                ) from None
             return _positive_number(radius, f"{what}: the collision cylinder radius of link '{link}'")
         reason = "no collision cylinder" if not radii else f"{len(radii)} collision cylinders"
         raise ConstraintError(f"{what}: link '{link}' of '{robot.urdf_path.name}' has {reason}; give radius=...")
     joint = next((j for j in root.iter("joint") if j.get("name") == link), None)
     if joint is not None and joint.find("child") is not None:
         child = joint.find("child").get("link")
-        raise ConstraintError(f"{what}: '{link}' is a joint of '{robot.urdf_path.name}', not a link: a wheel is "
-                              f"named by its link, here '{child}' (the joint's child): RollingWheel('{child}')")
-    raise ConstraintError(f"{what}: '{robot.urdf_path.name}' has no link named '{link}' (the wheel frame) to "
-                          "read the radius from; give radius=...")
+        raise ConstraintError(
+            f"{what}: '{link}' is a joint of '{robot.urdf_path.name}', not a link: a wheel is "
+            f"named by its link, here '{child}' (the joint's child): RollingWheel('{child}')"
+        )
+    raise ConstraintError(
+        f"{what}: '{robot.urdf_path.name}' has no link named '{link}' (the wheel frame) to "
+        "read the radius from; give radius=..."
+    )
 
 
 class LinearConstraint(Constraint):
@@ -273,7 +311,8 @@ class LinearConstraint(Constraint):
             A = A.T
         if A.shape[1] != robot.nv:
             raise ConstraintError(
-                f"LinearConstraint {self.name!r} returned shape {A.shape}; A(q) must have nv = {robot.nv} columns")
+                f"LinearConstraint {self.name!r} returned shape {A.shape}; A(q) must have nv = {robot.nv} columns"
+            )
         return [f"{self.name}[{i}]" for i in range(A.shape[0])], A
 
 
@@ -302,15 +341,21 @@ class HolonomicConstraint(Constraint):
         if g.shape[0] == 1 and g.shape[1] > 1:
             g = g.T
         if g.shape[1] != 1 or g.shape[0] == 0:
-            hint = (f": an ({g.shape[0]}, nv) matrix is a velocity constraint A(q) v = 0, give it as "
-                    "gm.LinearConstraint" if g.shape[1] == robot.nv else "")
-            raise ConstraintError(f"{what} returned shape {g.shape}; g(q) must be a vector (h,) of "
-                                  f"expressions of q{hint}")
+            hint = (
+                f": an ({g.shape[0]}, nv) matrix is a velocity constraint A(q) v = 0, give it as gm.LinearConstraint"
+                if g.shape[1] == robot.nv
+                else ""
+            )
+            raise ConstraintError(
+                f"{what} returned shape {g.shape}; g(q) must be a vector (h,) of expressions of q{hint}"
+            )
         free = [str(v) for v in ca.symvar(g) if not ca.depends_on(robot.q, v)]
         if free:
-            raise ConstraintError(f"{what} depends on symbols other than the configuration q: {', '.join(free)}; "
-                                  "a holonomic constraint is g(q) = 0 (a constraint on velocities is a "
-                                  "gm.LinearConstraint)")
+            raise ConstraintError(
+                f"{what} depends on symbols other than the configuration q: {', '.join(free)}; "
+                "a holonomic constraint is g(q) = 0 (a constraint on velocities is a "
+                "gm.LinearConstraint)"
+            )
         names = [self.name] if g.shape[0] == 1 else [f"{self.name}[{i}]" for i in range(g.shape[0])]
         return names, g
 
@@ -332,8 +377,15 @@ class AckermannSteering(Constraint):
     x axis is forward, its y axis left).
     """
 
-    def __init__(self, left_joint: str, right_joint: str, wheelbase=None, track=None, normal=(0.0, 0.0, 1.0),
-                 name: str = "ackermann"):
+    def __init__(
+        self,
+        left_joint: str,
+        right_joint: str,
+        wheelbase=None,
+        track=None,
+        normal=(0.0, 0.0, 1.0),
+        name: str = "ackermann",
+    ):
         for label, joint in (("left_joint", left_joint), ("right_joint", right_joint)):
             if not isinstance(joint, str):
                 raise ConstraintError(f"AckermannSteering {label} must be a joint name (a string), got {joint!r}")
@@ -353,15 +405,19 @@ class AckermannSteering(Constraint):
             raise ConstraintError(f"{self.name}: no joint named {name!r}; the model's joints are {robot.joint_names}")
         joint = robot.joints[robot.model.getJointId(name) - 1]
         if joint.kind not in ("revolute", "continuous"):
-            raise ConstraintError(f"{self.name}: joint {name!r} is a {joint.kind} joint; an Ackermann pair must be "
-                                  "two revolute or continuous (steering) joints")
+            raise ConstraintError(
+                f"{self.name}: joint {name!r} is a {joint.kind} joint; an Ackermann pair must be "
+                "two revolute or continuous (steering) joints"
+            )
         return joint
 
     def geometry(self, robot):
         """``(wheelbase, track, sign_l, sign_r)``: given, or read from the model at its neutral
         configuration (see the class docstring)."""
         q0 = robot.space.neutral()
-        place = ca.Function("joints", [robot.q], [ca.horzcat(*[ca.vertcat(X.p, ca.vec(X.R)) for X in robot._joints[1:]])])
+        place = ca.Function(
+            "joints", [robot.q], [ca.horzcat(*[ca.vertcat(X.p, ca.vec(X.R)) for X in robot._joints[1:]])]
+        )
         P = np.array(place(q0))
         n = self.normal
 
@@ -374,32 +430,41 @@ class AckermannSteering(Constraint):
         for joint in (left, right):
             axis = world(joint)[1] @ joint.axis
             if abs(axis @ n) < 1 - 1e-6:
-                raise ConstraintError(f"{self.name}: the axis of steering joint {joint.name!r} is "
-                                      f"{np.round(axis, 6).tolist()} in the world at the neutral configuration, not "
-                                      f"along the ground normal {n.tolist()}")
+                raise ConstraintError(
+                    f"{self.name}: the axis of steering joint {joint.name!r} is "
+                    f"{np.round(axis, 6).tolist()} in the world at the neutral configuration, not "
+                    f"along the ground normal {n.tolist()}"
+                )
             signs.append(float(np.sign(axis @ n)))
         p_l, p_r = world(left)[0], world(right)[0]
         base_R = P[3:, 0].reshape(3, 3, order="F") if robot.joints else np.eye(3)
         forward, lateral = base_R[:, 0] - (base_R[:, 0] @ n) * n, base_R[:, 1] - (base_R[:, 1] @ n) * n
         forward, lateral = forward / np.linalg.norm(forward), lateral / np.linalg.norm(lateral)
         if (p_l - p_r) @ lateral <= 0:
-            raise ConstraintError(f"{self.name}: left_joint {self.left!r} is not to the left of right_joint "
-                                  f"{self.right!r} (the base's y axis is left): swap them")
+            raise ConstraintError(
+                f"{self.name}: left_joint {self.left!r} is not to the left of right_joint "
+                f"{self.right!r} (the base's y axis is left): swap them"
+            )
         track = self.track if self.track is not None else float(np.linalg.norm((p_l - p_r) - ((p_l - p_r) @ n) * n))
         wheelbase = self.wheelbase
         if wheelbase is None:
             steering = {left.name, right.name}
             rear = []
             for j, joint in enumerate(robot.joints):
-                if joint.kind not in ("revolute", "continuous") or joint.name in steering \
-                        or _descends(robot.model, j + 1, [robot.model.getJointId(s) for s in steering]):
+                if (
+                    joint.kind not in ("revolute", "continuous")
+                    or joint.name in steering
+                    or _descends(robot.model, j + 1, [robot.model.getJointId(s) for s in steering])
+                ):
                     continue
                 p, R = world(joint)
                 if abs((R @ joint.axis) @ lateral) > 1 - 1e-6 and (p - (p_l + p_r) / 2) @ forward < -1e-9:
                     rear.append(p)
             if not rear:
-                raise ConstraintError(f"{self.name}: no rear axle found (revolute or continuous joints with axles "
-                                      "across the base, behind the steering joints): give wheelbase=...")
+                raise ConstraintError(
+                    f"{self.name}: no rear axle found (revolute or continuous joints with axles "
+                    "across the base, behind the steering joints): give wheelbase=..."
+                )
             wheelbase = float(((p_l + p_r) / 2 - np.mean(rear, axis=0)) @ forward)
         return wheelbase, track, signs[0], signs[1]
 
@@ -407,7 +472,7 @@ class AckermannSteering(Constraint):
         L, t, s_l, s_r = self.geometry(robot)
 
         def sin_cos(joint, sign):
-            qj = robot.q[joint.idx_q:joint.idx_q + joint.nq]
+            qj = robot.q[joint.idx_q : joint.idx_q + joint.nq]
             if joint.kind == "revolute":
                 return sign * ca.sin(qj[0]), ca.cos(qj[0])
             return sign * qj[1], qj[0]
@@ -433,8 +498,10 @@ def call_user(function, q, what: str):
     try:
         return function(q)
     except Exception as exc:  # a user's code: whatever it raised, say where and what
-        raise GeomechInputError(f"{what}: calling it with the ({q.numel()},) configuration symbol q raised "
-                                f"{type(exc).__name__}: {casadi_message(exc)}") from None
+        raise GeomechInputError(
+            f"{what}: calling it with the ({q.numel()},) configuration symbol q raised "
+            f"{type(exc).__name__}: {casadi_message(exc)}"
+        ) from None
 
 
 def as_sx_matrix(value, what: str) -> ca.SX:
@@ -451,7 +518,9 @@ def as_sx_matrix(value, what: str) -> ca.SX:
         rows = [row if isinstance(row, (list, tuple, np.ndarray)) else [row] for row in value]
         return ca.vertcat(*[ca.horzcat(*row) for row in rows])
     except (TypeError, NotImplementedError, RuntimeError, ValueError) as exc:
-        raise GeomechInputError(f"{what}: could not read the returned value as a matrix ({casadi_message(exc)})") from None
+        raise GeomechInputError(
+            f"{what}: could not read the returned value as a matrix ({casadi_message(exc)})"
+        ) from None
 
 
 def constraints_from_spec(entries, where: str = "constraints") -> list[Constraint]:
@@ -468,9 +537,11 @@ def constraints_from_spec(entries, where: str = "constraints") -> list[Constrain
     """
     if not isinstance(entries, list):
         raise ConstraintError(f"{where}: expected a list of constraint tables, got {entries!r}")
-    allowed = {"knife_edge": ({"frame"}, {"axis", "name"}),
-               "rolling": ({"frame"}, {"radius", "axle", "normal", "name"}),
-               "skid_steer": ({"base_frame", "wheel_frames"}, {"radius", "axle", "lateral", "normal", "name"})}
+    allowed = {
+        "knife_edge": ({"frame"}, {"axis", "name"}),
+        "rolling": ({"frame"}, {"radius", "axle", "normal", "name"}),
+        "skid_steer": ({"base_frame", "wheel_frames"}, {"radius", "axle", "lateral", "normal", "name"}),
+    }
     builders = {"knife_edge": KnifeEdge, "rolling": RollingWheel, "skid_steer": SkidSteer}
     out = []
     for i, entry in enumerate(entries):
@@ -491,9 +562,12 @@ def constraints_from_spec(entries, where: str = "constraints") -> list[Constrain
         for key in ("frame", "base_frame", "name", "lateral" if isinstance(fields.get("lateral"), str) else ""):
             if key in fields and not isinstance(fields[key], str):
                 raise ConstraintError(f"{label}.{key}: must be a string, got {fields[key]!r}")
-        if "wheel_frames" in fields and (not isinstance(fields["wheel_frames"], list)
-                                         or not all(isinstance(f, str) for f in fields["wheel_frames"])):
-            raise ConstraintError(f"{label}.wheel_frames: must be a list of frame names, got {fields['wheel_frames']!r}")
+        if "wheel_frames" in fields and (
+            not isinstance(fields["wheel_frames"], list) or not all(isinstance(f, str) for f in fields["wheel_frames"])
+        ):
+            raise ConstraintError(
+                f"{label}.wheel_frames: must be a list of frame names, got {fields['wheel_frames']!r}"
+            )
         try:
             out.append(builders[kind](**fields))
         except ConstraintError as exc:

@@ -47,7 +47,8 @@ def _bounded(arr: np.ndarray, name: str) -> np.ndarray:
     if big > MAX_STATE_MAGNITUDE:
         raise GeomechInputError(
             f"{name} has entries of magnitude up to {big:.3g}, above geomech.control.MAX_STATE_MAGNITUDE = "
-            f"{MAX_STATE_MAGNITUDE:g} (the Hamiltonian's cubic terms overflow there); rescale the problem")
+            f"{MAX_STATE_MAGNITUDE:g} (the Hamiltonian's cubic terms overflow there); rescale the problem"
+        )
     return arr
 
 
@@ -61,13 +62,19 @@ def _smoothing(eps, cost, W, system):
     except (TypeError, ValueError):
         value = float("nan")
     if isinstance(eps, bool) or not (np.isfinite(value) and value > 0):
-        raise CostError(f"bound_smoothing must be a finite number > 0 (the eps of the smoothed saturation), got {eps!r}")
+        raise CostError(
+            f"bound_smoothing must be a finite number > 0 (the eps of the smoothed saturation), got {eps!r}"
+        )
     if cost is not None or np.abs(W - np.diag(np.diag(W))).max() > 0:
-        raise CostError("bound_smoothing needs the default cost 1/2 u^T W u with a diagonal W (weights= a vector): "
-                        "the saturated control of another cost has no closed form; solve it by the direct method")
+        raise CostError(
+            "bound_smoothing needs the default cost 1/2 u^T W u with a diagonal W (weights= a vector): "
+            "the saturated control of another cost has no closed form; solve it by the direct method"
+        )
     if not system.limits.of("control"):
-        raise CostError(f"bound_smoothing saturates the inputs at their bounds, but '{system.name}' has none "
-                        "(give the actuators a limit, or drop bound_smoothing)")
+        raise CostError(
+            f"bound_smoothing saturates the inputs at their bounds, but '{system.name}' has none "
+            "(give the actuators a limit, or drop bound_smoothing)"
+        )
     return value
 
 
@@ -83,8 +90,9 @@ def _weights(weights, m) -> np.ndarray:
     if W.shape == (m,):
         W = np.diag(W)
     if W.shape != (m, m) or not np.all(np.isfinite(W)):
-        raise CostError(f"weights must be {m} positive numbers or an ({m}, {m}) symmetric positive definite matrix, "
-                        f"got {weights!r}")
+        raise CostError(
+            f"weights must be {m} positive numbers or an ({m}, {m}) symmetric positive definite matrix, got {weights!r}"
+        )
     if np.abs(W - W.T).max() > 1e-12 * max(1.0, np.abs(W).max()) or np.linalg.eigvalsh(0.5 * (W + W.T))[0] <= 0:
         raise CostError(f"weights must be positive (a symmetric positive definite W), got {W.tolist()}")
     return 0.5 * (W + W.T)
@@ -120,19 +128,30 @@ class OptimalControlProblem:
     """
 
     @symbolic_memory("building the optimal control problem (its Hamiltonian and the Hamiltonian's derivatives)")
-    def __init__(self, system: NonholonomicSystem, cost=None, input_matrix=None, seed: int = 0, *, weights=None,
-                 bound_smoothing=None):
+    def __init__(
+        self,
+        system: NonholonomicSystem,
+        cost=None,
+        input_matrix=None,
+        seed: int = 0,
+        *,
+        weights=None,
+        bound_smoothing=None,
+    ):
         if not isinstance(system, NonholonomicSystem):
             raise GeomechInputError(f"system must be a NonholonomicSystem, got {type(system).__name__}")
         if input_matrix is not None:
             raise GeomechInputError(
                 "input_matrix belongs to the system: build it with NonholonomicSystem(..., input_matrix=...) "
-                "so that Hamel's equations and the optimal control problem use the same B(q)")
+                "so that Hamel's equations and the optimal control problem use the same B(q)"
+            )
         if cost is not None and not callable(cost):
             raise CostError(f"cost must be a callable (q, y, u) -> C written with casadi operations, got {cost!r}")
         if isinstance(seed, (bool, np.bool_)) or not isinstance(seed, (int, np.integer)) or seed < 0:
-            raise GeomechInputError(f"seed must be an integer >= 0 (of the configurations at which the cost's "
-                                    f"regularity is checked), got {seed!r}")
+            raise GeomechInputError(
+                f"seed must be an integer >= 0 (of the configurations at which the cost's "
+                f"regularity is checked), got {seed!r}"
+            )
         self.system = system
         nq, nv, k, N = system.nq, system.nv, system.k, system.N
         if weights is not None and cost is not None:
@@ -155,21 +174,29 @@ class OptimalControlProblem:
             else:  # the identity exactly as 1/2 u^T u (the paper's expressions, and their compiled libraries)
                 value = 0.5 * ca.dot(u, ca.sparsify(ca.DM(self.weights)) @ u) if weighted else 0.5 * ca.dot(u, u)
         except Exception as exc:  # a user's expression: name it, whatever it raised
-            raise CostError(f"the cost could not be evaluated on the symbols {symbols}: {casadi_message(exc)}") from None
+            raise CostError(
+                f"the cost could not be evaluated on the symbols {symbols}: {casadi_message(exc)}"
+            ) from None
         if isinstance(value, ca.MX):
-            raise CostError(f"the cost returned a casadi MX expression; write it with the SX symbols {symbols} "
-                            "it is given (no MX symbols or MX Functions)")
+            raise CostError(
+                f"the cost returned a casadi MX expression; write it with the SX symbols {symbols} "
+                "it is given (no MX symbols or MX Functions)"
+            )
         try:
             C = ca.SX(value)
         except Exception:
-            raise CostError(f"the cost must return a scalar casadi expression of q, y, u, got "
-                            f"{type(value).__name__}: {_short(value)}") from None
+            raise CostError(
+                f"the cost must return a scalar casadi expression of q, y, u, got "
+                f"{type(value).__name__}: {_short(value)}"
+            ) from None
         if C.shape != (1, 1):
             raise CostError(f"the cost must be a scalar expression, got shape {C.shape}")
         free = [str(v) for v in ca.symvar(C) if not any(ca.depends_on(a, v) for a in (q, y, u))]
         if free:
-            raise CostError(f"the cost depends on symbols other than q, y, u: {', '.join(free)}; write it "
-                            f"with the symbols {symbols} it is given (and numbers)")
+            raise CostError(
+                f"the cost depends on symbols other than q, y, u: {', '.join(free)}; write it "
+                f"with the symbols {symbols} it is given (and numbers)"
+            )
         self.C = C
         mu, p_y = ca.SX.sym("mu", n), ca.SX.sym("p_y", k)
         self.z = ca.vertcat(q, y, mu, p_y)
@@ -178,15 +205,17 @@ class OptimalControlProblem:
         self._check_regular(Cuu, C, u, q, y, seed)
 
         drift = ca.vertcat(system.distribution.rho @ y, system.F)
-        self._dynamics_fn = ca.Function("f", [q, y, u], [drift[:nv], drift[nv:] + B @ u],
-                                        ["q", "y", "u"], ["qdot", "ydot"])
+        self._dynamics_fn = ca.Function(
+            "f", [q, y, u], [drift[:nv], drift[nv:] + B @ u], ["q", "y", "u"], ["qdot", "ydot"]
+        )
         if system.h:  # mu pairs with the chart velocity E_I^T v of N at u = 0
             drift = ca.vertcat(system.chart.split_fn(q)[0].T @ drift[:nv], drift[nv:])
             nv = n
         if self.bound_smoothing is not None:  # the smoothed saturated control (geomech.saturation)
             limits = system.limits
-            u_star, H_u = saturated_control(B.T @ p_y, np.diag(self.weights), limits.control_lower,
-                                            limits.control_upper, self.bound_smoothing)
+            u_star, H_u = saturated_control(
+                B.T @ p_y, np.diag(self.weights), limits.control_lower, limits.control_upper, self.bound_smoothing
+            )
             self.quadratic, self.symbol, z = True, ca.SX, self.z
             H = ca.dot(mu, drift[:nv]) + ca.dot(p_y, drift[nv:]) + H_u
         elif not ca.depends_on(Cuu, u):
@@ -203,8 +232,8 @@ class OptimalControlProblem:
             solver = ca.rootfinder("u_star", "newton", residual, {"abstol": 1e-14, "error_on_fail": False})
             Hu = ca.Function("Hu", [self.z, u], [ca.dot(mu, drift[:nv]) + ca.dot(p_y, drift[nv:] + B @ u) - C])
             zm = ca.MX.sym("z", self.nz)
-            u_guess = ca.mtimes(ca.Function("Bt", [q], [B.T])(zm[:nq]), zm[nq + k + n:])
-            u_star = solver(u_guess, ca.vertcat(zm[:nq + k], zm[nq + k + n:]))
+            u_guess = ca.mtimes(ca.Function("Bt", [q], [B.T])(zm[:nq]), zm[nq + k + n :])
+            u_star = solver(u_guess, ca.vertcat(zm[: nq + k], zm[nq + k + n :]))
             z = zm
             H = Hu(zm, u_star)
         self.hamiltonian_fn = ca.Function("H", [z], [H], ["z"], ["H"])
@@ -226,16 +255,18 @@ class OptimalControlProblem:
             psi, jr_inv = space.integrate_expr(qs, ws), space.jr_inverse_expr(ca.DM(space.neutral()), ws)
         chart = ca.Function("chart", [qs, ws], [psi, jr_inv.T])
         qc, x = S.sym("q", nq), S.sym("x", 2 * N)
-        w, y, p_w, p_y = x[:nv], x[nv:N], x[N:N + nv], x[N + nv:]
+        w, y, p_w, p_y = x[:nv], x[nv:N], x[N : N + nv], x[N + nv :]
         psi_x, jr_inv_t = chart(qc, w)
         z = ca.vertcat(psi_x, y, ca.mtimes(jr_inv_t, p_w), p_y)
         H = self.hamiltonian_fn(z)
         grad = ca.gradient(H, x)
         self.chart_hamiltonian_fn = ca.Function("H_chart", [qc, x], [H], ["q", "x"], ["H"])
-        self.chart_gradient_fn = ca.Function("dH_chart", [qc, x], [grad[:N], grad[N:]],
-                                             ["q", "x"], ["dH_dxi", "dH_dpi"])
-        self.chart_vector_field_fn = ca.Function("X_H_chart", [qc, x], [ca.vertcat(grad[N:], -grad[:N])],
-                                                 ["q", "x"], ["xdot"])
+        self.chart_gradient_fn = ca.Function(
+            "dH_chart", [qc, x], [grad[:N], grad[N:]], ["q", "x"], ["dH_dxi", "dH_dpi"]
+        )
+        self.chart_vector_field_fn = ca.Function(
+            "X_H_chart", [qc, x], [ca.vertcat(grad[N:], -grad[:N])], ["q", "x"], ["xdot"]
+        )
         self.recentre_fn = ca.Function("recentre", [qc, x], [z], ["q", "x"], ["z"])
         self.base_gradient_fn = self.chart_gradient_fn
         if self.system.h:
@@ -246,8 +277,9 @@ class OptimalControlProblem:
             psi_l, T_l = light.psi_fn(qc, w), light.costate_fn(qc, w)
             H_l = self.hamiltonian_fn(ca.vertcat(psi_l, y, ca.mtimes(T_l.T, p_w), p_y))
             grad_l = ca.gradient(H_l, x)
-            self.base_gradient_fn = ca.Function("dH_base", [qc, x], [grad_l[:N], grad_l[N:]],
-                                                ["q", "x"], ["dH_dxi", "dH_dpi"])
+            self.base_gradient_fn = ca.Function(
+                "dH_base", [qc, x], [grad_l[:N], grad_l[N:]], ["q", "x"], ["dH_dxi", "dH_dpi"]
+            )
         zs = S.sym("z", self.nz)
         q0, x0 = self.chart_point(zs)
         g = self.base_gradient_fn(q0, x0)
@@ -258,9 +290,9 @@ class OptimalControlProblem:
         """``(q, x0)`` for a state ``z`` ``(nz,)`` (numbers or symbols): the chart's centre
         ``q = z[:nq]`` and the canonical coordinates ``x0 = (0, y, mu, p_y)`` ``(2N,)``."""
         if isinstance(z, (ca.SX, ca.MX)):
-            return z[:self.nq], ca.vertcat(type(z).zeros(self.n), z[self.nq:])
+            return z[: self.nq], ca.vertcat(type(z).zeros(self.n), z[self.nq :])
         z = np.asarray(z, dtype=float)
-        return z[:self.nq], np.concatenate([np.zeros(self.n), z[self.nq:]])
+        return z[: self.nq], np.concatenate([np.zeros(self.n), z[self.nq :]])
 
     def _check_regular(self, Cuu, C, u, q, y, seed):
         Cuu = ca.Function("Cuu", [q, y, u], [Cuu, C])
@@ -269,17 +301,22 @@ class OptimalControlProblem:
         for _ in range(5):
             args = (robot.random_configuration(rng), rng.standard_normal(self.k), rng.standard_normal(self.m))
             W, value = (np.array(v) for v in Cuu(*args))
-            where = (f"q = {np.round(args[0], 4).tolist()}, y = {np.round(args[1], 4).tolist()}, "
-                     f"u = {np.round(args[2], 4).tolist()}")
+            where = (
+                f"q = {np.round(args[0], 4).tolist()}, y = {np.round(args[1], 4).tolist()}, "
+                f"u = {np.round(args[2], 4).tolist()}"
+            )
             if not (np.all(np.isfinite(W)) and np.all(np.isfinite(value))):
-                raise CostError(f"the cost or its second derivative d2C/du2 is not finite at {where} "
-                                f"(C = {value.ravel().tolist()}); check the cost's numbers and expressions")
+                raise CostError(
+                    f"the cost or its second derivative d2C/du2 is not finite at {where} "
+                    f"(C = {value.ravel().tolist()}); check the cost's numbers and expressions"
+                )
             s = np.linalg.svd(W, compute_uv=False)
             if s[-1] <= s[0] / REGULARITY_CONDITION or s[0] == 0:
                 raise CostError(
                     f"the cost is not regular: d2C/du2 is singular at {where} "
                     f"(singular values {s}); the optimal control u* is then not determined by "
-                    "dC/du = B^T p_y. Add a term strictly convex in u (e.g. 1/2 u^T W u, W > 0)")
+                    "dC/du = B^T p_y. Add a term strictly convex in u (e.g. 1/2 u^T W u, W > 0)"
+                )
 
     # -- state helpers ---------------------------------------------------------------
     def check_state(self, z, name: str = "z0") -> np.ndarray:
@@ -288,18 +325,19 @@ class OptimalControlProblem:
         of ``D`` does not degenerate, and a finite Hamiltonian and vector field; else a
         :class:`GeomechInputError` naming ``name``."""
         z = _bounded(real_vector(z, self.nz, name), name)
-        self.system.space.check(z[:self.nq], f"{name} (its configuration q)")
+        self.system.space.check(z[: self.nq], f"{name} (its configuration q)")
         if self.system.h:  # on N = {g = 0}: projected (reported) when near, refused when far
             z = z.copy()
-            z[:self.nq] = self.system.manifold.project(z[:self.nq], f"{name} (its configuration q)")[0]
+            z[: self.nq] = self.system.manifold.project(z[: self.nq], f"{name} (its configuration q)")[0]
         H = float(self.hamiltonian_fn(z))
         X = np.array(self.vector_field_fn(z)).ravel()
         if not (np.isfinite(H) and np.all(np.isfinite(X))):
             raise GeomechInputError(
                 f"the Hamiltonian or its vector field is not finite at {name} = {np.round(z, 6).tolist()} "
                 f"(H = {H:.6g}): the model's terms overflow there or the state is outside their domain; "
-                "give a state of moderate size")
-        self.system.check_state(z[:self.nq], z[self.nq:self.nq + self.k])
+                "give a state of moderate size"
+            )
+        self.system.check_state(z[: self.nq], z[self.nq : self.nq + self.k])
         return z
 
     def state(self, q, y=None, *, qdot=None, p_q=None, p_y=None) -> np.ndarray:
@@ -343,8 +381,13 @@ class OptimalControlProblem:
 
     def cost(self, q, y, u) -> float:
         """Running cost ``C(q, y, u)`` (``q`` ``(nq,)``, ``y`` ``(k,)``, ``u`` ``(m,)``)."""
-        return float(self._cost_fn(self.system.space.check(real_vector(q, None, "q"), "q"),
-                                   real_vector(y, self.k, "y"), real_vector(u, self.m, "u")))
+        return float(
+            self._cost_fn(
+                self.system.space.check(real_vector(q, None, "q"), "q"),
+                real_vector(y, self.k, "y"),
+                real_vector(u, self.m, "u"),
+            )
+        )
 
     @property
     def dynamics_fn(self) -> ca.Function:

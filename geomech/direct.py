@@ -70,9 +70,7 @@ SCHEMES = ("trapezoidal", "hermite-simpson")
 #: small ``delta_c`` (~1e-9), which MUMPS factors with scaling off but, with its default
 #: scaling, still reports as singular, so IPOPT ends in ``Restoration_Failed`` for some grid
 #: sizes (observed on the Chaplygin sleigh, e.g. trapezoidal with 20 intervals).
-DEFAULT_IPOPT_OPTIONS = MappingProxyType(
-    {"print_level": 0, "sb": "yes", "tol": 1e-10, "mumps_scaling": 0}
-)
+DEFAULT_IPOPT_OPTIONS = MappingProxyType({"print_level": 0, "sb": "yes", "tol": 1e-10, "mumps_scaling": 0})
 
 
 @dataclass(frozen=True, eq=False)
@@ -149,9 +147,7 @@ def _check_functions(dynamics, cost):
     k = _column_size(dynamics, 1, "input", "dynamics")
     m = _column_size(dynamics, 2, "input", "dynamics")
     if k < 1 or m < 1:
-        raise GeomechInputError(
-            f"dynamics: y and u must have at least one component each, got k = {k}, m = {m}."
-        )
+        raise GeomechInputError(f"dynamics: y and u must have at least one component each, got k = {k}, m = {m}.")
     nq = _column_size(dynamics, 0, "output", "dynamics")
     ny = _column_size(dynamics, 1, "output", "dynamics")
     if (nq, ny) != (n, k):
@@ -161,8 +157,7 @@ def _check_functions(dynamics, cost):
         )
     if cost.n_in() != 3 or cost.n_out() != 1:
         raise GeomechInputError(
-            f"cost must have 3 inputs (q, y, u) and 1 output, got {cost.n_in()} inputs and "
-            f"{cost.n_out()} outputs."
+            f"cost must have 3 inputs (q, y, u) and 1 output, got {cost.n_in()} inputs and {cost.n_out()} outputs."
         )
     sizes = tuple(cost.numel_in(i) for i in range(3))
     if sizes != (n, k, m) or any(cost.size2_in(i) != 1 for i in range(3)):
@@ -172,9 +167,7 @@ def _check_functions(dynamics, cost):
             f"({n}, 1), ({k}, 1), ({m}, 1) of the dynamics."
         )
     if cost.size1_out(0) != 1 or cost.size2_out(0) != 1:
-        raise GeomechInputError(
-            f"cost must return a scalar, got shape ({cost.size1_out(0)}, {cost.size2_out(0)})."
-        )
+        raise GeomechInputError(f"cost must return a scalar, got shape ({cost.size1_out(0)}, {cost.size2_out(0)}).")
     return n, k, m
 
 
@@ -187,8 +180,7 @@ def _check_state(value, name, n, k):
         ) from None
     if arr.shape != (n + k,):
         raise GeomechInputError(
-            f"{name} must have shape ({n + k},) = (n + k,) with q ({n}) then y ({k}), got "
-            f"shape {arr.shape}."
+            f"{name} must have shape ({n + k},) = (n + k,) with q ({n}) then y ({k}), got shape {arr.shape}."
         )
     if not np.all(np.isfinite(arr)):
         raise GeomechInputError(f"{name} must be finite, got {arr}; replace NaN/inf entries.")
@@ -198,14 +190,9 @@ def _check_state(value, name, n, k):
 def _check_scalars(T, intervals, scheme, ipopt_options):
     if isinstance(T, bool) or not isinstance(T, numbers.Real) or not math.isfinite(T) or T <= 0:
         raise GeomechInputError(f"T must be a finite positive number (the horizon), got {T!r}.")
-    if (
-        isinstance(intervals, bool)
-        or not isinstance(intervals, numbers.Integral)
-        or intervals < 1
-    ):
+    if isinstance(intervals, bool) or not isinstance(intervals, numbers.Integral) or intervals < 1:
         raise GeomechInputError(
-            f"intervals must be an integer >= 1 (number of collocation intervals), got "
-            f"{intervals!r}."
+            f"intervals must be an integer >= 1 (number of collocation intervals), got {intervals!r}."
         )
     if scheme not in SCHEMES:
         raise GeomechInputError(f"scheme must be one of {SCHEMES}, got {scheme!r}.")
@@ -233,13 +220,10 @@ def _guess_values(guess, times, n, k, m):
             arr = np.asarray(val, dtype=float).reshape(-1)
             if arr.size != size:
                 raise GeomechInputError(
-                    f"guess(t) returned {label} of size {arr.size} at t = {tj}; it must have "
-                    f"size {size}."
+                    f"guess(t) returned {label} of size {arr.size} at t = {tj}; it must have size {size}."
                 )
             if not np.all(np.isfinite(arr)):
-                raise GeomechInputError(
-                    f"guess(t) returned non-finite {label} at t = {tj}: {arr}."
-                )
+                raise GeomechInputError(f"guess(t) returned non-finite {label} at t = {tj}: {arr}.")
             target[:, j] = arr
     return Q, Y, U
 
@@ -306,9 +290,7 @@ def solve_direct(
     x0 = _check_state(start, "start", n, k)
     xT = _check_state(goal, "goal", n, k)
     if guess is not None and not callable(guess):
-        raise GeomechInputError(
-            f"guess must be a callable t -> (q, y, u) or None, got {type(guess).__name__}."
-        )
+        raise GeomechInputError(f"guess must be a callable t -> (q, y, u) or None, got {type(guess).__name__}.")
 
     T = float(T)
     N = int(intervals)
@@ -447,20 +429,29 @@ def chart_problem(ocp, center):
         wdot = ca.substitute(chart.to_chart, ca.vertcat(chart.c, chart.u), ca.vertcat(c, w)) @ qdot
         dynamics = ca.Function("chart_dynamics", [w, y, u], [wdot, ydot], ["q", "y", "u"], ["qdot", "ydot"])
         cost = ca.Function("chart_cost", [w, y, u], [ocp.cost_fn(q, y, u)], ["q", "y", "u"], ["C"])
-        return (dynamics, cost, lambda qv: chart.coordinates(c, space.check(qv)),
-                lambda wv: np.array(chart.psi_fn(c, np.asarray(wv, float))).ravel())
+        return (
+            dynamics,
+            cost,
+            lambda qv: chart.coordinates(c, space.check(qv)),
+            lambda wv: np.array(chart.psi_fn(c, np.asarray(wv, float))).ravel(),
+        )
     w, y, u = ca.SX.sym("w", ocp.nv), ca.SX.sym("y", ocp.k), ca.SX.sym("u", ocp.m)
     q = space.integrate_expr(ca.DM(center), w)
     qdot, ydot = ocp.dynamics_fn(q, y, u)
     wdot = space.jr_inverse_expr(ca.DM(center), w) @ qdot
     dynamics = ca.Function("chart_dynamics", [w, y, u], [wdot, ydot], ["q", "y", "u"], ["qdot", "ydot"])
     cost = ca.Function("chart_cost", [w, y, u], [ocp.cost_fn(q, y, u)], ["q", "y", "u"], ["C"])
-    return (dynamics, cost, lambda qv: space.difference(center, space.check(qv)),
-            lambda wv: space.integrate(center, np.asarray(wv, float)))
+    return (
+        dynamics,
+        cost,
+        lambda qv: space.difference(center, space.check(qv)),
+        lambda wv: space.integrate(center, np.asarray(wv, float)),
+    )
 
 
-def solve_bvp_direct(bvp, intervals: int = 80, scheme: str = "hermite-simpson", guess=None,
-                     ipopt_options=None) -> DirectSolution:
+def solve_bvp_direct(
+    bvp, intervals: int = 80, scheme: str = "hermite-simpson", guess=None, ipopt_options=None
+) -> DirectSolution:
     """:func:`solve_direct` of a :class:`~geomech.shooting.BoundaryValueProblem` on any
     configuration space, in the chart of :func:`chart_problem` centred at the start
     configuration; the solution's ``q`` is mapped back to Pinocchio's ``(M, nq)`` and ``guess``
@@ -473,9 +464,19 @@ def solve_bvp_direct(bvp, intervals: int = 80, scheme: str = "hermite-simpson", 
     goal = np.concatenate([to_chart(bvp.goal[:nq]), bvp.goal[nq:]])
     sol = solve_direct(dynamics, cost, start, goal, bvp.T, intervals, scheme, guess, ipopt_options)
     q = np.array([from_chart(w) for w in sol.q])
-    return DirectSolution(t=sol.t, q=_readonly(q), y=sol.y, u=sol.u, cost=sol.cost, success=sol.success,
-                          message=sol.message, iterations=sol.iterations, scheme=sol.scheme, u_mid=sol.u_mid,
-                          multipliers=sol.multipliers)
+    return DirectSolution(
+        t=sol.t,
+        q=_readonly(q),
+        y=sol.y,
+        u=sol.u,
+        cost=sol.cost,
+        success=sol.success,
+        message=sol.message,
+        iterations=sol.iterations,
+        scheme=sol.scheme,
+        u_mid=sol.u_mid,
+        multipliers=sol.multipliers,
+    )
 
 
 #: amplitude of the sinusoidal bumps that break the symmetry of a straight-line guess
@@ -518,6 +519,7 @@ def initial_costates(bvp, intervals: int = 40, ipopt_options=None):
             wdot = (wT - w0) / T + GUESS_BUMP * np.pi / T * np.cos(np.pi * s) * direction
             y = (1 - s) * y0 + s * yT + Pi @ wdot
             return w, y, np.zeros(ocp.m)
+
         return guess
 
     directions = [None]

@@ -68,8 +68,11 @@ class DiscretizationMap(abc.ABC):
 
     def key(self):
         """The map's identity: its class and parameters (``vars(self)``)."""
-        return (type(self).__module__, type(self).__qualname__,
-                tuple(sorted((k, repr(v)) for k, v in vars(self).items())))
+        return (
+            type(self).__module__,
+            type(self).__qualname__,
+            tuple(sorted((k, repr(v)) for k, v in vars(self).items())),
+        )
 
     def __repr__(self):
         return f"{type(self).__name__}(delta={self.delta})"
@@ -178,8 +181,13 @@ class ProjectedMap(DiscretizationMap):
         configuration = system.robot.q
         rho_fn = ca.Function("rho", [configuration], [dist.rho])
         Pi_fn = ca.Function("Pi", [configuration], [dist.Pi])
-        c, w, y, wdot, ydot = (ca.SX.sym("c", system.nq), ca.SX.sym("w", nv), ca.SX.sym("y", k),
-                               ca.SX.sym("wdot", nv), ca.SX.sym("ydot", k))
+        c, w, y, wdot, ydot = (
+            ca.SX.sym("c", system.nq),
+            ca.SX.sym("w", nv),
+            ca.SX.sym("y", k),
+            ca.SX.sym("wdot", nv),
+            ca.SX.sym("ydot", k),
+        )
         (w0, w1), base, v = _retract(system, c, w, wdot, (-d, 1 - d))
         rho_w = rho_fn(base)
         V = rho_w @ y

@@ -53,8 +53,10 @@ def assemble_constraints(robot, constraints, samples, on_redundant="warn", leadi
     if isinstance(constraints, Constraint):
         constraints = [constraints]
     if not isinstance(constraints, (list, tuple)):
-        raise ConstraintError(f"constraints must be a list of Constraint objects (KnifeEdge, RollingWheel, SkidSteer, "
-                              f"LinearConstraint; [] for none), got {constraints!r}")
+        raise ConstraintError(
+            f"constraints must be a list of Constraint objects (KnifeEdge, RollingWheel, SkidSteer, "
+            f"LinearConstraint; [] for none), got {constraints!r}"
+        )
     names, rows = [], []
     if leading is not None:
         names += list(leading[0])
@@ -64,7 +66,8 @@ def assemble_constraints(robot, constraints, samples, on_redundant="warn", leadi
         if not isinstance(con, Constraint):
             raise ConstraintError(
                 f"constraints must be geomech Constraint objects (KnifeEdge, RollingWheel, "
-                f"LinearConstraint, HolonomicConstraint, AckermannSteering), got {con!r}")
+                f"LinearConstraint, HolonomicConstraint, AckermannSteering), got {con!r}"
+            )
         row_names, A = con.rows(robot)
         for i, name in enumerate(row_names):
             names.append(name)
@@ -80,15 +83,18 @@ def assemble_constraints(robot, constraints, samples, on_redundant="warn", leadi
         if bad:
             raise ConstraintError(
                 f"constraint rows {bad} are not finite at q = {np.round(q, 6).tolist()}: check their "
-                "axes, radii and expressions (an axle parallel to the ground normal, a zero axis, a NaN)")
+                "axes, radii and expressions (an axle parallel to the ground normal, a zero axis, a NaN)"
+            )
     kept, dropped = list(range(fixed)), []
     for i in range(fixed, len(names)):
         trial = kept + [i]
         independent = any(_rank(Ai[trial, :]) == len(trial) for Ai in values)
         (kept if independent else dropped).append(i)
     if dropped:
-        message = (f"constraint rows {[names[i] for i in dropped]} are dependent on the rows "
-                   f"{[names[i] for i in kept]} at every sampled configuration")
+        message = (
+            f"constraint rows {[names[i] for i in dropped]} are dependent on the rows "
+            f"{[names[i] for i in kept]} at every sampled configuration"
+        )
         if on_redundant == "error":
             raise ConstraintError(message + "; remove them (or pass on_redundant='warn' to drop them)")
         if on_redundant == "warn":
@@ -97,7 +103,8 @@ def assemble_constraints(robot, constraints, samples, on_redundant="warn", leadi
     if len(kept) >= robot.nv:
         raise ConstraintError(
             f"the {len(kept)} independent constraint rows leave no admissible motion in an "
-            f"nv = {robot.nv} configuration space (D would have rank {robot.nv - len(kept)})")
+            f"nv = {robot.nv} configuration space (D would have rank {robot.nv - len(kept)})"
+        )
     return [names[i] for i in kept], A
 
 
@@ -112,11 +119,13 @@ def automatic_basis(robot, A: ca.SX, q_ref: np.ndarray) -> ca.SX:
         return ca.SX.eye(robot.nv)
     A_ref = np.array(ca.Function("A", [robot.q], [A])(q_ref))
     if not np.all(np.isfinite(A_ref)):
-        raise BasisError(f"the constraint rows are not finite at the automatic basis's reference configuration "
-                         f"q = {np.round(q_ref, 6).tolist()} (an axle along the ground normal there?): pass "
-                         "basis_reference=... (a configuration where they are), or basis=...")
+        raise BasisError(
+            f"the constraint rows are not finite at the automatic basis's reference configuration "
+            f"q = {np.round(q_ref, 6).tolist()} (an axle along the ground normal there?): pass "
+            "basis_reference=... (a configuration where they are), or basis=..."
+        )
     _, _, Vt = np.linalg.svd(A_ref)
-    N0 = ca.DM(Vt[A.shape[0]:, :].T)
+    N0 = ca.DM(Vt[A.shape[0] :, :].T)
     # (I - A^T (A A^T)^{-1} A) N0, with A A^T (c, c) positive definite where A has full rank
     return N0 - A.T @ spd_solver(A @ A.T)(A @ N0)
 
@@ -146,8 +155,11 @@ class Distribution:
         self.c = A.shape[0]
         self.k = n - self.c
         if basis is None:
-            q_ref = robot.space.neutral() if basis_reference is None else \
-                robot.check_configuration(basis_reference, "basis_reference")
+            q_ref = (
+                robot.space.neutral()
+                if basis_reference is None
+                else robot.check_configuration(basis_reference, "basis_reference")
+            )
             self.rho = automatic_basis(robot, A, q_ref)
             self.automatic = True
         else:
@@ -158,13 +170,15 @@ class Distribution:
         if self.rho.shape != (n, self.k):
             raise BasisError(
                 f"basis has shape {self.rho.shape}, but D has rank k = {self.k} in nv = {n} "
-                f"velocity coordinates ({self.c} independent constraint rows): give an (nv, k) = ({n}, {self.k}) matrix")
+                f"velocity coordinates ({self.c} independent constraint rows): give an (nv, k) = ({n}, {self.k}) matrix"
+            )
         self.G_rho = robot.M @ self.rho  # (nv, k)
         self.G_D = self.rho.T @ self.G_rho
         self._Pi = None
         # Pi and P are computed from these numbers (a k x k solve), not expanded symbolically
-        self._fn = ca.Function("distribution", [q], [A, self.rho, self.G_D, self.G_rho],
-                               ["q"], ["A", "rho", "G_D", "G_rho"])
+        self._fn = ca.Function(
+            "distribution", [q], [A, self.rho, self.G_D, self.G_rho], ["q"], ["A", "rho", "G_D", "G_rho"]
+        )
         for qs in samples:
             self._check_basis(qs)
 
@@ -184,30 +198,37 @@ class Distribution:
     def _check_basis(self, q):
         A, rho, G_D, _ = (np.array(v) for v in self._fn(q))
         if not (np.all(np.isfinite(A)) and np.all(np.isfinite(rho))):
-            raise BasisError(f"the constraint matrix or the basis is not finite at q = {np.round(q, 6).tolist()}: "
-                             "check the constraints (an axle along the normal?) and the basis")
+            raise BasisError(
+                f"the constraint matrix or the basis is not finite at q = {np.round(q, 6).tolist()}: "
+                "check the constraints (an axle along the normal?) and the basis"
+            )
         scale = max(1.0, np.abs(rho).max(initial=0.0)) * max(1.0, np.abs(A).max(initial=0.0))
         if A.size and np.abs(A @ rho).max() > 1e-9 * scale:
             raise BasisError(
                 f"the basis is not in ker A: at q = {np.round(q, 6).tolist()}, max |A rho| = "
-                f"{np.abs(A @ rho).max():.3e}; every column of rho(q) must satisfy the constraints")
+                f"{np.abs(A @ rho).max():.3e}; every column of rho(q) must satisfy the constraints"
+            )
         if _rank(rho) < self.k:
             raise BasisError(
                 f"the basis has rank {_rank(rho)} < k = {self.k} at q = {np.round(q, 6).tolist()}: "
-                "its columns must be independent")
+                "its columns must be independent"
+            )
         self._check_condition(q, G_D)
 
     def _check_condition(self, q, G_D):
         if not np.all(np.isfinite(G_D)):
-            raise BasisError(f"the metric on D, G_D, is not finite at q = {np.round(np.asarray(q, float), 6).tolist()} "
-                             "(a configuration far out of range, or constraints that are not finite there)")
+            raise BasisError(
+                f"the metric on D, G_D, is not finite at q = {np.round(np.asarray(q, float), 6).tolist()} "
+                "(a configuration far out of range, or constraints that are not finite there)"
+            )
         s = np.linalg.svd(G_D, compute_uv=False) if self.k else np.ones(1)
         if s[-1] <= s[0] / DEGENERACY_CONDITION:
             kind = "automatic basis" if self.automatic else "basis"
             raise BasisError(
                 f"the {kind} of D degenerates at q = {np.round(q, 6).tolist()} "
                 f"(det G_D = {np.prod(s):.3e}, cond G_D = {s[0] / max(s[-1], 1e-300):.3e}): "
-                "choose another basis (pass basis=...)")
+                "choose another basis (pass basis=...)"
+            )
 
     def check_along(self, Q, times=None):
         """Raise :class:`BasisError` at the first row of ``Q`` ``(M, nq)`` where ``G_D`` degenerates
@@ -223,7 +244,8 @@ class Distribution:
             raise BasisError(
                 f"the {'automatic ' if self.automatic else ''}basis of D degenerates at step {i}{when}, "
                 f"q = {np.round(Q[i], 6).tolist()} (cond G_D = {s[i, 0] / max(s[i, -1], 1e-300):.3e}): "
-                "choose another basis (pass basis=...)")
+                "choose another basis (pass basis=...)"
+            )
 
     def _G_D_map(self, count):
         if getattr(self, "_G_D_fn", None) is None:

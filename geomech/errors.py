@@ -46,6 +46,7 @@ class symbolic_memory:
             sized = next((a for a in args + tuple(kwargs.values()) if isinstance(getattr(a, "nv", None), int)), None)
             with symbolic_memory(self.what, None if sized is None else sized.nv, self.advice):
                 return function(*args, **kwargs)
+
         return guarded
 
     def __enter__(self):
@@ -65,7 +66,8 @@ class symbolic_memory:
             "(its expressions grow with the number of links and as k^3 / 3 with the k free velocities, for the "
             "factorisation of the metric on D; the Hamiltonian's gradient and the integrators' derivatives grow "
             "faster still). Hold the joints that do not take part in the motion fixed "
-            f"(from_urdf(..., lock={{joint: value}})), {self.advice}or free memory for this process")
+            f"(from_urdf(..., lock={{joint: value}})), {self.advice}or free memory for this process"
+        )
 
 
 class ConstraintError(GeomechInputError):

@@ -42,8 +42,15 @@ from .discretization import DiscretizationMap
 from .errors import GeomechInputError, symbolic_memory
 from .integrators.base import NEWTON_MAX_ITER, NEWTON_TOL, Integrator, NewtonFailure, converged, make_kernel
 
-__all__ = ["ForcedKernel", "ForcedMethod", "ForcedProblem", "forced_kernels", "forced_problem", "forced_step",
-           "chart_vector_field"]
+__all__ = [
+    "ForcedKernel",
+    "ForcedMethod",
+    "ForcedProblem",
+    "forced_kernels",
+    "forced_problem",
+    "forced_step",
+    "chart_vector_field",
+]
 
 
 @dataclass
@@ -91,9 +98,13 @@ def _kernel(system, nw, build):
     nq, k, m = system.nq, system.k, system.m
     w, x0, u, h = ca.SX.sym("w", nw), ca.SX.sym("x0", nq + k), ca.SX.sym("u", m), ca.SX.sym("h")
     guess, r, x1 = build(w, x0, u, h)
-    return ForcedKernel(nw, ca.Function("guess", [x0, u, h], [guess]),
-                        ca.Function("newton", [w, x0, u, h], [r, ca.jacobian(r, w)]),
-                        ca.Function("output", [w, x0, u, h], [x1]), build)
+    return ForcedKernel(
+        nw,
+        ca.Function("guess", [x0, u, h], [guess]),
+        ca.Function("newton", [w, x0, u, h], [r, ca.jacobian(r, w)]),
+        ca.Function("output", [w, x0, u, h], [x1]),
+        build,
+    )
 
 
 def _recentre(system, c, w1, y1):
@@ -124,8 +135,7 @@ def _runge_kutta_kernel(system, tableau):
     f = lambda c, x, u: ca.vertcat(*X(c, x[:nv], x[nv:], u))  # noqa: E731
 
     def stages(c, x0, K, h):
-        return [x0 + h * sum((A[i, j] * K[j] for j in range(len(K)) if A[i, j] != 0), ca.DM.zeros(N))
-                for i in range(s)]
+        return [x0 + h * sum((A[i, j] * K[j] for j in range(len(K)) if A[i, j] != 0), ca.DM.zeros(N)) for i in range(s)]
 
     def build(W, x, u, h):
         c = x[:nq]
@@ -136,7 +146,7 @@ def _runge_kutta_kernel(system, tableau):
                 K.append(f(c, x0 + h * sum((A[i, j] * K[j] for j in range(i) if A[i, j] != 0), ca.DM.zeros(N)), u))
             r, guess = W, W
         else:
-            K = [W[i * N:(i + 1) * N] for i in range(s)]
+            K = [W[i * N : (i + 1) * N] for i in range(s)]
             r = ca.vertcat(*[K[i] - f(c, xi, u) for i, xi in enumerate(stages(c, x0, K, h))])
             guess = ca.vertcat(*[f(c, x0, u)] * s)
         x1 = x0 + h * sum((b[i] * K[i] for i in range(s) if b[i] != 0), ca.DM.zeros(N))
@@ -164,10 +174,13 @@ def _kernels_of(system, integrator):
     if isinstance(integrator, integrators.RungeKutta):
         return [(_runge_kutta_kernel(system, integrator.tableau), 1.0)]
     if isinstance(integrator, integrators.Composition):
-        return [(kernel, w * fraction) for method, w in integrator.steps
-                for kernel, fraction in _kernels_of(system, method)]
-    raise GeomechInputError(f"method {integrator.name!r} ({type(integrator).__name__}) has no forced form: "
-                            "simulate takes the lifted maps, Runge-Kutta methods and their compositions")
+        return [
+            (kernel, w * fraction) for method, w in integrator.steps for kernel, fraction in _kernels_of(system, method)
+        ]
+    raise GeomechInputError(
+        f"method {integrator.name!r} ({type(integrator).__name__}) has no forced form: "
+        "simulate takes the lifted maps, Runge-Kutta methods and their compositions"
+    )
 
 
 def _solve(kernel, x0, u, h, tol, max_iter, w=None):
@@ -255,7 +268,10 @@ class ForcedMethod(Integrator):
             def build_z(w, z, h):
                 guess, r, x1 = build(w, z[:nx], z[nx:], h)
                 return guess, r, ca.vertcat(x1, z[nx:])
+
             return build_z
 
-        return [(make_kernel(problem.symbol, nx + problem.nu, kernel.nw, carried(kernel.build)), fraction)
-                for kernel, fraction in forced_kernels(problem.system, self.method)]
+        return [
+            (make_kernel(problem.symbol, nx + problem.nu, kernel.nw, carried(kernel.build)), fraction)
+            for kernel, fraction in forced_kernels(problem.system, self.method)
+        ]

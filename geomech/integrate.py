@@ -28,8 +28,16 @@ from .integrators.base import (
 from .system import NonholonomicSystem
 from .trajectory import Trajectory
 
-__all__ = ["integrate", "integrate_batch", "check_arguments", "time_grid", "check_newton_options", "suspect_steps",
-           "MAX_STEPS", "MAX_TRAJECTORY_BYTES"]
+__all__ = [
+    "integrate",
+    "integrate_batch",
+    "check_arguments",
+    "time_grid",
+    "check_newton_options",
+    "suspect_steps",
+    "MAX_STEPS",
+    "MAX_TRAJECTORY_BYTES",
+]
 
 #: the backend names (:mod:`geomech.arguments`)
 BACKENDS = arguments.BACKENDS
@@ -40,18 +48,32 @@ def check_arguments(ocp, method, progress=None) -> Integrator:
     numbers: ``ocp`` an OptimalControlProblem, ``method`` a registered name or an Integrator,
     ``progress`` None or a callable."""
     if not isinstance(ocp, OptimalControlProblem):
-        hint = (": wrap the system in an optimal control problem, gm.OptimalControlProblem(system, cost)"
-                if isinstance(ocp, NonholonomicSystem) else "")
+        hint = (
+            ": wrap the system in an optimal control problem, gm.OptimalControlProblem(system, cost)"
+            if isinstance(ocp, NonholonomicSystem)
+            else ""
+        )
         raise GeomechInputError(f"ocp must be an OptimalControlProblem, got {type(ocp).__name__}{hint}")
     if not isinstance(method, (str, Integrator)):
-        raise GeomechInputError(f"method must be a method name ({', '.join(integrators.available())}) or an "
-                                f"Integrator, got {method!r}")
+        raise GeomechInputError(
+            f"method must be a method name ({', '.join(integrators.available())}) or an Integrator, got {method!r}"
+        )
     check_progress(progress)
     return integrators.get(method)
 
 
-def integrate(ocp, z0, T, h, method="midpoint", *, tol: float = NEWTON_TOL, max_iter: int = NEWTON_MAX_ITER,
-              progress=None, backend: str = "auto") -> Trajectory:
+def integrate(
+    ocp,
+    z0,
+    T,
+    h,
+    method="midpoint",
+    *,
+    tol: float = NEWTON_TOL,
+    max_iter: int = NEWTON_MAX_ITER,
+    progress=None,
+    backend: str = "auto",
+) -> Trajectory:
     """Integrate Hamilton's equations of ``ocp`` from ``z0`` ``(nz,)`` over ``[0, T]`` with step ``h``.
 
     ``method``: a registered name (``geomech.integrators.available()``) or an Integrator.
@@ -85,16 +107,35 @@ def integrate(ocp, z0, T, h, method="midpoint", *, tol: float = NEWTON_TOL, max_
     tol, max_iter = check_newton_options(tol, max_iter)
     z = ocp.check_state(z0)
     if name == "compiled" or (name == "auto" and compiled.applies(ocp, integrator)):
-        return compiled.integrate_compiled(ocp, z, t[-1], h, integrator, tol=tol, max_iter=max_iter,
-                                           progress=progress, backend=name)
+        return compiled.integrate_compiled(
+            ocp, z, t[-1], h, integrator, tol=tol, max_iter=max_iter, progress=progress, backend=name
+        )
     start = time.perf_counter()
     Z, iterations, contraction = python_loop(ocp, integrator, t, z, tol, max_iter, progress)
-    return Trajectory(ocp, t, Z, integrator.name, iterations, time.perf_counter() - start,
-                      suspect_steps=suspect_steps(integrator.name, t, contraction))
+    return Trajectory(
+        ocp,
+        t,
+        Z,
+        integrator.name,
+        iterations,
+        time.perf_counter() - start,
+        suspect_steps=suspect_steps(integrator.name, t, contraction),
+    )
 
 
-def integrate_batch(ocp, Z0, T, h, method="midpoint", *, threads: int = 2, tol: float = NEWTON_TOL,
-                    max_iter: int = NEWTON_MAX_ITER, newton: str = "auto", backend: str = "auto") -> list[Trajectory]:
+def integrate_batch(
+    ocp,
+    Z0,
+    T,
+    h,
+    method="midpoint",
+    *,
+    threads: int = 2,
+    tol: float = NEWTON_TOL,
+    max_iter: int = NEWTON_MAX_ITER,
+    newton: str = "auto",
+    backend: str = "auto",
+) -> list[Trajectory]:
     """Integrate ``B`` initial conditions ``Z0`` ``(B, nz)`` on ``threads`` threads: a list of ``B``
     :class:`Trajectory` s on the same time grid, each equal to ``integrate(ocp, Z0[b], ...)`` with
     the same backend (:mod:`geomech.arguments`): ``"auto"`` (default) uses a cached library, and
@@ -123,8 +164,10 @@ def integrate_batch(ocp, Z0, T, h, method="midpoint", *, threads: int = 2, tol: 
         with ThreadPoolExecutor(max_workers=threads) as pool:
             results = list(pool.map(lambda z: python_loop(ocp, integrator, t, z, tol, max_iter), starts))
     seconds = time.perf_counter() - start
-    return [Trajectory(ocp, t, Z, integrator.name, its, seconds, suspect_steps=suspect_steps(integrator.name, t, theta))
-            for Z, its, theta in results]
+    return [
+        Trajectory(ocp, t, Z, integrator.name, its, seconds, suspect_steps=suspect_steps(integrator.name, t, theta))
+        for Z, its, theta in results
+    ]
 
 
 def python_loop(ocp, integrator, t, z, tol, max_iter, progress=None):
@@ -141,22 +184,28 @@ def python_loop(ocp, integrator, t, z, tol, max_iter, progress=None):
     for i in range(steps):
         hi = t[i + 1] - t[i]
         try:
-            Z[i + 1], iterations[i], contraction[i] = step_with_contraction(integrator, ocp, Z[i], hi, tol,
-                                                                            max_iter)
+            Z[i + 1], iterations[i], contraction[i] = step_with_contraction(integrator, ocp, Z[i], hi, tol, max_iter)
         except NewtonFailure as failure:
             raise NewtonConvergenceError(
                 f"{integrator.name}: Newton did not converge at step {i} (t = {t[i]:.6g}, h = {hi:.3g}): "
                 f"residual {failure.residual:.3e} after {failure.iterations} iterations; try a smaller h "
-                "or a larger max_iter", step=i, time=float(t[i]), residual=failure.residual,
-                iterations=failure.iterations) from None
+                "or a larger max_iter",
+                step=i,
+                time=float(t[i]),
+                residual=failure.residual,
+                iterations=failure.iterations,
+            ) from None
         if not np.all(np.isfinite(Z[i + 1])):
-            raise SolverError(f"{integrator.name}: non-finite state at step {i + 1} (t = {t[i + 1]:.6g}); "
-                              "try a smaller h")
+            raise SolverError(
+                f"{integrator.name}: non-finite state at step {i + 1} (t = {t[i + 1]:.6g}); try a smaller h"
+            )
         if progress is not None and ((i + 1) % report == 0 or i + 1 == steps):
             progress(i + 1, steps)
     try:
-        ocp.system.distribution.check_along(Z[:, :ocp.nq], t)
+        ocp.system.distribution.check_along(Z[:, : ocp.nq], t)
     except np.linalg.LinAlgError:
-        raise SolverError(f"{integrator.name}: the metric G_D of D is not finite along the trajectory "
-                          f"(states up to {np.abs(Z).max():.3g}); try a smaller h or a smaller state") from None
+        raise SolverError(
+            f"{integrator.name}: the metric G_D of D is not finite along the trajectory "
+            f"(states up to {np.abs(Z).max():.3g}); try a smaller h or a smaller state"
+        ) from None
     return Z, iterations, contraction

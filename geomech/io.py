@@ -37,11 +37,26 @@ from .errors import GeomechInputError, GeomechWarning
 MANIFEST = "manifest.json"
 #: every file name a geomech command writes into its output folder (reproduce, simulate, solve,
 #: primitives)
-OUTPUT_NAMES = frozenset({
-    MANIFEST, "metrics.json", "sleigh.html", "replay.html", "trajectory.npz", "trajectory.csv",
-    "control.csv", "solution.png", "fig1_phi_d_runge_kutta_vs_midpoint.png", "fig2_phi_d_symplectic.png",
-    "fig3_energy_midpoint_vs_rk4.png", "fig4_energy_order4.png", "output.json", "all_trajectories.png",
-    "heading_0_geomech_vs_arc_and_line.png", "heading_1_geomech_vs_arc_and_line.png"})
+OUTPUT_NAMES = frozenset(
+    {
+        MANIFEST,
+        "metrics.json",
+        "sleigh.html",
+        "replay.html",
+        "trajectory.npz",
+        "trajectory.csv",
+        "control.csv",
+        "solution.png",
+        "fig1_phi_d_runge_kutta_vs_midpoint.png",
+        "fig2_phi_d_symplectic.png",
+        "fig3_energy_midpoint_vs_rk4.png",
+        "fig4_energy_order4.png",
+        "output.json",
+        "all_trajectories.png",
+        "heading_0_geomech_vs_arc_and_line.png",
+        "heading_1_geomech_vs_arc_and_line.png",
+    }
+)
 _STALE = re.compile(r"^\.(.+)\.[^.]+\.tmp$")  # a temporary file of atomic_path left by a killed run
 
 
@@ -87,8 +102,11 @@ def write_csv(path, header, rows) -> Path:
     return Path(path)
 
 
-_TANGENT_SUFFIXES = {"planar": ("vx", "vy", "w"), "spherical": ("wx", "wy", "wz"),
-                     "free_flyer": ("vx", "vy", "vz", "wx", "wy", "wz")}
+_TANGENT_SUFFIXES = {
+    "planar": ("vx", "vy", "w"),
+    "spherical": ("wx", "wy", "wz"),
+    "free_flyer": ("vx", "vy", "vz", "wx", "wy", "wz"),
+}
 
 
 def tangent_names(system) -> list:
@@ -98,9 +116,11 @@ def tangent_names(system) -> list:
     wx, wy, wz; free-flyer: vx, vy, vz, wx, wy, wz)."""
     if system.space.vector_space:
         return list(system.coordinate_names)
-    return [name for joint in system.robot.joints
-            for name in ([joint.name] if joint.nv == 1
-                         else [f"{joint.name}.{s}" for s in _TANGENT_SUFFIXES[joint.kind]])]
+    return [
+        name
+        for joint in system.robot.joints
+        for name in ([joint.name] if joint.nv == 1 else [f"{joint.name}.{s}" for s in _TANGENT_SUFFIXES[joint.kind]])
+    ]
 
 
 def state_names(system) -> tuple[list, list, list]:
@@ -123,11 +143,22 @@ def write_trajectory(trajectory, stem) -> list[Path]:
     npz = stem.with_suffix(".npz")
     with atomic_path(npz) as tmp:
         with open(tmp, "wb") as fh:
-            np.savez(fh, t=trajectory.t, z=trajectory.z, u=u, phi_d=trajectory.phi_d(squeeze=False),
-                     energy=trajectory.energy(), newton_iterations=trajectory.newton_iterations,
-                     state_names=np.array(names), method=np.array(trajectory.method))
-    csv_path = write_csv(stem.with_suffix(".csv"), ["t"] + names + [f"u{i + 1}" for i in range(ocp.m)],
-                         np.column_stack([trajectory.t, trajectory.z, rows]))
+            np.savez(
+                fh,
+                t=trajectory.t,
+                z=trajectory.z,
+                u=u,
+                phi_d=trajectory.phi_d(squeeze=False),
+                energy=trajectory.energy(),
+                newton_iterations=trajectory.newton_iterations,
+                state_names=np.array(names),
+                method=np.array(trajectory.method),
+            )
+    csv_path = write_csv(
+        stem.with_suffix(".csv"),
+        ["t"] + names + [f"u{i + 1}" for i in range(ocp.m)],
+        np.column_stack([trajectory.t, trajectory.z, rows]),
+    )
     return [npz, csv_path]
 
 
@@ -142,8 +173,10 @@ def check_output_folder(out) -> Path:
     missing) is writable. Raises GeomechInputError naming the folder."""
     out = Path(out).expanduser().resolve()
     if out == Path.cwd() or out in Path.cwd().parents:
-        raise GeomechInputError(f"output folder {str(out)!r} is the current folder or contains it; the run "
-                                "replaces its output folder: give a subfolder, e.g. geomech-out")
+        raise GeomechInputError(
+            f"output folder {str(out)!r} is the current folder or contains it; the run "
+            "replaces its output folder: give a subfolder, e.g. geomech-out"
+        )
     if out.exists() and not out.is_dir():
         raise GeomechInputError(f"output folder {str(out)!r} exists and is not a folder")
     if out.is_dir() and not os.access(out, os.W_OK | os.X_OK):
@@ -151,13 +184,15 @@ def check_output_folder(out) -> Path:
     try:
         out.parent.mkdir(parents=True, exist_ok=True)
     except OSError as error:
-        raise GeomechInputError(f"output folder {str(out)!r}: cannot create {str(out.parent)!r} "
-                                f"({error.strerror or error})") from None
+        raise GeomechInputError(
+            f"output folder {str(out)!r}: cannot create {str(out.parent)!r} ({error.strerror or error})"
+        ) from None
     try:  # the staging folder goes there: try it (a read-only file system passes os.access for root)
         os.rmdir(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".probe", dir=out.parent))
     except OSError as error:
-        raise GeomechInputError(f"output folder {str(out)!r}: cannot write into {str(out.parent)!r} "
-                                f"({error.strerror or error})") from None
+        raise GeomechInputError(
+            f"output folder {str(out)!r}: cannot write into {str(out.parent)!r} ({error.strerror or error})"
+        ) from None
     return out
 
 
@@ -169,8 +204,9 @@ def _signals_deferred():
         yield
         return
     pending = []
-    saved = {sig: signal.signal(sig, lambda signum, frame: pending.append(signum))
-             for sig in (signal.SIGINT, signal.SIGTERM)}
+    saved = {
+        sig: signal.signal(sig, lambda signum, frame: pending.append(signum)) for sig in (signal.SIGINT, signal.SIGTERM)
+    }
     try:
         yield
     finally:
@@ -214,11 +250,14 @@ class OutputFolder:
         self.command = command
         self.run_id = uuid.uuid4().hex[:16]
         try:
-            self.staging = Path(tempfile.mkdtemp(prefix=f".{self.path.name}.{self.run_id}.", suffix=".partial",
-                                                 dir=self.path.parent))
+            self.staging = Path(
+                tempfile.mkdtemp(prefix=f".{self.path.name}.{self.run_id}.", suffix=".partial", dir=self.path.parent)
+            )
         except OSError as error:
-            raise GeomechInputError(f"output folder {str(self.path)!r}: cannot write into {str(self.path.parent)!r} "
-                                    f"({error.strerror or error})") from None
+            raise GeomechInputError(
+                f"output folder {str(self.path)!r}: cannot write into {str(self.path.parent)!r} "
+                f"({error.strerror or error})"
+            ) from None
         self.published = False
 
     def __enter__(self):
@@ -232,8 +271,9 @@ class OutputFolder:
     def file(self, name: str) -> Path:
         """Where to write the file ``name`` of this run (inside the staging folder)."""
         if name not in OUTPUT_NAMES or name == MANIFEST:
-            raise GeomechInputError(f"{name!r} is not an output file name of geomech "
-                                    f"({', '.join(sorted(OUTPUT_NAMES - {MANIFEST}))})")
+            raise GeomechInputError(
+                f"{name!r} is not an output file name of geomech ({', '.join(sorted(OUTPUT_NAMES - {MANIFEST}))})"
+            )
         return self.staging / name
 
     def discard(self):
@@ -247,10 +287,14 @@ class OutputFolder:
 
         names = sorted(p.name for p in self.staging.iterdir() if p.name in OUTPUT_NAMES)
         manifest = {
-            "geomech": __version__, "command": self.command, "run_id": self.run_id,
+            "geomech": __version__,
+            "command": self.command,
+            "run_id": self.run_id,
             "finished": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
-            "files": {name: {"bytes": (self.staging / name).stat().st_size, "sha256": _sha256(self.staging / name)}
-                      for name in names},
+            "files": {
+                name: {"bytes": (self.staging / name).stat().st_size, "sha256": _sha256(self.staging / name)}
+                for name in names
+            },
         }
         write_json(self.staging / MANIFEST, manifest)
         out, aside = self.path, self.path.parent / f".{self.path.name}.{self.run_id}.old"
@@ -274,8 +318,11 @@ class OutputFolder:
         if os.path.isdir(aside):
             left = [entry for entry in os.listdir(aside) if not _is_geomech_file(entry)]
             if left:  # written into the folder by someone else during the swap: never deleted
-                warnings.warn(f"kept {str(aside)!r}: it holds {left}, which appeared in {str(out)!r} during the swap",
-                              GeomechWarning, stacklevel=2)
+                warnings.warn(
+                    f"kept {str(aside)!r}: it holds {left}, which appeared in {str(out)!r} during the swap",
+                    GeomechWarning,
+                    stacklevel=2,
+                )
             else:
                 shutil.rmtree(aside, ignore_errors=True)
         return [out / name for name in names] + [out / MANIFEST]

@@ -118,8 +118,12 @@ class Limits:
     def active(self, q=None, v=None, u=None, tol: float = 1e-6) -> list:
         """Descriptions of the bounds that the samples reach within ``tol`` (relative to
         ``max(1, |bound|)``)."""
-        return [b.describe() for b, x in self._samples(q, v, u)
-                if np.any(x <= b.lower + tol * max(1.0, abs(b.lower))) or np.any(x >= b.upper - tol * max(1.0, abs(b.upper)))]
+        return [
+            b.describe()
+            for b, x in self._samples(q, v, u)
+            if np.any(x <= b.lower + tol * max(1.0, abs(b.lower)))
+            or np.any(x >= b.upper - tol * max(1.0, abs(b.upper)))
+        ]
 
     def check_state(self, q, v, name: str):
         """Raise a GeomechInputError if the configuration ``q`` ``(nq,)`` or the velocity ``v``
@@ -132,7 +136,8 @@ class Limits:
                     raise GeomechInputError(
                         f"{name}: {b.name} has {kind} {x:.6g} {b.unit}, outside its bounds [{b.lower:.6g}, "
                         f"{b.upper:.6g}] {b.unit} ({b.source}); give a {name} inside them, or change the bound "
-                        f"(limits={{{b.name!r}: ...}})")
+                        f"(limits={{{b.name!r}: ...}})"
+                    )
 
 
 def _pair(value, owner):
@@ -188,8 +193,10 @@ def build_limits(robot, actuators, spec, m=None) -> Limits:
     if spec is None:
         explicit = [a.name for a in actuators if a.limit is not None]
         if explicit:
-            raise GeomechInputError(f"limits=None switches every bound off, but the actuators {explicit} have a "
-                                    "limit: remove it, or keep limits (the default)")
+            raise GeomechInputError(
+                f"limits=None switches every bound off, but the actuators {explicit} have a "
+                "limit: remove it, or keep limits (the default)"
+            )
         return Limits((), m, nv, nq)
     if isinstance(spec, str):
         if spec != "urdf":
@@ -201,8 +208,9 @@ def build_limits(robot, actuators, spec, m=None) -> Limits:
     by_actuator = {a.name: (i, a) for i, a in enumerate(actuators)}
     clash = sorted(set(joints) & set(by_actuator))
     if clash and any(name in spec for name in clash):
-        raise GeomechInputError(f"limits: {clash} name both a joint and an actuator; give the actuators other "
-                                "names (name=...)")
+        raise GeomechInputError(
+            f"limits: {clash} name both a joint and an actuator; give the actuators other names (name=...)"
+        )
     table = _model_bounds(robot)
     sources = {(name, kind): "URDF" for name, e in table.items() for kind in e if e[kind] is not None}
     control = {}
@@ -220,8 +228,10 @@ def build_limits(robot, actuators, spec, m=None) -> Limits:
                 sources[(name, "control")] = "limits"
             continue
         if name not in joints:
-            raise GeomechInputError(f"limits: {name!r} is neither a joint nor an actuator of '{robot.model.name}'; "
-                                    f"its joints are {sorted(joints)}, its actuators {sorted(by_actuator)}")
+            raise GeomechInputError(
+                f"limits: {name!r} is neither a joint nor an actuator of '{robot.model.name}'; "
+                f"its joints are {sorted(joints)}, its actuators {sorted(by_actuator)}"
+            )
         joint = joints[name]
         if value is None:
             table[name] = {"position": None, "velocity": None}
@@ -235,16 +245,21 @@ def build_limits(robot, actuators, spec, m=None) -> Limits:
             if value["position"] is not None and joint.kind not in ("prismatic", "revolute"):
                 raise GeomechInputError(
                     f"limits[{name!r}]: the joint is {joint.kind}, which has no position bounds (only revolute and "
-                    "prismatic joints do; a continuous joint is a circle)")
-            table[name]["position"] = None if value["position"] is None else \
-                _pair(value["position"], f"limits[{name!r}]['position']")
+                    "prismatic joints do; a continuous joint is a circle)"
+                )
+            table[name]["position"] = (
+                None if value["position"] is None else _pair(value["position"], f"limits[{name!r}]['position']")
+            )
             sources[(name, "position")] = "limits"
         if "velocity" in value:
             if value["velocity"] is not None and joint.nv != 1:
-                raise GeomechInputError(f"limits[{name!r}]: velocity bounds apply to one-degree-of-freedom joints; "
-                                        f"'{name}' is {joint.kind} (nv = {joint.nv})")
-            table[name]["velocity"] = None if value["velocity"] is None else \
-                _symmetric(value["velocity"], f"limits[{name!r}]['velocity']")
+                raise GeomechInputError(
+                    f"limits[{name!r}]: velocity bounds apply to one-degree-of-freedom joints; "
+                    f"'{name}' is {joint.kind} (nv = {joint.nv})"
+                )
+            table[name]["velocity"] = (
+                None if value["velocity"] is None else _symmetric(value["velocity"], f"limits[{name!r}]['velocity']")
+            )
             sources[(name, "velocity")] = "limits"
     bounds = []
     for i, a in enumerate(actuators):
@@ -254,11 +269,27 @@ def build_limits(robot, actuators, spec, m=None) -> Limits:
         j = joints[name]
         angular = j.kind != "prismatic"
         if entry["velocity"] is not None:
-            bounds.append(Bound("velocity", name, j.idx_v, *entry["velocity"], "rad/s" if angular else "m/s",
-                                sources[(name, "velocity")]))
+            bounds.append(
+                Bound(
+                    "velocity",
+                    name,
+                    j.idx_v,
+                    *entry["velocity"],
+                    "rad/s" if angular else "m/s",
+                    sources[(name, "velocity")],
+                )
+            )
         if entry["position"] is not None:
-            bounds.append(Bound("position", name, j.idx_q, *entry["position"], "rad" if angular else "m",
-                                sources[(name, "position")]))
+            bounds.append(
+                Bound(
+                    "position",
+                    name,
+                    j.idx_q,
+                    *entry["position"],
+                    "rad" if angular else "m",
+                    sources[(name, "position")],
+                )
+            )
     return Limits(bounds, m, nv, nq)
 
 
@@ -267,13 +298,14 @@ def limits_from_spec(value, where: str = "limits"):
     (no limits), or a table whose entries are ``[lower, upper]``, a number, ``"none"`` (that name's
     bounds removed) or, for a joint, a table with ``position`` and ``velocity`` (each of them a value
     or ``"none"``)."""
+
     def plain(entry, label):
         if isinstance(entry, str):
             if entry != "none":
-                raise GeomechInputError(f"{label}: must be [lower, upper], a number or \"none\", got {entry!r}")
+                raise GeomechInputError(f'{label}: must be [lower, upper], a number or "none", got {entry!r}')
             return None
         if isinstance(entry, bool) or not isinstance(entry, (int, float, list)):
-            raise GeomechInputError(f"{label}: must be [lower, upper], a number or \"none\", got {entry!r}")
+            raise GeomechInputError(f'{label}: must be [lower, upper], a number or "none", got {entry!r}')
         return entry
 
     if value == "urdf":
@@ -281,7 +313,7 @@ def limits_from_spec(value, where: str = "limits"):
     if value == "none":
         return None
     if not isinstance(value, Mapping):
-        raise GeomechInputError(f"{where}: must be \"urdf\", \"none\" or a table {{name = bounds}}, got {value!r}")
+        raise GeomechInputError(f'{where}: must be "urdf", "none" or a table {{name = bounds}}, got {value!r}')
     out = {}
     for name, entry in value.items():
         label = f"{where}.{name}"

@@ -88,6 +88,7 @@ def _ad(twist):
 
     def hat(a):
         return np.array([[0, -a[2], a[1]], [a[2], 0, -a[0]], [-a[1], a[0], 0]])
+
     return np.block([[hat(w), hat(v)], [np.zeros((3, 3)), hat(w)]])
 
 
@@ -102,7 +103,7 @@ def _candidates(robot):
     if root is not None and root.kind in ("free_flyer", "planar"):
         i0, iq = root.idx_v, root.idx_q
         if root.kind == "free_flyer":
-            p, R = q[iq:iq + 3], quaternion_matrix(q[iq + 3:iq + 7])
+            p, R = q[iq : iq + 3], quaternion_matrix(q[iq + 3 : iq + 7])
             rows = list(range(6))
         else:
             c, s = q[iq + 2], q[iq + 3]
@@ -111,23 +112,30 @@ def _candidates(robot):
             rows = [0, 1, 5]
         for a in range(3):
             e = ca.DM(np.eye(3)[a])
-            for kind, twist in (("translation", ca.vertcat(R.T @ e, ca.DM.zeros(3))),
-                                ("rotation", ca.vertcat(R.T @ ca.cross(e, p), R.T @ e))):
+            for kind, twist in (
+                ("translation", ca.vertcat(R.T @ e, ca.DM.zeros(3))),
+                ("rotation", ca.vertcat(R.T @ ca.cross(e, p), R.T @ e)),
+            ):
                 if root.kind == "planar" and ((kind == "translation" and a == 2) or (kind == "rotation" and a < 2)):
                     continue
                 xi = ca.SX.zeros(nv)
-                xi[i0:i0 + root.nv] = twist[rows]
-                out.append((f"{root.name}: world {kind} {'along' if kind == 'translation' else 'about'} "
-                            f"{axes[a]}", xi, np.zeros((nv, nv))))
+                xi[i0 : i0 + root.nv] = twist[rows]
+                out.append(
+                    (
+                        f"{root.name}: world {kind} {'along' if kind == 'translation' else 'about'} {axes[a]}",
+                        xi,
+                        np.zeros((nv, nv)),
+                    )
+                )
         for a, label in enumerate(("vx", "vy", "vz", "wx", "wy", "wz")):
             if a not in rows:
                 continue
             twist = np.zeros(6)
             twist[a] = 1.0
             xi = ca.SX.zeros(nv)
-            xi[i0:i0 + root.nv] = ca.DM(twist[rows])
+            xi[i0 : i0 + root.nv] = ca.DM(twist[rows])
             Lam = np.zeros((nv, nv))
-            Lam[i0:i0 + root.nv, i0:i0 + root.nv] = -_ad(twist)[np.ix_(rows, rows)]
+            Lam[i0 : i0 + root.nv, i0 : i0 + root.nv] = -_ad(twist)[np.ix_(rows, rows)]
             out.append((f"{root.name}: body {label}", xi, Lam))
     for j in joints:
         if j.nv == 1:
@@ -186,8 +194,11 @@ class _Linearizer:
         self.evaluate = ca.Function("X", [c, u, ys], [X, ca.jacobian(X, state), ca.gradient(E, state)])
         g_expr = system.manifold.g if system.manifold is not None else ca.SX.zeros(0, 1)
         fns = ca.Function("data", [robot.q], [robot.M, robot.V, d.A, d.rho, g_expr])
-        samples = system.manifold.samples[:4] if system.manifold is not None else \
-            [robot.random_configuration(np.random.default_rng(i)) for i in range(4)]
+        samples = (
+            system.manifold.samples[:4]
+            if system.manifold is not None
+            else [robot.random_configuration(np.random.default_rng(i)) for i in range(4)]
+        )
         Pi_fn = ca.Function("Pi", [robot.q], [d.Pi])
         Pi_p = chart.at(d.Pi)
         tau = ca.SX.sym("tau")
@@ -196,8 +207,11 @@ class _Linearizer:
             if not _is_symmetry(system, fns, ca.Function("xi", [robot.q], [xi]), Lam, samples):
                 continue
             xi_p = chart.at(xi)
-            moved = (chart.psi + tau * xi_p) if system.space.vector_space else \
-                system.space.integrate_expr(chart.psi, tau * xi_p)
+            moved = (
+                (chart.psi + tau * xi_p)
+                if system.space.vector_space
+                else system.space.integrate_expr(chart.psi, tau * xi_p)
+            )
             dPi = ca.substitute(ca.jtimes(ca.vec(Pi_fn(moved)), tau, ca.DM.ones(1)), tau, ca.DM.zeros(1))
             dPi = ca.reshape(dPi, k, robot.nv)
             field_ = ca.vertcat(chart.to_chart @ xi_p, dPi @ rho_p @ ys + Pi_p @ ca.DM(Lam) @ rho_p @ ys)
@@ -244,16 +258,28 @@ def linearize(system, q, y) -> Linearization:
     J_R = Q_R.T @ J @ Q_R
     conserved, conserved_eigenvalues = [], []
     ell = dE @ Q_R
-    if np.linalg.norm(ell) > SYMMETRY_TOLERANCE * max(1.0, np.abs(dE).max()) and \
-            np.abs(ell @ J_R).max() <= 1e-7 * np.linalg.norm(ell) * max(1.0, np.abs(J_R).max()):
+    if np.linalg.norm(ell) > SYMMETRY_TOLERANCE * max(1.0, np.abs(dE).max()) and np.abs(
+        ell @ J_R
+    ).max() <= 1e-7 * np.linalg.norm(ell) * max(1.0, np.abs(J_R).max()):
         _, _, Vl = np.linalg.svd(ell[None, :])
         Q_l = Vl[1:].T
         conserved_eigenvalues.append((ell @ J_R @ ell) / (ell @ ell))
         J_R = Q_l.T @ J_R @ Q_l
         conserved.append("energy")
-    return Linearization(J, np.linalg.eigvals(J), True, list(names), dict(zip(names, a.tolist())),
-                         np.linalg.eigvals(Q_S.T @ J @ Q_S), conserved, np.asarray(conserved_eigenvalues, complex),
-                         J_R, np.linalg.eigvals(J_R), labels, off)
+    return Linearization(
+        J,
+        np.linalg.eigvals(J),
+        True,
+        list(names),
+        dict(zip(names, a.tolist())),
+        np.linalg.eigvals(Q_S.T @ J @ Q_S),
+        conserved,
+        np.asarray(conserved_eigenvalues, complex),
+        J_R,
+        np.linalg.eigvals(J_R),
+        labels,
+        off,
+    )
 
 
 def _chart_labels(system):

@@ -90,8 +90,9 @@ class ConfigurationManifold:
         self._set_rows(names, g, T)
         rng = np.random.default_rng(0) if rng is None else rng
         start = self.space.neutral() if reference is None else robot.check_configuration(reference, "basis_reference")
-        self.reference = self._project_or_fail(start, "the reference configuration" if reference is not None
-                                               else "the neutral configuration")
+        self.reference = self._project_or_fail(
+            start, "the reference configuration" if reference is not None else "the neutral configuration"
+        )
         self.samples = self._samples_on_manifold(samples, rng)
         kept, dropped = [], []
         values = [self.differential(qs) for qs in self.samples]
@@ -99,17 +100,22 @@ class ConfigurationManifold:
             trial = kept + [i]
             (kept if any(_rank(D[trial, :]) == len(trial) for D in values) else dropped).append(i)
         if dropped:
-            message = (f"holonomic rows {[names[i] for i in dropped]} are dependent on the rows "
-                       f"{[names[i] for i in kept]} at every sampled configuration on N")
+            message = (
+                f"holonomic rows {[names[i] for i in dropped]} are dependent on the rows "
+                f"{[names[i] for i in kept]} at every sampled configuration on N"
+            )
             if on_redundant == "error":
                 raise ConstraintError(message + "; remove them (or pass on_redundant='warn' to drop them)")
             if on_redundant == "warn":
-                warnings.warn(message + "; keeping the independent rows and dropping these", GeomechWarning,
-                              stacklevel=4)
+                warnings.warn(
+                    message + "; keeping the independent rows and dropping these", GeomechWarning, stacklevel=4
+                )
             self._set_rows([names[i] for i in kept], ca.vertcat(*[g[i] for i in kept]), T)
         if self.h >= robot.nv:
-            raise ConstraintError(f"the {self.h} independent holonomic rows {self.names} leave no motion in an "
-                                  f"nv = {robot.nv} configuration space")
+            raise ConstraintError(
+                f"the {self.h} independent holonomic rows {self.names} leave no motion in an "
+                f"nv = {robot.nv} configuration space"
+            )
         self.independent, self.dependent = self._partition(self.reference)
         self.partitions = [(self.independent, self.dependent)]
         for qs in self.samples:
@@ -168,7 +174,8 @@ class ConfigurationManifold:
             raise ConstraintError(
                 f"g not satisfiable near {what} q = {np.round(q, 6).tolist()}: Gauss-Newton on the holonomic rows "
                 f"{self.names} stopped at |g| = {np.max(np.abs(r)):.3e}; check the rows (a wheel that cannot reach "
-                "the ground, two rows that contradict each other) or start from a configuration that satisfies them")
+                "the ground, two rows that contradict each other) or start from a configuration that satisfies them"
+            )
         return projected
 
     def _samples_on_manifold(self, samples, rng):
@@ -199,7 +206,8 @@ class ConfigurationManifold:
         if not ok:
             raise ConstraintError(
                 f"g not satisfiable near the given {name} = {np.round(q, 6).tolist()}: the holonomic rows {self.names} "
-                f"keep |g| = {np.max(np.abs(r)):.3e} after Gauss-Newton; give a configuration on N (or near it)")
+                f"keep |g| = {np.max(np.abs(r)):.3e} after Gauss-Newton; give a configuration on N (or near it)"
+            )
         distance = float(np.linalg.norm(self.space.difference(q, projected)))
         if distance > tol:
             worst = self.names[int(np.argmax(np.abs(self.residual(q))))]
@@ -207,10 +215,14 @@ class ConfigurationManifold:
                 f"{name} = {np.round(q, 6).tolist()} is {distance:.3e} (m, rad) from the configuration manifold "
                 f"N = {{g = 0}} (|g(q)| = {np.max(np.abs(self.residual(q))):.3e}, worst row {worst!r}), above the "
                 f"tolerance {tol:g}; give a configuration that satisfies the holonomic constraints, or project it "
-                "with system.project_configuration(q, tol=...)")
+                "with system.project_configuration(q, tol=...)"
+            )
         if distance > 1e-9:
-            warnings.warn(f"{name} is {distance:.2e} (m, rad) off N = {{g = 0}}; using its projection onto N",
-                          GeomechWarning, stacklevel=3)
+            warnings.warn(
+                f"{name} is {distance:.2e} (m, rad) off N = {{g = 0}}; using its projection onto N",
+                GeomechWarning,
+                stacklevel=3,
+            )
         return projected, distance
 
     # -- the partition ------------------------------------------------------------------
@@ -222,10 +234,12 @@ class ConfigurationManifold:
         _, R, pivots = scipy.linalg.qr(D, pivoting=True)
         diagonal = np.abs(np.diag(R))
         if diagonal.size < self.h or diagonal[-1] <= _RANK_TOLERANCE * max(1.0, diagonal[0]):
-            raise ConstraintError(f"the holonomic rows {self.names} have a rank-deficient differential at the "
-                                  f"reference configuration q = {np.round(q, 6).tolist()}: pass basis_reference=... "
-                                  "(a regular configuration on N)")
-        dependent = sorted(int(i) for i in pivots[:self.h])
+            raise ConstraintError(
+                f"the holonomic rows {self.names} have a rank-deficient differential at the "
+                f"reference configuration q = {np.round(q, 6).tolist()}: pass basis_reference=... "
+                "(a regular configuration on N)"
+            )
+        dependent = sorted(int(i) for i in pivots[: self.h])
         independent = [i for i in range(self.robot.nv) if i not in dependent]
         return independent, dependent
 
@@ -237,8 +251,11 @@ class ConfigurationManifold:
         return [names[i] for i in self.independent], [names[i] for i in self.dependent]
 
 
-_VELOCITY_SUFFIXES = {"planar": ("vx", "vy", "wz"), "spherical": ("wx", "wy", "wz"),
-                      "free_flyer": ("vx", "vy", "vz", "wx", "wy", "wz")}
+_VELOCITY_SUFFIXES = {
+    "planar": ("vx", "vy", "wz"),
+    "spherical": ("wx", "wy", "wz"),
+    "free_flyer": ("vx", "vy", "vz", "wx", "wy", "wz"),
+}
 
 
 class ManifoldChart:
@@ -303,8 +320,9 @@ class ManifoldChart:
         self.tangent_fn = ca.Function("dpsi", [c, u], [self.tangent], ["c", "u"], ["dpsi"])
         self.costate_fn = ca.Function("T", [c, u], [self.costate], ["c", "u"], ["T"])
         qs = ca.SX.sym("q", robot.nq)
-        self.coordinates_fn = ca.Function("chart_coordinates", [c, qs], [E_I.T @ space.difference_expr(c, qs)],
-                                          ["c", "q"], ["u"])
+        self.coordinates_fn = ca.Function(
+            "chart_coordinates", [c, qs], [E_I.T @ space.difference_expr(c, qs)], ["c", "q"], ["u"]
+        )
 
     @staticmethod
     def _split(dg, partitions):
@@ -321,8 +339,12 @@ class ManifoldChart:
         for j in range(1, len(blocks)):
             better = scores[j] > value
             best, value = ca.if_else(better, j, best), ca.if_else(better, scores[j], value)
-        E_I = sum((ca.if_else(best == j, 1, 0) * blocks[j][0] for j in range(len(blocks))), ca.SX.zeros(nv, nv - dg.shape[0]))
-        E_D = sum((ca.if_else(best == j, 1, 0) * blocks[j][1] for j in range(len(blocks))), ca.SX.zeros(nv, dg.shape[0]))
+        E_I = sum(
+            (ca.if_else(best == j, 1, 0) * blocks[j][0] for j in range(len(blocks))), ca.SX.zeros(nv, nv - dg.shape[0])
+        )
+        E_D = sum(
+            (ca.if_else(best == j, 1, 0) * blocks[j][1] for j in range(len(blocks))), ca.SX.zeros(nv, dg.shape[0])
+        )
         return E_I, E_D
 
     def at(self, expr_of_q):
@@ -357,6 +379,6 @@ def discrete_constraint_fn(system, iterations: int = CHART_ITERATIONS):
     for _ in range(iterations):
         x = step(x, q0, q1)
     m = chart.psi_fn(q0, x)
-    A = ca.Function("A", [system.robot.q], [system.distribution.A[system.h:, :]])
+    A = ca.Function("A", [system.robot.q], [system.distribution.A[system.h :, :]])
     phi = A(m) @ chart.tangent_fn(m, ca.DM.zeros(n)) @ (chart.coordinates_fn(m, q1) - chart.coordinates_fn(m, q0))
     return ca.Function("phi_d", [ca.vertcat(q0, q1)], [phi])

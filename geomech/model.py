@@ -115,16 +115,26 @@ class RobotModel:
         check_urdf(path, locked=set(lock) if isinstance(lock, dict) else ())
         try:
             with quiet_stderr() as printed:
-                model = pin.buildModelFromUrdf(str(path), root) if root is not None else pin.buildModelFromUrdf(str(path))
+                model = (
+                    pin.buildModelFromUrdf(str(path), root) if root is not None else pin.buildModelFromUrdf(str(path))
+                )
         except (ValueError, RuntimeError) as exc:
             lines = [line.strip() for line in str(exc).splitlines() if line.strip()]
-            reason = " ".join(line for line in printed + lines if not line.startswith("at line"))  # urdfdom's source lines
+            reason = " ".join(
+                line for line in printed + lines if not line.startswith("at line")
+            )  # urdfdom's source lines
             raise ModelFileError(f"could not parse URDF '{path}': {reason}") from None
         if printed:  # what urdfdom said of a file it still read: never dropped silently
-            warnings.warn(f"Pinocchio's URDF parser, reading '{path}': {' '.join(printed)}", GeomechWarning,
-                          stacklevel=2)
-        geometry = {"root_joint": root, "package_dirs": _package_dirs(package_dirs), "full_model": model,
-                    "locked": [], "lock_q": None}
+            warnings.warn(
+                f"Pinocchio's URDF parser, reading '{path}': {' '.join(printed)}", GeomechWarning, stacklevel=2
+            )
+        geometry = {
+            "root_joint": root,
+            "package_dirs": _package_dirs(package_dirs),
+            "full_model": model,
+            "locked": [],
+            "lock_q": None,
+        }
         if lock:
             model, geometry["locked"], geometry["lock_q"] = _reduce(model, lock)
         return cls(model, urdf_path=path, gravity=gravity, geometry=geometry)
@@ -135,7 +145,7 @@ class RobotModel:
         for i, joint in enumerate(self.joints, start=1):
             parent = placements[self.model.parents[i]]
             Rj, pj = _se3(self.model.jointPlacements[i])
-            Rm, pm = joint.placement(q[joint.idx_q:joint.idx_q + joint.nq])
+            Rm, pm = joint.placement(q[joint.idx_q : joint.idx_q + joint.nq])
             R_local = Rj @ Rm
             p_local = pj + Rj @ pm
             placements.append(_Placement(parent.R @ R_local, parent.p + parent.R @ p_local))
@@ -150,7 +160,7 @@ class RobotModel:
             local = [None]
             for i, joint in enumerate(self.joints, start=1):
                 Rj, pj = (ca.sparsify(v) for v in _se3(self.model.jointPlacements[i]))
-                Rm, pm = joint.placement(self.q[joint.idx_q:joint.idx_q + joint.nq])
+                Rm, pm = joint.placement(self.q[joint.idx_q : joint.idx_q + joint.nq])
                 R, p = ca.sparsify(Rj @ Rm), ca.sparsify(pj + Rj @ pm)
                 local.append((R, p, _motion_transform(R, p)))
             self._local_cache = local
@@ -170,8 +180,9 @@ class RobotModel:
         """
         model, n = self.model, self.nv
         local = self._local()
-        composite = [ca.SX(6, 6)] + [ca.SX(ca.sparsify(ca.DM(_spatial_inertia(model.inertias[i]))))
-                                     for i in range(1, model.njoints)]
+        composite = [ca.SX(6, 6)] + [
+            ca.SX(ca.sparsify(ca.DM(_spatial_inertia(model.inertias[i])))) for i in range(1, model.njoints)
+        ]
         T_t = [None] + [local[i][2].T for i in range(1, model.njoints)]
         S_t = [None] + [ca.sparsify(ca.DM(joint.motion_subspace())).T for joint in self.joints]
         for i in range(model.njoints - 1, 0, -1):
@@ -185,9 +196,10 @@ class RobotModel:
         for i in range(model.njoints - 1, 0, -1):
             children = [c for c in range(i + 1, model.njoints) if model.parents[c] == i]
             G[i] = ca.horzcat(composite[i] @ S_t[i].T, *[T_t[c] @ G[c] for c in children])
-            columns[i] = list(range(model.joints[i].idx_v, model.joints[i].idx_v + model.joints[i].nv)) \
-                + [col for c in children for col in columns[c]]
-            ci = columns[i][:model.joints[i].nv]
+            columns[i] = list(range(model.joints[i].idx_v, model.joints[i].idx_v + model.joints[i].nv)) + [
+                col for c in children for col in columns[c]
+            ]
+            ci = columns[i][: model.joints[i].nv]
             block = S_t[i] @ G[i]
             M[ci, columns[i]] = block
             M[columns[i], ci] = block.T
@@ -214,8 +226,7 @@ class RobotModel:
             m = inertia.mass
             Cx = skew(X.p + X.R @ ca.DM(np.asarray(inertia.lever)))
             I_c = X.R @ ca.DM(np.asarray(inertia.inertia)) @ X.R.T
-            composite[i] = ca.vertcat(ca.horzcat(m * ca.SX.eye(3), -m * Cx),
-                                      ca.horzcat(m * Cx, I_c - m * (Cx @ Cx)))
+            composite[i] = ca.vertcat(ca.horzcat(m * ca.SX.eye(3), -m * Cx), ca.horzcat(m * Cx, I_c - m * (Cx @ Cx)))
         for i in range(model.njoints - 1, 0, -1):
             if model.parents[i] > 0:
                 composite[model.parents[i]] += composite[i]
@@ -226,7 +237,9 @@ class RobotModel:
             while i > 0:
                 support.append(i)
                 i = model.parents[i]
-            rows = [r for i in support for r in range(model.joints[i].idx_v, model.joints[i].idx_v + model.joints[i].nv)]
+            rows = [
+                r for i in support for r in range(model.joints[i].idx_v, model.joints[i].idx_v + model.joints[i].nv)
+            ]
             block = ca.horzcat(*[twists[i] for i in support]).T @ (composite[j] @ twists[j])
             M[rows, cj] = block
             M[cj, rows] = block.T
@@ -251,7 +264,7 @@ class RobotModel:
         for i, joint in enumerate(self.joints, start=1):
             S = ca.sparsify(ca.DM(joint.motion_subspace()))
             T, parent = local[i][2], model.parents[i]
-            vj, aj = S @ v[joint.idx_v:joint.idx_v + joint.nv], S @ a[joint.idx_v:joint.idx_v + joint.nv]
+            vj, aj = S @ v[joint.idx_v : joint.idx_v + joint.nv], S @ a[joint.idx_v : joint.idx_v + joint.nv]
             vi = T @ velocity[parent] + vj
             ai = T @ acceleration[parent] + aj + _motion_cross(vi) @ vj
             inertia = ca.sparsify(ca.DM(_spatial_inertia(model.inertias[i])))
@@ -326,7 +339,9 @@ class RobotModel:
         i = f.parentJoint
         while i > 0:
             joint = self.model.joints[i]
-            J[:, joint.idx_v:joint.idx_v + joint.nv] = to_frame @ ca.sparsify(ca.DM(self.joints[i - 1].motion_subspace()))
+            J[:, joint.idx_v : joint.idx_v + joint.nv] = to_frame @ ca.sparsify(
+                ca.DM(self.joints[i - 1].motion_subspace())
+            )
             to_frame = to_frame @ local[i][2]
             i = self.model.parents[i]
         if reference == "local":
@@ -394,8 +409,11 @@ class RobotModel:
             geom = visual_geometry(full, self.urdf_path, dirs)
         else:
             with quiet_stderr():  # its complaints were said when the model was loaded
-                geom = pin.buildGeomFromUrdf(full, str(self.urdf_path), kind, None, dirs) if dirs \
+                geom = (
+                    pin.buildGeomFromUrdf(full, str(self.urdf_path), kind, None, dirs)
+                    if dirs
                     else pin.buildGeomFromUrdf(full, str(self.urdf_path), kind)
+                )
         if g.get("locked"):
             _, geom = pin.buildReducedModel(full, geom, g["locked"], g["lock_q"])
         return geom
@@ -445,13 +463,15 @@ def _root_joint(root):
         return None
     if isinstance(root, str):
         if root not in _ROOTS:
-            raise GeomechInputError(f"root_joint must be None, one of {sorted(_ROOTS)} or a Pinocchio joint "
-                                    f"model, got {root!r}")
+            raise GeomechInputError(
+                f"root_joint must be None, one of {sorted(_ROOTS)} or a Pinocchio joint model, got {root!r}"
+            )
         return _ROOTS[root]()
     if type(root).__name__.startswith("JointModel"):
         return root
-    raise GeomechInputError(f"root_joint must be None, one of {sorted(_ROOTS)} or a Pinocchio joint model, "
-                            f"got {root!r}")
+    raise GeomechInputError(
+        f"root_joint must be None, one of {sorted(_ROOTS)} or a Pinocchio joint model, got {root!r}"
+    )
 
 
 def _package_dirs(package_dirs):
@@ -485,9 +505,11 @@ def _reduce(model, lock):
         joint = space.joints[jid - 1]
         values = np.atleast_1d(np.asarray(value, dtype=float)) if not isinstance(value, (str, bool)) else None
         if values is None or values.shape != (joint.nv,) or not np.all(np.isfinite(values)):
-            raise GeomechInputError(f"lock[{name!r}] must be {joint.nv} finite number(s) (the coordinates of a "
-                                    f"{joint.kind} joint), got {value!r}")
-        q[joint.idx_q:joint.idx_q + joint.nq] = joint.from_coordinates(values)
+            raise GeomechInputError(
+                f"lock[{name!r}] must be {joint.nv} finite number(s) (the coordinates of a "
+                f"{joint.kind} joint), got {value!r}"
+            )
+        q[joint.idx_q : joint.idx_q + joint.nq] = joint.from_coordinates(values)
         ids.append(jid)
     reduced = pin.buildReducedModel(model, sorted(ids), q)
     return reduced, sorted(ids), q
@@ -495,8 +517,9 @@ def _reduce(model, lock):
 
 def link_label(model: pin.Model, joint: int) -> str:
     """``link NAME (joint 'NAME')``: the link(s) that joint ``joint`` of ``model`` carries."""
-    links = [f.name for f in model.frames if f.parentJoint == joint and f.type == pin.FrameType.BODY] \
-        or [model.names[joint]]
+    links = [f.name for f in model.frames if f.parentJoint == joint and f.type == pin.FrameType.BODY] or [
+        model.names[joint]
+    ]
     return f"link {'/'.join(links)} (joint '{model.names[joint]}')"
 
 
@@ -523,8 +546,10 @@ def check_inertias(model: pin.Model):
         I = np.asarray(inertia.inertia, dtype=float)
         where = link_label(model, i)
         if not np.isfinite(m) or m < 0 or not np.all(np.isfinite(I)):
-            raise GeomechInputError(f"{where} has mass {m!r} and inertia {I.tolist()}: the mass must be a "
-                                    "finite number >= 0 and the inertia finite; fix the URDF's <inertial>")
+            raise GeomechInputError(
+                f"{where} has mass {m!r} and inertia {I.tolist()}: the mass must be a "
+                "finite number >= 0 and the inertia finite; fix the URDF's <inertial>"
+            )
         if m == 0 and not np.any(I):
             continue
         eig = np.linalg.eigvalsh(0.5 * (I + I.T))
@@ -533,4 +558,5 @@ def check_inertias(model: pin.Model):
             raise GeomechInputError(
                 f"{where} has a rotational inertia with principal moments {eig.tolist()}, which no rigid "
                 "body has (they must be >= 0 and satisfy the triangle inequality I1 <= I2 + I3); fix the "
-                "URDF's <inertia>")
+                "URDF's <inertia>"
+            )

@@ -75,27 +75,39 @@ def chaplygin_sleigh(m: float = 1.0, J: float = 1.0, a: float = 0.0, basis="pape
         _set_inertia(model, "root_joint", m, [a, 0.0, 0.0], np.diag([J / 2, J / 2, J]))
         robot = RobotModel(model, urdf_path=robot.urdf_path, geometry=robot._geometry)
         if basis == "paper":
+
             def basis(q):
                 return ca.DM([[0, 1 / m], [0, 0], [1 / J, 0]])
+
         return NonholonomicSystem(
-            robot, [KnifeEdge("blade", axis="-y", name="knife_edge")], basis,
-            name="chaplygin_sleigh_se2", coordinate_names=["x", "y", "cos_theta", "sin_theta"],
-            velocity_names=["z1", "z2"], trail_frame="blade")
+            robot,
+            [KnifeEdge("blade", axis="-y", name="knife_edge")],
+            basis,
+            name="chaplygin_sleigh_se2",
+            coordinate_names=["x", "y", "cos_theta", "sin_theta"],
+            velocity_names=["z1", "z2"],
+            trail_frame="blade",
+        )
     robot = RobotModel.from_urdf(model_path("chaplygin_sleigh.urdf"))
     model = robot.model
     # a flat body: J about the vertical, J / 2 about the horizontal axes (only J enters the dynamics)
     _set_inertia(model, "theta", m, [a, 0.0, 0.0], np.diag([J / 2, J / 2, J]))
     robot = RobotModel(model, urdf_path=robot.urdf_path)
     if basis == "paper":
+
         def basis(q):
             th = q[2]
-            return ca.vertcat(ca.horzcat(0, ca.cos(th) / m),
-                              ca.horzcat(0, ca.sin(th) / m),
-                              ca.horzcat(1 / J, 0))
+            return ca.vertcat(ca.horzcat(0, ca.cos(th) / m), ca.horzcat(0, ca.sin(th) / m), ca.horzcat(1 / J, 0))
+
     return NonholonomicSystem(
-        robot, [KnifeEdge("blade", axis="-y", name="knife_edge")], basis,
-        name="chaplygin_sleigh", coordinate_names=["x", "y", "theta"],
-        velocity_names=["z1", "z2"], trail_frame="blade")
+        robot,
+        [KnifeEdge("blade", axis="-y", name="knife_edge")],
+        basis,
+        name="chaplygin_sleigh",
+        coordinate_names=["x", "y", "theta"],
+        velocity_names=["z1", "z2"],
+        trail_frame="blade",
+    )
 
 
 def rolling_disk(m: float = 1.0, r: float = 0.5, basis="natural") -> NonholonomicSystem:
@@ -117,20 +129,34 @@ def rolling_disk(m: float = 1.0, r: float = 0.5, basis="natural") -> Nonholonomi
     _set_inertia(model, "roll", m, [0.0, 0.0, 0.0], np.diag([m * r**2 / 4, m * r**2 / 2, m * r**2 / 4]))
     robot = RobotModel(model, urdf_path=robot.urdf_path)
     if basis == "natural":
+
         def basis(q):
             phi = q[2]
-            return ca.vertcat(ca.horzcat(0, r * ca.cos(phi)),
-                              ca.horzcat(0, r * ca.sin(phi)),
-                              ca.horzcat(1, 0),
-                              ca.horzcat(0, 1))
+            return ca.vertcat(
+                ca.horzcat(0, r * ca.cos(phi)), ca.horzcat(0, r * ca.sin(phi)), ca.horzcat(1, 0), ca.horzcat(0, 1)
+            )
+
     return NonholonomicSystem(
-        robot, [RollingWheel("wheel", radius=r, axle="y")], basis,
-        name="rolling_disk", coordinate_names=["x", "y", "phi", "psi"],
-        velocity_names=["phidot", "psidot"], trail_frame="wheel")
+        robot,
+        [RollingWheel("wheel", radius=r, axle="y")],
+        basis,
+        name="rolling_disk",
+        coordinate_names=["x", "y", "phi", "psi"],
+        velocity_names=["phidot", "psidot"],
+        trail_frame="wheel",
+    )
 
 
-def diff_drive(base_mass: float = 10.0, wheel_mass: float = 1.0, radius: float = 0.1, track: float = 0.4,
-               basis="closed-form", *, frames=None, **options) -> NonholonomicSystem:
+def diff_drive(
+    base_mass: float = 10.0,
+    wheel_mass: float = 1.0,
+    radius: float = 0.1,
+    track: float = 0.4,
+    basis="closed-form",
+    *,
+    frames=None,
+    **options,
+) -> NonholonomicSystem:
     """A two-wheel differential-drive cart from ``models/diff_drive.urdf``, as published robot
     descriptions are written: ``continuous`` wheels and a planar root joint.
 
@@ -169,17 +195,25 @@ def diff_drive(base_mass: float = 10.0, wheel_mass: float = 1.0, radius: float =
         model.addFrame(pin.Frame(str(name), root, base_frame, placement, pin.FrameType.OP_FRAME))
     robot = RobotModel(model, urdf_path=robot.urdf_path, geometry=robot._geometry)
     if basis == "closed-form":
+
         def basis(q):
             return ca.DM([[1, 0], [0, 0], [0, 1], [1 / r, -b / r], [1 / r, b / r]])
+
     options = {"name": "diff_drive", **options}
     return NonholonomicSystem(
-        robot, [RollingWheel("left_wheel", radius=r), RollingWheel("right_wheel", radius=r)], basis,
-        velocity_names=["v", "w"], trail_frame="base_link",
-        on_redundant="drop", **options)  # the two wheels' sideways rows are one row (see the docstring)
+        robot,
+        [RollingWheel("left_wheel", radius=r), RollingWheel("right_wheel", radius=r)],
+        basis,
+        velocity_names=["v", "w"],
+        trail_frame="base_link",
+        on_redundant="drop",
+        **options,
+    )  # the two wheels' sideways rows are one row (see the docstring)
 
 
-def suslov(inertia=((1.0, 0.0, 0.0), (0.0, 2.0, 0.0), (0.0, 0.0, 3.0)), e=(0.0, 0.0, 1.0),
-           basis="orthonormal") -> NonholonomicSystem:
+def suslov(
+    inertia=((1.0, 0.0, 0.0), (0.0, 2.0, 0.0), (0.0, 0.0, 3.0)), e=(0.0, 0.0, 1.0), basis="orthonormal"
+) -> NonholonomicSystem:
     """Suslov's problem: a rigid body turning about a fixed point (a spherical joint, ``Q =
     SO(3)``, ``q`` a unit quaternion, ``v = omega`` the body angular velocity) with the
     nonholonomic constraint ``<omega, e> = 0``, ``e`` a unit vector fixed in the body. No
@@ -207,9 +241,17 @@ def suslov(inertia=((1.0, 0.0, 0.0), (0.0, 2.0, 0.0), (0.0, 0.0, 3.0)), e=(0.0, 
     if abs(e[2]) > 1 - 1e-12:
         complement = np.array([[1.0, 0.0], [0.0, 1.0], [0.0, 0.0]])
     if basis == "orthonormal":
+
         def basis(q):
             return ca.DM(complement)
+
     constraint = LinearConstraint(lambda q: ca.DM(e).T, name="suslov")
-    return NonholonomicSystem(robot, [constraint], basis, name="suslov",
-                              coordinate_names=["qx", "qy", "qz", "qw"], velocity_names=["omega_1", "omega_2"],
-                              trail_frame=None)
+    return NonholonomicSystem(
+        robot,
+        [constraint],
+        basis,
+        name="suslov",
+        coordinate_names=["qx", "qy", "qz", "qw"],
+        velocity_names=["omega_1", "omega_2"],
+        trail_frame=None,
+    )

@@ -85,8 +85,7 @@ from .io import OutputFolder, state_names, tangent_names, write_csv, write_with
 from .shooting import BoundaryValueProblem, ShootingResult, shoot
 from .shooting.tolerances import check_tolerance
 
-__all__ = ["load_problem", "read_toml", "configuration", "urdf_system", "solve_problem", "summary", "MODELS",
-           "ROOTS"]
+__all__ = ["load_problem", "read_toml", "configuration", "urdf_system", "solve_problem", "summary", "MODELS", "ROOTS"]
 
 #: model name -> (builder, allowed parameters)
 MODELS = {
@@ -97,8 +96,11 @@ MODELS = {
 #: root joints a URDF model may be given (``root`` in a problem file, ``--root`` of simulate)
 ROOTS = ("planar", "free-flyer")
 _URDF_FIELDS = ("root", "package_dirs", "lock", "constraint", "actuator", "limits")
-_TOP_LEVEL = ("model", "parameters", "urdf") + _URDF_FIELDS + ("start", "goal", "T", "method", "h", "segments",
-                                                                  "tol", "max_iter", "free", "p0", "weights", "solver")
+_TOP_LEVEL = (
+    ("model", "parameters", "urdf")
+    + _URDF_FIELDS
+    + ("start", "goal", "T", "method", "h", "segments", "tol", "max_iter", "free", "p0", "weights", "solver")
+)
 _PI_NUMBER = re.compile(r"^\s*([+-]?)\s*(\d+(?:\.\d*)?(?:[eE][+-]?\d+)?)?\s*\*?\s*pi\s*(?:/\s*(\d+(?:\.\d*)?))?\s*$")
 
 
@@ -120,7 +122,7 @@ def _number(value, field):
                 _fail(field, f"divides by zero: {value!r}")
             x = (float(factor) if factor else 1.0) * math.pi / (float(divisor) if divisor else 1.0)
             return -x if sign == "-" else x
-    _fail(field, f"must be a number (or a multiple of pi such as \"pi/2\"), got {value!r}")
+    _fail(field, f'must be a number (or a multiple of pi such as "pi/2"), got {value!r}')
 
 
 def _finite(value, field, positive=False):
@@ -144,8 +146,7 @@ def _integer(value, field, low=1):
 def _method(value, field="method"):
     """The name of a registered integrator: :mod:`geomech.integrators` owns the names and the message."""
     if not isinstance(value, str):
-        _fail(field, f"must be the name of an integration method ({', '.join(integrators.available())}), "
-                     f"got {value!r}")
+        _fail(field, f"must be the name of an integration method ({', '.join(integrators.available())}), got {value!r}")
     try:
         return integrators.get(value).name
     except GeomechInputError as error:
@@ -187,8 +188,9 @@ def constraints(entries, field):
         _fail(field, f"cannot read the constraint tables: {error}")
 
 
-def urdf_system(urdf, entries, field="constraint", *, root=None, package_dirs=None, lock=None, actuators=None,
-                limits="default"):
+def urdf_system(
+    urdf, entries, field="constraint", *, root=None, package_dirs=None, lock=None, actuators=None, limits="default"
+):
     """A :class:`~geomech.system.NonholonomicSystem` from a URDF file and ``[[constraint]]``
     tables ``entries`` (and, optionally, actuators and limits as :class:`NonholonomicSystem`
     takes them). Errors are GeomechInputError: about the tables they start with ``field``, about
@@ -197,18 +199,28 @@ def urdf_system(urdf, entries, field="constraint", *, root=None, package_dirs=No
 
     found = constraints(entries, field)
     try:
-        return NonholonomicSystem.from_urdf(Path(urdf), found, root_joint=root,
-                                            package_dirs=[str(d) for d in package_dirs] if package_dirs else None,
-                                            lock=dict(lock) if lock else None, actuators=actuators, limits=limits)
+        return NonholonomicSystem.from_urdf(
+            Path(urdf),
+            found,
+            root_joint=root,
+            package_dirs=[str(d) for d in package_dirs] if package_dirs else None,
+            lock=dict(lock) if lock else None,
+            actuators=actuators,
+            limits=limits,
+        )
     except (ModelFileError, UnsupportedJointError) as error:  # the URDF itself
         _fail("urdf", error)
     except GeomechInputError as error:
         message = str(error)
         for prefix, name in (("root_joint", "root"), ("package_dirs", "package_dirs"), ("lock", "lock")):
             if message.startswith(prefix):  # the option's own message: under the problem file's name
-                raise GeomechInputError(name + message[len(prefix):]) from None
-        for prefix, name in (("limits", "limits"), ("JointTorque", "actuator"), ("FrameForce", "actuator"),
-                             ("actuators", "actuator")):
+                raise GeomechInputError(name + message[len(prefix) :]) from None
+        for prefix, name in (
+            ("limits", "limits"),
+            ("JointTorque", "actuator"),
+            ("FrameForce", "actuator"),
+            ("actuators", "actuator"),
+        ):
             if message.startswith(prefix):  # an actuator or a limit that does not fit the model
                 _fail(name, message)
         _fail(f"{field} (on {Path(urdf).name})", error)  # the constraints do not fit the model (a frame, a rank)
@@ -230,8 +242,9 @@ def _point(table, ocp, field):
         _fail(field, "give the velocity exactly once: y (adapted coordinates) or qdot")
     if not isinstance(table["q"], list):
         _fail(f"{field}.q", f"must be a list of numbers ({', '.join(system.coordinate_names)}), got {table['q']!r}")
-    point = {"q": configuration(system, [_finite(v, f"{field}.q[{i}]") for i, v in enumerate(table["q"])],
-                                f"{field}.q")}
+    point = {
+        "q": configuration(system, [_finite(v, f"{field}.q[{i}]") for i, v in enumerate(table["q"])], f"{field}.q")
+    }
     if "y" in table:
         point["y"] = _vector(table["y"], system.k, f"{field}.y", system.velocity_names)
     else:
@@ -259,10 +272,10 @@ def read_toml(path, field, what) -> dict:
 def _builtin_model(data):
     """The system of ``model = NAME`` and its ``[parameters]``."""
     if "model" not in data:
-        _fail("model", f"missing; one of {', '.join(repr(m) for m in MODELS)}, or urdf = \"PATH.urdf\"")
+        _fail("model", f'missing; one of {", ".join(repr(m) for m in MODELS)}, or urdf = "PATH.urdf"')
     for field in _URDF_FIELDS:
         if field in data:
-            _fail(field, "only with urdf = \"PATH.urdf\"; a built-in model brings its own")
+            _fail(field, 'only with urdf = "PATH.urdf"; a built-in model brings its own')
     name = data["model"]
     if not isinstance(name, str) or name not in MODELS:
         _fail("model", f"must be one of {', '.join(repr(m) for m in MODELS)}, got {name!r}")
@@ -310,18 +323,32 @@ def _urdf_model(data, folder: Path):
     values = {}
     for joint, value in lock.items():
         field = f"lock.{joint}"
-        values[joint] = ([_finite(v, f"{field}[{i}]") for i, v in enumerate(value)] if isinstance(value, list)
-                         else _finite(value, field))
+        values[joint] = (
+            [_finite(v, f"{field}[{i}]") for i, v in enumerate(value)]
+            if isinstance(value, list)
+            else _finite(value, field)
+        )
     if "constraint" not in data:
-        _fail("constraint", "missing: a URDF model needs [[constraint]] tables (type = 'knife_edge' | 'rolling' | "
-                            "'skid_steer'), or constraint = [] for none")
+        _fail(
+            "constraint",
+            "missing: a URDF model needs [[constraint]] tables (type = 'knife_edge' | 'rolling' | "
+            "'skid_steer'), or constraint = [] for none",
+        )
     from .actuators import actuators_from_spec
     from .limits import limits_from_spec
 
     actuators = actuators_from_spec(data["actuator"], "actuator") if "actuator" in data else None
     limits = limits_from_spec(data["limits"], "limits") if "limits" in data else "default"
-    return urdf_system(urdf_path, data["constraint"], "constraint", root=root, package_dirs=package_dirs,
-                       lock=values, actuators=actuators, limits=limits)
+    return urdf_system(
+        urdf_path,
+        data["constraint"],
+        "constraint",
+        root=root,
+        package_dirs=package_dirs,
+        lock=values,
+        actuators=actuators,
+        limits=limits,
+    )
 
 
 def load_problem(path) -> tuple[BoundaryValueProblem, dict]:
@@ -382,14 +409,17 @@ def load_problem(path) -> tuple[BoundaryValueProblem, dict]:
         if p0 == "direct":
             options["p0"] = "direct"
         elif isinstance(p0, list):
-            options["p0"] = _vector(p0, ocp.N, "p0", [f"mu{i + 1}" for i in range(ocp.nv)]
-                                    + [f"p_{v}" for v in ocp.system.velocity_names])
+            options["p0"] = _vector(
+                p0, ocp.N, "p0", [f"mu{i + 1}" for i in range(ocp.nv)] + [f"p_{v}" for v in ocp.system.velocity_names]
+            )
         else:
-            _fail("p0", f"must be \"direct\" (costates from a coarse direct solve) or a list of N = {ocp.N} "
-                        f"numbers, got {p0!r}")
+            _fail(
+                "p0",
+                f'must be "direct" (costates from a coarse direct solve) or a list of N = {ocp.N} numbers, got {p0!r}',
+            )
     free = data.get("free", [])
     if not (free == "all but the base" or (isinstance(free, list) and all(isinstance(f, str) for f in free))):
-        _fail("free", f"must be \"all but the base\" or a list of joint names, got {free!r}")
+        _fail("free", f'must be "all but the base" or a list of joint names, got {free!r}')
     try:
         bvp = BoundaryValueProblem(ocp, start, goal, T, free=free)
     except GeomechInputError as error:  # qdot not in D, a degenerate basis: the point is named
@@ -404,6 +434,7 @@ def load_problem(path) -> tuple[BoundaryValueProblem, dict]:
 
 
 # -- solving and writing ----------------------------------------------------------------------
+
 
 def _figure(result: ShootingResult, path: Path):
     """The path in the plane ``(q_1, q_2)`` beside ``u(t)``, ``q(t)`` and ``y(t)`` (matplotlib's
@@ -479,15 +510,35 @@ def solve_problem(path, out_dir, replay: bool = True) -> ShootingResult:
         u = result.u
         coordinates, velocities, costates = state_names(system)
         costates = costates if traj.z.shape[1] > system.nq + system.k else []  # the direct method has none
-        arrays = dict(t=traj.t, z=traj.z, q=traj.q, y=traj.y, p_q=traj.p_q, p_y=traj.p_y, u=u, t_u=result.t_u,
-                      p0=result.p0, cost=result.cost, residual=result.residual, success=result.success,
-                      solver=result.solver, method=result.method, h=result.h, segments=getattr(result, "segments", 1),
-                      max_bound_violation=result.max_bound_violation, start=bvp.start, goal=bvp.goal, T=bvp.T)
+        arrays = dict(
+            t=traj.t,
+            z=traj.z,
+            q=traj.q,
+            y=traj.y,
+            p_q=traj.p_q,
+            p_y=traj.p_y,
+            u=u,
+            t_u=result.t_u,
+            p0=result.p0,
+            cost=result.cost,
+            residual=result.residual,
+            success=result.success,
+            solver=result.solver,
+            method=result.method,
+            h=result.h,
+            segments=getattr(result, "segments", 1),
+            max_bound_violation=result.max_bound_violation,
+            start=bvp.start,
+            goal=bvp.goal,
+            T=bvp.T,
+        )
         write_with(folder.file("trajectory.npz"), lambda f: np.savez(f, **arrays))
-        write_csv(folder.file("trajectory.csv"), ["t"] + coordinates + velocities + costates,
-                  np.column_stack([traj.t, traj.z]))
-        write_csv(folder.file("control.csv"), ["t"] + list(system.input_names),
-                  np.column_stack([result.t_u, u]))
+        write_csv(
+            folder.file("trajectory.csv"),
+            ["t"] + coordinates + velocities + costates,
+            np.column_stack([traj.t, traj.z]),
+        )
+        write_csv(folder.file("control.csv"), ["t"] + list(system.input_names), np.column_stack([result.t_u, u]))
         _figure(result, folder.file("solution.png"))
         if replay:
             from .viz import replay_html
@@ -511,12 +562,18 @@ def summary(result: ShootingResult) -> str:
     lines = [
         f"{system.name}: (q, y) {fmt(bvp.start[:n])}, {fmt(bvp.start[n:])} -> {fmt(bvp.goal[:n])}, "
         f"{fmt(bvp.goal[n:])} in T = {bvp.T:g}",
-        (f"shooting: {result.method}, h = {result.h:g}, {result.segments} segment(s)" if result.solver == "shooting"
-         else f"direct method: {result.method}, h = {result.h:g}"),
+        (
+            f"shooting: {result.method}, h = {result.h:g}, {result.segments} segment(s)"
+            if result.solver == "shooting"
+            else f"direct method: {result.method}, h = {result.h:g}"
+        ),
         result.message,
-        (f"iterations {result.iterations} ({result.perturbations} perturbations, "
-         f"{result.continuation_steps} continuation solves), {result.evaluations} flows, {result.seconds:.2f} s"
-         if result.solver == "shooting" else f"IPOPT iterations {result.iterations}, {result.seconds:.2f} s"),
+        (
+            f"iterations {result.iterations} ({result.perturbations} perturbations, "
+            f"{result.continuation_steps} continuation solves), {result.evaluations} flows, {result.seconds:.2f} s"
+            if result.solver == "shooting"
+            else f"IPOPT iterations {result.iterations}, {result.seconds:.2f} s"
+        ),
         f"residual |r|_inf = {result.residual:.3e}",
         f"p0 = (p_q, p_y)(0) = {fmt(result.p0)}",
     ]
@@ -524,11 +581,15 @@ def summary(result: ShootingResult) -> str:
         metrics = result.trajectory.metrics()
         lines.append(f"cost int C dt = {result.cost:.10g}")
         balance = "H - H0" if result.solver == "shooting" else "E - E0 - work"
-        lines.append(f"max |u| = {np.abs(result.u).max():.6g}, max |phi_d| = {metrics['max_abs_phi_d']:.3e}, "
-                     f"max |{balance}| = {metrics['max_abs_energy_error']:.3e}")
+        lines.append(
+            f"max |u| = {np.abs(result.u).max():.6g}, max |phi_d| = {metrics['max_abs_phi_d']:.3e}, "
+            f"max |{balance}| = {metrics['max_abs_energy_error']:.3e}"
+        )
         if bvp.system.limits:
-            lines.append(f"limits: {bvp.system.limits.describe()}; worst violation {result.max_bound_violation:.2e}; "
-                         f"active: {'; '.join(result.active_bounds) or 'none'}")
+            lines.append(
+                f"limits: {bvp.system.limits.describe()}; worst violation {result.max_bound_violation:.2e}; "
+                f"active: {'; '.join(result.active_bounds) or 'none'}"
+            )
     for name, where in result.outputs.items():
         lines.append(f"{name}: {where}")
     return "\n".join(lines)

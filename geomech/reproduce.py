@@ -23,15 +23,25 @@ PAPER_METHODS = ("midpoint", "stormer-verlet", "rk2", "rk4", "gauss2", "projecte
 
 FIGURES = {
     "fig1_phi_d_runge_kutta_vs_midpoint.png": (
-        ("rk2", "rk4", "midpoint"), "phi_d",
-        "Discrete constraint: explicit RK2, RK4 and the midpoint retraction method"),
+        ("rk2", "rk4", "midpoint"),
+        "phi_d",
+        "Discrete constraint: explicit RK2, RK4 and the midpoint retraction method",
+    ),
     "fig2_phi_d_symplectic.png": (
-        ("midpoint", "stormer-verlet", "stormer-verlet-reversed"), "phi_d",
-        "Discrete constraint: the symplectic retraction methods (and Stormer-Verlet in the other order)"),
+        ("midpoint", "stormer-verlet", "stormer-verlet-reversed"),
+        "phi_d",
+        "Discrete constraint: the symplectic retraction methods (and Stormer-Verlet in the other order)",
+    ),
     "fig3_energy_midpoint_vs_rk4.png": (
-        ("midpoint", "rk4"), "energy", "Hamiltonian error: midpoint retraction method and RK4"),
+        ("midpoint", "rk4"),
+        "energy",
+        "Hamiltonian error: midpoint retraction method and RK4",
+    ),
     "fig4_energy_order4.png": (
-        ("gauss2", "rk4"), "energy", "Hamiltonian error: order-4 symplectic (Gauss-Legendre 2) and RK4"),
+        ("gauss2", "rk4"),
+        "energy",
+        "Hamiltonian error: order-4 symplectic (Gauss-Legendre 2) and RK4",
+    ),
 }
 
 
@@ -39,8 +49,13 @@ def _failure(name, error) -> dict:
     """What metrics.json records of a method that failed: its error text, and the step and time
     where the error gives them (:class:`NewtonConvergenceError` does)."""
     step, time = getattr(error, "step", None), getattr(error, "time", None)
-    return {"method": name, "error": " ".join(str(error).split()), "type": type(error).__name__,
-            "step": None if step is None else int(step), "time": None if time is None else float(time)}
+    return {
+        "method": name,
+        "error": " ".join(str(error).split()),
+        "type": type(error).__name__,
+        "step": None if step is None else int(step),
+        "time": None if time is None else float(time),
+    }
 
 
 def _failure_label(failure) -> str:
@@ -58,8 +73,17 @@ def methods_to_run(methods=PAPER_METHODS, replay_method="midpoint") -> list:
     return methods + sorted(needed - set(methods))
 
 
-def reproduce(out="geomech-out", h=0.005, T=20.0, methods=PAPER_METHODS, replay_method="midpoint",
-              replay=True, progress=None, log=None, backend="compiled") -> dict:
+def reproduce(
+    out="geomech-out",
+    h=0.005,
+    T=20.0,
+    methods=PAPER_METHODS,
+    replay_method="midpoint",
+    replay=True,
+    progress=None,
+    log=None,
+    backend="compiled",
+) -> dict:
     """Run the paper's experiment and write into ``out``: the four figures (PNG),
     ``metrics.json``, ``sleigh.html`` (a meshcat replay of ``replay_method``) and
     ``manifest.json``, published as a set (:class:`geomech.io.OutputFolder`: the folder is
@@ -97,15 +121,31 @@ def reproduce(out="geomech-out", h=0.005, T=20.0, methods=PAPER_METHODS, replay_
                 if log:
                     log(f"{name} failed: {failures[name]['error']}")
         metrics = {
-            "settings": {"model": "models/chaplygin_sleigh.urdf", "m": 1.0, "J": 1.0, "a": 0.0,
-                         "z0": list(PAPER_Z0), "z0_names": ["x", "y", "theta", "z1", "z2", "p_x", "p_y",
-                                                            "p_theta", "p_1", "p_2"],
-                         "T": T, "h": h, "steps": steps, "methods": run_list, "replay_method": replay_method},
+            "settings": {
+                "model": "models/chaplygin_sleigh.urdf",
+                "m": 1.0,
+                "J": 1.0,
+                "a": 0.0,
+                "z0": list(PAPER_Z0),
+                "z0_names": ["x", "y", "theta", "z1", "z2", "p_x", "p_y", "p_theta", "p_1", "p_2"],
+                "T": T,
+                "h": h,
+                "steps": steps,
+                "methods": run_list,
+                "replay_method": replay_method,
+            },
             "version": __version__,
             "machine": {"python": platform.python_version(), "platform": platform.platform()},
-            "methods": {name: dict(runs[name].metrics(), order=integrators.get(name).order,
-                                   symplectic=integrators.get(name).symplectic,
-                                   implicit=integrators.get(name).implicit) for name in run_list if name in runs},
+            "methods": {
+                name: dict(
+                    runs[name].metrics(),
+                    order=integrators.get(name).order,
+                    symplectic=integrators.get(name).symplectic,
+                    implicit=integrators.get(name).implicit,
+                )
+                for name in run_list
+                if name in runs
+            },
             "failures": list(failures.values()),
             "outputs": {},
         }
@@ -119,12 +159,13 @@ def reproduce(out="geomech-out", h=0.005, T=20.0, methods=PAPER_METHODS, replay_
                 metrics["outputs"][filename] = f"skipped: {', '.join(names)} failed"
                 continue
             if kind == "phi_d":
-                series = [(n, runs[n].phi_d(), 0) if n in runs else (_failure_label(failures[n]), [], 0)
-                          for n in names]
+                series = [(n, runs[n].phi_d(), 0) if n in runs else (_failure_label(failures[n]), [], 0) for n in names]
                 ylabel = "|phi_d(q_k, q_k+1)|"
             else:  # H(z_0) - H(z_0) = 0 is left out
-                series = [(n, runs[n].energy_error()[1:], 1) if n in runs else (_failure_label(failures[n]), [], 1)
-                          for n in names]
+                series = [
+                    (n, runs[n].energy_error()[1:], 1) if n in runs else (_failure_label(failures[n]), [], 1)
+                    for n in names
+                ]
                 ylabel = "|H(z_k) - H(z_0)|"
             series_figure(folder.file(filename), series, ylabel, f"{title}\n(h = {h:g}, T = {T:g})")
             metrics["outputs"][filename] = "written"
@@ -136,8 +177,12 @@ def reproduce(out="geomech-out", h=0.005, T=20.0, methods=PAPER_METHODS, replay_
             from .viz import replay_html
 
             try:
-                replay_html(system, runs[replay_method], folder.file("sleigh.html"),
-                            title=f"Chaplygin sleigh, {replay_method}, h = {h:g}")
+                replay_html(
+                    system,
+                    runs[replay_method],
+                    folder.file("sleigh.html"),
+                    title=f"Chaplygin sleigh, {replay_method}, h = {h:g}",
+                )
                 metrics["outputs"]["sleigh.html"] = "written"
             except Exception as error:  # a replay is a by-product: never lose the results over it
                 metrics["outputs"]["sleigh.html"] = f"skipped: the replay failed ({type(error).__name__}: {error})"
@@ -154,21 +199,27 @@ def reproduce(out="geomech-out", h=0.005, T=20.0, methods=PAPER_METHODS, replay_
 
 def summary_table(metrics: dict) -> str:
     """The metrics as a fixed-width table, one row per method (a failed method: where it failed)."""
-    header = (f"{'method':<26}{'order':>6}{'sympl.':>7}{'max|phi_d|':>12}{'final|phi_d|':>14}"
-              f"{'max|H-H0|':>12}{'final|H-H0|':>13}{'Newton it':>10}{'seconds':>9}")
+    header = (
+        f"{'method':<26}{'order':>6}{'sympl.':>7}{'max|phi_d|':>12}{'final|phi_d|':>14}"
+        f"{'max|H-H0|':>12}{'final|H-H0|':>13}{'Newton it':>10}{'seconds':>9}"
+    )
     lines = [header, "-" * len(header)]
     failures = {failure["method"]: failure for failure in metrics.get("failures", [])}
     for name in metrics["settings"]["methods"]:
         if name in failures:
             integrator = integrators.get(name)
-            lines.append(f"{name:<26}{integrator.order:>6}{'yes' if integrator.symplectic else 'no':>7}  "
-                         + _failure_label(failures[name]).split(": ", 1)[1])
+            lines.append(
+                f"{name:<26}{integrator.order:>6}{'yes' if integrator.symplectic else 'no':>7}  "
+                + _failure_label(failures[name]).split(": ", 1)[1]
+            )
             continue
         m = metrics["methods"][name]
-        lines.append(f"{name:<26}{m['order']:>6}{'yes' if m['symplectic'] else 'no':>7}"
-                     f"{m['max_abs_phi_d']:>12.2e}{m['final_abs_phi_d']:>14.2e}"
-                     f"{m['max_abs_energy_error']:>12.2e}{m['final_abs_energy_error']:>13.2e}"
-                     f"{m['newton_iterations_mean']:>10.2f}{m['seconds']:>9.2f}")
+        lines.append(
+            f"{name:<26}{m['order']:>6}{'yes' if m['symplectic'] else 'no':>7}"
+            f"{m['max_abs_phi_d']:>12.2e}{m['final_abs_phi_d']:>14.2e}"
+            f"{m['max_abs_energy_error']:>12.2e}{m['final_abs_energy_error']:>13.2e}"
+            f"{m['newton_iterations_mean']:>10.2f}{m['seconds']:>9.2f}"
+        )
     return "\n".join(lines)
 
 

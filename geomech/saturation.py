@@ -31,11 +31,11 @@ __all__ = ["saturated_control"]
 
 
 def _phi(z, eps):
-    return 0.5 * (ca.sqrt((z + 1) ** 2 + eps ** 2) - ca.sqrt((z - 1) ** 2 + eps ** 2))
+    return 0.5 * (ca.sqrt((z + 1) ** 2 + eps**2) - ca.sqrt((z - 1) ** 2 + eps**2))
 
 
 def _Phi(z, eps):
-    G = lambda a: 0.5 * (a * ca.sqrt(a ** 2 + eps ** 2) + eps ** 2 * ca.asinh(a / eps))  # noqa: E731
+    G = lambda a: 0.5 * (a * ca.sqrt(a**2 + eps**2) + eps**2 * ca.asinh(a / eps))  # noqa: E731
     return 0.5 * (G(z + 1) - G(z - 1)) - 0.5
 
 

@@ -40,7 +40,7 @@ class _States:
     def split(self, z):
         z = np.asarray(z)
         empty = z[..., :0]
-        return z[..., :self.nq], z[..., self.nq:self.nq + self.k], empty, empty
+        return z[..., : self.nq], z[..., self.nq : self.nq + self.k], empty, empty
 
 
 @dataclass
@@ -157,22 +157,38 @@ def _inputs(system, u, steps):
     try:
         arr = np.asarray(u, dtype=float)
     except (TypeError, ValueError):
-        raise GeomechInputError(f"u must be an array of inputs ({steps} steps x {m}), an (m,) = ({m},) constant, "
-                                f"a callable (t, q, v) -> u or None, got {u!r}") from None
+        raise GeomechInputError(
+            f"u must be an array of inputs ({steps} steps x {m}), an (m,) = ({m},) constant, "
+            f"a callable (t, q, v) -> u or None, got {u!r}"
+        ) from None
     if arr.ndim == 1 and arr.size == m:
         arr = np.tile(arr, (steps, 1))
     elif arr.ndim == 1 and m == 1 and arr.size == steps:
         arr = arr[:, None]
     if arr.shape != (steps, m):
-        raise GeomechInputError(f"u must have shape (steps, m) = ({steps}, {m}) (one input per step of the grid), "
-                                f"or ({m},) for a constant input; got shape {arr.shape}")
+        raise GeomechInputError(
+            f"u must have shape (steps, m) = ({steps}, {m}) (one input per step of the grid), "
+            f"or ({m},) for a constant input; got shape {arr.shape}"
+        )
     if not np.all(np.isfinite(arr)):
         raise GeomechInputError(f"u has non-finite entries (first at step {int(np.argwhere(~np.isfinite(arr))[0, 0])})")
     return arr
 
 
-def simulate(system, q0, v0=None, T=1.0, h=0.01, method="midpoint", u=None, *, tol=NEWTON_TOL,
-             max_iter=NEWTON_MAX_ITER, progress=None, backend="auto") -> SimulatedTrajectory:
+def simulate(
+    system,
+    q0,
+    v0=None,
+    T=1.0,
+    h=0.01,
+    method="midpoint",
+    u=None,
+    *,
+    tol=NEWTON_TOL,
+    max_iter=NEWTON_MAX_ITER,
+    progress=None,
+    backend="auto",
+) -> SimulatedTrajectory:
     """Simulate ``system`` under the inputs ``u`` from ``(q0, v0)`` over ``[0, T]`` with step ``h``.
 
     ``q0``: ``(nq,)`` or ``nv`` coordinates with angles (:meth:`NonholonomicSystem.configuration`).
@@ -219,22 +235,39 @@ def simulate(system, q0, v0=None, T=1.0, h=0.01, method="midpoint", u=None, *, t
     def sample(i, X):
         """``U[i] = u(t_i, q_i, v_i)``, ``v_i = rho(q_i) y_i`` (the controller's input, held; the
         basis is checked along the whole run afterwards)."""
-        qi, yi = X[i, :system.nq], X[i, system.nq:]
-        U[i] = as_vector(inputs(float(t[i]), qi.copy(), velocity(qi, yi)), system.m,
-                         f"u(t, q, v) at step {i} (t = {t[i]:.6g})")
+        qi, yi = X[i, : system.nq], X[i, system.nq :]
+        U[i] = as_vector(
+            inputs(float(t[i]), qi.copy(), velocity(qi, yi)), system.m, f"u(t, q, v) at step {i} (t = {t[i]:.6g})"
+        )
 
     start = time.perf_counter()
     if backend == "python":
-        X, iterations = _python_loop(system, kernels, t, x0, U, sample if controller else None, tol, max_iter,
-                                     progress, label)
+        X, iterations = _python_loop(
+            system, kernels, t, x0, U, sample if controller else None, tol, max_iter, progress, label
+        )
     else:
-        X, iterations = compiled.simulate_compiled(system, method, t, x0, U, sample if controller else None, tol=tol,
-                                                   max_iter=max_iter, progress=progress, backend=backend, label=label)
+        X, iterations = compiled.simulate_compiled(
+            system,
+            method,
+            t,
+            x0,
+            U,
+            sample if controller else None,
+            tol=tol,
+            max_iter=max_iter,
+            progress=progress,
+            backend=backend,
+            label=label,
+        )
     seconds = time.perf_counter() - start
     bad, worst = system.limits.violations(u=U)
     if worst > 0:
-        warnings.warn(f"simulate: the inputs exceed the system's limits (applied as given): "
-                      f"{bad[0][0].describe()} is exceeded by {worst:.3g}", GeomechWarning, stacklevel=2)
+        warnings.warn(
+            f"simulate: the inputs exceed the system's limits (applied as given): "
+            f"{bad[0][0].describe()} is exceeded by {worst:.3g}",
+            GeomechWarning,
+            stacklevel=2,
+        )
     return SimulatedTrajectory(_States(system), t, X, str(name), iterations, seconds, suspect_steps=None, u=U)
 
 
@@ -260,5 +293,5 @@ def _python_loop(system, kernels, t, x0, U, sample, tol, max_iter, progress, lab
             raise SolverError(f"{label}: non-finite state at step {i + 1} (t = {t[i + 1]:.6g}); try a smaller h")
         if progress is not None and ((i + 1) % report == 0 or i + 1 == steps):
             progress(i + 1, steps)
-    system.distribution.check_along(X[:, :system.nq], t)
+    system.distribution.check_along(X[:, : system.nq], t)
     return X, iterations

@@ -111,6 +111,8 @@ class TranscriptionSolution(Solution):
         return self.u[j]
 
     def __repr__(self):
-        return (f"TranscriptionSolution({self.method}, h={self.h:g}, success={self.success}, cost={self.cost:.6g}, "
-                f"residual={self.residual:.2e}, max_bound_violation={self.max_bound_violation:.2e}, "
-                f"iterations={self.iterations}, seconds={self.seconds:.3f})")
+        return (
+            f"TranscriptionSolution({self.method}, h={self.h:g}, success={self.success}, cost={self.cost:.6g}, "
+            f"residual={self.residual:.2e}, max_bound_violation={self.max_bound_violation:.2e}, "
+            f"iterations={self.iterations}, seconds={self.seconds:.3f})"
+        )

@@ -55,16 +55,16 @@ def _check_ends(bvp):
     limits = system.limits
     limits.check_state(bvp.start[:nq], system.velocity(bvp.start[:nq], bvp.start[nq:]), "start")
     q_goal, v_goal = bvp.goal[:nq], system.velocity(bvp.goal[:nq], bvp.goal[nq:])
-    limits.check_state(np.where(_free_configuration(bvp), 0.0, q_goal), np.where(bvp.free_velocities, 0.0, v_goal),
-                       "goal")
+    limits.check_state(
+        np.where(_free_configuration(bvp), 0.0, q_goal), np.where(bvp.free_velocities, 0.0, v_goal), "goal"
+    )
 
 
 def _state_bounds(system):
     return [b.describe() for b in system.limits.bounds if b.kind != "control"]
 
 
-def solve(bvp, method="midpoint", h=0.05, solver="auto", *, backend="auto", guess=None, ipopt_options=None,
-          **shooting):
+def solve(bvp, method="midpoint", h=0.05, solver="auto", *, backend="auto", guess=None, ipopt_options=None, **shooting):
     """Solve ``bvp`` (a :class:`~geomech.shooting.BoundaryValueProblem`) with step ``h``.
 
     ``method``: the discretization (``"midpoint"``, the chart midpoint map, for the direct
@@ -87,20 +87,26 @@ def solve(bvp, method="midpoint", h=0.05, solver="auto", *, backend="auto", gues
     why = ""
     if solver == "auto":
         solver = "direct" if states else "shooting"
-        why = (f"solver 'auto' ran the direct method: the state bounds {states} may be active; " if states else
-               "solver 'auto' ran shooting (no state bounds); ")
+        why = (
+            f"solver 'auto' ran the direct method: the state bounds {states} may be active; "
+            if states
+            else "solver 'auto' ran shooting (no state bounds); "
+        )
     if solver == "direct":
         if shooting:
             raise GeomechInputError(f"{sorted(shooting)} are options of shooting, not of the direct method")
         if method not in ("midpoint", "chart-midpoint"):
-            raise GeomechInputError(f"the direct method transcribes with the chart midpoint map (method='midpoint'); "
-                                    f"method={method!r} is for solver='shooting'")
+            raise GeomechInputError(
+                f"the direct method transcribes with the chart midpoint map (method='midpoint'); "
+                f"method={method!r} is for solver='shooting'"
+            )
         result = solve_direct(bvp, h, guess=guess, ipopt_options=ipopt_options, backend=backend)
     else:
         if states:
             raise GeomechInputError(
                 f"shooting cannot hold the state bounds {states} (the Pontryagin control has no closed form on a "
-                "boundary arc): use solver='direct' (or 'auto'), or remove them (limits={name: None})")
+                "boundary arc): use solver='direct' (or 'auto'), or remove them (limits={name: None})"
+            )
         if ipopt_options is not None:
             raise GeomechInputError("ipopt_options are options of the direct method; shooting takes p0 and guess")
         result = _shoot(bvp, method, h, {**shooting, "backend": backend, "guess": guess})
@@ -117,18 +123,28 @@ def _shoot(bvp, method, h, options):
         if not system.h or options.get("p0") is not None or options.get("guess") is not None:
             return shoot(bvp, method, h, **options)
         warm = solve_direct(bvp, h, backend=options["backend"])
-        result = shoot(bvp, method, h, **{**options, "p0": warm.p0 if warm.success else None,
-                                          "guess": warm if warm.success and seeded else None})
-        result.message += (f"; started from the {'states and ' if seeded else ''}costates of the direct solution"
-                           if warm.success else f"; started from p0 = 0 (the direct solve failed: {warm.message})")
+        result = shoot(
+            bvp,
+            method,
+            h,
+            **{**options, "p0": warm.p0 if warm.success else None, "guess": warm if warm.success and seeded else None},
+        )
+        result.message += (
+            f"; started from the {'states and ' if seeded else ''}costates of the direct solution"
+            if warm.success
+            else f"; started from p0 = 0 (the direct solve failed: {warm.message})"
+        )
         result.seconds = time.perf_counter() - clock
         return result
     if options.get("p0") is None and options.get("guess") is None:
         warm = solve_direct(bvp, h, backend=options["backend"])
         seeded = seeded and warm.success
         options = {**options, "p0": warm.p0, "guess": warm if seeded else None}
-        start = (f"the {'states and ' if seeded else ''}costates of the bounded direct solution" if warm.success else
-                 "the costates of a failed direct solve")
+        start = (
+            f"the {'states and ' if seeded else ''}costates of the bounded direct solution"
+            if warm.success
+            else "the costates of a failed direct solve"
+        )
     else:
         start = "the given p0" if options.get("guess") is None else "the given guess"
     weights = np.diag(ocp.weights)
@@ -148,10 +164,14 @@ def _shoot(bvp, method, h, options):
             if attempt.success:
                 p0, result = attempt.p0, attempt
                 guess = attempt if guess is not None else None  # the last solution's segment states
-        route = f"the continuation eps = {SMOOTHING_LADDER[0]:g} ... {SMOOTHING_LADDER[-1]:g} ({steps} solves) from {start}"
+        route = (
+            f"the continuation eps = {SMOOTHING_LADDER[0]:g} ... {SMOOTHING_LADDER[-1]:g} ({steps} solves) from {start}"
+        )
         if result.success and result.bvp.ocp.bound_smoothing != SMOOTHING:
             result.success = False
-            result.message = f"FAILED: the continuation stopped at eps = {result.bvp.ocp.bound_smoothing:g}; {result.message}"
+            result.message = (
+                f"FAILED: the continuation stopped at eps = {result.bvp.ocp.bound_smoothing:g}; {result.message}"
+            )
     result.message = f"{result.message}; inputs saturated, smoothed by {route}"
     result.seconds = time.perf_counter() - clock
     return result

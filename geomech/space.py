@@ -63,32 +63,41 @@ def _smooth(x2, coefficients, exact):
 
 def _sinc(x2):
     """``sin(x) / x``."""
-    return _smooth(x2, [(-1) ** k / math.factorial(2 * k + 1) for k in range(_TERMS)],
-                   lambda t: ca.sin(ca.sqrt(t)) / ca.sqrt(t))
+    return _smooth(
+        x2, [(-1) ** k / math.factorial(2 * k + 1) for k in range(_TERMS)], lambda t: ca.sin(ca.sqrt(t)) / ca.sqrt(t)
+    )
 
 
 def _cosc(x2):
     """``(1 - cos x) / x^2``."""
-    return _smooth(x2, [(-1) ** k / math.factorial(2 * k + 2) for k in range(_TERMS)],
-                   lambda t: (1 - ca.cos(ca.sqrt(t))) / t)
+    return _smooth(
+        x2, [(-1) ** k / math.factorial(2 * k + 2) for k in range(_TERMS)], lambda t: (1 - ca.cos(ca.sqrt(t))) / t
+    )
 
 
 def _sinc3(x2):
     """``(x - sin x) / x^3``."""
-    return _smooth(x2, [(-1) ** k / math.factorial(2 * k + 3) for k in range(_TERMS)],
-                   lambda t: (ca.sqrt(t) - ca.sin(ca.sqrt(t))) / (t * ca.sqrt(t)))
+    return _smooth(
+        x2,
+        [(-1) ** k / math.factorial(2 * k + 3) for k in range(_TERMS)],
+        lambda t: (ca.sqrt(t) - ca.sin(ca.sqrt(t))) / (t * ca.sqrt(t)),
+    )
 
 
 def _half_sinc(x2):
     """``sin(x / 2) / x``."""
-    return _smooth(x2, [0.5 * (-1) ** k / (4**k * math.factorial(2 * k + 1)) for k in range(_TERMS)],
-                   lambda t: ca.sin(ca.sqrt(t) / 2) / ca.sqrt(t))
+    return _smooth(
+        x2,
+        [0.5 * (-1) ** k / (4**k * math.factorial(2 * k + 1)) for k in range(_TERMS)],
+        lambda t: ca.sin(ca.sqrt(t) / 2) / ca.sqrt(t),
+    )
 
 
 def _half_cos(x2):
     """``cos(x / 2)``."""
-    return _smooth(x2, [(-1) ** k / (4**k * math.factorial(2 * k)) for k in range(_TERMS)],
-                   lambda t: ca.cos(ca.sqrt(t) / 2))
+    return _smooth(
+        x2, [(-1) ** k / (4**k * math.factorial(2 * k)) for k in range(_TERMS)], lambda t: ca.cos(ca.sqrt(t) / 2)
+    )
 
 
 _BERNOULLI = [1 / 6, -1 / 30, 1 / 42, -1 / 30, 5 / 66, -691 / 2730, 7 / 6, -3617 / 510, 43867 / 798, -174611 / 330]
@@ -97,8 +106,9 @@ _BERNOULLI = [1 / 6, -1 / 30, 1 / 42, -1 / 30, 5 / 66, -691 / 2730, 7 / 6, -3617
 def _se3_log_coefficient(x2):
     """``(1 - (x/2) cot(x/2)) / x^2`` (the ``[w]^2`` coefficient of the inverse of ``V(w)``)."""
     coefficients = [(-1) ** (n + 1) * _BERNOULLI[n - 1] / math.factorial(2 * n) for n in range(1, 11)]
-    return _smooth(x2, coefficients,
-                   lambda t: (1 - ca.sqrt(t) / 2 * ca.cos(ca.sqrt(t) / 2) / ca.sin(ca.sqrt(t) / 2)) / t)
+    return _smooth(
+        x2, coefficients, lambda t: (1 - ca.sqrt(t) / 2 * ca.cos(ca.sqrt(t) / 2) / ca.sin(ca.sqrt(t) / 2)) / t
+    )
 
 
 # -- small-matrix helpers ------------------------------------------------------------------------
@@ -118,7 +128,8 @@ def quaternion_matrix(u):
     return ca.vertcat(
         ca.horzcat(1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)),
         ca.horzcat(2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)),
-        ca.horzcat(2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)))
+        ca.horzcat(2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)),
+    )
 
 
 def _quaternion_product(a, b):
@@ -233,8 +244,11 @@ class JointSpace:
             a, b = _sinc(t2), w[2] * _cosc(t2)
             c, s = ca.cos(w[2]), ca.sin(w[2])
             tx, ty = a * w[0] - b * w[1], b * w[0] + a * w[1]
-            return ca.vertcat(q[0] + q[2] * tx - q[3] * ty, q[1] + q[3] * tx + q[2] * ty,
-                              _renormalise(ca.vertcat(c * q[2] - s * q[3], s * q[2] + c * q[3])))
+            return ca.vertcat(
+                q[0] + q[2] * tx - q[3] * ty,
+                q[1] + q[3] * tx + q[2] * ty,
+                _renormalise(ca.vertcat(c * q[2] - s * q[3], s * q[2] + c * q[3])),
+            )
         if self.kind == "spherical":
             return _renormalise(_quaternion_product(q, _quaternion_exp(w)))
         v, omega = w[:3], w[3:]
@@ -282,8 +296,11 @@ class JointSpace:
             t2 = w[2] * w[2]
             a, c2, s3 = _sinc(t2), _cosc(t2), _sinc3(t2)
             b = w[2] * c2
-            return ca.vertcat(ca.horzcat(a, b, w[0] * w[2] * s3 - w[1] * c2),
-                              ca.horzcat(-b, a, w[0] * c2 + w[1] * w[2] * s3), ca.horzcat(0, 0, 1))
+            return ca.vertcat(
+                ca.horzcat(a, b, w[0] * w[2] * s3 - w[1] * c2),
+                ca.horzcat(-b, a, w[0] * c2 + w[1] * w[2] * s3),
+                ca.horzcat(0, 0, 1),
+            )
         if self.kind == "spherical":
             t2 = ca.dot(w, w)
             W = skew(w)
@@ -308,8 +325,14 @@ class JointSpace:
 
     # -- numbers --------------------------------------------------------------------------
     def neutral(self) -> np.ndarray:
-        return {"prismatic": [0.0], "revolute": [0.0], "continuous": [1.0, 0.0], "planar": [0.0, 0.0, 1.0, 0.0],
-                "spherical": [0.0, 0.0, 0.0, 1.0], "free_flyer": [0.0] * 6 + [1.0]}[self.kind]
+        return {
+            "prismatic": [0.0],
+            "revolute": [0.0],
+            "continuous": [1.0, 0.0],
+            "planar": [0.0, 0.0, 1.0, 0.0],
+            "spherical": [0.0, 0.0, 0.0, 1.0],
+            "free_flyer": [0.0] * 6 + [1.0],
+        }[self.kind]
 
     def from_coordinates(self, c) -> list:
         """The joint's ``q`` from ``nv`` coordinates: the value (R), the angle (SO(2)),
@@ -334,8 +357,9 @@ class JointSpace:
         if self.kind == "continuous":
             return self.from_coordinates([rng.uniform(-np.pi, np.pi)])
         if self.kind == "planar":
-            return self.from_coordinates([rng.uniform(-scale, scale), rng.uniform(-scale, scale),
-                                          rng.uniform(-np.pi, np.pi)])
+            return self.from_coordinates(
+                [rng.uniform(-scale, scale), rng.uniform(-scale, scale), rng.uniform(-np.pi, np.pi)]
+            )
         u = rng.standard_normal(4)
         u = list(u / np.linalg.norm(u))
         return u if self.kind == "spherical" else list(rng.uniform(-scale, scale, 3)) + u
@@ -350,12 +374,20 @@ def _rotation_vector_quaternion(r):
 
 
 _KINDS = {
-    "JointModelPX": ("prismatic", "X"), "JointModelPY": ("prismatic", "Y"), "JointModelPZ": ("prismatic", "Z"),
-    "JointModelRX": ("revolute", "X"), "JointModelRY": ("revolute", "Y"), "JointModelRZ": ("revolute", "Z"),
-    "JointModelRUBX": ("continuous", "X"), "JointModelRUBY": ("continuous", "Y"), "JointModelRUBZ": ("continuous", "Z"),
-    "JointModelPrismaticUnaligned": ("prismatic", None), "JointModelRevoluteUnaligned": ("revolute", None),
+    "JointModelPX": ("prismatic", "X"),
+    "JointModelPY": ("prismatic", "Y"),
+    "JointModelPZ": ("prismatic", "Z"),
+    "JointModelRX": ("revolute", "X"),
+    "JointModelRY": ("revolute", "Y"),
+    "JointModelRZ": ("revolute", "Z"),
+    "JointModelRUBX": ("continuous", "X"),
+    "JointModelRUBY": ("continuous", "Y"),
+    "JointModelRUBZ": ("continuous", "Z"),
+    "JointModelPrismaticUnaligned": ("prismatic", None),
+    "JointModelRevoluteUnaligned": ("revolute", None),
     "JointModelRevoluteUnboundedUnaligned": ("continuous", None),
-    "JointModelPlanar": ("planar", None), "JointModelSpherical": ("spherical", None),
+    "JointModelPlanar": ("planar", None),
+    "JointModelSpherical": ("spherical", None),
     "JointModelFreeFlyer": ("free_flyer", None),
 }
 _UNIT = {"continuous": ((0, 2),), "planar": ((2, 4),), "spherical": ((0, 4),), "free_flyer": ((3, 7),)}
@@ -377,14 +409,17 @@ def joint_space(joint, name: str) -> JointSpace:
         supported = ", ".join(sorted(k.replace("JointModel", "") for k in _KINDS))
         raise UnsupportedJointError(
             f"joint '{name}' has type {kind} (nq = {joint.nq}, nv = {joint.nv}), which geomech does not "
-            f"support; supported joint types: {supported}")
+            f"support; supported joint types: {supported}"
+        )
     family, letter = _KINDS[kind]
     axis = None
     if family in ("prismatic", "revolute", "continuous"):
         axis = np.array(_AXES[letter]) if letter else _joint_axis(joint)
         if not np.all(np.isfinite(axis)) or np.linalg.norm(axis) < 1e-12:
-            raise GeomechInputError(f"joint '{name}' ({kind}) has the axis {np.asarray(axis).tolist()}, which gives "
-                                    "no direction of motion: give it a non-zero axis (URDF <axis xyz=...>)")
+            raise GeomechInputError(
+                f"joint '{name}' ({kind}) has the axis {np.asarray(axis).tolist()}, which gives "
+                "no direction of motion: give it a non-zero axis (URDF <axis xyz=...>)"
+            )
         if family != "prismatic":  # Pinocchio's rotations assume a unit axis; its translations do not
             axis = axis / np.linalg.norm(axis)
     return JointSpace(name, family, joint.idx_q, joint.nq, joint.idx_v, joint.nv, axis, _UNIT.get(family, ()))
@@ -417,8 +452,8 @@ class ConfigurationSpace:
     # -- symbolic -----------------------------------------------------------------------
     def _blocks(self, q, w=None):
         for j in self.joints:
-            qj = q[j.idx_q:j.idx_q + j.nq]
-            yield (j, qj) if w is None else (j, qj, w[j.idx_v:j.idx_v + j.nv])
+            qj = q[j.idx_q : j.idx_q + j.nq]
+            yield (j, qj) if w is None else (j, qj, w[j.idx_v : j.idx_v + j.nv])
 
     def _integrate_sx(self, q, w):
         if not self.joints:
@@ -428,8 +463,9 @@ class ConfigurationSpace:
     def _difference_sx(self, q0, q1):
         if not self.joints:
             return ca.SX.zeros(0)
-        return ca.vertcat(*[j.difference(q0[j.idx_q:j.idx_q + j.nq], q1[j.idx_q:j.idx_q + j.nq])
-                            for j in self.joints])
+        return ca.vertcat(
+            *[j.difference(q0[j.idx_q : j.idx_q + j.nq], q1[j.idx_q : j.idx_q + j.nq]) for j in self.joints]
+        )
 
     def integrate_expr(self, q, w):
         """``q (+) w``, ``(nq,)``, for SX or MX expressions (a call of one casadi Function, which
@@ -446,8 +482,9 @@ class ConfigurationSpace:
 
     def tangent_expr(self, q):
         """``T(q) = d(q (+) w)/dw`` at ``w = 0``, ``(nq, nv)``: block diagonal per joint."""
-        return ca.diagcat(*[self._joint_tangent(j, qj) for j, qj in self._blocks(q)]) if self.joints \
-            else ca.SX.zeros(0, 0)
+        return (
+            ca.diagcat(*[self._joint_tangent(j, qj) for j, qj in self._blocks(q)]) if self.joints else ca.SX.zeros(0, 0)
+        )
 
     def _jr_blocks(self, q, w, inverse):
         """The blocks of ``Jr`` (or of its inverse) for purely symbolic ``q``, ``w``: closed forms
@@ -502,7 +539,8 @@ class ConfigurationSpace:
             a, b = ca.SX.sym("q0", self.nq), ca.SX.sym("q1", self.nq)
             d = self._difference_sx(a, b)
             self._difference_derivatives_fn = ca.Function(
-                "difference_derivatives", [a, b], [d, ca.densify(ca.jacobian(d, a)), ca.densify(ca.jacobian(d, b))])
+                "difference_derivatives", [a, b], [d, ca.densify(ca.jacobian(d, a)), ca.densify(ca.jacobian(d, b))]
+            )
         d, d0, d1 = self._difference_derivatives_fn(q0, q1)
         return np.array(d).ravel(), np.array(d0), np.array(d1)
 
@@ -515,7 +553,8 @@ class ConfigurationSpace:
             a, w = ca.SX.sym("q", self.nq), ca.SX.sym("v", self.nv)
             moved = self._integrate_sx(a, w)
             self._integrate_derivative_fn = ca.Function(
-                "integrate_derivative", [a, w], [moved, ca.densify(ca.jacobian(moved, w))])
+                "integrate_derivative", [a, w], [moved, ca.densify(ca.jacobian(moved, w))]
+            )
         moved, d = self._integrate_derivative_fn(q, v)
         return np.array(moved).ravel(), np.array(d)
 
@@ -532,7 +571,7 @@ class ConfigurationSpace:
         c = as_vector(values, None, name)
         if c.shape != (self.nv,):
             raise GeomechInputError(f"{name} must have nv = {self.nv} coordinates, got {c.size}")
-        return np.array([x for j in self.joints for x in j.from_coordinates(c[j.idx_v:j.idx_v + j.nv])])
+        return np.array([x for j in self.joints for x in j.from_coordinates(c[j.idx_v : j.idx_v + j.nv])])
 
     def check(self, q, name: str = "q") -> np.ndarray:
         """``q`` as a finite ``(nq,)`` array whose unit complex numbers and quaternions have norm
@@ -541,21 +580,25 @@ class ConfigurationSpace:
         if arr.shape != (self.nq,):
             hint = ""
             if arr.size == self.nv and self.nv != self.nq:
-                hint = (f"; it has nv = {self.nv} entries, the size of a velocity (or of coordinates with "
-                        "angles: convert them with system.configuration(values))")
-            raise GeomechInputError(f"{name} must be a configuration with nq = {self.nq} entries "
-                                    f"({self.describe()}), got {arr.size}{hint}")
+                hint = (
+                    f"; it has nv = {self.nv} entries, the size of a velocity (or of coordinates with "
+                    "angles: convert them with system.configuration(values))"
+                )
+            raise GeomechInputError(
+                f"{name} must be a configuration with nq = {self.nq} entries ({self.describe()}), got {arr.size}{hint}"
+            )
         if not np.all(np.isfinite(arr)):
             raise GeomechInputError(f"{name} has non-finite entries: {arr.tolist()}")
         for j in self.joints:
             for a, b in j.unit:
-                part = arr[j.idx_q + a:j.idx_q + b]
+                part = arr[j.idx_q + a : j.idx_q + b]
                 if abs(np.linalg.norm(part) - 1.0) > UNIT_TOLERANCE:
                     what = "quaternion" if b - a == 4 else "unit complex number (cos, sin)"
                     raise GeomechInputError(
                         f"{name}: the {what} of joint '{j.name}' ({name}[{j.idx_q + a}:{j.idx_q + b}] = "
                         f"{part.tolist()}) has norm {np.linalg.norm(part):.12g}, not 1 (within "
-                        f"{UNIT_TOLERANCE:g}); normalise it, or give angles through system.configuration")
+                        f"{UNIT_TOLERANCE:g}); normalise it, or give angles through system.configuration"
+                    )
         return arr
 
     def describe(self) -> str:

@@ -23,8 +23,9 @@ from .model import RobotModel, mass_range
 def input_matrix_expr(input_matrix, q, k) -> ca.SX:
     """``B(q)`` ``(k, m)`` from a callable ``q -> B(q)`` written with casadi operations."""
     if not callable(input_matrix):
-        raise GeomechInputError(f"input_matrix must be a callable q -> B(q) (a (k, m) casadi expression), "
-                                f"got {input_matrix!r}")
+        raise GeomechInputError(
+            f"input_matrix must be a callable q -> B(q) (a (k, m) casadi expression), got {input_matrix!r}"
+        )
     B = as_sx_matrix(call_user(input_matrix, q, "input_matrix"), "input_matrix")
     if B.shape[0] != k or B.shape[1] < 1:
         raise GeomechInputError(f"input_matrix must have k = {k} rows and at least one column, got shape {B.shape}")
@@ -36,8 +37,10 @@ def inputs(robot, distribution, input_matrix, actuators, limits):
     actuators (physical units), from ``input_matrix``, or ``B = I_k`` (the paper's convention)."""
     q, k = robot.q, distribution.k
     if actuators is not None and input_matrix is not None:
-        raise GeomechInputError("give either actuators= (physical inputs: B = G_D^-1 rho^T S^T) or input_matrix= "
-                                "(B(q) in the basis), not both")
+        raise GeomechInputError(
+            "give either actuators= (physical inputs: B = G_D^-1 rho^T S^T) or input_matrix= "
+            "(B(q) in the basis), not both"
+        )
     if actuators is not None:
         names, S, B = actuation(robot, distribution, actuators)
         actuators = tuple(actuators) if isinstance(actuators, (list, tuple)) else (actuators,)
@@ -102,9 +105,23 @@ class NonholonomicSystem:
     ``v`` and has ``nv``.
     """
 
-    def __init__(self, robot, constraints, basis=None, *, input_matrix=None, actuators=None, limits="default",
-                 name=None, coordinate_names=None, velocity_names=None, trail_frame=None,
-                 on_redundant="warn", basis_reference=None, seed=0):
+    def __init__(
+        self,
+        robot,
+        constraints,
+        basis=None,
+        *,
+        input_matrix=None,
+        actuators=None,
+        limits="default",
+        name=None,
+        coordinate_names=None,
+        velocity_names=None,
+        trail_frame=None,
+        on_redundant="warn",
+        basis_reference=None,
+        seed=0,
+    ):
         if isinstance(robot, pin.Model):
             robot = RobotModel(robot)
         if not isinstance(robot, RobotModel):
@@ -147,8 +164,9 @@ class NonholonomicSystem:
         self.y = ca.SX.sym("y", self.k)
         tangent = ca.SX.eye(self.nv) if self.space.vector_space else self.space.tangent_expr(q)
         self.F = newton_euler_drift(q, self.y, d.rho, tangent, d.G_D, robot.inverse_dynamics_expr)
-        self.B, self.S, self.actuators, self.input_names, self.limits = inputs(robot, d, input_matrix, actuators,
-                                                                               limits)
+        self.B, self.S, self.actuators, self.input_names, self.limits = inputs(
+            robot, d, input_matrix, actuators, limits
+        )
         self.m = self.B.shape[1]
         _check_input_matrix(self.B, q, samples)
         self.u = ca.SX.sym("u", self.m)
@@ -161,14 +179,14 @@ class NonholonomicSystem:
 
     # -- construction -----------------------------------------------------------------
     @classmethod
-    def from_urdf(cls, path, constraints, basis=None, *, root_joint=None, package_dirs=None, lock=None,
-                  gravity=True, **kwargs) -> "NonholonomicSystem":
+    def from_urdf(
+        cls, path, constraints, basis=None, *, root_joint=None, package_dirs=None, lock=None, gravity=True, **kwargs
+    ) -> "NonholonomicSystem":
         """Build from a URDF file: ``root_joint`` (None, ``"planar"``, ``"free-flyer"`` or a
         Pinocchio joint model), ``package_dirs`` and ``lock`` as in
         :meth:`RobotModel.from_urdf` (no mesh file is needed); the other arguments as for
         :class:`NonholonomicSystem`."""
-        robot = RobotModel.from_urdf(path, gravity=gravity, root_joint=root_joint, package_dirs=package_dirs,
-                                     lock=lock)
+        robot = RobotModel.from_urdf(path, gravity=gravity, root_joint=root_joint, package_dirs=package_dirs, lock=lock)
         return cls(robot, constraints, basis, **kwargs)
 
     def _check_mobility(self, A, samples, constraints):
@@ -187,15 +205,22 @@ class NonholonomicSystem:
                 "move (D holds only joint motions): for fixed wheels that skid when turning use "
                 "gm.SkidSteer(base_frame, wheel_frames); for a car with two steering hinges couple them with "
                 "gm.AckermannSteering(left_hinge, right_hinge), or model it as its bicycle equivalent (README, "
-                "'Your robot from its URDF')")
-        wheels = [c for c in (constraints if isinstance(constraints, (list, tuple)) else [constraints])
-                  if type(c).__name__ == "RollingWheel"]
+                "'Your robot from its URDF')"
+            )
+        wheels = [
+            c
+            for c in (constraints if isinstance(constraints, (list, tuple)) else [constraints])
+            if type(c).__name__ == "RollingWheel"
+        ]
         base_rank = max(_rank(N[base], MOBILITY_TOLERANCE) for N in kernels)
         if len(wheels) >= 3 and self.robot.nv - A.shape[0] == 1 and base_rank == 1:
             warnings.warn(
                 f"{len(wheels)} rolling wheels that may not slip sideways leave the base of '{self.name}' only "
                 "straight-line motion (its yaw rate is fixed by the rest): if the robot turns by skidding, "
-                "model it with gm.SkidSteer(base_frame, wheel_frames)", GeomechWarning, stacklevel=3)
+                "model it with gm.SkidSteer(base_frame, wheel_frames)",
+                GeomechWarning,
+                stacklevel=3,
+            )
 
     # -- the configuration manifold N = {g = 0} -------------------------------------------------
     @property
@@ -306,8 +331,9 @@ class NonholonomicSystem:
         kind, _, iq = self._require_base()
         q = self.neutral() if rest is None else self._q(rest, "rest").copy()
         x, y, yaw = (float(v) for v in (x, y, yaw))
-        q[iq:iq + (4 if kind == "planar" else 3)] = \
+        q[iq : iq + (4 if kind == "planar" else 3)] = (
             [x, y, np.cos(yaw), np.sin(yaw)] if kind == "planar" else [x, y, yaw]
+        )
         return q
 
     def velocity_from_base(self, q, vx, vy=0.0, omega=0.0) -> np.ndarray:
@@ -344,14 +370,16 @@ class NonholonomicSystem:
                 f"the base twist (vx, vy, omega) = {tuple(float(t) for t in twist)} is not a motion of D at q = "
                 f"{np.round(q, 6).tolist()}: no wheel or joint rates satisfy the constraints {worst} with it "
                 f"(relative distance to D {distance / max(size, 1e-300):.2e}); a base on fixed wheels cannot "
-                "move sideways (vy = 0)")
+                "move sideways (vy = 0)"
+            )
         return P @ qdot
 
     def _require_base(self):
         if self._base is None:
             raise GeomechInputError(
                 f"'{self.name}' has no planar base (a planar root joint, or x, y, theta joints): "
-                "build it with root_joint='planar'")
+                "build it with root_joint='planar'"
+            )
         return self._base
 
     # -- numeric API ------------------------------------------------------------------
@@ -437,10 +465,14 @@ class NonholonomicSystem:
                 f"{distance:.3e} ({distance / max(size, 1e-300):.2e} of |qdot|, in the kinetic metric; "
                 f"max |A(q) qdot| = {residual:.3e}), above the tolerance {tol:g}; give a velocity that "
                 f"satisfies the constraints ({', '.join(self.constraint_names)}), or project it with "
-                "system.project_velocity(q, qdot)")
+                "system.project_velocity(q, qdot)"
+            )
         if distance > 1e-9 * size:
-            warnings.warn(f"qdot is {distance / max(size, 1e-300):.2e} (relative) off D; using its projection "
-                          "P(q) qdot", GeomechWarning, stacklevel=3)
+            warnings.warn(
+                f"qdot is {distance / max(size, 1e-300):.2e} (relative) off D; using its projection P(q) qdot",
+                GeomechWarning,
+                stacklevel=3,
+            )
         return Pi @ qdot
 
     def check_state(self, q, y):
@@ -454,15 +486,20 @@ class NonholonomicSystem:
         return q, y
 
     def __repr__(self):
-        return (f"NonholonomicSystem({self.name!r}, nq={self.nq}, nv={self.nv}, k={self.k}, "
-                f"constraints={self.constraint_names})")
-
+        return (
+            f"NonholonomicSystem({self.name!r}, nq={self.nq}, nv={self.nv}, k={self.k}, "
+            f"constraints={self.constraint_names})"
+        )
 
 
 def _coordinate_names(robot):
     """One name per entry of ``q`` ``(nq,)``: the joint's name, with a suffix for multi-entry joints."""
-    suffixes = {"continuous": ("cos", "sin"), "planar": ("x", "y", "cos", "sin"),
-                "spherical": ("qx", "qy", "qz", "qw"), "free_flyer": ("x", "y", "z", "qx", "qy", "qz", "qw")}
+    suffixes = {
+        "continuous": ("cos", "sin"),
+        "planar": ("x", "y", "cos", "sin"),
+        "spherical": ("qx", "qy", "qz", "qw"),
+        "free_flyer": ("x", "y", "z", "qx", "qy", "qz", "qw"),
+    }
     names = []
     for j in robot.joints:
         names += [j.name] if j.nq == 1 else [f"{j.name}.{s}" for s in suffixes[j.kind]]
@@ -498,7 +535,7 @@ def _kernel(A) -> np.ndarray:
     """An orthonormal basis ``(nv, nv - rank A)`` of ``ker A`` (numbers)."""
     if A.shape[0] == 0:
         return np.eye(A.shape[1])
-    return np.linalg.svd(A)[2][_rank(A):].T
+    return np.linalg.svd(A)[2][_rank(A) :].T
 
 
 def _check_mass_matrix(robot, samples):
@@ -513,7 +550,8 @@ def _check_mass_matrix(robot, samples):
         if not np.all(np.isfinite(M)):
             raise GeomechInputError(
                 f"the mass matrix of '{model.name}' is not finite at q = {np.round(q, 6).tolist()}: its inertias "
-                f"are out of the floating-point range ({mass_range(model)}); give masses and inertias in SI units")
+                f"are out of the floating-point range ({mass_range(model)}); give masses and inertias in SI units"
+            )
         eig, vec = np.linalg.eigh(0.5 * (M + M.T))
         if eig[0] <= 1e-12 * max(1.0, eig[-1]):
             worst = int(np.argmax(np.abs(vec[:, 0])))
@@ -523,12 +561,14 @@ def _check_mass_matrix(robot, samples):
                     f"the mass matrix of '{model.name}' is numerically singular: its eigenvalues range from "
                     f"{eig[0]:.3e} to {eig[-1]:.3e} (condition {eig[-1] / eig[0]:.1e}) because the inertias are out "
                     f"of range or badly scaled ({mass_range(model)}); give masses and inertias in SI units (at "
-                    f"most {MASS_LIMIT:.0e} kg, within a factor {MASS_SPREAD:.0e} of each other)")
+                    f"most {MASS_LIMIT:.0e} kg, within a factor {MASS_SPREAD:.0e} of each other)"
+                )
             raise GeomechInputError(
                 f"the mass matrix of '{model.name}' is not positive definite (smallest eigenvalue "
                 f"{eig[0]:.3e}): a motion of joint '{joint.name}' carries no inertia; give the links it moves "
                 "positive masses and inertias in the URDF (a link with a missing or invalid <inertial> is "
-                "massless)")
+                "massless)"
+            )
 
 
 def _check_input_matrix(B, q, samples):
@@ -536,5 +576,6 @@ def _check_input_matrix(B, q, samples):
     for qs in samples:
         values = np.array(fn(qs))
         if not np.all(np.isfinite(values)):
-            raise GeomechInputError(f"input_matrix has non-finite entries at q = {np.round(qs, 6).tolist()}: "
-                                    f"{values.tolist()}")
+            raise GeomechInputError(
+                f"input_matrix has non-finite entries at q = {np.round(qs, 6).tolist()}: {values.tolist()}"
+            )

@@ -81,8 +81,11 @@ def symplecticity_defect(method, ocp, z, h) -> float:
 
 def check_symplectic(method, ocp, z, h, tol: float = 1e-10) -> dict:
     """Assert that one step of ``method`` is symplectic at ``z``: ``J^T Omega J = Omega``."""
-    return _fail_if({"J^T Omega J - Omega": symplecticity_defect(method, ocp, z, h)}, tol,
-                    f"step of {integrators.get(method).name} at h = {h}")
+    return _fail_if(
+        {"J^T Omega J - Omega": symplecticity_defect(method, ocp, z, h)},
+        tol,
+        f"step of {integrators.get(method).name} at h = {h}",
+    )
 
 
 def hamel_from_rnea(system, q, y, u=None) -> np.ndarray:
@@ -122,8 +125,9 @@ def generalized_force(system, q, u) -> np.ndarray:
         if hasattr(actuator, "joint"):
             tau[model.joints[model.getJointId(actuator.joint)].idx_v] += value
         else:
-            J = pin.computeFrameJacobian(model, data, np.asarray(q, float), model.getFrameId(actuator.frame),
-                                         pin.ReferenceFrame.LOCAL)
+            J = pin.computeFrameJacobian(
+                model, data, np.asarray(q, float), model.getFrameId(actuator.frame), pin.ReferenceFrame.LOCAL
+            )
             tau += J[:3].T @ (value * actuator.axis)
     return tau
 

@@ -39,17 +39,21 @@ from .system import NonholonomicSystem
 
 
 def _per_trailer(value, count, name):
-    values = np.broadcast_to(np.asarray(value, dtype=float), (count,)) if np.ndim(value) == 0 else np.asarray(value, float)
+    values = (
+        np.broadcast_to(np.asarray(value, dtype=float), (count,)) if np.ndim(value) == 0 else np.asarray(value, float)
+    )
     if values.shape != (count,):
-        raise GeomechInputError(f"{name} must be a number or a sequence of {count} numbers (one per trailer), "
-                                f"got shape {values.shape}")
+        raise GeomechInputError(
+            f"{name} must be a number or a sequence of {count} numbers (one per trailer), got shape {values.shape}"
+        )
     if not np.all(np.isfinite(values)) or np.any(values <= 0):
         raise GeomechInputError(f"{name} must be positive and finite, got {values.tolist()}")
     return values
 
 
-def trailer_chain_model(n_trailers: int, *, mass=1.0, inertia=1.0, trailer_mass=1.0, trailer_length=1.0,
-                        trailer_inertia=None) -> pin.Model:
+def trailer_chain_model(
+    n_trailers: int, *, mass=1.0, inertia=1.0, trailer_mass=1.0, trailer_length=1.0, trailer_inertia=None
+) -> pin.Model:
     """The Pinocchio model of :func:`trailer_chain` (see there for the parameters).
 
     Frames: ``blade`` (the tractor's knife edge), ``hitch_i`` and ``wheel_i`` for each trailer.
@@ -87,8 +91,16 @@ def trailer_chain_model(n_trailers: int, *, mass=1.0, inertia=1.0, trailer_mass=
     return model
 
 
-def trailer_chain(n_trailers: int, *, mass=1.0, inertia=1.0, trailer_mass=1.0, trailer_length=1.0,
-                  trailer_inertia=None, basis="closed-form") -> NonholonomicSystem:
+def trailer_chain(
+    n_trailers: int,
+    *,
+    mass=1.0,
+    inertia=1.0,
+    trailer_mass=1.0,
+    trailer_length=1.0,
+    trailer_inertia=None,
+    basis="closed-form",
+) -> NonholonomicSystem:
     """A Chaplygin sleigh (mass ``mass``, inertia ``inertia`` about its blade, centre of mass at the
     blade) pulling ``n_trailers`` knife-edge trailers; see the module docstring.
 
@@ -97,14 +109,21 @@ def trailer_chain(n_trailers: int, *, mass=1.0, inertia=1.0, trailer_mass=1.0, t
     the centre of mass defaults to ``m L^2 / 12``. ``basis="closed-form"`` uses the N-trailer
     kinematics above; ``basis=None`` the automatic basis. ``n = 3 + N``, ``k = 2``.
     """
-    model = trailer_chain_model(n_trailers, mass=mass, inertia=inertia, trailer_mass=trailer_mass,
-                                trailer_length=trailer_length, trailer_inertia=trailer_inertia)
+    model = trailer_chain_model(
+        n_trailers,
+        mass=mass,
+        inertia=inertia,
+        trailer_mass=trailer_mass,
+        trailer_length=trailer_length,
+        trailer_inertia=trailer_inertia,
+    )
     N = int(n_trailers)
     lengths = _per_trailer(trailer_length, N, "trailer_length") if N else np.zeros(0)
     robot = RobotModel(model, gravity=False)
     constraints = [KnifeEdge("blade", axis="-y", name="knife_edge")]
     constraints += [KnifeEdge(f"wheel_{i + 1}", axis="-y", name=f"knife_edge_{i + 1}") for i in range(N)]
     if basis == "closed-form":
+
         def basis(q):
             theta = [q[2]]
             for i in range(N):
@@ -120,5 +139,12 @@ def trailer_chain(n_trailers: int, *, mass=1.0, inertia=1.0, trailer_mass=1.0, t
     elif basis is not None and not callable(basis):
         raise GeomechInputError(f"basis must be 'closed-form', None (automatic) or a callable, got {basis!r}")
     names = ["x", "y", "theta"] + [f"phi_{i + 1}" for i in range(N)]
-    return NonholonomicSystem(robot, constraints, basis, name=f"trailer_chain_{N}", coordinate_names=names,
-                              velocity_names=["omega", "v"], trail_frame="blade")
+    return NonholonomicSystem(
+        robot,
+        constraints,
+        basis,
+        name=f"trailer_chain_{N}",
+        coordinate_names=names,
+        velocity_names=["omega", "v"],
+        trail_frame="blade",
+    )

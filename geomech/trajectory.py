@@ -80,12 +80,15 @@ class Trajectory:
             q0, q1 = ca.SX.sym("q0", system.nq), ca.SX.sym("q1", system.nq)
             fn = ca.Function("difference", [ca.vertcat(q0, q1)], [space.difference_expr(q0, q1)])
             W = self._map(fn, np.hstack([self.q[:-1], self.q[1:]]))
-            angles = [(j.idx_v, j.kind) if j.kind == "continuous" else (j.idx_v + 2, j.kind)
-                      for j in space.joints if j.kind in ("continuous", "planar")]
+            angles = [
+                (j.idx_v, j.kind) if j.kind == "continuous" else (j.idx_v + 2, j.kind)
+                for j in space.joints
+                if j.kind in ("continuous", "planar")
+            ]
             rho = system.distribution.rho
             if angles and self.steps and rho.shape == (system.nv, system.k):
                 v = ca.Function("v", [ca.vertcat(system.robot.q, system.y)], [rho @ system.y])
-                V = self._map(v, self.z[:, :system.nq + system.k])
+                V = self._map(v, self.z[:, : system.nq + system.k])
                 estimate = np.diff(self.t)[:, None] * (V[:-1] + V[1:]) / 2
                 for i, kind in angles:
                     th = W[:, i]
@@ -93,7 +96,7 @@ class Trajectory:
                     if kind == "planar":  # the translation on the branch th + 2 pi m (none for th ~ 0)
                         turns[np.abs(th) < 1e-9] = 0
                         scale = np.where(turns != 0, (th + 2 * np.pi * turns) / np.where(turns != 0, th, 1), 1.0)
-                        W[:, i - 2:i] *= scale[:, None]
+                        W[:, i - 2 : i] *= scale[:, None]
                     W[:, i] = th + 2 * np.pi * turns
             self._cache["increments"] = W
         return self._cache["increments"]
@@ -154,7 +157,7 @@ class Trajectory:
         system = self.ocp.system
         d = system.distribution
         fn = ca.Function("Arho_y", [ca.vertcat(system.robot.q, system.y)], [d.A @ d.rho @ system.y])
-        return self._map(fn, self.z[:, :system.nq + system.k])
+        return self._map(fn, self.z[:, : system.nq + system.k])
 
     def controls(self) -> np.ndarray:
         """``(M+1, m)`` optimal control ``u*(z_k)``."""

@@ -54,8 +54,9 @@ __all__ = ["Transcription", "DEFAULT_IPOPT_OPTIONS", "FEASIBILITY_TOLERANCE"]
 #: IPOPT's options unless overridden: quiet, its tolerance tightened to 1e-9, MUMPS without its own
 #: scaling (see geomech.direct), the adaptive barrier update (the parallel-parking car at h = 0.25
 #: from the bent guess: 60 iterations, 154 with the monotone default; same optimum)
-DEFAULT_IPOPT_OPTIONS = MappingProxyType({"print_level": 0, "sb": "yes", "tol": 1e-9, "mumps_scaling": 0,
-                                         "mu_strategy": "adaptive", "max_iter": 500})
+DEFAULT_IPOPT_OPTIONS = MappingProxyType(
+    {"print_level": 0, "sb": "yes", "tol": 1e-9, "mumps_scaling": 0, "mu_strategy": "adaptive", "max_iter": 500}
+)
 #: the goal residual (inf-norm, relative to max(1, |goal|)) under which a solution counts as reached
 FEASIBILITY_TOLERANCE = 1e-6
 
@@ -89,11 +90,12 @@ class Transcription:
         self.M, self.h = steps, bvp.T / steps
         self.t = np.linspace(0.0, bvp.T, steps + 1)
         limits = system.limits
-        q_start, v_start = bvp.start[:system.nq], system.velocity(bvp.start[:system.nq], bvp.start[system.nq:])
-        q_goal, v_goal = bvp.goal[:system.nq], system.velocity(bvp.goal[:system.nq], bvp.goal[system.nq:])
+        q_start, v_start = bvp.start[: system.nq], system.velocity(bvp.start[: system.nq], bvp.start[system.nq :])
+        q_goal, v_goal = bvp.goal[: system.nq], system.velocity(bvp.goal[: system.nq], bvp.goal[system.nq :])
         limits.check_state(q_start, v_start, "start")
-        limits.check_state(np.where(_free_configuration(bvp), 0.0, q_goal), np.where(bvp.free_velocities, 0.0, v_goal),
-                           "goal")
+        limits.check_state(
+            np.where(_free_configuration(bvp), 0.0, q_goal), np.where(bvp.free_velocities, 0.0, v_goal), "goal"
+        )
         self.options = dict(DEFAULT_IPOPT_OPTIONS)
         self.options.update(dict(ipopt_options or {}))
         self._p = np.concatenate([bvp.goal, [self.h]])
@@ -110,12 +112,14 @@ class Transcription:
             return self.on_manifold.step_function(ocp)
         space, q = system.space, system.robot.q
         nq, nv, k, m = system.nq, system.nv, system.k, system.m
-        q0, y0, w, u, q1, y1, h = (ca.SX.sym(s, n) for s, n in (("q0", nq), ("y0", k), ("w", nv), ("u", m),
-                                                                 ("q1", nq), ("y1", k), ("h", 1)))
+        q0, y0, w, u, q1, y1, h = (
+            ca.SX.sym(s, n) for s, n in (("q0", nq), ("y0", k), ("w", nv), ("u", m), ("q1", nq), ("y1", k), ("h", 1))
+        )
         move = (lambda a, b: a + b) if space.vector_space else space.integrate_expr  # noqa: E731
         q_mid, y_mid = move(q0, w / 2), (y0 + y1) / 2
-        at_mid = ca.Function("at_mid", [q, system.y, system.u], [system.distribution.rho @ system.y,
-                                                                  system.F + system.B @ system.u])
+        at_mid = ca.Function(
+            "at_mid", [q, system.y, system.u], [system.distribution.rho @ system.y, system.F + system.B @ system.u]
+        )
         v_mid, ydot = at_mid(q_mid, y_mid, u)
         equations = ca.vertcat(w - h * v_mid, y1 - y0 - h * ydot, q1 - move(q0, w))
         return ca.Function("step", [q0, y0, w, u, q1, y1, h], [equations, h * ocp.cost_fn(q_mid, y_mid, u)])
@@ -131,8 +135,9 @@ class Transcription:
             offset += rows * cols
         x, p = ca.MX.sym("x", offset), ca.MX.sym("p", nq + k + 1)  # p: the goal (q, y) and the step h
         Q, Y, W, U = (self._block(x, name) for name in sizes)
-        equations, costs = self._step_function().map(M, "serial")(Q[:, :-1], Y[:, :-1], W, U, Q[:, 1:], Y[:, 1:],
-                                                                  ca.repmat(p[-1], 1, M))
+        equations, costs = self._step_function().map(M, "serial")(
+            Q[:, :-1], Y[:, :-1], W, U, Q[:, 1:], Y[:, 1:], ca.repmat(p[-1], 1, M)
+        )
         space = system.space
         qa, qb = ca.SX.sym("qa", nq), ca.SX.sym("qb", nq)
         if steps is None:
@@ -140,7 +145,7 @@ class Transcription:
             keep = np.flatnonzero(~bvp.free_velocities)
         else:  # the coordinates of q_M in the chart of N at the goal
             miss, keep = steps.goal_miss(p[:nq], Q[:, -1]), steps.kept_goal_entries(bvp)
-        boundary = ca.vertcat(miss[keep.tolist()], Y[:, -1] - p[nq:nq + k])
+        boundary = ca.vertcat(miss[keep.tolist()], Y[:, -1] - p[nq : nq + k])
         speeds = [b for b in system.limits.of("velocity")]
         g = [ca.vec(equations), boundary]
         lbg = [np.zeros(equations.numel()), np.zeros(boundary.numel())]
@@ -162,8 +167,12 @@ class Transcription:
         self._n_equations = equations.numel() + boundary.numel()
         nlp = {"x": x, "p": p, "f": ca.sum2(costs), "g": ca.vertcat(*g)}
         self._g_fn = ca.Function("g", [x, p], [nlp["g"]])
-        self._solver_options = options = {"print_time": False, "error_on_fail": False, "show_eval_warnings": False,
-                                          "ipopt": self.options}
+        self._solver_options = options = {
+            "print_time": False,
+            "error_on_fail": False,
+            "show_eval_warnings": False,
+            "ipopt": self.options,
+        }
         self._oracle = ca.Function("nlp", [x, p], [nlp["f"], nlp["g"]], ["x", "p"], ["f", "g"])
         self.key = nlp_library.library_key(self._oracle)
         self.compiled = False
@@ -213,7 +222,7 @@ class Transcription:
             hi.append(np.full(expr.numel(), upper))
 
         if limits.get("max_speed") is not None:
-            add(F ** 2 + L ** 2, -np.inf, limits["max_speed"] ** 2)
+            add(F**2 + L**2, -np.inf, limits["max_speed"] ** 2)
         if limits.get("max_yaw_rate") is not None:
             add(W, -limits["max_yaw_rate"], limits["max_yaw_rate"])
         if limits.get("turning_radius") is not None:  # |omega| R <= f: forward, curving at most 1/R
@@ -226,18 +235,18 @@ class Transcription:
 
     def _block(self, x, name):
         offset, rows, cols = self._slices[name]
-        return ca.reshape(x[offset:offset + rows * cols], rows, cols)
+        return ca.reshape(x[offset : offset + rows * cols], rows, cols)
 
     def _pack(self, **blocks):
         x = np.zeros(sum(r * c for _, r, c in self._slices.values()))
         for name, value in blocks.items():
             offset, rows, cols = self._slices[name]
-            x[offset:offset + rows * cols] = np.asarray(value, float).reshape(rows, cols).ravel(order="F")
+            x[offset : offset + rows * cols] = np.asarray(value, float).reshape(rows, cols).ravel(order="F")
         return x
 
     def _unpack(self, x, name):
         offset, rows, cols = self._slices[name]
-        return np.asarray(x[offset:offset + rows * cols]).reshape(rows, cols, order="F")
+        return np.asarray(x[offset : offset + rows * cols]).reshape(rows, cols, order="F")
 
     def _variable_bounds(self, size):
         system, bvp, M = self.system, self.bvp, self.M
@@ -279,12 +288,18 @@ class Transcription:
             rho = system.basis(Q[j])
             y = np.linalg.lstsq(rho[~free], w[~free] / h, rcond=1e-10)[0]
             w[free] = h * (rho @ y)[free]
-            Q.append(system.integrate(Q[j], w) if self.on_manifold is None else
-                     self.on_manifold.project(system.integrate(Q[j], w)))
+            Q.append(
+                system.integrate(Q[j], w)
+                if self.on_manifold is None
+                else self.on_manifold.project(system.integrate(Q[j], w))
+            )
             fits.append(y)
         fits = np.array(fits)
-        Y = np.vstack([bvp.start[nq:], 0.5 * (fits[:-1] + fits[1:]), bvp.goal[nq:]]) if self.M > 1 else \
-            np.vstack([bvp.start[nq:], bvp.goal[nq:]])
+        Y = (
+            np.vstack([bvp.start[nq:], 0.5 * (fits[:-1] + fits[1:]), bvp.goal[nq:]])
+            if self.M > 1
+            else np.vstack([bvp.start[nq:], bvp.goal[nq:]])
+        )
         return self._from_states(np.array(Q), Y, np.zeros((self.M, system.m)))
 
     def _from_states(self, Q, Y, U):
@@ -303,12 +318,15 @@ class Transcription:
             return guess
         t, q, y = getattr(guess, "t", None), getattr(guess, "q", None), getattr(guess, "y", None)
         if t is None or q is None or y is None:
-            raise GeomechInputError(f"guess must be a trajectory (t, q, y) or a solution of this problem, got "
-                                    f"{type(guess).__name__}")
+            raise GeomechInputError(
+                f"guess must be a trajectory (t, q, y) or a solution of this problem, got {type(guess).__name__}"
+            )
         t, q, y = np.asarray(t, float), np.asarray(q, float), np.asarray(y, float)
         if q.shape[1:] != (system.nq,) or y.shape[1:] != (system.k,) or t.shape != (q.shape[0],):
-            raise GeomechInputError(f"guess: a trajectory of '{system.name}' has q (M, {system.nq}) and y (M, "
-                                    f"{system.k}), got q {q.shape}, y {y.shape}")
+            raise GeomechInputError(
+                f"guess: a trajectory of '{system.name}' has q (M, {system.nq}) and y (M, "
+                f"{system.k}), got q {q.shape}, y {y.shape}"
+            )
         s = self.t * (t[-1] / self.bvp.T)
         Q = np.array([_interpolate(system, t, q, si) for si in s])
         if self.on_manifold is not None:
@@ -317,7 +335,7 @@ class Transcription:
         U = np.zeros((self.M, system.m))
         u = guess.controls() if hasattr(guess, "controls") else None
         if u is not None and np.ndim(u) == 2 and u.shape[1] == system.m:
-            tu = t[:u.shape[0]] if u.shape[0] == t.size else 0.5 * (t[:-1] + t[1:])
+            tu = t[: u.shape[0]] if u.shape[0] == t.size else 0.5 * (t[:-1] + t[1:])
             mid = 0.5 * (s[:-1] + s[1:])
             U = np.stack([np.interp(mid, tu, u[:, i]) for i in range(system.m)], axis=1)
         return self._from_states(Q, Y, U)
@@ -350,13 +368,13 @@ class Transcription:
         the lifted midpoint's discrete extremal (docs/math.md, section 13)."""
         system = self.system
         if self.on_manifold is not None:  # the chart of N: mu = dpsi_q0(0)^T lambda_q (n,)
-            T = self.on_manifold.start_tangent(self.bvp.start[:system.nq])
+            T = self.on_manifold.start_tangent(self.bvp.start[: system.nq])
         else:
             if getattr(self, "_tangent_fn", None) is None:
                 q = ca.SX.sym("q", system.nq)
                 T = ca.SX.eye(system.nq) if system.space.vector_space else system.space.tangent_expr(q)
                 self._tangent_fn = ca.Function("T", [q], [T])
-            T = np.array(self._tangent_fn(self.bvp.start[:system.nq]))
+            T = np.array(self._tangent_fn(self.bvp.start[: system.nq]))
         return np.concatenate([T.T @ self._unpack(lam_x, "q")[:, 0], self._unpack(lam_x, "y")[:, 0]])
 
     def infeasibility(self, x) -> float:
@@ -372,7 +390,7 @@ class Transcription:
         names += [b.describe() for b in limits.of("position") if lam_q[b.index].max() > scale]
         speeds = limits.of("velocity")
         if speeds:
-            lam_v = np.abs(lam_g[self._n_equations:]).reshape(len(speeds), -1, order="F")
+            lam_v = np.abs(lam_g[self._n_equations :]).reshape(len(speeds), -1, order="F")
             names += [b.describe() for b, lam in zip(speeds, lam_v) if lam.max() > scale]
         return names
 
@@ -396,7 +414,7 @@ class Transcription:
 
         system = self.system
         Q, Y, U, W = self.nodes(x)
-        (kernel, _), = forced_kernels(system, "midpoint")
+        ((kernel, _),) = forced_kernels(system, "midpoint")
         X = np.empty((self.M + 1, system.nq + system.k))
         X[0] = self.bvp.start
         iterations = np.zeros(self.M, dtype=int)
@@ -411,12 +429,16 @@ class Transcription:
                 try:
                     bases[j], iterations[j] = _solve(kernel, X[j], U[j], self.h, 1e-15, 50)
                 except NewtonFailure as failure:
-                    return (*self._nodes_trajectory(x), f"the replay of the solved inputs failed at step {j} ({failure})")
+                    return (
+                        *self._nodes_trajectory(x),
+                        f"the replay of the solved inputs failed at step {j} ({failure})",
+                    )
             X[j + 1] = np.array(kernel.output(bases[j], X[j], U[j], self.h)).ravel()
-        trajectory = SimulatedTrajectory(_States(system), self.t.copy(), X, "midpoint", iterations, 0.0,
-                                         suspect_steps=None, u=U.copy())
+        trajectory = SimulatedTrajectory(
+            _States(system), self.t.copy(), X, "midpoint", iterations, 0.0, suspect_steps=None, u=U.copy()
+        )
         if self.on_manifold is not None:
-            midpoints = self.on_manifold.midpoint_fn().map(self.M)(X[:-1, :system.nq].T, bases.T)
+            midpoints = self.on_manifold.midpoint_fn().map(self.M)(X[:-1, : system.nq].T, bases.T)
             return trajectory, tuple(np.array(v).T for v in midpoints), None
         return trajectory, (_midpoints(system, trajectory.q), 0.5 * (trajectory.y[:-1] + trajectory.y[1:])), None
 
@@ -424,8 +446,16 @@ class Transcription:
         """``(trajectory, midpoints)`` of the NLP's own nodes of ``x`` (see :meth:`replay`)."""
         system = self.system
         Q, Y, U, W = self.nodes(x)
-        trajectory = SimulatedTrajectory(_States(system), self.t.copy(), np.hstack([Q, Y]), "midpoint",
-                                         np.zeros(self.M, dtype=int), 0.0, suspect_steps=None, u=U.copy())
+        trajectory = SimulatedTrajectory(
+            _States(system),
+            self.t.copy(),
+            np.hstack([Q, Y]),
+            "midpoint",
+            np.zeros(self.M, dtype=int),
+            0.0,
+            suspect_steps=None,
+            u=U.copy(),
+        )
         if self.on_manifold is not None:
             return trajectory, tuple(np.array(v).T for v in self.on_manifold.midpoint_fn().map(self.M)(Q[:-1].T, W.T))
         return trajectory, (_midpoints(system, Q), 0.5 * (Y[:-1] + Y[1:]))
@@ -436,10 +466,10 @@ class Transcription:
         system, bvp = self.system, self.bvp
         if self.on_manifold is not None:
             steps = self.on_manifold
-            d = np.array(steps.goal_miss(bvp.goal[:system.nq], trajectory.q[-1])).ravel()[steps.kept_goal_entries(bvp)]
+            d = np.array(steps.goal_miss(bvp.goal[: system.nq], trajectory.q[-1])).ravel()[steps.kept_goal_entries(bvp)]
         else:
-            d = system.difference(bvp.goal[:system.nq], trajectory.q[-1])[~bvp.free_velocities]
-        return float(max(np.abs(d).max(initial=0.0), np.abs(trajectory.y[-1] - bvp.goal[system.nq:]).max()))
+            d = system.difference(bvp.goal[: system.nq], trajectory.q[-1])[~bvp.free_velocities]
+        return float(max(np.abs(d).max(initial=0.0), np.abs(trajectory.y[-1] - bvp.goal[system.nq :]).max()))
 
 
 def _free_configuration(bvp):
@@ -447,7 +477,7 @@ def _free_configuration(bvp):
     mask = np.zeros(bvp.system.nq, dtype=bool)
     for joint in bvp.system.robot.joints:
         if joint.name in bvp.free:
-            mask[joint.idx_q:joint.idx_q + joint.nq] = True
+            mask[joint.idx_q : joint.idx_q + joint.nq] = True
     return mask
 
 
@@ -480,8 +510,12 @@ def solve_direct(bvp, h, guess=None, ipopt_options=None, backend="auto", base_li
     """
     clock = time.perf_counter()
     cache = bvp.__dict__.setdefault("_transcriptions", {})
-    key = (float(h), tuple(sorted((dict(ipopt_options or {})).items())), backend,
-           tuple(sorted((base_limits or {}).items())))
+    key = (
+        float(h),
+        tuple(sorted((dict(ipopt_options or {})).items())),
+        backend,
+        tuple(sorted((base_limits or {}).items())),
+    )
     built = key in cache
     if not built:
         cache[key] = Transcription(bvp, h, ipopt_options, backend, base_limits)
@@ -490,11 +524,14 @@ def solve_direct(bvp, h, guess=None, ipopt_options=None, backend="auto", base_li
     if guess is not None:
         guesses = [problem.guess_from(getattr(guess, "trajectory", guess))]
     else:
-        q0 = bvp.start[:system.nq]
+        q0 = bvp.start[: system.nq]
         rho = system.basis(q0)
-        bends = [s * GUESS_BUMP * rho[:, i] / max(np.linalg.norm(rho[:, i]), 1e-300)
-                 for i in range(system.k) for s in (1.0, -1.0)]
-        d = np.where(bvp.free_velocities, 0.0, system.difference(q0, bvp.goal[:system.nq]))
+        bends = [
+            s * GUESS_BUMP * rho[:, i] / max(np.linalg.norm(rho[:, i]), 1e-300)
+            for i in range(system.k)
+            for s in (1.0, -1.0)
+        ]
+        d = np.where(bvp.free_velocities, 0.0, system.difference(q0, bvp.goal[: system.nq]))
         sideways = np.linalg.norm(d - system.project_velocity(q0, d)) > 0.5 * np.linalg.norm(d)
         bends = bends + [None] if sideways else [None] + bends
         guesses = (problem.straight_guess(b) for b in bends)
@@ -524,27 +561,48 @@ def solve_direct(bvp, h, guess=None, ipopt_options=None, backend="auto", base_li
     cost = float(problem.h * np.sum(np.array(bvp.ocp.cost_fn.map(problem.M)(qm.T, ym.T, trajectory.u.T))))
     scale = max(1.0, float(np.abs(bvp.goal).max()))
     tolerance = 1e-6 * max(1.0, max((max(abs(b.lower), abs(b.upper)) for b in system.limits.bounds), default=1.0))
-    success = bool(stats.get("success", False)) and residual <= FEASIBILITY_TOLERANCE * scale \
-        and violation <= tolerance and broken is None
+    success = (
+        bool(stats.get("success", False))
+        and residual <= FEASIBILITY_TOLERANCE * scale
+        and violation <= tolerance
+        and broken is None
+    )
     if success:
         message = f"success: IPOPT {status} in {iterations} iterations"
     else:
-        message = f"FAILED: IPOPT {status} ({iterations} iterations, {tried} guess{'es' if tried > 1 else ''}); " \
-                  f"goal missed by {residual:.2e}, bounds broken by {violation:.2e}"
+        message = (
+            f"FAILED: IPOPT {status} ({iterations} iterations, {tried} guess{'es' if tried > 1 else ''}); "
+            f"goal missed by {residual:.2e}, bounds broken by {violation:.2e}"
+        )
         if pushed:
             ranked = sorted(pushed, key=lambda name: -pushed[name])
-            message += (f"; the bounds that held IPOPT's iterates back (multipliers not zero; attempts of {tried}): "
-                        + "; ".join(f"{name} ({pushed[name]})" for name in ranked))
+            message += (
+                f"; the bounds that held IPOPT's iterates back (multipliers not zero; attempts of {tried}): "
+                + "; ".join(f"{name} ({pushed[name]})" for name in ranked)
+            )
         if broken is not None:
             message += f"; {broken}: the trajectory is the NLP's nodes"
     if tried > 1 and success:
         message += f" (from guess {tried} of the {tried} tried)"
     solution = TranscriptionSolution(
-        bvp=bvp, method="midpoint", h=problem.h, success=success, message=message, trajectory=trajectory,
-        u=trajectory.u, cost=cost, residual=residual, iterations=iterations, seconds=time.perf_counter() - clock,
-        p0=p0, build_seconds=0.0 if built else problem.build_seconds,
-        extra={"ipopt": dict(stats), "x": x, "nlp_states_deviation": float(max(np.abs(trajectory.q - Q).max(),
-                                                                                np.abs(trajectory.y - Y).max()))})
+        bvp=bvp,
+        method="midpoint",
+        h=problem.h,
+        success=success,
+        message=message,
+        trajectory=trajectory,
+        u=trajectory.u,
+        cost=cost,
+        residual=residual,
+        iterations=iterations,
+        seconds=time.perf_counter() - clock,
+        p0=p0,
+        build_seconds=0.0 if built else problem.build_seconds,
+        extra={
+            "ipopt": dict(stats),
+            "x": x,
+            "nlp_states_deviation": float(max(np.abs(trajectory.q - Q).max(), np.abs(trajectory.y - Y).max())),
+        },
+    )
     solution.__dict__["_bound_report"] = (violation, active)
     return solution
-

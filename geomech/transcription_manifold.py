@@ -48,25 +48,27 @@ class ManifoldSteps:
         """``(q0, y0, xi, u, q1, y1, h) -> (equations (n + k + nq + k,), cost)`` (SX), the cost the
         midpoint rule ``h C(m, y_mid, u)`` at ``m = psi_q0(b)``."""
         system, nq, k = self.system, self.nq, self.k
-        (kernel, _), = forced_kernels(system, "midpoint")
-        q0, y0, xi, u, q1, y1, h = (ca.SX.sym(s, n) for s, n in (("q0", nq), ("y0", k), ("xi", self.rows),
-                                                                  ("u", system.m), ("q1", nq), ("y1", k), ("h", 1)))
+        ((kernel, _),) = forced_kernels(system, "midpoint")
+        q0, y0, xi, u, q1, y1, h = (
+            ca.SX.sym(s, n)
+            for s, n in (("q0", nq), ("y0", k), ("xi", self.rows), ("u", system.m), ("q1", nq), ("y1", k), ("h", 1))
+        )
         x0 = ca.vertcat(q0, y0)
         r = kernel.newton(xi, x0, u, h)[0]
         out = kernel.output(xi, x0, u, h)
         equations = ca.vertcat(r, q1 - out[:nq], y1 - out[nq:])
-        cost = h * ocp.cost_fn(self.chart.psi_fn(q0, xi[:self.n]), xi[self.n:], u)
+        cost = h * ocp.cost_fn(self.chart.psi_fn(q0, xi[: self.n]), xi[self.n :], u)
         return ca.Function("step_on_N", [q0, y0, xi, u, q1, y1, h], [equations, cost])
 
     def midpoint_fn(self):
         """``(q (nq,), xi (n + k,)) -> (m (nq,), y_mid (k,))``: the step's midpoint on ``N``."""
         q, xi = ca.SX.sym("q", self.nq), ca.SX.sym("xi", self.rows)
-        return ca.Function("midpoint_on_N", [q, xi], [self.chart.psi_fn(q, xi[:self.n]), xi[self.n:]])
+        return ca.Function("midpoint_on_N", [q, xi], [self.chart.psi_fn(q, xi[: self.n]), xi[self.n :]])
 
     def kept_goal_entries(self, bvp):
         """Indices ``(<= n,)`` of the goal chart's coordinates that the goal fixes: its independent
         velocity coordinates (``E_I`` at the goal) but those of free joints."""
-        E_I = np.array(self.chart.split_fn(bvp.goal[:self.nq])[0])
+        E_I = np.array(self.chart.split_fn(bvp.goal[: self.nq])[0])
         free = bvp.free_velocities[np.argmax(E_I, axis=0)]
         return np.flatnonzero(~free)
 

@@ -29,24 +29,39 @@ _SHOWN = 8
 
 # (element path, attribute, count, rule) for each link; rule: "any", ">=0", ">0", "nonzero"
 _LINK_NUMBERS = [
-    ("inertial/origin", "xyz", 3, "any"), ("inertial/origin", "rpy", 3, "any"),
+    ("inertial/origin", "xyz", 3, "any"),
+    ("inertial/origin", "rpy", 3, "any"),
     ("inertial/mass", "value", 1, ">=0"),
     *[("inertial/inertia", a, 1, "any") for a in ("ixx", "ixy", "ixz", "iyy", "iyz", "izz")],
     *[(f"{kind}/origin", a, 3, "any") for kind in ("visual", "collision") for a in ("xyz", "rpy")],
-    *[(f"{kind}/geometry/{shape}", a, 1, ">0") for kind in ("visual", "collision")
-      for shape, attributes in (("cylinder", ("radius", "length")), ("sphere", ("radius",)),
-                                ("capsule", ("radius", "length"))) for a in attributes],
+    *[
+        (f"{kind}/geometry/{shape}", a, 1, ">0")
+        for kind in ("visual", "collision")
+        for shape, attributes in (
+            ("cylinder", ("radius", "length")),
+            ("sphere", ("radius",)),
+            ("capsule", ("radius", "length")),
+        )
+        for a in attributes
+    ],
     *[(f"{kind}/geometry/box", "size", 3, ">0") for kind in ("visual", "collision")],
     *[(f"{kind}/geometry/mesh", "scale", 3, "nonzero") for kind in ("visual", "collision")],
 ]
 _JOINT_NUMBERS = [
-    ("origin", "xyz", 3, "any"), ("origin", "rpy", 3, "any"), ("axis", "xyz", 3, "axis"),
-    ("limit", "lower", 1, "any"), ("limit", "upper", 1, "any"), ("limit", "effort", 1, ">=0"),
-    ("limit", "velocity", 1, ">=0"), ("dynamics", "damping", 1, "any"), ("dynamics", "friction", 1, "any"),
-    ("mimic", "multiplier", 1, "any"), ("mimic", "offset", 1, "any"),
-    ("calibration", "rising", 1, "any"), ("calibration", "falling", 1, "any"),
-    *[("safety_controller", a, 1, "any") for a in ("soft_lower_limit", "soft_upper_limit", "k_position",
-                                                   "k_velocity")],
+    ("origin", "xyz", 3, "any"),
+    ("origin", "rpy", 3, "any"),
+    ("axis", "xyz", 3, "axis"),
+    ("limit", "lower", 1, "any"),
+    ("limit", "upper", 1, "any"),
+    ("limit", "effort", 1, ">=0"),
+    ("limit", "velocity", 1, ">=0"),
+    ("dynamics", "damping", 1, "any"),
+    ("dynamics", "friction", 1, "any"),
+    ("mimic", "multiplier", 1, "any"),
+    ("mimic", "offset", 1, "any"),
+    ("calibration", "rising", 1, "any"),
+    ("calibration", "falling", 1, "any"),
+    *[("safety_controller", a, 1, "any") for a in ("soft_lower_limit", "soft_upper_limit", "k_position", "k_velocity")],
 ]
 _REQUIRED = {"inertial/mass": ("value",), "inertial/inertia": ("ixx", "ixy", "ixz", "iyy", "iyz", "izz")}
 _RULES = {"any": "", ">=0": " >= 0", ">0": " > 0", "nonzero": ", not all zero", "axis": ", not all zero"}
@@ -66,8 +81,11 @@ def _numbers(text: str, count: int, rule: str):
     values = np.array([float(p) for p in parts])
     if not np.all(np.isfinite(values)):
         return "is out of the floating-point range"
-    if (rule == ">=0" and np.any(values < 0)) or (rule == ">0" and np.any(values <= 0)) \
-            or (rule == "nonzero" and not np.any(values)):
+    if (
+        (rule == ">=0" and np.any(values < 0))
+        or (rule == ">0" and np.any(values <= 0))
+        or (rule == "nonzero" and not np.any(values))
+    ):
         return {">=0": "must be >= 0", ">0": "must be > 0", "nonzero": "must not be all zero"}[rule]
     return None
 
@@ -85,7 +103,7 @@ def _check_numbers(owner: str, element, table, problems):
             reason = _numbers(text, count, rule)
             if reason:
                 what = (f"{count} finite numbers" if count > 1 else "a finite number") + _RULES[rule]
-                problems.append(f"{owner} <{where} {attribute}=\"{text}\">: {reason} (give {what})")
+                problems.append(f'{owner} <{where} {attribute}="{text}">: {reason} (give {what})')
     if table is _LINK_NUMBERS:
         for inertial in element.iterfind("inertial"):
             for child in ("mass", "inertia"):
@@ -111,20 +129,27 @@ def check_urdf(path, locked=()):
     for joint in robot.findall("joint"):
         _check_numbers(f"joint '{joint.get('name')}'", joint, _JOINT_NUMBERS, problems)
     if problems:
-        shown = "; ".join(problems[:_SHOWN]) + (f"; and {len(problems) - _SHOWN} more" if len(problems) > _SHOWN else "")
-        raise ModelFileError(f"URDF '{path}' has values that cannot be used: {shown}. (Pinocchio's parser would "
-                             "skip or misread them: a link whose <inertial> it cannot read becomes massless.)")
+        shown = "; ".join(problems[:_SHOWN]) + (
+            f"; and {len(problems) - _SHOWN} more" if len(problems) > _SHOWN else ""
+        )
+        raise ModelFileError(
+            f"URDF '{path}' has values that cannot be used: {shown}. (Pinocchio's parser would "
+            "skip or misread them: a link whose <inertial> it cannot read becomes massless.)"
+        )
     mimics = [(j.get("name"), j.find("mimic")) for j in robot.findall("joint") if j.find("mimic") is not None]
     free = [(name, mimic) for name, mimic in mimics if name not in locked]
     if free:
-        couplings = ", ".join(f"'{name}' = {mimic.get('multiplier', '1')} '{mimic.get('joint')}' + "
-                              f"{mimic.get('offset', '0')}" for name, mimic in free[:4]) + (", ..." if len(free) > 4 else "")
+        couplings = ", ".join(
+            f"'{name}' = {mimic.get('multiplier', '1')} '{mimic.get('joint')}' + {mimic.get('offset', '0')}"
+            for name, mimic in free[:4]
+        ) + (", ..." if len(free) > 4 else "")
         lock = ", ".join(f"'{name}': 0.0" for name, _ in free)
         raise ModelFileError(
             f"URDF '{path}' has {len(free)} <mimic> joint(s), {couplings}: geomech does not apply such a "
             "coupling (each joint would move as an independent degree of freedom). Hold them fixed with "
             f"lock={{{lock}}} (a gripper's fingers: lock the leader too), or remove the <mimic> elements and "
-            "couple the rates (v_follower = multiplier v_leader) with a gm.LinearConstraint")
+            "couple the rates (v_follower = multiplier v_leader) with a gm.LinearConstraint"
+        )
 
 
 def _check_tree(path, robot):
@@ -138,8 +163,10 @@ def _check_tree(path, robot):
             continue
         child = c.get("link")
         if child in parent:
-            raise ModelFileError(f"URDF '{path}' is not a tree: link '{child}' has two parent joints "
-                                 f"(from '{parent[child]}' and '{p.get('link')}')")
+            raise ModelFileError(
+                f"URDF '{path}' is not a tree: link '{child}' has two parent joints "
+                f"(from '{parent[child]}' and '{p.get('link')}')"
+            )
         parent[child] = p.get("link")
     for start in parent:
         seen, link = {start}, parent[start]
@@ -150,8 +177,10 @@ def _check_tree(path, robot):
             link = parent[link]
     roots = [name for name in links if name not in parent]
     if links and len(roots) != 1:
-        raise ModelFileError(f"URDF '{path}' is not one tree: {len(roots)} links have no parent joint "
-                             f"({roots[:5]}); join them with joints")
+        raise ModelFileError(
+            f"URDF '{path}' is not one tree: {len(roots)} links have no parent joint "
+            f"({roots[:5]}); join them with joints"
+        )
 
 
 @contextlib.contextmanager

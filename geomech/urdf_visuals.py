@@ -45,8 +45,11 @@ __all__ = ["MARKER_LENGTH", "STAND_IN_RGBA", "package_roots", "resolve_mesh", "v
 MARKER_LENGTH = 0.1
 #: colour of collision shapes drawn for a link without a usable visual (a translucent grey blue).
 STAND_IN_RGBA = (0.55, 0.62, 0.72, 0.6)
-_MARKER_AXES = (("x", (1, 0, 0), "0.9 0.15 0.15 1"), ("y", (0, 1, 0), "0.15 0.75 0.2 1"),
-                ("z", (0, 0, 1), "0.2 0.35 0.9 1"))
+_MARKER_AXES = (
+    ("x", (1, 0, 0), "0.9 0.15 0.15 1"),
+    ("y", (0, 1, 0), "0.15 0.75 0.2 1"),
+    ("z", (0, 0, 1), "0.2 0.35 0.9 1"),
+)
 
 
 class UnusableMesh(ValueError):
@@ -76,8 +79,10 @@ def _contained(relative: str, filename: str, where: str) -> str:
     """``relative`` normalised, or UnusableMesh if it leads out of the folder it is taken in."""
     rest = os.path.normpath(relative)
     if os.path.isabs(rest) or rest == ".." or rest.startswith(".." + os.sep):
-        raise UnusableMesh(f"{filename!r} leads outside {where}: refused (a mesh path must stay "
-                           "inside its package, or the URDF's folder)")
+        raise UnusableMesh(
+            f"{filename!r} leads outside {where}: refused (a mesh path must stay "
+            "inside its package, or the URDF's folder)"
+        )
     return rest
 
 
@@ -89,7 +94,7 @@ def resolve_mesh(filename: str, urdf_dir, roots) -> str:
     ``ValueError``) saying why not.
     """
     if filename.startswith("package://"):
-        package, _, rest = filename[len("package://"):].partition("/")
+        package, _, rest = filename[len("package://") :].partition("/")
         if package in ("", ".", "..") or not rest:
             raise UnusableMesh(f"{filename!r} is not package://PACKAGE/PATH")
         rest = _contained(rest, filename, f"package {package!r}")
@@ -97,7 +102,7 @@ def resolve_mesh(filename: str, urdf_dir, roots) -> str:
         if not bases:
             raise UnusableMesh(f"package {package!r} not found", package=package)
     elif filename.startswith("file://"):
-        path = filename[len("file://"):]
+        path = filename[len("file://") :]
         if not os.path.isabs(path):
             raise UnusableMesh(f"{filename!r} is not file:///ABSOLUTE/PATH")
         bases, rest = [os.path.dirname(path)], os.path.basename(path)
@@ -201,8 +206,11 @@ class _Visuals:
         for i, collision in enumerate(stand_ins):
             visual = ET.SubElement(link, "visual")
             visual.extend(e for e in collision if e.tag in ("origin", "geometry"))
-            ET.SubElement(ET.SubElement(visual, "material", name="geomech_stand_in"), "color",
-                          rgba=" ".join(str(c) for c in STAND_IN_RGBA))
+            ET.SubElement(
+                ET.SubElement(visual, "material", name="geomech_stand_in"),
+                "color",
+                rgba=" ".join(str(c) for c in STAND_IN_RGBA),
+            )
             self.names[f"{name}_{i}"] = f"{name}_collision_{i}"
         if stand_ins:
             if visuals:
@@ -239,9 +247,12 @@ class _Visuals:
                 parts.append(f"{reason} (link{'s' if len(links) > 1 else ''} {', '.join(links)})")
         searched = ", ".join(repr(r) for r in self.roots) or "none"
         for package, files in missing.items():
-            parts.insert(0, f"package {package!r} not found in the package folders (searched: {searched}; "
-                            f"pass package_dirs (the CLI: --package-dir) or set ROS_PACKAGE_PATH): its meshes "
-                            f"{', '.join(repr(f) for f in files)}")
+            parts.insert(
+                0,
+                f"package {package!r} not found in the package folders (searched: {searched}; "
+                f"pass package_dirs (the CLI: --package-dir) or set ROS_PACKAGE_PATH): its meshes "
+                f"{', '.join(repr(f) for f in files)}",
+            )
         count = len(self.skipped)
         text = f"{count} mesh file{'s' if count > 1 else ''} of the URDF cannot be drawn and {'are' if count > 1 else 'is'} skipped: "
         text += "; ".join(parts)
@@ -274,8 +285,9 @@ def visual_geometry(model: pin.Model, urdf_path, package_dirs=()) -> pin.Geometr
         for link in robot.findall("link"):
             visuals.rewrite(link)
         try:
-            geometry = pin.buildGeomFromUrdfString(model, ET.tostring(robot, encoding="unicode"),
-                                                   pin.GeometryType.VISUAL, None, [], visuals.loader)
+            geometry = pin.buildGeomFromUrdfString(
+                model, ET.tostring(robot, encoding="unicode"), pin.GeometryType.VISUAL, None, [], visuals.loader
+            )
             break
         except ValueError as exc:
             if not visuals.unloadable(exc):

@@ -20,7 +20,8 @@ def unbounded_unaligned(axis) -> pin.JointModel:
     a = np.asarray(axis, float) / np.linalg.norm(axis)
     model = pin.buildModelFromXML(
         f'<robot name="r"><link name="a"/><link name="b"/><joint name="j" type="continuous"><parent link="a"/>'
-        f'<child link="b"/><axis xyz="{a[0]} {a[1]} {a[2]}"/></joint></robot>')
+        f'<child link="b"/><axis xyz="{a[0]} {a[1]} {a[2]}"/></joint></robot>'
+    )
     return model.joints[1]
 
 
@@ -33,14 +34,28 @@ def random_chain_model(seed=3, lie_groups=False) -> pin.Model:
     model = pin.Model()
     model.name = "random_chain"
     unit = lambda v: v / np.linalg.norm(v)  # noqa: E731
-    joints = [pin.JointModelPX(), pin.JointModelPY(), pin.JointModelPZ(), pin.JointModelRX(),
-              pin.JointModelRY(), pin.JointModelRZ(),
-              pin.JointModelRevoluteUnaligned(unit(rng.standard_normal(3))),
-              pin.JointModelPrismaticUnaligned(unit(rng.standard_normal(3)))]
+    joints = [
+        pin.JointModelPX(),
+        pin.JointModelPY(),
+        pin.JointModelPZ(),
+        pin.JointModelRX(),
+        pin.JointModelRY(),
+        pin.JointModelRZ(),
+        pin.JointModelRevoluteUnaligned(unit(rng.standard_normal(3))),
+        pin.JointModelPrismaticUnaligned(unit(rng.standard_normal(3))),
+    ]
     if lie_groups:
-        joints = ([pin.JointModelFreeFlyer(), pin.JointModelPlanar(), pin.JointModelRUBX()] + joints[:4]
-                  + [pin.JointModelSpherical(), pin.JointModelRUBY(), pin.JointModelRUBZ(),
-                     unbounded_unaligned(rng.standard_normal(3))] + joints[4:])
+        joints = (
+            [pin.JointModelFreeFlyer(), pin.JointModelPlanar(), pin.JointModelRUBX()]
+            + joints[:4]
+            + [
+                pin.JointModelSpherical(),
+                pin.JointModelRUBY(),
+                pin.JointModelRUBZ(),
+                unbounded_unaligned(rng.standard_normal(3)),
+            ]
+            + joints[4:]
+        )
     parent = 0
     for i, joint in enumerate(joints):
         at = parent if not (lie_groups and i % 4 == 3) else max(1, parent - 2)  # a tree, not only a chain
@@ -83,8 +98,14 @@ def suslov():
 
 @pytest.fixture(scope="session")
 def systems(sleigh, sleigh_offset, disk, sleigh_se2, diff_drive, suslov):
-    return {"sleigh": sleigh, "sleigh_offset": sleigh_offset, "disk": disk, "sleigh_se2": sleigh_se2,
-            "diff_drive": diff_drive, "suslov": suslov}
+    return {
+        "sleigh": sleigh,
+        "sleigh_offset": sleigh_offset,
+        "disk": disk,
+        "sleigh_se2": sleigh_se2,
+        "diff_drive": diff_drive,
+        "suslov": suslov,
+    }
 
 
 @pytest.fixture(scope="session")
@@ -102,12 +123,19 @@ def terrain_sleigh_model(continuous_heading=False) -> pin.Model:
     model = pin.Model()
     model.name = "terrain_sleigh"
     joint = 0
-    kinds = [pin.JointModelPX(), pin.JointModelPY(), pin.JointModelPZ(),
-             pin.JointModelRUBZ() if continuous_heading else pin.JointModelRZ()]
+    kinds = [
+        pin.JointModelPX(),
+        pin.JointModelPY(),
+        pin.JointModelPZ(),
+        pin.JointModelRUBZ() if continuous_heading else pin.JointModelRZ(),
+    ]
     for name, kind in zip(("x", "y", "z", "theta"), kinds):
         joint = model.addJoint(joint, kind, pin.SE3.Identity(), name)
-        inertia = (pin.Inertia(2.0, np.array([0.3, 0.0, 0.0]), np.diag([0.25, 0.25, 0.5])) if name == "theta"
-                   else pin.Inertia(1e-3, np.zeros(3), 1e-3 * np.eye(3)))
+        inertia = (
+            pin.Inertia(2.0, np.array([0.3, 0.0, 0.0]), np.diag([0.25, 0.25, 0.5]))
+            if name == "theta"
+            else pin.Inertia(1e-3, np.zeros(3), 1e-3 * np.eye(3))
+        )
         model.appendBodyToJoint(joint, inertia, pin.SE3.Identity())
     model.addFrame(pin.Frame("blade", joint, pin.SE3.Identity(), pin.FrameType.OP_FRAME))
     return model
@@ -117,10 +145,10 @@ def terrain_sleigh(continuous_heading=False) -> gm.NonholonomicSystem:
     """The sleigh of :func:`terrain_sleigh_model` held to the curved terrain
     ``z - 0.3 x^2 - 0.2 y^2 + 0.05 x y + 0.1 z^2 = 0`` (a holonomic row, nonlinear in the
     dependent coordinate z) with a knife edge: ``nv = 4``, ``h = 1``, ``n = 3``, ``k = 2``."""
-    terrain = gm.HolonomicConstraint(lambda q: q[2] - 0.3 * q[0] ** 2 - 0.2 * q[1] ** 2 + 0.05 * q[0] * q[1]
-                                     + 0.1 * q[2] ** 2, name="terrain")
-    return gm.NonholonomicSystem(terrain_sleigh_model(continuous_heading),
-                                 [terrain, gm.KnifeEdge("blade", axis="-y")])
+    terrain = gm.HolonomicConstraint(
+        lambda q: q[2] - 0.3 * q[0] ** 2 - 0.2 * q[1] ** 2 + 0.05 * q[0] * q[1] + 0.1 * q[2] ** 2, name="terrain"
+    )
+    return gm.NonholonomicSystem(terrain_sleigh_model(continuous_heading), [terrain, gm.KnifeEdge("blade", axis="-y")])
 
 
 @pytest.fixture(scope="session")
@@ -139,6 +167,8 @@ def terrain_sleigh_so2():
 def ground_disk():
     """A disk on a free-flyer root touching the ground (``models/disk.urdf``): ``N`` in ``SE(3)``,
     ``nv = 6``, ``h = 1``, ``k = 3``."""
-    return gm.NonholonomicSystem.from_urdf(gm.models.model_path("disk.urdf"),
-                                           [gm.RollingWheel("disk", axle="y", ground_contact=True)],
-                                           root_joint="free-flyer")
+    return gm.NonholonomicSystem.from_urdf(
+        gm.models.model_path("disk.urdf"),
+        [gm.RollingWheel("disk", axle="y", ground_contact=True)],
+        root_joint="free-flyer",
+    )

@@ -21,16 +21,20 @@ def cart(basis="closed-form", actuators=True, **kwargs):
     return gm.NonholonomicSystem.from_urdf(
         gm.models.model_path("diff_drive.urdf"),
         [gm.RollingWheel("left_wheel", radius=R), gm.RollingWheel("right_wheel", radius=R)],
-        closed if basis == "closed-form" else None, root_joint="planar", on_redundant="drop",
+        closed if basis == "closed-form" else None,
+        root_joint="planar",
+        on_redundant="drop",
         actuators=[gm.JointTorque("left_wheel_joint"), gm.JointTorque("right_wheel_joint")] if actuators else None,
-        **kwargs)
+        **kwargs,
+    )
 
 
 def car(**kwargs):
     """opty's parallel-parking car: propulsion at the rear axle, a steering torque."""
     kwargs.setdefault("actuators", [gm.FrameForce("rear_axle", "x", limit=300), gm.JointTorque("steer")])
     return gm.NonholonomicSystem.from_urdf(
-        CAR, [gm.KnifeEdge("rear_axle", "y"), gm.KnifeEdge("front_wheel", "y")], root_joint="planar", **kwargs)
+        CAR, [gm.KnifeEdge("rear_axle", "y"), gm.KnifeEdge("front_wheel", "y")], root_joint="planar", **kwargs
+    )
 
 
 @pytest.fixture(scope="module")
@@ -44,9 +48,16 @@ def test_input_matrix_agrees_with_pinocchio(carts):
     chain = pin.Model(random_chain_model(seed=5, lie_groups=True))
     frames = [f.name for f in chain.frames if f.name.startswith("f")]
     joints = [chain.names[i] for i in range(1, chain.njoints) if chain.joints[i].nv == 1]
-    generic = gm.NonholonomicSystem(chain, [], actuators=[
-        gm.FrameForce(frames[3], [0.3, -1.0, 0.5]), gm.FrameForce(frames[-1], "z"), gm.JointTorque(joints[0]),
-        gm.JointTorque(joints[-1])])
+    generic = gm.NonholonomicSystem(
+        chain,
+        [],
+        actuators=[
+            gm.FrameForce(frames[3], [0.3, -1.0, 0.5]),
+            gm.FrameForce(frames[-1], "z"),
+            gm.JointTorque(joints[0]),
+            gm.JointTorque(joints[-1]),
+        ],
+    )
     rng = np.random.default_rng(3)
     for system in (*carts, car(), generic):
         worst = 0.0
@@ -54,7 +65,9 @@ def test_input_matrix_agrees_with_pinocchio(carts):
             q = system.random_configuration(rng)
             y, u = rng.standard_normal(system.k), 50 * rng.standard_normal(system.m)
             ydot = system.hamel(q, y, u)
-            worst = max(worst, np.abs(ydot - testing.hamel_from_rnea(system, q, y, u)).max() / max(1, np.abs(ydot).max()))
+            worst = max(
+                worst, np.abs(ydot - testing.hamel_from_rnea(system, q, y, u)).max() / max(1, np.abs(ydot).max())
+            )
         assert worst < 1e-10, system.name
 
 
@@ -77,9 +90,13 @@ def test_inputs_are_the_same_motion_in_every_basis(carts):
 
 def _forward(system):
     ocp = gm.OptimalControlProblem(system)
-    bvp = gm.BoundaryValueProblem(ocp, (system.neutral(), np.zeros(2)),
-                                  (system.configuration_at_pose(1.0, 0.0, 0.0), np.zeros(2)), 2.0,
-                                  free="all but the base")
+    bvp = gm.BoundaryValueProblem(
+        ocp,
+        (system.neutral(), np.zeros(2)),
+        (system.configuration_at_pose(1.0, 0.0, 0.0), np.zeros(2)),
+        2.0,
+        free="all but the base",
+    )
     result = gm.shoot(bvp, h=0.1, backend="python")
     assert result.success, result.message
     return result
@@ -126,7 +143,8 @@ def test_limits_from_the_urdf():
         ("control", "rear_axle_force"): (-300.0, 300.0, "actuator"),
         ("control", "steer_torque"): (-50.0, 50.0, "URDF"),
         ("velocity", "steer"): (-1.0, 1.0, "URDF"),
-        ("position", "steer"): (-np.pi / 4, np.pi / 4, "URDF")}
+        ("position", "steer"): (-np.pi / 4, np.pi / 4, "URDF"),
+    }
     system = car()
     assert list(system.limits.position_lower) == [-np.inf] * 4 + [-np.pi / 4]
     assert list(system.limits.control_upper) == [300.0, 50.0]
@@ -138,18 +156,27 @@ def test_absent_urdf_limits_are_absent(tmp_path):
     0, effort = 0) is no bound; a continuous joint's limit bounds its speed and torque only."""
     inertial = '<inertial><mass value="1"/><inertia ixx="1" ixy="0" ixz="0" iyy="1" iyz="0" izz="1"/></inertial>'
     links = "".join(f'<link name="{n}">{inertial}</link>' for n in "abcde")
-    joints = [('j_free', 'continuous', ''), ('j_speed', 'continuous', '<limit effort="7" velocity="3"/>'),
-              ('j_no_range', 'revolute', '<limit effort="5" velocity="2"/>'),
-              ('j_zero', 'prismatic', '<limit lower="-0.5" upper="0.4" effort="0" velocity="0"/>')]
-    body = "".join(f'<joint name="{n}" type="{t}"><parent link="{p}"/><child link="{c}"/><axis xyz="0 0 1"/>{lim}'
-                   f'</joint>' for (n, t, lim), p, c in zip(joints, "abcd", "bcde"))
+    joints = [
+        ("j_free", "continuous", ""),
+        ("j_speed", "continuous", '<limit effort="7" velocity="3"/>'),
+        ("j_no_range", "revolute", '<limit effort="5" velocity="2"/>'),
+        ("j_zero", "prismatic", '<limit lower="-0.5" upper="0.4" effort="0" velocity="0"/>'),
+    ]
+    body = "".join(
+        f'<joint name="{n}" type="{t}"><parent link="{p}"/><child link="{c}"/><axis xyz="0 0 1"/>{lim}</joint>'
+        for (n, t, lim), p, c in zip(joints, "abcd", "bcde")
+    )
     path = tmp_path / "limits.urdf"
     path.write_text(f'<?xml version="1.0"?><robot name="limits">{links}{body}</robot>')
     system = gm.NonholonomicSystem.from_urdf(path, [], actuators=[gm.JointTorque(n) for n, _, _ in joints])
     described = {(b.kind, b.name): (b.lower, b.upper) for b in system.limits.bounds}
-    assert described == {("control", "j_speed_torque"): (-7.0, 7.0), ("velocity", "j_speed"): (-3.0, 3.0),
-                         ("control", "j_no_range_torque"): (-5.0, 5.0), ("velocity", "j_no_range"): (-2.0, 2.0),
-                         ("position", "j_zero"): (-0.5, 0.4)}
+    assert described == {
+        ("control", "j_speed_torque"): (-7.0, 7.0),
+        ("velocity", "j_speed"): (-3.0, 3.0),
+        ("control", "j_no_range_torque"): (-5.0, 5.0),
+        ("velocity", "j_no_range"): (-2.0, 2.0),
+        ("position", "j_zero"): (-0.5, 0.4),
+    }
     assert system.actuators[3].unit == "N" and system.input_names[3] == "j_zero_force"
 
 
@@ -163,31 +190,34 @@ def test_limits_overridden_per_name_or_off():
     assert len(cart(actuators=False, limits={"left_wheel_joint": {"velocity": 20}}).limits.bounds) == 1
 
 
-@pytest.mark.parametrize("make, match", [
-    (lambda: car(actuators=[gm.JointTorque("steering")]), "no joint named 'steering'"),
-    (lambda: car(actuators=[gm.JointTorque("root_joint")]), "planar with nv = 3"),
-    (lambda: car(actuators=[gm.FrameForce("rear", "x")]), "unknown frame name 'rear'"),
-    (lambda: gm.FrameForce("rear_axle", [0.0, 0.0, 0.0]), "zero length"),
-    (lambda: gm.FrameForce("rear_axle", "w"), "must be one of"),
-    (lambda: gm.FrameForce("rear_axle", "x", limit=0.0), "finite number > 0"),
-    (lambda: gm.FrameForce("rear_axle", "x", limit=-3), "finite number > 0"),
-    (lambda: gm.FrameForce("rear_axle", "x", limit=np.inf), "finite number > 0"),
-    (lambda: gm.JointTorque("steer", limit=(5.0, -5.0)), "lower < upper"),
-    (lambda: gm.JointTorque("steer", limit=(-5.0, np.nan)), "finite"),
-    (lambda: car(actuators=[gm.JointTorque("steer"), gm.JointTorque("steer")]), "used twice"),
-    (lambda: car(actuators=[]), "non-empty list"),
-    (lambda: car(actuators=["steer"]), "JointTorque or gm.FrameForce objects"),
-    (lambda: car(input_matrix=lambda q: ca.DM.eye(2)), "not both"),
-    (lambda: car(limits=None), "limits=None switches every bound off"),
-    (lambda: car(limits={"steer": (0.5, -0.5)}), "lower < upper"),
-    (lambda: car(limits={"steer": (-np.inf, 0.5)}), "finite"),
-    (lambda: car(limits={"stear": (-0.5, 0.5)}), "neither a joint nor an actuator"),
-    (lambda: car(limits={"steer": {"speed": 1.0}}), "unknown keys"),
-    (lambda: car(limits={"steer_torque": 0.0}), "finite number > 0"),
-    (lambda: car(limits={"root_joint": (-1, 1)}), "no position bounds"),
-    (lambda: cart(limits={"left_wheel_joint": (-1, 1)}), "continuous, which has no position bounds"),
-    (lambda: car(limits="URDF"), "'urdf', None or a mapping"),
-])
+@pytest.mark.parametrize(
+    "make, match",
+    [
+        (lambda: car(actuators=[gm.JointTorque("steering")]), "no joint named 'steering'"),
+        (lambda: car(actuators=[gm.JointTorque("root_joint")]), "planar with nv = 3"),
+        (lambda: car(actuators=[gm.FrameForce("rear", "x")]), "unknown frame name 'rear'"),
+        (lambda: gm.FrameForce("rear_axle", [0.0, 0.0, 0.0]), "zero length"),
+        (lambda: gm.FrameForce("rear_axle", "w"), "must be one of"),
+        (lambda: gm.FrameForce("rear_axle", "x", limit=0.0), "finite number > 0"),
+        (lambda: gm.FrameForce("rear_axle", "x", limit=-3), "finite number > 0"),
+        (lambda: gm.FrameForce("rear_axle", "x", limit=np.inf), "finite number > 0"),
+        (lambda: gm.JointTorque("steer", limit=(5.0, -5.0)), "lower < upper"),
+        (lambda: gm.JointTorque("steer", limit=(-5.0, np.nan)), "finite"),
+        (lambda: car(actuators=[gm.JointTorque("steer"), gm.JointTorque("steer")]), "used twice"),
+        (lambda: car(actuators=[]), "non-empty list"),
+        (lambda: car(actuators=["steer"]), "JointTorque or gm.FrameForce objects"),
+        (lambda: car(input_matrix=lambda q: ca.DM.eye(2)), "not both"),
+        (lambda: car(limits=None), "limits=None switches every bound off"),
+        (lambda: car(limits={"steer": (0.5, -0.5)}), "lower < upper"),
+        (lambda: car(limits={"steer": (-np.inf, 0.5)}), "finite"),
+        (lambda: car(limits={"stear": (-0.5, 0.5)}), "neither a joint nor an actuator"),
+        (lambda: car(limits={"steer": {"speed": 1.0}}), "unknown keys"),
+        (lambda: car(limits={"steer_torque": 0.0}), "finite number > 0"),
+        (lambda: car(limits={"root_joint": (-1, 1)}), "no position bounds"),
+        (lambda: cart(limits={"left_wheel_joint": (-1, 1)}), "continuous, which has no position bounds"),
+        (lambda: car(limits="URDF"), "'urdf', None or a mapping"),
+    ],
+)
 def test_bad_actuators_and_limits(make, match):
     with pytest.raises(GeomechInputError, match=match):
         make()

@@ -19,17 +19,31 @@ import geomech as gm
 from geomech.space import quaternion_matrix
 
 # Meijaard et al. (2007), Table 2: weave pair Re +- i Im at v = 1..10 m/s ...
-WEAVE = {1: (3.52696170990070, 0.80774027519930), 2: (2.68234517512745, 1.68066296590675),
-         3: (1.70675605663975, 2.31582447384325), 4: (0.41325331521125, 3.07910818603206),
-         5: (-0.77534188219585, 4.46486771378823), 6: (-1.52644486584142, 5.87673060598709),
-         7: (-2.13875644258362, 7.19525913329805), 8: (-2.69348683581097, 8.46037971396931),
-         9: (-3.21675402252485, 9.69377351531791), 10: (-3.72016840437287, 10.90681139476287)}
+WEAVE = {
+    1: (3.52696170990070, 0.80774027519930),
+    2: (2.68234517512745, 1.68066296590675),
+    3: (1.70675605663975, 2.31582447384325),
+    4: (0.41325331521125, 3.07910818603206),
+    5: (-0.77534188219585, 4.46486771378823),
+    6: (-1.52644486584142, 5.87673060598709),
+    7: (-2.13875644258362, 7.19525913329805),
+    8: (-2.69348683581097, 8.46037971396931),
+    9: (-3.21675402252485, 9.69377351531791),
+    10: (-3.72016840437287, 10.90681139476287),
+}
 # ... the real (capsize, castering) eigenvalues at v = 1..10 m/s ...
-REAL = {1: (-3.13423125066578, -7.11008014637442), 2: (-3.07158645641514, -8.67387984831735),
-        3: (-2.63366137253667, -10.35101467245920), 4: (-1.42944427361326, -12.15861426576447),
-        5: (-0.32286642900409, -14.07838969279822), 6: (-0.00406690076970, -16.08537123098026),
-        7: (0.10268170574766, -18.15788466125262), 8: (0.14327879765713, -20.27940894394569),
-        9: (0.15790184030917, -22.43788559040858), 10: (0.16105338653172, -24.62459635017404)}
+REAL = {
+    1: (-3.13423125066578, -7.11008014637442),
+    2: (-3.07158645641514, -8.67387984831735),
+    3: (-2.63366137253667, -10.35101467245920),
+    4: (-1.42944427361326, -12.15861426576447),
+    5: (-0.32286642900409, -14.07838969279822),
+    6: (-0.00406690076970, -16.08537123098026),
+    7: (0.10268170574766, -18.15788466125262),
+    8: (0.14327879765713, -20.27940894394569),
+    9: (0.15790184030917, -22.43788559040858),
+    10: (0.16105338653172, -24.62459635017404),
+}
 # ... at v = 0 the four real eigenvalues +-3.13164324790656, +-5.53094371765393, and the weave and
 # capsize speeds
 STANDSTILL = (3.13164324790656, 5.53094371765393)
@@ -59,9 +73,15 @@ def shape(bike, v):
 def test_the_bicycle_has_the_published_dimensions(bike):
     assert (bike.nq, bike.nv, bike.h, bike.n, bike.k) == (12, 9, 2, 7, 3)
     L = gm.linearize(bike, *bike.upright(5.0))
-    assert sorted(L.symmetries) == sorted(["root_joint: world translation along x",
-                                           "root_joint: world translation along y",
-                                           "root_joint: world rotation about z", "joint rear_hub", "joint front_hub"])
+    assert sorted(L.symmetries) == sorted(
+        [
+            "root_joint: world translation along x",
+            "root_joint: world translation along y",
+            "root_joint: world rotation about z",
+            "joint rear_hub",
+            "joint front_hub",
+        ]
+    )
     assert L.conserved == ["energy"] and L.steady
     assert L.velocity["root_joint: world translation along x"] == pytest.approx(5.0, rel=1e-12)
     assert np.abs(L.symmetry_eigenvalues).max() < 1e-12  # straight running: a nilpotent symmetry block
@@ -99,14 +119,39 @@ def test_weave_and_capsize_speeds(bike):
 # Basu-Mandal et al. (2007), Table 1: coordinates (x, y, z: the rear wheel centre; theta, psi, phi:
 # the rear frame's yaw, lean and pitch angles; psif: steer; betar, betaf: the wheels), their rates
 # and the accelerations of the free motion
-BASU = dict(x=0.0, y=0.0, z=0.2440472102925, theta=0.0, psi=0.9501292851472, phi=3.1257073014894,
-            psif=0.2311385135743, betar=0.0, betaf=0.0)
-BASU_RATES = dict(x=-2.8069345714545, y=-0.1480982396001, z=0.1058778746261, theta=0.7830033527065,
-                  psi=0.6068425835418, phi=-0.0119185528069, psif=0.4859824687093, betar=8.9129896614890,
-                  betaf=8.0133620584155)
-BASU_ACCELERATIONS = dict(x=-0.5041626315047, y=-0.3449706619454, z=-1.4604528332980, theta=0.8353281706379,
-                          psi=-7.8555281128244, phi=0.1205543897884, psif=-4.6198904039403,
-                          betar=1.8472554144217, betaf=2.4548072904550)
+BASU = dict(
+    x=0.0,
+    y=0.0,
+    z=0.2440472102925,
+    theta=0.0,
+    psi=0.9501292851472,
+    phi=3.1257073014894,
+    psif=0.2311385135743,
+    betar=0.0,
+    betaf=0.0,
+)
+BASU_RATES = dict(
+    x=-2.8069345714545,
+    y=-0.1480982396001,
+    z=0.1058778746261,
+    theta=0.7830033527065,
+    psi=0.6068425835418,
+    phi=-0.0119185528069,
+    psif=0.4859824687093,
+    betar=8.9129896614890,
+    betaf=8.0133620584155,
+)
+BASU_ACCELERATIONS = dict(
+    x=-0.5041626315047,
+    y=-0.3449706619454,
+    z=-1.4604528332980,
+    theta=0.8353281706379,
+    psi=-7.8555281128244,
+    phi=0.1205543897884,
+    psif=-4.6198904039403,
+    betar=1.8472554144217,
+    betaf=2.4548072904550,
+)
 
 
 def _rot(axis, a):
@@ -133,7 +178,7 @@ def test_nonlinear_equations_match_basu_mandal(bike):
     q[0:3] = [-BASU["x"], -BASU["y"], BASU["z"]]
     q[3:7] = pin.Quaternion(R).coeffs()
     for name, angle in (("rear_hub", BASU["betar"]), ("front_hub", BASU["betaf"])):
-        q[joints[name].idx_q:joints[name].idx_q + 2] = [np.cos(angle), np.sin(angle)]
+        q[joints[name].idx_q : joints[name].idx_q + 2] = [np.cos(angle), np.sin(angle)]
     q[joints["steer"].idx_q] = -BASU["psif"]
     assert np.abs(bike.configuration_residual(q)).max() < 1e-13  # the published state is on N
     rates = BASU_RATES
@@ -153,11 +198,20 @@ def test_nonlinear_equations_match_basu_mandal(bike):
 
     def angle(name):
         j = joints[name]
-        qj = qs[j.idx_q:j.idx_q + j.nq]
+        qj = qs[j.idx_q : j.idx_q + j.nq]
         return ca.atan2(qj[1], qj[0]) if j.kind == "continuous" else qj[0]
 
-    f = ca.vertcat(-qs[0], -qs[1], qs[2], ca.atan2(-Rs[0, 1], Rs[1, 1]), np.pi / 2 - ca.asin(Rs[2, 1]),
-                   np.pi + ca.atan2(-Rs[2, 0], Rs[2, 2]), -angle("steer"), angle("rear_hub"), angle("front_hub"))
+    f = ca.vertcat(
+        -qs[0],
+        -qs[1],
+        qs[2],
+        ca.atan2(-Rs[0, 1], Rs[1, 1]),
+        np.pi / 2 - ca.asin(Rs[2, 1]),
+        np.pi + ca.atan2(-Rs[2, 0], Rs[2, 2]),
+        -angle("steer"),
+        angle("rear_hub"),
+        angle("front_hub"),
+    )
     qdot = bike.space.tangent_expr(qs) @ bike.distribution.rho @ ys
     fd = ca.jacobian(f, qs) @ qdot
     fdd = ca.jacobian(fd, qs) @ qdot + ca.jacobian(fd, ys) @ bike.F

@@ -13,8 +13,12 @@ from geomech.cli import main
 
 from conftest import PAPER_Z0
 
-FIGURES = ["fig1_phi_d_runge_kutta_vs_midpoint.png", "fig2_phi_d_symplectic.png",
-           "fig3_energy_midpoint_vs_rk4.png", "fig4_energy_order4.png"]
+FIGURES = [
+    "fig1_phi_d_runge_kutta_vs_midpoint.png",
+    "fig2_phi_d_symplectic.png",
+    "fig3_energy_midpoint_vs_rk4.png",
+    "fig4_energy_order4.png",
+]
 
 
 @pytest.fixture(scope="module")
@@ -42,16 +46,23 @@ def test_metrics_agree_with_the_library(reproduced, paper_ocp):
         run = gm.integrate(paper_ocp, PAPER_Z0, 1.0, 0.01, name)
         expected = run.metrics()
         got = metrics["methods"][name]
-        for key in ("max_abs_phi_d", "final_abs_phi_d", "max_abs_energy_error", "final_abs_energy_error",
-                    "newton_iterations_mean"):
+        for key in (
+            "max_abs_phi_d",
+            "final_abs_phi_d",
+            "max_abs_energy_error",
+            "final_abs_energy_error",
+            "newton_iterations_mean",
+        ):
             assert got[key] == pytest.approx(expected[key], rel=1e-9, abs=1e-18), (name, key)
         assert got["seconds"] > 0
 
 
 def test_second_run_overwrites_cleanly(reproduced):
     before = (reproduced / "metrics.json").stat().st_mtime_ns
-    assert main(["reproduce", "--out", str(reproduced), "--T", "0.5", "--h", "0.01", "--methods", "rk4",
-                 "--no-replay"]) == 0
+    assert (
+        main(["reproduce", "--out", str(reproduced), "--T", "0.5", "--h", "0.01", "--methods", "rk4", "--no-replay"])
+        == 0
+    )
     metrics = json.loads((reproduced / "metrics.json").read_text())
     assert metrics["settings"]["T"] == 0.5 and (reproduced / "metrics.json").stat().st_mtime_ns != before
 
@@ -67,8 +78,27 @@ def test_console_script_and_module_help():
 
 def test_simulate_writes_trajectory_metrics_and_replay(tmp_path):
     out = tmp_path / "sim"
-    code = main(["simulate", "--model", "rolling-disk", "--q0", "0,0,0.3,0", "--y0", "0.5,1.0",
-                 "--p0", "0,0,0,0,0.1,0.2", "--T", "0.5", "--h", "0.05", "--method", "gauss2", "--out", str(out)])
+    code = main(
+        [
+            "simulate",
+            "--model",
+            "rolling-disk",
+            "--q0",
+            "0,0,0.3,0",
+            "--y0",
+            "0.5,1.0",
+            "--p0",
+            "0,0,0,0,0.1,0.2",
+            "--T",
+            "0.5",
+            "--h",
+            "0.05",
+            "--method",
+            "gauss2",
+            "--out",
+            str(out),
+        ]
+    )
     assert code == 0
     data = np.load(out / "trajectory.npz")
     assert data["z"].shape == (11, 12) and data["t"][-1] == pytest.approx(0.5)
@@ -82,27 +112,56 @@ def test_simulate_urdf_with_constraints_file(tmp_path):
     cons = tmp_path / "cons.toml"
     cons.write_text('[[constraint]]\ntype = "knife_edge"\nframe = "blade"\naxis = "-y"\n')
     urdf = gm.models.model_path("chaplygin_sleigh.urdf")
-    code = main(["simulate", "--model", str(urdf), "--constraints", str(cons), "--q0", "0,0,0",
-                 "--qdot0", "1,0,0.5", "--T", "0.2", "--h", "0.05", "--out", str(tmp_path / "o"), "--no-replay"])
+    code = main(
+        [
+            "simulate",
+            "--model",
+            str(urdf),
+            "--constraints",
+            str(cons),
+            "--q0",
+            "0,0,0",
+            "--qdot0",
+            "1,0,0.5",
+            "--T",
+            "0.2",
+            "--h",
+            "0.05",
+            "--out",
+            str(tmp_path / "o"),
+            "--no-replay",
+        ]
+    )
     assert code == 0 and (tmp_path / "o" / "trajectory.npz").is_file()
 
 
-@pytest.mark.parametrize("argv, fragment", [
-    (["reproduce", "--h", "-1"], "--h must be a finite number > 0"),
-    (["reproduce", "--h", "abc"], "invalid float value"),
-    (["reproduce", "--methods", "leapfrog"], "invalid choice"),
-    (["frobnicate"], "invalid choice"),
-    (["simulate", "--model", "tricycle", "--q0", "0"], "--model must be"),
-    (["simulate", "--model", "sleigh", "--q0", "0,0", "--y0", "0,0"], "--q0: must have 3 entries"),
-    (["simulate", "--model", "sleigh", "--q0", "0,0,0", "--qdot0", "0,1,0"], "not in D"),
-    (["simulate", "--model", "sleigh", "--q0", "0,0,0", "--y0", "0,0", "--h", "0"], "--h must be a finite number > 0"),
-    (["simulate", "--model", "sleigh", "--q0", "0,0,0", "--y0", "0,0", "--params", "mass=2"], "--params"),
-    (["simulate", "--model", "robot.urdf", "--q0", "0"], "--constraints FILE.toml is required"),
-])
+@pytest.mark.parametrize(
+    "argv, fragment",
+    [
+        (["reproduce", "--h", "-1"], "--h must be a finite number > 0"),
+        (["reproduce", "--h", "abc"], "invalid float value"),
+        (["reproduce", "--methods", "leapfrog"], "invalid choice"),
+        (["frobnicate"], "invalid choice"),
+        (["simulate", "--model", "tricycle", "--q0", "0"], "--model must be"),
+        (["simulate", "--model", "sleigh", "--q0", "0,0", "--y0", "0,0"], "--q0: must have 3 entries"),
+        (["simulate", "--model", "sleigh", "--q0", "0,0,0", "--qdot0", "0,1,0"], "not in D"),
+        (
+            ["simulate", "--model", "sleigh", "--q0", "0,0,0", "--y0", "0,0", "--h", "0"],
+            "--h must be a finite number > 0",
+        ),
+        (["simulate", "--model", "sleigh", "--q0", "0,0,0", "--y0", "0,0", "--params", "mass=2"], "--params"),
+        (["simulate", "--model", "robot.urdf", "--q0", "0"], "--constraints FILE.toml is required"),
+    ],
+)
 def test_bad_arguments_give_one_line_and_exit_code_2(argv, fragment, tmp_path):
-    res = subprocess.run([sys.executable, "-m", "geomech"] + argv + ["--out", str(tmp_path / "x")]
-                         if argv[0] in ("reproduce", "simulate") else [sys.executable, "-m", "geomech"] + argv,
-                         capture_output=True, text=True, timeout=120)
+    res = subprocess.run(
+        [sys.executable, "-m", "geomech"] + argv + ["--out", str(tmp_path / "x")]
+        if argv[0] in ("reproduce", "simulate")
+        else [sys.executable, "-m", "geomech"] + argv,
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert res.returncode == 2, res.stderr
     lines = res.stderr.strip().splitlines()
     assert len(lines) == 1 and "Traceback" not in res.stderr, res.stderr
@@ -113,8 +172,24 @@ def test_bad_constraints_file_names_the_field(tmp_path, capsys):
     cons = tmp_path / "cons.toml"
     cons.write_text('[[constraint]]\ntype = "rolling"\nframe = "wheel"\n')
     urdf = gm.models.model_path("rolling_disk.urdf")
-    assert main(["simulate", "--model", str(urdf), "--constraints", str(cons), "--q0", "0,0,0,0",
-                 "--y0", "0,0", "--out", str(tmp_path / "o")]) == 2
+    assert (
+        main(
+            [
+                "simulate",
+                "--model",
+                str(urdf),
+                "--constraints",
+                str(cons),
+                "--q0",
+                "0,0,0,0",
+                "--y0",
+                "0,0",
+                "--out",
+                str(tmp_path / "o"),
+            ]
+        )
+        == 2
+    )
     err = capsys.readouterr().err  # no radius, and none in the URDF to read it from: the file is named
     assert "cons.toml: constraint" in err and "radius" in err
 
@@ -126,8 +201,24 @@ def test_simulate_urdf_with_root_package_dir_and_lock(tmp_path):
     urdf.write_text(CART_URDF)
     cons.write_text(WHEELS)
     out = tmp_path / "o"
-    base = ["simulate", "--model", str(urdf), "--constraints", str(cons), "--root", "planar", "--y0", "1,0.5",
-            "--T", "0.2", "--h", "0.05", "--out", str(out), "--no-replay"]
+    base = [
+        "simulate",
+        "--model",
+        str(urdf),
+        "--constraints",
+        str(cons),
+        "--root",
+        "planar",
+        "--y0",
+        "1,0.5",
+        "--T",
+        "0.2",
+        "--h",
+        "0.05",
+        "--out",
+        str(out),
+        "--no-replay",
+    ]
     assert main(base + ["--package-dir", str(tmp_path), "--lock", "mast_joint=pi/4", "--q0", "1,2,pi/2,0,pi"]) == 0
     data = np.load(out / "trajectory.npz")
     np.testing.assert_allclose(data["z"][0, :8], [1, 2, 0, 1, 1, 0, -1, 0], atol=1e-15)
@@ -139,22 +230,39 @@ def test_simulate_urdf_with_root_package_dir_and_lock(tmp_path):
     np.testing.assert_allclose(np.load(out / "trajectory.npz")["z"][0, :8], [1, 2, 0, 1, 1, 0, -1, 0], atol=1e-15)
 
 
-@pytest.mark.parametrize("extra, fragment", [
-    (["--package-dir", "no/such/folder"], "package_dirs"),
-    (["--lock", "chimney=0"], "lock: no joint named 'chimney'"),
-    (["--lock", "mast_joint"], "--lock: expected JOINT=VALUE"),
-    (["--q0", "0,0,0,0"], "--q0: must have nq = 9 (Pinocchio's q) or nv = 6 (coordinates) entries"),
-])
+@pytest.mark.parametrize(
+    "extra, fragment",
+    [
+        (["--package-dir", "no/such/folder"], "package_dirs"),
+        (["--lock", "chimney=0"], "lock: no joint named 'chimney'"),
+        (["--lock", "mast_joint"], "--lock: expected JOINT=VALUE"),
+        (["--q0", "0,0,0,0"], "--q0: must have nq = 9 (Pinocchio's q) or nv = 6 (coordinates) entries"),
+    ],
+)
 def test_bad_urdf_options_give_one_line(tmp_path, capsys, extra, fragment):
     from test_problem import CART_URDF, WHEELS
 
     (tmp_path / "cart.urdf").write_text(CART_URDF)
     (tmp_path / "wheels.toml").write_text(WHEELS)
-    argv = ["simulate", "--model", str(tmp_path / "cart.urdf"), "--constraints", str(tmp_path / "wheels.toml"),
-            "--root", "planar", "--y0", "1,0.5,0", "--out", str(tmp_path / "o")]
+    argv = [
+        "simulate",
+        "--model",
+        str(tmp_path / "cart.urdf"),
+        "--constraints",
+        str(tmp_path / "wheels.toml"),
+        "--root",
+        "planar",
+        "--y0",
+        "1,0.5,0",
+        "--out",
+        str(tmp_path / "o"),
+    ]
     assert main(argv + (extra if "--q0" in extra else extra + ["--q0", "0,0,0,0,0,0"])) == 2
-    err = [line for line in capsys.readouterr().err.strip().splitlines()
-           if not line.startswith("geomech: warning: constraint rows")]  # two wheels: a dependent row
+    err = [
+        line
+        for line in capsys.readouterr().err.strip().splitlines()
+        if not line.startswith("geomech: warning: constraint rows")
+    ]  # two wheels: a dependent row
     assert len(err) == 1 and fragment in err[-1], err
 
 
@@ -167,8 +275,14 @@ def test_help_names_the_models_constraints_and_velocities():
     sub = next(a for a in build_parser()._actions if a.dest == "command").choices
     simulate, primitives = sub["simulate"].format_help(), sub["primitives"].format_help()
     flat = " ".join(simulate.split())
-    for fragment in ("'sleigh', 'rolling-disk', 'diff-drive' or PATH.urdf", "'skid_steer'", "--qdot0",
-                     "qdot = rho(q) y", "instead of --y0", "diff-drive: base_mass, wheel_mass, radius, track"):
+    for fragment in (
+        "'sleigh', 'rolling-disk', 'diff-drive' or PATH.urdf",
+        "'skid_steer'",
+        "--qdot0",
+        "qdot = rho(q) y",
+        "instead of --y0",
+        "diff-drive: base_mass, wheel_mass, radius, track",
+    ):
         assert fragment in flat, fragment
     flat = " ".join(primitives.split())
     assert "tcp://HOST:PORT" in flat and f"1 to the cores of this machine ({cores()})" in flat
@@ -177,8 +291,7 @@ def test_help_names_the_models_constraints_and_velocities():
 def test_reproduce_header_lists_every_method_it_runs(tmp_path, capsys):
     """The header names the methods that run (the figures' too), as metrics.json records them."""
     out = tmp_path / "out"
-    assert main(["reproduce", "--out", str(out), "--T", "0.05", "--h", "0.01", "--methods", "rk4",
-                 "--no-replay"]) == 0
+    assert main(["reproduce", "--out", str(out), "--T", "0.05", "--h", "0.01", "--methods", "rk4", "--no-replay"]) == 0
     header = capsys.readouterr().err.splitlines()[0]
     listed = header.split("methods: ", 1)[1].split(", ")
     assert listed == json.loads((out / "metrics.json").read_text())["settings"]["methods"]

@@ -71,9 +71,11 @@ def test_compiled_agrees_with_the_reference(robots, robot, name):
         assert not run.newton_iterations.any()
 
 
-@pytest.mark.parametrize("name, newton", [(name, "chord") for name in ("midpoint", "projected-midpoint",
-                                                                      "stormer-verlet", "gauss2", "rk4")]
-                         + [("midpoint", "newton"), ("projected-midpoint", "newton")])
+@pytest.mark.parametrize(
+    "name, newton",
+    [(name, "chord") for name in ("midpoint", "projected-midpoint", "stormer-verlet", "gauss2", "rk4")]
+    + [("midpoint", "newton"), ("projected-midpoint", "newton")],
+)
 def test_newton_modes_agree_with_the_reference(robots, name, newton):
     ocp, z0, h = robots["sleigh"]
     expected = reference(ocp, z0, STEPS * h, h, name)
@@ -159,7 +161,7 @@ def test_a_damaged_library_is_rebuilt_with_one_warning(tmp_path, monkeypatch, da
     data = path.read_bytes()
     rng = np.random.default_rng(5)
     if damage == "truncated":
-        path.write_bytes(data[:len(data) // 3])
+        path.write_bytes(data[: len(data) // 3])
     elif damage == "scribbled":
         scribbled = bytearray(data)
         for i in rng.integers(64, len(data), 200):
@@ -170,8 +172,13 @@ def test_a_damaged_library_is_rebuilt_with_one_warning(tmp_path, monkeypatch, da
     else:
         record.unlink()
     z0 = PAPER_Z0 + 0.1
-    proc = subprocess.run([sys.executable, "-c", _DAMAGED_RUN, json.dumps(z0.tolist())], capture_output=True,
-                          text=True, env={**os.environ, "GEOMECH_CACHE": str(tmp_path)}, timeout=300)
+    proc = subprocess.run(
+        [sys.executable, "-c", _DAMAGED_RUN, json.dumps(z0.tolist())],
+        capture_output=True,
+        text=True,
+        env={**os.environ, "GEOMECH_CACHE": str(tmp_path)},
+        timeout=300,
+    )
     assert proc.returncode == 0, proc.stderr[-3000:]
     result = json.loads(proc.stdout.strip().splitlines()[-1])
     assert result["difference"] < 1e-12
@@ -188,13 +195,15 @@ def test_compiling_says_so_on_the_geomech_logger(tmp_path, monkeypatch, caplog):
     with caplog.at_level(logging.INFO, logger="geomech"):
         compiled.integrate_compiled(ocp, PAPER_Z0, 0.1, 0.05, "heun")
     lines = [r.getMessage() for r in caplog.records if r.name == "geomech"]
-    assert any(line.startswith("compiling heun for chaplygin_sleigh (first use") and str(tmp_path) in line
-               for line in lines), lines
+    assert any(
+        line.startswith("compiling heun for chaplygin_sleigh (first use") and str(tmp_path) in line for line in lines
+    ), lines
     assert any(line.startswith("compiled heun for chaplygin_sleigh in ") for line in lines), lines
     caplog.clear()
     with caplog.at_level(logging.INFO, logger="geomech"):
-        compiled.integrate_compiled(gm.OptimalControlProblem(gm.models.chaplygin_sleigh(m=1.7)), PAPER_Z0, 0.1, 0.05,
-                                    "heun")
+        compiled.integrate_compiled(
+            gm.OptimalControlProblem(gm.models.chaplygin_sleigh(m=1.7)), PAPER_Z0, 0.1, 0.05, "heun"
+        )
     assert not [r for r in caplog.records if "compil" in r.getMessage()]  # cached: silent
 
 
@@ -230,8 +239,9 @@ def test_first_use_compiles_in_the_background_and_switches(tmp_path, monkeypatch
     np.testing.assert_array_equal(run.newton_iterations[:20], expected.newton_iterations[:20])
     np.testing.assert_array_equal(run.newton_iterations[20:], compiled_run.newton_iterations[20:])
     assert any(r.getMessage().startswith("compiling midpoint for chaplygin_sleigh (first use") for r in caplog.records)
-    again = compiled.integrate_compiled(gm.OptimalControlProblem(gm.models.chaplygin_sleigh(m=2.1)), z0, steps * h, h,
-                                        "midpoint", backend="auto")
+    again = compiled.integrate_compiled(
+        gm.OptimalControlProblem(gm.models.chaplygin_sleigh(m=2.1)), z0, steps * h, h, "midpoint", backend="auto"
+    )
     np.testing.assert_array_equal(again.z, compiled_run.z)  # a cached library is always used
 
 
@@ -295,8 +305,11 @@ def test_newton_failure_is_reported_like_the_reference(robots):
     with pytest.raises(gm.NewtonConvergenceError, match=r"at step 0 \(t = 0.*residual") as info:
         compiled.integrate_compiled(ocp, z0, 1.0, 0.5, "midpoint", max_iter=2)
     assert str(info.value) == str(expected.value)
-    assert (info.value.step, info.value.time, info.value.residual) == \
-        (expected.value.step, expected.value.time, expected.value.residual)
+    assert (info.value.step, info.value.time, info.value.residual) == (
+        expected.value.step,
+        expected.value.time,
+        expected.value.residual,
+    )
 
 
 def test_a_step_the_chord_cannot_converge_is_redone_by_the_reference(robots):
@@ -388,8 +401,12 @@ def test_block_triangular_solve():
         x = compiled.solve_block_triangular(ca.SX(S, a), b)
         f = ca.Function("f", [a, b], [x])
         rhs = rng.standard_normal(n)
-        np.testing.assert_allclose(np.array(f(ca.DM(ca.sparsify(ca.DM(A))).nonzeros(), rhs)).ravel(),
-                                   np.linalg.solve(A, rhs), rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(
+            np.array(f(ca.DM(ca.sparsify(ca.DM(A))).nonzeros(), rhs)).ravel(),
+            np.linalg.solve(A, rhs),
+            rtol=1e-12,
+            atol=1e-12,
+        )
 
 
 def test_suspect_steps_are_flagged_on_the_compiled_path_too(paper_ocp):
@@ -418,8 +435,9 @@ def _spinning_se2_sleigh():
     ocp = gm.OptimalControlProblem(gm.models.chaplygin_sleigh(root="planar"))
     x, y, th, z1, z2, px, py, pth, p1, p2 = PAPER_Z0
     R = np.array([[np.cos(th), -np.sin(th)], [np.sin(th), np.cos(th)]])
-    z0 = ocp.state(ocp.system.configuration([x, y, th]), [z1, z2], p_q=np.concatenate([R.T @ [px, py], [pth]]),
-                   p_y=[p1, p2])
+    z0 = ocp.state(
+        ocp.system.configuration([x, y, th]), [z1, z2], p_q=np.concatenate([R.T @ [px, py], [pth]]), p_y=[p1, p2]
+    )
     return ocp, gm.integrate(ocp, z0, 15.0, 0.005, "midpoint", backend="compiled").z[-1]
 
 
@@ -431,15 +449,23 @@ def test_a_slow_chord_is_accelerated_to_the_same_root(tmp_path, monkeypatch):
     expected = reference(ocp, z0, 1.0, 0.005, "midpoint")
     accelerated = compiled.integrate_compiled(ocp, z0, 1.0, 0.005, "midpoint", newton="chord", backend="compiled")
     monkeypatch.setattr(compiled, "CHORD_ACCELERATE", 1e300)  # never: the plain chord
-    plain = compiled.integrate_compiled(gm.OptimalControlProblem(ocp.system), z0, 1.0, 0.005, "midpoint",
-                                        newton="chord", backend="compiled")
+    plain = compiled.integrate_compiled(
+        gm.OptimalControlProblem(ocp.system), z0, 1.0, 0.005, "midpoint", newton="chord", backend="compiled"
+    )
     for run in (accelerated, plain):
         assert _relative_difference(run.z, expected.z) < 1e-12
     assert accelerated.newton_iterations.mean() < 0.75 * plain.newton_iterations.mean()
 
 
-@pytest.mark.parametrize("name, jacobian, inline", [("midpoint", False, True), ("projected-midpoint", True, True),
-                                                    ("rk4", True, False), ("stormer-verlet", False, False)])
+@pytest.mark.parametrize(
+    "name, jacobian, inline",
+    [
+        ("midpoint", False, True),
+        ("projected-midpoint", True, True),
+        ("rk4", True, False),
+        ("stormer-verlet", False, False),
+    ],
+)
 def test_the_shipped_c_compiles_without_warnings(tmp_path, monkeypatch, name, jacobian, inline):
     """The driver and its kernel templates (geomech/compiled/*.c), filled for a generated kernel,
     compile under -Werror -Wall -Wextra at the levels the library uses (explicit and implicit,
@@ -457,9 +483,22 @@ def test_the_shipped_c_compiles_without_warnings(tmp_path, monkeypatch, name, ja
     for unit, text, level in source.units:
         path = tmp_path / unit
         path.write_text(text)
-        proc = subprocess.run([*compiled.settings.compiler_command(cc), level, "-Werror", "-Wall", "-Wextra",
-                               "-fPIC", "-c", str(path), "-o", str(path.with_suffix(".o"))],
-                              capture_output=True, text=True)
+        proc = subprocess.run(
+            [
+                *compiled.settings.compiler_command(cc),
+                level,
+                "-Werror",
+                "-Wall",
+                "-Wextra",
+                "-fPIC",
+                "-c",
+                str(path),
+                "-o",
+                str(path.with_suffix(".o")),
+            ],
+            capture_output=True,
+            text=True,
+        )
         assert proc.returncode == 0 and not proc.stderr, proc.stderr[-3000:]
 
 
@@ -491,14 +530,40 @@ def test_the_c_stopping_rule_is_the_python_rule(tmp_path):
     rule = re.search(r"^GM_HELPER int gm_converged\(.*?^\}\n", codegen.template("driver.c"), re.M | re.S).group(0)
     source = codegen.fill(_RULE_HARNESS, RULE=codegen.fill(rule, STALL=repr(base.CHORD_STALL)))
     (tmp_path / "rule.c").write_text(source)
-    subprocess.run([*compiled.settings.compiler_command(cc), "-O2", "-Wall", "-Wextra", "-Werror", "-shared",
-                    "-fPIC", "rule.c", "-o", "rule.so"], cwd=tmp_path, check=True)
+    subprocess.run(
+        [
+            *compiled.settings.compiler_command(cc),
+            "-O2",
+            "-Wall",
+            "-Wextra",
+            "-Werror",
+            "-shared",
+            "-fPIC",
+            "rule.c",
+            "-o",
+            "rule.so",
+        ],
+        cwd=tmp_path,
+        check=True,
+    )
     c_rule = ctypes.CDLL(str(tmp_path / "rule.so")).gm_rule
     c_rule.restype = ctypes.c_int
     c_rule.argtypes = [ctypes.c_double] * 5 + [ctypes.c_int]
     tol, floor = 1e-15, base.NEWTON_FLOOR
-    levels = [0.0, tol / 2, tol, np.nextafter(tol, 1), 1e-12, floor / 3, floor, np.nextafter(floor, 1), 1e-3, 1.0,
-              np.inf, np.nan]
+    levels = [
+        0.0,
+        tol / 2,
+        tol,
+        np.nextafter(tol, 1),
+        1e-12,
+        floor / 3,
+        floor,
+        np.nextafter(floor, 1),
+        1e-3,
+        1.0,
+        np.inf,
+        np.nan,
+    ]
     drops = [0.0, base.CHORD_STALL / 2, base.CHORD_STALL, np.nextafter(base.CHORD_STALL, 1), 0.5, 1.0]
     checked = 0
     for rn, chord, drop in itertools.product(levels, (0, 1), drops):
@@ -561,8 +626,9 @@ def test_a_killed_compile_stops_its_compilers_and_leaves_no_build_folder(tmp_pat
     compiler.write_text(_SLOW_COMPILER)
     compiler.chmod(0o755)
     env = {**os.environ, "GEOMECH_CACHE": str(cache), "CC": str(compiler), "GM_TEST_PIDS": str(pids)}
-    proc = subprocess.Popen([sys.executable, "-c", _COMPILE_ONCE], env=env, stdout=subprocess.DEVNULL,
-                            stderr=subprocess.DEVNULL)
+    proc = subprocess.Popen(
+        [sys.executable, "-c", _COMPILE_ONCE], env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL
+    )
     deadline = time.monotonic() + 120
     while not pids.exists() and time.monotonic() < deadline and proc.poll() is None:
         time.sleep(0.1)
@@ -644,6 +710,7 @@ def test_a_compiler_command_with_words_is_split(tmp_path, monkeypatch):
     monkeypatch.setenv("CC", f"env {cc}")
     monkeypatch.setattr(compiled, "_LOADED", {})
     assert compiled.settings.compiler_command(compiled.compiler()) == ["env", cc]
-    method = compiled.compiled_method(gm.OptimalControlProblem(gm.models.chaplygin_sleigh(m=1.41)),
-                                      integrators.get("rk4"), "chord")
+    method = compiled.compiled_method(
+        gm.OptimalControlProblem(gm.models.chaplygin_sleigh(m=1.41)), integrators.get("rk4"), "chord"
+    )
     assert method.compiled_now and method.path.is_file()

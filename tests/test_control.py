@@ -14,9 +14,20 @@ def paper_hamiltonian(z, m=1.0, J=1.0):
 
 def paper_equations(z, m=1.0, J=1.0):
     x, y, th, z1, z2, px, py, pth, p1, p2 = z
-    return np.array([np.cos(th) * z2 / m, np.sin(th) * z2 / m, z1 / J, p1, p2,
-                     0.0, 0.0, px * np.sin(th) * z2 / m - py * np.cos(th) * z2 / m,
-                     -pth / J, -px * np.cos(th) / m - py * np.sin(th) / m])
+    return np.array(
+        [
+            np.cos(th) * z2 / m,
+            np.sin(th) * z2 / m,
+            z1 / J,
+            p1,
+            p2,
+            0.0,
+            0.0,
+            px * np.sin(th) * z2 / m - py * np.cos(th) * z2 / m,
+            -pth / J,
+            -px * np.cos(th) / m - py * np.sin(th) / m,
+        ]
+    )
 
 
 def test_state_layout(paper_ocp):
@@ -62,8 +73,12 @@ def test_weighted_cost_and_input_matrix(sleigh_offset):
     s = sleigh_offset
     with pytest.raises(gm.GeomechInputError, match="input_matrix belongs to the system"):
         gm.OptimalControlProblem(s, input_matrix=lambda q: ca.inv(s.distribution.G_D))
-    forces_system = gm.NonholonomicSystem(s.robot, [gm.KnifeEdge("blade", axis="-y")], basis=lambda q: s.distribution.rho,
-                                          input_matrix=lambda q: ca.inv(s.distribution.G_D))
+    forces_system = gm.NonholonomicSystem(
+        s.robot,
+        [gm.KnifeEdge("blade", axis="-y")],
+        basis=lambda q: s.distribution.rho,
+        input_matrix=lambda q: ca.inv(s.distribution.G_D),
+    )
     forces = gm.OptimalControlProblem(forces_system)
     assert forces.quadratic
     np.testing.assert_allclose(forces.vector_field(z), _fd_vector_field(forces, z), rtol=1e-6, atol=1e-7)
@@ -71,8 +86,11 @@ def test_weighted_cost_and_input_matrix(sleigh_offset):
     q, y, u = z[:3], z[3:5], np.array([0.7, -1.2])
     ydot = np.array(forces.dynamics_fn(q, y, u)[1]).ravel()
     np.testing.assert_allclose(ydot, forces_system.hamel(q, y, u), atol=1e-14)
-    np.testing.assert_allclose(forces_system.hamel(q, y, u) - forces_system.hamel(q, y),
-                               np.linalg.solve(s.constrained_metric(q), u), atol=1e-13)
+    np.testing.assert_allclose(
+        forces_system.hamel(q, y, u) - forces_system.hamel(q, y),
+        np.linalg.solve(s.constrained_metric(q), u),
+        atol=1e-13,
+    )
 
 
 def test_non_quadratic_regular_cost(sleigh_offset):

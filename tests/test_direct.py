@@ -201,7 +201,13 @@ def test_park_arrays_solve_the_continuous_dynamics():
 
 def test_solver_failure_is_reported_not_raised():
     sol = solve_direct(
-        DYN, COST, REST, PARK["goal"], PARK["T"], 20, guess=park_guess,
+        DYN,
+        COST,
+        REST,
+        PARK["goal"],
+        PARK["T"],
+        20,
+        guess=park_guess,
         ipopt_options={"max_iter": 1},
     )
     assert sol.success is False
@@ -246,7 +252,12 @@ def test_solution_arrays_are_read_only():
 
 def _call(**overrides):
     args = dict(
-        dynamics=DYN, cost=COST, start=REST, goal=FORWARD["goal"], T=2.0, intervals=10,
+        dynamics=DYN,
+        cost=COST,
+        start=REST,
+        goal=FORWARD["goal"],
+        T=2.0,
+        intervals=10,
         scheme="trapezoidal",
     )
     args.update(overrides)

@@ -6,8 +6,16 @@ import pytest
 import geomech as gm
 from geomech import testing
 
-MAPS = [gm.ChartMap(0.5), gm.ChartMap(0.0), gm.ChartMap(1.0), gm.ChartMap(0.3),
-        gm.ProjectedMap(0.5), gm.ProjectedMap(0.0), gm.ProjectedMap(1.0), gm.ProjectedMap(0.7)]
+MAPS = [
+    gm.ChartMap(0.5),
+    gm.ChartMap(0.0),
+    gm.ChartMap(1.0),
+    gm.ChartMap(0.3),
+    gm.ProjectedMap(0.5),
+    gm.ProjectedMap(0.0),
+    gm.ProjectedMap(1.0),
+    gm.ProjectedMap(0.7),
+]
 
 
 @pytest.mark.parametrize("dmap", MAPS, ids=repr)
@@ -51,6 +59,7 @@ def test_delta_outside_unit_interval_is_refused():
 
 def test_maps_are_keyed_by_their_whole_identity():
     """Two maps of one class and delta but other parameters must not share cached kernels."""
+
     class Stretched(gm.ChartMap):
         def __init__(self, delta, stretch):
             super().__init__(delta)

@@ -14,9 +14,11 @@ from geomech.manifold import ManifoldChart
 
 @pytest.fixture(scope="module")
 def disk():
-    return gm.NonholonomicSystem.from_urdf(gm.models.model_path("disk.urdf"),
-                                           [gm.RollingWheel("disk", axle="y", ground_contact=True)],
-                                           root_joint="free-flyer")
+    return gm.NonholonomicSystem.from_urdf(
+        gm.models.model_path("disk.urdf"),
+        [gm.RollingWheel("disk", axle="y", ground_contact=True)],
+        root_joint="free-flyer",
+    )
 
 
 # models/rc_car.urdf, a small RC car (1:10 scale): wheelbase 0.26 m, track 0.18 m, wheels of radius
@@ -41,9 +43,11 @@ def car_urdf():
 def car(car_urdf):
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
-        system = gm.NonholonomicSystem.from_urdf(car_urdf, [gm.RollingWheel(f) for f in WHEELS]
-                                                 + [gm.AckermannSteering("steer_left", "steer_right")],
-                                                 root_joint="planar")
+        system = gm.NonholonomicSystem.from_urdf(
+            car_urdf,
+            [gm.RollingWheel(f) for f in WHEELS] + [gm.AckermannSteering("steer_left", "steer_right")],
+            root_joint="planar",
+        )
     system.caught = [str(w.message) for w in caught]
     return system
 
@@ -70,8 +74,10 @@ def disk_wheels():
 
 
 def bike_wheels():
-    return [gm.RollingWheel("rear_wheel", radius=0.3, ground_contact=True),
-            gm.RollingWheel("front_wheel", radius=0.35, ground_contact=True)]
+    return [
+        gm.RollingWheel("rear_wheel", radius=0.3, ground_contact=True),
+        gm.RollingWheel("front_wheel", radius=0.35, ground_contact=True),
+    ]
 
 
 def test_disk_dimensions_and_projection(disk):
@@ -96,7 +102,7 @@ def test_upright_disk_is_stable_exactly_above_sqrt_g_over_3r(disk):
         assert L.steady and len(L.symmetries) == 4 and L.conserved == ["energy"]
         return L.shape_eigenvalues.real.max()
 
-    assert largest_real_part(critical * (1 - 1e-6)) > 1e-3      # measured 5.6e-3
+    assert largest_real_part(critical * (1 - 1e-6)) > 1e-3  # measured 5.6e-3
     assert abs(largest_real_part(critical * (1 + 1e-6))) < 1e-8  # measured 3.2e-10: a centre
     # below it the lean mode grows at lambda^2 = (g r - 3 r^2 W^2) / (5/4 r^2) (thin disk, m = 1:
     # I_axle = r^2/2, I_diameter = r^2/4): at half the critical rate lambda^2 = (3/5) g / r
@@ -144,8 +150,9 @@ def test_hamel_drift_is_intrinsic_on_the_manifold():
 def test_ackermann_car_as_published(car):
     assert (car.nv, car.h, car.n, car.k) == (9, 1, 8, 2)
     # the rear sideways rows repeat; the front ones are dependent only on N (given the linkage)
-    assert any("rolling[rear_right_wheel].sideways" in m and "rolling[front_right_wheel].sideways" in m
-               for m in car.caught)
+    assert any(
+        "rolling[rear_right_wheel].sideways" in m and "rolling[front_right_wheel].sideways" in m for m in car.caught
+    )
     geometry = gm.AckermannSteering("steer_left", "steer_right").geometry(car.robot)
     assert geometry == pytest.approx((L_CAR, T_CAR, 1.0, 1.0), abs=1e-15)
     # a turn: the yaw rate is v tan(delta) / wheelbase with the bicycle equivalent delta,
@@ -187,14 +194,17 @@ def test_holonomic_bad_input(car_urdf):
         gm.NonholonomicSystem.from_urdf(disk_path, [height, twice], on_redundant="error", **free)
     wheels = [gm.RollingWheel(f) for f in WHEELS]
     with pytest.raises(gm.ConstraintError, match="'front_left' is a continuous joint|two revolute or continuous"):
-        gm.NonholonomicSystem.from_urdf(car_urdf, wheels + [gm.AckermannSteering("steer_left", "root_joint")],
-                                        root_joint="planar")
+        gm.NonholonomicSystem.from_urdf(
+            car_urdf, wheels + [gm.AckermannSteering("steer_left", "root_joint")], root_joint="planar"
+        )
     with pytest.raises(gm.ConstraintError, match="no joint named 'nope'"):
-        gm.NonholonomicSystem.from_urdf(car_urdf, wheels + [gm.AckermannSteering("nope", "steer_right")],
-                                        root_joint="planar")
+        gm.NonholonomicSystem.from_urdf(
+            car_urdf, wheels + [gm.AckermannSteering("nope", "steer_right")], root_joint="planar"
+        )
     with pytest.raises(gm.ConstraintError, match="swap them"):
-        gm.NonholonomicSystem.from_urdf(car_urdf, wheels + [gm.AckermannSteering("steer_right", "steer_left")],
-                                        root_joint="planar")
+        gm.NonholonomicSystem.from_urdf(
+            car_urdf, wheels + [gm.AckermannSteering("steer_right", "steer_left")], root_joint="planar"
+        )
     # an initial state off N: projected with a report when near, refused when far
     ocp = gm.OptimalControlProblem(s)
     with pytest.warns(gm.GeomechWarning, match="off N"):
@@ -212,8 +222,13 @@ def test_integrators_keep_the_manifold_and_the_midpoint_maps_keep_phi_d(disk):
     q = disk.project_configuration([0, 0, 0.5, 0, 0, 0, 1])
     z0 = ocp.state(q, disk.adapted_velocity(q, disk.project_velocity(q, [3, 0, 0, 0.3, 6, 0])))
     assert ocp.nz == 7 + 3 + 5 + 3 and ocp.n == 5
-    for method, keeps_phi_d in (("midpoint", True), ("projected-midpoint", True), ("stormer-verlet", True),
-                                ("rk4", False), ("gauss2", False)):
+    for method, keeps_phi_d in (
+        ("midpoint", True),
+        ("projected-midpoint", True),
+        ("stormer-verlet", True),
+        ("rk4", False),
+        ("gauss2", False),
+    ):
         tr = gm.integrate(ocp, z0, 0.2, 0.02, method, backend="python")
         assert np.abs(tr.holonomic_residual()).max() < 1e-15, method
         phi = np.abs(tr.phi_d()).max()
@@ -272,8 +287,9 @@ def test_ackermann_car_shoots_to_a_pose(car):
     is reached, and the linkage holds along the run (measured g 5e-18, phi_d 2.4e-16)."""
     ocp = gm.OptimalControlProblem(car)
     goal = car.configuration_at_pose(0.5, 0.05, 0.2)
-    bvp = gm.BoundaryValueProblem(ocp, (car.neutral(), np.zeros(2)), (goal, np.zeros(2)), T=2.0,
-                                  free="all but the base")
+    bvp = gm.BoundaryValueProblem(
+        ocp, (car.neutral(), np.zeros(2)), (goal, np.zeros(2)), T=2.0, free="all but the base"
+    )
     result = gm.shoot(bvp, method="midpoint", h=0.1, segments=1, backend="python")
     assert result.success, result.message
     tr = result.trajectory
@@ -301,7 +317,11 @@ def test_lifted_steps_are_symplectic_on_the_manifold(disk):
     ocp = gm.OptimalControlProblem(disk)
     q = disk.project_configuration([0, 0, 0.5, 0, 0, 0, 1])
     rng = np.random.default_rng(0)
-    z0 = ocp.state(q, disk.adapted_velocity(q, disk.project_velocity(q, [3, 0, 0, 0.3, 6, 0])),
-                   p_q=0.3 * rng.standard_normal(ocp.n), p_y=0.3 * rng.standard_normal(ocp.k))
+    z0 = ocp.state(
+        q,
+        disk.adapted_velocity(q, disk.project_velocity(q, [3, 0, 0, 0.3, 6, 0])),
+        p_q=0.3 * rng.standard_normal(ocp.n),
+        p_y=0.3 * rng.standard_normal(ocp.k),
+    )
     assert testing.symplecticity_defect("midpoint", ocp, z0, 0.05) < 1e-13
     assert testing.symplecticity_defect("rk4", ocp, z0, 0.05) > 1e-8

@@ -12,8 +12,21 @@ from geomech.integrators import ButcherTableau, gauss_legendre
 from conftest import PAPER_Z0
 
 METHODS = integrators.available()
-REQUIRED = ["midpoint", "projected-midpoint", "symplectic-euler-0", "symplectic-euler-1", "stormer-verlet",
-            "stormer-verlet-reversed", "triple-jump", "rk2", "heun", "rk4", "gauss1", "gauss2", "gauss3"]
+REQUIRED = [
+    "midpoint",
+    "projected-midpoint",
+    "symplectic-euler-0",
+    "symplectic-euler-1",
+    "stormer-verlet",
+    "stormer-verlet-reversed",
+    "triple-jump",
+    "rk2",
+    "heun",
+    "rk4",
+    "gauss1",
+    "gauss2",
+    "gauss3",
+]
 STEP_SIZES = {1: [0.05, 0.025, 0.0125], 2: [0.1, 0.05, 0.025], 4: [0.2, 0.1, 0.05], 6: [1 / 3, 1 / 6, 1 / 12]}
 
 
@@ -30,12 +43,15 @@ def test_registry_has_the_required_methods_and_declarations():
 def problems():
     out = {}
     # scales chosen so that every method's errors lie above round-off and in the asymptotic range
-    for which, system, scale in (("sleigh_offset", gm.models.chaplygin_sleigh(m=2.0, J=0.5, a=0.3), 0.5),
-                                 ("disk", gm.models.rolling_disk(m=1.3, r=0.4), 1.5)):
+    for which, system, scale in (
+        ("sleigh_offset", gm.models.chaplygin_sleigh(m=2.0, J=0.5, a=0.3), 0.5),
+        ("disk", gm.models.rolling_disk(m=1.3, r=0.4), 1.5),
+    ):
         ocp = gm.OptimalControlProblem(system)
         z0 = scale * np.random.default_rng(0).standard_normal(2 * ocp.N)
-        ref = solve_ivp(lambda t, z, ocp=ocp: ocp.vector_field(z), (0, 1.0), z0, method="DOP853",
-                        rtol=1e-13, atol=1e-13).y[:, -1]
+        ref = solve_ivp(
+            lambda t, z, ocp=ocp: ocp.vector_field(z), (0, 1.0), z0, method="DOP853", rtol=1e-13, atol=1e-13
+        ).y[:, -1]
         out[which] = (ocp, z0, ref)
     return out
 
@@ -49,7 +65,9 @@ def test_convergence_order(problems, which, name):
     errors = [np.abs(gm.integrate(ocp, z0, 1.0, h, name).z[-1] - ref).max() for h in hs]
     assert min(errors) > 1e-12, f"errors {errors} reach round-off: choose larger steps"
     slope = testing.fit_order(hs, errors)
-    assert abs(slope - method.order) < 0.3, f"{name}: fitted order {slope:.3f}, declared {method.order}, errors {errors}"
+    assert abs(slope - method.order) < 0.3, (
+        f"{name}: fitted order {slope:.3f}, declared {method.order}, errors {errors}"
+    )
 
 
 @pytest.mark.parametrize("which", ["sleigh_offset", "disk"])
@@ -122,10 +140,13 @@ def test_compose_validation():
 
 # -- the paper's experiment ---------------------------------------------------------------
 
+
 @pytest.fixture(scope="module")
 def paper_runs(paper_ocp):
-    return {m: gm.integrate(paper_ocp, PAPER_Z0, 20.0, 0.005, m)
-            for m in ("midpoint", "stormer-verlet", "rk2", "rk4", "gauss2", "stormer-verlet-reversed")}
+    return {
+        m: gm.integrate(paper_ocp, PAPER_Z0, 20.0, 0.005, m)
+        for m in ("midpoint", "stormer-verlet", "rk2", "rk4", "gauss2", "stormer-verlet-reversed")
+    }
 
 
 def _max_phi(run):
@@ -177,14 +198,16 @@ def test_trajectory_diagnostics(paper_runs, paper_ocp):
     rk2 = paper_runs["rk2"]
     x2, y2, th2 = rk2.q.T
     mid2 = (th2[1:] + th2[:-1]) / 2
-    np.testing.assert_allclose(rk2.phi_d(), (x2[1:] - x2[:-1]) * np.sin(mid2) - (y2[1:] - y2[:-1]) * np.cos(mid2),
-                               atol=1e-17)
+    np.testing.assert_allclose(
+        rk2.phi_d(), (x2[1:] - x2[:-1]) * np.sin(mid2) - (y2[1:] - y2[:-1]) * np.cos(mid2), atol=1e-17
+    )
     np.testing.assert_allclose(run.phi_d(), paper, atol=1e-16)
     assert np.abs(run.constraint_residual()).max() < 1e-14
     assert run.energy()[0] == pytest.approx(paper_ocp.hamiltonian(PAPER_Z0))
 
 
 # -- bad input ----------------------------------------------------------------------------
+
 
 def test_bad_integration_input(paper_ocp):
     with pytest.raises(ValueError, match="h must be a finite number > 0"):
@@ -247,5 +270,6 @@ def test_increments_keep_whole_turns_and_phi_d_uses_them():
     q0, q1 = ca.SX.sym("q0", system.nq), ca.SX.sym("q1", system.nq)
     difference = ca.Function("d", [q0, q1], [system.space.difference_expr(q0, q1)])
     for k in range(fine.steps):
-        np.testing.assert_allclose(fine.increments[k], np.array(difference(fine.q[k], fine.q[k + 1])).ravel(),
-                                   atol=1e-15)
+        np.testing.assert_allclose(
+            fine.increments[k], np.array(difference(fine.q[k], fine.q[k + 1])).ravel(), atol=1e-15
+        )

@@ -26,6 +26,7 @@ BAD_ALLOC = "Error in Function::Function for 'jac_r' [SXFunction] at .../casadi/
 def raising(error):
     def raise_it(*args, **kwargs):
         raise error
+
     return raise_it
 
 
@@ -44,8 +45,11 @@ def _cache(tmp_path, monkeypatch):
 def test_building_the_problem(monkeypatch, error):
     system = gm.models.chaplygin_sleigh(m=2.0)
     monkeypatch.setattr(control.OptimalControlProblem, "_check_regular", raising(error))
-    with pytest.raises(gm.ModelTooLargeError, match=r"out of memory while building the optimal control problem "
-                       r".*\(3 velocities\).*lock=\{joint: value\}.*free memory"):
+    with pytest.raises(
+        gm.ModelTooLargeError,
+        match=r"out of memory while building the optimal control problem "
+        r".*\(3 velocities\).*lock=\{joint: value\}.*free memory",
+    ):
         gm.OptimalControlProblem(system)
     monkeypatch.setattr(control.OptimalControlProblem, "_check_regular", raising(RuntimeError("other")))
     with pytest.raises(RuntimeError, match="^other$"):
@@ -94,16 +98,20 @@ def test_forced_kernels(monkeypatch):
         forced.forced_kernels(system, "midpoint")
 
 
-@pytest.mark.parametrize("stage, target", [("building the casadi functions", "kernel_functions"),
-                                           ("generating the C", "casadi_code")])
+@pytest.mark.parametrize(
+    "stage, target", [("building the casadi functions", "kernel_functions"), ("generating the C", "casadi_code")]
+)
 def test_building_the_compiled_library(monkeypatch, stage, target):
     """The library's casadi functions and its C: backend='compiled' names the stage and says
     backend='python' (in integrate and in shooting's flow); 'auto' warns with that message and
     runs the Python loop."""
     ocp, z0 = sleigh_problem()
     monkeypatch.setattr(source_module, target, raising(RuntimeError(BAD_ALLOC)))
-    with pytest.raises(gm.ModelTooLargeError, match=rf"while {stage} of the compiled library of midpoint for "
-                       r"chaplygin_sleigh \(3 velocities\).*backend='python'"):
+    with pytest.raises(
+        gm.ModelTooLargeError,
+        match=rf"while {stage} of the compiled library of midpoint for "
+        r"chaplygin_sleigh \(3 velocities\).*backend='python'",
+    ):
         gm.integrate(ocp, z0, 0.02, 0.01, "midpoint", backend="compiled")
     bvp = BoundaryValueProblem(ocp, [0.1, -0.2, 0.3, 0.2, -0.1], [0.3, 0.1, 0.4, 0.0, 0.0], 0.2)
     with pytest.raises(gm.ModelTooLargeError, match=rf"while {stage} of the compiled library"):
@@ -130,6 +138,7 @@ def test_building_the_kernels_in_mx_falls_back_to_sx_but_not_when_out_of_memory(
             if getattr(problem, "symbol", None) is not None and problem.symbol.__name__ == "MX":
                 raise error
             return original(self, problem)
+
         return kernels
 
     view = compiled.kernel_view(sleigh_problem()[0])
@@ -144,12 +153,15 @@ def test_building_the_kernels_in_mx_falls_back_to_sx_but_not_when_out_of_memory(
         gm.integrate(other, z0, 0.02, 0.01, "midpoint", backend="compiled")
 
 
-@pytest.mark.parametrize("said", [
-    "cc1: out of memory allocating 1048576 bytes after a total of 7868342272 bytes",
-    "gcc: fatal error: Killed signal terminated program cc1",
-    "virtual memory exhausted: Cannot allocate memory",
-    "LLVM ERROR: out of memory",
-])
+@pytest.mark.parametrize(
+    "said",
+    [
+        "cc1: out of memory allocating 1048576 bytes after a total of 7868342272 bytes",
+        "gcc: fatal error: Killed signal terminated program cc1",
+        "virtual memory exhausted: Cannot allocate memory",
+        "LLVM ERROR: out of memory",
+    ],
+)
 def test_the_compiler_running_out_of_memory(monkeypatch, said):
     """The compiler's own out-of-memory messages (gcc under a memory limit or stopped by the OOM
     killer, clang) are a ModelTooLargeError quoting the compiler; another compiler failure stays
@@ -194,8 +206,13 @@ def chain():
     system = gm.NonholonomicSystem(gm.RobotModel(random_chain_model()), [])
     rng = np.random.default_rng(5)
     ocp = gm.OptimalControlProblem(system)
-    z0 = np.concatenate([0.3 * rng.standard_normal(ocp.nq), 0.3 * rng.standard_normal(system.k),
-                         0.2 * rng.standard_normal(ocp.nz - ocp.nq - system.k)])
+    z0 = np.concatenate(
+        [
+            0.3 * rng.standard_normal(ocp.nq),
+            0.3 * rng.standard_normal(system.k),
+            0.2 * rng.standard_normal(ocp.nz - ocp.nq - system.k),
+        ]
+    )
     return system, z0
 
 

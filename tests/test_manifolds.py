@@ -68,8 +68,11 @@ def exact_flow(pair):
 
 def _se2_error(o2, z_se2, z_r3):
     pose = o2.system.pose(z_se2[:4])
-    return max(np.abs(pose[:2] - z_r3[:2]).max(), abs(np.angle(np.exp(1j * (pose[2] - z_r3[2])))),
-               np.abs(z_se2[4:6] - z_r3[3:5]).max())
+    return max(
+        np.abs(pose[:2] - z_r3[:2]).max(),
+        abs(np.angle(np.exp(1j * (pose[2] - z_r3[2])))),
+        np.abs(z_se2[4:6] - z_r3[3:5]).max(),
+    )
 
 
 @pytest.mark.parametrize("name", gm.integrators.available())
@@ -95,8 +98,12 @@ def _random_state(system, seed=8):
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", gm.GeomechWarning)  # "off N; using its projection"
             q = system.project_configuration(q, tol=np.inf)
-    z = ocp.state(q, rng.standard_normal(system.k) * 0.5,
-                  p_q=rng.standard_normal(system.n) * 0.5, p_y=rng.standard_normal(system.k) * 0.5)
+    z = ocp.state(
+        q,
+        rng.standard_normal(system.k) * 0.5,
+        p_q=rng.standard_normal(system.n) * 0.5,
+        p_y=rng.standard_normal(system.k) * 0.5,
+    )
     return ocp, z
 
 
@@ -119,13 +126,23 @@ def _rolling_disk_state(disk, lean=0.3, seed=8):
 #: a method not symplectic there is measured: non-abelian groups (SE(2), SE(2) x SO(2)^2, SO(3), and
 #: N = {g = 0} in SE(3), the disk rolling on the ground), and configuration manifolds N of R^4 and
 #: R^3 x SO(2) (the terrain sleigh), where every symplectic tableau stays exactly symplectic
-SYMPLECTICITY_SYSTEMS = {"sleigh_se2": (0.2, 0.1), "diff_drive": (0.2, 0.1), "suslov": (0.2, 0.1),
-                         "ground_disk": (0.1, 0.05), "terrain_sleigh_r4": None, "terrain_sleigh_so2": None}
+SYMPLECTICITY_SYSTEMS = {
+    "sleigh_se2": (0.2, 0.1),
+    "diff_drive": (0.2, 0.1),
+    "suslov": (0.2, 0.1),
+    "ground_disk": (0.1, 0.05),
+    "terrain_sleigh_r4": None,
+    "terrain_sleigh_so2": None,
+}
 #: the disk's kernels take seconds to build: on it a lifted map, a composition and two tableaus
 #: (gauss3's defect there: 5.8e-8, 4.2e-10 at h = 0.1, 0.05, measured; 20 s)
 ON_THE_DISK = ("midpoint", "stormer-verlet", "gauss1", "gauss2")
-SYMPLECTICITY_CASES = [(which, name) for which in SYMPLECTICITY_SYSTEMS for name in SYMPLECTIC
-                       if which != "ground_disk" or name in ON_THE_DISK]
+SYMPLECTICITY_CASES = [
+    (which, name)
+    for which in SYMPLECTICITY_SYSTEMS
+    for name in SYMPLECTIC
+    if which != "ground_disk" or name in ON_THE_DISK
+]
 
 
 @pytest.mark.parametrize("which, name", SYMPLECTICITY_CASES)
@@ -151,8 +168,9 @@ def test_symplectic_in_canonical_chart_coordinates(request, which, name):
         assert np.log2(defects[0] / defects[1]) == pytest.approx(method.order + 1, abs=0.5), defects
 
 
-def test_symplectic_on_reads_the_space_not_the_holonomic_rows(terrain_sleigh_r4, terrain_sleigh_so2, ground_disk,
-                                                             sleigh_se2):
+def test_symplectic_on_reads_the_space_not_the_holonomic_rows(
+    terrain_sleigh_r4, terrain_sleigh_so2, ground_disk, sleigh_se2
+):
     gauss = gm.integrators.get("gauss2")
     assert terrain_sleigh_r4.h == terrain_sleigh_so2.h == ground_disk.h == 1
     assert gauss.symplectic_on(terrain_sleigh_r4) and gauss.symplectic_on(terrain_sleigh_so2)
@@ -205,9 +223,14 @@ def test_diff_drive_from_heading_zero_and_through_it(diff_drive):
     ocp_auto = gm.OptimalControlProblem(auto)
     z0 = ocp_auto.state(q_zero, qdot=qdot)
     run_auto = gm.integrate(ocp_auto, z0, 1.0, 0.01, "midpoint", backend="python")
-    np.testing.assert_allclose(diff_drive.pose(run_auto.q[-1]), diff_drive.pose(run.q[0]) * 0 +
-                               diff_drive.pose(gm.integrate(ocp, ocp.state(q_zero, [0.5, 0.6]), 1.0, 0.01,
-                                                            "midpoint", backend="python").q[-1]), atol=1e-10)
+    np.testing.assert_allclose(
+        diff_drive.pose(run_auto.q[-1]),
+        diff_drive.pose(run.q[0]) * 0
+        + diff_drive.pose(
+            gm.integrate(ocp, ocp.state(q_zero, [0.5, 0.6]), 1.0, 0.01, "midpoint", backend="python").q[-1]
+        ),
+        atol=1e-10,
+    )
 
 
 def test_a_continuous_heading_needs_no_wrapping(sleigh, sleigh_se2):
@@ -306,8 +329,9 @@ def test_the_direct_cross_check_on_se2(sleigh_se2):
 
     ocp = gm.OptimalControlProblem(gm.models.chaplygin_sleigh(root="planar"))
     system = ocp.system
-    bvp = gm.BoundaryValueProblem(ocp, (system.configuration([0, 0, 0]), [0, 0]),
-                                  (system.configuration([0, 1, np.pi]), [0, 0]), 4.0)
+    bvp = gm.BoundaryValueProblem(
+        ocp, (system.configuration([0, 0, 0]), [0, 0]), (system.configuration([0, 1, np.pi]), [0, 0]), 4.0
+    )
     direct = solve_bvp_direct(bvp, 80)
     assert direct.success, direct.message
     assert direct.q.shape == (81, 4)

@@ -18,8 +18,15 @@ def _models():
     tree = RobotModel(random_chain_model(seed=5, lie_groups=True))
     cart = gm.models.diff_drive().robot
     suslov = gm.models.suslov().robot
-    return {"sleigh": sleigh, "sleigh_se2": sleigh_se2, "disk": disk, "chain": chain, "lie_tree": tree,
-            "diff_drive": cart, "suslov": suslov}
+    return {
+        "sleigh": sleigh,
+        "sleigh_se2": sleigh_se2,
+        "disk": disk,
+        "chain": chain,
+        "lie_tree": tree,
+        "diff_drive": cart,
+        "suslov": suslov,
+    }
 
 
 MODELS = _models()
@@ -45,10 +52,14 @@ def test_casadi_model_matches_pinocchio(name):
         pin.computeJointJacobians(model, data, q)
         for frame in frames:
             fid = model.getFrameId(frame)
-            worst["placement"] = max(worst["placement"],
-                                     np.abs(robot.frame_placement(q, frame) - data.oMf[fid].homogeneous).max())
-            for ref, pin_ref in (("local", pin.LOCAL), ("world", pin.WORLD),
-                                 ("local_world_aligned", pin.LOCAL_WORLD_ALIGNED)):
+            worst["placement"] = max(
+                worst["placement"], np.abs(robot.frame_placement(q, frame) - data.oMf[fid].homogeneous).max()
+            )
+            for ref, pin_ref in (
+                ("local", pin.LOCAL),
+                ("world", pin.WORLD),
+                ("local_world_aligned", pin.LOCAL_WORLD_ALIGNED),
+            ):
                 J = pin.getFrameJacobian(model, data, fid, pin_ref)
                 worst["jacobian"] = max(worst["jacobian"], np.abs(robot.frame_jacobian(q, frame, ref) - J).max())
     assert max(worst.values()) < 1e-12, worst
@@ -93,8 +104,10 @@ def _jr_finite_difference(model, q, v):
         for i in range(model.nv):
             d = np.zeros(model.nv)
             d[i] = eps
-            J[:, i] = (pin.difference(model, qv, pin.integrate(model, q, v + d))
-                       - pin.difference(model, qv, pin.integrate(model, q, v - d))) / (2 * eps)
+            J[:, i] = (
+                pin.difference(model, qv, pin.integrate(model, q, v + d))
+                - pin.difference(model, qv, pin.integrate(model, q, v - d))
+            ) / (2 * eps)
         return J
 
     return (4 * central(1e-4) - central(2e-4)) / 3
@@ -116,23 +129,27 @@ def test_group_operations_match_pinocchio(name):
     for trial in range(40):
         q, q1 = robot.random_configuration(rng), robot.random_configuration(rng)
         v = rng.standard_normal(model.nv) * (1e-3, 0.3, 2.0)[trial % 3]
-        worst["integrate"] = max(worst["integrate"], _same_configuration(model, space.integrate(q, v),
-                                                                         pin.integrate(model, q, v)))
-        worst["difference"] = max(worst["difference"],
-                                  np.abs(space.difference(q, q1) - pin.difference(model, q, q1)).max())
+        worst["integrate"] = max(
+            worst["integrate"], _same_configuration(model, space.integrate(q, v), pin.integrate(model, q, v))
+        )
+        worst["difference"] = max(
+            worst["difference"], np.abs(space.difference(q, q1) - pin.difference(model, q, q1)).max()
+        )
         if trial % 3:
             worst["Jr"] = max(worst["Jr"], np.abs(space.jr(q, v) - pin.dIntegrate(model, q, v, pin.ARG1)).max())
         else:  # small v: Pinocchio's SE(3) dIntegrate truncates its series there (3.6e-9 off at |w| ~ 1e-3)
             worst["Jr"] = max(worst["Jr"], 0.01 * np.abs(space.jr(q, v) - _jr_finite_difference(model, q, v)).max())
         small = v / max(1.0, np.abs(v).max())
-        worst["round trip"] = max(worst["round trip"],
-                                  np.abs(space.difference(q, space.integrate(q, small)) - small).max())
+        worst["round trip"] = max(
+            worst["round trip"], np.abs(space.difference(q, space.integrate(q, small)) - small).max()
+        )
     assert max(worst.values()) < 1e-12, worst
 
 
 def test_tangent_map_is_the_derivative_of_integrate():
     robot = MODELS["lie_tree"]
     import casadi as ca
+
     q = ca.SX.sym("q", robot.nq)
     T = ca.Function("T", [q], [robot.space.tangent_expr(q)])
     rng = np.random.default_rng(2)
@@ -158,11 +175,14 @@ def test_configurations_are_checked_and_built_from_coordinates():
     # coordinates with angles: planar (x, y, th) -> (x, y, cos, sin); a rotation vector -> quaternion
     cart = MODELS["diff_drive"]
     qc = cart.space.from_coordinates([1.0, 2.0, np.pi / 2, 0.3, -0.4])
-    np.testing.assert_allclose(qc, [1.0, 2.0, 0.0, 1.0, np.cos(0.3), np.sin(0.3), np.cos(0.4), -np.sin(0.4)], atol=1e-15)
+    np.testing.assert_allclose(
+        qc, [1.0, 2.0, 0.0, 1.0, np.cos(0.3), np.sin(0.3), np.cos(0.4), -np.sin(0.4)], atol=1e-15
+    )
     ball = MODELS["suslov"]
     r = np.array([0.3, -0.2, 0.5])
-    np.testing.assert_allclose(ball.space.from_coordinates(r), pin.integrate(ball.model, pin.neutral(ball.model), r),
-                               atol=1e-15)
+    np.testing.assert_allclose(
+        ball.space.from_coordinates(r), pin.integrate(ball.model, pin.neutral(ball.model), r), atol=1e-15
+    )
 
 
 def test_potential_is_not_trivial_for_the_chain():
@@ -173,11 +193,14 @@ def test_potential_is_not_trivial_for_the_chain():
     assert np.ptp(values) > 1e-3
 
 
-@pytest.mark.parametrize("joint, label", [
-    (pin.JointModelSphericalZYX(), "JointModelSphericalZYX"),
-    (pin.JointModelTranslation(), "JointModelTranslation"),
-    (pin.JointModelHZ(), "JointModelHZ"),
-])
+@pytest.mark.parametrize(
+    "joint, label",
+    [
+        (pin.JointModelSphericalZYX(), "JointModelSphericalZYX"),
+        (pin.JointModelTranslation(), "JointModelTranslation"),
+        (pin.JointModelHZ(), "JointModelHZ"),
+    ],
+)
 def test_unsupported_joint_is_refused_by_name(joint, label):
     model = pin.Model()
     model.addJoint(0, joint, pin.SE3.Identity(), "odd_joint")
@@ -203,9 +226,11 @@ def test_continuous_urdf_joint_and_planar_root_load(tmp_path):
 
 def test_bad_inertias_are_refused_naming_the_link(tmp_path):
     text = gm.models.model_path("chaplygin_sleigh.urdf").read_text()
-    for old, new, what in (('<mass value="1.0"/>', '<mass value="-1"/>', "<inertial/mass value=.-1.>: must be >= 0"),
-                           ('izz="1.0"', 'izz="3.0"', "triangle inequality"),
-                           ('ixx="0.5"', 'ixx="-0.5"', "triangle inequality|>= 0")):
+    for old, new, what in (
+        ('<mass value="1.0"/>', '<mass value="-1"/>', "<inertial/mass value=.-1.>: must be >= 0"),
+        ('izz="1.0"', 'izz="3.0"', "triangle inequality"),
+        ('ixx="0.5"', 'ixx="-0.5"', "triangle inequality|>= 0"),
+    ):
         path = tmp_path / "bad_inertia.urdf"
         path.write_text(text.replace(old, new))
         with pytest.raises(gm.GeomechInputError, match=f"link.*body.*({what})"):
@@ -226,24 +251,38 @@ _WHEELED = """<robot name="w">
 </robot>"""
 
 
-@pytest.mark.parametrize("old, new, named", [
-    ('<mass value="2.0"/>', '<mass value="1O.0"/>', "link 'base' <inertial/mass value=\"1O.0\">: '1O.0' is not a number"),
-    ('<mass value="2.0"/>', '<mass value="inf"/>', "link 'base' <inertial/mass value=\"inf\">: 'inf' is not a finite number"),
-    ('<mass value="2.0"/>', '<mass value="nan"/>', "link 'base' <inertial/mass .*'nan' is not a finite number"),
-    ('<mass value="2.0"/>', '<mass/>', "link 'base' <inertial/mass> has no value="),
-    ('ixx="0.01" iyy="0.02"', 'ixx="O.01" iyy="0.02"', "link 'wheel' <inertial/inertia ixx=\"O.01\">"),
-    ('<origin xyz="0 0 0.1" rpy="0 0 0"/>', '<origin xyz="0 0 0.1" rpy="0 0"/>',
-     "link 'base' <inertial/origin rpy=\"0 0\">: has 2 entries, 3 expected"),
-    ('xyz="0 0.2 0.1"', 'xyz="0 0,2 0.1"', "joint 'spin' <origin xyz=.*'0,2' is not a number"),
-    ('<axis xyz="0 1 0"/>', '<axis xyz="0 0 0"/>', "joint 'spin' <axis xyz=\"0 0 0\">: must not be all zero"),
-    ('<axis xyz="0 0 1"/>', '<axis xyz="0 0 z"/>', "joint 'lift' <axis xyz=\"0 0 z\">"),
-    ('effort="10"', 'effort="ten"', "joint 'lift' <limit effort=\"ten\">"),
-    ('upper="0.3"', 'upper="1e999"', "joint 'lift' <limit upper=\"1e999\">: is out of the floating-point range"),
-    ('damping="0.1"', 'damping="0.1.0"', "joint 'spin' <dynamics damping="),
-    ('radius="0.1"', 'radius="-0.1"', "link 'wheel' <collision/geometry/cylinder radius=\"-0.1\">: must be > 0"),
-    ('length="0.04"', 'length="x"', "link 'wheel' <collision/geometry/cylinder length=\"x\">"),
-    ('size="0.1 0.1 0.1"', 'size="0.1 0.1"', "link 'wheel' <visual/geometry/box size="),
-])
+@pytest.mark.parametrize(
+    "old, new, named",
+    [
+        (
+            '<mass value="2.0"/>',
+            '<mass value="1O.0"/>',
+            "link 'base' <inertial/mass value=\"1O.0\">: '1O.0' is not a number",
+        ),
+        (
+            '<mass value="2.0"/>',
+            '<mass value="inf"/>',
+            "link 'base' <inertial/mass value=\"inf\">: 'inf' is not a finite number",
+        ),
+        ('<mass value="2.0"/>', '<mass value="nan"/>', "link 'base' <inertial/mass .*'nan' is not a finite number"),
+        ('<mass value="2.0"/>', "<mass/>", "link 'base' <inertial/mass> has no value="),
+        ('ixx="0.01" iyy="0.02"', 'ixx="O.01" iyy="0.02"', "link 'wheel' <inertial/inertia ixx=\"O.01\">"),
+        (
+            '<origin xyz="0 0 0.1" rpy="0 0 0"/>',
+            '<origin xyz="0 0 0.1" rpy="0 0"/>',
+            "link 'base' <inertial/origin rpy=\"0 0\">: has 2 entries, 3 expected",
+        ),
+        ('xyz="0 0.2 0.1"', 'xyz="0 0,2 0.1"', "joint 'spin' <origin xyz=.*'0,2' is not a number"),
+        ('<axis xyz="0 1 0"/>', '<axis xyz="0 0 0"/>', "joint 'spin' <axis xyz=\"0 0 0\">: must not be all zero"),
+        ('<axis xyz="0 0 1"/>', '<axis xyz="0 0 z"/>', "joint 'lift' <axis xyz=\"0 0 z\">"),
+        ('effort="10"', 'effort="ten"', "joint 'lift' <limit effort=\"ten\">"),
+        ('upper="0.3"', 'upper="1e999"', "joint 'lift' <limit upper=\"1e999\">: is out of the floating-point range"),
+        ('damping="0.1"', 'damping="0.1.0"', "joint 'spin' <dynamics damping="),
+        ('radius="0.1"', 'radius="-0.1"', "link 'wheel' <collision/geometry/cylinder radius=\"-0.1\">: must be > 0"),
+        ('length="0.04"', 'length="x"', "link 'wheel' <collision/geometry/cylinder length=\"x\">"),
+        ('size="0.1 0.1 0.1"', 'size="0.1 0.1"', "link 'wheel' <visual/geometry/box size="),
+    ],
+)
 def test_every_unusable_urdf_number_is_named(tmp_path, capfd, old, new, named):
     """Numbers urdfdom would skip (dropping the element: a typo in a mass left the link massless)
     or misread are refused before Pinocchio parses the file, naming the link or joint, the element
@@ -261,10 +300,12 @@ def test_every_unusable_urdf_number_is_named(tmp_path, capfd, old, new, named):
 def test_only_the_robots_own_links_and_joints_are_read(tmp_path):
     """<transmission> and <gazebo> elements hold <joint> and <link> elements of their own, which
     urdfdom ignores: so does the check (a nested <link> counted as a second root before)."""
-    extra = ('<transmission name="t"><joint name="spin"><hardwareInterface>E</hardwareInterface></joint>'
-             '<actuator name="motor"><mechanicalReduction>1</mechanicalReduction></actuator></transmission>'
-             '<gazebo><plugin name="p" filename="x.so"><link name="ghost"/><joint name="ghost_joint">'
-             '<axis xyz="0 0 0"/></joint></plugin></gazebo></robot>')
+    extra = (
+        '<transmission name="t"><joint name="spin"><hardwareInterface>E</hardwareInterface></joint>'
+        '<actuator name="motor"><mechanicalReduction>1</mechanicalReduction></actuator></transmission>'
+        '<gazebo><plugin name="p" filename="x.so"><link name="ghost"/><joint name="ghost_joint">'
+        '<axis xyz="0 0 0"/></joint></plugin></gazebo></robot>'
+    )
     path = tmp_path / "w.urdf"
     path.write_text(_WHEELED.replace("</robot>", extra))
     assert RobotModel.from_urdf(path, root_joint="planar").nv == 5
@@ -314,7 +355,9 @@ def test_memory_exhaustion_in_casadi_is_a_named_error(monkeypatch):
     monkeypatch.setattr(model_module.RobotModel, "_mass_matrix", lambda self: (_ for _ in ()).throw(MemoryError()))
     with pytest.raises(gm.ModelTooLargeError):
         RobotModel(model)
-    monkeypatch.setattr(model_module.RobotModel, "_mass_matrix", lambda self: (_ for _ in ()).throw(RuntimeError("other")))
+    monkeypatch.setattr(
+        model_module.RobotModel, "_mass_matrix", lambda self: (_ for _ in ()).throw(RuntimeError("other"))
+    )
     with pytest.raises(RuntimeError, match="other"):
         RobotModel(model)
 
@@ -340,9 +383,11 @@ def test_unknown_frame_and_bad_configuration():
 
 def test_a_cyclic_urdf_is_named_as_such(tmp_path):
     path = tmp_path / "cyclic.urdf"
-    path.write_text('<robot name="cyc"><link name="a"/><link name="b"/>'
-                    '<joint name="j1" type="continuous"><parent link="a"/><child link="b"/></joint>'
-                    '<joint name="j2" type="continuous"><parent link="b"/><child link="a"/></joint></robot>')
+    path.write_text(
+        '<robot name="cyc"><link name="a"/><link name="b"/>'
+        '<joint name="j1" type="continuous"><parent link="a"/><child link="b"/></joint>'
+        '<joint name="j2" type="continuous"><parent link="b"/><child link="a"/></joint></robot>'
+    )
     with pytest.raises(gm.ModelFileError, match="not a tree: its joints form a cycle") as info:
         RobotModel.from_urdf(path)
     assert "\n" not in str(info.value) and "model.cpp" not in str(info.value)

@@ -25,8 +25,15 @@ def cart(mass=1.0, radius=R, push=False, torque=2.0, name="diff_drive"):
     actuators = [gm.JointTorque("left_wheel_joint", limit=torque), gm.JointTorque("right_wheel_joint", limit=torque)]
     if push:
         actuators.append(gm.FrameForce("bumper", "y", name="push"))
-    return gm.models.diff_drive(base_mass=10 * mass, wheel_mass=mass, radius=radius, frames={"bumper": (0.25, 0, 0.1)},
-                                actuators=actuators, limits=SPEED, name=name)
+    return gm.models.diff_drive(
+        base_mass=10 * mass,
+        wheel_mass=mass,
+        radius=radius,
+        frames={"bumper": (0.25, 0, 0.1)},
+        actuators=actuators,
+        limits=SPEED,
+        name=name,
+    )
 
 
 def maneuver_inputs(model, T=3.0):
@@ -99,9 +106,12 @@ def test_linearisation_matches_finite_differences(model):
 
     eps = 1e-6
     for k in range(len(U)):
-        A_fd = np.column_stack([(step(k, eps * e, 0 * U[k]) - step(k, -eps * e, 0 * U[k])) / (2 * eps) for e in np.eye(7)])
-        B_fd = np.column_stack([(step(k, 0 * X[0, :7], eps * e) - step(k, 0 * X[0, :7], -eps * e)) / (2 * eps)
-                                for e in np.eye(2)])
+        A_fd = np.column_stack(
+            [(step(k, eps * e, 0 * U[k]) - step(k, -eps * e, 0 * U[k])) / (2 * eps) for e in np.eye(7)]
+        )
+        B_fd = np.column_stack(
+            [(step(k, 0 * X[0, :7], eps * e) - step(k, 0 * X[0, :7], -eps * e)) / (2 * eps) for e in np.eye(2)]
+        )
         np.testing.assert_allclose(A[k], A_fd, atol=1e-8)
         np.testing.assert_allclose(B[k], B_fd, atol=1e-8)
         np.testing.assert_allclose(b[k], step(k, np.zeros(7), np.zeros(2)), atol=1e-15)
@@ -182,8 +192,16 @@ def test_perturbed_plant_final_error_within_the_goal(ocp, reference):
     input within its bounds."""
     plant = cart(mass=1.2, radius=0.97 * R, push=True, name="plant")
     mpc = gm.MPC(ocp, reference, 1.0, H)
-    report = closedloop.closed_loop(plant, mpc, ocp.system.neutral(), None, 6.0, noise=(1e-3, 1e-2),
-                                    disturbance=closedloop.push(1.0, 0.1, 40.0), seed=3)
+    report = closedloop.closed_loop(
+        plant,
+        mpc,
+        ocp.system.neutral(),
+        None,
+        6.0,
+        noise=(1e-3, 1e-2),
+        disturbance=closedloop.push(1.0, 0.1, 40.0),
+        seed=3,
+    )
     assert report.final["position"] < 0.02 and np.degrees(report.final["heading"]) < 1.0
     assert report.bound_violation == 0.0, report.violations
     assert np.max(report.position_error) > 0.005  # the push and the mismatch did move it
@@ -231,19 +249,22 @@ def test_budget_fallback_returns_the_previous_plan(ocp, reference):
     assert cheap.statistics.fallbacks == 1
 
 
-@pytest.mark.parametrize("change, message", [
-    (dict(horizon=4.0), "longer than the reference"),
-    (dict(horizon=1.01), "whole number of steps"),
-    (dict(Q=-np.eye(10)), "positive semidefinite"),
-    (dict(Q=np.zeros(10)), "nothing would be tracked"),
-    (dict(R=np.diag([1.0, 0.0])), "positive definite"),
-    (dict(R=np.ones(3)), "2 weights"),
-    (dict(qp_iterations=0), "qp_iterations must be an integer >= 1"),
-    (dict(iterations=0), "iterations must be an integer >= 1"),
-    (dict(time_budget=0.0), "time_budget"),
-    (dict(solver="osqp"), "solver must be one of"),
-    (dict(fallback="zero"), "fallback must be"),
-])
+@pytest.mark.parametrize(
+    "change, message",
+    [
+        (dict(horizon=4.0), "longer than the reference"),
+        (dict(horizon=1.01), "whole number of steps"),
+        (dict(Q=-np.eye(10)), "positive semidefinite"),
+        (dict(Q=np.zeros(10)), "nothing would be tracked"),
+        (dict(R=np.diag([1.0, 0.0])), "positive definite"),
+        (dict(R=np.ones(3)), "2 weights"),
+        (dict(qp_iterations=0), "qp_iterations must be an integer >= 1"),
+        (dict(iterations=0), "iterations must be an integer >= 1"),
+        (dict(time_budget=0.0), "time_budget"),
+        (dict(solver="osqp"), "solver must be one of"),
+        (dict(fallback="zero"), "fallback must be"),
+    ],
+)
 def test_bad_input_is_refused_before_any_work(ocp, reference, change, message):
     kwargs = dict(horizon=1.0, h=H)
     kwargs.update(change)
@@ -253,7 +274,9 @@ def test_bad_input_is_refused_before_any_work(ocp, reference, change, message):
 
 def test_a_reference_of_another_system_is_refused(ocp, reference):
     other = gm.OptimalControlProblem(cart(name="other"))
-    with pytest.raises(GeomechInputError, match="computed for the system 'diff_drive'.*not for the controller's 'other'"):
+    with pytest.raises(
+        GeomechInputError, match="computed for the system 'diff_drive'.*not for the controller's 'other'"
+    ):
         gm.MPC(other, reference, 1.0, H)
     with pytest.raises(GeomechInputError, match="reference must be a solution"):
         gm.MPC(ocp, np.zeros((10, 10)), 1.0, H)

@@ -22,8 +22,17 @@ from geomech.primitives import lattice, solve, symmetry
 from geomech.primitives.worker import worker_problem
 
 RES = 0.05
-TINY = dict(model="sleigh", parameters=dict(m=1.0, J=1.0, a=0.0), grid_resolution=RES, num_of_headings=8,
-            reach=0.15, duration=dict(speed=0.5), boundary=dict(velocity="cruise"), h=0.1, prune_by="length")
+TINY = dict(
+    model="sleigh",
+    parameters=dict(m=1.0, J=1.0, a=0.0),
+    grid_resolution=RES,
+    num_of_headings=8,
+    reach=0.15,
+    duration=dict(speed=0.5),
+    boundary=dict(velocity="cruise"),
+    h=0.1,
+    prune_by="length",
+)
 
 
 def config(**changes):
@@ -42,9 +51,11 @@ def integrated_end_miss(settings, prim):
     i, j = prim["geomech"]["end_cells"]
     data = problem.solve((s, i, j, e))
     assert data["success"], data["message"]
-    end = problem.poses(np.array(data["z"])[:, :problem.nq])[-1]
+    end = problem.poses(np.array(data["z"])[:, : problem.nq])[-1]
     res = settings["grid_resolution"]
-    return max(abs(end[0] - i * res), abs(end[1] - j * res), abs(lattice.wrap(end[2] - H[s] - lattice.wrap(H[e] - H[s]))))
+    return max(
+        abs(end[0] - i * res), abs(end[1] - j * res), abs(lattice.wrap(end[2] - H[s] - lattice.wrap(H[e] - H[s])))
+    )
 
 
 @pytest.fixture(scope="module")
@@ -61,6 +72,7 @@ def cluster():
 
 
 # -- the lattice ------------------------------------------------------------------------------
+
 
 def test_heading_angles_are_the_lattice_convention():
     H = P.heading_angles(16)
@@ -105,6 +117,7 @@ def test_arc_and_line_is_tangent_and_ends_on_the_pose():
 
 # -- the library -----------------------------------------------------------------------------
 
+
 def test_output_file_has_every_field_the_planner_reads(serial, tmp_path):
     paths = P.write(serial, tmp_path)
     top_settings = serial["geomech"]["settings"]
@@ -113,8 +126,15 @@ def test_output_file_has_every_field_the_planner_reads(serial, tmp_path):
     doc = json.loads((tmp_path / "output.json").read_text())
     assert doc["version"] == 1.0 and len(doc["date_generated"]) == 10
     meta = doc["lattice_metadata"]
-    for field in ("motion_model", "turning_radius", "grid_resolution", "stopping_threshold", "num_of_headings",
-                  "heading_angles", "number_of_trajectories"):
+    for field in (
+        "motion_model",
+        "turning_radius",
+        "grid_resolution",
+        "stopping_threshold",
+        "num_of_headings",
+        "heading_angles",
+        "number_of_trajectories",
+    ):
         assert field in meta
     n = meta["num_of_headings"]
     H = meta["heading_angles"]
@@ -180,8 +200,9 @@ def test_rest_to_rest_library_turns_in_place():
 
 def test_rotated_primitives_are_the_rotations_of_the_solved_ones(serial):
     n = 8
-    by_key = {(p["start_angle_index"], *p["geomech"]["end_cells"], p["end_angle_index"]): p
-              for p in serial["primitives"]}
+    by_key = {
+        (p["start_angle_index"], *p["geomech"]["end_cells"], p["end_angle_index"]): p for p in serial["primitives"]
+    }
     for key, p in by_key.items():
         if key[0] >= n // 4:
             continue
@@ -199,7 +220,7 @@ def test_rotated_primitives_are_the_rotations_of_the_solved_ones(serial):
         assert direct["success"], direct["message"]
         cost = by_key[key]["geomech"]["cost"]
         assert abs(direct["cost"] - cost) < 1e-8 * max(1.0, cost)
-        path = problem.poses(np.array(direct["z"])[:, :problem.nq])
+        path = problem.poses(np.array(direct["z"])[:, : problem.nq])
         np.testing.assert_allclose(path[-1, :2], np.array(by_key[key]["poses"][-1][:2]), atol=1e-9)
         assert abs(lattice.wrap(path[-1, 2] - H[key[3]])) < 1e-9
 
@@ -216,7 +237,7 @@ def test_mirrored_primitive_is_the_solution_of_the_mirrored_problem(serial):
         direct = problem.solve(key)
         assert direct["success"]
         assert abs(direct["cost"] - p["geomech"]["cost"]) < 1e-8 * max(1.0, direct["cost"])
-        path = problem.poses(np.array(direct["z"])[:, :problem.nq])
+        path = problem.poses(np.array(direct["z"])[:, : problem.nq])
         assert np.abs(path[-1, :2] - np.array(p["poses"][-1][:2])).max() < 1e-9
         assert abs(path[-1, 2] - (H[key[0]] + (H[key[3]] - H[key[0]] + math.pi) % (2 * math.pi) - math.pi)) < 1e-9
 
@@ -245,9 +266,15 @@ def test_warm_and_cold_starts_find_the_same_primitives(serial):
 def test_prune_drops_what_two_shorter_primitives_join():
     def entry(length, cost):
         return {"trajectory_length": length, "geomech": {"cost": cost}}
+
     n = 8
-    entries = {(0, 1, 0, 0): entry(1.0, 1.0), (0, 2, 0, 0): entry(2.0, 2.0), (0, 3, 0, 0): entry(3.0, 3.0),
-               (0, 4, 0, 0): entry(4.0, 4.5), (0, 2, 1, 1): entry(2.3, 1.0)}
+    entries = {
+        (0, 1, 0, 0): entry(1.0, 1.0),
+        (0, 2, 0, 0): entry(2.0, 2.0),
+        (0, 3, 0, 0): entry(3.0, 3.0),
+        (0, 4, 0, 0): entry(4.0, 4.5),
+        (0, 2, 1, 1): entry(2.3, 1.0),
+    }
     kept, dropped = P.prune(entries, n, 1.0)
     assert (0, 1, 0, 0) in kept and (0, 2, 1, 1) in kept
     assert dropped[(0, 2, 0, 0)] == ((0, 1, 0, 0), (0, 1, 0, 0))
@@ -265,8 +292,9 @@ def test_the_se2_sleigh_gives_the_same_library(serial, monkeypatch):
     import geomech as gm
     from geomech import problem
 
-    monkeypatch.setitem(problem.MODELS, "sleigh-se2",
-                        (lambda **kw: gm.models.chaplygin_sleigh(root="planar", **kw), ("m", "J", "a")))
+    monkeypatch.setitem(
+        problem.MODELS, "sleigh-se2", (lambda **kw: gm.models.chaplygin_sleigh(root="planar", **kw), ("m", "J", "a"))
+    )
     doc = P.generate(config(model="sleigh-se2"))
     assert doc["geomech"]["model"]["nq"] == 4 and "symmetric: reflected" in doc["geomech"]["symmetry"]
     assert len(doc["primitives"]) == len(serial["primitives"])
@@ -284,8 +312,11 @@ def test_a_urdf_model_with_its_constraints(tmp_path):
     right turn's place, leaving heading pi/4 no turn at all, a disconnected lattice (an error)."""
     urdf = Path(__file__).resolve().parent.parent / "models" / "chaplygin_sleigh.urdf"
     knife = [{"type": "knife_edge", "frame": "blade", "axis": "-y"}]
-    with pytest.raises(SolverError, match="the lattice is disconnected: no chains of primitives join heading 0 and "
-                                          r"headings \[1, 2, 3, 4, 5, 6, 7\]"):
+    with pytest.raises(
+        SolverError,
+        match="the lattice is disconnected: no chains of primitives join heading 0 and "
+        r"headings \[1, 2, 3, 4, 5, 6, 7\]",
+    ):
         P.generate(config(model=str(urdf), parameters={}, constraint=knife))
     doc = P.generate(config(model=str(urdf), parameters={}, constraint=knife, mirror=False))
     assert doc["geomech"]["model"]["source"] == str(urdf)
@@ -305,7 +336,10 @@ def test_a_missed_end_pose_is_a_failure_never_written_over(serial, monkeypatch):
 
     def key_of(p):
         return (p["start_angle_index"], *p["geomech"]["end_cells"], p["end_angle_index"])
-    off = next(key_of(p) for p in serial["primitives"] if p["geomech"]["source"] == "solved" and key_of(p)[1:3] != (0, 0))
+
+    off = next(
+        key_of(p) for p in serial["primitives"] if p["geomech"]["source"] == "solved" and key_of(p)[1:3] != (0, 0)
+    )
     solve = WorkerProblem.solve
 
     def shifted(self, key, parent=None):
@@ -313,6 +347,7 @@ def test_a_missed_end_pose_is_a_failure_never_written_over(serial, monkeypatch):
         if tuple(key) == off and data["success"]:
             data["z"][-1][0] += 0.01
         return data
+
     monkeypatch.setattr(WorkerProblem, "solve", shifted)
     doc = P.generate(config())
     failed = {tuple(f["key"]): f for f in doc["geomech"]["failed"]}
@@ -333,6 +368,7 @@ def test_failed_solves_are_listed_not_dropped(monkeypatch):
     def failing(self, key, parent=None):
         data = solve(self, key, parent)
         return dict(data, success=False, message="FAILED: forced") if tuple(key) == lost else data
+
     monkeypatch.setattr(WorkerProblem, "solve", failing)
     doc = P.generate(config(mirror=False, reach=0.2))
     failed = {tuple(f["key"]) for f in doc["geomech"]["failed"]}
@@ -342,6 +378,7 @@ def test_failed_solves_are_listed_not_dropped(monkeypatch):
 
 
 # -- dask ---------------------------------------------------------------------------------------
+
 
 def test_dask_run_is_the_serial_run_with_one_build_per_worker(serial, cluster):
     doc = P.generate(config(), cluster)
@@ -366,6 +403,7 @@ def test_a_worker_killed_mid_run_is_survived(cluster):
             address = max(processing, key=lambda a: len(processing[a]))
             os.kill(pids[address], signal.SIGKILL)
             killed.append((done, total, len(processing[address])))
+
     doc = P.generate(cfg, cluster, progress=progress)
     assert killed and killed[0][0] < killed[0][1] and killed[0][2] > 0  # killed while solving
     assert json.dumps(doc["primitives"]) == json.dumps(expected["primitives"])
@@ -375,6 +413,7 @@ def test_a_worker_killed_mid_run_is_survived(cluster):
 
 
 # -- the command line and bad input ---------------------------------------------------------------
+
 
 def _parser():
     return cli.build_parser()
@@ -414,26 +453,29 @@ def test_the_command_line_parts_moved_to_cli_with_their_old_names_deprecated():
     assert not hasattr(P, "no_such_name")  # other names are still unknown
 
 
-@pytest.mark.parametrize("changes, match", [
-    (dict(num_of_headings=12), "num_of_headings: must be a multiple of 8"),
-    (dict(num_of_headings=4), "num_of_headings"),
-    (dict(reach=0.04), "reach: 0.04 m is below one grid cell"),
-    (dict(duration={}), "duration"),
-    (dict(duration=dict(T=1.0, speed=0.5)), "duration: give exactly one"),
-    (dict(boundary=dict(velocity="fast")), "boundary.velocity"),
-    (dict(prune_factor=0.5), "prune_factor"),
-    (dict(method="leapfrog"), "method"),
-    (dict(warm_start="yes"), "warm_start: must be true or false"),
-    (dict(lattice=1), "lattice: unknown field"),
-    (dict(tol=1.0), "tol: 1 is not small against the problem's scale"),
-    (dict(tol=1e308), "tol: 1e[+]308 is not small"),
-    (dict(tol=1e-16), "tol: 1e-16 is below the round-off"),
-    (dict(tol=1e-4), "tol: 0.0001 is too loose for a 0.05 m lattice"),
-    (dict(num_of_headings=8000), "config: the lattice would have about 3.54e[+]06 candidate primitives"),  # minutes
-    (dict(reach=1e6), "reach: 1e[+]06 m is 2e[+]07 cells of 0.05 m; a lattice primitive reaches at most 500"),
-    (dict(grid_resolution=1e-6), "reach: 0.15 m is 1.5e[+]05 cells"),
-    (dict(reach=1e308), "reach: 1e[+]308 m is inf cells"),  # an internal OverflowError before
-])
+@pytest.mark.parametrize(
+    "changes, match",
+    [
+        (dict(num_of_headings=12), "num_of_headings: must be a multiple of 8"),
+        (dict(num_of_headings=4), "num_of_headings"),
+        (dict(reach=0.04), "reach: 0.04 m is below one grid cell"),
+        (dict(duration={}), "duration"),
+        (dict(duration=dict(T=1.0, speed=0.5)), "duration: give exactly one"),
+        (dict(boundary=dict(velocity="fast")), "boundary.velocity"),
+        (dict(prune_factor=0.5), "prune_factor"),
+        (dict(method="leapfrog"), "method"),
+        (dict(warm_start="yes"), "warm_start: must be true or false"),
+        (dict(lattice=1), "lattice: unknown field"),
+        (dict(tol=1.0), "tol: 1 is not small against the problem's scale"),
+        (dict(tol=1e308), "tol: 1e[+]308 is not small"),
+        (dict(tol=1e-16), "tol: 1e-16 is below the round-off"),
+        (dict(tol=1e-4), "tol: 0.0001 is too loose for a 0.05 m lattice"),
+        (dict(num_of_headings=8000), "config: the lattice would have about 3.54e[+]06 candidate primitives"),  # minutes
+        (dict(reach=1e6), "reach: 1e[+]06 m is 2e[+]07 cells of 0.05 m; a lattice primitive reaches at most 500"),
+        (dict(grid_resolution=1e-6), "reach: 0.15 m is 1.5e[+]05 cells"),
+        (dict(reach=1e308), "reach: 1e[+]308 m is inf cells"),  # an internal OverflowError before
+    ],
+)
 def test_bad_input_is_one_clear_error_before_any_work(tmp_path, changes, match):
     path = _toml(tmp_path, **changes)
     out = tmp_path / "out"
@@ -458,8 +500,9 @@ def test_a_model_without_a_planar_base_is_refused(tmp_path, monkeypatch):
 def test_command_line_on_a_running_scheduler(tmp_path, cluster, serial):
     address = cluster.scheduler.address
     assert address.startswith("tcp://127.0.0.1:")
-    args = _parser().parse_args(["primitives", str(_toml(tmp_path)), "--out", str(tmp_path / "out"),
-                                 "--scheduler", address, "--no-figures"])
+    args = _parser().parse_args(
+        ["primitives", str(_toml(tmp_path)), "--out", str(tmp_path / "out"), "--scheduler", address, "--no-figures"]
+    )
     assert args.func(args) == 0
     doc = json.loads((tmp_path / "out" / "output.json").read_text())
     assert json.dumps(doc["primitives"]) == json.dumps(serial["primitives"])
@@ -490,9 +533,12 @@ def test_a_wheeled_model_leaves_its_wheels_free():
 def test_unreachable_scheduler_is_an_input_error(tmp_path, monkeypatch):
     monkeypatch.setattr(solve, "CONNECT_TIMEOUT", 1.0)
     out = tmp_path / "out"
-    args = _parser().parse_args(["primitives", str(_toml(tmp_path)), "--out", str(out),
-                                 "--scheduler", "tcp://127.0.0.1:9"])
-    with pytest.raises(GeomechInputError, match="--scheduler: no dask scheduler answered at tcp://127.0.0.1:9 within 1 s"):
+    args = _parser().parse_args(
+        ["primitives", str(_toml(tmp_path)), "--out", str(out), "--scheduler", "tcp://127.0.0.1:9"]
+    )
+    with pytest.raises(
+        GeomechInputError, match="--scheduler: no dask scheduler answered at tcp://127.0.0.1:9 within 1 s"
+    ):
         args.func(args)
     assert not out.exists()
     with pytest.raises(GeomechInputError, match="--scheduler: expected an address"):
@@ -517,6 +563,7 @@ def silent_listener():
                 accepted.append(server.accept()[0])
             except OSError:
                 continue
+
     thread = threading.Thread(target=serve, daemon=True)
     thread.start()
     yield f"tcp://127.0.0.1:{server.getsockname()[1]}", accepted
@@ -536,6 +583,7 @@ def http_server():
     class Quiet(http.server.SimpleHTTPRequestHandler):
         def log_message(self, *args):  # not on the test's stderr
             pass
+
     server = http.server.ThreadingHTTPServer(("127.0.0.1", 0), Quiet)
     thread = threading.Thread(target=server.serve_forever, daemon=True)
     thread.start()
@@ -569,8 +617,11 @@ def test_a_scheduler_address_that_does_not_answer_is_exit_2(tmp_path, monkeypatc
     out = tmp_path / "out"
     code = _primitives_in_a_thread(["primitives", str(_toml(tmp_path)), "--out", str(out), "--scheduler", address])
     err = capsys.readouterr().err.strip().splitlines()
-    assert code == 2 and err == [err[-1]] and err[-1].startswith(
-        f"geomech: error: --scheduler: no dask scheduler answered at {address} within 1 s"), err
+    assert (
+        code == 2
+        and err == [err[-1]]
+        and err[-1].startswith(f"geomech: error: --scheduler: no dask scheduler answered at {address} within 1 s")
+    ), err
     assert not out.exists()
 
 
@@ -588,9 +639,11 @@ def test_workers_beyond_the_cores_are_refused(tmp_path, capsys):
     many = solve.cores() + 1
     code = cli.main(["primitives", str(_toml(tmp_path)), "--out", str(tmp_path / "out"), "--workers", str(many)])
     err = capsys.readouterr().err.strip().splitlines()
-    assert code == 2 and err == [f"geomech: error: --workers {many} is more than the {solve.cores()} cores of this "
-                                 f"machine: worker processes beyond the cores only add memory and time; give "
-                                 f"--workers <= {solve.cores()}"]
+    assert code == 2 and err == [
+        f"geomech: error: --workers {many} is more than the {solve.cores()} cores of this "
+        f"machine: worker processes beyond the cores only add memory and time; give "
+        f"--workers <= {solve.cores()}"
+    ]
     for bad in ("0", "-1"):
         assert cli.main(["primitives", str(_toml(tmp_path)), "--workers", bad]) == 2
     assert "--workers must be an integer >= 1" in capsys.readouterr().err
@@ -628,17 +681,28 @@ def test_out_is_checked_before_any_solve(tmp_path, monkeypatch, capsys):
 
 #: a base on a planar root with four wheels on two fixed axles, each rolling without slipping:
 #: it can move straight ahead only
-FOUR_WHEELS = """<?xml version="1.0"?>
+FOUR_WHEELS = (
+    """<?xml version="1.0"?>
 <robot name="four_wheels">
   <link name="base"><inertial><mass value="10"/><inertia ixx="0.2" ixy="0" ixz="0" iyy="0.3" iyz="0" izz="0.4"/>
   </inertial></link>
-""" + "".join(f"""  <link name="{name}"><inertial><mass value="0.5"/><inertia ixx="0.002" ixy="0" ixz="0" iyy="0.003"
+"""
+    + "".join(
+        f"""  <link name="{name}"><inertial><mass value="0.5"/><inertia ixx="0.002" ixy="0" ixz="0" iyy="0.003"
     iyz="0" izz="0.002"/></inertial>
     <collision><origin rpy="1.5707963 0 0"/><geometry><cylinder radius="0.1" length="0.04"/></geometry></collision></link>
   <joint name="{name}_joint" type="continuous"><parent link="base"/><child link="{name}"/>
     <origin xyz="{x} {y} 0"/><axis xyz="0 1 0"/></joint>
-""" for name, x, y in (("front_left", 0.2, 0.15), ("front_right", 0.2, -0.15), ("rear_left", -0.2, 0.15),
-                      ("rear_right", -0.2, -0.15))) + "</robot>\n"
+"""
+        for name, x, y in (
+            ("front_left", 0.2, 0.15),
+            ("front_right", 0.2, -0.15),
+            ("rear_left", -0.2, 0.15),
+            ("rear_right", -0.2, -0.15),
+        )
+    )
+    + "</robot>\n"
+)
 
 
 def test_a_model_that_cannot_turn_is_refused(tmp_path):
@@ -646,9 +710,13 @@ def test_a_model_that_cannot_turn_is_refused(tmp_path):
     reason (it was a library of 8 straight primitives, labelled ackermann, turning radius 0)."""
     urdf = tmp_path / "four_wheels.urdf"
     urdf.write_text(FOUR_WHEELS)
-    wheels = [{"type": "rolling", "frame": f"{side}"} for side in ("front_left", "front_right", "rear_left", "rear_right")]
+    wheels = [
+        {"type": "rolling", "frame": f"{side}"} for side in ("front_left", "front_right", "rear_left", "rear_right")
+    ]
     with pytest.warns(Warning):  # the two sideways rows of each axle repeat each other
-        with pytest.raises(GeomechInputError, match="model: 'four_wheels' cannot turn: the yaw rate of its base vanishes"):
+        with pytest.raises(
+            GeomechInputError, match="model: 'four_wheels' cannot turn: the yaw rate of its base vanishes"
+        ):
             P.generate(config(model=str(urdf), parameters={}, root="planar", constraint=wheels))
 
 
@@ -662,9 +730,13 @@ def test_a_disconnected_lattice_is_an_error(monkeypatch):
     def straight_only(self, key, parent=None):
         data = solve_(self, key, parent)
         return data if key[0] == key[3] else dict(data, success=False, message="FAILED: forced")
+
     monkeypatch.setattr(WorkerProblem, "solve", straight_only)
-    with pytest.raises(SolverError, match=r"the lattice is disconnected: no chains of primitives join heading 0 and "
-                                          r"headings \[1, 2, 3, 4, 5, 6, 7\] both ways"):
+    with pytest.raises(
+        SolverError,
+        match=r"the lattice is disconnected: no chains of primitives join heading 0 and "
+        r"headings \[1, 2, 3, 4, 5, 6, 7\] both ways",
+    ):
         P.generate(config(mirror=False))
 
 
@@ -688,20 +760,27 @@ def test_a_sleigh_with_a_rotor_cruises_along_any_heading(tmp_path):
     urdf = tmp_path / "rotor_sleigh.urdf"
     text = (Path(__file__).resolve().parent.parent / "models" / "chaplygin_sleigh.urdf").read_text()
     urdf.write_text(text.replace("</robot>", ROTOR))
-    settings = P.load_config(config(model=str(urdf), parameters={}, reach=0.1, mirror=False,
-                                    constraint=[{"type": "knife_edge", "frame": "blade", "axis": "-y"}]))
+    settings = P.load_config(
+        config(
+            model=str(urdf),
+            parameters={},
+            reach=0.1,
+            mirror=False,
+            constraint=[{"type": "knife_edge", "frame": "blade", "axis": "-y"}],
+        )
+    )
     problem = worker_problem(settings)
     system = problem.system
     assert (system.nq, system.nv, system.base_kind) == (5, 4, "xy_theta")
     for heading in (0.0, math.pi / 4, math.pi / 2 + 0.3):
         point = problem.boundary_point(0.1, 0.2, heading)
-        q, y = point[:system.nq], point[system.nq:]
+        q, y = point[: system.nq], point[system.nq :]
         qdot = system.velocity(q, y)
         np.testing.assert_allclose(qdot[:3], [0.5 * math.cos(heading), 0.5 * math.sin(heading), 0.0], atol=1e-12)
     key = next(k for k in P.candidates(settings) if k[0] == 1)  # from heading pi/4
     data = problem.solve(key)
     assert data["success"], data["message"]
-    end = problem.poses(np.array(data["z"])[:, :system.nq])[-1]
+    end = problem.poses(np.array(data["z"])[:, : system.nq])[-1]
     H = P.heading_angles(8)
     np.testing.assert_allclose(end, [key[1] * RES, key[2] * RES, H[1] + lattice.wrap(H[key[3]] - H[1])], atol=1e-9)
 

@@ -12,14 +12,38 @@ from geomech.errors import GeomechInputError
 from geomech.models import model_path
 
 RES = 0.05
-SLEIGH = dict(model="sleigh", parameters=dict(m=1.0, J=1.0, a=0.0), grid_resolution=RES, num_of_headings=8,
-              reach=0.15, duration=dict(speed=0.5, yaw_rate=100.0), boundary=dict(velocity="cruise"), h=0.1,
-              prune_by="length", turning_radius=0.1, max_speed=0.6, max_yaw_rate=5.5, max_acceleration=6.0)
-CART = dict(model=str(model_path("diff_drive.urdf")), root="planar",
-            constraint=[{"type": "rolling", "frame": "left_wheel"}, {"type": "rolling", "frame": "right_wheel"}],
-            actuator=[{"type": "joint_torque", "joint": f"{side}_wheel_joint", "limit": 0.4} for side in ("left", "right")],
-            grid_resolution=RES, num_of_headings=8, reach=0.15, duration=dict(T=1.5), boundary=dict(velocity="rest"),
-            h=0.1, prune_by="length", max_speed=0.3, max_yaw_rate=0.7, max_acceleration=1.0, motion_model="diff")
+SLEIGH = dict(
+    model="sleigh",
+    parameters=dict(m=1.0, J=1.0, a=0.0),
+    grid_resolution=RES,
+    num_of_headings=8,
+    reach=0.15,
+    duration=dict(speed=0.5, yaw_rate=100.0),
+    boundary=dict(velocity="cruise"),
+    h=0.1,
+    prune_by="length",
+    turning_radius=0.1,
+    max_speed=0.6,
+    max_yaw_rate=5.5,
+    max_acceleration=6.0,
+)
+CART = dict(
+    model=str(model_path("diff_drive.urdf")),
+    root="planar",
+    constraint=[{"type": "rolling", "frame": "left_wheel"}, {"type": "rolling", "frame": "right_wheel"}],
+    actuator=[{"type": "joint_torque", "joint": f"{side}_wheel_joint", "limit": 0.4} for side in ("left", "right")],
+    grid_resolution=RES,
+    num_of_headings=8,
+    reach=0.15,
+    duration=dict(T=1.5),
+    boundary=dict(velocity="rest"),
+    h=0.1,
+    prune_by="length",
+    max_speed=0.3,
+    max_yaw_rate=0.7,
+    max_acceleration=1.0,
+    motion_model="diff",
+)
 #: the solver's tolerance on a bound (IPOPT's relaxation: 1e-8 relative), and the chord of a
 #: resampled path against its arc (1 % at a cell of a 0.1 m radius)
 TOL, CHORD = 1e-6, 0.03
@@ -42,7 +66,9 @@ def check_path_limits(doc, limits):
         turns = np.abs(np.diff(np.unwrap(poses[:, 2])))
         moving = steps > 1e-9
         if "turning_radius" in limits and moving.any():
-            assert (turns[moving] / steps[moving]).max() <= (1 + CHORD) / limits["turning_radius"], prim["geomech"]["end_cells"]
+            assert (turns[moving] / steps[moving]).max() <= (1 + CHORD) / limits["turning_radius"], prim["geomech"][
+                "end_cells"
+            ]
             kappa = np.abs(prim["geomech"]["curvature"]["kappa"])
             assert kappa.size == 0 or kappa.max() <= (1 + CHORD) / limits["turning_radius"]
         base = prim["geomech"]["base_velocity"]
@@ -64,8 +90,12 @@ def test_sleigh_primitives_keep_the_base_limits(tmp_path):
     assert doc["lattice_metadata"]["turning_radius"] == 0.1
     check_path_limits(doc, SLEIGH)
     active = {b for prim in doc["primitives"] for b in prim["geomech"]["active_bounds"]}
-    assert {"base turning radius >= 0.1 m", "base max speed 0.6 m/s", "base max yaw rate 5.5 rad/s",
-            "base max acceleration 6 m/s^2"} <= active
+    assert {
+        "base turning radius >= 0.1 m",
+        "base max speed 0.6 m/s",
+        "base max yaw rate 5.5 rad/s",
+        "base max acceleration 6 m/s^2",
+    } <= active
     assert not doc["geomech"]["failed"]
 
 
@@ -97,13 +127,16 @@ def test_a_cart_from_its_urdf_turns_in_place_within_its_torques(tmp_path):
     assert "base max yaw rate 0.7 rad/s" in active
 
 
-@pytest.mark.parametrize("changes, match", [
-    (dict(turning_radius=-0.1), "turning_radius: must be a finite number > 0"),
-    (dict(max_speed="fast"), "max_speed"),
-    (dict(motion_model="omni"), "motion_model: must be one of"),
-    (dict(motion_model="diff"), "motion_model: \"diff\" turns in place"),
-    (dict(actuator=[{"type": "joint_torque", "joint": "theta"}]), "actuator: only for a URDF model"),
-])
+@pytest.mark.parametrize(
+    "changes, match",
+    [
+        (dict(turning_radius=-0.1), "turning_radius: must be a finite number > 0"),
+        (dict(max_speed="fast"), "max_speed"),
+        (dict(motion_model="omni"), "motion_model: must be one of"),
+        (dict(motion_model="diff"), 'motion_model: "diff" turns in place'),
+        (dict(actuator=[{"type": "joint_torque", "joint": "theta"}]), "actuator: only for a URDF model"),
+    ],
+)
 def test_bad_limits_are_refused_before_any_work(changes, match):
     with pytest.raises(GeomechInputError, match=match):
         P.generate(dict(SLEIGH, **changes))

@@ -65,41 +65,47 @@ def test_defaults_and_pi_strings(tmp_path):
     assert options == {"method": "midpoint", "h": 0.05, "segments": 1}
 
 
-@pytest.mark.parametrize("old, new, field", [
-    ('model = "sleigh"', 'model = "unicycle"', "model"),
-    ('model = "sleigh"', "", "model"),
-    ('model = "sleigh"', 'model = "sleigh"\nspeed = 3', "speed"),
-    ("[start]", "[parameters]\nm = -1.0\n[start]", "parameters.m"),
-    ("[start]", "[parameters]\nr = 1.0\n[start]", "parameters.r"),
-    ("[start]", '[parameters]\nm = "heavy"\n[start]', "parameters.m"),
-    ("[start]", "parameters = 1\n[start]", "parameters"),
-    ("T = 2.0", "T = -2.0", "T"),
-    ("T = 2.0", "T = 0", "T"),
-    ("T = 2.0", 'T = "two"', "T"),
-    ("T = 2.0", "", "T"),
-    ("T = 2.0", "T = inf", "T"),
-    ("h = 0.1", "h = 0.0", "h"),
-    ("h = 0.1", "h = 0.1\nsegments = 0", "segments"),
-    ("h = 0.1", "h = 0.1\nsegments = 2.5", "segments"),
-    ("h = 0.1", "h = 0.1\nsegments = 50", "segments"),
-    ("h = 0.1", 'h = 0.1\nmethod = "leapfrog"', "method"),
-    ("h = 0.1", "h = 0.1\nmax_iter = 0", "max_iter"),
-    ("h = 0.1", "h = 0.1\ntol = -1", "tol"),
-    ("h = 0.1", "h = 0.1\ntol = 1", "tol"),  # not small: it would report success at once
-    ("h = 0.1", "h = 0.1\ntol = 1e308", "tol"),
-    ("h = 0.1", "h = 0.1\ntol = 1e-16", "tol"),  # below round-off
-    ("[start]\nq = [0.0, 0.0, 0.0]\ny = [0.0, 0.0]\n", "", "start"),
-    ("[start]\nq = [0.0, 0.0, 0.0]", "[start]\nq = [0.0, 0.0]", "start.q"),
-    ("[start]\nq = [0.0, 0.0, 0.0]", '[start]\nq = [0.0, "x", 0.0]', "start.q[1]"),
-    ("[start]\nq = [0.0, 0.0, 0.0]\ny = [0.0, 0.0]", "[start]\nq = [0.0, 0.0, 0.0]", "start"),
-    ("[start]\nq = [0.0, 0.0, 0.0]\ny = [0.0, 0.0]", "[start]\ny = [0.0, 0.0]", "start.q"),
-    ("[start]\nq = [0.0, 0.0, 0.0]\ny = [0.0, 0.0]", "[start]\nq = [0.0, 0.0, 0.0]\nv = [0.0, 0.0]", "start.v"),
-    ("[goal]\nq = [2.0, 0.0, 0.0]\ny = [0.0, 0.0]", "[goal]\nq = [2.0, 0.0, 0.0]\ny = [0.0]", "goal.y"),
-    ("[goal]\nq = [2.0, 0.0, 0.0]\ny = [0.0, 0.0]", "[goal]\nq = [2.0, 0.0, 0.0]\nqdot = [0.0, 1.0, 0.0]",
-     "goal.qdot"),  # sideways: not in D
-    ("[goal]\nq = [2.0, 0.0, 0.0]\ny = [0.0, 0.0]", "goal = 3", "goal"),
-    ("T = 2.0", "T = = 2.0", "file"),  # not TOML
-])
+@pytest.mark.parametrize(
+    "old, new, field",
+    [
+        ('model = "sleigh"', 'model = "unicycle"', "model"),
+        ('model = "sleigh"', "", "model"),
+        ('model = "sleigh"', 'model = "sleigh"\nspeed = 3', "speed"),
+        ("[start]", "[parameters]\nm = -1.0\n[start]", "parameters.m"),
+        ("[start]", "[parameters]\nr = 1.0\n[start]", "parameters.r"),
+        ("[start]", '[parameters]\nm = "heavy"\n[start]', "parameters.m"),
+        ("[start]", "parameters = 1\n[start]", "parameters"),
+        ("T = 2.0", "T = -2.0", "T"),
+        ("T = 2.0", "T = 0", "T"),
+        ("T = 2.0", 'T = "two"', "T"),
+        ("T = 2.0", "", "T"),
+        ("T = 2.0", "T = inf", "T"),
+        ("h = 0.1", "h = 0.0", "h"),
+        ("h = 0.1", "h = 0.1\nsegments = 0", "segments"),
+        ("h = 0.1", "h = 0.1\nsegments = 2.5", "segments"),
+        ("h = 0.1", "h = 0.1\nsegments = 50", "segments"),
+        ("h = 0.1", 'h = 0.1\nmethod = "leapfrog"', "method"),
+        ("h = 0.1", "h = 0.1\nmax_iter = 0", "max_iter"),
+        ("h = 0.1", "h = 0.1\ntol = -1", "tol"),
+        ("h = 0.1", "h = 0.1\ntol = 1", "tol"),  # not small: it would report success at once
+        ("h = 0.1", "h = 0.1\ntol = 1e308", "tol"),
+        ("h = 0.1", "h = 0.1\ntol = 1e-16", "tol"),  # below round-off
+        ("[start]\nq = [0.0, 0.0, 0.0]\ny = [0.0, 0.0]\n", "", "start"),
+        ("[start]\nq = [0.0, 0.0, 0.0]", "[start]\nq = [0.0, 0.0]", "start.q"),
+        ("[start]\nq = [0.0, 0.0, 0.0]", '[start]\nq = [0.0, "x", 0.0]', "start.q[1]"),
+        ("[start]\nq = [0.0, 0.0, 0.0]\ny = [0.0, 0.0]", "[start]\nq = [0.0, 0.0, 0.0]", "start"),
+        ("[start]\nq = [0.0, 0.0, 0.0]\ny = [0.0, 0.0]", "[start]\ny = [0.0, 0.0]", "start.q"),
+        ("[start]\nq = [0.0, 0.0, 0.0]\ny = [0.0, 0.0]", "[start]\nq = [0.0, 0.0, 0.0]\nv = [0.0, 0.0]", "start.v"),
+        ("[goal]\nq = [2.0, 0.0, 0.0]\ny = [0.0, 0.0]", "[goal]\nq = [2.0, 0.0, 0.0]\ny = [0.0]", "goal.y"),
+        (
+            "[goal]\nq = [2.0, 0.0, 0.0]\ny = [0.0, 0.0]",
+            "[goal]\nq = [2.0, 0.0, 0.0]\nqdot = [0.0, 1.0, 0.0]",
+            "goal.qdot",
+        ),  # sideways: not in D
+        ("[goal]\nq = [2.0, 0.0, 0.0]\ny = [0.0, 0.0]", "goal = 3", "goal"),
+        ("T = 2.0", "T = = 2.0", "file"),  # not TOML
+    ],
+)
 def test_malformed_files_name_the_field(tmp_path, old, new, field):
     path = write(tmp_path, replace(FORWARD, old, new))
     with pytest.raises(GeomechInputError) as info:
@@ -162,11 +168,12 @@ def test_examples_solve(tmp_path, name):
 
 
 def test_import_geomech_imports_neither_matplotlib_nor_meshcat():
-    code = ("import sys, geomech, geomech.shooting, geomech.problem; "
-            "bad = [m for m in ('matplotlib', 'meshcat') if m in sys.modules]; "
-            "assert not bad, bad")
-    subprocess.run([sys.executable, "-c", code], check=True, cwd=ROOT,
-                   env={"PYTHONPATH": str(ROOT), "PATH": ""})
+    code = (
+        "import sys, geomech, geomech.shooting, geomech.problem; "
+        "bad = [m for m in ('matplotlib', 'meshcat') if m in sys.modules]; "
+        "assert not bad, bad"
+    )
+    subprocess.run([sys.executable, "-c", code], check=True, cwd=ROOT, env={"PYTHONPATH": str(ROOT), "PATH": ""})
 
 
 # -- URDF problem files ----------------------------------------------------------------------
@@ -206,7 +213,8 @@ type = "rolling"
 frame = "right"
 radius = 0.1
 """
-CART = """
+CART = (
+    """
 urdf = "robots/cart.urdf"
 root = "planar"
 package_dirs = ["robots"]
@@ -215,7 +223,9 @@ h = 0.1
 
 [lock]
 mast_joint = "pi/4"
-""" + WHEELS + """
+"""
+    + WHEELS
+    + """
 [start]
 q = [0.0, 0.0, 0.0, 0.0, 0.0]
 y = [0.0, 0.0]
@@ -224,6 +234,7 @@ y = [0.0, 0.0]
 q = [0.2, 0.0, 0.0, 2.0, 2.0]
 y = [0.0, 0.0]
 """
+)
 
 
 def cart_files(tmp_path, text=CART):
@@ -244,28 +255,40 @@ def test_urdf_problem_file(tmp_path):
     raw = replace(CART, "q = [0.2, 0.0, 0.0, 2.0, 2.0]", f"q = [0.2, 0.0, 1.0, 0.0, {c!r}, {s!r}, {c!r}, {s!r}]")
     np.testing.assert_array_equal(load_problem(write(tmp_path, raw, "raw.toml"))[0].goal, bvp.goal)
     # without the lock the mast is a joint of the model: one more velocity, unconstrained
-    free = load_problem(write(tmp_path, replace(replace(CART, "mast_joint = \"pi/4\"", ""),
-                                                "q = [0.2, 0.0, 0.0, 2.0, 2.0]", "q = [0.2, 0.0, 0.0, 2.0, 2.0, 0.0]")
-                              .replace("q = [0.0, 0.0, 0.0, 0.0, 0.0]", "q = [0.0, 0.0, 0.0, 0.0, 0.0, 0.0]")
-                              .replace("y = [0.0, 0.0]", "y = [0.0, 0.0, 0.0]"), "free.toml"))[0].system
+    free = load_problem(
+        write(
+            tmp_path,
+            replace(
+                replace(CART, 'mast_joint = "pi/4"', ""),
+                "q = [0.2, 0.0, 0.0, 2.0, 2.0]",
+                "q = [0.2, 0.0, 0.0, 2.0, 2.0, 0.0]",
+            )
+            .replace("q = [0.0, 0.0, 0.0, 0.0, 0.0]", "q = [0.0, 0.0, 0.0, 0.0, 0.0, 0.0]")
+            .replace("y = [0.0, 0.0]", "y = [0.0, 0.0, 0.0]"),
+            "free.toml",
+        )
+    )[0].system
     assert (free.nq, free.nv, free.k) == (9, 6, 3)
 
 
-@pytest.mark.parametrize("old, new, field", [
-    ('urdf = "robots/cart.urdf"', 'urdf = "robots/none.urdf"', "urdf"),
-    ('urdf = "robots/cart.urdf"', 'urdf = "robots/cart.urdf"\nmodel = "sleigh"', "urdf"),
-    ('urdf = "robots/cart.urdf"', "urdf = 3", "urdf"),
-    ('root = "planar"', 'root = "floating"', "root"),
-    ('package_dirs = ["robots"]', 'package_dirs = ["meshes"]', "package_dirs[0]"),
-    ('package_dirs = ["robots"]', 'package_dirs = "robots"', "package_dirs"),
-    ('mast_joint = "pi/4"', 'mast_joint = "quarter"', "lock.mast_joint"),
-    ('mast_joint = "pi/4"', 'chimney = 0.0', "lock"),
-    ('h = 0.1', 'h = 0.1\nparameters = {m = 1.0}', "parameters"),
-    ('radius = 0.1\n\n[[constraint]]', 'radius = "0.1"\n\n[[constraint]]', "constraint"),
-    ('frame = "left"', 'frame = "nowhere"', "constraint"),
-    ("q = [0.0, 0.0, 0.0, 0.0, 0.0]", "q = [0.0, 0.0, 0.0, 0.0]", "start.q"),
-    ("q = [0.0, 0.0, 0.0, 0.0, 0.0]", "q = [0.0, 0.0, 2.0, 0.0, 1.0, 0.0, 1.0, 0.0]", "start.q"),  # cos 2
-])
+@pytest.mark.parametrize(
+    "old, new, field",
+    [
+        ('urdf = "robots/cart.urdf"', 'urdf = "robots/none.urdf"', "urdf"),
+        ('urdf = "robots/cart.urdf"', 'urdf = "robots/cart.urdf"\nmodel = "sleigh"', "urdf"),
+        ('urdf = "robots/cart.urdf"', "urdf = 3", "urdf"),
+        ('root = "planar"', 'root = "floating"', "root"),
+        ('package_dirs = ["robots"]', 'package_dirs = ["meshes"]', "package_dirs[0]"),
+        ('package_dirs = ["robots"]', 'package_dirs = "robots"', "package_dirs"),
+        ('mast_joint = "pi/4"', 'mast_joint = "quarter"', "lock.mast_joint"),
+        ('mast_joint = "pi/4"', "chimney = 0.0", "lock"),
+        ("h = 0.1", "h = 0.1\nparameters = {m = 1.0}", "parameters"),
+        ("radius = 0.1\n\n[[constraint]]", 'radius = "0.1"\n\n[[constraint]]', "constraint"),
+        ('frame = "left"', 'frame = "nowhere"', "constraint"),
+        ("q = [0.0, 0.0, 0.0, 0.0, 0.0]", "q = [0.0, 0.0, 0.0, 0.0]", "start.q"),
+        ("q = [0.0, 0.0, 0.0, 0.0, 0.0]", "q = [0.0, 0.0, 2.0, 0.0, 1.0, 0.0, 1.0, 0.0]", "start.q"),  # cos 2
+    ],
+)
 def test_malformed_urdf_problem_files_name_the_field(tmp_path, old, new, field):
     with pytest.raises(GeomechInputError) as info:
         load_problem(cart_files(tmp_path, replace(CART, old, new)))
@@ -277,8 +300,14 @@ def test_malformed_urdf_problem_files_name_the_field(tmp_path, old, new, field):
 def test_urdf_fields_need_a_urdf(tmp_path):
     for extra in ('root = "planar"', "[lock]\nx = 0.0", WHEELS):
         with pytest.raises(GeomechInputError, match=r"^(root|lock|constraint): only with urdf"):
-            load_problem(write(tmp_path, FORWARD + "\n" + extra if extra.lstrip().startswith("[") else
-                               replace(FORWARD, "T = 2.0", "T = 2.0\n" + extra)))
+            load_problem(
+                write(
+                    tmp_path,
+                    FORWARD + "\n" + extra
+                    if extra.lstrip().startswith("[")
+                    else replace(FORWARD, "T = 2.0", "T = 2.0\n" + extra),
+                )
+            )
     with pytest.raises(GeomechInputError, match="^constraint: missing"):
         load_problem(cart_files(tmp_path, CART.replace(WHEELS, "")))
 
@@ -291,10 +320,27 @@ def test_urdf_problem_solves(tmp_path):
     np.testing.assert_allclose(traj.q[-1], result.bvp.goal[:8], atol=1e-9)
     with open(out / "trajectory.csv", newline="") as file:
         header = next(csv.reader(file))
-    assert header[:10] == ["t", "root_joint.x", "root_joint.y", "root_joint.cos", "root_joint.sin", "left_joint.cos",
-                           "left_joint.sin", "right_joint.cos", "right_joint.sin", "y1"]
-    assert header[11:] == ["p_root_joint.vx", "p_root_joint.vy", "p_root_joint.w", "p_left_joint", "p_right_joint",
-                           "p_y1", "p_y2"]
+    assert header[:10] == [
+        "t",
+        "root_joint.x",
+        "root_joint.y",
+        "root_joint.cos",
+        "root_joint.sin",
+        "left_joint.cos",
+        "left_joint.sin",
+        "right_joint.cos",
+        "right_joint.sin",
+        "y1",
+    ]
+    assert header[11:] == [
+        "p_root_joint.vx",
+        "p_root_joint.vy",
+        "p_root_joint.w",
+        "p_left_joint",
+        "p_right_joint",
+        "p_y1",
+        "p_y2",
+    ]
     assert len(header) == 1 + traj.z.shape[1]
     assert summary(result).startswith("cart: (q, y) [0, 0, 1, 0, 1, 0, 1, 0], [0, 0] -> [0.2, 0, 1, 0, ")
 
@@ -303,7 +349,7 @@ def test_a_mobile_base_problem_with_free_wheels_and_direct_costates(tmp_path):
     """The diff drive's base to an arc end pose, written with angles; its wheels free at the goal
     and the costates started from a coarse direct solve."""
     path = tmp_path / "arc.toml"
-    path.write_text('''model = "diff-drive"
+    path.write_text("""model = "diff-drive"
 T = 2.0
 h = 0.1
 free = "all but the base"
@@ -314,17 +360,20 @@ y = [0.0, 0.0]
 [goal]
 q = [0.487, 0.0987, 0.4, 0.0, 0.0]
 y = [0.0, 0.0]
-''')
+""")
     bvp, options = load_problem(path)
     assert bvp.free == ("left_wheel_joint", "right_wheel_joint") and options["p0"] == "direct"
     result = shoot(bvp, **options)
     assert result.success and result.perturbations == 0, result.message
     np.testing.assert_allclose(bvp.system.pose(result.trajectory.q[-1]), [0.487, 0.0987, 0.4], atol=1e-9)
-    for field, text, match in (("free", 'free = ["caster"]', "free: .*not joints"),
-                               ("free", "free = 3", "free: must be"),
-                               ("p0", 'p0 = "warm"', "p0: must be")):
+    for field, text, match in (
+        ("free", 'free = ["caster"]', "free: .*not joints"),
+        ("free", "free = 3", "free: must be"),
+        ("p0", 'p0 = "warm"', "p0: must be"),
+    ):
         bad = tmp_path / f"bad_{field}.toml"
-        bad.write_text(path.read_text().replace(f'{field} = "all but the base"' if field == "free" else 'p0 = "direct"',
-                                                text))
+        bad.write_text(
+            path.read_text().replace(f'{field} = "all but the base"' if field == "free" else 'p0 = "direct"', text)
+        )
         with pytest.raises(GeomechInputError, match=match):
             load_problem(bad)

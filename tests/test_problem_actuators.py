@@ -64,8 +64,11 @@ def test_the_parking_car_from_a_file(tmp_path):
 
 
 def test_limits_and_weights_from_a_file(tmp_path):
-    path = write(tmp_path, PARK.replace("h = 1.0", "h = 1.0\nweights = [1.0, 4.0]")
-                 + '\n[limits]\nsteer = [-0.5, 0.5]\nsteer_torque = "none"\n')
+    path = write(
+        tmp_path,
+        PARK.replace("h = 1.0", "h = 1.0\nweights = [1.0, 4.0]")
+        + '\n[limits]\nsteer = [-0.5, 0.5]\nsteer_torque = "none"\n',
+    )
     bvp, options = load_problem(path)
     limits = {(b.kind, b.name): (b.lower, b.upper) for b in bvp.system.limits.bounds}
     assert limits[("position", "steer")] == (-0.5, 0.5) and ("control", "steer_torque") not in limits
@@ -74,17 +77,26 @@ def test_limits_and_weights_from_a_file(tmp_path):
     assert len(bvp.system.limits.bounds) == 4
 
 
-@pytest.mark.parametrize("change, match", [
-    (('type = "joint_torque"', 'type = "torque"'), "actuator\\[1\\].type: must be one of"),
-    (('joint = "steer"', 'joint = "steering"'), "actuator: JointTorque: no joint named 'steering'"),
-    (('limit = 300', 'limit = -3'), "actuator\\[0\\]: FrameForce\\('rear_axle'\\): limit must be a finite number > 0"),
-    (('limit = 300', 'limit = true'), "actuator\\[0\\].limit"),
-    (('h = 1.0', 'h = 1.0\nsolver = "ipopt"'), "solver: must be one of"),
-    (('h = 1.0', 'h = 1.0\nlimits = "off"'), "limits: must be \"urdf\", \"none\" or a table"),
-    (('h = 1.0', 'h = 1.0\nlimits = {steer = [0.5, -0.5]}'), "limits: limits\\['steer'\\]\\['position'\\]: bounds \\(lower, upper\\) need"),
-    (('h = 1.0', 'h = 1.0\nweights = [1.0, 0.0]'), "weights: weights must be positive"),
-    (('q = [0.0, 0.0, 0.0, 0.0]', 'q = [0.0, 0.0, 0.0, 1.0]'), "start: steer has position 1 rad"),
-])
+@pytest.mark.parametrize(
+    "change, match",
+    [
+        (('type = "joint_torque"', 'type = "torque"'), "actuator\\[1\\].type: must be one of"),
+        (('joint = "steer"', 'joint = "steering"'), "actuator: JointTorque: no joint named 'steering'"),
+        (
+            ("limit = 300", "limit = -3"),
+            "actuator\\[0\\]: FrameForce\\('rear_axle'\\): limit must be a finite number > 0",
+        ),
+        (("limit = 300", "limit = true"), "actuator\\[0\\].limit"),
+        (("h = 1.0", 'h = 1.0\nsolver = "ipopt"'), "solver: must be one of"),
+        (("h = 1.0", 'h = 1.0\nlimits = "off"'), 'limits: must be "urdf", "none" or a table'),
+        (
+            ("h = 1.0", "h = 1.0\nlimits = {steer = [0.5, -0.5]}"),
+            "limits: limits\\['steer'\\]\\['position'\\]: bounds \\(lower, upper\\) need",
+        ),
+        (("h = 1.0", "h = 1.0\nweights = [1.0, 0.0]"), "weights: weights must be positive"),
+        (("q = [0.0, 0.0, 0.0, 0.0]", "q = [0.0, 0.0, 0.0, 1.0]"), "start: steer has position 1 rad"),
+    ],
+)
 def test_bad_fields_are_named(tmp_path, change, match):
     path = write(tmp_path, PARK.replace(*change, 1))
     with pytest.raises(GeomechInputError, match=match):
@@ -94,7 +106,9 @@ def test_bad_fields_are_named(tmp_path, change, match):
 
 def test_actuators_need_a_urdf_model(tmp_path):
     path = tmp_path / "sleigh.toml"
-    path.write_text('model = "sleigh"\nT = 1.0\n[[actuator]]\ntype = "joint_torque"\njoint = "theta"\n'
-                    "[start]\nq = [0, 0, 0]\ny = [0, 0]\n[goal]\nq = [0, 1, 0]\ny = [0, 0]\n")
+    path.write_text(
+        'model = "sleigh"\nT = 1.0\n[[actuator]]\ntype = "joint_torque"\njoint = "theta"\n'
+        "[start]\nq = [0, 0, 0]\ny = [0, 0]\n[goal]\nq = [0, 1, 0]\ny = [0, 0]\n"
+    )
     with pytest.raises(GeomechInputError, match="actuator: only with urdf"):
         load_problem(path)

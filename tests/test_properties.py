@@ -34,8 +34,11 @@ def python_backend():
 
 @pytest.fixture(scope="module")
 def models():
-    return {"sleigh": gm.models.chaplygin_sleigh(), "sleigh_se2": gm.models.chaplygin_sleigh(root="planar"),
-            "diff_drive": gm.models.diff_drive()}
+    return {
+        "sleigh": gm.models.chaplygin_sleigh(),
+        "sleigh_se2": gm.models.chaplygin_sleigh(root="planar"),
+        "diff_drive": gm.models.diff_drive(),
+    }
 
 
 @pytest.fixture(scope="module")
@@ -72,8 +75,11 @@ def is_real(v) -> bool:
 
 
 def is_finite(v) -> bool:
-    return is_real(v) and bool(np.isfinite(float(v))) if not (is_real(v) and isinstance(v, int) and abs(v) > 1e308) \
+    return (
+        is_real(v) and bool(np.isfinite(float(v)))
+        if not (is_real(v) and isinstance(v, int) and abs(v) > 1e308)
         else False
+    )
 
 
 def is_positive(v) -> bool:
@@ -109,13 +115,31 @@ def without_valid(strategy, valid):
 
 
 # -- strategies --------------------------------------------------------------------------------
-EXTREME = [float("nan"), float("inf"), -float("inf"), 1e300, -1e300, 1e-320, 0.0, -0.0, -1.0, 2.0 ** 63]
+EXTREME = [float("nan"), float("inf"), -float("inf"), 1e300, -1e300, 1e-320, 0.0, -0.0, -1.0, 2.0**63]
 # (no unbounded numbers: a horizon T = 123456 with h = 0.1 is valid, and a million steps long)
 junk_scalars = st.one_of(
-    st.none(), st.booleans(), st.text(max_size=4), st.sampled_from(EXTREME),
-    st.complex_numbers(max_magnitude=1e3), st.integers(-3, 3), st.sampled_from([2 ** 70, -2 ** 70]),
-    st.sampled_from([np.float32(0.1), np.int64(3), np.bool_(True), np.array(0.2), np.array([0.1, 0.2]), [0.1], (),
-                     {"a": 1}, b"1", object()]))
+    st.none(),
+    st.booleans(),
+    st.text(max_size=4),
+    st.sampled_from(EXTREME),
+    st.complex_numbers(max_magnitude=1e3),
+    st.integers(-3, 3),
+    st.sampled_from([2**70, -(2**70)]),
+    st.sampled_from(
+        [
+            np.float32(0.1),
+            np.int64(3),
+            np.bool_(True),
+            np.array(0.2),
+            np.array([0.1, 0.2]),
+            [0.1],
+            (),
+            {"a": 1},
+            b"1",
+            object(),
+        ]
+    ),
+)
 moderate = st.floats(-2.0, 2.0, allow_nan=False)
 
 
@@ -131,17 +155,23 @@ def junk_vectors(size):
         st.lists(moderate, min_size=0, max_size=size + 2).filter(lambda v: len(v) != size),
         st.lists(st.one_of(moderate, junk_scalars), min_size=size, max_size=size),
         st.lists(st.lists(moderate, min_size=2, max_size=2), min_size=size, max_size=size),
-        good.map(lambda v: np.array(v) * 1e300), good.map(lambda v: np.array(v) + 1j),
-        good.map(lambda v: np.array(v).astype(str)), st.just([True] * size), junk_scalars,
-        st.dictionaries(st.text(max_size=2), moderate, max_size=2))
+        good.map(lambda v: np.array(v) * 1e300),
+        good.map(lambda v: np.array(v) + 1j),
+        good.map(lambda v: np.array(v).astype(str)),
+        st.just([True] * size),
+        junk_scalars,
+        st.dictionaries(st.text(max_size=2), moderate, max_size=2),
+    )
 
 
 def arguments(data, valid: dict, junk: dict) -> tuple:
     """Draw one value per argument: all valid, or one of those with junk (or all of them) junk.
     Returns ``(values, broken)`` with ``broken`` None (all valid), an argument name, or ``"all"``."""
     which = data.draw(st.sampled_from([None, "all"] + list(junk)), label="broken")
-    return {name: data.draw(junk[name] if name in junk and which in (name, "all") else valid[name], label=name)
-            for name in valid}, which
+    return {
+        name: data.draw(junk[name] if name in junk and which in (name, "all") else valid[name], label=name)
+        for name in valid
+    }, which
 
 
 METHOD_NAMES = st.sampled_from(["midpoint", "rk4", "gauss1", "stormer-verlet", "projected-midpoint"])
@@ -157,37 +187,69 @@ JUNK_TIME = without_valid(junk_scalars, lambda v: is_finite(v) and float(v) >= 0
 # Each case: ``(valid, junk, run)``: per argument a strategy of valid values and one of junk
 # (values that are no valid argument by the predicates above), and ``run(args)`` the call.
 
+
 def integrate_case(ocps, name="sleigh"):
     ocp = ocps[name]
     state = st.lists(moderate, min_size=ocp.nz - ocp.nq, max_size=ocp.nz - ocp.nq).map(
-        lambda rest: np.concatenate([ocp.system.neutral(), rest]))
-    valid = {"z0": state, "T": st.floats(0.0, 0.3), "h": st.floats(0.1, 0.3), "method": METHOD_NAMES,
-             "tol": st.floats(1e-12, 1e-6), "max_iter": st.integers(3, 50), "progress": st.just(None)}
-    junk = {"z0": without_valid(junk_vectors(ocp.nz), lambda v: is_vector(v, ocp.nz)), "T": JUNK_TIME,
-            "h": JUNK_POSITIVE, "method": BAD_METHODS, "tol": JUNK_POSITIVE, "max_iter": JUNK_COUNT,
-            "progress": junk_scalars.filter(lambda v: v is not None and not callable(v))}
+        lambda rest: np.concatenate([ocp.system.neutral(), rest])
+    )
+    valid = {
+        "z0": state,
+        "T": st.floats(0.0, 0.3),
+        "h": st.floats(0.1, 0.3),
+        "method": METHOD_NAMES,
+        "tol": st.floats(1e-12, 1e-6),
+        "max_iter": st.integers(3, 50),
+        "progress": st.just(None),
+    }
+    junk = {
+        "z0": without_valid(junk_vectors(ocp.nz), lambda v: is_vector(v, ocp.nz)),
+        "T": JUNK_TIME,
+        "h": JUNK_POSITIVE,
+        "method": BAD_METHODS,
+        "tol": JUNK_POSITIVE,
+        "max_iter": JUNK_COUNT,
+        "progress": junk_scalars.filter(lambda v: v is not None and not callable(v)),
+    }
 
     def run(a):
-        return gm.integrate(ocp, a["z0"], a["T"], a["h"], a["method"], tol=a["tol"], max_iter=a["max_iter"],
-                            progress=a["progress"], backend="python")
+        return gm.integrate(
+            ocp,
+            a["z0"],
+            a["T"],
+            a["h"],
+            a["method"],
+            tol=a["tol"],
+            max_iter=a["max_iter"],
+            progress=a["progress"],
+            backend="python",
+        )
+
     return valid, junk, run
 
 
 def state_case(ocps, name="sleigh", velocity="y"):
     ocp = ocps[name]
     size = ocp.k if velocity == "y" else ocp.nv
-    valid = {"q": st.just(ocp.system.neutral()),
-             velocity: good_vectors(ocp.k) if velocity == "y"
-             else st.just(ocp.system.basis(ocp.system.neutral()) @ np.ones(ocp.k)),
-             "p_q": st.one_of(st.none(), good_vectors(ocp.nv)), "p_y": st.one_of(st.none(), good_vectors(ocp.k))}
-    junk = {"q": without_valid(junk_vectors(ocp.nq), lambda v: is_vector(v, ocp.nq)),
-            velocity: without_valid(junk_vectors(size), lambda v: is_vector(v, size)),
-            "p_q": without_valid(junk_vectors(ocp.nv), lambda v: v is None or is_vector(v, ocp.nv)),
-            "p_y": without_valid(junk_vectors(ocp.k), lambda v: v is None or is_vector(v, ocp.k))}
+    valid = {
+        "q": st.just(ocp.system.neutral()),
+        velocity: good_vectors(ocp.k)
+        if velocity == "y"
+        else st.just(ocp.system.basis(ocp.system.neutral()) @ np.ones(ocp.k)),
+        "p_q": st.one_of(st.none(), good_vectors(ocp.nv)),
+        "p_y": st.one_of(st.none(), good_vectors(ocp.k)),
+    }
+    junk = {
+        "q": without_valid(junk_vectors(ocp.nq), lambda v: is_vector(v, ocp.nq)),
+        velocity: without_valid(junk_vectors(size), lambda v: is_vector(v, size)),
+        "p_q": without_valid(junk_vectors(ocp.nv), lambda v: v is None or is_vector(v, ocp.nv)),
+        "p_y": without_valid(junk_vectors(ocp.k), lambda v: v is None or is_vector(v, ocp.k)),
+    }
 
     def run(a):
         a = dict(a)
         return ocp.state(a.pop("q"), **a)
+
     return valid, junk, run
 
 
@@ -230,16 +292,33 @@ def test_state_and_numeric_api(ocps, name, data):
     call(ocp.cost, data.draw(junk_vectors(ocp.nq)), data.draw(good_vectors(ocp.k)), data.draw(junk_vectors(ocp.m)))
 
 
-BAD_COSTS = [None, lambda q, y, u: ca.dot(u, u) + 0.1 * ca.sumsqr(u) ** 2, "cost", 3, lambda q, y, u: u,
-             lambda q, y, u: u[7], lambda q, y, u: ca.MX.sym("c"), lambda q, y, u: 0 * ca.dot(u, u),
-             lambda q, y, u: ca.dot(u, u) / 0, lambda q, y, u: 1 / 0, lambda q, y, u: [ca.dot(u, u)],
-             lambda q, y, u: ca.dot(u, u) + ca.SX.sym("free"), lambda q, y, u: np.array([1.0, 2.0]),
-             lambda q, y, u: ca.dot(u, u) + q[0] * u[0], lambda *args: ca.dot(args[2], args[2]), lambda q: q]
+BAD_COSTS = [
+    None,
+    lambda q, y, u: ca.dot(u, u) + 0.1 * ca.sumsqr(u) ** 2,
+    "cost",
+    3,
+    lambda q, y, u: u,
+    lambda q, y, u: u[7],
+    lambda q, y, u: ca.MX.sym("c"),
+    lambda q, y, u: 0 * ca.dot(u, u),
+    lambda q, y, u: ca.dot(u, u) / 0,
+    lambda q, y, u: 1 / 0,
+    lambda q, y, u: [ca.dot(u, u)],
+    lambda q, y, u: ca.dot(u, u) + ca.SX.sym("free"),
+    lambda q, y, u: np.array([1.0, 2.0]),
+    lambda q, y, u: ca.dot(u, u) + q[0] * u[0],
+    lambda *args: ca.dot(args[2], args[2]),
+    lambda q: q,
+]
 
 
 @settings(max_examples=40, deadline=None, suppress_health_check=list(HealthCheck), derandomize=True)
-@given(name=st.sampled_from(["sleigh", "sleigh_se2"]), cost=st.sampled_from(BAD_COSTS),
-       input_matrix=st.one_of(st.none(), junk_scalars), seed=st.one_of(st.integers(0, 5), junk_scalars))
+@given(
+    name=st.sampled_from(["sleigh", "sleigh_se2"]),
+    cost=st.sampled_from(BAD_COSTS),
+    input_matrix=st.one_of(st.none(), junk_scalars),
+    seed=st.one_of(st.integers(0, 5), junk_scalars),
+)
 def test_optimal_control_problem(models, name, cost, input_matrix, seed):
     ocp = call(gm.OptimalControlProblem, models[name], cost, input_matrix, seed)
     if ocp is not None:
@@ -252,17 +331,29 @@ def test_optimal_control_problem(models, name, cost, input_matrix, seed):
 def bvp_case(ocps):
     ocp = ocps["sleigh"]
     n = ocp.nq + ocp.k
-    point = st.one_of(good_vectors(n), st.builds(lambda q, y: {"q": q, "y": y}, good_vectors(3), good_vectors(2)),
-                      st.tuples(st.lists(moderate, min_size=3, max_size=3).map(np.asarray),
-                                st.lists(moderate, min_size=2, max_size=2)))
+    point = st.one_of(
+        good_vectors(n),
+        st.builds(lambda q, y: {"q": q, "y": y}, good_vectors(3), good_vectors(2)),
+        st.tuples(
+            st.lists(moderate, min_size=3, max_size=3).map(np.asarray), st.lists(moderate, min_size=2, max_size=2)
+        ),
+    )
 
     def is_point(v):
         if isinstance(v, dict):
-            return set(v) in ({"q", "y"}, {"q", "qdot"}) and is_vector(v["q"], 3) and is_vector(
-                v.get("y", v.get("qdot")), 2 if "y" in v else 3)
+            return (
+                set(v) in ({"q", "y"}, {"q", "qdot"})
+                and is_vector(v["q"], 3)
+                and is_vector(v.get("y", v.get("qdot")), 2 if "y" in v else 3)
+            )
         return is_vector(v, n)
-    junk_point = without_valid(st.one_of(junk_vectors(n), st.dictionaries(
-        st.sampled_from(["q", "y", "qdot", "x"]), junk_vectors(3), max_size=3)), is_point)
+
+    junk_point = without_valid(
+        st.one_of(
+            junk_vectors(n), st.dictionaries(st.sampled_from(["q", "y", "qdot", "x"]), junk_vectors(3), max_size=3)
+        ),
+        is_point,
+    )
     valid = {"start": point, "goal": point, "T": st.floats(0.2, 1.0)}
     junk = {"start": junk_point, "goal": junk_point, "T": JUNK_POSITIVE}
     return valid, junk, lambda a: gm.BoundaryValueProblem(ocp, a["start"], a["goal"], a["T"])
@@ -271,17 +362,30 @@ def bvp_case(ocps):
 def shoot_case(ocps):
     ocp = ocps["sleigh"]
     bvp = gm.BoundaryValueProblem(ocp, np.zeros(5), [0.3, 0.0, 0.0, 0.0, 0.0], 0.5)
-    valid = {"method": st.sampled_from(["midpoint", "rk4", "stormer-verlet"]),
-             "h": st.floats(0.125, 0.25),  # two steps at least: segments = 2 is valid
-             "segments": st.integers(1, 2), "p0": st.one_of(st.none(), good_vectors(ocp.N)),
-             "tol": st.floats(1e-10, 1e-6), "max_iter": st.integers(1, 2), "continuation": st.just(False),
-             "max_perturbations": st.integers(0, 1), "newton_tol": st.floats(1e-14, 1e-8),
-             "newton_max_iter": st.integers(5, 30)}
-    junk = {"method": BAD_METHODS, "h": JUNK_POSITIVE, "segments": JUNK_COUNT,
-            "p0": without_valid(junk_vectors(ocp.N), lambda v: v is None or is_vector(v, ocp.N)),
-            "tol": JUNK_POSITIVE, "max_iter": JUNK_COUNT,
-            "continuation": junk_scalars.filter(lambda v: not isinstance(v, (bool, np.bool_))),
-            "max_perturbations": JUNK_COUNT0, "newton_tol": JUNK_POSITIVE, "newton_max_iter": JUNK_COUNT}
+    valid = {
+        "method": st.sampled_from(["midpoint", "rk4", "stormer-verlet"]),
+        "h": st.floats(0.125, 0.25),  # two steps at least: segments = 2 is valid
+        "segments": st.integers(1, 2),
+        "p0": st.one_of(st.none(), good_vectors(ocp.N)),
+        "tol": st.floats(1e-10, 1e-6),
+        "max_iter": st.integers(1, 2),
+        "continuation": st.just(False),
+        "max_perturbations": st.integers(0, 1),
+        "newton_tol": st.floats(1e-14, 1e-8),
+        "newton_max_iter": st.integers(5, 30),
+    }
+    junk = {
+        "method": BAD_METHODS,
+        "h": JUNK_POSITIVE,
+        "segments": JUNK_COUNT,
+        "p0": without_valid(junk_vectors(ocp.N), lambda v: v is None or is_vector(v, ocp.N)),
+        "tol": JUNK_POSITIVE,
+        "max_iter": JUNK_COUNT,
+        "continuation": junk_scalars.filter(lambda v: not isinstance(v, (bool, np.bool_))),
+        "max_perturbations": JUNK_COUNT0,
+        "newton_tol": JUNK_POSITIVE,
+        "newton_max_iter": JUNK_COUNT,
+    }
     return valid, junk, lambda a: gm.shoot(bvp, **a)
 
 
@@ -325,12 +429,27 @@ def test_shoot(ocps, data):
 
 
 #: every case and its arguments: each argument broken alone must be refused
-CASES = {"integrate": (integrate_case, ("z0", "T", "h", "method", "tol", "max_iter", "progress")),
-         "state-y": (lambda ocps: state_case(ocps, "sleigh_se2", "y"), ("q", "y", "p_q", "p_y")),
-         "state-qdot": (lambda ocps: state_case(ocps, "diff_drive", "qdot"), ("q", "qdot", "p_q", "p_y")),
-         "bvp": (bvp_case, ("start", "goal", "T")),
-         "shoot": (shoot_case, ("method", "h", "segments", "p0", "tol", "max_iter", "continuation",
-                                "max_perturbations", "newton_tol", "newton_max_iter"))}
+CASES = {
+    "integrate": (integrate_case, ("z0", "T", "h", "method", "tol", "max_iter", "progress")),
+    "state-y": (lambda ocps: state_case(ocps, "sleigh_se2", "y"), ("q", "y", "p_q", "p_y")),
+    "state-qdot": (lambda ocps: state_case(ocps, "diff_drive", "qdot"), ("q", "qdot", "p_q", "p_y")),
+    "bvp": (bvp_case, ("start", "goal", "T")),
+    "shoot": (
+        shoot_case,
+        (
+            "method",
+            "h",
+            "segments",
+            "p0",
+            "tol",
+            "max_iter",
+            "continuation",
+            "max_perturbations",
+            "newton_tol",
+            "newton_max_iter",
+        ),
+    ),
+}
 
 
 @pytest.mark.parametrize("case, argument", [(case, a) for case, (_, names) in CASES.items() for a in names])
@@ -350,7 +469,7 @@ def test_each_broken_argument_is_refused(ocps, case, argument, data):
 @given(name=st.sampled_from(["sleigh", "sleigh_se2", "diff_drive"]), data=st.data())
 def test_configuration(models, name, data):
     system = models[name]
-    valid = st.one_of(st.integers(0, 2 ** 32 - 1).map(system.random_configuration), good_vectors(system.nv))
+    valid = st.one_of(st.integers(0, 2**32 - 1).map(system.random_configuration), good_vectors(system.nv))
     values = data.draw(st.one_of(valid, junk_vectors(system.nq), junk_vectors(system.nv)), label="values")
     q = call(system.configuration, values)
     if q is not None:
@@ -359,7 +478,7 @@ def test_configuration(models, name, data):
 
 
 @FAST
-@given(name=st.sampled_from(["sleigh_se2", "diff_drive"]), seed=st.integers(0, 2 ** 32 - 2), data=st.data())
+@given(name=st.sampled_from(["sleigh_se2", "diff_drive"]), seed=st.integers(0, 2**32 - 2), data=st.data())
 def test_integrate_difference_round_trip(models, name, seed, data):
     system = models[name]
     q0, q1 = system.random_configuration(seed), system.random_configuration(seed + 1)
@@ -379,21 +498,34 @@ def test_integrate_difference_round_trip(models, name, seed, data):
 def test_constraint_constructors(data):
     from geomech.constraints import _NAMED_AXES
 
-    unit = st.one_of(st.sampled_from(["x", "-y", "z"]), st.lists(moderate, min_size=3, max_size=3).filter(
-        lambda v: np.linalg.norm(v) > 1e-3))
+    unit = st.one_of(
+        st.sampled_from(["x", "-y", "z"]),
+        st.lists(moderate, min_size=3, max_size=3).filter(lambda v: np.linalg.norm(v) > 1e-3),
+    )
     # junk axes: a bad name, or no 3-vector of finite numbers, or exactly zero (a finite non-zero
     # 3-vector, however small or large, is an axis)
-    bad_axis = without_valid(st.one_of(st.sampled_from(["w", "0 0 0", "", [0, 0, 0]]), junk_vectors(3)),
-                             lambda v: (isinstance(v, str) and v in _NAMED_AXES)
-                             or (is_vector(v, 3) and np.any(np.asarray(v, float) != 0)))
-    args, broken = arguments(data, {
-        "frame": st.sampled_from(["blade", "left_wheel"]), "axis": unit,
-        "radius": st.one_of(st.none(), st.floats(0.05, 1)), "normal": unit,
-        "rows": st.sampled_from(["both", "forward"]), "name": st.one_of(st.none(), st.text(max_size=4))}, {
-        "frame": junk_scalars.filter(lambda v: not isinstance(v, str)), "axis": bad_axis,
-        "radius": without_valid(junk_scalars, lambda v: v is None or is_positive(v)),
-        "normal": bad_axis,
-        "rows": junk_scalars.filter(lambda v: not (isinstance(v, str) and v in ("both", "forward")))})
+    bad_axis = without_valid(
+        st.one_of(st.sampled_from(["w", "0 0 0", "", [0, 0, 0]]), junk_vectors(3)),
+        lambda v: (isinstance(v, str) and v in _NAMED_AXES) or (is_vector(v, 3) and np.any(np.asarray(v, float) != 0)),
+    )
+    args, broken = arguments(
+        data,
+        {
+            "frame": st.sampled_from(["blade", "left_wheel"]),
+            "axis": unit,
+            "radius": st.one_of(st.none(), st.floats(0.05, 1)),
+            "normal": unit,
+            "rows": st.sampled_from(["both", "forward"]),
+            "name": st.one_of(st.none(), st.text(max_size=4)),
+        },
+        {
+            "frame": junk_scalars.filter(lambda v: not isinstance(v, str)),
+            "axis": bad_axis,
+            "radius": without_valid(junk_scalars, lambda v: v is None or is_positive(v)),
+            "normal": bad_axis,
+            "rows": junk_scalars.filter(lambda v: not (isinstance(v, str) and v in ("both", "forward"))),
+        },
+    )
     knife_args = (args["frame"], args["axis"], args["name"])
     wheel_args = (args["frame"], args["radius"], args["axis"], args["normal"], args["name"], args["rows"])
     if broken in ("all", "frame", "axis"):
@@ -408,21 +540,39 @@ def test_constraint_constructors(data):
     call(gm.LinearConstraint, lambda q: ca.horzcat(ca.sin(q[2]), -ca.cos(q[2]), 0), args["frame"])
 
 
-@pytest.mark.parametrize("make", [
-    lambda m, o: gm.KnifeEdge("blade", axis=[1j, 0, 1]),
-    lambda m, o: gm.RollingWheel("left_wheel", radius=0.1, normal=[0, 0, 1 + 1j]),
-    lambda m, o: gm.RollingWheel("left_wheel", rows=np.array(["both", "forward"])),
-    lambda m, o: gm.RollingWheel("left_wheel", normal=[0.0, 0j, None]),
-    lambda m, o: gm.BoundaryValueProblem(o["sleigh"], np.zeros(5) + 1j, np.zeros(5), 1.0),
-    lambda m, o: gm.BoundaryValueProblem(o["sleigh"], np.array([0.0, 1.0, 0.0, 0.0, 0.0]) * 1e300, np.zeros(5), 1.0),
-    lambda m, o: m["sleigh"].configuration([0.0, 0.0, np.array([0.1, 0.2])]),
-    lambda m, o: m["diff_drive"].configuration([0.0, 0.0, 0.0, 0.0, np.inf]),
-    lambda m, o: m["diff_drive"].configuration([0.0, 0.0, 0.0, 0.0, np.nan]),
-    lambda m, o: gm.RollingWheel("left_wheel", normal=[0.0, 0.0, np.array([0.1, 0.2])]),
-] + [lambda m, o, T=T: gm.BoundaryValueProblem(o["sleigh"], np.zeros(5), np.zeros(5), T) for T in ("1", b"1", 1j)],
-    ids=["axis-complex", "normal-complex", "rows-array", "normal-mixed", "start-complex", "start-huge",
-         "configuration-ragged", "coordinates-inf", "coordinates-nan", "normal-ragged", "T-str", "T-bytes",
-         "T-complex"])
+@pytest.mark.parametrize(
+    "make",
+    [
+        lambda m, o: gm.KnifeEdge("blade", axis=[1j, 0, 1]),
+        lambda m, o: gm.RollingWheel("left_wheel", radius=0.1, normal=[0, 0, 1 + 1j]),
+        lambda m, o: gm.RollingWheel("left_wheel", rows=np.array(["both", "forward"])),
+        lambda m, o: gm.RollingWheel("left_wheel", normal=[0.0, 0j, None]),
+        lambda m, o: gm.BoundaryValueProblem(o["sleigh"], np.zeros(5) + 1j, np.zeros(5), 1.0),
+        lambda m, o: gm.BoundaryValueProblem(
+            o["sleigh"], np.array([0.0, 1.0, 0.0, 0.0, 0.0]) * 1e300, np.zeros(5), 1.0
+        ),
+        lambda m, o: m["sleigh"].configuration([0.0, 0.0, np.array([0.1, 0.2])]),
+        lambda m, o: m["diff_drive"].configuration([0.0, 0.0, 0.0, 0.0, np.inf]),
+        lambda m, o: m["diff_drive"].configuration([0.0, 0.0, 0.0, 0.0, np.nan]),
+        lambda m, o: gm.RollingWheel("left_wheel", normal=[0.0, 0.0, np.array([0.1, 0.2])]),
+    ]
+    + [lambda m, o, T=T: gm.BoundaryValueProblem(o["sleigh"], np.zeros(5), np.zeros(5), T) for T in ("1", b"1", 1j)],
+    ids=[
+        "axis-complex",
+        "normal-complex",
+        "rows-array",
+        "normal-mixed",
+        "start-complex",
+        "start-huge",
+        "configuration-ragged",
+        "coordinates-inf",
+        "coordinates-nan",
+        "normal-ragged",
+        "T-str",
+        "T-bytes",
+        "T-complex",
+    ],
+)
 def test_examples_the_campaign_found(models, ocps, make):
     """Inputs that reached numpy's or casadi's own errors (or were silently changed) before
     the lead's input checks, found by these properties run long (400 examples, not derandomized)."""

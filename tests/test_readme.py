@@ -40,6 +40,7 @@ def test_example_sleigh_free_motion(capsys):
 def test_import_geomech_stays_light():
     code = "import sys, geomech; print(sorted(m for m in ('meshcat', 'matplotlib') if m in sys.modules))"
     import subprocess
+
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
     assert out.strip() == "[]"
 

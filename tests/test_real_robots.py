@@ -25,8 +25,14 @@ def tiago():
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         system = gm.NonholonomicSystem.from_urdf(
-            urdf, [gm.RollingWheel("wheel_left_link"), gm.RollingWheel("wheel_right_link")],
-            root_joint="planar", package_dirs=[package_dir], lock=lock, name="tiago_base", trail_frame="base_link")
+            urdf,
+            [gm.RollingWheel("wheel_left_link"), gm.RollingWheel("wheel_right_link")],
+            root_joint="planar",
+            package_dirs=[package_dir],
+            lock=lock,
+            name="tiago_base",
+            trail_frame="base_link",
+        )
     seconds = time.perf_counter() - start
     return system, caught, seconds, lock
 
@@ -36,8 +42,11 @@ def test_tiago_loads_as_published(tiago):
     assert (system.nq, system.nv, system.k) == (8, 5, 2)
     assert [j.kind for j in system.robot.joints] == ["planar", "continuous", "continuous"]
     # the two wheels share an axle: exactly the right wheel's sideways row is dropped, and said
-    assert system.constraint_names == ["rolling[wheel_left_link].forward", "rolling[wheel_left_link].sideways",
-                                       "rolling[wheel_right_link].forward"]
+    assert system.constraint_names == [
+        "rolling[wheel_left_link].forward",
+        "rolling[wheel_left_link].sideways",
+        "rolling[wheel_right_link].forward",
+    ]
     messages = [str(w.message) for w in caught if issubclass(w.category, gm.GeomechWarning)]
     assert len(messages) == 1 and "rolling[wheel_right_link].sideways" in messages[0]
     # axle from the continuous joint (z of the wheel link), radius from its collision cylinder
@@ -103,8 +112,9 @@ def test_tiago_replay_shows_the_base_mesh(tiago, tmp_path):
     from geomech.viz import replay_html
 
     ocp = gm.OptimalControlProblem(system)
-    run = gm.integrate(ocp, ocp.state(system.configuration_at_pose(0, 0, 0), [0.0, 0.0]), 1.0, 0.1, "midpoint",
-                       backend="python")
+    run = gm.integrate(
+        ocp, ocp.state(system.configuration_at_pose(0, 0, 0), [0.0, 0.0]), 1.0, 0.1, "midpoint", backend="python"
+    )
     visual = system.robot.visual_model
     green = np.array([0.1, 0.75, 0.2, 1.0])
     visual.geometryObjects[visual.getGeometryId("base_link_0")].meshColor = green
@@ -143,8 +153,9 @@ FOUR = [("front_left", 0.2, 0.2), ("front_right", 0.2, -0.2), ("rear_left", -0.2
 
 def test_skid_steer_leaves_two_freedoms_and_plain_rolling_warns(tmp_path):
     path = _robot(tmp_path, "".join(_wheel(n, x, y) for n, x, y in FOUR), "skid")
-    skid = gm.NonholonomicSystem.from_urdf(path, [gm.SkidSteer("base_link", [n for n, _, _ in FOUR])],
-                                           root_joint="planar")
+    skid = gm.NonholonomicSystem.from_urdf(
+        path, [gm.SkidSteer("base_link", [n for n, _, _ in FOUR])], root_joint="planar"
+    )
     assert skid.k == 2
     q = skid.configuration_at_pose(0.3, -0.2, 1.0)
     rho = skid.basis(q)
@@ -166,11 +177,20 @@ def _car(tmp_path):
 
 
 def test_car_like_robot_as_a_bicycle_moves_its_base(tmp_path):
-    car = gm.NonholonomicSystem.from_urdf(_car(tmp_path), [gm.RollingWheel(w) for w in ("rear_left", "rear_right", "front")],
-                                          root_joint="planar", on_redundant="drop")
+    car = gm.NonholonomicSystem.from_urdf(
+        _car(tmp_path),
+        [gm.RollingWheel(w) for w in ("rear_left", "rear_right", "front")],
+        root_joint="planar",
+        on_redundant="drop",
+    )
     assert car.k == 2
-    assert [j.name for j in car.robot.joints] == ["root_joint", "rear_left_joint", "rear_right_joint", "steer_joint",
-                                                   "front_joint"]
+    assert [j.name for j in car.robot.joints] == [
+        "root_joint",
+        "rear_left_joint",
+        "rear_right_joint",
+        "steer_joint",
+        "front_joint",
+    ]
     q = car.configuration([0.0, 0.0, 0.3, 0.0, 0.0, 0.2, 0.0])  # x, y, th, rear wheels, steer, front wheel
     rho = car.basis(q)
     assert np.abs(rho[:3]).max() > 1e-3  # D moves the base
@@ -197,19 +217,22 @@ def test_constraints_that_freeze_the_base_are_refused(tmp_path):
     path = _robot(tmp_path, body, "ackermann")
     wheels = ["rear_left", "rear_right", "front_left", "front_right"]
     with pytest.raises(gm.ConstraintError, match="unable to move.*SkidSteer.*bicycle"):
-        gm.NonholonomicSystem.from_urdf(path, [gm.RollingWheel(w) for w in wheels], root_joint="planar",
-                                        on_redundant="drop")
+        gm.NonholonomicSystem.from_urdf(
+            path, [gm.RollingWheel(w) for w in wheels], root_joint="planar", on_redundant="drop"
+        )
 
 
 def _racecar(tmp_path):
     """The MIT racecar's conventions: wheels spinning about their z axis (placed with rpy 1.5708),
     two independent steering hinges about their -x axis (placed with rpy 0 1.5708 0)."""
+
     def wheel(name, parent, xyz, rpy="1.5707963267948966 0 0"):
         return f"""
   <link name="{name}"><inertial><mass value="0.34"/><inertia ixx="0.00026" ixy="0" ixz="0" iyy="0.00026" iyz="0" izz="0.0004"/></inertial>
     <collision><geometry><cylinder radius="0.05" length="0.045"/></geometry></collision></link>
   <joint name="{name}_joint" type="continuous"><parent link="{parent}"/><child link="{name}"/>
     <origin xyz="{xyz}" rpy="{rpy}"/><axis xyz="0 0 1"/></joint>"""
+
     body = wheel("left_rear_wheel", "base_link", "0 0.1 0") + wheel("right_rear_wheel", "base_link", "0 -0.1 0")
     for side, y in (("left", 0.1), ("right", -0.1)):
         body += f"""
@@ -226,8 +249,9 @@ def test_a_racecar_with_independent_steering_gets_the_documented_error(tmp_path)
     was a BasisError asking for basis=)."""
     wheels = ["left_rear_wheel", "right_rear_wheel", "left_front_wheel", "right_front_wheel"]
     with pytest.raises(gm.ConstraintError, match="unable to move.*SkidSteer.*AckermannSteering.*bicycle"):
-        gm.NonholonomicSystem.from_urdf(_racecar(tmp_path), [gm.RollingWheel(w) for w in wheels], root_joint="planar",
-                                        on_redundant="drop")
+        gm.NonholonomicSystem.from_urdf(
+            _racecar(tmp_path), [gm.RollingWheel(w) for w in wheels], root_joint="planar", on_redundant="drop"
+        )
 
 
 def test_wheel_messages_name_the_fix(tmp_path):
@@ -235,22 +259,31 @@ def test_wheel_messages_name_the_fix(tmp_path):
     is wrong and what to give."""
     path = gm.models.model_path("diff_drive.urdf")
     other = gm.RollingWheel("right_wheel")
-    with pytest.raises(gm.ConstraintError, match="joint 'left_wheel_joint' that spins wheel 'left_wheel' is locked.*unlock it.*axle="):
-        gm.NonholonomicSystem.from_urdf(path, [gm.RollingWheel("left_wheel"), other], root_joint="planar",
-                                        lock={"left_wheel_joint": 0.0})
-    with pytest.raises(gm.ConstraintError, match=r"'left_wheel_joint' is a joint.*its link, here 'left_wheel'.*RollingWheel\('left_wheel'\)"):
+    with pytest.raises(
+        gm.ConstraintError, match="joint 'left_wheel_joint' that spins wheel 'left_wheel' is locked.*unlock it.*axle="
+    ):
+        gm.NonholonomicSystem.from_urdf(
+            path, [gm.RollingWheel("left_wheel"), other], root_joint="planar", lock={"left_wheel_joint": 0.0}
+        )
+    with pytest.raises(
+        gm.ConstraintError,
+        match=r"'left_wheel_joint' is a joint.*its link, here 'left_wheel'.*RollingWheel\('left_wheel'\)",
+    ):
         gm.NonholonomicSystem.from_urdf(path, [gm.RollingWheel("left_wheel_joint"), other], root_joint="planar")
     copy = tmp_path / "cart.urdf"
     copy.write_text(path.read_text())
     robot = gm.RobotModel.from_urdf(copy, root_joint="planar")
     copy.write_text(path.read_text().replace('radius="0.1"', 'radius="-0.1"'))  # edited after loading
-    with pytest.raises(gm.ConstraintError, match=r"cylinder radius of link 'left_wheel' must be a finite number > 0, got .*-0.1"):
+    with pytest.raises(
+        gm.ConstraintError, match=r"cylinder radius of link 'left_wheel' must be a finite number > 0, got .*-0.1"
+    ):
         gm.RollingWheel("left_wheel").wheel_radius(robot)
 
 
 def test_axle_and_radius_from_the_urdf(tmp_path):
-    path = _robot(tmp_path, _wheel("left", 0, 0.2, axis="0 0 1") + _wheel("right", 0, -0.2, axis="0 0 1", radius=0.12),
-                  "zaxle")
+    path = _robot(
+        tmp_path, _wheel("left", 0, 0.2, axis="0 0 1") + _wheel("right", 0, -0.2, axis="0 0 1", radius=0.12), "zaxle"
+    )
     robot = gm.RobotModel.from_urdf(path, root_joint="planar")
     np.testing.assert_allclose(gm.RollingWheel("left").wheel_axle(robot), [0, 0, 1])
     assert gm.RollingWheel("right").wheel_radius(robot) == pytest.approx(0.12)

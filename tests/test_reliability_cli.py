@@ -26,8 +26,12 @@ from geomech.models import model_path
 INTEGRATE = sys.modules["geomech.integrate"]  # the module (geomech.integrate is the function)
 
 ROOT = Path(__file__).absolute().parent.parent
-FIGURES = ["fig1_phi_d_runge_kutta_vs_midpoint.png", "fig2_phi_d_symplectic.png",
-           "fig3_energy_midpoint_vs_rk4.png", "fig4_energy_order4.png"]
+FIGURES = [
+    "fig1_phi_d_runge_kutta_vs_midpoint.png",
+    "fig2_phi_d_symplectic.png",
+    "fig3_energy_midpoint_vs_rk4.png",
+    "fig4_energy_order4.png",
+]
 QUICK = ["--h", "0.01", "--no-replay"]
 PROBLEM = """
 model = "sleigh"
@@ -46,8 +50,11 @@ y = [0.0, 0.0]
 
 def snapshot(folder: Path) -> dict:
     """Every file under ``folder`` (relative name -> SHA-256)."""
-    return {str(p.relative_to(folder)): hashlib.sha256(p.read_bytes()).hexdigest()
-            for p in sorted(folder.rglob("*")) if p.is_file()}
+    return {
+        str(p.relative_to(folder)): hashlib.sha256(p.read_bytes()).hexdigest()
+        for p in sorted(folder.rglob("*"))
+        if p.is_file()
+    }
 
 
 def assert_one_run(folder: Path, names) -> dict:
@@ -65,8 +72,14 @@ def no_leftovers(parent: Path, *names):
 
 
 def cli(*argv, timeout=300, **kwargs):
-    return subprocess.run([sys.executable, "-m", "geomech", *map(str, argv)], capture_output=True, text=True,
-                          timeout=timeout, cwd=ROOT, **kwargs)
+    return subprocess.run(
+        [sys.executable, "-m", "geomech", *map(str, argv)],
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+        cwd=ROOT,
+        **kwargs,
+    )
 
 
 # -- 1. an output folder holds one run ------------------------------------------------------------
@@ -147,8 +160,13 @@ def test_a_signal_leaves_the_previous_run_as_it_was(tmp_path, previous_run, sign
     for name in snapshot(previous_run[0]):
         (out / name).write_bytes((previous_run[0] / name).read_bytes())
     before = snapshot(out)
-    res = subprocess.run([sys.executable, "-c", INTERRUPT_AFTER_FIG1, signame, "reproduce", "--out", str(out),
-                          "--T", "0.6", *QUICK], capture_output=True, text=True, timeout=300, cwd=ROOT)
+    res = subprocess.run(
+        [sys.executable, "-c", INTERRUPT_AFTER_FIG1, signame, "reproduce", "--out", str(out), "--T", "0.6", *QUICK],
+        capture_output=True,
+        text=True,
+        timeout=300,
+        cwd=ROOT,
+    )
     assert res.returncode == code, res.stderr
     assert "Traceback" not in res.stderr and res.stderr.strip().splitlines()[-1].startswith("geomech: ")
     assert snapshot(out) == before
@@ -157,9 +175,16 @@ def test_a_signal_leaves_the_previous_run_as_it_was(tmp_path, previous_run, sign
 
 def test_two_reproduce_runs_at_once_leave_one_complete_run(tmp_path):
     out = tmp_path / "out"
-    runs = [subprocess.Popen([sys.executable, "-m", "geomech", "reproduce", "--out", str(out), "--T", T, *QUICK],
-                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT)
-            for T in ("0.5", "0.7")]
+    runs = [
+        subprocess.Popen(
+            [sys.executable, "-m", "geomech", "reproduce", "--out", str(out), "--T", T, *QUICK],
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+            cwd=ROOT,
+        )
+        for T in ("0.5", "0.7")
+    ]
     for run in runs:
         _, err = run.communicate(timeout=300)
         assert run.returncode == 0, err
@@ -171,8 +196,21 @@ def test_two_reproduce_runs_at_once_leave_one_complete_run(tmp_path):
 
 def test_simulate_whose_replay_fails_keeps_no_old_replay(tmp_path, monkeypatch, capsys):
     out = tmp_path / "out"
-    argv = ["simulate", "--model", "sleigh", "--q0", "0,0,0", "--y0", "1,0.5", "--T", "0.2", "--h", "0.05",
-            "--out", str(out)]
+    argv = [
+        "simulate",
+        "--model",
+        "sleigh",
+        "--q0",
+        "0,0,0",
+        "--y0",
+        "1,0.5",
+        "--T",
+        "0.2",
+        "--h",
+        "0.05",
+        "--out",
+        str(out),
+    ]
     out.mkdir()
     (out / "replay.html").write_text("<html>the previous run</html>")
 
@@ -207,9 +245,11 @@ def test_an_unusable_out_fails_before_the_work(tmp_path, monkeypatch, capsys, co
         out = tmp_path / "file" if where == "a file" else tmp_path / "file" / "out"
     problem = tmp_path / "p.toml"
     problem.write_text(PROBLEM)
-    argv = {"reproduce": ["reproduce", "--T", "1"],
-            "simulate": ["simulate", "--model", "sleigh", "--q0", "0,0,0", "--y0", "1,0"],
-            "solve": ["solve", str(problem)]}[command]
+    argv = {
+        "reproduce": ["reproduce", "--T", "1"],
+        "simulate": ["simulate", "--model", "sleigh", "--q0", "0,0,0", "--y0", "1,0"],
+        "solve": ["solve", str(problem)],
+    }[command]
     assert main(argv + ["--out", str(out)]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "output folder" in err[0] and str(out) in err[0], err
@@ -259,9 +299,23 @@ def test_interrupted_primitives_prints_one_line_and_its_workers_warn_in_one_line
     config = tmp_path / "twice.toml"
     config.write_text(TWICE.format(urdf=SLEIGH_URDF))
     out = tmp_path / "out"
-    process = subprocess.Popen([sys.executable, "-m", "geomech", "primitives", str(config), "--out", str(out),
-                                "--workers", str(min(2, cores()))], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                               cwd=ROOT, start_new_session=True)
+    process = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "geomech",
+            "primitives",
+            str(config),
+            "--out",
+            str(out),
+            "--workers",
+            str(min(2, cores())),
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        cwd=ROOT,
+        start_new_session=True,
+    )
     lines, warned = [], threading.Event()
 
     def read():
@@ -270,6 +324,7 @@ def test_interrupted_primitives_prints_one_line_and_its_workers_warn_in_one_line
             if sum("are dependent on the rows" in line for line in lines) >= 2:
                 warned.set()  # the main process and a worker have built the model: solving
         warned.set()  # stderr closed: the run ended (the assertions below say how)
+
     reader = threading.Thread(target=read, daemon=True)
     reader.start()
     try:
@@ -300,8 +355,13 @@ def failing(methods):
 
     def integrate(ocp, z0, T, h, method, **kwargs):
         if method in methods:
-            raise NewtonConvergenceError(f"{method}: Newton did not converge at step 7 (t = 0.07, h = 0.01)",
-                                         step=7, time=0.07, residual=1e3, iterations=50)
+            raise NewtonConvergenceError(
+                f"{method}: Newton did not converge at step 7 (t = 0.07, h = 0.01)",
+                step=7,
+                time=0.07,
+                residual=1e3,
+                iterations=50,
+            )
         return real(ocp, z0, T, h, method, **kwargs)
 
     return integrate
@@ -314,10 +374,17 @@ def test_reproduce_keeps_every_method_that_succeeded(tmp_path, monkeypatch, caps
     captured = capsys.readouterr()
     metrics = json.loads((out / "metrics.json").read_text())
     assert {f["method"]: (f["step"], f["time"], f["type"]) for f in metrics["failures"]} == {
-        "rk4": (7, 0.07, "NewtonConvergenceError"), "midpoint": (7, 0.07, "NewtonConvergenceError")}
+        "rk4": (7, 0.07, "NewtonConvergenceError"),
+        "midpoint": (7, 0.07, "NewtonConvergenceError"),
+    }
     assert all(f["error"].startswith(f"{f['method']}: Newton did not converge") for f in metrics["failures"])
-    assert set(metrics["methods"]) == {"stormer-verlet", "rk2", "gauss2", "projected-midpoint",
-                                       "stormer-verlet-reversed"}
+    assert set(metrics["methods"]) == {
+        "stormer-verlet",
+        "rk2",
+        "gauss2",
+        "projected-midpoint",
+        "stormer-verlet-reversed",
+    }
     assert metrics["outputs"]["sleigh.html"] == "skipped: the replay method midpoint failed"
     assert metrics["outputs"]["fig3_energy_midpoint_vs_rk4.png"] == "skipped: midpoint, rk4 failed"
     written = [name for name in FIGURES if metrics["outputs"][name] == "written"]
@@ -336,11 +403,16 @@ def test_reproduce_where_every_method_fails_leaves_the_folder(tmp_path, monkeypa
 
 
 # -- 3. limits -------------------------------------------------------------------------------------
-@pytest.mark.parametrize("T, h, state_size, fragment", [
-    (1.0, 1e-9, None, "1e+09 steps"), (1.0, 1e-300, None, "1e+300 steps"),
-    (1.0, 5e-324, 10, "more than 1e308 steps"), (1e7, 1e-3, 10, "800 GB"),
-    (100.0, 1e-5, 400, "32 GB (400 floats per sample)"),
-])
+@pytest.mark.parametrize(
+    "T, h, state_size, fragment",
+    [
+        (1.0, 1e-9, None, "1e+09 steps"),
+        (1.0, 1e-300, None, "1e+300 steps"),
+        (1.0, 5e-324, 10, "more than 1e308 steps"),
+        (1e7, 1e-3, 10, "800 GB"),
+        (100.0, 1e-5, 400, "32 GB (400 floats per sample)"),
+    ],
+)
 def test_time_grid_refuses_huge_grids_up_front(T, h, state_size, fragment):
     start = time.perf_counter()
     with pytest.raises(GeomechInputError) as info:
@@ -383,8 +455,10 @@ FILES = {
     "extra.toml": b'wheels = 2\n[[constraint]]\ntype = "knife_edge"\nframe = "blade"\n',
 }
 BAD = [  # argv (FILE: a file of FILES, OUT: a fresh output folder), what the line must name
-    (SLEIGH + ["--params", "m=abc"], "--params: m must be a finite number (or a multiple of pi such as pi/2), "
-                                     "got 'abc'"),
+    (
+        SLEIGH + ["--params", "m=abc"],
+        "--params: m must be a finite number (or a multiple of pi such as pi/2), got 'abc'",
+    ),
     (SLEIGH + ["--params", "=1"], "--params"),
     (SLEIGH + ["--params", "m=1,m=2"], "--params: m is given twice"),
     (SLEIGH + ["--params", "m=-1"], "--params"),
@@ -451,7 +525,7 @@ def test_bad_input_one_line_exit_code_2(argv, fragment, tmp_path, monkeypatch, c
 
 
 def test_bad_input_in_a_real_process_has_no_traceback(tmp_path):
-    for argv, fragment in BAD[:: 6]:
+    for argv, fragment in BAD[::6]:
         res = cli(*materialise(argv, tmp_path))
         assert res.returncode == 2 and "Traceback" not in res.stderr, (argv, res.stderr)
         assert res.stderr.count("\n") == 1 and fragment in res.stderr, (argv, res.stderr)
@@ -459,8 +533,25 @@ def test_bad_input_in_a_real_process_has_no_traceback(tmp_path):
 
 def test_a_solver_failure_exits_1_in_one_line(tmp_path):
     # the paper's experiment: the projected midpoint method's Newton iteration fails at t = 54.05
-    res = cli("simulate", "--model", "sleigh", "--q0", "1,1,pi", "--y0", "0.05,0.05", "--p0", "0,1,0,0,0",
-              "--T", "60", "--h", "0.005", "--method", "projected-midpoint", "--out", tmp_path / "out")
+    res = cli(
+        "simulate",
+        "--model",
+        "sleigh",
+        "--q0",
+        "1,1,pi",
+        "--y0",
+        "0.05,0.05",
+        "--p0",
+        "0,1,0,0,0",
+        "--T",
+        "60",
+        "--h",
+        "0.005",
+        "--method",
+        "projected-midpoint",
+        "--out",
+        tmp_path / "out",
+    )
     assert res.returncode == 1, res.stderr
     lines = res.stderr.strip().splitlines()
     assert lines[-1].startswith("geomech: solver failed: projected-midpoint: Newton did not converge at step")
@@ -470,15 +561,35 @@ def test_a_solver_failure_exits_1_in_one_line(tmp_path):
 
 def test_pi_strings_in_flags(tmp_path):
     out = tmp_path / "out"
-    assert main(["simulate", "--model", "sleigh", "--q0", "0,0,pi/2", "--y0", "1,0", "--T", "0.1",
-                 "--out", str(out), "--no-replay"]) == 0
+    assert (
+        main(
+            [
+                "simulate",
+                "--model",
+                "sleigh",
+                "--q0",
+                "0,0,pi/2",
+                "--y0",
+                "1,0",
+                "--T",
+                "0.1",
+                "--out",
+                str(out),
+                "--no-replay",
+            ]
+        )
+        == 0
+    )
     q = np.load(out / "trajectory.npz")["z"][0, :3]
     np.testing.assert_array_equal(q, [0.0, 0.0, np.pi / 2])
 
 
 # -- 5. Python 3.10: tomli where tomllib is missing ----------------------------------------------
-@pytest.mark.skipif(sys.version_info >= (3, 11), reason="tomllib is in the standard library from Python 3.11: "
-                    "tomli is needed, and this test runs, on Python 3.10 (.ci/run's 3.10 leg)")
+@pytest.mark.skipif(
+    sys.version_info >= (3, 11),
+    reason="tomllib is in the standard library from Python 3.11: "
+    "tomli is needed, and this test runs, on Python 3.10 (.ci/run's 3.10 leg)",
+)
 def test_toml_files_are_read_by_tomli_where_tomllib_is_missing(tmp_path):
     """On Python 3.10 (no tomllib) every TOML file geomech reads goes through tomli, a dependency
     there (pyproject: tomli>=2; python_version < '3.11'): a problem file, a constraints file and a
@@ -493,9 +604,29 @@ def test_toml_files_are_read_by_tomli_where_tomllib_is_missing(tmp_path):
     assert load_config(ROOT / "examples" / "primitives_sleigh.toml")["num_of_headings"] == 16
     constraints = tmp_path / "constraints.toml"
     constraints.write_text('[[constraint]]\ntype = "knife_edge"\nframe = "blade"\naxis = "-y"\n')
-    assert main(["simulate", "--model", SLEIGH_URDF, "--constraints", str(constraints), "--q0", "0,0,0",
-                 "--qdot0", "1,0,0.5", "--T", "0.05", "--h", "0.05", "--out", str(tmp_path / "out"),
-                 "--no-replay"]) == 0
+    assert (
+        main(
+            [
+                "simulate",
+                "--model",
+                SLEIGH_URDF,
+                "--constraints",
+                str(constraints),
+                "--q0",
+                "0,0,0",
+                "--qdot0",
+                "1,0,0.5",
+                "--T",
+                "0.05",
+                "--h",
+                "0.05",
+                "--out",
+                str(tmp_path / "out"),
+                "--no-replay",
+            ]
+        )
+        == 0
+    )
     with pytest.raises(GeomechInputError, match="not valid TOML"):
         problem.read_toml(_bad_toml(tmp_path), "file", "problem file")
 
@@ -524,5 +655,6 @@ def test_log_records_are_one_line_each(tmp_path, monkeypatch, capsys):
         assert capsys.readouterr().err.splitlines() == [
             "geomech: compiling midpoint for chaplygin_sleigh (first use), cached in /somewhere",
             "geomech: a record with a traceback attached",
-            "geomech: error: stop here"]
+            "geomech: error: stop here",
+        ]
     assert not logging.getLogger("geomech").handlers

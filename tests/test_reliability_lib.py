@@ -18,8 +18,10 @@ from geomech import io
 
 PAPER_Z0 = np.array([1.0, 1.0, np.pi, 0.05, 0.05, 0.0, 1.0, 0.0, 0.0, 0.0])
 #: text of numpy's and casadi's own errors, which must never reach the user
-FOREIGN = re.compile(r"function\.cpp|Function::call|\.cpp:\d+|ufunc|unhashable|not callable|"
-                     r"'NoneType' object|SVD did not converge|zero-size array|Possible prototypes")
+FOREIGN = re.compile(
+    r"function\.cpp|Function::call|\.cpp:\d+|ufunc|unhashable|not callable|"
+    r"'NoneType' object|SVD did not converge|zero-size array|Possible prototypes"
+)
 
 
 def assert_clean(excinfo):
@@ -35,8 +37,20 @@ def run(ocp, z0=PAPER_Z0, T=0.2, h=0.1, method="midpoint", **kwargs):
 
 # -- 1. types ---------------------------------------------------------------------------------
 
-BAD_NUMBERS = ["1", "0.1", 1 + 0j, 0.1j, True, None, [0.1], np.array([0.1, 0.2]), float("nan"), object(), 10 ** 400,
-               np.bool_(True)]
+BAD_NUMBERS = [
+    "1",
+    "0.1",
+    1 + 0j,
+    0.1j,
+    True,
+    None,
+    [0.1],
+    np.array([0.1, 0.2]),
+    float("nan"),
+    object(),
+    10**400,
+    np.bool_(True),
+]
 
 
 @pytest.mark.parametrize("backend", ["python", "auto"])
@@ -95,8 +109,9 @@ def test_backend_must_be_a_name(paper_ocp, backend):
         run(paper_ocp, backend=backend)
 
 
-@pytest.mark.parametrize("z0", [PAPER_Z0 + 1e-3j, [True] * 10, [True] + [0.0] * 9, "1234567890",
-                                PAPER_Z0.astype(str), None, {"q": 1}])
+@pytest.mark.parametrize(
+    "z0", [PAPER_Z0 + 1e-3j, [True] * 10, [True] + [0.0] * 9, "1234567890", PAPER_Z0.astype(str), None, {"q": 1}]
+)
 def test_states_must_be_real_numbers(paper_ocp, z0):
     for backend in ("python", "auto"):
         with pytest.raises(gm.GeomechInputError, match="z0") as excinfo:
@@ -106,8 +121,12 @@ def test_states_must_be_real_numbers(paper_ocp, z0):
 
 def test_ocp_numeric_api_refuses_complex_and_booleans(paper_ocp):
     z = PAPER_Z0
-    for call in (lambda v: paper_ocp.hamiltonian(v), lambda v: paper_ocp.vector_field(v),
-                 lambda v: paper_ocp.control(v), lambda v: paper_ocp.check_state(v)):
+    for call in (
+        lambda v: paper_ocp.hamiltonian(v),
+        lambda v: paper_ocp.vector_field(v),
+        lambda v: paper_ocp.control(v),
+        lambda v: paper_ocp.check_state(v),
+    ):
         for bad in (z + 1j, [True] * 10, [False] + list(z[1:])):
             with pytest.raises(gm.GeomechInputError, match="real numbers") as excinfo:
                 call(bad)
@@ -122,15 +141,18 @@ def test_ocp_numeric_api_refuses_complex_and_booleans(paper_ocp):
     with pytest.raises(gm.GeomechInputError, match="p_y"):
         paper_ocp.state([0, 0, 0], [0, 0], p_y=[0, 1j])
     # the good inputs still work, and give the documented layout
-    np.testing.assert_array_equal(paper_ocp.state([1, 2, 3], [4, 5], p_q=[6, 7, 8], p_y=[9, 10]),
-                                  np.arange(1, 11))
+    np.testing.assert_array_equal(paper_ocp.state([1, 2, 3], [4, 5], p_q=[6, 7, 8], p_y=[9, 10]), np.arange(1, 11))
 
 
-@pytest.mark.parametrize("build", [
-    lambda ocp: gm.BoundaryValueProblem(ocp, [True, 0.0, 0.0, 0.0, 0.0], np.zeros(5), 1.0),
-    lambda ocp: ocp.system.configuration([True, 0.0, 0.0]),
-    lambda ocp: ocp.system.basis([0.0, False, 0.0]),
-], ids=["bvp-start", "configuration", "basis"])
+@pytest.mark.parametrize(
+    "build",
+    [
+        lambda ocp: gm.BoundaryValueProblem(ocp, [True, 0.0, 0.0, 0.0, 0.0], np.zeros(5), 1.0),
+        lambda ocp: ocp.system.configuration([True, 0.0, 0.0]),
+        lambda ocp: ocp.system.basis([0.0, False, 0.0]),
+    ],
+    ids=["bvp-start", "configuration", "basis"],
+)
 def test_booleans_inside_lists_are_not_numbers(paper_ocp, build):
     with pytest.raises(gm.GeomechInputError, match="real numbers|boolean"):
         build(paper_ocp)
@@ -162,13 +184,25 @@ def test_integrate_batch_threads(paper_ocp):
         assert_clean(excinfo)
 
 
-@pytest.mark.parametrize("kwargs, match", [
-    ({"newton_tol": "x"}, "newton_tol"), ({"newton_tol": 0}, "newton_tol"), ({"newton_tol": 1j}, "newton_tol"),
-    ({"newton_max_iter": 0}, "newton_max_iter"), ({"newton_max_iter": 2.5}, "newton_max_iter"),
-    ({"h": "0.1"}, r"\bh\b"), ({"h": 0.1j}, r"\bh\b"), ({"tol": "1e-9"}, "tol"), ({"tol": True}, "tol"),
-    ({"method": ["midpoint"]}, "method"), ({"continuation": "yes"}, "continuation"),
-    ({"p0": np.zeros(5) + 1j}, "p0"), ({"p0": [True] * 5}, "p0"), ({"segments": 1.0}, "segments"),
-])
+@pytest.mark.parametrize(
+    "kwargs, match",
+    [
+        ({"newton_tol": "x"}, "newton_tol"),
+        ({"newton_tol": 0}, "newton_tol"),
+        ({"newton_tol": 1j}, "newton_tol"),
+        ({"newton_max_iter": 0}, "newton_max_iter"),
+        ({"newton_max_iter": 2.5}, "newton_max_iter"),
+        ({"h": "0.1"}, r"\bh\b"),
+        ({"h": 0.1j}, r"\bh\b"),
+        ({"tol": "1e-9"}, "tol"),
+        ({"tol": True}, "tol"),
+        ({"method": ["midpoint"]}, "method"),
+        ({"continuation": "yes"}, "continuation"),
+        ({"p0": np.zeros(5) + 1j}, "p0"),
+        ({"p0": [True] * 5}, "p0"),
+        ({"segments": 1.0}, "segments"),
+    ],
+)
 def test_shoot_checks_its_arguments_before_any_work(paper_ocp, kwargs, match):
     bvp = gm.BoundaryValueProblem(paper_ocp, np.zeros(5), [0.5, 0.0, 0.0, 0.0, 0.0], 1.0)
     with pytest.raises(gm.GeomechInputError, match=match) as excinfo:
@@ -177,6 +211,7 @@ def test_shoot_checks_its_arguments_before_any_work(paper_ocp, kwargs, match):
 
 
 # -- 2. edge cases ----------------------------------------------------------------------------
+
 
 @pytest.mark.parametrize("backend", ["python", "auto"])
 def test_zero_horizon_is_one_sample(paper_ocp, backend, tmp_path):
@@ -223,6 +258,7 @@ def test_input_matrix_with_no_columns(sleigh):
 
 # -- 3. messages -----------------------------------------------------------------------------
 
+
 def test_constraint_inputs_are_named(sleigh, diff_drive):
     with pytest.raises(gm.ConstraintError, match=r"constraint rows \['nan_row\[0\]'\] are not finite"):
         gm.NonholonomicSystem(sleigh.robot, [gm.LinearConstraint(lambda q: ca.horzcat(np.nan, 1, 0), "nan_row")])
@@ -234,8 +270,10 @@ def test_constraint_inputs_are_named(sleigh, diff_drive):
 def test_rolling_wheel_axle_parallel_to_the_normal(diff_drive):
     """An axle along the ground normal has no rolling direction: a ConstraintError naming the
     wheel, not numpy's 'SVD did not converge'."""
-    with pytest.raises(gm.ConstraintError, match="left_wheel") as excinfo, \
-            pytest.warns(gm.GeomechWarning, match="differs from the axis"):
+    with (
+        pytest.raises(gm.ConstraintError, match="left_wheel") as excinfo,
+        pytest.warns(gm.GeomechWarning, match="differs from the axis"),
+    ):
         gm.NonholonomicSystem(diff_drive.robot, [gm.RollingWheel("left_wheel", radius=0.1, axle="z")])
     assert_clean(excinfo)
 
@@ -243,38 +281,49 @@ def test_rolling_wheel_axle_parallel_to_the_normal(diff_drive):
 KNIFE = [gm.KnifeEdge("blade", axis="-y")]
 
 
-@pytest.mark.parametrize("build", [
-    pytest.param(lambda s: gm.NonholonomicSystem(s.robot, [gm.LinearConstraint(lambda q: q[9], "row")]),
-                 id="constraint-index"),
-    pytest.param(lambda s: gm.NonholonomicSystem(s.robot, [gm.LinearConstraint(lambda q: "x", "row")]),
-                 id="constraint-str"),
-    pytest.param(lambda s: gm.NonholonomicSystem(s.robot, KNIFE, basis=lambda q: q[9]), id="basis-index"),
-    pytest.param(lambda s: gm.NonholonomicSystem(s.robot, KNIFE, basis=lambda q: "x"), id="basis-str"),
-    pytest.param(lambda s: gm.NonholonomicSystem(s.robot, KNIFE, input_matrix=lambda q: q[9]), id="B-index"),
-    pytest.param(lambda s: gm.NonholonomicSystem(s.robot, KNIFE, input_matrix=lambda q: "x"), id="B-str"),
-    pytest.param(lambda s: gm.NonholonomicSystem(s.robot, None), id="constraints-None"),
-    pytest.param(lambda s: gm.NonholonomicSystem(s.robot, 3), id="constraints-int"),
-])
+@pytest.mark.parametrize(
+    "build",
+    [
+        pytest.param(
+            lambda s: gm.NonholonomicSystem(s.robot, [gm.LinearConstraint(lambda q: q[9], "row")]),
+            id="constraint-index",
+        ),
+        pytest.param(
+            lambda s: gm.NonholonomicSystem(s.robot, [gm.LinearConstraint(lambda q: "x", "row")]), id="constraint-str"
+        ),
+        pytest.param(lambda s: gm.NonholonomicSystem(s.robot, KNIFE, basis=lambda q: q[9]), id="basis-index"),
+        pytest.param(lambda s: gm.NonholonomicSystem(s.robot, KNIFE, basis=lambda q: "x"), id="basis-str"),
+        pytest.param(lambda s: gm.NonholonomicSystem(s.robot, KNIFE, input_matrix=lambda q: q[9]), id="B-index"),
+        pytest.param(lambda s: gm.NonholonomicSystem(s.robot, KNIFE, input_matrix=lambda q: "x"), id="B-str"),
+        pytest.param(lambda s: gm.NonholonomicSystem(s.robot, None), id="constraints-None"),
+        pytest.param(lambda s: gm.NonholonomicSystem(s.robot, 3), id="constraints-int"),
+    ],
+)
 def test_the_systems_user_callables_are_wrapped(sleigh, build):
     with pytest.raises(gm.GeomechInputError) as excinfo:
         build(sleigh)
     assert_clean(excinfo)
 
 
-@pytest.mark.parametrize("cost, match", [
-    (lambda q, y, u: ca.vertcat(u[0], u[1]), r"scalar expression, got shape \(2, 1\)"),
-    (lambda q, y, u: u[5] ** 2, r"out of bounds with supplied length of 2"),
-    (lambda q, y, u: u.T @ ca.DM.eye(3) @ u, r"incompatible dimensions"),
-    (lambda q, y, u: ca.Function("f", [ca.SX.sym("a", 3)], [ca.SX.sym("a", 3)[0]])(u), r"cost"),
-    (lambda q, y, u: ca.Function("f", [a := ca.SX.sym("a", 3)], [ca.sumsqr(a)])(u),
-     r"casadi Function 'f'.*Input 0.*mismatching shape"),
-    (lambda q, y, u: "x", "str"),
-    (lambda q, y, u: None, "NoneType"),
-    (lambda q, y, u: ca.MX.sym("a"), "MX"),
-    (lambda q, y, u: ca.dot(u, u) + ca.SX.sym("a"), r"symbols other than q, y, u.*\ba\b"),
-    (lambda q, y, u: ca.dot(u, u) * np.nan, "not finite"),
-    (lambda q, y, u: ca.dot(u, u) + np.inf, "not finite"),
-])
+@pytest.mark.parametrize(
+    "cost, match",
+    [
+        (lambda q, y, u: ca.vertcat(u[0], u[1]), r"scalar expression, got shape \(2, 1\)"),
+        (lambda q, y, u: u[5] ** 2, r"out of bounds with supplied length of 2"),
+        (lambda q, y, u: u.T @ ca.DM.eye(3) @ u, r"incompatible dimensions"),
+        (lambda q, y, u: ca.Function("f", [ca.SX.sym("a", 3)], [ca.SX.sym("a", 3)[0]])(u), r"cost"),
+        (
+            lambda q, y, u: ca.Function("f", [a := ca.SX.sym("a", 3)], [ca.sumsqr(a)])(u),
+            r"casadi Function 'f'.*Input 0.*mismatching shape",
+        ),
+        (lambda q, y, u: "x", "str"),
+        (lambda q, y, u: None, "NoneType"),
+        (lambda q, y, u: ca.MX.sym("a"), "MX"),
+        (lambda q, y, u: ca.dot(u, u) + ca.SX.sym("a"), r"symbols other than q, y, u.*\ba\b"),
+        (lambda q, y, u: ca.dot(u, u) * np.nan, "not finite"),
+        (lambda q, y, u: ca.dot(u, u) + np.inf, "not finite"),
+    ],
+)
 def test_cost_errors_are_wrapped(sleigh, cost, match):
     with pytest.raises(gm.CostError, match=match) as excinfo:
         gm.OptimalControlProblem(sleigh, cost=cost)
@@ -283,6 +332,7 @@ def test_cost_errors_are_wrapped(sleigh, cost, match):
 
 
 # -- 4. a step that converges to a distant root ----------------------------------------------
+
 
 def test_large_step_is_flagged(paper_ocp):
     """h = 3 on the paper's problem: at step 3 (t = 9) Newton from the predictor contracts by
@@ -325,8 +375,10 @@ def test_newton_contraction_of_one_kernel(paper_ocp):
     assert far > 1.0
 
 
-@pytest.mark.parametrize("builder, name", [(gm.models.chaplygin_sleigh, "m"), (gm.models.rolling_disk, "r"),
-                                           (gm.models.diff_drive, "wheel_mass")])
+@pytest.mark.parametrize(
+    "builder, name",
+    [(gm.models.chaplygin_sleigh, "m"), (gm.models.rolling_disk, "r"), (gm.models.diff_drive, "wheel_mass")],
+)
 @pytest.mark.parametrize("value", ["2", True, 0.0, -1.0, np.inf, np.nan, 1j])
 def test_model_parameters_are_positive_real_numbers(builder, name, value):
     """The builders' sizes and masses: one rule (checks.positive_real), no string or boolean taken

@@ -196,9 +196,7 @@ def test_file_is_standalone_and_animates_every_geometry(case, fps, times, reques
     trail = objects[rp.TRAIL_PATH]
     assert trail["object"]["type"] == "Line"
     pts = float32_array(trail["geometries"][0]["data"]["attributes"]["position"]).reshape(-1, 3)
-    np.testing.assert_allclose(
-        pts, frame_positions(system, traj, times, system.trail_frame), atol=1e-5
-    )
+    np.testing.assert_allclose(pts, frame_positions(system, traj, times, system.trail_frame), atol=1e-5)
 
 
 def test_cylinder_axis_is_coal_z_axis(disk, tmp_path):
@@ -241,8 +239,10 @@ def test_single_sample_is_a_static_scene(sleigh, tmp_path):
 
 
 def test_import_geomech_viz_does_not_import_meshcat():
-    code = ("import sys, geomech, geomech.viz, geomech.viz.figures, geomech.viz.frames, geomech.urdf_visuals; "
-            "bad = [m for m in ('meshcat', 'matplotlib') if m in sys.modules]; assert not bad, bad; print('ok')")
+    code = (
+        "import sys, geomech, geomech.viz, geomech.viz.figures, geomech.viz.frames, geomech.urdf_visuals; "
+        "bad = [m for m in ('meshcat', 'matplotlib') if m in sys.modules]; assert not bad, bad; print('ok')"
+    )
     env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(MODELS.parent)] + sys.path))
     res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env)
     assert res.returncode == 0 and res.stdout.strip() == "ok", res.stderr
@@ -360,8 +360,9 @@ def color_of(system, name):
 
 
 # In CI (CI=true) .ci/run installs chromium, so a missing browser fails instead of skipping.
-needs_chromium = pytest.mark.skipif(not os.path.exists(CHROMIUM) and os.environ.get("CI") != "true",
-                                    reason="no /usr/bin/chromium")
+needs_chromium = pytest.mark.skipif(
+    not os.path.exists(CHROMIUM) and os.environ.get("CI") != "true", reason="no /usr/bin/chromium"
+)
 
 
 @needs_chromium
@@ -434,28 +435,18 @@ def cart():
     model.name = "cart"
     root = model.addJoint(0, pin.JointModelPlanar(), pin.SE3.Identity(), "root")
     model.appendBodyToJoint(root, pin.Inertia.FromBox(1.0, 0.6, 0.3, 0.1), pin.SE3.Identity())
-    arm = model.addJoint(
-        root, pin.JointModelRUBZ(), pin.SE3(np.eye(3), np.array([0.3, 0.0, 0.1])), "arm"
-    )
+    arm = model.addJoint(root, pin.JointModelRUBZ(), pin.SE3(np.eye(3), np.array([0.3, 0.0, 0.1])), "arm")
     model.appendBodyToJoint(arm, pin.Inertia.FromBox(0.1, 0.4, 0.05, 0.05), pin.SE3.Identity())
-    model.addFrame(pin.Frame("tip", arm, pin.SE3(np.eye(3), np.array([0.4, 0.0, 0.0])),
-                             pin.FrameType.OP_FRAME))
+    model.addFrame(pin.Frame("tip", arm, pin.SE3(np.eye(3), np.array([0.4, 0.0, 0.0])), pin.FrameType.OP_FRAME))
     visual = pin.GeometryModel()
+    visual.addGeometryObject(pin.GeometryObject("body", root, pin.SE3.Identity(), coal.Box(0.6, 0.3, 0.1)))
     visual.addGeometryObject(
-        pin.GeometryObject("body", root, pin.SE3.Identity(), coal.Box(0.6, 0.3, 0.1))
+        pin.GeometryObject("arm", arm, pin.SE3(np.eye(3), np.array([0.2, 0.0, 0.0])), coal.Box(0.4, 0.05, 0.05))
     )
-    visual.addGeometryObject(
-        pin.GeometryObject("arm", arm, pin.SE3(np.eye(3), np.array([0.2, 0.0, 0.0])),
-                           coal.Box(0.4, 0.05, 0.05))
-    )
-    system = types.SimpleNamespace(
-        robot=types.SimpleNamespace(model=model, visual_model=visual), trail_frame="tip"
-    )
+    system = types.SimpleNamespace(robot=types.SimpleNamespace(model=model, visual_model=visual), trail_frame="tip")
     t = np.arange(6) / 10.0
     heading, angle = 1.0 * np.arange(6), 2.5 * np.arange(6)  # large turns between samples
-    q = np.column_stack(
-        [np.cos(t), np.sin(2 * t), np.cos(heading), np.sin(heading), np.cos(angle), np.sin(angle)]
-    )
+    q = np.column_stack([np.cos(t), np.sin(2 * t), np.cos(heading), np.sin(heading), np.cos(angle), np.sin(angle)])
     return system, types.SimpleNamespace(t=t, q=q)
 
 
@@ -506,10 +497,10 @@ def test_non_normalised_configuration_is_refused(cart, tmp_path):
     with pytest.warns(GeomechWarning, match="turns by"):
         ok = replay_html(system, types.SimpleNamespace(t=traj.t, q=q), tmp_path / "ok.html")
     html = ok.read_text()
-    (first,) = [c for c in by_type(decode_commands(html), "set_transform")
-                if c["path"] == rp.visual_path("body")]
-    np.testing.assert_allclose(np.reshape(first["matrix"], (4, 4), order="F"),
-                               placements_at(system, traj.q[:1])[0, 0], atol=1e-12)
+    (first,) = [c for c in by_type(decode_commands(html), "set_transform") if c["path"] == rp.visual_path("body")]
+    np.testing.assert_allclose(
+        np.reshape(first["matrix"], (4, 4), order="F"), placements_at(system, traj.q[:1])[0, 0], atol=1e-12
+    )
 
 
 def fast_arm(cart, turn=4.0):
@@ -543,8 +534,9 @@ def test_increments_show_a_joint_turning_more_than_pi(cart, tmp_path, recwarn):
     with pytest.warns(GeomechWarning) as caught:
         html = replay_html(system, types.SimpleNamespace(t=t, q=q), tmp_path / "short.html", fps=20).read_text()
     assert len(caught) == 1
-    assert re.search(r"joint 'arm' turns by 2\.28 rad between samples 0 and 1 .*5 of 5 sample pairs",
-                     str(caught[0].message)), caught[0].message
+    assert re.search(
+        r"joint 'arm' turns by 2\.28 rad between samples 0 and 1 .*5 of 5 sample pairs", str(caught[0].message)
+    ), caught[0].message
     arm = keyframe_placements(clips_of(decode_commands(html))[rp.visual_path("arm")])
     np.testing.assert_allclose(arm[1::2], placements_at(system, shorter)[:, 1], atol=1e-9)
 
@@ -562,8 +554,10 @@ def test_small_turns_without_increments_do_not_warn(sleigh, tmp_path, recwarn):
         (lambda w: w[:, :3], r"increments must have shape \(N, nv\) = \(5, 4\)"),
         (lambda w: np.where(np.arange(w.size).reshape(w.shape) == 9, np.nan, w), r"increments\[2\] .*non-finite"),
         (lambda w: w + np.array([0, 0, 0, 2 * np.pi]) * (np.arange(5)[:, None] == 3), None),  # a whole turn more
-        (lambda w: w + np.array([0, 0, 0, 0.1]) * (np.arange(5)[:, None] == 3),
-         r"increments\[3\] does not lead from q\[3\] to q\[4\].* misses q\[4\] by 0\.1\b"),
+        (
+            lambda w: w + np.array([0, 0, 0, 0.1]) * (np.arange(5)[:, None] == 3),
+            r"increments\[3\] does not lead from q\[3\] to q\[4\].* misses q\[4\] by 0\.1\b",
+        ),
         (lambda w: "x", r"trajectory\.increments must be a numeric array"),
     ],
 )

@@ -46,8 +46,7 @@ def normals():
 def write_binary_stl(path):
     tri = np.zeros(len(FACES), dtype=[("n", "<f4", 3), ("v", "<f4", (3, 3)), ("a", "<u2")])
     tri["n"], tri["v"] = normals(), TETRA[np.array(FACES)]
-    path.write_bytes(b"geomech test tetrahedron".ljust(80, b" ")
-                     + np.uint32(len(FACES)).tobytes() + tri.tobytes())
+    path.write_bytes(b"geomech test tetrahedron".ljust(80, b" ") + np.uint32(len(FACES)).tobytes() + tri.tobytes())
     return path
 
 
@@ -63,8 +62,11 @@ def write_ascii_stl(path):
 
 
 def write_obj(path):
-    path.write_text("# tetrahedron\n" + "".join(f"v {x} {y} {z}\n" for x, y, z in TETRA)
-                    + "".join(f"f {a + 1} {b + 1} {c + 1}\n" for a, b, c in FACES))
+    path.write_text(
+        "# tetrahedron\n"
+        + "".join(f"v {x} {y} {z}\n" for x, y, z in TETRA)
+        + "".join(f"f {a + 1} {b + 1} {c + 1}\n" for a, b, c in FACES)
+    )
     return path
 
 
@@ -100,9 +102,7 @@ def meshy(tmp_path):
     urdf.write_text(MESH_URDF.format(**{k: v for k, v in files.items()}))
     model = pin.buildModelFromUrdf(str(urdf), pin.JointModelPlanar())
     visual = pin.buildGeomFromUrdf(model, str(urdf), pin.GeometryType.VISUAL)
-    system = types.SimpleNamespace(
-        robot=types.SimpleNamespace(model=model, visual_model=visual), trail_frame=None
-    )
+    system = types.SimpleNamespace(robot=types.SimpleNamespace(model=model, visual_model=visual), trail_frame=None)
     t = np.linspace(0.0, 1.0, 11)
     q = np.column_stack([t, 0 * t, np.cos(t), np.sin(t), np.cos(3 * t), np.sin(3 * t)])
     out = tmp_path / "out"
@@ -155,8 +155,7 @@ def test_meshes_embed_each_file_once_with_scale_and_colour(meshy, monkeypatch):
     clips = clips_of(commands)
     expected = expected_lie(system, traj)
     for i, g in enumerate(gmodel.geometryObjects):
-        np.testing.assert_allclose(keyframe_placements(clips[rp.visual_path(g.name)]),
-                                   expected[:, i], atol=1e-9)
+        np.testing.assert_allclose(keyframe_placements(clips[rp.visual_path(g.name)]), expected[:, i], atol=1e-9)
 
 
 def expected_lie(system, traj, fps=30):
@@ -220,16 +219,14 @@ def test_read_mesh_rejects_what_three_js_cannot_parse(tmp_path, name, content, m
 def tiago():
     urdf, package_dir = tiago_or_skip()
     model = pin.buildModelFromUrdf(str(urdf), pin.JointModelPlanar())
-    visual = pin.buildGeomFromUrdf(
-        model, str(urdf), pin.GeometryType.VISUAL, package_dirs=[str(package_dir)]
-    )
+    visual = pin.buildGeomFromUrdf(model, str(urdf), pin.GeometryType.VISUAL, package_dirs=[str(package_dir)])
     t = np.linspace(0.0, 2.0, 21)  # a short arc, the wheels (RUBZ) turning
     th, wheel = 0.5 * t, 4.0 * t
     q = np.tile(pin.neutral(model), (t.size, 1))
     q[:, :4] = np.column_stack([np.sin(th), 1 - np.cos(th), np.cos(th), np.sin(th)])
     for name in ("wheel_left_joint", "wheel_right_joint"):
         i = model.idx_qs[model.getJointId(name)]
-        q[:, i:i + 2] = np.column_stack([np.cos(wheel), np.sin(wheel)])
+        q[:, i : i + 2] = np.column_stack([np.cos(wheel), np.sin(wheel)])
     return model, visual, types.SimpleNamespace(t=t, q=q)
 
 
@@ -271,8 +268,7 @@ def test_tiago_replay_embeds_each_mesh_file_once(tiago, base_only, tmp_path, rec
     expected = expected_lie(system, traj)
     for name in ("base_link_0", "wheel_left_link_0"):
         i = gmodel.getGeometryId(name)
-        np.testing.assert_allclose(keyframe_placements(clips[rp.visual_path(name)]),
-                                   expected[:, i], atol=1e-9)
+        np.testing.assert_allclose(keyframe_placements(clips[rp.visual_path(name)]), expected[:, i], atol=1e-9)
 
 
 @needs_chromium

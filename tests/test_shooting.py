@@ -40,10 +40,15 @@ H = 0.05
 def turning_guess(T):
     """A direct-method guess that turns and moves: the straight line is a critical point of the
     constraint violation for a sideways move (see tests/test_direct.py)."""
+
     def guess(t):
         s = t / T
-        return ([0.0, s, math.sin(math.pi * s)],
-                [math.pi / T * math.cos(math.pi * s), math.sin(math.pi * s)], [0.0, 0.0])
+        return (
+            [0.0, s, math.sin(math.pi * s)],
+            [math.pi / T * math.cos(math.pi * s), math.sin(math.pi * s)],
+            [0.0, 0.0],
+        )
+
     return guess
 
 
@@ -61,8 +66,10 @@ MANEUVERS = {
 def problems(paper_ocp):
     disk = gm.OptimalControlProblem(gm.models.rolling_disk(m=1.0, r=0.5))
     ocps = {"sleigh": paper_ocp, "disk": disk}
-    return {name: BoundaryValueProblem(ocps[system], np.zeros(ocps[system].N), goal, T)
-            for name, (system, goal, T, _) in MANEUVERS.items()}
+    return {
+        name: BoundaryValueProblem(ocps[system], np.zeros(ocps[system].N), goal, T)
+        for name, (system, goal, T, _) in MANEUVERS.items()
+    }
 
 
 @pytest.fixture(scope="module")
@@ -75,10 +82,12 @@ def solved(problems):
         if key not in cache:
             cache[key] = shoot(problems[name], "midpoint", h=h, segments=segments)
         return cache[key]
+
     return get
 
 
 # -- the maneuvers ---------------------------------------------------------------------------
+
 
 @pytest.mark.parametrize("name", MANEUVERS)
 def test_maneuver_converges_from_zero(name, problems, solved):
@@ -104,8 +113,7 @@ def test_cost_agrees_with_direct_method(name, problems, solved):
     bvp = problems[name]
     guess = MANEUVERS[name][3]
     ocp = bvp.ocp
-    direct = solve_direct(ocp.dynamics_fn, ocp.cost_fn, bvp.start, bvp.goal, bvp.T, 80,
-                          "hermite-simpson", guess=guess)
+    direct = solve_direct(ocp.dynamics_fn, ocp.cost_fn, bvp.start, bvp.goal, bvp.T, 80, "hermite-simpson", guess=guess)
     assert direct.success, direct.message
     coarse, fine = solved(name, H), solved(name, H / 2)
     assert fine.success, fine.message
@@ -120,7 +128,7 @@ def test_forward_is_the_double_integrator(solved):
     """Along th = 0 the sleigh is a double integrator: the continuous optimum costs 6 d^2 / T^3
     with d = 2, T = 2, and its costate is affine, p_x constant."""
     result = solved("forward")
-    assert abs(result.cost - 3.0) < 3.1 * H ** 2
+    assert abs(result.cost - 3.0) < 3.1 * H**2
     np.testing.assert_allclose(result.trajectory.p_q[:, 0], result.p0[0], rtol=1e-9)
     assert np.abs(result.trajectory.q[:, 1:]).max() < 1e-12  # no sideways motion, no turn
 
@@ -166,6 +174,7 @@ def test_grid_with_a_short_last_step(problems):
 
 # -- the Jacobian ------------------------------------------------------------------------------
 
+
 def assert_jacobian_is_central_differences(problem, x, eps=1e-6):
     """The residual map's Jacobian at ``x`` against central differences of its residual."""
     _, J = problem(x)
@@ -173,8 +182,7 @@ def assert_jacobian_is_central_differences(problem, x, eps=1e-6):
     assert np.abs(J - fd).max() < 1e-7 * max(1.0, np.abs(J).max())
 
 
-@pytest.mark.parametrize("method, segments", [("midpoint", 1), ("midpoint", 3), ("rk4", 2),
-                                              ("stormer-verlet", 2)])
+@pytest.mark.parametrize("method, segments", [("midpoint", 1), ("midpoint", 3), ("rk4", 2), ("stormer-verlet", 2)])
 def test_jacobian_is_the_derivative_of_the_discrete_flow(method, segments, paper_ocp):
     bvp = BoundaryValueProblem(paper_ocp, [0.1, -0.2, 0.3, 0.2, -0.1], [1.0, 0.5, 0.4, 0.0, 0.0], 1.0)
     problem = Shooting(bvp, integrators.get(method), 0.1, segments, 1e-15, 50)
@@ -191,8 +199,9 @@ def test_jacobian_on_a_lie_group_is_the_derivative_of_the_discrete_flow():
     ocp = gm.OptimalControlProblem(system)
     start = (system.configuration([0.1, -0.2, 0.3, 0.5, -0.4]), [0.2, -0.1])
     goal = (system.configuration([1.0, 0.5, 2.9, 3.0, 1.0]), [0.0, 0.0])
-    problem = Shooting(BoundaryValueProblem(ocp, start, goal, 1.0), integrators.get("midpoint"), 0.1, 2, 1e-15, 50,
-                       "python")
+    problem = Shooting(
+        BoundaryValueProblem(ocp, start, goal, 1.0), integrators.get("midpoint"), 0.1, 2, 1e-15, 50, "python"
+    )
     rng = np.random.default_rng(2)
     x = 0.3 * rng.standard_normal(problem.size)
     assert_jacobian_is_central_differences(problem, x)
@@ -203,13 +212,18 @@ def test_jacobian_on_a_lie_group_is_the_derivative_of_the_discrete_flow():
     moved, dv = space.integrate_derivative(q0, d)
     np.testing.assert_allclose(moved, q1, atol=1e-12)
     v = 0.1 * rng.standard_normal(system.nv)
-    fd_v = np.column_stack([(space.integrate(q0, v + eps * e) - space.integrate(q0, v - eps * e)) / (2 * eps)
-                            for e in np.eye(system.nv)])
+    fd_v = np.column_stack(
+        [(space.integrate(q0, v + eps * e) - space.integrate(q0, v - eps * e)) / (2 * eps) for e in np.eye(system.nv)]
+    )
     np.testing.assert_allclose(space.integrate_derivative(q0, v)[1], fd_v, atol=1e-8)
     # along a tangent direction of q1: d difference(q0, q1 (+) w) / dw = d1 T(q1)
-    fd_1 = np.column_stack([(space.difference(q0, space.integrate(q1, eps * e))
-                             - space.difference(q0, space.integrate(q1, -eps * e))) / (2 * eps)
-                            for e in np.eye(system.nv)])
+    fd_1 = np.column_stack(
+        [
+            (space.difference(q0, space.integrate(q1, eps * e)) - space.difference(q0, space.integrate(q1, -eps * e)))
+            / (2 * eps)
+            for e in np.eye(system.nv)
+        ]
+    )
     np.testing.assert_allclose(d1 @ space.integrate_derivative(q1, np.zeros(system.nv))[1], fd_1, atol=1e-8)
 
 
@@ -222,6 +236,7 @@ def test_other_integrators(method, problems):
 
 
 # -- continuation and failures -----------------------------------------------------------------
+
 
 def test_continuation_in_T_rescues_a_short_horizon(paper_ocp):
     """Parking in T = 0.5 needs costates ~1000 times those of T = 4: the perturbations do not
@@ -237,11 +252,12 @@ def test_continuation_in_T_rescues_a_short_horizon(paper_ocp):
     assert result.residual < 1e-9
     long = shoot(BoundaryValueProblem(paper_ocp, np.zeros(5), goal, 4.0), h=0.2)
     assert long.success
-    scale = np.array([8.0 ** 3] * 3 + [8.0 ** 2] * 2)
+    scale = np.array([8.0**3] * 3 + [8.0**2] * 2)
     mirror = np.array([-1.0, 1.0, -1.0, -1.0, -1.0])
-    assert (np.allclose(result.p0, scale * long.p0, rtol=1e-8)
-            or np.allclose(result.p0, scale * mirror * long.p0, rtol=1e-8))
-    assert abs(result.cost / 8.0 ** 3 - long.cost) < 1e-9 * long.cost
+    assert np.allclose(result.p0, scale * long.p0, rtol=1e-8) or np.allclose(
+        result.p0, scale * mirror * long.p0, rtol=1e-8
+    )
+    assert abs(result.cost / 8.0**3 - long.cost) < 1e-9 * long.cost
 
 
 def test_the_tolerance_is_relative_to_the_problem_scale(paper_ocp):
@@ -270,9 +286,16 @@ def test_a_badly_scaled_problem_is_solved_with_scaled_unknowns(paper_ocp):
     np.testing.assert_allclose(slow.p0, expected, rtol=1e-6, atol=1e-6 * np.abs(expected).max())
 
 
-@pytest.mark.parametrize("tol, match", [(1.0, "not small against the problem's scale"), (1e308, "not small"),
-                                        (2e-3, "give tol <= 0.001"), (1e-16, "below the round-off"),
-                                        (0.0, "tol must be a finite number > 0")])
+@pytest.mark.parametrize(
+    "tol, match",
+    [
+        (1.0, "not small against the problem's scale"),
+        (1e308, "not small"),
+        (2e-3, "give tol <= 0.001"),
+        (1e-16, "below the round-off"),
+        (0.0, "tol must be a finite number > 0"),
+    ],
+)
 def test_tolerances_outside_their_range_are_refused(problems, tol, match):
     with pytest.raises(GeomechInputError, match=match):
         shoot(problems["forward"], h=0.1, tol=tol)
@@ -287,7 +310,7 @@ def test_a_fixed_goal_of_a_continuous_joint_is_taken_modulo_2_pi():
     q0 = system.configuration([0.0, 0.0, 0.0, 0.0, 0.0])
     run = gm.integrate(ocp, ocp.state(q0, y=[0.0, 0.0], p_q=[-1.0, 0.0, 0.5, 0.0, 0.0], p_y=[2.0, 0.5]), 2.0, 0.05)
     end = run.z[-1]
-    goal = (end[:system.nq], end[system.nq:system.nq + system.k])
+    goal = (end[: system.nq], end[system.nq : system.nq + system.k])
     fixed = shoot(BoundaryValueProblem(ocp, (q0, np.zeros(2)), goal, 2.0), h=0.05)
     assert not fixed.success
     assert "modulo 2 pi" in fixed.message and "free = ['left_wheel_joint', 'right_wheel_joint']" in fixed.message
@@ -328,6 +351,7 @@ def test_result_api(solved, problems):
 
 # -- bad input -----------------------------------------------------------------------------------
 
+
 def test_start_and_goal_forms(paper_ocp):
     a = BoundaryValueProblem(paper_ocp, np.zeros(5), [0.0, 1.0, 0.0, 0.0, 0.0], 4.0)
     b = BoundaryValueProblem(paper_ocp, ([0, 0, 0], [0, 0]), {"q": [0, 1, 0], "qdot": [0, 0, 0]}, 4)
@@ -335,24 +359,28 @@ def test_start_and_goal_forms(paper_ocp):
     for other in (b, c):
         np.testing.assert_array_equal(other.start, a.start)
         np.testing.assert_array_equal(other.goal, a.goal)
-    moving = BoundaryValueProblem(paper_ocp, {"q": [0, 0, 0.5], "qdot": [math.cos(0.5), math.sin(0.5), 0.2]},
-                                  np.zeros(5), 1.0)
+    moving = BoundaryValueProblem(
+        paper_ocp, {"q": [0, 0, 0.5], "qdot": [math.cos(0.5), math.sin(0.5), 0.2]}, np.zeros(5), 1.0
+    )
     np.testing.assert_allclose(moving.start[3:], [0.2, 1.0], atol=1e-14)  # (z1, z2) = (J thdot, m v)
 
 
-@pytest.mark.parametrize("start, goal, T, match", [
-    ({"q": [0, 0, 0], "qdot": [0, 1, 0]}, np.zeros(5), 1.0, "start: qdot"),      # sideways: not in D
-    (np.zeros(5), {"q": [0, 0, 0], "qdot": [0.0, 1.0, 0.0]}, 1.0, "goal: qdot"),
-    (np.zeros(5), np.zeros(5), 0.0, "T must be"),
-    (np.zeros(5), np.zeros(5), -1.0, "T must be"),
-    (np.zeros(5), np.zeros(5), float("nan"), "T must be"),
-    (np.zeros(5), np.zeros(5), True, "T must be"),
-    (np.zeros(4), np.zeros(5), 1.0, "start"),
-    (np.zeros(5), [0, 0, float("inf"), 0, 0], 1.0, "goal"),
-    ({"q": [0, 0, 0]}, np.zeros(5), 1.0, "exactly once"),
-    ({"q": [0, 0, 0], "y": [0, 0], "qdot": [0, 0, 0]}, np.zeros(5), 1.0, "exactly once"),
-    ({"q": [0, 0, 0], "v": [0, 0]}, np.zeros(5), 1.0, "unknown keys"),
-])
+@pytest.mark.parametrize(
+    "start, goal, T, match",
+    [
+        ({"q": [0, 0, 0], "qdot": [0, 1, 0]}, np.zeros(5), 1.0, "start: qdot"),  # sideways: not in D
+        (np.zeros(5), {"q": [0, 0, 0], "qdot": [0.0, 1.0, 0.0]}, 1.0, "goal: qdot"),
+        (np.zeros(5), np.zeros(5), 0.0, "T must be"),
+        (np.zeros(5), np.zeros(5), -1.0, "T must be"),
+        (np.zeros(5), np.zeros(5), float("nan"), "T must be"),
+        (np.zeros(5), np.zeros(5), True, "T must be"),
+        (np.zeros(4), np.zeros(5), 1.0, "start"),
+        (np.zeros(5), [0, 0, float("inf"), 0, 0], 1.0, "goal"),
+        ({"q": [0, 0, 0]}, np.zeros(5), 1.0, "exactly once"),
+        ({"q": [0, 0, 0], "y": [0, 0], "qdot": [0, 0, 0]}, np.zeros(5), 1.0, "exactly once"),
+        ({"q": [0, 0, 0], "v": [0, 0]}, np.zeros(5), 1.0, "unknown keys"),
+    ],
+)
 def test_bad_problems_are_refused(paper_ocp, start, goal, T, match):
     with pytest.raises(GeomechInputError, match=match):
         BoundaryValueProblem(paper_ocp, start, goal, T)
@@ -363,13 +391,21 @@ def test_qdot_not_in_D_is_a_constraint_error(paper_ocp):
         BoundaryValueProblem(paper_ocp, np.zeros(5), {"q": [0, 0, 0], "qdot": [0, 1, 0]}, 1.0)
 
 
-@pytest.mark.parametrize("kwargs, match", [
-    ({"h": 0.0}, "h must be"), ({"h": -0.1}, "h must be"), ({"segments": 0}, "segments must be"),
-    ({"segments": 2.0}, "segments must be"), ({"segments": 100}, "exceeds the 10 steps"),
-    ({"p0": [0, 0]}, "p0 must have shape"), ({"method": "leapfrog"}, "unknown integration method"),
-    ({"max_iter": 0}, "max_iter must be"), ({"tol": float("nan")}, "tol must be"),
-    ({"backend": "gpu"}, "backend must be one of"),
-])
+@pytest.mark.parametrize(
+    "kwargs, match",
+    [
+        ({"h": 0.0}, "h must be"),
+        ({"h": -0.1}, "h must be"),
+        ({"segments": 0}, "segments must be"),
+        ({"segments": 2.0}, "segments must be"),
+        ({"segments": 100}, "exceeds the 10 steps"),
+        ({"p0": [0, 0]}, "p0 must have shape"),
+        ({"method": "leapfrog"}, "unknown integration method"),
+        ({"max_iter": 0}, "max_iter must be"),
+        ({"tol": float("nan")}, "tol must be"),
+        ({"backend": "gpu"}, "backend must be one of"),
+    ],
+)
 def test_bad_options_are_refused(problems, kwargs, match):
     options = {"h": 0.1, **kwargs}
     with pytest.raises(GeomechInputError, match=match):
@@ -378,11 +414,14 @@ def test_bad_options_are_refused(problems, kwargs, match):
         shoot("not a problem")
 
 
-@pytest.mark.parametrize("goal, T, a, h", [
-    ([0.0, 1.0, math.pi, 0.0, 0.0], 4.0, 0.0, 0.05),   # the U-turn
-    ([0.0, 1.0, 0.0, 0.0, 0.0], 4.0, 0.0, 0.05),       # the park: mirror-image optima
-    ([0.0, 2.0, 0.0, 0.0, 0.0], 20.0, 0.3, 0.1),       # the offset sleigh parking: single shooting from 0 fails
-])
+@pytest.mark.parametrize(
+    "goal, T, a, h",
+    [
+        ([0.0, 1.0, math.pi, 0.0, 0.0], 4.0, 0.0, 0.05),  # the U-turn
+        ([0.0, 1.0, 0.0, 0.0, 0.0], 4.0, 0.0, 0.05),  # the park: mirror-image optima
+        ([0.0, 2.0, 0.0, 0.0, 0.0], 20.0, 0.3, 0.1),  # the offset sleigh parking: single shooting from 0 fails
+    ],
+)
 def test_costates_from_a_coarse_direct_solve(goal, T, a, h):
     """p0="direct": the multipliers of a coarse trapezoidal solve start shooting close enough to
     converge with no perturbation and no continuation."""
@@ -410,9 +449,12 @@ def _step_by_step(ocp, method, z0, steps, **options):
     return z, J
 
 
-FLOW_CASES = [(method, planar, inline, "newton") for method in ("midpoint", "projected-midpoint", "stormer-verlet", "rk4")
-              for planar in (False, True) for inline in (True, False)] + \
-    [("gauss2", True, True, "newton"), ("midpoint", False, True, "chord"), ("midpoint", True, False, "chord")]
+FLOW_CASES = [
+    (method, planar, inline, "newton")
+    for method in ("midpoint", "projected-midpoint", "stormer-verlet", "rk4")
+    for planar in (False, True)
+    for inline in (True, False)
+] + [("gauss2", True, True, "newton"), ("midpoint", False, True, "chord"), ("midpoint", True, False, "chord")]
 
 
 @pytest.mark.parametrize("method, planar, inline, newton", FLOW_CASES)
@@ -432,8 +474,12 @@ def test_the_compiled_flow_is_the_step_by_step_flow(method, planar, inline, newt
     steps = np.diff(time_grid(0.6, 0.05))
     Z, its, J, ratio = compiled.flow_compiled(ocp, z0, steps, method, newton=newton)
     assert compiled.kernel_view(ocp).inline == inline
-    kinds = {k for p, _ in compiled.method_source(ocp, method, newton, True).pieces for k in p
-             if k in ("sens", "step_jacobian")}
+    kinds = {
+        k
+        for p, _ in compiled.method_source(ocp, method, newton, True).pieces
+        for k in p
+        if k in ("sens", "step_jacobian")
+    }
     assert kinds and (inline or kinds == {"sens"})
     z, J_ref = _step_by_step(ocp, method, z0, steps)
     np.testing.assert_allclose(Z[-1], z, rtol=0, atol=1e-12)
@@ -454,8 +500,9 @@ def test_the_compiled_flow_redoes_the_steps_the_chord_cannot_converge(tmp_path, 
     z, J_ref = _step_by_step(ocp, "gauss2", z0, steps, max_iter=2)
     np.testing.assert_allclose(Z[-1], z, rtol=0, atol=1e-12)
     np.testing.assert_allclose(J, J_ref, rtol=0, atol=1e-12 * max(1.0, np.abs(J_ref).max()))
-    np.testing.assert_array_equal(its, gm.integrate(ocp, z0, 0.2, 0.02, "gauss2", max_iter=2,
-                                                    backend="python").newton_iterations)
+    np.testing.assert_array_equal(
+        its, gm.integrate(ocp, z0, 0.2, 0.02, "gauss2", max_iter=2, backend="python").newton_iterations
+    )
     far = z0.copy()
     far[5:] = [30.0, -40.0, 50.0, 20.0, 10.0]
     with pytest.raises(gm.NewtonConvergenceError, match="at step 0"):
@@ -469,8 +516,10 @@ def test_compiled_and_python_shooting_agree(problems, segments, tmp_path, monkey
     """backend="compiled" (the compiled flow, segments on threads) and backend="python" (the step
     Jacobians) solve the same discrete problem: the same costates, cost and trajectory."""
     monkeypatch.setenv("GEOMECH_CACHE", str(tmp_path))
-    runs = {backend: shoot(problems["u-turn"], h=0.1, segments=segments, backend=backend)
-            for backend in ("compiled", "python")}
+    runs = {
+        backend: shoot(problems["u-turn"], h=0.1, segments=segments, backend=backend)
+        for backend in ("compiled", "python")
+    }
     assert all(r.success for r in runs.values())
     np.testing.assert_allclose(runs["compiled"].p0, runs["python"].p0, rtol=0, atol=1e-9)
     assert abs(runs["compiled"].cost - runs["python"].cost) < 1e-10
@@ -546,8 +595,10 @@ def test_shooting_without_a_working_compiler(problems, tmp_path, monkeypatch):
         deadline = time.monotonic() + 120  # the background compile fails; the next flow says so
         while not result.success or state._failed is False:
             if time.monotonic() > deadline:
-                pytest.fail(f"the failed background compile was not noticed in 120 s (success {result.success}, "
-                            f"failed {state._failed!r})")
+                pytest.fail(
+                    f"the failed background compile was not noticed in 120 s (success {result.success}, "
+                    f"failed {state._failed!r})"
+                )
             time.sleep(0.05)
             result = shoot(bvp, h=0.1)
     assert result.success and state._failed is not False

@@ -29,13 +29,15 @@ H, SEGMENTS = 0.1, 4
 def turn():
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")  # the dropped dependent rolling rows
-        car = gm.NonholonomicSystem.from_urdf(gm.models.model_path("rc_car.urdf"),
-                                              [gm.RollingWheel(f) for f in WHEELS]
-                                              + [gm.AckermannSteering("steer_left", "steer_right")],
-                                              root_joint="planar")
+        car = gm.NonholonomicSystem.from_urdf(
+            gm.models.model_path("rc_car.urdf"),
+            [gm.RollingWheel(f) for f in WHEELS] + [gm.AckermannSteering("steer_left", "steer_right")],
+            root_joint="planar",
+        )
     goal = car.configuration_at_pose(0.5, 0.05, 0.2)
-    return gm.BoundaryValueProblem(gm.OptimalControlProblem(car), (car.neutral(), np.zeros(2)), (goal, np.zeros(2)),
-                                   T=2.0, free="all but the base")
+    return gm.BoundaryValueProblem(
+        gm.OptimalControlProblem(car), (car.neutral(), np.zeros(2)), (goal, np.zeros(2)), T=2.0, free="all but the base"
+    )
 
 
 @pytest.fixture(scope="module")
@@ -55,7 +57,7 @@ def test_the_seed_is_the_discrete_extremal(problem, direct):
     almost a root: |r| 1.5e-11 against 20 on the start-to-goal interpolation with the same p0."""
     W, note = segment_states(problem, direct)
     assert "carried from p0" in note
-    np.testing.assert_array_equal(W[0, -problem.N:], direct.p0)
+    np.testing.assert_array_equal(W[0, -problem.N :], direct.p0)
     seeded = np.abs(problem(problem.unknowns(direct.p0, W))[0]).max()
     interpolated = np.abs(problem(problem.unknowns(direct.p0))[0]).max()
     assert seeded < 1e-7 and interpolated > 1e-2, (seeded, interpolated)
@@ -65,8 +67,7 @@ def test_seeded_multiple_shooting_lands_on_the_direct_solution(turn, direct):
     """gm.solve(solver='shooting', segments=4) seeds the segments from its direct warm start and
     converges within a few iterations (without the seeding: not within 20); it agrees with the
     direct solution and with single shooting."""
-    shot = gm.solve(turn, h=H, solver="shooting", segments=SEGMENTS, max_iter=20, continuation=False,
-                    backend="python")
+    shot = gm.solve(turn, h=H, solver="shooting", segments=SEGMENTS, max_iter=20, continuation=False, backend="python")
     assert shot.success, shot.message
     assert "states and costates of the direct solution" in shot.message
     assert shot.segments == SEGMENTS and shot.iterations <= 5
@@ -92,7 +93,7 @@ def test_a_shooting_solution_seeds_with_its_costates(turn, direct, problem):
     # the costates are the columns after (q, y): nq = 14 > n = 8 here (circles as cos/sin, the
     # chart of N), so they are not z[:, N:]
     assert shot.costates.shape == (21, problem.N)
-    np.testing.assert_array_equal(shot.costates[nodes[1:]], W[1:, problem.ocp.nq + problem.ocp.k:])
+    np.testing.assert_array_equal(shot.costates[nodes[1:]], W[1:, problem.ocp.nq + problem.ocp.k :])
     again = gm.shoot(turn, h=H, segments=SEGMENTS, guess=shot, backend="python")
     # its states at the segment starts are the previous segments' ends (within the gaps, 1e-11)
     assert again.success and again.iterations <= 3, again.message
@@ -101,9 +102,9 @@ def test_a_shooting_solution_seeds_with_its_costates(turn, direct, problem):
     shifted.t = tr.t.copy()
     shifted.t[1:-1] += 0.3 * H  # no node at the segment starts
     W, _ = segment_states(problem, shifted)
-    x = problem.unknowns(W[0, -problem.N:], W)
+    x = problem.unknowns(W[0, -problem.N :], W)
     assert np.all(np.isfinite(x))
-    assert np.abs(problem.initial_states(x)[:, :problem.ocp.nq] - W[:, :problem.ocp.nq]).max() < 0.05
+    assert np.abs(problem.initial_states(x)[:, : problem.ocp.nq] - W[:, : problem.ocp.nq]).max() < 0.05
 
 
 def test_bad_guesses_are_named(turn, direct):

@@ -30,9 +30,12 @@ def hamel_ode(system, u_of_t):
     (``T`` embeds velocities into Pinocchio's coordinates), ``ydot = F + B u(t)``."""
     q = system.robot.q
     T = system.space.tangent_expr(q) if not system.space.vector_space else ca.SX.eye(system.nq)
-    f = ca.Function("f", [q, system.y, system.u],
-                    [ca.vertcat(T @ system.distribution.rho @ system.y, system.F + system.B @ system.u)])
-    return lambda t, x: np.array(f(x[:system.nq], x[system.nq:], u_of_t(t))).ravel()
+    f = ca.Function(
+        "f",
+        [q, system.y, system.u],
+        [ca.vertcat(T @ system.distribution.rho @ system.y, system.F + system.B @ system.u)],
+    )
+    return lambda t, x: np.array(f(x[: system.nq], x[system.nq :], u_of_t(t))).ravel()
 
 
 def final_error(system, a, b):
@@ -67,15 +70,20 @@ def test_agrees_with_solve_ivp_on_hamels_equations(car):
     order 2 to scipy's DOP853 on Hamel's ODE with the inputs continuous."""
     u_of_t = lambda t: np.array([250.0 * np.cos(0.7 * t), 3.0 * np.sin(1.3 * t)])  # noqa: E731 (steering < 22 deg)
     q0, T = car.configuration([0.0, 0.0, 0.2, 0.1]), 6.0
-    exact = solve_ivp(hamel_ode(car, u_of_t), (0.0, T), np.concatenate([q0, np.zeros(2)]), method="DOP853",
-                      rtol=1e-12, atol=1e-12)
+    exact = solve_ivp(
+        hamel_ode(car, u_of_t), (0.0, T), np.concatenate([q0, np.zeros(2)]), method="DOP853", rtol=1e-12, atol=1e-12
+    )
     assert exact.success
     errors = []
     for h in (0.2, 0.1, 0.05):
         t = gm.arguments.time_grid(T, h)
         run = gm.simulate(car, q0, None, T, h, u=np.array([u_of_t(ti + h / 2) for ti in t[:-1]]))
-        errors.append(max(np.abs(car.difference(exact.y[:car.nq, -1], run.q[-1])).max(),
-                          np.abs(exact.y[car.nq:, -1] - run.y[-1]).max()))
+        errors.append(
+            max(
+                np.abs(car.difference(exact.y[: car.nq, -1], run.q[-1])).max(),
+                np.abs(exact.y[car.nq :, -1] - run.y[-1]).max(),
+            )
+        )
     assert abs(testing.fit_order((0.2, 0.1, 0.05), errors) - 2.0) < 0.2
     assert errors[-1] < 2e-4
 
@@ -90,8 +98,9 @@ def test_energy_balances_the_work(car, cart):
     assert np.abs(run.energy_error()).max() < 1e-13
     q0 = car.configuration([0.0, 0.0, 0.0, 0.2])
     for method in ("midpoint", "rk4"):
-        balance = [np.abs(gm.simulate(car, q0, None, 4.0, h, method, u=INPUT).energy_error()).max()
-                   for h in (0.2, 0.1, 0.05)]
+        balance = [
+            np.abs(gm.simulate(car, q0, None, 4.0, h, method, u=INPUT).energy_error()).max() for h in (0.2, 0.1, 0.05)
+        ]
         assert abs(testing.fit_order((0.2, 0.1, 0.05), balance) - 2.0) < 0.2
     assert gm.simulate(car, q0, None, 4.0, 0.05, u=INPUT).energy()[-1] > 100  # the inputs did work
 
@@ -123,15 +132,18 @@ def test_inputs_beyond_the_limits_are_applied_and_named(car):
     assert run.u[0, 0] == 400.0 and run.metrics()["max_bound_violation"] == pytest.approx(100.0)
 
 
-@pytest.mark.parametrize("kwargs, error, match", [
-    ({"u": np.zeros((5, 2))}, GeomechInputError, "shape \\(steps, m\\) = \\(10, 2\\)"),
-    ({"u": [np.nan, 0.0]}, GeomechInputError, "non-finite"),
-    ({"u": "fast"}, GeomechInputError, "u must"),
-    ({"u": lambda t, q, v: [1.0]}, GeomechInputError, "at step 0"),
-    ({"method": "leapfrog"}, GeomechInputError, "unknown integration method"),
-    ({"v0": [1.0, 1.0, 0.0, 0.0]}, ConstraintError, "not in D"),
-    ({"h": -0.1}, GeomechInputError, "h must be a finite number > 0"),
-])
+@pytest.mark.parametrize(
+    "kwargs, error, match",
+    [
+        ({"u": np.zeros((5, 2))}, GeomechInputError, "shape \\(steps, m\\) = \\(10, 2\\)"),
+        ({"u": [np.nan, 0.0]}, GeomechInputError, "non-finite"),
+        ({"u": "fast"}, GeomechInputError, "u must"),
+        ({"u": lambda t, q, v: [1.0]}, GeomechInputError, "at step 0"),
+        ({"method": "leapfrog"}, GeomechInputError, "unknown integration method"),
+        ({"v0": [1.0, 1.0, 0.0, 0.0]}, ConstraintError, "not in D"),
+        ({"h": -0.1}, GeomechInputError, "h must be a finite number > 0"),
+    ],
+)
 def test_bad_input(car, kwargs, error, match):
     args = {"T": 1.0, "h": 0.1, **kwargs}
     with pytest.raises(error, match=match):
@@ -152,8 +164,11 @@ def test_on_a_configuration_manifold(tmp_path):
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")  # the dropped dependent rolling rows, the projection onto N
         rc = gm.NonholonomicSystem.from_urdf(
-            path, [gm.RollingWheel(f) for f in WHEELS] + [gm.AckermannSteering("steer_left", "steer_right")],
-            root_joint="planar", actuators=[gm.JointTorque("rear_left"), gm.JointTorque("rear_right")])
+            path,
+            [gm.RollingWheel(f) for f in WHEELS] + [gm.AckermannSteering("steer_left", "steer_right")],
+            root_joint="planar",
+            actuators=[gm.JointTorque("rear_left"), gm.JointTorque("rear_right")],
+        )
         coordinates = np.zeros(rc.nv)
         coordinates[5] = 0.3  # the left steering hinge; the right one follows on N
         q0 = rc.project_configuration(rc.configuration(coordinates), tol=1.0)

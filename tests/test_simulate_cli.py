@@ -16,7 +16,7 @@ from geomech.cli import main
 
 ROOT = Path(__file__).resolve().parent.parent
 CAR_TABLES = (ROOT / "examples" / "parallel_park_car.toml").read_text()  # the car of test_actuators.car()
-ACTUATORS = CAR_TABLES[CAR_TABLES.index("[[actuator]]"):]
+ACTUATORS = CAR_TABLES[CAR_TABLES.index("[[actuator]]") :]
 Q0 = [0.0, 0.0, 0.0, 0.1]  # x, y, heading, steer
 T, H, STEPS = 0.5, 0.05, 10
 
@@ -29,9 +29,25 @@ def system():
 def command(tmp_path, *extra, tables=CAR_TABLES):
     cons = tmp_path / "car.toml"
     cons.write_text(tables)
-    return ["simulate", "--model", str(gm.models.model_path("parallel_park_car.urdf")), "--constraints", str(cons),
-            "--root", "planar", "--q0", ",".join(map(repr, Q0)), "--T", repr(T), "--h", repr(H), "--no-replay",
-            "--out", str(tmp_path / "o"), *extra]
+    return [
+        "simulate",
+        "--model",
+        str(gm.models.model_path("parallel_park_car.urdf")),
+        "--constraints",
+        str(cons),
+        "--root",
+        "planar",
+        "--q0",
+        ",".join(map(repr, Q0)),
+        "--T",
+        repr(T),
+        "--h",
+        repr(H),
+        "--no-replay",
+        "--out",
+        str(tmp_path / "o"),
+        *extra,
+    ]
 
 
 def numbers(values):
@@ -74,7 +90,7 @@ def test_y0_is_the_velocity_in_the_basis(tmp_path, system):
     y0 = [0.3, -0.2]
     data, _, _ = run(tmp_path, "--y0", numbers(y0), "--u=-100,2", "--backend", "python")
     expected = gm.simulate(system, q0, system.basis(q0) @ y0, T, H, u=[-100.0, 2.0], backend="python")
-    np.testing.assert_allclose(data["z"][0, system.nq:], y0, rtol=0, atol=1e-14)
+    np.testing.assert_allclose(data["z"][0, system.nq :], y0, rtol=0, atol=1e-14)
     np.testing.assert_allclose(data["z"], expected.z, rtol=0, atol=1e-12)
 
 
@@ -113,22 +129,28 @@ def test_inputs_over_the_steps_from_a_csv_file(tmp_path, system):
 GOOD = "\n".join(["1,2"] * STEPS)
 
 
-@pytest.mark.parametrize("extra, files, fragment", [
-    (["--u", "200"], {}, "--u (rear_axle_force, steer_torque) must have 2 numbers, got 1"),
-    (["--u", "200,5", "--p0", "0,0,0,0,0,0,0"], {}, "--p0 is for the optimal control (PMP) equations"),
-    (["--u", "200,5", "--u-csv", "U"], {"U": GOOD}, "give the inputs once"),
-    (["--u-csv", "U"], {"U": "1,2\n3,4\n5,6\n"}, "U: 3 rows of inputs, the grid of --T, --h has 10 steps"),
-    (["--u-csv", "U"], {"U": GOOD + "\n1,2"}, "U: 11 rows of inputs, the grid of --T, --h has 10 steps"),
-    (["--u-csv", "U"], {"U": "# N, N m\n1,2\n1,x\n" + GOOD},
-     "U, line 3: expected 2 finite numbers (rear_axle_force, steer_torque), got ['1', 'x']"),
-    (["--u-csv", "U"], {"U": "u1,u2\n1,2\n1,2,3\n" + GOOD}, "U, line 3: expected 2 finite numbers"),
-    (["--u-csv", "U"], {"U": "1,2\n1\n" + GOOD}, "U, line 2: expected 2 finite numbers"),
-    (["--u-csv", "U"], {"U": "-1,x\n" + GOOD}, "U, line 1: expected 2 finite numbers"),
-    (["--u-csv", "U"], {"U": "u1,u2\n# N\nF,T\n" + GOOD}, "U, line 3: expected 2 finite numbers"),
-    (["--u-csv", "U"], {"U": "1,nan\n" + GOOD}, "U, line 1: expected 2 finite numbers"),
-    (["--u-csv", "missing.csv"], {}, "--u-csv: cannot read"),
-    (["--u", "1,2", "--backend", "gpu"], {}, "invalid choice: 'gpu'"),
-])
+@pytest.mark.parametrize(
+    "extra, files, fragment",
+    [
+        (["--u", "200"], {}, "--u (rear_axle_force, steer_torque) must have 2 numbers, got 1"),
+        (["--u", "200,5", "--p0", "0,0,0,0,0,0,0"], {}, "--p0 is for the optimal control (PMP) equations"),
+        (["--u", "200,5", "--u-csv", "U"], {"U": GOOD}, "give the inputs once"),
+        (["--u-csv", "U"], {"U": "1,2\n3,4\n5,6\n"}, "U: 3 rows of inputs, the grid of --T, --h has 10 steps"),
+        (["--u-csv", "U"], {"U": GOOD + "\n1,2"}, "U: 11 rows of inputs, the grid of --T, --h has 10 steps"),
+        (
+            ["--u-csv", "U"],
+            {"U": "# N, N m\n1,2\n1,x\n" + GOOD},
+            "U, line 3: expected 2 finite numbers (rear_axle_force, steer_torque), got ['1', 'x']",
+        ),
+        (["--u-csv", "U"], {"U": "u1,u2\n1,2\n1,2,3\n" + GOOD}, "U, line 3: expected 2 finite numbers"),
+        (["--u-csv", "U"], {"U": "1,2\n1\n" + GOOD}, "U, line 2: expected 2 finite numbers"),
+        (["--u-csv", "U"], {"U": "-1,x\n" + GOOD}, "U, line 1: expected 2 finite numbers"),
+        (["--u-csv", "U"], {"U": "u1,u2\n# N\nF,T\n" + GOOD}, "U, line 3: expected 2 finite numbers"),
+        (["--u-csv", "U"], {"U": "1,nan\n" + GOOD}, "U, line 1: expected 2 finite numbers"),
+        (["--u-csv", "missing.csv"], {}, "--u-csv: cannot read"),
+        (["--u", "1,2", "--backend", "gpu"], {}, "invalid choice: 'gpu'"),
+    ],
+)
 def test_bad_inputs_give_one_line(tmp_path, capsys, extra, files, fragment):
     for name, text in files.items():
         (tmp_path / name).write_text(text)
@@ -139,11 +161,16 @@ def test_bad_inputs_give_one_line(tmp_path, capsys, extra, files, fragment):
     assert not (tmp_path / "o").exists()
 
 
-@pytest.mark.parametrize("argv, fragment", [
-    (["--model", "sleigh", "--q0", "0,0,0", "--y0", "0,0", "--u", "1,1"], "the built-in model 'sleigh' has none"),
-    (["--model", "diff-drive", "--q0", "0,0,0,0,0", "--y0", "0,0", "--u-csv", "u.csv"],
-     "--u-csv needs actuators (inputs in N and N m), and the built-in model 'diff-drive' has none"),
-])
+@pytest.mark.parametrize(
+    "argv, fragment",
+    [
+        (["--model", "sleigh", "--q0", "0,0,0", "--y0", "0,0", "--u", "1,1"], "the built-in model 'sleigh' has none"),
+        (
+            ["--model", "diff-drive", "--q0", "0,0,0,0,0", "--y0", "0,0", "--u-csv", "u.csv"],
+            "--u-csv needs actuators (inputs in N and N m), and the built-in model 'diff-drive' has none",
+        ),
+    ],
+)
 def test_inputs_without_actuators_say_how_to_declare_them(tmp_path, capsys, argv, fragment):
     assert main(["simulate", *argv, "--out", str(tmp_path / "o")]) == 2
     err = capsys.readouterr().err.strip().splitlines()
@@ -157,8 +184,10 @@ def test_a_urdf_without_actuator_tables_is_refused_with_inputs(tmp_path, capsys)
 
 
 def test_bad_actuator_and_limit_tables_name_the_file(tmp_path, capsys):
-    for tables, fragment in [(CAR_TABLES.replace('joint = "steer"', 'joint = "stear"'), "no joint named 'stear'"),
-                             (CAR_TABLES + "limits = 'some'\n", "limits")]:
+    for tables, fragment in [
+        (CAR_TABLES.replace('joint = "steer"', 'joint = "stear"'), "no joint named 'stear'"),
+        (CAR_TABLES + "limits = 'some'\n", "limits"),
+    ]:
         assert main(command(tmp_path, "--y0", "0,0", "--u", "1,2", tables=tables)) == 2
         err = capsys.readouterr().err.strip().splitlines()
         assert len(err) == 1 and "--constraints" in err[0] and "car.toml: " in err[0] and fragment in err[0], err
@@ -169,7 +198,8 @@ def test_limits_in_the_constraints_file_change_the_bounds(tmp_path):
     so 5 N m exceeds it by 1; "none" drops every bound (the actuator's own limit removed)."""
     _, metrics, _ = run_tables(tmp_path, CAR_TABLES + "[limits]\nsteer_torque = 4\n")
     assert {v["bound"].split()[0]: v["amount"] for v in metrics["bound_violations"]} == {
-        "steer_torque": pytest.approx(1.0)}
+        "steer_torque": pytest.approx(1.0)
+    }
     _, metrics, _ = run_tables(tmp_path, 'limits = "none"\n' + CAR_TABLES.replace("limit = 300\n", ""))
     assert metrics["limits"] == "no limits" and metrics["max_bound_violation"] == 0
 

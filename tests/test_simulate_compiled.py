@@ -33,7 +33,9 @@ def rc_car():
         rc = gm.NonholonomicSystem.from_urdf(
             gm.models.model_path("rc_car.urdf"),
             [gm.RollingWheel(w) for w in WHEELS] + [gm.AckermannSteering("steer_left", "steer_right")],
-            root_joint="planar", actuators=[gm.JointTorque("rear_left"), gm.JointTorque("rear_right")])
+            root_joint="planar",
+            actuators=[gm.JointTorque("rear_left"), gm.JointTorque("rear_right")],
+        )
         coordinates = np.zeros(rc.nv)
         coordinates[5] = 0.3  # the left steering hinge; the right one follows on N
         q0 = rc.project_configuration(rc.configuration(coordinates), tol=1.0)
@@ -115,6 +117,7 @@ def test_a_controller_runs_one_compiled_step_at_a_time(systems):
         def u(t, q, v):
             calls[backend].append((t, q.copy()))
             return -0.05 * v[3:] + [0.1 * np.sin(t), 0.0]  # against the wheel speeds (N m per rad/s)
+
         return u
 
     expected = gm.simulate(system, q0, v0, T, h, u=brake("python"), backend="python")
@@ -130,8 +133,9 @@ def test_a_controller_runs_one_compiled_step_at_a_time(systems):
 def test_progress_and_an_uneven_last_step(systems):
     system, q0, v0, _, _, u = systems["sleigh"]
     calls = []
-    compiled_run = gm.simulate(system, q0, v0, 0.25, 0.1, "gauss2", u=u, backend="compiled",
-                               progress=lambda i, n: calls.append((i, n)))
+    compiled_run = gm.simulate(
+        system, q0, v0, 0.25, 0.1, "gauss2", u=u, backend="compiled", progress=lambda i, n: calls.append((i, n))
+    )
     np.testing.assert_allclose(compiled_run.t, [0, 0.1, 0.2, 0.25])
     assert calls[-1] == (3, 3)
     expected = gm.simulate(system, q0, v0, 0.25, 0.1, "gauss2", u=u, backend="python")
@@ -154,12 +158,16 @@ def test_newton_failure_is_reported_like_the_reference(systems):
     options = {"u": [300.0, 50.0], "max_iter": 1}
     with pytest.raises(gm.NewtonConvergenceError) as expected:
         gm.simulate(system, q0, None, 2.0, 0.5, backend="python", **options)
-    with pytest.raises(gm.NewtonConvergenceError, match=r"simulate \(midpoint\): .* at step 0 \(t = 0.*residual") \
-            as info:
+    with pytest.raises(
+        gm.NewtonConvergenceError, match=r"simulate \(midpoint\): .* at step 0 \(t = 0.*residual"
+    ) as info:
         gm.simulate(system, q0, None, 2.0, 0.5, backend="compiled", **options)
     assert str(info.value) == str(expected.value)
-    assert (info.value.step, info.value.time, info.value.residual) == \
-        (expected.value.step, expected.value.time, expected.value.residual)
+    assert (info.value.step, info.value.time, info.value.residual) == (
+        expected.value.step,
+        expected.value.time,
+        expected.value.residual,
+    )
 
 
 def test_the_backend_vocabulary(systems):
@@ -225,7 +233,9 @@ def test_without_a_working_compiler(tmp_path, monkeypatch):
                 with pytest.raises(compiled.CompilerUnavailable):
                     build.result()
 
-    with pytest.warns(gm.GeomechWarning, match="(?s)compiling forced midpoint for .* failed .* running the Python loop"):
+    with pytest.warns(
+        gm.GeomechWarning, match="(?s)compiling forced midpoint for .* failed .* running the Python loop"
+    ):
         auto = gm.simulate(system, q0, None, 1.0, 0.02, u=INPUT, progress=progress)
     expected = gm.simulate(system, q0, None, 1.0, 0.02, u=INPUT, backend="python")
     np.testing.assert_array_equal(auto.z, expected.z)
@@ -234,6 +244,7 @@ def test_without_a_working_compiler(tmp_path, monkeypatch):
 def test_the_library_key_follows_the_inputs(systems):
     """The forced library of a system is keyed by its kernels: the same system built again has the
     same key, other actuators another, and neither is the Hamiltonian library's."""
+
     def key(system, method="midpoint"):
         return compiled.method_source(forced_problem(system), ForcedMethod(method), "chord").key
 
@@ -259,7 +270,20 @@ def test_the_forced_c_compiles_without_warnings(tmp_path, monkeypatch, name, inl
     for unit, text, level in source.units:
         path = tmp_path / unit
         path.write_text(text)
-        proc = subprocess.run([*compiled.settings.compiler_command(cc), level, "-Werror", "-Wall", "-Wextra",
-                               "-fPIC", "-c", str(path), "-o", str(path.with_suffix(".o"))],
-                              capture_output=True, text=True)
+        proc = subprocess.run(
+            [
+                *compiled.settings.compiler_command(cc),
+                level,
+                "-Werror",
+                "-Wall",
+                "-Wextra",
+                "-fPIC",
+                "-c",
+                str(path),
+                "-o",
+                str(path.with_suffix(".o")),
+            ],
+            capture_output=True,
+            text=True,
+        )
         assert proc.returncode == 0 and not proc.stderr, proc.stderr[-3000:]

@@ -17,16 +17,23 @@ def bounded_cart(limit=1.0):
     closed = lambda q: ca.DM([[1, 0], [0, 0], [0, 1], [1 / R, -HALF_TRACK / R], [1 / R, HALF_TRACK / R]])  # noqa: E731
     return gm.NonholonomicSystem.from_urdf(
         gm.models.model_path("diff_drive.urdf"),
-        [gm.RollingWheel("left_wheel", radius=R), gm.RollingWheel("right_wheel", radius=R)], closed,
-        root_joint="planar", on_redundant="drop",
-        actuators=[gm.JointTorque("left_wheel_joint", limit=limit), gm.JointTorque("right_wheel_joint", limit=limit)])
+        [gm.RollingWheel("left_wheel", radius=R), gm.RollingWheel("right_wheel", radius=R)],
+        closed,
+        root_joint="planar",
+        on_redundant="drop",
+        actuators=[gm.JointTorque("left_wheel_joint", limit=limit), gm.JointTorque("right_wheel_joint", limit=limit)],
+    )
 
 
 def turn(system, T=2.0):
     ocp = gm.OptimalControlProblem(system)
-    return gm.BoundaryValueProblem(ocp, (system.neutral(), np.zeros(2)),
-                                   (system.configuration_at_pose(1.0, 0.5, 0.6), np.zeros(2)), T,
-                                   free="all but the base")
+    return gm.BoundaryValueProblem(
+        ocp,
+        (system.neutral(), np.zeros(2)),
+        (system.configuration_at_pose(1.0, 0.5, 0.6), np.zeros(2)),
+        T,
+        free="all but the base",
+    )
 
 
 @pytest.fixture(scope="module")
@@ -46,7 +53,7 @@ def test_direct_and_shooting_agree_on_a_bounded_problem(both):
     assert (direct.solver, shot.solver) == ("direct", "shooting")
     assert direct.max_bound_violation < 1e-7 and shot.max_bound_violation == 0.0
     assert direct.active_bounds == shot.active_bounds and len(direct.active_bounds) == 2
-    assert abs(direct.cost - shot.cost) / direct.cost < 0.1 * 0.1 ** 2
+    assert abs(direct.cost - shot.cost) / direct.cost < 0.1 * 0.1**2
     assert np.abs(direct.trajectory.q - shot.trajectory.q).max() < 1e-6
     t = np.linspace(0, bvp.T, 41)
     assert np.abs(direct.control(t) - shot.control(t)).max() < 0.2  # piecewise-constant against nodal inputs
@@ -62,8 +69,9 @@ def test_auto_says_which_solver_ran(both):
     assert auto.cost == pytest.approx(shot.cost, rel=1e-10)
     car = make_car()
     ocp = gm.OptimalControlProblem(car)
-    park = gm.BoundaryValueProblem(ocp, (car.configuration([0, 0, 0, 0]), np.zeros(2)),
-                                   (car.configuration([0, 2, 0, 0]), np.zeros(2)), 30.0)
+    park = gm.BoundaryValueProblem(
+        ocp, (car.configuration([0, 0, 0, 0]), np.zeros(2)), (car.configuration([0, 2, 0, 0]), np.zeros(2)), 30.0
+    )
     chosen = gm.solve(park, h=1.0)
     assert chosen.solver == "direct" and chosen.success
     assert "the state bounds" in chosen.message and "steer position" in chosen.message
@@ -72,8 +80,9 @@ def test_auto_says_which_solver_ran(both):
 def test_bad_input_is_refused_before_any_work():
     car = make_car()
     ocp = gm.OptimalControlProblem(car)
-    park = gm.BoundaryValueProblem(ocp, (car.configuration([0, 0, 0, 0]), np.zeros(2)),
-                                   (car.configuration([0, 2, 0, 0]), np.zeros(2)), 30.0)
+    park = gm.BoundaryValueProblem(
+        ocp, (car.configuration([0, 0, 0, 0]), np.zeros(2)), (car.configuration([0, 2, 0, 0]), np.zeros(2)), 30.0
+    )
     with pytest.raises(GeomechInputError, match="shooting cannot hold the state bounds"):
         gm.solve(park, h=1.0, solver="shooting")
     with pytest.raises(GeomechInputError, match="chart midpoint map"):
@@ -82,8 +91,9 @@ def test_bad_input_is_refused_before_any_work():
         gm.solve(park, h=1.0, solver="ipopt")
     with pytest.raises(GeomechInputError, match="options of shooting"):
         gm.solve(park, h=1.0, solver="direct", segments=2)
-    outside = gm.BoundaryValueProblem(ocp, (car.configuration([0, 0, 0, 0.9]), np.zeros(2)),
-                                      (car.configuration([0, 2, 0, 0]), np.zeros(2)), 30.0)
+    outside = gm.BoundaryValueProblem(
+        ocp, (car.configuration([0, 0, 0, 0.9]), np.zeros(2)), (car.configuration([0, 2, 0, 0]), np.zeros(2)), 30.0
+    )
     with pytest.raises(GeomechInputError, match="start: steer has position 0.9 rad"):
         gm.solve(outside, h=1.0)
 

@@ -1,6 +1,5 @@
 """Systems: the sleigh builder vs its URDF, distribution identities, Hamel equations, bad input."""
 
-
 import casadi as ca
 import numpy as np
 import pytest
@@ -35,8 +34,13 @@ def test_sleigh_builder_agrees_with_urdf(sleigh):
     m, J, a = 2.0, 0.5, 0.3
     s = gm.models.chaplygin_sleigh(m=m, J=J, a=a)
     th = 0.7
-    expected = np.array([[m, 0, -m * a * np.sin(th)], [0, m, m * a * np.cos(th)],
-                         [-m * a * np.sin(th), m * a * np.cos(th), J + m * a**2]])
+    expected = np.array(
+        [
+            [m, 0, -m * a * np.sin(th)],
+            [0, m, m * a * np.cos(th)],
+            [-m * a * np.sin(th), m * a * np.cos(th), J + m * a**2],
+        ]
+    )
     np.testing.assert_allclose(s.mass_matrix([0.3, -0.2, th]), expected, atol=1e-14)
 
 
@@ -44,8 +48,9 @@ def test_sleigh_constraint_and_paper_basis(sleigh_offset):
     th = 0.4
     np.testing.assert_allclose(sleigh_offset.constraint_matrix([0, 0, th]), [[np.sin(th), -np.cos(th), 0]], atol=1e-15)
     m, J = 2.0, 0.5
-    np.testing.assert_allclose(sleigh_offset.basis([0, 0, th]),
-                               [[0, np.cos(th) / m], [0, np.sin(th) / m], [1 / J, 0]], atol=1e-15)
+    np.testing.assert_allclose(
+        sleigh_offset.basis([0, 0, th]), [[0, np.cos(th) / m], [0, np.sin(th) / m], [1 / J, 0]], atol=1e-15
+    )
 
 
 def _check_all(system, seed=0, count=20):
@@ -112,19 +117,23 @@ def test_hamel_reproduces_the_classical_sleigh(sleigh_offset):
 def test_paper_sleigh_has_zero_drift(sleigh):
     rng = np.random.default_rng(3)
     for _ in range(5):
-        np.testing.assert_allclose(sleigh.hamel(sleigh.robot.random_configuration(rng), rng.standard_normal(2)),
-                                   0.0, atol=1e-14)
+        np.testing.assert_allclose(
+            sleigh.hamel(sleigh.robot.random_configuration(rng), rng.standard_normal(2)), 0.0, atol=1e-14
+        )
 
 
 def _chain_system():
     model = random_chain_model()
     robot = gm.RobotModel(model)
+
     # two generic nonholonomic one-forms written with casadi operations
     def A(q):
-        return ca.vertcat(ca.horzcat(ca.sin(q[3]), -ca.cos(q[3]), 0.3, 0, 0, 0, 0, 0),
-                          ca.horzcat(0, 0.2, ca.cos(q[5]), 1.0, 0, 0, ca.sin(q[0]), 0))
-    return gm.NonholonomicSystem(robot, [gm.LinearConstraint(A, "generic")], basis=None,
-                                 basis_reference=np.zeros(8))
+        return ca.vertcat(
+            ca.horzcat(ca.sin(q[3]), -ca.cos(q[3]), 0.3, 0, 0, 0, 0, 0),
+            ca.horzcat(0, 0.2, ca.cos(q[5]), 1.0, 0, 0, ca.sin(q[0]), 0),
+        )
+
+    return gm.NonholonomicSystem(robot, [gm.LinearConstraint(A, "generic")], basis=None, basis_reference=np.zeros(8))
 
 
 @pytest.mark.parametrize("name", ["sleigh_offset", "disk", "chain"])
@@ -147,14 +156,16 @@ def test_free_motion_conserves_energy_and_constraint(systems, name):
     q0, y0 = system.robot.random_configuration(rng), rng.standard_normal(system.k)
 
     def rhs(_, x):
-        q, y = x[:system.n], x[system.n:]
+        q, y = x[: system.n], x[system.n :]
         return np.concatenate([system.velocity(q, y), system.hamel(q, y)])
 
     sol = solve_ivp(rhs, (0, 10), np.concatenate([q0, y0]), method="DOP853", rtol=1e-13, atol=1e-13)
     assert sol.success
-    E = [system.energy(x[:system.n], x[system.n:]) for x in sol.y.T]
-    C = [np.abs(system.constraint_matrix(x[:system.n]) @ system.velocity(x[:system.n], x[system.n:])).max()
-         for x in sol.y.T]
+    E = [system.energy(x[: system.n], x[system.n :]) for x in sol.y.T]
+    C = [
+        np.abs(system.constraint_matrix(x[: system.n]) @ system.velocity(x[: system.n], x[system.n :])).max()
+        for x in sol.y.T
+    ]
     assert np.abs(np.array(E) - E[0]).max() < 1e-9
     assert max(C) < 1e-9
     if name == "disk":
@@ -163,13 +174,17 @@ def test_free_motion_conserves_energy_and_constraint(systems, name):
         phidot, psidot = y0
         x0, yc0, phi0, psi0 = q0
         R, phi = 0.4 * psidot / phidot, phi0 + phidot * sol.t[-1]
-        expected = [x0 + R * (np.sin(phi) - np.sin(phi0)), yc0 - R * (np.cos(phi) - np.cos(phi0)), phi,
-                    psi0 + psidot * sol.t[-1]]
-        np.testing.assert_allclose(sol.y[system.n:, -1], y0, atol=1e-9)
-        np.testing.assert_allclose(sol.y[:system.n, -1], expected, atol=1e-8)
+        expected = [
+            x0 + R * (np.sin(phi) - np.sin(phi0)),
+            yc0 - R * (np.cos(phi) - np.cos(phi0)),
+            phi,
+            psi0 + psidot * sol.t[-1],
+        ]
+        np.testing.assert_allclose(sol.y[system.n :, -1], y0, atol=1e-9)
+        np.testing.assert_allclose(sol.y[: system.n, -1], expected, atol=1e-8)
     else:
         # the motion is not trivial: the velocity changed along the way
-        assert np.abs(sol.y[system.n:, -1] - y0).max() > 1e-3
+        assert np.abs(sol.y[system.n :, -1] - y0).max() > 1e-3
 
 
 def test_redundant_rows_are_dropped_and_named(sleigh):
@@ -192,8 +207,13 @@ def test_bad_constraints_and_bases(sleigh):
     with pytest.raises(gm.BasisError, match="not in ker A"):
         gm.NonholonomicSystem(robot, knife, basis=lambda q: ca.SX.eye(3)[:, :2])
     with pytest.raises(gm.BasisError, match="rank"):
-        gm.NonholonomicSystem(robot, knife, basis=lambda q: ca.horzcat(
-            ca.vertcat(ca.cos(q[2]), ca.sin(q[2]), 0), ca.vertcat(ca.cos(q[2]), ca.sin(q[2]), 0)))
+        gm.NonholonomicSystem(
+            robot,
+            knife,
+            basis=lambda q: ca.horzcat(
+                ca.vertcat(ca.cos(q[2]), ca.sin(q[2]), 0), ca.vertcat(ca.cos(q[2]), ca.sin(q[2]), 0)
+            ),
+        )
     full = [gm.LinearConstraint(lambda q: ca.SX.eye(3), "all")]
     with pytest.raises(gm.ConstraintError, match="no admissible motion"):
         gm.NonholonomicSystem(robot, full)
@@ -211,8 +231,9 @@ def test_bad_constraints_and_bases(sleigh):
 
 
 def test_generic_linear_constraint_reproduces_the_knife_edge(sleigh):
-    generic = gm.NonholonomicSystem(sleigh.robot, [gm.LinearConstraint(
-        lambda q: ca.horzcat(ca.sin(q[2]), -ca.cos(q[2]), 0), "lateral")], basis=None)
+    generic = gm.NonholonomicSystem(
+        sleigh.robot, [gm.LinearConstraint(lambda q: ca.horzcat(ca.sin(q[2]), -ca.cos(q[2]), 0), "lateral")], basis=None
+    )
     for th in (0.1, -0.5, 1.0):
         np.testing.assert_allclose(generic.constraint_matrix([0, 0, th]), sleigh.constraint_matrix([0, 0, th]))
 
@@ -243,10 +264,12 @@ def _serial_chain(links, tmp_path):
     inertia = '<inertia ixx="0.02" iyy="0.02" izz="0.01" ixy="0" ixz="0" iyz="0"/>'
     parts = ['<robot name="chain"><link name="l0"/>']
     for i in range(1, links + 1):
-        parts.append(f'<link name="l{i}"><inertial><origin xyz="0.05 0 0.1"/><mass value="1"/>{inertia}</inertial></link>'
-                     f'<joint name="j{i}" type="revolute"><parent link="l{i - 1}"/><child link="l{i}"/>'
-                     f'<origin xyz="0 0 0.2" rpy="0 0.1 0"/><axis xyz="{["0 0 1", "0 1 0", "1 0 0"][i % 3]}"/>'
-                     '<limit lower="-3" upper="3" effort="1" velocity="1"/></joint>')
+        parts.append(
+            f'<link name="l{i}"><inertial><origin xyz="0.05 0 0.1"/><mass value="1"/>{inertia}</inertial></link>'
+            f'<joint name="j{i}" type="revolute"><parent link="l{i - 1}"/><child link="l{i}"/>'
+            f'<origin xyz="0 0 0.2" rpy="0 0.1 0"/><axis xyz="{["0 0 1", "0 1 0", "1 0 0"][i % 3]}"/>'
+            '<limit lower="-3" upper="3" effort="1" velocity="1"/></joint>'
+        )
     path = tmp_path / f"chain{links}.urdf"
     path.write_text("".join(parts) + "</robot>")
     return gm.NonholonomicSystem.from_urdf(path, [])
@@ -266,7 +289,8 @@ def test_hamel_drift_of_a_long_chain_stays_the_size_of_its_mass_matrix_and_one_f
         qs, ys = rng.uniform(-1, 1, system.nq), rng.standard_normal(system.k)
         ydot = system.hamel(qs, ys)
         assert np.abs(ydot - testing.hamel_from_rnea(system, qs, ys, np.zeros(system.m))).max() < 1e-9 * max(
-            1, np.abs(ydot).max())
+            1, np.abs(ydot).max()
+        )
 
 
 @pytest.mark.parametrize("name", ["sleigh_offset", "disk", "chain"])
@@ -312,7 +336,7 @@ def test_an_ill_scaled_mass_matrix_is_not_called_massless(tmp_path):
     start = text.index('<link name="left_wheel"')
     at = text.index('<mass value="1.0"/>', start)
     path = tmp_path / "heavy.urdf"
-    path.write_text(text[:at] + '<mass value="1e300"/>' + text[at + len('<mass value="1.0"/>'):])
+    path.write_text(text[:at] + '<mass value="1e300"/>' + text[at + len('<mass value="1.0"/>') :])
     wheels = [gm.RollingWheel("left_wheel"), gm.RollingWheel("right_wheel")]
     with pytest.raises(gm.GeomechInputError, match=r"numerically singular.*out of range.*left_wheel.*1e\+300 kg"):
         gm.NonholonomicSystem.from_urdf(path, wheels, root_joint="planar")
@@ -332,6 +356,7 @@ def test_memory_exhaustion_building_a_system_is_a_named_error(sleigh, monkeypatc
     with pytest.raises(gm.ModelTooLargeError, match=r"out of memory while building Hamel's equations.*lock="):
         gm.NonholonomicSystem(sleigh.robot, [gm.KnifeEdge("blade", axis="-y")])
     import geomech.distribution as distribution
+
     monkeypatch.setattr(distribution, "automatic_basis", exhausted)
     with pytest.raises(gm.ModelTooLargeError, match=r"out of memory while building the basis of D.*\(3 velocities\)"):
         gm.NonholonomicSystem(sleigh.robot, [gm.KnifeEdge("blade", axis="-y")])

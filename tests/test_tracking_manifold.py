@@ -33,7 +33,10 @@ def rc_car(urdf=None, name="rc_car"):
         return gm.NonholonomicSystem.from_urdf(
             urdf or gm.models.model_path("rc_car.urdf"),
             [gm.RollingWheel(f) for f in WHEELS] + [gm.AckermannSteering("steer_left", "steer_right")],
-            root_joint="planar", actuators=actuators, name=name)
+            root_joint="planar",
+            actuators=actuators,
+            name=name,
+        )
 
 
 def straight_velocity(car, radius=0.05):
@@ -109,7 +112,7 @@ def test_linearisation_in_the_chart_of_N_matches_finite_differences(car):
         return np.array(functions.retract(x, d)).ravel()
 
     X[1:] = [retract(x, rng.normal(0.0, 0.01, 10)) for x in X[1:]]
-    assert max(np.abs(car.configuration_residual(x[:car.nq])).max() for x in X) < 1e-14
+    assert max(np.abs(car.configuration_residual(x[: car.nq])).max() for x in X) < 1e-14
     A, B, b = linearize_along(functions, X, U, H)
 
     def step(k, d, du):
@@ -118,8 +121,9 @@ def test_linearisation_in_the_chart_of_N_matches_finite_differences(car):
 
     eps, zero = 1e-6, np.zeros(10)
     for k in range(len(U)):
-        A_fd = np.column_stack([(step(k, eps * e, 0 * U[k]) - step(k, -eps * e, 0 * U[k])) / (2 * eps)
-                                for e in np.eye(10)])
+        A_fd = np.column_stack(
+            [(step(k, eps * e, 0 * U[k]) - step(k, -eps * e, 0 * U[k])) / (2 * eps) for e in np.eye(10)]
+        )
         B_fd = np.column_stack([(step(k, zero, eps * e) - step(k, zero, -eps * e)) / (2 * eps) for e in np.eye(3)])
         np.testing.assert_allclose(A[k], A_fd, atol=1e-7 * max(1.0, np.abs(A_fd).max()))
         np.testing.assert_allclose(B[k], B_fd, atol=1e-7 * max(1.0, np.abs(B_fd).max()))
@@ -191,8 +195,7 @@ def test_perturbed_plant_tracks_the_maneuver_on_N(ocp, maneuver, mpc, controller
     law = gm.lqr(maneuver, ocp=ocp) if controller == "lqr" else mpc
     with warnings.catch_warnings():
         warnings.simplefilter("error", GeomechWarning)
-        report = closedloop.closed_loop(plant, law, q0, v0, T, noise=(1e-3, 1e-2),
-                                        seed=3)
+        report = closedloop.closed_loop(plant, law, q0, v0, T, noise=(1e-3, 1e-2), seed=3)
     assert report.final["position"] < 0.005 and report.final["heading"] < 0.01
     assert np.abs(report.trajectory.holonomic_residual()).max() < 1e-14
     assert report.bound_violation == 0.0, report.violations

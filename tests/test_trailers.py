@@ -18,8 +18,7 @@ SIZES = [0, 1, 3]
 
 @pytest.fixture(scope="module")
 def chains():
-    return {N: trailer_chain(N, trailer_mass=[1.0, 0.7, 1.3][:N], trailer_length=[1.0, 0.6, 1.4][:N])
-            for N in SIZES}
+    return {N: trailer_chain(N, trailer_mass=[1.0, 0.7, 1.3][:N], trailer_length=[1.0, 0.6, 1.4][:N]) for N in SIZES}
 
 
 @pytest.mark.parametrize("N", SIZES)
@@ -109,13 +108,15 @@ def test_free_motion_conserves_energy_and_constraints(chains):
     q0, y0 = system.robot.random_configuration(rng), rng.standard_normal(2)
 
     def rhs(_, x):
-        q, y = x[:system.n], x[system.n:]
+        q, y = x[: system.n], x[system.n :]
         return np.concatenate([system.velocity(q, y), system.hamel(q, y)])
 
     sol = solve_ivp(rhs, (0, 3), np.concatenate([q0, y0]), method="DOP853", rtol=1e-12, atol=1e-12)
-    E = [system.energy(x[:system.n], x[system.n:]) for x in sol.y.T]
-    C = [np.abs(system.constraint_matrix(x[:system.n]) @ system.velocity(x[:system.n], x[system.n:])).max()
-         for x in sol.y.T]
+    E = [system.energy(x[: system.n], x[system.n :]) for x in sol.y.T]
+    C = [
+        np.abs(system.constraint_matrix(x[: system.n]) @ system.velocity(x[: system.n], x[system.n :])).max()
+        for x in sol.y.T
+    ]
     assert np.abs(np.array(E) - E[0]).max() < 1e-9 and max(C) < 1e-9
 
 

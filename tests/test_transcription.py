@@ -14,14 +14,23 @@ from geomech.transcription import solve_direct
 def parking(system, T=30.0, sideways=2.0):
     """opty's maneuver: rest to rest, ``sideways`` metres to the left in ``T`` seconds."""
     ocp = gm.OptimalControlProblem(system)
-    return gm.BoundaryValueProblem(ocp, (system.configuration([0, 0, 0, 0]), np.zeros(2)),
-                                   (system.configuration([0, sideways, 0, 0]), np.zeros(2)), T)
+    return gm.BoundaryValueProblem(
+        ocp,
+        (system.configuration([0, 0, 0, 0]), np.zeros(2)),
+        (system.configuration([0, sideways, 0, 0]), np.zeros(2)),
+        T,
+    )
 
 
 def forward(system, pose=(1.0, 0.5, 0.6), T=2.0):
     ocp = gm.OptimalControlProblem(system)
-    return gm.BoundaryValueProblem(ocp, (system.neutral(), np.zeros(2)), (system.configuration_at_pose(*pose), np.zeros(2)),
-                                   T, free="all but the base")
+    return gm.BoundaryValueProblem(
+        ocp,
+        (system.neutral(), np.zeros(2)),
+        (system.configuration_at_pose(*pose), np.zeros(2)),
+        T,
+        free="all but the base",
+    )
 
 
 @pytest.fixture(scope="module")
@@ -99,8 +108,12 @@ def test_converges_to_hermite_simpson():
     start) on a fine grid."""
     free = make_car(actuators=[gm.FrameForce("rear_axle", "x"), gm.JointTorque("steer")], limits=None)
     ocp = gm.OptimalControlProblem(free)
-    bvp = gm.BoundaryValueProblem(ocp, (free.configuration([0, 0, 0, 0]), np.zeros(2)),
-                                  (free.configuration([6.0, 1.0, 0.3, 0.0]), np.zeros(2)), 10.0)
+    bvp = gm.BoundaryValueProblem(
+        ocp,
+        (free.configuration([0, 0, 0, 0]), np.zeros(2)),
+        (free.configuration([6.0, 1.0, 0.3, 0.0]), np.zeros(2)),
+        10.0,
+    )
     reference = solve_bvp_direct(bvp, intervals=200)
     assert reference.success
     hs = (1.0, 0.5, 0.25)
@@ -122,13 +135,18 @@ def test_unreachable_goal_names_the_active_bounds():
     assert "rear_axle_force input" in sol.message and sol.max_bound_violation < 1e-6
 
 
-@pytest.mark.parametrize("start, goal, match", [
-    ([0, 0, 0, 1.0], [0, 2, 0, 0], "start: steer has position 1 rad, outside its bounds"),
-    ([0, 0, 0, 0], [0, 2, 0, -0.9], "goal: steer has position -0.9 rad"),
-])
+@pytest.mark.parametrize(
+    "start, goal, match",
+    [
+        ([0, 0, 0, 1.0], [0, 2, 0, 0], "start: steer has position 1 rad, outside its bounds"),
+        ([0, 0, 0, 0], [0, 2, 0, -0.9], "goal: steer has position -0.9 rad"),
+    ],
+)
 def test_start_or_goal_outside_the_bounds(car, start, goal, match):
     ocp = gm.OptimalControlProblem(car)
-    bvp = gm.BoundaryValueProblem(ocp, (car.configuration(start), np.zeros(2)), (car.configuration(goal), np.zeros(2)), 30.0)
+    bvp = gm.BoundaryValueProblem(
+        ocp, (car.configuration(start), np.zeros(2)), (car.configuration(goal), np.zeros(2)), 30.0
+    )
     with pytest.raises(GeomechInputError, match=match):
         solve_direct(bvp, 1.0)
 
@@ -138,8 +156,12 @@ def test_multipliers_are_the_shooting_costates():
     started from them converges at once to them, on the same trajectory (the car: G_D varies)."""
     free = make_car(actuators=[gm.FrameForce("rear_axle", "x"), gm.JointTorque("steer")], limits=None)
     ocp = gm.OptimalControlProblem(free)
-    bvp = gm.BoundaryValueProblem(ocp, (free.configuration([0, 0, 0, 0]), np.zeros(2)),
-                                  (free.configuration([6.0, 1.0, 0.3, 0.0]), np.zeros(2)), 10.0)
+    bvp = gm.BoundaryValueProblem(
+        ocp,
+        (free.configuration([0, 0, 0, 0]), np.zeros(2)),
+        (free.configuration([6.0, 1.0, 0.3, 0.0]), np.zeros(2)),
+        10.0,
+    )
     direct = solve_direct(bvp, 0.5)
     p0 = direct.p0
     shot = gm.shoot(bvp, h=0.5, p0=p0, backend="python")

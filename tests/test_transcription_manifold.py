@@ -22,10 +22,11 @@ H = 0.1
 def car():
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")  # the dropped dependent rolling rows
-        return gm.NonholonomicSystem.from_urdf(gm.models.model_path("rc_car.urdf"),
-                                               [gm.RollingWheel(f) for f in WHEELS]
-                                               + [gm.AckermannSteering("steer_left", "steer_right")],
-                                               root_joint="planar")
+        return gm.NonholonomicSystem.from_urdf(
+            gm.models.model_path("rc_car.urdf"),
+            [gm.RollingWheel(f) for f in WHEELS] + [gm.AckermannSteering("steer_left", "steer_right")],
+            root_joint="planar",
+        )
 
 
 @pytest.fixture(scope="module")
@@ -33,8 +34,9 @@ def turn(car):
     """From rest to rest at the pose (0.5, 0.05, 0.2) in T = 2, the wheels and the steering free."""
     ocp = gm.OptimalControlProblem(car)
     goal = car.configuration_at_pose(0.5, 0.05, 0.2)
-    return gm.BoundaryValueProblem(ocp, (car.neutral(), np.zeros(2)), (goal, np.zeros(2)), T=2.0,
-                                   free="all but the base")
+    return gm.BoundaryValueProblem(
+        ocp, (car.neutral(), np.zeros(2)), (goal, np.zeros(2)), T=2.0, free="all but the base"
+    )
 
 
 @pytest.fixture(scope="module")
@@ -67,7 +69,7 @@ def test_the_replay_reproduces_the_nlp_states(car, turn, direct):
     NLP's own trajectory."""
     Q, Y, _, _ = next(iter(turn._transcriptions.values())).nodes(direct.extra["x"])
     assert direct.extra["nlp_states_deviation"] < 1e-11
-    run = gm.simulate(car, turn.start[:car.nq], None, turn.T, direct.h, u=direct.u, backend="python")
+    run = gm.simulate(car, turn.start[: car.nq], None, turn.T, direct.h, u=direct.u, backend="python")
     assert max(np.abs(run.q - Q).max(), np.abs(run.y - Y).max()) < 1e-11
 
 
@@ -109,9 +111,13 @@ def test_a_steered_start(car):
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")  # projected onto N
         q0 = car.project_configuration(car.configuration(coordinates), tol=1.0)
-    bvp = gm.BoundaryValueProblem(gm.OptimalControlProblem(car), (q0, np.zeros(2)),
-                                  (car.configuration_at_pose(0.5, 0.05, 0.2), np.zeros(2)), T=2.0,
-                                  free="all but the base")
+    bvp = gm.BoundaryValueProblem(
+        gm.OptimalControlProblem(car),
+        (q0, np.zeros(2)),
+        (car.configuration_at_pose(0.5, 0.05, 0.2), np.zeros(2)),
+        T=2.0,
+        free="all but the base",
+    )
     direct = solve_direct(bvp, H, backend="python")
     assert direct.success, direct.message
     assert np.abs(direct.trajectory.holonomic_residual()).max() < 1e-14
@@ -140,7 +146,7 @@ def test_a_failed_solve_whose_replay_breaks_is_reported(car, turn):
     x0 = problem.straight_guess()
     for name in ("w", "u"):
         offset, rows, cols = problem._slices[name]
-        x0[offset:offset + rows * cols] = 1e3
+        x0[offset : offset + rows * cols] = 1e3
     sol = solve_direct(turn, 0.25, guess=x0, ipopt_options={"max_iter": 0}, backend="python")
     assert not sol.success
     assert "the replay of the solved inputs failed at step" in sol.message

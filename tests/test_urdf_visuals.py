@@ -114,7 +114,10 @@ def test_package_roots_follow_pinocchio(tree, monkeypatch):
     monkeypatch.setenv("ROS_PACKAGE_PATH", f"{tree / 'ros'}:{tree / 'root'}")  # a missing folder is left out
     monkeypatch.setenv("AMENT_PREFIX_PATH", str(tree / "prefix"))
     assert uv.package_roots([tree / "urdf", tree / "root"]) == [
-        str(tree / "urdf"), str(tree / "root"), str(tree / "prefix" / "share")]
+        str(tree / "urdf"),
+        str(tree / "root"),
+        str(tree / "prefix" / "share"),
+    ]
 
 
 SECRET_URDF = """<?xml version="1.0"?>
@@ -147,13 +150,20 @@ def test_a_file_outside_the_packages_is_not_embedded(tree):
     (message,) = geomech_warnings(caught)
     assert "'package://pkg/../../secret/data.obj' leads outside package 'pkg': refused" in message
     assert "'../secret/data.stl' leads outside the URDF's folder" in message
-    meshes = [c["object"]["geometries"][0]["data"] for c in by_type(decode_commands(html), "set_object")
-              if c["object"]["geometries"][0]["type"] == "_meshfile_geometry"]
+    meshes = [
+        c["object"]["geometries"][0]["data"]
+        for c in by_type(decode_commands(html), "set_object")
+        if c["object"]["geometries"][0]["type"] == "_meshfile_geometry"
+    ]
     assert [m.data for m in meshes] == [(tree / "root" / "pkg" / "meshes" / "a.stl").read_bytes()]
     assert len(embedded(html, rp.MESHES_ELEMENT_ID)) == 1
     # the arm lost its only visual and has no collision: a frame marker stands in
     assert {g.name for g in robot.visual_model.geometryObjects} == {
-        "base_0", "arm_marker_x", "arm_marker_y", "arm_marker_z"}
+        "base_0",
+        "arm_marker_x",
+        "arm_marker_y",
+        "arm_marker_z",
+    }
 
 
 # --------------------------------------------------------------- what stands in for what
@@ -205,9 +215,18 @@ def test_links_without_a_usable_visual_get_stand_ins_and_one_warning(stand_ins):
         geometry = uv.visual_geometry(model, urdf)
     (message,) = geomech_warnings(caught)
     objects = {g.name: g for g in geometry.geometryObjects}
-    assert set(objects) == {"base_1", "wheel_collision_0", "caster_collision_0", "hinge_marker_x",
-                            "hinge_marker_y", "hinge_marker_z", "broken_marker_x", "broken_marker_y",
-                            "broken_marker_z", "good_0"}
+    assert set(objects) == {
+        "base_1",
+        "wheel_collision_0",
+        "caster_collision_0",
+        "hinge_marker_x",
+        "hinge_marker_y",
+        "hinge_marker_z",
+        "broken_marker_x",
+        "broken_marker_y",
+        "broken_marker_z",
+        "good_0",
+    }
     # the box keeps its index in the file (base_1) though the mesh before it is gone
     assert type(objects["base_1"].geometry).__name__ == "Box"
     np.testing.assert_allclose(objects["base_1"].placement.translation, [0, 0, 0.2])
@@ -220,8 +239,9 @@ def test_links_without_a_usable_visual_get_stand_ins_and_one_warning(stand_ins):
     # a marker: three boxes along the link's axes, on the hinge's joint
     x = objects["hinge_marker_x"]
     assert x.parentJoint == model.getJointId("hinge_joint")
-    np.testing.assert_allclose(2 * np.asarray(x.geometry.halfSide), [uv.MARKER_LENGTH, uv.MARKER_LENGTH / 12,
-                                                                     uv.MARKER_LENGTH / 12])
+    np.testing.assert_allclose(
+        2 * np.asarray(x.geometry.halfSide), [uv.MARKER_LENGTH, uv.MARKER_LENGTH / 12, uv.MARKER_LENGTH / 12]
+    )
     np.testing.assert_allclose(x.placement.translation, [uv.MARKER_LENGTH / 2, 0, 0])
     np.testing.assert_allclose(objects["good_0"].meshScale, [2, 2, 2])
     assert objects["good_0"].meshPath == str(urdf.parent / "good.stl")
@@ -277,9 +297,9 @@ def drive(model, T=2.0, samples=41):
     for j in range(1, model.njoints):
         a, kind = model.idx_qs[j], model.joints[j].shortname()
         if kind == "JointModelPlanar":
-            q[:, a:a + 4] = np.column_stack([np.sin(heading), 1 - np.cos(heading), np.cos(heading), np.sin(heading)])
+            q[:, a : a + 4] = np.column_stack([np.sin(heading), 1 - np.cos(heading), np.cos(heading), np.sin(heading)])
         elif model.nqs[j] == 2:  # continuous
-            q[:, a:a + 2] = np.column_stack([np.cos(3 * t), np.sin(3 * t)])
+            q[:, a : a + 2] = np.column_stack([np.cos(3 * t), np.sin(3 * t)])
         elif model.nqs[j] == 1:
             q[:, a] = 0.3 * np.sin(2 * t)
     return t, q
@@ -287,8 +307,11 @@ def drive(model, T=2.0, samples=41):
 
 def drawable_links(urdf):
     """Links that declare a visual or a collision."""
-    return [link.get("name") for link in ET.parse(urdf).getroot().findall("link")
-            if link.find("visual") is not None or link.find("collision") is not None]
+    return [
+        link.get("name")
+        for link in ET.parse(urdf).getroot().findall("link")
+        if link.find("visual") is not None or link.find("collision") is not None
+    ]
 
 
 def tiago_urdf_alone(tmp_path):
@@ -356,8 +379,9 @@ def test_the_racecar_draws_its_four_wheels_and_two_steering_hinges(tmp_path):
     assert {f"{side}_steering_hinge_marker_{a}" for side in ("left", "right") for a in "xyz"} <= names
     assert "camera_link_collision_0" in names and "laser_0" in names  # collision only; a box visual
     model = system.robot.model
-    hinge = system.robot.visual_model.geometryObjects[system.robot.visual_model.getGeometryId(
-        "left_front_wheel_collision_0")]
+    hinge = system.robot.visual_model.geometryObjects[
+        system.robot.visual_model.getGeometryId("left_front_wheel_collision_0")
+    ]
     assert model.names[model.parents[hinge.parentJoint]] == "left_steering_hinge_joint"
 
 
@@ -374,6 +398,8 @@ def test_screenshot_shows_husky_without_its_meshes(tmp_path):
     t, q = drive(system.robot.model)
     page = replay_html(system, types.SimpleNamespace(t=t, q=q), tmp_path / "husky.html")
     img = chromium_screenshot(page, tmp_path / "husky.png", 2000)
-    counts = {name: int(near(img, rgba, tol=30).sum()) for name, rgba in
-              (("base box", green), ("wheel cylinder", blue), ("bumper marker", red))}
+    counts = {
+        name: int(near(img, rgba, tol=30).sum())
+        for name, rgba in (("base box", green), ("wheel cylinder", blue), ("bumper marker", red))
+    }
     assert counts["base box"] > 500 and counts["wheel cylinder"] > 50 and counts["bumper marker"] > 5, counts

@@ -65,18 +65,56 @@ from .settings import (
 )
 from .source import MethodSource, method_source
 
-__all__ = ["integrate_compiled", "run_batch", "flow_compiled", "simulate_compiled", "note_python_flow", "compiler", "applies", "cache_dir",
-           "compile_estimate", "compiled_method", "method_source", "kernel_view", "kernel_functions",
-           "solve_block_triangular", "basis_condition", "basis_metric_function", "KernelView", "MethodSource", "CompiledC",
-           "CompilerUnavailable", "CHORD_STALL"]
+__all__ = [
+    "integrate_compiled",
+    "run_batch",
+    "flow_compiled",
+    "simulate_compiled",
+    "note_python_flow",
+    "compiler",
+    "applies",
+    "cache_dir",
+    "compile_estimate",
+    "compiled_method",
+    "method_source",
+    "kernel_view",
+    "kernel_functions",
+    "solve_block_triangular",
+    "basis_condition",
+    "basis_metric_function",
+    "KernelView",
+    "MethodSource",
+    "CompiledC",
+    "CompilerUnavailable",
+    "CHORD_STALL",
+]
 
 #: names whose assignment on the package is forwarded to their owner (see the docstring)
-_OWNERS = {**{name: settings for name in ("BACKENDS", "BYTES_PER_INSTRUCTION", "CFLAGS", "CHORD_ACCELERATE",
-                                          "CHORD_SLOW", "COMPILE_SECONDS", "ESCALATE_FRACTION", "FLOW_COMPILE_SHARE",
-                                          "FLOW_REUSE", "INLINE_LIMIT", "NEWTON_MODES", "O0_LIMIT", "O2_LIMIT",
-                                          "ROUGH_MARGIN", "SPLIT_LIMIT", "VIEWED")},
-           **{name: build for name in ("_ACTIVE", "_BUILDS", "_LOADED", "_SLOWDOWN", "_compile")},
-           "_DIGEST": codegen}
+_OWNERS = {
+    **{
+        name: settings
+        for name in (
+            "BACKENDS",
+            "BYTES_PER_INSTRUCTION",
+            "CFLAGS",
+            "CHORD_ACCELERATE",
+            "CHORD_SLOW",
+            "COMPILE_SECONDS",
+            "ESCALATE_FRACTION",
+            "FLOW_COMPILE_SHARE",
+            "FLOW_REUSE",
+            "INLINE_LIMIT",
+            "NEWTON_MODES",
+            "O0_LIMIT",
+            "O2_LIMIT",
+            "ROUGH_MARGIN",
+            "SPLIT_LIMIT",
+            "VIEWED",
+        )
+    },
+    **{name: build for name in ("_ACTIVE", "_BUILDS", "_LOADED", "_SLOWDOWN", "_compile")},
+    "_DIGEST": codegen,
+}
 
 
 class _Package(types.ModuleType):

@@ -158,22 +158,39 @@ def start_compile(units, cc: str, path: Path, background=False, flags=(), librar
             batches = [[[*command, level, *settings.CFLAGS, *flags, "-shared", name, "-o", "gm.so", *libraries, "-lm"]]]
         else:
             largest_first = sorted(units, key=lambda unit: -len(unit[1]))
-            batches = [[[*command, level, *settings.CFLAGS, *flags, "-c", name, "-o", name[:-2] + ".o"]
-                        for name, _, level in largest_first],
-                       [[*command, "-shared", *[name[:-2] + ".o" for name, _, _ in units], "-o", "gm.so", *libraries,
-                         "-lm"]]]
+            batches = [
+                [
+                    [*command, level, *settings.CFLAGS, *flags, "-c", name, "-o", name[:-2] + ".o"]
+                    for name, _, level in largest_first
+                ],
+                [[*command, "-shared", *[name[:-2] + ".o" for name, _, _ in units], "-o", "gm.so", *libraries, "-lm"]],
+            ]
         nice = shutil.which("nice") if background else None
         if nice:
             batches = [[[nice, "-n", "5", *c] for c in batch] for batch in batches]
         jobs = max(1, (os.cpu_count() or 1) - (1 if background else 0))
-        (tmp / "job.json").write_text(json.dumps({"batches": batches, "jobs": jobs, "foreground": not background,
-                                                  "library": str(path), "record": str(_record_path(path))}))
+        (tmp / "job.json").write_text(
+            json.dumps(
+                {
+                    "batches": batches,
+                    "jobs": jobs,
+                    "foreground": not background,
+                    "library": str(path),
+                    "record": str(_record_path(path)),
+                }
+            )
+        )
     except OSError as exc:
-        raise CompilerUnavailable(f"cannot write the cache directory {directory} ({exc}); set GEOMECH_CACHE "
-                                  "to a writable directory") from None
-    proc = subprocess.Popen([sys.executable, "-I", str(Path(__file__).with_name("worker.py")), str(tmp)],
-                            start_new_session=True, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
-                            stderr=subprocess.DEVNULL)
+        raise CompilerUnavailable(
+            f"cannot write the cache directory {directory} ({exc}); set GEOMECH_CACHE to a writable directory"
+        ) from None
+    proc = subprocess.Popen(
+        [sys.executable, "-I", str(Path(__file__).with_name("worker.py")), str(tmp)],
+        start_new_session=True,
+        stdin=subprocess.DEVNULL,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
     with _LOCK:
         _ACTIVE[proc] = (tmp, background, path)
     return proc, tmp
@@ -250,8 +267,9 @@ def _load_cached(path: Path, entry: str):
     except FileNotFoundError:
         return None
     except OSError as exc:
-        warnings.warn(f"cannot read the cached library {path} ({exc}); compiling it again", GeomechWarning,
-                      stacklevel=2)
+        warnings.warn(
+            f"cannot read the cached library {path} ({exc}); compiling it again", GeomechWarning, stacklevel=2
+        )
         return None
     try:
         recorded = _record_path(path).read_text().strip()
@@ -259,8 +277,11 @@ def _load_cached(path: Path, entry: str):
         recorded = None
     if recorded != hashlib.sha256(data).hexdigest():
         why = "has no sha256 record" if recorded is None else "does not match the sha256 recorded when it was built"
-        warnings.warn(f"the cached library {path} {why} (truncated or overwritten?); compiling it again",
-                      GeomechWarning, stacklevel=2)
+        warnings.warn(
+            f"the cached library {path} {why} (truncated or overwritten?); compiling it again",
+            GeomechWarning,
+            stacklevel=2,
+        )
         for damaged in (path, _record_path(path)):
             try:
                 damaged.unlink()
@@ -270,8 +291,9 @@ def _load_cached(path: Path, entry: str):
     try:
         return _dlopen(data, path, entry)
     except (OSError, AttributeError) as exc:
-        warnings.warn(f"cannot load the cached library {path} ({exc}); compiling it again", GeomechWarning,
-                      stacklevel=2)
+        warnings.warn(
+            f"cannot load the cached library {path} ({exc}); compiling it again", GeomechWarning, stacklevel=2
+        )
         return None
 
 
@@ -296,8 +318,19 @@ def _dlopen(data: bytes, path: Path, entry: str):
         library = ctypes.CDLL(str(path))
     fn = getattr(library, entry)
     fn.restype = ctypes.c_long
-    fn.argtypes = [ctypes.c_void_p, ctypes.c_long, ctypes.c_double, ctypes.c_double, ctypes.c_long,
-                   ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p]
+    fn.argtypes = [
+        ctypes.c_void_p,
+        ctypes.c_long,
+        ctypes.c_double,
+        ctypes.c_double,
+        ctypes.c_long,
+        ctypes.c_void_p,
+        ctypes.c_void_p,
+        ctypes.c_void_p,
+        ctypes.c_void_p,
+        ctypes.c_void_p,
+        ctypes.c_void_p,
+    ]
     return library, fn, fd
 
 
@@ -309,8 +342,11 @@ def _stop_compilers():
         active = list(_ACTIVE.items())
     for proc, (tmp, background, path) in active:
         if background:
-            log.info("a background compile goes on in process %d after this process exits; the next run finds it "
-                     "in %s", proc.pid, path)
+            log.info(
+                "a background compile goes on in process %d after this process exits; the next run finds it in %s",
+                proc.pid,
+                path,
+            )
         else:
             _stop(proc, tmp)
 
@@ -350,9 +386,19 @@ class CompiledC:
             assert self.jacobian and jac.flags.f_contiguous and jac.dtype == np.float64 and jac.shape == (self.N2,) * 2
         if self.nu:
             assert U is not None and U.flags.c_contiguous and U.dtype == np.float64 and U.shape == (hs.size, self.nu)
-        done = self._fn(hs.ctypes.data, hs.size, tol, NEWTON_FLOOR, max_iter, Z.ctypes.data,
-                        out_its.ctypes.data, info.ctypes.data, out_ratio.ctypes.data,
-                        None if jac is None else jac.ctypes.data, None if U is None else U.ctypes.data)
+        done = self._fn(
+            hs.ctypes.data,
+            hs.size,
+            tol,
+            NEWTON_FLOOR,
+            max_iter,
+            Z.ctypes.data,
+            out_its.ctypes.data,
+            info.ctypes.data,
+            out_ratio.ctypes.data,
+            None if jac is None else jac.ctypes.data,
+            None if U is None else U.ctypes.data,
+        )
         its[:done] = out_its[:done]
         ratio[:done] = out_ratio[:done]
         self._local.converged = info[0] == 0

@@ -100,8 +100,9 @@ def fill(text: str, **values) -> str:
     used = set(_PLACEHOLDER.findall(text))
     missing, unused = used - set(values), set(values) - used
     if missing or unused:
-        raise KeyError(f"C template placeholders without values {sorted(missing)}, values without placeholders "
-                       f"{sorted(unused)}")
+        raise KeyError(
+            f"C template placeholders without values {sorted(missing)}, values without placeholders {sorted(unused)}"
+        )
     return _PLACEHOLDER.sub(lambda m: str(values[m.group(1)]), text)
 
 
@@ -138,8 +139,11 @@ def casadi_code(functions) -> str:
     generator = ca.CodeGenerator("gm_kernels.c", {"with_header": False, "with_export": False})
     for f in functions:
         generator.add(f)
-    return ('#pragma GCC diagnostic push\n#pragma GCC diagnostic ignored "-Wunused-parameter"\n' + generator.dump()
-            + "#pragma GCC diagnostic pop\n")
+    return (
+        '#pragma GCC diagnostic push\n#pragma GCC diagnostic ignored "-Wunused-parameter"\n'
+        + generator.dump()
+        + "#pragma GCC diagnostic pop\n"
+    )
 
 
 def _driver(pieces, functions, nz, k, mode, jacobian=False, entry="gm_run", nu=0) -> str:
@@ -164,25 +168,58 @@ def _driver(pieces, functions, nz, k, mode, jacobian=False, entry="gm_run", nu=0
         if jacobian and implicit and "sens" in p:
             chain = fill(template("chain_implicit.c"), K=index, KNW=p["nw"], REUSE=flag[reuse])
         elif jacobian:
-            chain = fill(template("chain_explicit.c"), K=index,
-                         SENS_ARGS="w; arg[1] = za; arg[2] = &hk" if implicit else "za; arg[1] = &hk")
+            chain = fill(
+                template("chain_explicit.c"),
+                K=index,
+                SENS_ARGS="w; arg[1] = za; arg[2] = &hk" if implicit else "za; arg[1] = &hk",
+            )
         if implicit:
-            declarations.append(f"  double piv{index}[{p['nw']}], *lu{index} = {'(double*) malloc(sizeof(double) * ' + str(p['nw'] * p['nw']) + ')' if reuse else 'NULL'};\n"
-                                f"  int have{index} = 0;\n")
+            declarations.append(
+                f"  double piv{index}[{p['nw']}], *lu{index} = {'(double*) malloc(sizeof(double) * ' + str(p['nw'] * p['nw']) + ')' if reuse else 'NULL'};\n"
+                f"  int have{index} = 0;\n"
+            )
             frees.append(f"lu{index}")
-            kernels.append(fill(template("kernel_implicit.c"), K=index, KNW=p["nw"], FRAC=repr(float(fraction)),
-                                CHORD=flag[mode == "chord"], REUSE=flag[reuse], SLOW=repr(settings.CHORD_SLOW),
-                                ACCEL=repr(settings.CHORD_ACCELERATE), JAC=flag[jacobian], CHAIN=chain))
+            kernels.append(
+                fill(
+                    template("kernel_implicit.c"),
+                    K=index,
+                    KNW=p["nw"],
+                    FRAC=repr(float(fraction)),
+                    CHORD=flag[mode == "chord"],
+                    REUSE=flag[reuse],
+                    SLOW=repr(settings.CHORD_SLOW),
+                    ACCEL=repr(settings.CHORD_ACCELERATE),
+                    JAC=flag[jacobian],
+                    CHAIN=chain,
+                )
+            )
         else:
             kernels.append(fill(template("kernel_explicit.c"), K=index, FRAC=repr(float(fraction)), CHAIN=chain))
-    return fill(template("driver.c"), N2=nz, NU=nu, KD=k, STALL=repr(base.CHORD_STALL), NW=nw, NJ=nj,
-                ARG=max(sizes[:, 0].max(), 5), RES=max(sizes[:, 1].max(), 4), IW=sizes[:, 2].max(),
-                W=sizes[:, 3].max(), KERNELS="".join(kernels), JAC=flag[jacobian],
-                DECLARATIONS="".join(declarations), FREES="".join(f" free({name});" for name in frees), ENTRY=entry)
+    return fill(
+        template("driver.c"),
+        N2=nz,
+        NU=nu,
+        KD=k,
+        STALL=repr(base.CHORD_STALL),
+        NW=nw,
+        NJ=nj,
+        ARG=max(sizes[:, 0].max(), 5),
+        RES=max(sizes[:, 1].max(), 4),
+        IW=sizes[:, 2].max(),
+        W=sizes[:, 3].max(),
+        KERNELS="".join(kernels),
+        JAC=flag[jacobian],
+        DECLARATIONS="".join(declarations),
+        FREES="".join(f" free({name});" for name in frees),
+        ENTRY=entry,
+    )
 
 
-_FUNCTION = re.compile(r"^/\* (?P<name>[^:\n]*):[^\n]*\*/\nstatic int (?P<symbol>casadi_f\d+)\((?P<args>[^)]*)\) \{\n"
-                       r"(?P<body>.*?)^\}\n", re.M | re.S)
+_FUNCTION = re.compile(
+    r"^/\* (?P<name>[^:\n]*):[^\n]*\*/\nstatic int (?P<symbol>casadi_f\d+)\((?P<args>[^)]*)\) \{\n"
+    r"(?P<body>.*?)^\}\n",
+    re.M | re.S,
+)
 
 
 _DEFINITION = re.compile(r"^(?!static |#|/\*| |\t)([A-Za-z_][^;{]*\))\s*\{", re.M)
@@ -198,11 +235,13 @@ def _split(code: str, once_per_step: set):
     matches = [m for m in _FUNCTION.finditer(code)]
     if not matches:
         return None
-    preamble = code[:matches[0].start()]
+    preamble = code[: matches[0].start()]
     # the preamble's helpers and constants, static in each unit, are used by some units only
-    helpers = ('#pragma GCC diagnostic ignored "-Wunused-function"\n'
-               '#pragma GCC diagnostic ignored "-Wunused-const-variable"\n'
-               + _DEFINITION.sub(lambda m: "static " + m.group(0), preamble))
+    helpers = (
+        '#pragma GCC diagnostic ignored "-Wunused-function"\n'
+        '#pragma GCC diagnostic ignored "-Wunused-const-variable"\n'
+        + _DEFINITION.sub(lambda m: "static " + m.group(0), preamble)
+    )
     units, kept, last = [], [], 0
     for m in matches:
         if len(m.group(0)) <= settings.SPLIT_LIMIT or re.search(r"\bcasadi_f\d+\(", m.group("body")):
@@ -210,7 +249,7 @@ def _split(code: str, once_per_step: set):
         level = "-O0" if m.group("name") in once_per_step or len(m.group(0)) > settings.O0_LIMIT else "-O1"
         unit = f"gm_{m.group('symbol')}.c"
         units.append((unit, helpers + m.group(0).replace("static int ", "int ", 1), level))
-        kept.append(code[last:m.start()])
+        kept.append(code[last : m.start()])
         kept.append(f"int {m.group('symbol')}({m.group('args')});\n")
         last = m.end()
     if not units:
@@ -224,6 +263,7 @@ def _once_per_step(pieces) -> set:
     """Names of the functions that only the kernels' predictors call (evaluated once per step;
     the step Jacobians of a library for shooting are not among them: they are a large part of
     its step, and -O0 code runs 2.3x slower)."""
+
     def callees(f, seen):
         if f.name() in seen:
             return seen

@@ -51,8 +51,11 @@ class _FirstUse:
     def _fail(self, exc):
         self._failed = True
         source, instead = self.source, "using the Python step Jacobians" if self.jacobian else "running the Python loop"
-        warnings.warn(f"compiling {source.name} for {source.system} failed ({exc}); {instead} instead",
-                      GeomechWarning, stacklevel=6)
+        warnings.warn(
+            f"compiling {source.name} for {source.system} failed ({exc}); {instead} instead",
+            GeomechWarning,
+            stacklevel=6,
+        )
 
     def _loaded(self) -> bool:
         """Whether the question is settled: a method loaded, a failure, or a build running (then
@@ -102,9 +105,14 @@ class _FirstUse:
             return None
         if not compile_now and not self._explained:
             self._explained = True
-            log.debug("running %s for %s in Python: %d steps of %.2g s, compiling would take about %.1f s",
-                      source.name, source.system, remaining, step_seconds,
-                      source.rough if expected < settings.ROUGH_MARGIN * source.rough else source.estimate)
+            log.debug(
+                "running %s for %s in Python: %d steps of %.2g s, compiling would take about %.1f s",
+                source.name,
+                source.system,
+                remaining,
+                step_seconds,
+                source.rough if expected < settings.ROUGH_MARGIN * source.rough else source.estimate,
+            )
         return None
 
     def flow(self):
@@ -121,9 +129,14 @@ class _FirstUse:
                 self._build = source.start_build()
             elif not self._explained:
                 self._explained = True
-                log.debug("%s for %s: the Python step Jacobians until they have taken %.1f s (compiling would "
-                          "take about %.0f s)", source.name, source.system, settings.FLOW_COMPILE_SHARE * source.rough,
-                          source.rough)
+                log.debug(
+                    "%s for %s: the Python step Jacobians until they have taken %.1f s (compiling would "
+                    "take about %.0f s)",
+                    source.name,
+                    source.system,
+                    settings.FLOW_COMPILE_SHARE * source.rough,
+                    source.rough,
+                )
         except Exception as exc:  # noqa: BLE001 (no compiler, an unwritable cache, a library that does not load)
             self._fail(exc)
         return self._method

@@ -20,8 +20,9 @@ from .run import _newton_failure, applies, compiled_method
 from .settings import _LOCK, _state_size
 
 
-def flow_compiled(ocp, z0, hs, method="midpoint", *, tol=NEWTON_TOL, max_iter=NEWTON_MAX_ITER, block=True,
-                  check=True, newton="chord"):
+def flow_compiled(
+    ocp, z0, hs, method="midpoint", *, tol=NEWTON_TOL, max_iter=NEWTON_MAX_ITER, block=True, check=True, newton="chord"
+):
     """The discrete flow of ``method`` from ``z0`` ``(nz,)`` over the step sizes ``hs`` ``(n,)``
     with its Jacobian, by one call of generated C: ``(Z (n+1, nz), iterations (n,), dZ[n]/dz0
     (nz, nz), ratio (n,))``, ``ratio`` the driver's ``det(G_D) / trace(G_D)^k`` of ``Z[1:]``
@@ -81,8 +82,9 @@ def flow_compiled(ocp, z0, hs, method="midpoint", *, tol=NEWTON_TOL, max_iter=NE
         if not np.all(np.isfinite(Z[i + 1])) and library.last_converged:
             raise SolverError(f"{integrator.name}: non-finite state at step {i + 1}; try a smaller h")
         try:  # the reference redoes the step
-            Z[i + 1], D, its[i] = integrators.step_jacobian(integrator, ocp, Z[i], hs[i], tol, max_iter,
-                                                            iterations=True)
+            Z[i + 1], D, its[i] = integrators.step_jacobian(
+                integrator, ocp, Z[i], hs[i], tol, max_iter, iterations=True
+            )
         except NewtonFailure as failure:
             raise _newton_failure(integrator, i, float(np.sum(hs[:i])), hs[i], failure) from None
         except np.linalg.LinAlgError:

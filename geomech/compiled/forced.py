@@ -28,12 +28,17 @@ def forced_newton_failure(label, i, t, h, failure) -> NewtonConvergenceError:
     Newton iteration failed; ``label`` is ``"simulate (<method>)"``."""
     return NewtonConvergenceError(
         f"{label}: Newton did not converge at step {i} (t = {t:.6g}, h = {h:.3g}): residual "
-        f"{failure.residual:.3e} after {failure.iterations} iterations; try a smaller h", step=i, time=t,
-        residual=failure.residual, iterations=failure.iterations)
+        f"{failure.residual:.3e} after {failure.iterations} iterations; try a smaller h",
+        step=i,
+        time=t,
+        residual=failure.residual,
+        iterations=failure.iterations,
+    )
 
 
-def simulate_compiled(system, method, t, x0, U, controller=None, *, tol, max_iter, progress=None, backend="compiled",
-                      label=None):
+def simulate_compiled(
+    system, method, t, x0, U, controller=None, *, tol, max_iter, progress=None, backend="compiled", label=None
+):
     """The forced run of ``method`` on ``system`` over the grid ``t`` ``(M+1,)`` from
     ``x0 = (q, y)`` ``(nq + k,)`` (all checked by the caller): ``(X (M+1, nq + k), iterations
     (M,))``. ``U`` ``(M, m)`` the inputs, C-contiguous; with ``controller(i, X)`` (which fills
@@ -52,7 +57,19 @@ def simulate_compiled(system, method, t, x0, U, controller=None, *, tol, max_ite
             raise forced_newton_failure(label, i, float(t[i]), hi, failure) from None
         return x1, its, 0.0
 
-    runner = _Run(problem, forced, t, tol, int(max_iter), "auto", backend, progress, inputs=U,
-                  controller=controller, reference=reference, label=label)
+    runner = _Run(
+        problem,
+        forced,
+        t,
+        tol,
+        int(max_iter),
+        "auto",
+        backend,
+        progress,
+        inputs=U,
+        controller=controller,
+        reference=reference,
+        label=label,
+    )
     X, iterations, _ = runner.run(np.asarray(x0, dtype=float))
     return X, iterations

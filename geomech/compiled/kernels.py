@@ -50,7 +50,7 @@ def solve_block_triangular(A: ca.SX, b: ca.SX) -> ca.SX:
     form of ``A``'s sparsity, each diagonal block by casadi's symbolic solve."""
     n = A.shape[0]
     nb, rowperm, colperm, rowblock, colblock, _, _ = A.sparsity().btf()
-    blocks = [(rowperm[rowblock[i]:rowblock[i + 1]], colperm[colblock[i]:colblock[i + 1]]) for i in range(nb)]
+    blocks = [(rowperm[rowblock[i] : rowblock[i + 1]], colperm[colblock[i] : colblock[i + 1]]) for i in range(nb)]
     if any(len(r) != len(c) for r, c in blocks):
         return ca.solve(A, b)
     for order in (blocks, blocks[::-1]):  # block lower or block upper triangular
@@ -96,13 +96,22 @@ class KernelView:
             raise AttributeError(name)
         for gradient_name, field_name in settings.VIEWED:  # built on first use (a CSE of a large gradient takes time)
             gradient, field = getattr(self._ocp, gradient_name, None), getattr(self._ocp, field_name, None)
-            if name in (gradient_name, field_name) and isinstance(gradient, ca.Function) and \
-                    isinstance(field, ca.Function):
+            if (
+                name in (gradient_name, field_name)
+                and isinstance(gradient, ca.Function)
+                and isinstance(field, ca.Function)
+            ):
                 with _LOCK:
                     if name not in self.__dict__:
                         args = [ca.SX.sym(gradient.name_in(i), gradient.sparsity_in(i)) for i in range(gradient.n_in())]
-                        dH = ca.Function(f"gm_{gradient.name()}", args, gradient.call(args), gradient.name_in(),
-                                         gradient.name_out(), {"cse": True})
+                        dH = ca.Function(
+                            f"gm_{gradient.name()}",
+                            args,
+                            gradient.call(args),
+                            gradient.name_in(),
+                            gradient.name_out(),
+                            {"cse": True},
+                        )
                         self.__dict__[gradient_name] = dH
                         self.__dict__[field_name] = self._vector_field(field, gradient, dH)
                     return self.__dict__[name]
@@ -161,8 +170,9 @@ def _as_sx(f: ca.Function) -> ca.Function:
     return ca.Function(f.name(), args, f.call(args), {"cse": True})
 
 
-def kernel_functions(kernel, index: int, N2: int, mode: str, inline: bool = True, symbol=ca.MX,
-                     jacobian: bool = False) -> dict:
+def kernel_functions(
+    kernel, index: int, N2: int, mode: str, inline: bool = True, symbol=ca.MX, jacobian: bool = False
+) -> dict:
     """The casadi functions of one kernel (module docstring): ``guess(z0, h) -> (w_0, J)``,
     ``residual(w, z0, h) -> r``, ``correct(w, r, J, z0, h) -> w - M^{-1} r`` and
     ``output(w, z0, h) -> z1``; explicit kernels (``nw = 0``) have only ``output(z0, h) -> z1``.
@@ -194,8 +204,9 @@ def kernel_functions(kernel, index: int, N2: int, mode: str, inline: bool = True
             jn = symbol.sym("J", J0.nnz())
             data = ca.Function(f"{name}_J0", [ws, zs], [ca.vertcat(*J0.nonzeros())], {"cse": True})(w_guess, z)
             js, rs = ca.SX.sym("J", J0.nnz()), ca.SX.sym("r", nw)
-            solve = ca.Function(f"{name}_solve", [js, rs], [solve_block_triangular(ca.SX(J0.sparsity(), js), rs)],
-                                {"cse": True})
+            solve = ca.Function(
+                f"{name}_solve", [js, rs], [solve_block_triangular(ca.SX(J0.sparsity(), js), rs)], {"cse": True}
+            )
             dw = solve(jn, rw)
     else:
         # a large kernel's library for shooting: coloured one-direction derivatives (as its sens)
@@ -222,7 +233,7 @@ def kernel_functions(kernel, index: int, N2: int, mode: str, inline: bool = True
         if inline:  # dz1/dz0 itself, the solve written along dr/dw's sparsity, where it is cheaper
             step = _step_jacobian(sens, f"{name}_sens")
             used = sum(1 for j in range(N2) if blocks[1][:, j].nnz())
-            chain = nw ** 3 / 3 + used * nw ** 2 + used * nw * N2  # gm_chain's multiply-adds
+            chain = nw**3 / 3 + used * nw**2 + used * nw * N2  # gm_chain's multiply-adds
             if step.n_instructions() < sens.n_instructions() + chain:
                 del pieces["sens"]
                 pieces["step_jacobian"] = step
@@ -240,8 +251,9 @@ def _step_jacobian(sens: ca.Function, name: str) -> ca.Function:
     (6182 against 1730 + ~3000), where the elimination is kept."""
     args = [ca.SX.sym(sens.name_in(i), sens.sparsity_in(i)) for i in range(sens.n_in())]
     A, B, C, E = (ca.sparsify(v) for v in sens.call(args))
-    columns = [ca.SX(A.shape[0], 1) if B[:, j].nnz() == 0 else solve_block_triangular(A, B[:, j])
-               for j in range(B.shape[1])]
+    columns = [
+        ca.SX(A.shape[0], 1) if B[:, j].nnz() == 0 else solve_block_triangular(A, B[:, j]) for j in range(B.shape[1])
+    ]
     return ca.Function(name, args, [ca.densify(E - C @ ca.horzcat(*columns))], {"cse": True})
 
 
@@ -255,7 +267,7 @@ def basis_metric_function(ocp) -> ca.Function:
         if "basis_g" not in cache:
             d = ocp.system.distribution
             z = ca.SX.sym("z", _state_size(ocp))
-            G = ca.Function("G_D", [ocp.system.robot.q], [d.G_D])(z[:_configuration_size(ocp)])
+            G = ca.Function("G_D", [ocp.system.robot.q], [d.G_D])(z[: _configuration_size(ocp)])
             cache["basis_g"] = ca.Function("basis_g", [z], [ca.densify(ca.vec(G))], {"cse": True})
         return cache["basis_g"]
 

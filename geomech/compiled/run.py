@@ -42,8 +42,19 @@ def applies(ocp, method) -> bool:
     return getattr(ocp, "symbol", None) is ca.SX
 
 
-def integrate_compiled(ocp, z0, T, h, method="midpoint", *, tol=NEWTON_TOL, max_iter=NEWTON_MAX_ITER,
-                       progress=None, newton="auto", backend="compiled") -> Trajectory:
+def integrate_compiled(
+    ocp,
+    z0,
+    T,
+    h,
+    method="midpoint",
+    *,
+    tol=NEWTON_TOL,
+    max_iter=NEWTON_MAX_ITER,
+    progress=None,
+    newton="auto",
+    backend="compiled",
+) -> Trajectory:
     """:func:`geomech.integrate` by the compiled path: same arguments, same :class:`Trajectory`,
     same errors (see the module docstring).
 
@@ -60,8 +71,15 @@ def integrate_compiled(ocp, z0, T, h, method="midpoint", *, tol=NEWTON_TOL, max_
     start = time.perf_counter()
     runner = _Run(ocp, integrator, t, tol, int(max_iter), newton, backend, progress)
     Z, iterations, contraction = runner.run(z)
-    return Trajectory(ocp, t, Z, integrator.name, iterations, time.perf_counter() - start,
-                      suspect_steps=suspect_steps(integrator.name, t, contraction))
+    return Trajectory(
+        ocp,
+        t,
+        Z,
+        integrator.name,
+        iterations,
+        time.perf_counter() - start,
+        suspect_steps=suspect_steps(integrator.name, t, contraction),
+    )
 
 
 def run_batch(ocp, integrator, t, starts, tol, max_iter, newton, backend, threads) -> list:
@@ -91,8 +109,10 @@ def _backend(value, where) -> str:
     """The backend of the compiled runner (:data:`BACKENDS`), by :func:`geomech.arguments.backend`."""
     name = arguments.backend(value, where, stacklevel=3)
     if name not in settings.BACKENDS:
-        raise GeomechInputError(f"{where} runs the compiled path (backend 'auto' or 'compiled'); for the Python "
-                                "reference loop use geomech.integrate(..., backend='python')")
+        raise GeomechInputError(
+            f"{where} runs the compiled path (backend 'auto' or 'compiled'); for the Python "
+            "reference loop use geomech.integrate(..., backend='python')"
+        )
     return name
 
 
@@ -109,7 +129,8 @@ def _check_method(ocp, method, newton):
     if not applies(ocp, integrator):
         raise GeomechInputError(
             "the compiled path needs a Hamiltonian written in casadi SX (a cost quadratic in u); "
-            "this problem's is MX: use geomech.integrate(..., backend='python')")
+            "this problem's is MX: use geomech.integrate(..., backend='python')"
+        )
     if newton not in settings.NEWTON_MODES:
         raise GeomechInputError(f"newton must be one of {settings.NEWTON_MODES}, got {newton!r}")
     return integrator
@@ -125,8 +146,21 @@ class _Run:
     ``reference(z, i) -> (z1, iterations, contraction)`` step and the ``label`` their errors
     start with."""
 
-    def __init__(self, ocp, integrator, t, tol, max_iter, newton, backend, progress, inputs=None, controller=None,
-                 reference=None, label=None):
+    def __init__(
+        self,
+        ocp,
+        integrator,
+        t,
+        tol,
+        max_iter,
+        newton,
+        backend,
+        progress,
+        inputs=None,
+        controller=None,
+        reference=None,
+        label=None,
+    ):
         self.ocp, self.integrator, self.t = ocp, integrator, t
         self.tol, self.max_iter, self.progress = tol, max_iter, progress
         self.mode = "chord" if newton in ("auto", "chord") else "newton"
@@ -179,8 +213,15 @@ class _Run:
                     self.progress(i, steps)
                 continue
             n = 1 if self.controller is not None else min(chunk - i % chunk, steps - i)
-            done = method.run(Z[i:i + n + 1], self.hs[i:i + n], self.tol, self.max_iter, iterations[i:i + n],
-                              ratio[i:i + n], U=None if U is None else U[i:i + n])
+            done = method.run(
+                Z[i : i + n + 1],
+                self.hs[i : i + n],
+                self.tol,
+                self.max_iter,
+                iterations[i : i + n],
+                ratio[i : i + n],
+                U=None if U is None else U[i : i + n],
+            )
             i += done
             if done < n:  # step i did not converge, or its state is not finite: redo it by the reference
                 if not np.all(np.isfinite(Z[i + 1])) and method.last_converged:
@@ -198,7 +239,7 @@ class _Run:
         # the reference's check that the basis does not degenerate along the trajectory: exact
         # (an SVD per state) unless the cheap bound 1 / cond(G_D) >= det(G_D) / trace(G_D)^k clears every state
         if not np.all(ratio > 1.0 / DEGENERACY_CONDITION):
-            self.ocp.system.distribution.check_along(Z[:, :_configuration_size(self.ocp)], self.t)
+            self.ocp.system.distribution.check_along(Z[:, : _configuration_size(self.ocp)], self.t)
         return Z, iterations, contraction
 
     def _reference_step(self, z, i):
@@ -217,7 +258,12 @@ def _newton_failure(integrator, i, t, h, failure) -> NewtonConvergenceError:
     return NewtonConvergenceError(
         f"{integrator.name}: Newton did not converge at step {i} (t = {t:.6g}, h = {h:.3g}): "
         f"residual {failure.residual:.3e} after {failure.iterations} iterations; try a smaller h "
-        "or a larger max_iter", step=i, time=t, residual=failure.residual, iterations=failure.iterations)
+        "or a larger max_iter",
+        step=i,
+        time=t,
+        residual=failure.residual,
+        iterations=failure.iterations,
+    )
 
 
 def compiled_method(ocp, integrator, mode="chord", *, jacobian=False) -> "CompiledC":

@@ -40,8 +40,14 @@ from .settings import _LOCK, _state_size, _system_name, cache_dir, compiler, log
 
 #: what gcc and clang print when they run out of memory (gcc's cc1 under a memory limit, clang's
 #: LLVM, either driver when the kernel's OOM killer stopped the compiler)
-COMPILER_OUT_OF_MEMORY = ("out of memory allocating", "virtual memory exhausted", "Cannot allocate memory",
-                          "Killed signal terminated program", "LLVM ERROR: out of memory", "std::bad_alloc")
+COMPILER_OUT_OF_MEMORY = (
+    "out of memory allocating",
+    "virtual memory exhausted",
+    "Cannot allocate memory",
+    "Killed signal terminated program",
+    "LLVM ERROR: out of memory",
+    "std::bad_alloc",
+)
 
 
 def method_source(ocp, integrator, mode="chord", jacobian=False) -> "MethodSource":
@@ -78,16 +84,34 @@ class MethodSource:
         kernels = integrator.kernels(ocp)
         self.cc = compiler()
         digest = hashlib.sha256()
-        parts = [ca.__version__, self.cc,
-                 repr((settings.CFLAGS, settings.O2_LIMIT, settings.O0_LIMIT, settings.SPLIT_LIMIT,
-                       settings.INLINE_LIMIT, base.CHORD_STALL, settings.CHORD_SLOW, settings.CHORD_ACCELERATE,
-                       settings.FLOW_REUSE)),
-                 _source_digest(), repr(integrator.cache_key()), mode, str((self.nz, self.nu)), _basis_digest(ocp),
-                 "jacobian" if jacobian else ""]
+        parts = [
+            ca.__version__,
+            self.cc,
+            repr(
+                (
+                    settings.CFLAGS,
+                    settings.O2_LIMIT,
+                    settings.O0_LIMIT,
+                    settings.SPLIT_LIMIT,
+                    settings.INLINE_LIMIT,
+                    base.CHORD_STALL,
+                    settings.CHORD_SLOW,
+                    settings.CHORD_ACCELERATE,
+                    settings.FLOW_REUSE,
+                )
+            ),
+            _source_digest(),
+            repr(integrator.cache_key()),
+            mode,
+            str((self.nz, self.nu)),
+            _basis_digest(ocp),
+            "jacobian" if jacobian else "",
+        ]
         with self._memory("serializing the kernels (the cache key)"):
             for kernel, fraction in kernels:
-                parts += [repr((kernel.nw, float(fraction)))] + [_function_digest(ocp, f) for f in (
-                    kernel.guess, kernel.residual, kernel.output)]
+                parts += [repr((kernel.nw, float(fraction)))] + [
+                    _function_digest(ocp, f) for f in (kernel.guess, kernel.residual, kernel.output)
+                ]
         for part in parts:
             digest.update(part.encode())
             digest.update(b"\0")
@@ -105,8 +129,11 @@ class MethodSource:
 
     def _memory(self, what: str) -> symbolic_memory:
         """Memory exhaustion while ``what`` (a stage of the library) as a ModelTooLargeError."""
-        return symbolic_memory(f"{what} of the compiled library of {self.name} for {self.system}",
-                               getattr(self.ocp, "nv", None), "run backend='python' (it needs no library), ")
+        return symbolic_memory(
+            f"{what} of the compiled library of {self.name} for {self.system}",
+            getattr(self.ocp, "nv", None),
+            "run backend='python' (it needs no library), ",
+        )
 
     @property
     def basis_g(self) -> ca.Function:
@@ -125,12 +152,28 @@ class MethodSource:
                     except (TypeError, NotImplementedError, RuntimeError) as exc:  # a kernel written for SX only
                         if out_of_memory(exc):
                             raise
-                        log.debug("%s for %s: the kernel cannot be built in MX (%s); expanding it in SX", self.name,
-                                  self.system, exc)
+                        log.debug(
+                            "%s for %s: the kernel cannot be built in MX (%s); expanding it in SX",
+                            self.name,
+                            self.system,
+                            exc,
+                        )
                         kernels, symbol = self.integrator.kernels(kernel_view(self.ocp, ca.SX)), ca.SX
-                    self._pieces = [(kernel_functions(k, i, self.nz + self.nu, self.mode, inline=view.inline,
-                                                      symbol=symbol, jacobian=self.jacobian), fraction)
-                                    for i, (k, fraction) in enumerate(kernels)]
+                    self._pieces = [
+                        (
+                            kernel_functions(
+                                k,
+                                i,
+                                self.nz + self.nu,
+                                self.mode,
+                                inline=view.inline,
+                                symbol=symbol,
+                                jacobian=self.jacobian,
+                            ),
+                            fraction,
+                        )
+                        for i, (k, fraction) in enumerate(kernels)
+                    ]
             return self._pieces
 
     def _generate(self):
@@ -140,8 +183,16 @@ class MethodSource:
             pieces = self.pieces
             with self._memory("generating the C"):
                 functions = [f for p, _ in pieces for f in p.values() if isinstance(f, ca.Function)] + [self.basis_g]
-                code = casadi_code(functions) + _driver(pieces, functions, self.nz, self.ocp.system.distribution.k, self.mode, self.jacobian,
-                                                          self.entry, self.nu)
+                code = casadi_code(functions) + _driver(
+                    pieces,
+                    functions,
+                    self.nz,
+                    self.ocp.system.distribution.k,
+                    self.mode,
+                    self.jacobian,
+                    self.entry,
+                    self.nu,
+                )
                 units = _split(code, _once_per_step(pieces)) if len(code) > settings.O2_LIMIT else None
             self._units = units or [("gm.c", code, _level(len(code)))]
             self._code = "".join(text for _, text, _ in self._units)
@@ -156,8 +207,9 @@ class MethodSource:
     def estimate(self) -> float:
         """:func:`compile_estimate` of the units (with this process's measured slowdown)."""
         # the first-use rule weighs a background compile: one compiler fewer than the CPUs
-        return compile_estimate([(len(text), level) for _, text, level in self.units],
-                                jobs=max(1, (os.cpu_count() or 1) - 1))
+        return compile_estimate(
+            [(len(text), level) for _, text, level in self.units], jobs=max(1, (os.cpu_count() or 1) - 1)
+        )
 
     @property
     def code(self) -> str:
@@ -185,8 +237,12 @@ class MethodSource:
             if folder is not None:
                 if not block:
                     return None
-                log.info("waiting for the compile of %s for %s running in another process (%s)", self.name,
-                         self.system, folder.name)
+                log.info(
+                    "waiting for the compile of %s for %s running in another process (%s)",
+                    self.name,
+                    self.system,
+                    folder.name,
+                )
                 build.wait_for_build(folder)
                 library = build._load_cached(path, self.entry)
         if library is not None:
@@ -218,8 +274,14 @@ class MethodSource:
         """Log the compile and start its compile process: ``(time started, (process, folder))``."""
         if not self.cc:
             raise CompilerUnavailable("no C compiler found (set CC, or use backend='python')")
-        log.info("compiling %s for %s (first use, about %.0f s%s) into %s", self.name, self.system,
-                 self.estimate, ", in the background" if background else "", self.path.parent)
+        log.info(
+            "compiling %s for %s (first use, about %.0f s%s) into %s",
+            self.name,
+            self.system,
+            self.estimate,
+            ", in the background" if background else "",
+            self.path.parent,
+        )
         return time.perf_counter(), build.start_compile(self.units, self.cc, self.path, background)
 
     def _build_now(self, background=False, started=None):

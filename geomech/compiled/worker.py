@@ -70,8 +70,9 @@ def run(directory: Path) -> int:
                 return 1
         _install(directory / "gm.so", Path(job["library"]), Path(job["record"]))
     except OSError as exc:
-        (directory / "error.txt").write_text(f"cannot write the cache directory ({exc}); set GEOMECH_CACHE to a "
-                                             "writable directory")
+        (directory / "error.txt").write_text(
+            f"cannot write the cache directory ({exc}); set GEOMECH_CACHE to a writable directory"
+        )
         return 1
     shutil.rmtree(directory, ignore_errors=True)
     return 0

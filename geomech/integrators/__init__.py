@@ -39,14 +39,28 @@ def get(method) -> Integrator:
 
 
 def _register_defaults():
-    midpoint = register(LiftedIntegrator(ChartMap(0.5), "midpoint",
-                                         description="cotangent lift of the chart midpoint map R_U (delta = 1/2)"))
-    register(LiftedIntegrator(ProjectedMap(0.5), "projected-midpoint",
-                              description="cotangent lift of the projected map R_{D,d} (delta = 1/2)"))
-    euler0 = register(LiftedIntegrator(ChartMap(0.0), "symplectic-euler-0",
-                                       description="cotangent lift of the initial-point chart map (delta = 0)"))
-    euler1 = register(LiftedIntegrator(ChartMap(1.0), "symplectic-euler-1",
-                                       description="cotangent lift of the final-point chart map (delta = 1)"))
+    midpoint = register(
+        LiftedIntegrator(
+            ChartMap(0.5), "midpoint", description="cotangent lift of the chart midpoint map R_U (delta = 1/2)"
+        )
+    )
+    register(
+        LiftedIntegrator(
+            ProjectedMap(0.5),
+            "projected-midpoint",
+            description="cotangent lift of the projected map R_{D,d} (delta = 1/2)",
+        )
+    )
+    euler0 = register(
+        LiftedIntegrator(
+            ChartMap(0.0), "symplectic-euler-0", description="cotangent lift of the initial-point chart map (delta = 0)"
+        )
+    )
+    euler1 = register(
+        LiftedIntegrator(
+            ChartMap(1.0), "symplectic-euler-1", description="cotangent lift of the final-point chart map (delta = 1)"
+        )
+    )
     register(stormer_verlet(euler1, euler0, "stormer-verlet"))
     register(stormer_verlet(euler0, euler1, "stormer-verlet-reversed"))
     register(triple_jump(midpoint, "triple-jump"))
@@ -54,12 +68,36 @@ def _register_defaults():
     register(RungeKutta(HEUN, "heun", description="Heun's method (explicit trapezoid)"))
     register(RungeKutta(RK4, "rk4", description="classical explicit Runge-Kutta"))
     for s in (1, 2, 3):
-        register(RungeKutta(gauss_legendre(s), f"gauss{s}", symplectic=True, symmetric=True,
-                            description=f"{s}-stage Gauss-Legendre (order {2 * s})"))
+        register(
+            RungeKutta(
+                gauss_legendre(s),
+                f"gauss{s}",
+                symplectic=True,
+                symmetric=True,
+                description=f"{s}-stage Gauss-Legendre (order {2 * s})",
+            )
+        )
 
 
 _register_defaults()
 
-__all__ = ["Integrator", "Kernel", "NewtonFailure", "Composition", "LiftedIntegrator", "RungeKutta",
-           "ButcherTableau", "gauss_legendre", "compose", "stormer_verlet", "triple_jump", "register",
-           "available", "get", "step", "step_jacobian", "tangent_jacobian", "canonical_jacobian"]
+__all__ = [
+    "Integrator",
+    "Kernel",
+    "NewtonFailure",
+    "Composition",
+    "LiftedIntegrator",
+    "RungeKutta",
+    "ButcherTableau",
+    "gauss_legendre",
+    "compose",
+    "stormer_verlet",
+    "triple_jump",
+    "register",
+    "available",
+    "get",
+    "step",
+    "step_jacobian",
+    "tangent_jacobian",
+    "canonical_jacobian",
+]

@@ -79,7 +79,10 @@ def suspect_steps(method: str, t, contraction) -> np.ndarray:
             f"(t = {t[i]:.6g}, h = {t[i + 1] - t[i]:.3g}): Newton's steps from the predictor did not shrink "
             f"fast (ratio |dw_j+1| / |dw_j| = {contraction[i]:.3g} > {CONTRACTION_LIMIT:g}), so the root found "
             "may not be the step's continuation from h = 0 but a distant one; they are listed in "
-            "trajectory.suspect_steps; use a smaller h", GeomechWarning, stacklevel=3)
+            "trajectory.suspect_steps; use a smaller h",
+            GeomechWarning,
+            stacklevel=3,
+        )
     return suspect
 
 
@@ -120,8 +123,11 @@ class Kernel:
         be written in MX."""
         if self._free is not None:
             return self._free is not False
-        return self.build is not None and self.residual.is_a("SXFunction") and \
-            self.nw * self.residual.n_instructions() > EXPAND_LIMIT
+        return (
+            self.build is not None
+            and self.residual.is_a("SXFunction")
+            and self.nw * self.residual.n_instructions() > EXPAND_LIMIT
+        )
 
     def linearize(self, w, z0, h):
         """``(r, solve)`` at the iterate ``w`` ``(nw,)``: the residual ``r`` ``(nw,)`` and
@@ -315,8 +321,9 @@ def step_with_contraction(integrator: Integrator, ocp, z0, h, tol=NEWTON_TOL, ma
     root may not be the continuation of the step from ``h = 0``."""
     z = np.asarray(z0, dtype=float)
     total, theta = 0, 0.0
-    with symbolic_memory(f"building Newton's derivatives of {integrator.name}'s kernels or taking its steps",
-                         getattr(ocp, "nv", None)):
+    with symbolic_memory(
+        f"building Newton's derivatives of {integrator.name}'s kernels or taking its steps", getattr(ocp, "nv", None)
+    ):
         for kernel, fraction in integrator.kernels(ocp):
             z, its, th = _newton_output(kernel, z, fraction * h, tol, max_iter)
             total += its
@@ -335,8 +342,10 @@ def step_jacobian(integrator: Integrator, ocp, z0, h, tol=NEWTON_TOL, max_iter=N
     z = np.asarray(z0, dtype=float)
     Jac = np.eye(z.size)
     total = 0
-    with symbolic_memory(f"building the derivatives of {integrator.name}'s kernels or taking its steps with their "
-                         "Jacobians", getattr(ocp, "nv", None)):
+    with symbolic_memory(
+        f"building the derivatives of {integrator.name}'s kernels or taking its steps with their Jacobians",
+        getattr(ocp, "nv", None),
+    ):
         for kernel, fraction in integrator.kernels(ocp):
             hk = fraction * h
             w, its = solve_unknowns(kernel, z, hk, tol, max_iter)
@@ -363,7 +372,7 @@ def _embedding(ocp, z):
         else:
             T = space.tangent_expr(q) if not space.vector_space else ca.SX.eye(ocp.nq)
         cache["embedding"] = ca.Function("T", [q], [T, ca.solve(T.T @ T, T.T)])
-    T, T_plus = (np.array(v) for v in cache["embedding"](z[:ocp.nq]))
+    T, T_plus = (np.array(v) for v in cache["embedding"](z[: ocp.nq]))
     rest = ocp.nz - ocp.nq
     E = np.block([[T, np.zeros((ocp.nq, rest))], [np.zeros((rest, ocp.n)), np.eye(rest)]])
     E_plus = np.block([[T_plus, np.zeros((ocp.n, rest))], [np.zeros((rest, ocp.nq)), np.eye(rest)]])

@@ -52,8 +52,9 @@ class Composition(Integrator):
         return [(kernel, w * fraction) for m, w in self.steps for kernel, fraction in m.kernels(ocp)]
 
 
-def compose(steps, name: str = "composition", order: int | None = None, symmetric: bool = False,
-            description: str = "") -> Composition:
+def compose(
+    steps, name: str = "composition", order: int | None = None, symmetric: bool = False, description: str = ""
+) -> Composition:
     """Compose ``[(method, weight), ...]`` (applied in that order). ``order`` defaults to the
     lowest order of the parts, a safe lower bound; declare a higher one when theory gives it."""
     steps = list(steps)
@@ -64,8 +65,13 @@ def compose(steps, name: str = "composition", order: int | None = None, symmetri
 
 def stormer_verlet(first, second, name: str) -> Composition:
     """``first`` (h/2) then ``second`` (h/2): Stormer-Verlet from two adjoint symplectic Euler maps."""
-    return Composition([(first, 0.5), (second, 0.5)], name, order=2, symmetric=True,
-                       description=f"{first.name} (h/2) then {second.name} (h/2)")
+    return Composition(
+        [(first, 0.5), (second, 0.5)],
+        name,
+        order=2,
+        symmetric=True,
+        description=f"{first.name} (h/2) then {second.name} (h/2)",
+    )
 
 
 def triple_jump(method: Integrator, name: str | None = None) -> Composition:
@@ -73,9 +79,15 @@ def triple_jump(method: Integrator, name: str | None = None) -> Composition:
     if not method.symmetric or method.order % 2:
         raise GeomechInputError(
             f"the triple jump needs a symmetric method of even order; {method.name!r} has "
-            f"order {method.order}, symmetric={method.symmetric}")
+            f"order {method.order}, symmetric={method.symmetric}"
+        )
     p = method.order
     g1 = 1.0 / (2.0 - 2.0 ** (1.0 / (p + 1)))
     g2 = 1.0 - 2.0 * g1
-    return Composition([(method, g1), (method, g2), (method, g1)], name or f"triple-jump[{method.name}]",
-                       order=p + 2, symmetric=True, description=f"triple jump of {method.name}")
+    return Composition(
+        [(method, g1), (method, g2), (method, g1)],
+        name or f"triple-jump[{method.name}]",
+        order=p + 2,
+        symmetric=True,
+        description=f"triple jump of {method.name}",
+    )

@@ -83,17 +83,17 @@ class LiftedIntegrator(Integrator):
             jr_inv_t = lambda w, p: space.jr_inverse_expr(e, w).T @ p  # noqa: E731
 
         def build(unknowns, z0, h):
-            w, y, pi, p1 = unknowns[:nv], unknowns[nv:N], unknowns[N:2 * N], unknowns[2 * N:]
+            w, y, pi, p1 = unknowns[:nv], unknowns[nv:N], unknowns[N : 2 * N], unknowns[2 * N :]
             q0, x0 = ocp.chart_point(z0)
-            y0, mu0, py0 = x0[nv:N], x0[N:N + nv], x0[N + nv:]
+            y0, mu0, py0 = x0[nv:N], x0[N : N + nv], x0[N + nv :]
             q = moved(q0, w)
             p0 = ca.vertcat(jr_t(-w, mu0), py0)
             dH_dxi, dH_dpi = dH(q, ca.vertcat(ca.DM.zeros(nv), y, pi))
             xidot = h * dH_dpi
             R1, R2, R1_x, R1_v, R2_x, R2_v = at_base(q, y, xidot)
-            r = ca.vertcat(R1 - ca.vertcat(-w, y0),
-                           -R1_x.T @ p0 + R2_x.T @ p1 + h * dH_dxi,
-                           -R1_v.T @ p0 + R2_v.T @ p1 - pi)
+            r = ca.vertcat(
+                R1 - ca.vertcat(-w, y0), -R1_x.T @ p0 + R2_x.T @ p1 + h * dH_dxi, -R1_v.T @ p0 + R2_v.T @ p1 - pi
+            )
             # the predictor: one explicit Euler step of the chart flow at q_0, with the initial
             # costate written in the chart at the predicted base point (Jr(-w)^T mu_0): the
             # costates pi and p1 are coordinates there, and mu_0 itself is O(h |mu|) away from them
@@ -126,18 +126,18 @@ class LiftedIntegrator(Integrator):
             return u0, ca.solve(chart.costate_fn(q, u0).T, mu0)
 
         def build(unknowns, z0, h):
-            w, y, pi, p1 = unknowns[:n], unknowns[n:N], unknowns[N:2 * N], unknowns[2 * N:]
+            w, y, pi, p1 = unknowns[:n], unknowns[n:N], unknowns[N : 2 * N], unknowns[2 * N :]
             q0, x0 = ocp.chart_point(z0)
-            y0, mu0, py0 = x0[n:N], x0[N:N + n], x0[N + n:]
+            y0, mu0, py0 = x0[n:N], x0[N : N + n], x0[N + n :]
             q = chart.psi_fn(q0, w)
             u0, p0_u = initial(q, q0, mu0)
             p0 = ca.vertcat(p0_u, py0)
             dH_dxi, dH_dpi = dH(q, ca.vertcat(ca.DM.zeros(n), y, pi))
             xidot = h * dH_dpi
             R1, R2, R1_x, R1_v, R2_x, R2_v = at_base(q, y, xidot)
-            r = ca.vertcat(R1 - ca.vertcat(u0, y0),
-                           -R1_x.T @ p0 + R2_x.T @ p1 + h * dH_dxi,
-                           -R1_v.T @ p0 + R2_v.T @ p1 - pi)
+            r = ca.vertcat(
+                R1 - ca.vertcat(u0, y0), -R1_x.T @ p0 + R2_x.T @ p1 + h * dH_dxi, -R1_v.T @ p0 + R2_v.T @ p1 - pi
+            )
             dxi, dpi = dH(q0, x0)
             f = ca.vertcat(dpi, -dxi)
             w_guess = delta * h * f[:n]

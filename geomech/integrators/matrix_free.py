@@ -125,6 +125,7 @@ class MatrixFreeNewton:
     def solver(self, w, z0, h):
         """``b -> dr/dw^-1 b`` at ``(w, z0, h)``; numpy's LinAlgError for a singular chord matrix
         or a non-finite step."""
+
         def product(x):
             return np.array(self.product(w, z0, h, x)).ravel()
 

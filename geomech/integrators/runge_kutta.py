@@ -109,8 +109,12 @@ def gauss_legendre(s: int) -> ButcherTableau:
 
 RK2_MIDPOINT = ButcherTableau([[0, 0], [0.5, 0]], [0, 1], [0, 0.5], order=2)
 HEUN = ButcherTableau([[0, 0], [1, 0]], [0.5, 0.5], [0, 1], order=2)
-RK4 = ButcherTableau([[0, 0, 0, 0], [0.5, 0, 0, 0], [0, 0.5, 0, 0], [0, 0, 1, 0]],
-                     [1 / 6, 1 / 3, 1 / 3, 1 / 6], [0, 0.5, 0.5, 1], order=4)
+RK4 = ButcherTableau(
+    [[0, 0, 0, 0], [0.5, 0, 0, 0], [0, 0.5, 0, 0], [0, 0, 1, 0]],
+    [1 / 6, 1 / 3, 1 / 3, 1 / 6],
+    [0, 0.5, 0.5, 1],
+    order=4,
+)
 
 
 class RungeKutta(Integrator):
@@ -150,6 +154,7 @@ class RungeKutta(Integrator):
         s, N2 = self.tableau.stages, 2 * ocp.N
 
         if not self.implicit:
+
             def build(w, z0, h):
                 q0, x0 = ocp.chart_point(z0)
                 K = []
@@ -163,7 +168,7 @@ class RungeKutta(Integrator):
 
         def build(w, z0, h):
             q0, x0 = ocp.chart_point(z0)
-            K = [w[i * N2:(i + 1) * N2] for i in range(s)]
+            K = [w[i * N2 : (i + 1) * N2] for i in range(s)]
             r = []
             for i in range(s):
                 xi = x0 + h * sum((A[i, j] * K[j] for j in range(s)), ca.DM.zeros(N2))

@@ -36,8 +36,19 @@ from .reference import arc_and_line
 from .solve import connect
 from .worker import BUILDS
 
-__all__ = ["generate", "load_config", "heading_angles", "candidates", "prune", "document", "write",
-           "arc_and_line", "connect", "FORMAT_VERSION", "BUILDS"]
+__all__ = [
+    "generate",
+    "load_config",
+    "heading_angles",
+    "candidates",
+    "prune",
+    "document",
+    "write",
+    "arc_and_line",
+    "connect",
+    "FORMAT_VERSION",
+    "BUILDS",
+]
 
 #: names that moved to geomech.cli (the command line's parts): still found here, with a DeprecationWarning
 _MOVED = {"configure_parser": "configure_primitives_parser", "cmd_primitives": "cmd_primitives"}
@@ -49,8 +60,11 @@ def __getattr__(name):
 
         from .. import cli
 
-        warnings.warn(f"geomech.primitives.{name} is deprecated: the command line's parts live in geomech.cli "
-                      f"(geomech.cli.{_MOVED[name]}); the old name works until the next release",
-                      DeprecationWarning, stacklevel=2)
+        warnings.warn(
+            f"geomech.primitives.{name} is deprecated: the command line's parts live in geomech.cli "
+            f"(geomech.cli.{_MOVED[name]}); the old name works until the next release",
+            DeprecationWarning,
+            stacklevel=2,
+        )
         return getattr(cli, _MOVED[name])
     raise AttributeError(f"module 'geomech.primitives' has no attribute {name!r}")

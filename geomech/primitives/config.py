@@ -16,10 +16,33 @@ __all__ = ["MIN_STEPS", "BASE_FIELDS", "MOTION_MODELS", "has_limits", "load_conf
 #: fewest integration steps per primitive (a short primitive gets ``h = T / MIN_STEPS``)
 MIN_STEPS = 8
 #: the config's fields; the required ones
-_FIELDS = ("model", "parameters", "constraint", "root", "grid_resolution", "num_of_headings", "reach", "max_turn",
-           "method", "h", "tol", "max_iter", "prune_factor", "prune_by", "warm_start", "mirror", "duration",
-           "boundary", "turning_radius", "max_speed", "max_yaw_rate", "max_acceleration", "motion_model", "actuator",
-           "limits")
+_FIELDS = (
+    "model",
+    "parameters",
+    "constraint",
+    "root",
+    "grid_resolution",
+    "num_of_headings",
+    "reach",
+    "max_turn",
+    "method",
+    "h",
+    "tol",
+    "max_iter",
+    "prune_factor",
+    "prune_by",
+    "warm_start",
+    "mirror",
+    "duration",
+    "boundary",
+    "turning_radius",
+    "max_speed",
+    "max_yaw_rate",
+    "max_acceleration",
+    "motion_model",
+    "actuator",
+    "limits",
+)
 #: the planner's limits on the base (geomech.base_limits): with any of them, or with the system's own
 #: limits (a URDF's actuators), every primitive is solved by the direct method under them
 BASE_FIELDS = ("turning_radius", "max_speed", "max_yaw_rate", "max_acceleration")
@@ -97,8 +120,10 @@ def load_config(config) -> dict:
     else:
         path = Path(model)
         if path.suffix.lower() != ".urdf":
-            fail("model", f"must be one of {', '.join(repr(m) for m in helpers.MODELS)} or a path to a .urdf "
-                          f"file, got {model!r}")
+            fail(
+                "model",
+                f"must be one of {', '.join(repr(m) for m in helpers.MODELS)} or a path to a .urdf file, got {model!r}",
+            )
         path = path if path.is_absolute() else base / path
         if not path.is_file():
             fail("model", f"no URDF file {str(path)!r}")
@@ -120,8 +145,11 @@ def load_config(config) -> dict:
         fail("num_of_headings", str(error).removeprefix("num_of_headings "))
     reach = out["reach"] = finite(data["reach"], "reach", positive=True)
     if reach < res * (1 - 1e-12):
-        fail("reach", f"{reach:g} m is below one grid cell ({res:g} m); give a reach of at least "
-                      f"grid_resolution, typically 5-10 cells")
+        fail(
+            "reach",
+            f"{reach:g} m is below one grid cell ({res:g} m); give a reach of at least "
+            f"grid_resolution, typically 5-10 cells",
+        )
     max_turn = out["max_turn"] = finite(data.get("max_turn", "pi/4"), "max_turn", positive=True)
     if max_turn > math.pi / 2 + 1e-12:
         fail("max_turn", f"must be in (0, pi/2], got {max_turn:g}")
@@ -134,11 +162,11 @@ def load_config(config) -> dict:
         fail("prune_factor", f"must be >= 1 (1 keeps every primitive cheaper than any join), got {factor:g}")
     prune_by = data.get("prune_by", "effort")
     if prune_by not in ("effort", "length"):
-        fail("prune_by", f"must be \"effort\" (geomech's int C dt) or \"length\" (the planner's), got {prune_by!r}")
+        fail("prune_by", f'must be "effort" (geomech\'s int C dt) or "length" (the planner\'s), got {prune_by!r}')
     out["prune_by"] = prune_by
     mirror = data.get("mirror", "auto")
     if mirror not in ("auto", False):
-        fail("mirror", f"must be \"auto\" (used if the model is checked left-right symmetric) or false, got {mirror!r}")
+        fail("mirror", f'must be "auto" (used if the model is checked left-right symmetric) or false, got {mirror!r}')
     out["mirror"] = mirror
     warm = data.get("warm_start", True)
     if not isinstance(warm, bool):
@@ -158,28 +186,32 @@ def load_config(config) -> dict:
             fail("duration.yaw_rate", "only with speed (T = max(length / speed, |turn| / yaw_rate))")
         out["duration"] = {"T": finite(duration["T"], "duration.T", positive=True)}
     else:
-        out["duration"] = {"speed": finite(duration["speed"], "duration.speed", positive=True),
-                           "yaw_rate": finite(duration.get("yaw_rate", 1.0), "duration.yaw_rate", positive=True)}
+        out["duration"] = {
+            "speed": finite(duration["speed"], "duration.speed", positive=True),
+            "yaw_rate": finite(duration.get("yaw_rate", 1.0), "duration.yaw_rate", positive=True),
+        }
 
     boundary = data.get("boundary", {"velocity": "rest"})
     if not isinstance(boundary, dict):
-        fail("boundary", "must be a table: velocity = \"rest\" or velocity = \"cruise\" with speed (m/s)")
+        fail("boundary", 'must be a table: velocity = "rest" or velocity = "cruise" with speed (m/s)')
     extra = sorted(set(boundary) - {"velocity", "speed"})
     if extra:
         fail(f"boundary.{extra[0]}", "unknown field; give velocity and (for cruise) speed")
     velocity = boundary.get("velocity", "rest")
     if velocity not in ("rest", "cruise"):
-        fail("boundary.velocity", f"must be \"rest\" or \"cruise\", got {velocity!r}")
+        fail("boundary.velocity", f'must be "rest" or "cruise", got {velocity!r}')
     if velocity == "rest":
         if "speed" in boundary:
-            fail("boundary.speed", "only for velocity = \"cruise\"")
+            fail("boundary.speed", 'only for velocity = "cruise"')
         out["boundary"] = {"velocity": "rest"}
     else:
         default = out["duration"].get("speed")
         if "speed" not in boundary and default is None:
             fail("boundary.speed", "required for a cruise boundary with a fixed T")
-        out["boundary"] = {"velocity": "cruise",
-                           "speed": finite(boundary.get("speed", default), "boundary.speed", positive=True)}
+        out["boundary"] = {
+            "velocity": "cruise",
+            "speed": finite(boundary.get("speed", default), "boundary.speed", positive=True),
+        }
     for name in BASE_FIELDS:
         out[name] = finite(data[name], name, positive=True) if data.get(name) is not None else None
     model_name = data.get("motion_model", "auto")
@@ -187,7 +219,7 @@ def load_config(config) -> dict:
         fail("motion_model", f"must be one of {', '.join(repr(m) for m in MOTION_MODELS)}, got {model_name!r}")
     out["motion_model"] = model_name
     if model_name == "diff" and out["boundary"]["velocity"] != "rest":
-        fail("motion_model", "\"diff\" turns in place, which starts and ends at rest: give boundary velocity = \"rest\"")
+        fail("motion_model", '"diff" turns in place, which starts and ends at rest: give boundary velocity = "rest"')
     check_size(out)
     return out
 
@@ -225,9 +257,12 @@ def _tolerance(value, res):
     except GeomechInputError as error:
         problem_files._fail("tol", str(error).removeprefix("tol = "))
     if tol > MAX_TOL_CELLS * res:
-        problem_files._fail("tol", f"{tol:g} is too loose for a {res:g} m lattice: a primitive must end on its lattice "
-                                   f"pose to a small fraction of a cell; give tol <= {MAX_TOL_CELLS * res:g} "
-                                   f"({MAX_TOL_CELLS:g} cell)")
+        problem_files._fail(
+            "tol",
+            f"{tol:g} is too loose for a {res:g} m lattice: a primitive must end on its lattice "
+            f"pose to a small fraction of a cell; give tol <= {MAX_TOL_CELLS * res:g} "
+            f"({MAX_TOL_CELLS:g} cell)",
+        )
     return tol
 
 

@@ -33,8 +33,10 @@ def write_figures(doc, problem, place) -> list:
     ax.grid(True, alpha=0.3)
     ax.set_xlabel("x (m)")
     ax.set_ylabel("y (m)")
-    ax.set_title(f"{doc['geomech']['model']['name']}: {meta['number_of_trajectories']} primitives, "
-                 f"{n} headings, {res:g} m grid (colour: start heading)")
+    ax.set_title(
+        f"{doc['geomech']['model']['name']}: {meta['number_of_trajectories']} primitives, "
+        f"{n} headings, {res:g} m grid (colour: start heading)"
+    )
     written.append(write_with(place("all_trajectories.png"), lambda f: fig.savefig(f, format="png", dpi=100)))
 
     start = 1 if n >= 16 else 0
@@ -50,8 +52,13 @@ def write_figures(doc, problem, place) -> list:
         ax_path.plot(P[:, 0], P[:, 1], "-", color=colour, lw=1.5)
         g = p["geomech"]
         if g["curvature"]["s"]:
-            ax_k.plot(np.array(g["curvature"]["s"]) / p["trajectory_length"], g["curvature"]["kappa"], "-",
-                      color=colour, lw=1.5)
+            ax_k.plot(
+                np.array(g["curvature"]["s"]) / p["trajectory_length"],
+                g["curvature"]["kappa"],
+                "-",
+                color=colour,
+                lw=1.5,
+            )
         tc, uc = np.array(g["controls"]["t"]), np.linalg.norm(np.array(g["controls"]["u"]), axis=1)
         ax_u.semilogy(tc / g["duration"], np.maximum(uc, 1e-6), "-", color=colour, lw=1.5)
         end = (p["poses"][-1][0], p["poses"][-1][1], H[start] + wrap(H[p["end_angle_index"]] - H[start]))

@@ -8,8 +8,17 @@ import numpy as np
 
 from ..errors import GeomechInputError
 
-__all__ = ["MAX_CANDIDATES", "MAX_REACH_CELLS", "candidate_estimate", "candidates", "check_headings", "check_size",
-           "direction", "heading_angles", "wrap"]
+__all__ = [
+    "MAX_CANDIDATES",
+    "MAX_REACH_CELLS",
+    "candidate_estimate",
+    "candidates",
+    "check_headings",
+    "check_size",
+    "direction",
+    "heading_angles",
+    "wrap",
+]
 
 #: the farthest end position of a primitive, in cells (``reach / grid_resolution``)
 MAX_REACH_CELLS = 500
@@ -21,8 +30,10 @@ MAX_CANDIDATES = 20_000
 def check_headings(n) -> int:
     """The number of lattice headings ``n``: a multiple of 8 (else a GeomechInputError)."""
     if isinstance(n, bool) or not isinstance(n, int) or n < 8 or n % 8:
-        raise GeomechInputError(f"num_of_headings must be a multiple of 8 (8, 16, 32, ...: the headings are atan2 "
-                                f"of grid offsets on a square), got {n!r}")
+        raise GeomechInputError(
+            f"num_of_headings must be a multiple of 8 (8, 16, 32, ...: the headings are atan2 "
+            f"of grid offsets on a square), got {n!r}"
+        )
     return n
 
 
@@ -39,8 +50,9 @@ def heading_angles(n: int) -> list[float]:
 def direction(n, index):
     """The smallest grid offset ``(i, j)`` along heading ``index`` (gcd 1)."""
     m = n // 8
-    points = [(i, s * m) for i in range(-m, m + 1) for s in (-1, 1)] + \
-             [(s * m, i) for i in range(-m, m + 1) for s in (-1, 1)]
+    points = [(i, s * m) for i in range(-m, m + 1) for s in (-1, 1)] + [
+        (s * m, i) for i in range(-m, m + 1) for s in (-1, 1)
+    ]
     angle = heading_angles(n)[index]
     i, j = next(p for p in points if abs((math.atan2(p[1], p[0]) - angle + math.pi) % (2 * math.pi) - math.pi) < 1e-12)
     g = math.gcd(i, j)
@@ -59,7 +71,7 @@ def candidate_estimate(settings) -> float:
     ``n/4 (R + n max_turn^2 R^2 / (8 pi))``."""
     n, mt = settings["num_of_headings"], settings["max_turn"]
     R = settings["reach"] / settings["grid_resolution"]
-    return n / 4 * (R + n * mt ** 2 * R ** 2 / (8 * math.pi))
+    return n / 4 * (R + n * mt**2 * R**2 / (8 * math.pi))
 
 
 def check_size(settings):
@@ -72,14 +84,16 @@ def check_size(settings):
         raise GeomechInputError(
             f"reach: {reach:g} m is {R:.3g} cells of {res:g} m; a lattice primitive reaches at most "
             f"{MAX_REACH_CELLS} cells (geomech.primitives.lattice.MAX_REACH_CELLS; planners use 5-20): use a "
-            "shorter reach or a coarser grid")
+            "shorter reach or a coarser grid"
+        )
     count = candidate_estimate(settings)
     if count > MAX_CANDIDATES:
         raise GeomechInputError(
             f"config: the lattice would have about {count:.3g} candidate primitives ({n // 4} start headings, end "
             f"headings within max_turn = {settings['max_turn']:.3g}, end positions within {R:.3g} cells), more than "
             f"{MAX_CANDIDATES:,} (geomech.primitives.lattice.MAX_CANDIDATES; each one a solve): use fewer headings, "
-            "a shorter reach, a coarser grid or a smaller max_turn")
+            "a shorter reach, a coarser grid or a smaller max_turn"
+        )
 
 
 def candidates(settings, turn_in_place: bool = False, progress=None) -> list[tuple]:

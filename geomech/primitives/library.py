@@ -56,8 +56,10 @@ def generate(config, client=None, *, progress=None, stage=None) -> dict:
     n = settings["num_of_headings"]
     in_place = settings["boundary"]["velocity"] == "rest" and problem.can_turn_in_place()
     if settings["motion_model"] == "diff" and not in_place:
-        raise GeomechInputError(f"motion_model: \"diff\" turns in place, and '{problem.system.name}' cannot (no velocity "
-                                "in D turns its base without moving it); use \"ackermann\" or \"auto\"")
+        raise GeomechInputError(
+            f"motion_model: \"diff\" turns in place, and '{problem.system.name}' cannot (no velocity "
+            'in D turns its base without moving it); use "ackermann" or "auto"'
+        )
     in_place = in_place and settings["motion_model"] != "ackermann"
     keys = within_turning_radius(settings, candidates(settings, turn_in_place=in_place, progress=stage))
     if problem.limited:  # the reflection is checked on the Hamiltonian flow, which the direct method has not
@@ -78,12 +80,29 @@ def generate(config, client=None, *, progress=None, stage=None) -> dict:
         if entry is not None:
             entries[key] = entry
         elif rep == key:
-            failed.append({"key": list(key), "message": data["message"] if missed is None else f"FAILED: {missed}",
-                           "residual": data["residual"]})
+            failed.append(
+                {
+                    "key": list(key),
+                    "message": data["message"] if missed is None else f"FAILED: {missed}",
+                    "residual": data["residual"],
+                }
+            )
         else:
             failed_images.append(list(key))
     failed_images.sort()
     kept, dropped = prune(entries, n, settings["prune_factor"], settings["prune_by"])
-    return document(settings, problem, entries, kept, dropped, failed, failed_images,
-                    {"candidates": len(keys), "solves": len(order), "mirror": note,
-                     "warm_starts": sum(1 for d in results.values() if d["start"] == "warm")})
+    return document(
+        settings,
+        problem,
+        entries,
+        kept,
+        dropped,
+        failed,
+        failed_images,
+        {
+            "candidates": len(keys),
+            "solves": len(order),
+            "mirror": note,
+            "warm_starts": sum(1 for d in results.values() if d["start"] == "warm"),
+        },
+    )

@@ -26,6 +26,7 @@ def unreachable_headings(n, edges) -> list[int]:
     """The headings not connected both ways with heading 0 by chains of primitives (``edges``: the
     ``(start, end)`` heading pairs of the primitives): empty exactly when the lattice is strongly
     connected, every heading reachable from every other (heading 0 reaches all, and all reach it)."""
+
     def reached(pairs):
         out = {a: [] for a in range(n)}
         for a, b in pairs:
@@ -37,6 +38,7 @@ def unreachable_headings(n, edges) -> list[int]:
                     seen.add(b)
                     frontier.append(b)
         return seen
+
     both = reached(edges) & reached([(b, a) for a, b in edges])
     return sorted(set(range(n)) - both)
 
@@ -59,26 +61,33 @@ def document(settings, problem, entries, kept, dropped, failed, failed_images, i
                 s, i, j, e = rotate(key, n, r)
                 lattice = (i * settings["grid_resolution"], j * settings["grid_resolution"], H[e])
                 if np.abs(P[-1] - lattice).max() > 1e-9:  # the source's last pose is its lattice pose
-                    raise SolverError(f"the rotation of primitive {list(key)} ends at {P[-1].tolist()}, not on the "
-                                      f"lattice pose {list(lattice)} (a bug in geomech)")
+                    raise SolverError(
+                        f"the rotation of primitive {list(key)} ends at {P[-1].tolist()}, not on the "
+                        f"lattice pose {list(lattice)} (a bug in geomech)"
+                    )
                 P[-1] = lattice  # the rotation's round-off (the yaw's + pi/2 and mod 2 pi) only
                 entry["poses"] = P.tolist()
                 entry["start_angle_index"], entry["end_angle_index"] = s, e
                 entry["geomech"]["end_cells"] = [i, j]
                 if entry["geomech"]["source"] == "solved":
                     entry["geomech"]["source"] = "rotated"
-            rows.append(((entry["start_angle_index"], entry["end_angle_index"], tuple(entry["geomech"]["end_cells"])),
-                         entry))
+            rows.append(
+                ((entry["start_angle_index"], entry["end_angle_index"], tuple(entry["geomech"]["end_cells"])), entry)
+            )
     rows.sort(key=lambda row: row[0])
     missing = sorted(set(range(n)) - {row[0][0] for row in rows})
     if missing:
-        raise SolverError(f"start headings {missing} have no primitive: every solve from them failed "
-                          f"({len(failed)} failed solves); try a longer duration, a smaller h or a larger reach")
+        raise SolverError(
+            f"start headings {missing} have no primitive: every solve from them failed "
+            f"({len(failed)} failed solves); try a longer duration, a smaller h or a larger reach"
+        )
     unreached = unreachable_headings(n, {(row[0][0], row[0][1]) for row in rows})
     if unreached:
-        raise SolverError(f"the lattice is disconnected: no chains of primitives join heading 0 and headings "
-                          f"{unreached} both ways ({len(failed)} failed solves: the turning ones failed?); try a longer "
-                          "duration, a larger reach or max_turn")
+        raise SolverError(
+            f"the lattice is disconnected: no chains of primitives join heading 0 and headings "
+            f"{unreached} both ways ({len(failed)} failed solves: the turning ones failed?); try a longer "
+            "duration, a larger reach or max_turn"
+        )
     primitives = []
     for tid, (_, entry) in enumerate(rows):
         primitives.append({"trajectory_id": tid, **entry})
@@ -100,18 +109,25 @@ def document(settings, problem, entries, kept, dropped, failed, failed_images, i
         "primitives": primitives,
         "geomech": {
             "version": __version__,
-            "model": {"name": problem.system.name, "source": settings["model"], "parameters": settings["parameters"],
-                      "nq": problem.nq, "nv": problem.nv, "k": problem.k},
+            "model": {
+                "name": problem.system.name,
+                "source": settings["model"],
+                "parameters": settings["parameters"],
+                "nq": problem.nq,
+                "nv": problem.nv,
+                "k": problem.k,
+            },
             "settings": settings,
             "symmetry": info["mirror"],
-            "candidates": info["candidates"], "solves": info["solves"], "warm_starts": info["warm_starts"],
+            "candidates": info["candidates"],
+            "solves": info["solves"],
+            "warm_starts": info["warm_starts"],
             "first_quadrant_kept": len(kept),
             "pruned": [{"key": list(k), "joined": [list(a), list(b)]} for k, (a, b) in sorted(dropped.items())],
             "failed": sorted(failed, key=lambda f: f["key"]),
             "failed_images": failed_images,
         },
     }
-
 
 
 def write(doc, out_dir, figures=True) -> list[Path]:

@@ -10,8 +10,16 @@ import numpy as np
 from .lattice import heading_angles, wrap
 from .symmetry import mirror_maps, mirror_state, rotate, transform
 
-__all__ = ["LATTICE_SNAP", "STRAIGHT_CURVATURE", "arc_fields", "curvature", "primitive_entry", "prune", "resample",
-           "sample_controls"]
+__all__ = [
+    "LATTICE_SNAP",
+    "STRAIGHT_CURVATURE",
+    "arc_fields",
+    "curvature",
+    "primitive_entry",
+    "prune",
+    "resample",
+    "sample_controls",
+]
 
 #: where ``|curvature|`` is below this (1/m) times ``1 / grid_resolution`` the path counts as straight
 STRAIGHT_CURVATURE = 1e-6
@@ -77,8 +85,10 @@ def arc_fields(P, res, turn, lateral):
 def sample_controls(t, u, count=21):
     t, u = np.asarray(t), np.asarray(u)
     ts = np.linspace(t[0], t[-1], min(count, t.size))
-    return {"t": [round(float(v), 12) for v in ts],
-            "u": [[float(np.interp(x, t, u[:, j])) for j in range(u.shape[1])] for x in ts]}
+    return {
+        "t": [round(float(v), 12) for v in ts],
+        "u": [[float(np.interp(x, t, u[:, j])) for j in range(u.shape[1])] for x in ts],
+    }
 
 
 def primitive_entry(problem, key, data, origin_of_key):
@@ -92,13 +102,15 @@ def primitive_entry(problem, key, data, origin_of_key):
     H = heading_angles(n)
     rep, (r, m) = origin_of_key
     Z = np.array(data["z"])
-    P = transform(problem.poses(Z[:, :problem.nq]), r, m)
+    P = transform(problem.poses(Z[:, : problem.nq]), r, m)
     s, i, j, e = key
     turn = wrap(H[e] - H[s])
     miss = max(float(np.abs(P[-1, :2] - (i * res, j * res)).max()), abs(wrap(P[-1, 2] - H[s] - turn)))
     if not miss <= LATTICE_SNAP * res:
-        return None, (f"the integrated end pose misses the lattice pose by {miss:.2e} (more than "
-                      f"{LATTICE_SNAP:g} of a cell): not written over; residual {data['residual']}")
+        return None, (
+            f"the integrated end pose misses the lattice pose by {miss:.2e} (more than "
+            f"{LATTICE_SNAP:g} of a cell): not written over; residual {data['residual']}"
+        )
     P[-1, :2] = (i * res, j * res)
     poses, L = resample(P, res, H[e], n)
     poses[:, 2] = np.mod(poses[:, 2], 2 * math.pi)
@@ -117,16 +129,31 @@ def primitive_entry(problem, key, data, origin_of_key):
     pick = np.unique(np.linspace(0, kappa.size - 1, min(kappa.size, 41)).round().astype(int)) if kappa.size else []
     source = "solved" if (r, m) == (0, False) else ("mirrored" if m else "rotated")
     return {
-        "start_angle_index": s, "end_angle_index": e, "left_turn": bool(left),
-        "trajectory_radius": radius, "trajectory_length": length, "arc_length": arc,
-        "straight_length": straight, "poses": poses.tolist(),
+        "start_angle_index": s,
+        "end_angle_index": e,
+        "left_turn": bool(left),
+        "trajectory_radius": radius,
+        "trajectory_length": length,
+        "arc_length": arc,
+        "straight_length": straight,
+        "poses": poses.tolist(),
         "geomech": {
-            "cost": data["cost"], "duration": data["T"], "h": data["h"], "integrator": settings["method"],
-            "steps": len(data["t"]) - 1, "max_abs_phi_d": data["max_abs_phi_d"],
-            "max_abs_u": float(np.abs(u).max()), "controls": sample_controls(data.get("t_u", data["t"]), u),
+            "cost": data["cost"],
+            "duration": data["T"],
+            "h": data["h"],
+            "integrator": settings["method"],
+            "steps": len(data["t"]) - 1,
+            "max_abs_phi_d": data["max_abs_phi_d"],
+            "max_abs_u": float(np.abs(u).max()),
+            "controls": sample_controls(data.get("t_u", data["t"]), u),
             "curvature": {"s": [float(sk[i]) for i in pick], "kappa": [float(kappa[i]) for i in pick]},
-            "residual": data["residual"], "iterations": data["iterations"], "start": data["start"],
-            "source": source, "solved_as": list(rep), "end_cells": [i, j], "end_miss": miss,
+            "residual": data["residual"],
+            "iterations": data["iterations"],
+            "start": data["start"],
+            "source": source,
+            "solved_as": list(rep),
+            "end_cells": [i, j],
+            "end_miss": miss,
             **_limits_fields(data),
         },
     }, None
@@ -138,8 +165,11 @@ def _limits_fields(data) -> dict:
     the active bounds, for the planner and for checks."""
     if "base" not in data:
         return {}
-    return {"base_velocity": {"t": data["t"], **data["base"]}, "max_bound_violation": data["max_bound_violation"],
-            "active_bounds": data["active_bounds"]}
+    return {
+        "base_velocity": {"t": data["t"], **data["base"]},
+        "max_bound_violation": data["max_bound_violation"],
+        "active_bounds": data["active_bounds"],
+    }
 
 
 def prune(entries, n, factor, by="effort"):
@@ -154,6 +184,7 @@ def prune(entries, n, factor, by="effort"):
     dropped. ``by = "length"`` compares trajectory lengths instead (the planner's cost, as in
     Pivtoraiko and Kelly's near-minimal control sets). Returns ``(kept, dropped)``, dropped as
     ``{key: (A, B)}``."""
+
     def length(k):
         return entries[k]["trajectory_length"]
 

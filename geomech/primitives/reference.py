@@ -49,8 +49,9 @@ def arc_and_line_at(pieces, start_yaw, s):
             out[inside] = np.column_stack([x0 + d * math.cos(th0), y0 + d * math.sin(th0), np.full(d.size, th0)])
         else:
             th = th0 + k * d
-            out[inside] = np.column_stack([x0 + (np.sin(th) - math.sin(th0)) / k,
-                                           y0 - (np.cos(th) - math.cos(th0)) / k, th])
+            out[inside] = np.column_stack(
+                [x0 + (np.sin(th) - math.sin(th0)) / k, y0 - (np.cos(th) - math.cos(th0)) / k, th]
+            )
         kappa[inside] = k
         if k == 0.0:
             x0, y0 = x0 + length * math.cos(th0), y0 + length * math.sin(th0)
@@ -87,7 +88,7 @@ def arc_line_effort(problem, start_yaw, end, T, boundary_speed):
     t = np.linspace(0.0, T, 801)
     tau = t / T
     v = boundary_speed * T / L
-    sigma = v * tau + (3 - 3 * v) * tau ** 2 + (2 * v - 2) * tau ** 3  # Hermite: 0 -> 1, end slopes v
+    sigma = v * tau + (3 - 3 * v) * tau**2 + (2 * v - 2) * tau**3  # Hermite: 0 -> 1, end slopes v
     Q, _ = arc_and_line_at(pieces, start_yaw, np.clip(sigma, 0.0, 1.0) * L)
     Qdot = np.gradient(Q, t, axis=0)
     Y = np.array([problem.system.coefficient_map(q) @ qd for q, qd in zip(Q, Qdot)])

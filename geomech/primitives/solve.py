@@ -54,8 +54,14 @@ def run_solves(settings, order, parent, client, progress):
             if interrupted.is_set():
                 raise KeyboardInterrupt
             dep = futures[parent[key]] if parent[key] else None
-            futures[key] = client.submit(solve_task, settings, list(key), dep, pure=False,
-                                         key=f"geomech-primitive-{run}-{'_'.join(map(str, key))}")
+            futures[key] = client.submit(
+                solve_task,
+                settings,
+                list(key),
+                dep,
+                pure=False,
+                key=f"geomech-primitive-{run}-{'_'.join(map(str, key))}",
+            )
         back = {f.key: k for k, f in futures.items()}
         done = 0
         if progress:
@@ -97,7 +103,6 @@ def _interrupt_flag():
         signal.signal(signal.SIGINT, previous)
 
 
-
 def cores() -> int:
     """The cores this process may run on (its CPU affinity where the system says, else the count)."""
     try:
@@ -113,8 +118,10 @@ def check_workers(workers) -> int:
     of 3-8 s), so they are refused rather than clipped."""
     workers = positive_integer(workers, "--workers")
     if workers > cores():
-        raise GeomechInputError(f"--workers {workers} is more than the {cores()} cores of this machine: worker "
-                                f"processes beyond the cores only add memory and time; give --workers <= {cores()}")
+        raise GeomechInputError(
+            f"--workers {workers} is more than the {cores()} cores of this machine: worker "
+            f"processes beyond the cores only add memory and time; give --workers <= {cores()}"
+        )
     return workers
 
 
@@ -150,8 +157,9 @@ def connect(scheduler=None, workers=2):
     try:
         from distributed import Client, LocalCluster
     except ImportError:
-        raise GeomechInputError("the primitive solves run on dask.distributed, which is not installed: "
-                                "pip install 'dask[distributed]'") from None
+        raise GeomechInputError(
+            "the primitive solves run on dask.distributed, which is not installed: pip install 'dask[distributed]'"
+        ) from None
     if scheduler is not None:
         if not isinstance(scheduler, str) or "://" not in scheduler:
             raise GeomechInputError(f"--scheduler: expected an address like tcp://HOST:8786, got {scheduler!r}")
@@ -160,27 +168,38 @@ def connect(scheduler=None, workers=2):
             raise GeomechInputError(
                 f"--scheduler: {scheme}:// is not supported here, only tcp://HOST:PORT (a tls:// scheduler needs "
                 "certificates, ucx:// the UCX library): connect a distributed.Client yourself and pass it to "
-                "geomech.primitives.generate")
+                "geomech.primitives.generate"
+            )
         try:
             info = _probe(scheduler, CONNECT_TIMEOUT)
         except Exception as error:  # noqa: BLE001 (refused, closed, garbled, silent: all mean no scheduler)
             why = "no answer" if isinstance(error, TimeoutError) else f"{type(error).__name__}: {error}"
-            raise GeomechInputError(f"--scheduler: no dask scheduler answered at {scheduler} within {CONNECT_TIMEOUT:g} "
-                                    f"s ({' '.join(why.split())[:200]}); start one (dask scheduler) or drop "
-                                    "--scheduler for a local cluster") from None
+            raise GeomechInputError(
+                f"--scheduler: no dask scheduler answered at {scheduler} within {CONNECT_TIMEOUT:g} "
+                f"s ({' '.join(why.split())[:200]}); start one (dask scheduler) or drop "
+                "--scheduler for a local cluster"
+            ) from None
         if not isinstance(info, dict) or info.get("type") != "Scheduler":
             what = info.get("type") if isinstance(info, dict) else type(info).__name__
             raise GeomechInputError(f"--scheduler: {scheduler} answers as a dask {what}, not a scheduler")
         try:
             return Client(scheduler, timeout=CONNECT_TIMEOUT), None
         except (OSError, TimeoutError, ValueError) as error:
-            raise GeomechInputError(f"--scheduler: cannot reach a dask scheduler at {scheduler} ({error}); start one "
-                                    "(dask scheduler) or drop --scheduler for a local cluster") from None
+            raise GeomechInputError(
+                f"--scheduler: cannot reach a dask scheduler at {scheduler} ({error}); start one "
+                "(dask scheduler) or drop --scheduler for a local cluster"
+            ) from None
     workers = check_workers(workers)
     # no dashboard; the scheduler's small HTTP server (health checks) on a free local port
-    cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, host="127.0.0.1",
-                           dashboard_address=None, scheduler_kwargs={"dashboard_address": "127.0.0.1:0"},
-                           preload=[__name__])
+    cluster = LocalCluster(
+        n_workers=workers,
+        threads_per_worker=1,
+        processes=True,
+        host="127.0.0.1",
+        dashboard_address=None,
+        scheduler_kwargs={"dashboard_address": "127.0.0.1:0"},
+        preload=[__name__],
+    )
     return Client(cluster), cluster
 
 

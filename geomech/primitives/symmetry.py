@@ -31,7 +31,7 @@ def reflect(key, n):
 def images(key, n, mirror):
     """``[(image, (rotations, mirrored))]``: the images of a key under the lattice symmetries."""
     out = []
-    for m in ((False, True) if mirror else (False,)):
+    for m in (False, True) if mirror else (False,):
         base = reflect(key, n) if m else key
         for r in range(4):
             out.append((rotate(base, n, r), (r, m)))
@@ -59,7 +59,6 @@ def orbits(keys, n, mirror):
     return reps, origin
 
 
-
 def mirror_maps(problem):
     """``(R_q, R_v)``: the reflection across the x-axis on ``q`` ``(nq, nq)`` and on velocity
     coordinates ``(nv, nv)``, for a configuration that is the base pose alone; None otherwise
@@ -76,7 +75,7 @@ def mirror_state(problem, Z, maps):
     Rq, Rv = maps
     nq, k, nv = problem.nq, problem.k, problem.nv
     Z = np.atleast_2d(Z)
-    q, y, mu, py = Z[:, :nq], Z[:, nq:nq + k], Z[:, nq + k:nq + k + nv], Z[:, nq + k + nv:]
+    q, y, mu, py = Z[:, :nq], Z[:, nq : nq + k], Z[:, nq + k : nq + k + nv], Z[:, nq + k + nv :]
     q0 = q[0]
     S = np.asarray(problem.system.coefficient_map(Rq @ q0)) @ Rv @ np.asarray(problem.system.basis(q0))
     return np.hstack([q @ Rq.T, y @ S.T, mu @ Rv.T, py @ np.linalg.inv(S)]), S
@@ -90,8 +89,10 @@ def mirror_check(problem, keys):
         return False, "mirror = false in the config: every first-quadrant primitive solved"
     maps = mirror_maps(problem)
     if maps is None:
-        return False, (f"no reflection known for a configuration of {problem.nq} coordinates (other joints than "
-                       "the base pose): every first-quadrant primitive solved")
+        return False, (
+            f"no reflection known for a configuration of {problem.nq} coordinates (other joints than "
+            "the base pose): every first-quadrant primitive solved"
+        )
     n = problem.settings["num_of_headings"]
     H = heading_angles(n)
     turning = [k for k in keys if k[0] == 0 and (k[1], k[2]) != (0, 0) and abs(wrap(H[k[3]] - H[0])) > 1e-9]
@@ -109,10 +110,13 @@ def mirror_check(problem, keys):
     goal = problem.bvp(reflect(key, n)).goal
     miss = float(np.abs(flow.z[-1, :nxi] - goal).max())
     symmetric = gap < 1e-8 and miss < 1e-8
-    verdict = ("symmetric: reflected images used" if symmetric
-               else "not symmetric: every first-quadrant primitive solved")
-    return symmetric, (f"reflection checked on maneuver {list(key)}: the reflected flow departs from the reflected "
-                       f"trajectory by {gap:.1e} and misses the reflected goal by {miss:.1e}; {verdict}")
+    verdict = (
+        "symmetric: reflected images used" if symmetric else "not symmetric: every first-quadrant primitive solved"
+    )
+    return symmetric, (
+        f"reflection checked on maneuver {list(key)}: the reflected flow departs from the reflected "
+        f"trajectory by {gap:.1e} and misses the reflected goal by {miss:.1e}; {verdict}"
+    )
 
 
 def transform(poses, r, m):

@@ -48,9 +48,14 @@ def build_system(settings):
 
     actuators = settings.get("actuator")
     limits = settings.get("limits")
-    return helpers.urdf_system(name, settings["constraint"], "constraint", root=settings["root"],
-                               actuators=actuators_from_spec(actuators, "actuator") if actuators else None,
-                               limits=limits_from_spec(limits, "limits") if limits is not None else "default")
+    return helpers.urdf_system(
+        name,
+        settings["constraint"],
+        "constraint",
+        root=settings["root"],
+        actuators=actuators_from_spec(actuators, "actuator") if actuators else None,
+        limits=limits_from_spec(limits, "limits") if limits is not None else "default",
+    )
 
 
 class WorkerProblem:
@@ -67,7 +72,8 @@ class WorkerProblem:
         if not system.has_planar_base:
             raise GeomechInputError(
                 f"model: {system.name!r} has no planar base (a pose x, y, yaw of its root in the plane), so "
-                "it has no lattice poses; use a wheeled model such as 'sleigh' or a URDF with root = 'planar'")
+                "it has no lattice poses; use a wheeled model such as 'sleigh' or a URDF with root = 'planar'"
+            )
         # a lattice primitive fixes the base's pose at the goal; other joints (wheel angles, set by
         # the path) end free, with the transversality condition mu(T) = 0
         self.free = "all but the base" if self.nv != 3 else ()
@@ -79,7 +85,8 @@ class WorkerProblem:
                 f"model: {system.name!r} cannot turn: the yaw rate of its base vanishes for every velocity in D "
                 "(e.g. four wheels that roll without slipping on two fixed axles), so no primitive changes heading "
                 "and the lattice's headings would not connect; model the wheels' slip (type = \"skid_steer\") or "
-                "its steering")
+                "its steering"
+            )
 
     # poses and points of D
     def configuration(self, x, y, yaw) -> np.ndarray:
@@ -121,8 +128,10 @@ class WorkerProblem:
             return np.concatenate([q, np.zeros(self.k)])
         v, miss = self.base_velocity_y(q, b["speed"], 0.0)
         if miss > 1e-9 * max(1.0, b["speed"]):
-            raise GeomechInputError(f"boundary: the model {self.system.name!r} cannot move straight ahead along "
-                                    f"its heading (miss {miss:.2e}); use velocity = \"rest\"")
+            raise GeomechInputError(
+                f"boundary: the model {self.system.name!r} cannot move straight ahead along "
+                f'its heading (miss {miss:.2e}); use velocity = "rest"'
+            )
         return np.concatenate([q, v])
 
     # the maneuver of a key
@@ -164,9 +173,17 @@ class WorkerProblem:
         try:
             bvp = self.bvp(key)
         except GeomechInputError as error:  # e.g. a basis of D that degenerates at the goal
-            return {"key": list(key), "success": False, "message": f"FAILED: the problem cannot be posed: {error}",
-                    "start": "zero", "T": self.duration(key), "h": None, "iterations": 0, "residual": None,
-                    "p0": None}
+            return {
+                "key": list(key),
+                "success": False,
+                "message": f"FAILED: the problem cannot be posed: {error}",
+                "start": "zero",
+                "T": self.duration(key),
+                "h": None,
+                "iterations": 0,
+                "residual": None,
+                "p0": None,
+            }
         h = self.step(bvp.T)
         if self.limited:
             return self._solve_limited(key, bvp, h)
@@ -183,16 +200,27 @@ class WorkerProblem:
                 result, start = warm, "warm"
         if result is None:
             result = shoot(bvp, **options)
-        out = {"key": list(key), "success": bool(result.success), "message": result.message,
-               "start": start, "T": bvp.T, "h": h, "iterations": int(result.iterations),
-               "residual": float(result.residual) if np.isfinite(result.residual) else None,
-               "p0": np.asarray(result.p0, float).tolist()}
+        out = {
+            "key": list(key),
+            "success": bool(result.success),
+            "message": result.message,
+            "start": start,
+            "T": bvp.T,
+            "h": h,
+            "iterations": int(result.iterations),
+            "residual": float(result.residual) if np.isfinite(result.residual) else None,
+            "p0": np.asarray(result.p0, float).tolist(),
+        }
         if result.trajectory is not None:
             traj = result.trajectory
-            out.update(cost=float(result.cost), t=traj.t.tolist(), z=traj.z.tolist(),
-                       u=result.u.tolist(), max_abs_phi_d=float(np.abs(traj.phi_d(squeeze=False)).max()))
+            out.update(
+                cost=float(result.cost),
+                t=traj.t.tolist(),
+                z=traj.z.tolist(),
+                u=result.u.tolist(),
+                max_abs_phi_d=float(np.abs(traj.phi_d(squeeze=False)).max()),
+            )
         return out
-
 
     def _solve_limited(self, key, bvp, h) -> dict:
         """The primitive under the limits: the direct method (the base's limits as constraints at
@@ -202,15 +230,30 @@ class WorkerProblem:
         if key[1] == 0 and key[2] == 0:
             limits.pop("turning_radius", None)
         result = solve_direct(bvp, h, base_limits=limits or None, backend="python")
-        out = {"key": list(key), "success": bool(result.success), "message": result.message, "start": "direct",
-               "T": bvp.T, "h": result.h, "iterations": int(result.iterations),
-               "residual": float(result.residual) if np.isfinite(result.residual) else None, "p0": None,
-               "max_bound_violation": result.max_bound_violation, "active_bounds": result.active_bounds}
+        out = {
+            "key": list(key),
+            "success": bool(result.success),
+            "message": result.message,
+            "start": "direct",
+            "T": bvp.T,
+            "h": result.h,
+            "iterations": int(result.iterations),
+            "residual": float(result.residual) if np.isfinite(result.residual) else None,
+            "p0": None,
+            "max_bound_violation": result.max_bound_violation,
+            "active_bounds": result.active_bounds,
+        }
         traj = result.trajectory
         forward, lateral, omega = self.base_velocities(traj)
-        out.update(cost=float(result.cost), t=traj.t.tolist(), z=traj.z.tolist(), u=result.u.tolist(),
-                   t_u=result.t_u.tolist(), max_abs_phi_d=float(np.abs(traj.phi_d(squeeze=False)).max()),
-                   base={"forward": forward.tolist(), "lateral": lateral.tolist(), "yaw_rate": omega.tolist()})
+        out.update(
+            cost=float(result.cost),
+            t=traj.t.tolist(),
+            z=traj.z.tolist(),
+            u=result.u.tolist(),
+            t_u=result.t_u.tolist(),
+            max_abs_phi_d=float(np.abs(traj.phi_d(squeeze=False)).max()),
+            base={"forward": forward.tolist(), "lateral": lateral.tolist(), "yaw_rate": omega.tolist()},
+        )
         return out
 
     def base_velocities(self, trajectory):

@@ -23,8 +23,15 @@ from .problem import BoundaryValueProblem
 from .residual import Shooting
 from .solver import Solve, levenberg_marquardt
 
-__all__ = ["HORIZON_LADDER", "MIN_LOG_STEP", "TIME_SCALING", "Horizons", "continuation", "time_scaled",
-           "time_scaled_costates"]
+__all__ = [
+    "HORIZON_LADDER",
+    "MIN_LOG_STEP",
+    "TIME_SCALING",
+    "Horizons",
+    "continuation",
+    "time_scaled",
+    "time_scaled_costates",
+]
 
 #: horizons alpha T tried, in this order, by the continuation in T
 HORIZON_LADDER = (2.0, 4.0, 8.0, 0.5, 0.25)
@@ -51,7 +58,7 @@ def time_scaled(problem, x, alpha) -> np.ndarray:
     x = np.array(x, float)
     x[:N] = time_scaled_costates(x[:N], n, alpha)
     for s in range(problem.S - 1):
-        w = x[N + 2 * N * s:N + 2 * N * (s + 1)]  # a view: (d, y, mu, p_y)
+        w = x[N + 2 * N * s : N + 2 * N * (s + 1)]  # a view: (d, y, mu, p_y)
         w[n:N] /= alpha ** TIME_SCALING["y"]
         w[N:] = time_scaled_costates(w[N:], n, alpha)
     return x
@@ -68,10 +75,14 @@ class Horizons:
     def __call__(self, alpha):
         if alpha not in self.cache:
             integrator, h, segments, newton_tol, newton_max_iter, backend = self.args
-            bvp = self.bvp if alpha == 1.0 else BoundaryValueProblem(
-                self.bvp.ocp, self.bvp.start, self.bvp.goal, alpha * self.bvp.T, self.bvp.free)
-            self.cache[alpha] = Shooting(bvp, integrator, alpha * h, segments, newton_tol, newton_max_iter,
-                                         backend)
+            bvp = (
+                self.bvp
+                if alpha == 1.0
+                else BoundaryValueProblem(
+                    self.bvp.ocp, self.bvp.start, self.bvp.goal, alpha * self.bvp.T, self.bvp.free
+                )
+            )
+            self.cache[alpha] = Shooting(bvp, integrator, alpha * h, segments, newton_tol, newton_max_iter, backend)
         return self.cache[alpha]
 
 
@@ -85,8 +96,9 @@ def continuation(horizons, x0, tol, loose, max_iter, max_perturbations, budget):
     target = horizons(1.0)
 
     def run(alpha, guess, tolerance):
-        sub = levenberg_marquardt(horizons(alpha), guess, tolerance,
-                                  max(1, min(max_iter, budget - total.iterations)), max_perturbations)
+        sub = levenberg_marquardt(
+            horizons(alpha), guess, tolerance, max(1, min(max_iter, budget - total.iterations)), max_perturbations
+        )
         total.iterations += sub.iterations
         total.evaluations += sub.evaluations
         total.perturbations += sub.perturbations
@@ -102,8 +114,10 @@ def continuation(horizons, x0, tol, loose, max_iter, max_perturbations, budget):
             solved = (alpha, sub.x)
             break
     if solved is None:
-        total.status = (f"the continuation in T found no horizon in "
-                        f"{', '.join(f'{a:g} T' for a in HORIZON_LADDER)} that it could solve")
+        total.status = (
+            f"the continuation in T found no horizon in "
+            f"{', '.join(f'{a:g} T' for a in HORIZON_LADDER)} that it could solve"
+        )
         return total
     alpha, x = solved
     position = float(np.log(alpha))  # log of the current horizon factor; the target is 0
@@ -124,7 +138,5 @@ def continuation(horizons, x0, tol, loose, max_iter, max_perturbations, budget):
             stride *= 2
         else:
             stride /= 2
-    total.status = (f"the continuation in T stalled at T = {alpha * target.bvp.T:.6g} "
-                    f"(started from {solved[0]:g} T)")
+    total.status = f"the continuation in T stalled at T = {alpha * target.bvp.T:.6g} (started from {solved[0]:g} T)"
     return total
-

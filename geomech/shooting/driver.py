@@ -25,10 +25,22 @@ from .tolerances import TOLERANCES, check_tolerance, residual_tolerances
 __all__ = ["shoot"]
 
 
-def shoot(bvp: BoundaryValueProblem, method="midpoint", h=0.05, segments: int = 1, p0=None, *,
-          tol: float = TOLERANCES.shoot, max_iter: int = 100, continuation: bool = True,
-          max_perturbations: int = 4, newton_tol=NEWTON_TOL, newton_max_iter=NEWTON_MAX_ITER,
-          backend: str = "auto", guess=None) -> ShootingResult:
+def shoot(
+    bvp: BoundaryValueProblem,
+    method="midpoint",
+    h=0.05,
+    segments: int = 1,
+    p0=None,
+    *,
+    tol: float = TOLERANCES.shoot,
+    max_iter: int = 100,
+    continuation: bool = True,
+    max_perturbations: int = 4,
+    newton_tol=NEWTON_TOL,
+    newton_max_iter=NEWTON_MAX_ITER,
+    backend: str = "auto",
+    guess=None,
+) -> ShootingResult:
     """Solve ``bvp`` by single (``segments = 1``) or multiple shooting with ``method`` and step ``h``.
 
     Parameters
@@ -83,8 +95,7 @@ def shoot(bvp: BoundaryValueProblem, method="midpoint", h=0.05, segments: int = 
     max_perturbations = positive_integer(max_perturbations, "max_perturbations", low=0)
     if not isinstance(continuation, (bool, np.bool_)):
         raise GeomechInputError(f"continuation must be True or False, got {continuation!r}")
-    newton_tol, newton_max_iter = check_newton_options(newton_tol, newton_max_iter,
-                                                       ("newton_tol", "newton_max_iter"))
+    newton_tol, newton_max_iter = check_newton_options(newton_tol, newton_max_iter, ("newton_tol", "newton_max_iter"))
     backend = arguments.backend(backend, "shoot")
     N = bvp.ocp.N
     clock = time.perf_counter()
@@ -131,19 +142,35 @@ def shoot(bvp: BoundaryValueProblem, method="midpoint", h=0.05, segments: int = 
         scaled = levenberg_marquardt(ColumnScaled(problem, d), d * x0, absolute, max_iter, max_perturbations)
         scaled.x = scaled.x / d
         why = f"the columns of the shooting Jacobian span a factor {spread:.2g}: a badly scaled problem"
-        fall_back(scaled, f"converged with the unknowns scaled by those columns ({why})",
-                  f"with the unknowns scaled ({why}) {scaled.status}")
+        fall_back(
+            scaled,
+            f"converged with the unknowns scaled by those columns ({why})",
+            f"with the unknowns scaled ({why}) {scaled.status}",
+        )
     if not solve.converged and continuation:
         cont = continue_in_T(horizons, x0, absolute, loose, max_iter, max_perturbations, 3 * max_iter)
         steps = cont.steps
         fall_back(cont, cont.status, cont.status)
     iterations, evaluations, perturbations = spent["iterations"], spent["evaluations"], spent["perturbations"]
     if solve.r is None:  # the flow of the initial guess itself failed, nothing better was found
-        return ShootingResult(bvp=bvp, success=False, message=f"FAILED: {message}", p0=p0,
-                              trajectory=None, residual=float("inf"), boundary_residual=np.full(N, np.nan),
-                              iterations=iterations, evaluations=evaluations, method=integrator.name,
-                              h=float(h), segments=int(segments), perturbations=perturbations,
-                              continuation_steps=steps, seconds=time.perf_counter() - clock, history=history)
+        return ShootingResult(
+            bvp=bvp,
+            success=False,
+            message=f"FAILED: {message}",
+            p0=p0,
+            trajectory=None,
+            residual=float("inf"),
+            boundary_residual=np.full(N, np.nan),
+            iterations=iterations,
+            evaluations=evaluations,
+            method=integrator.name,
+            h=float(h),
+            segments=int(segments),
+            perturbations=perturbations,
+            continuation_steps=steps,
+            seconds=time.perf_counter() - clock,
+            history=history,
+        )
     W = problem.initial_states(solve.x)
     trajectory, residual, boundary = assemble(problem, W, newton_tol, newton_max_iter, problem.run_of(solve.x))
     bound = absolute
@@ -159,12 +186,25 @@ def shoot(bvp: BoundaryValueProblem, method="midpoint", h=0.05, segments: int = 
             message = f"{message}; but the integrated trajectory misses by {residual:.2e}"
         if not success:
             message += _failure_notes(bvp, trajectory, residual, tol)
-    return ShootingResult(bvp=bvp, success=success, message=f"{'success' if success else 'FAILED'}: {warm}{message}",
-                          p0=W[0, -N:].copy(), trajectory=trajectory, residual=float(residual),
-                          boundary_residual=boundary, iterations=iterations, evaluations=evaluations,
-                          method=integrator.name, h=float(h), segments=int(segments),
-                          perturbations=perturbations, continuation_steps=steps,
-                          seconds=time.perf_counter() - clock, history=history, tolerance=float(bound))
+    return ShootingResult(
+        bvp=bvp,
+        success=success,
+        message=f"{'success' if success else 'FAILED'}: {warm}{message}",
+        p0=W[0, -N:].copy(),
+        trajectory=trajectory,
+        residual=float(residual),
+        boundary_residual=boundary,
+        iterations=iterations,
+        evaluations=evaluations,
+        method=integrator.name,
+        h=float(h),
+        segments=int(segments),
+        perturbations=perturbations,
+        continuation_steps=steps,
+        seconds=time.perf_counter() - clock,
+        history=history,
+        tolerance=float(bound),
+    )
 
 
 def _column_spread(J) -> float:
@@ -182,8 +222,10 @@ def _failure_notes(bvp, trajectory, residual, tol) -> str:
     more than half a turn (taken modulo 2 pi: the residual jumps by 2 pi there)."""
     notes = ""
     if residual <= 1e3 * tol * bvp.scale and residual <= 1e-11 * bvp.scale:
-        notes += (f"; the best residual {residual:.1e} is at the round-off of this problem's flow: tol = {tol:g} "
-                  f"is below what it resolves here (try tol = {10 ** np.ceil(np.log10(residual / bvp.scale)):.0e})")
+        notes += (
+            f"; the best residual {residual:.1e} is at the round-off of this problem's flow: tol = {tol:g} "
+            f"is below what it resolves here (try tol = {10 ** np.ceil(np.log10(residual / bvp.scale)):.0e})"
+        )
     system = bvp.system
     turned = []
     for joint in system.robot.joints:
@@ -194,7 +236,9 @@ def _failure_notes(bvp, trajectory, residual, tol) -> str:
         if np.abs(angle - angle[0]).max() > np.pi:
             turned.append(joint.name)
     if turned:
-        notes += (f"; the goal fixes continuous joints {turned} modulo 2 pi (an angle on a circle has no turn count) "
-                  f"and the best trajectory turns them more than half a turn, where the residual jumps by 2 pi: if "
-                  f"their final angles do not matter, free them (free = {turned}, or 'all but the base')")
+        notes += (
+            f"; the goal fixes continuous joints {turned} modulo 2 pi (an angle on a circle has no turn count) "
+            f"and the best trajectory turns them more than half a turn, where the residual jumps by 2 pi: if "
+            f"their final angles do not matter, free them (free = {turned}, or 'all but the base')"
+        )
     return notes

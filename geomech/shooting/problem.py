@@ -50,7 +50,7 @@ class BoundaryValueProblem:
         mask = np.zeros(ocp.nv, dtype=bool)
         for joint in ocp.system.robot.joints:
             if joint.name in self.free:
-                mask[joint.idx_v:joint.idx_v + joint.nv] = True
+                mask[joint.idx_v : joint.idx_v + joint.nv] = True
         self.free_velocities = mask
         for a in (self.start, self.goal, mask):
             a.setflags(write=False)
@@ -62,8 +62,10 @@ class BoundaryValueProblem:
         return max(1.0, float(np.abs(self.start).max()), float(np.abs(self.goal).max()))
 
     def __repr__(self):
-        return (f"BoundaryValueProblem({self.system.name!r}, start={np.round(self.start, 6).tolist()}, "
-                f"goal={np.round(self.goal, 6).tolist()}, T={self.T:g})")
+        return (
+            f"BoundaryValueProblem({self.system.name!r}, start={np.round(self.start, 6).tolist()}, "
+            f"goal={np.round(self.goal, 6).tolist()}, T={self.T:g})"
+        )
 
 
 def _free_joints(system, free):
@@ -73,8 +75,9 @@ def _free_joints(system, free):
         if free != "all but the base":
             raise GeomechInputError(f"free must be a list of joint names or 'all but the base', got {free!r}")
         if not system.has_planar_base:
-            raise GeomechInputError("free='all but the base' needs a planar base (a planar root joint, or x, y, "
-                                    "theta joints)")
+            raise GeomechInputError(
+                "free='all but the base' needs a planar base (a planar root joint, or x, y, theta joints)"
+            )
         base = system.base_joints
         return tuple(n for n in names if n not in base)
     try:
@@ -107,8 +110,7 @@ def _point(ocp, value, name) -> np.ndarray:
                 y = ocp.system.adapted_velocity(q, qdot)
             except ConstraintError as error:
                 raise ConstraintError(f"{name}: {error}") from None
-    elif (isinstance(value, (tuple, list)) and len(value) == 2
-          and all(np.ndim(v) == 1 for v in value)):
+    elif isinstance(value, (tuple, list)) and len(value) == 2 and all(np.ndim(v) == 1 for v in value):
         q, y = ocp.system.space.check(value[0], f"{name}.q"), as_vector(value[1], k, f"{name}.y")
     else:
         xi = as_vector(value, n + k, f"{name} (q then y)")

@@ -84,8 +84,10 @@ class Shooting:
         t = time_grid(bvp.T, h)
         steps = t.size - 1
         if segments > steps:
-            raise GeomechInputError(f"segments = {segments} exceeds the {steps} steps of the grid "
-                                    f"(T = {bvp.T:g}, h = {h:g}); use at most {steps} segments or a smaller h")
+            raise GeomechInputError(
+                f"segments = {segments} exceeds the {steps} steps of the grid "
+                f"(T = {bvp.T:g}, h = {h:g}); use at most {steps} segments or a smaller h"
+            )
         bounds = np.rint(np.linspace(0, steps, segments + 1)).astype(int)
         # segment s runs on time_grid(T_s, h) from t[b_s], the grid integrate() gives it (the
         # steps of t[b_s:b_s+1] up to round-off), so the checked trajectory is the shot one
@@ -111,9 +113,9 @@ class Shooting:
         """The segment initial states ``(S, nz)`` of the unknowns ``x``."""
         N, nq = self.N, self.ocp.nq
         W = np.empty((self.S, self.ocp.nz))
-        W[0, :nq + self.ocp.k], W[0, nq + self.ocp.k:] = self.bvp.start, x[:N]
+        W[0, : nq + self.ocp.k], W[0, nq + self.ocp.k :] = self.bvp.start, x[:N]
         for s in range(1, self.S):
-            local = x[N + 2 * N * (s - 1):N + 2 * N * s]
+            local = x[N + 2 * N * (s - 1) : N + 2 * N * s]
             W[s] = self.states.state(self.references[s][:nq], local)
         return W
 
@@ -138,13 +140,22 @@ class Shooting:
         if self.backend != "python" and self.compiled:
             try:
                 with np.errstate(over="ignore", invalid="ignore"):
-                    run = compiled.flow_compiled(self.ocp, z, self.steps[s], method, tol=self.tol,
-                                                 max_iter=self.max_iter, block=self.backend == "compiled", check=False,
-                                                 newton=FLOW_NEWTON)
+                    run = compiled.flow_compiled(
+                        self.ocp,
+                        z,
+                        self.steps[s],
+                        method,
+                        tol=self.tol,
+                        max_iter=self.max_iter,
+                        block=self.backend == "compiled",
+                        check=False,
+                        newton=FLOW_NEWTON,
+                    )
             except compiled.CompilerUnavailable as error:
                 raise compiled.CompilerUnavailable(
                     f"shoot(backend='compiled') compiles the flow and its Jacobian, and could not: {error}; use "
-                    "backend='python' (or 'auto', which falls back to it with a warning)") from None
+                    "backend='python' (or 'auto', which falls back to it with a warning)"
+                ) from None
             except NewtonConvergenceError as error:
                 raise EvaluationFailure(f"segment {s}: {error}") from None
             except ModelTooLargeError:  # not a rejected trial point: no other point fits either
@@ -174,8 +185,9 @@ class Shooting:
                     z, D = integrators.step_jacobian(method, self.ocp, z, hi, self.tol, self.max_iter)
                     Jac = D @ Jac
             except NewtonFailure as failure:
-                raise EvaluationFailure(f"Newton of the implicit step at t = {t:.6g} did not converge "
-                                   f"(residual {failure.residual:.2e})") from None
+                raise EvaluationFailure(
+                    f"Newton of the implicit step at t = {t:.6g} did not converge (residual {failure.residual:.2e})"
+                ) from None
             except (np.linalg.LinAlgError, RuntimeError) as error:
                 raise EvaluationFailure(f"the step at t = {t:.6g} failed ({error})") from None
             if not (np.all(np.isfinite(z)) and np.all(np.isfinite(Jac))):
@@ -215,17 +227,17 @@ class Shooting:
         d, _, d_q = configuration_maps(self.ocp.system).difference_derivatives(self.bvp.goal[:nq], z[:nq])
         J = np.zeros((self.N, self.ocp.nz))
         J[:nv, :nq] = d_q
-        J[nv:, nq:nq + k] = np.eye(k)
+        J[nv:, nq : nq + k] = np.eye(k)
         free = self.bvp.free_velocities
         if self.ocp.system.h:  # the chart coordinates at the goal: its independent velocities
             E_I = np.array(self.ocp.system.chart.split_fn(self.bvp.goal[:nq])[0])
             free = free[np.argmax(E_I, axis=0)]
         if free.any():
-            mu = z[nq + k:nq + k + nv]
+            mu = z[nq + k : nq + k + nv]
             d = np.where(free, mu, d)
             J[:nv][free] = 0.0
             J[np.flatnonzero(free), nq + k + np.flatnonzero(free)] = 1.0
-        return np.concatenate([d, z[nq:nq + k] - self.bvp.goal[nq:]]), J
+        return np.concatenate([d, z[nq : nq + k] - self.bvp.goal[nq:]]), J
 
     def __call__(self, x):
         """Residual ``(size,)`` and Jacobian ``(size, size)`` at ``x``; raises EvaluationFailure."""
@@ -246,17 +258,22 @@ class Shooting:
             row = 2 * N * s
             col = 0 if s == 0 else N + 2 * N * (s - 1)
             # derivative of the segment's initial state in its unknowns
-            E = M[:, nq + self.ocp.k:] if s == 0 else M @ self.states.state_derivative(self.references[s][:nq], x[col:col + 2 * N])
+            E = (
+                M[:, nq + self.ocp.k :]
+                if s == 0
+                else M @ self.states.state_derivative(self.references[s][:nq], x[col : col + 2 * N])
+            )
             if s < S - 1:
                 nxt = N + 2 * N * s
                 gap, d_next, d_end = self.states.local_difference(W[s + 1], z1)
-                r[row:row + 2 * N] = gap
-                Jr[row:row + 2 * N, col:col + E.shape[1]] = d_end @ E
-                Jr[row:row + 2 * N, nxt:nxt + 2 * N] = d_next @ self.states.state_derivative(
-                    self.references[s + 1][:nq], x[nxt:nxt + 2 * N])
+                r[row : row + 2 * N] = gap
+                Jr[row : row + 2 * N, col : col + E.shape[1]] = d_end @ E
+                Jr[row : row + 2 * N, nxt : nxt + 2 * N] = d_next @ self.states.state_derivative(
+                    self.references[s + 1][:nq], x[nxt : nxt + 2 * N]
+                )
             else:
                 r[row:], B = self.boundary(z1)
-                Jr[row:, col:col + E.shape[1]] = B @ E
+                Jr[row:, col : col + E.shape[1]] = B @ E
         return r, Jr
 
 
@@ -278,11 +295,19 @@ def assemble(problem, W, newton_tol, newton_max_iter, runs=None):
                 Z, iterations, ratio = runs[s]
                 grid = problem.grids[s]
                 if not np.all(ratio > 1.0 / DEGENERACY_CONDITION):  # the exact check, as integrate's
-                    ocp.system.distribution.check_along(Z[:, :ocp.nq], grid + problem.starts[s])
+                    ocp.system.distribution.check_along(Z[:, : ocp.nq], grid + problem.starts[s])
                 seg = Trajectory(ocp, grid, Z, problem.integrator.name, iterations, time.perf_counter() - start)
             else:
-                seg = integrate(ocp, W[s], problem.durations[s], problem.h, problem.integrator,
-                                tol=newton_tol, max_iter=newton_max_iter, backend="python")
+                seg = integrate(
+                    ocp,
+                    W[s],
+                    problem.durations[s],
+                    problem.h,
+                    problem.integrator,
+                    tol=newton_tol,
+                    max_iter=newton_max_iter,
+                    backend="python",
+                )
         except ModelTooLargeError:
             raise
         except (NewtonConvergenceError, SolverError, GeomechInputError, ConstraintError) as error:

@@ -80,7 +80,7 @@ class ShootingResult(Solution):
         if self.trajectory is None:
             return np.zeros((0, self.bvp.ocp.N))
         ocp = self.bvp.ocp
-        return self.trajectory.z[:, ocp.nq + ocp.k:]
+        return self.trajectory.z[:, ocp.nq + ocp.k :]
 
     @property
     def cost(self) -> float:
@@ -93,4 +93,3 @@ class ShootingResult(Solution):
         tt = np.asarray(t, dtype=float)
         out = np.stack([np.interp(tt, grid, u[:, j]) for j in range(u.shape[1])], axis=-1)
         return out
-

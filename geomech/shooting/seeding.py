@@ -68,37 +68,43 @@ def segment_states(problem, guess, p0=None):
     nq, k = ocp.nq, ocp.k
     t, q, y, z = _trajectory(guess)
     if q.ndim != 2 or q.shape[1] != nq or y.shape != (q.shape[0], k) or t.shape != (q.shape[0],) or t.size < 2:
-        raise GeomechInputError(f"guess: a trajectory of '{ocp.system.name}' has t (K,), q (K, {nq}) and y (K, "
-                                f"{k}) with K >= 2, got t {t.shape}, q {q.shape}, y {y.shape}")
+        raise GeomechInputError(
+            f"guess: a trajectory of '{ocp.system.name}' has t (K,), q (K, {nq}) and y (K, "
+            f"{k}) with K >= 2, got t {t.shape}, q {q.shape}, y {y.shape}"
+        )
     if abs(t[-1] - t[0] - bvp.T) > 1e-9 * bvp.T:
-        raise GeomechInputError(f"guess spans {t[-1] - t[0]:g} s, the problem's horizon is T = {bvp.T:g}: "
-                                "give a guess of this horizon")
+        raise GeomechInputError(
+            f"guess spans {t[-1] - t[0]:g} s, the problem's horizon is T = {bvp.T:g}: give a guess of this horizon"
+        )
     t = t - t[0]
     maps = configuration_maps(ocp.system)
     costates = None
     if z is not None and np.ndim(z) == 2 and np.shape(z)[1] == ocp.nz:
-        costates = np.asarray(z, float)[:, nq + k:]
+        costates = np.asarray(z, float)[:, nq + k :]
     guess_p0 = getattr(guess, "p0", None)
     if p0 is None:
         p0 = costates[0] if costates is not None else guess_p0
     if p0 is None:
-        raise GeomechInputError("guess has no costates: give a solution with p0 or a trajectory with z = "
-                                "(q, y, mu, p_y), or give p0")
+        raise GeomechInputError(
+            "guess has no costates: give a solution with p0 or a trajectory with z = (q, y, mu, p_y), or give p0"
+        )
     W = np.empty((problem.S, ocp.nz))
     W[0] = np.concatenate([bvp.start, np.asarray(p0, float)])
     for s in range(1, problem.S):
         W[s, :nq] = _at(maps, t, q, problem.starts[s], True)
-        W[s, nq:nq + k] = _at(maps, t, y, problem.starts[s], False)
+        W[s, nq : nq + k] = _at(maps, t, y, problem.starts[s], False)
         if costates is not None:
-            W[s, nq + k:] = _at(maps, t, costates, problem.starts[s], False)
+            W[s, nq + k :] = _at(maps, t, costates, problem.starts[s], False)
     if costates is not None:
         return W, "segment states from the guess's states and costates"
     for s in range(problem.S - 1):  # carry the costates from p0 along the flow, segment by segment
         try:
             end = problem._flow(s, W[s])[0]
         except EvaluationFailure as failure:
-            W[s + 1:, nq + k:] = W[s, nq + k:]
-            return W, (f"segment states from the guess's (q, y), its costates carried from p0 up to segment {s} "
-                       f"(its flow failed: {failure}), held from there")
-        W[s + 1, nq + k:] = end[nq + k:]
+            W[s + 1 :, nq + k :] = W[s, nq + k :]
+            return W, (
+                f"segment states from the guess's (q, y), its costates carried from p0 up to segment {s} "
+                f"(its flow failed: {failure}), held from there"
+            )
+        W[s + 1, nq + k :] = end[nq + k :]
     return W, "segment states from the guess's (q, y) and its costates carried from p0 by the flow"

@@ -23,8 +23,16 @@ import numpy as np
 
 from .tolerances import TOLERANCES
 
-__all__ = ["ColumnScaled", "EvaluationFailure", "PERTURBATIONS", "STALL_ITERATIONS", "Solve", "column_norms",
-           "inf_norm", "levenberg_marquardt"]
+__all__ = [
+    "ColumnScaled",
+    "EvaluationFailure",
+    "PERTURBATIONS",
+    "STALL_ITERATIONS",
+    "Solve",
+    "column_norms",
+    "inf_norm",
+    "levenberg_marquardt",
+]
 
 #: inf-norm (relative to max(1, |x|)) of the successive deterministic perturbations applied
 #: where Levenberg-Marquardt stops at a stationary point of |r|^2 that is no root, or stalls
@@ -102,8 +110,9 @@ def levenberg_marquardt(evaluate, x, tol, max_iter, max_perturbations):
     try:
         r, J = evaluate(out.x)
     except EvaluationFailure as failure:
-        out.status = (f"the flow from the initial guess fails: {failure}; try a smaller |p0|, a "
-                      "smaller h or more segments")
+        out.status = (
+            f"the flow from the initial guess fails: {failure}; try a smaller |p0|, a smaller h or more segments"
+        )
         out.evaluations = 1
         return out
     out.evaluations = 1
@@ -131,8 +140,9 @@ def levenberg_marquardt(evaluate, x, tol, max_iter, max_perturbations):
             # direction, farther each time; the new point is then judged by its residual alone
             why = "a stationary point of |r|^2" if stationary else "a stall"
             if out.perturbations >= min(max_perturbations, len(PERTURBATIONS)):
-                out.status = (f"stopped at {why} (best |r| = {inf_norm(out.r):.2e}) after "
-                              f"{out.perturbations} perturbations")
+                out.status = (
+                    f"stopped at {why} (best |r| = {inf_norm(out.r):.2e}) after {out.perturbations} perturbations"
+                )
                 return out
             v = rng.standard_normal(n)
             base = out.x
@@ -176,5 +186,3 @@ def levenberg_marquardt(evaluate, x, tol, max_iter, max_perturbations):
                 since = STALL_ITERATIONS  # negligible steps: treat as a stall
             mu *= nu
             nu *= 2.0
-
-

@@ -80,12 +80,14 @@ def check_tolerance(tol, name: str = "tol") -> float:
         raise GeomechInputError(
             f"{name} = {tol:g} is not small against the problem's scale (the residual is measured relative to "
             f"max(1, |start|, |goal|)): a solve would stop at once, near wherever it starts; give {name} <= "
-            f"{TOLERANCES.largest:g} (the goal met to 0.1 %)")
+            f"{TOLERANCES.largest:g} (the goal met to 0.1 %)"
+        )
     if tol < TOLERANCES.smallest:
         raise GeomechInputError(
             f"{name} = {tol:g} is below the round-off of the residual (double precision resolves "
             f"{np.finfo(float).eps:.1e} of the problem's scale, and the flow adds to it): no solve can meet it; "
-            f"give {name} >= {TOLERANCES.smallest:.1e}")
+            f"give {name} >= {TOLERANCES.smallest:.1e}"
+        )
     return tol
 
 

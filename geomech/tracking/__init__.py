@@ -22,5 +22,14 @@ from .mpc import MPC, ControllerStatistics
 from .reference import Reference, as_reference
 from .riccati import LQR, lqr
 
-__all__ = ["MPC", "lqr", "LQR", "ControllerStatistics", "Reference", "as_reference", "closed_loop", "push",
-           "TrackingReport"]
+__all__ = [
+    "MPC",
+    "lqr",
+    "LQR",
+    "ControllerStatistics",
+    "Reference",
+    "as_reference",
+    "closed_loop",
+    "push",
+    "TrackingReport",
+]

@@ -32,8 +32,9 @@ def push(at, duration, force):
     inputs) for ``at <= t < at + duration``, zero otherwise."""
     force = np.atleast_1d(np.asarray(force, float))
     if not (np.isfinite(at) and np.isfinite(duration) and duration > 0 and np.all(np.isfinite(force))):
-        raise GeomechInputError(f"push needs a finite time, a duration > 0 and a finite force, got "
-                                f"({at!r}, {duration!r}, {force!r})")
+        raise GeomechInputError(
+            f"push needs a finite time, a duration > 0 and a finite force, got ({at!r}, {duration!r}, {force!r})"
+        )
 
     def disturbance(t):
         return force if at - 1e-12 <= t < at + duration - 1e-12 else np.zeros_like(force)
@@ -88,20 +89,37 @@ def _sensor(system, noise, rng):
     try:
         sigma_q, sigma_v = (np.broadcast_to(np.asarray(s, float), (system.nv,)) for s in noise)
     except (TypeError, ValueError):
-        raise GeomechInputError(f"noise must be None or (sigma_q, sigma_v), each a number or {system.nv} numbers "
-                                f"(standard deviations in the velocity coordinates), got {noise!r}") from None
-    if not (np.all(np.isfinite(sigma_q)) and np.all(np.isfinite(sigma_v)) and np.all(sigma_q >= 0)
-            and np.all(sigma_v >= 0)):
+        raise GeomechInputError(
+            f"noise must be None or (sigma_q, sigma_v), each a number or {system.nv} numbers "
+            f"(standard deviations in the velocity coordinates), got {noise!r}"
+        ) from None
+    if not (
+        np.all(np.isfinite(sigma_q)) and np.all(np.isfinite(sigma_v)) and np.all(sigma_q >= 0) and np.all(sigma_v >= 0)
+    ):
         raise GeomechInputError(f"noise must be finite standard deviations >= 0, got {noise!r}")
 
     def measure(q, v):
-        return system.integrate(q, sigma_q * rng.standard_normal(system.nv)), v + sigma_v * rng.standard_normal(system.nv)
+        return system.integrate(q, sigma_q * rng.standard_normal(system.nv)), v + sigma_v * rng.standard_normal(
+            system.nv
+        )
 
     return measure
 
 
-def closed_loop(plant, controller, q0, v0=None, T=None, h=None, *, reference=None, noise=None, disturbance=None,
-                seed=0, method="midpoint") -> TrackingReport:
+def closed_loop(
+    plant,
+    controller,
+    q0,
+    v0=None,
+    T=None,
+    h=None,
+    *,
+    reference=None,
+    noise=None,
+    disturbance=None,
+    seed=0,
+    method="midpoint",
+) -> TrackingReport:
     """Run ``controller`` (a callable ``(t, q, v) -> u``: a :class:`~geomech.tracking.mpc.MPC`,
     an :class:`~geomech.tracking.riccati.LQR`) on ``plant`` from ``(q0, v0)`` over ``[0, T]`` with
     the step ``h`` (default the controller's), and report it against ``reference`` (default the
@@ -117,8 +135,10 @@ def closed_loop(plant, controller, q0, v0=None, T=None, h=None, *, reference=Non
         raise GeomechInputError(f"controller must be a callable (t, q, v) -> u, got {type(controller).__name__}")
     model = getattr(controller, "system", None)
     if model is not None and (model.nq, model.nv) != (plant.nq, plant.nv):
-        raise GeomechInputError(f"the plant '{plant.name}' (nq = {plant.nq}, nv = {plant.nv}) and the controller's "
-                                f"model '{model.name}' (nq = {model.nq}, nv = {model.nv}) have different joints")
+        raise GeomechInputError(
+            f"the plant '{plant.name}' (nq = {plant.nq}, nv = {plant.nv}) and the controller's "
+            f"model '{model.name}' (nq = {model.nq}, nv = {model.nv}) have different joints"
+        )
     ref = reference if reference is not None else getattr(controller, "reference", None)
     if ref is None:
         raise GeomechInputError("give the reference to report against (reference=...)")
@@ -133,7 +153,9 @@ def closed_loop(plant, controller, q0, v0=None, T=None, h=None, *, reference=Non
     if extra and disturbance is None:
         disturbance = lambda t: np.zeros(extra)  # noqa: E731
     if disturbance is not None and not callable(disturbance):
-        raise GeomechInputError(f"disturbance must be None or a callable t -> (plant.m - m,) inputs, got {disturbance!r}")
+        raise GeomechInputError(
+            f"disturbance must be None or a callable t -> (plant.m - m,) inputs, got {disturbance!r}"
+        )
     rng = np.random.default_rng(seed)
     sensor = _sensor(plant, noise, rng)
 
@@ -152,7 +174,7 @@ def report(run, reference, controller=None) -> TrackingReport:
     plant = run.ocp.system
     ref = as_reference(reference, None)
     model = ref.system
-    q_ref = ref.states(run.t - run.t[0] + ref.t[0])[:, :model.nq]
+    q_ref = ref.states(run.t - run.t[0] + ref.t[0])[:, : model.nq]
     errors = np.array([model.difference(a, b) for a, b in zip(q_ref, run.q)])
     if model.h:
         errors = errors @ model.chart.E_I
@@ -169,6 +191,15 @@ def report(run, reference, controller=None) -> TrackingReport:
         heading = np.abs(np.angle(np.exp(1j * (poses[:, 2] - goal[:, 2]))))
     violations, worst = run.bound_violations()
     statistics = getattr(controller, "statistics", None)
-    return TrackingReport(run, q_ref, configuration_error, position, heading, float(worst),
-                          [f"{b.describe()} exceeded by {amount:.3g}" for b, amount in violations],
-                          statistics.summary() if statistics is not None else None, os.getloadavg(), statistics)
+    return TrackingReport(
+        run,
+        q_ref,
+        configuration_error,
+        position,
+        heading,
+        float(worst),
+        [f"{b.describe()} exceeded by {amount:.3g}" for b, amount in violations],
+        statistics.summary() if statistics is not None else None,
+        os.getloadavg(),
+        statistics,
+    )

@@ -28,11 +28,29 @@ __all__ = ["CompiledIteration", "available", "INFO_FIELDS", "QP_STATUS"]
 _DRIVER = Path(__file__).with_name("rti.c")
 _CASADI = Path(ca.__file__).resolve().parent
 #: the fields of the driver's info array (the enum in rti.c), in order
-INFO_FIELDS = ("qp_status", "qp_iterations", "newton_iterations", "newton_max", "defect", "res_stat", "res_eq",
-               "res_ineq", "res_comp", "slack", "stage", "cold_restarts")
+INFO_FIELDS = (
+    "qp_status",
+    "qp_iterations",
+    "newton_iterations",
+    "newton_max",
+    "defect",
+    "res_stat",
+    "res_eq",
+    "res_ineq",
+    "res_comp",
+    "slack",
+    "stage",
+    "cold_restarts",
+)
 #: HPIPM's return values, and the driver's own -1
-QP_STATUS = {0: "solved", 1: "QP iteration budget reached", 2: "QP step too small", 3: "NaN in the QP",
-             4: "inconsistent QP equalities", -1: "the forced step's Newton iteration failed"}
+QP_STATUS = {
+    0: "solved",
+    1: "QP iteration budget reached",
+    2: "QP step too small",
+    3: "NaN in the QP",
+    4: "inconsistent QP equalities",
+    -1: "the forced step's Newton iteration failed",
+}
 #: Newton iterations per stage before the driver gives up
 NEWTON_MAX = 20
 _ORDER = ("newton", "guess", "sens", "track", "bounds", "retract", "velocity")
@@ -50,19 +68,30 @@ def available() -> str:
 
 def _source(functions) -> str:
     """One translation unit: casadi's C of the stage functions, then the sizes and ``rti.c``."""
-    cg = ca.CodeGenerator("gm_mpc.c", {"with_header": False, "casadi_real": "double",
-                                       "casadi_int": "long long int"})
+    cg = ca.CodeGenerator("gm_mpc.c", {"with_header": False, "casadi_real": "double", "casadi_int": "long long int"})
     for name in _ORDER:
         f = getattr(functions, name)
         args = f.sx_in()
         cg.add(ca.Function(f"gm_{name}", args, [ca.densify(o) for o in f.call(args)], {"cse": True}))
     ng = functions.bounds.size1_out(0)
-    defines = {"GM_NQ": functions.nq, "GM_NK": functions.k, "GM_NM": functions.m, "GM_NX": functions.nx,
-               "GM_NW": functions.nw, "GM_NG": ng, "GM_NE": functions.ne}
+    defines = {
+        "GM_NQ": functions.nq,
+        "GM_NK": functions.k,
+        "GM_NM": functions.m,
+        "GM_NX": functions.nx,
+        "GM_NW": functions.nw,
+        "GM_NG": ng,
+        "GM_NE": functions.ne,
+    }
     head = "".join(f"#define {k} {v}\n" for k, v in defines.items())
     generated = cg.dump()
-    return ("#pragma GCC diagnostic push\n#pragma GCC diagnostic ignored \"-Wunused-parameter\"\n" + generated +
-            "#pragma GCC diagnostic pop\n" + head + _DRIVER.read_text())
+    return (
+        '#pragma GCC diagnostic push\n#pragma GCC diagnostic ignored "-Wunused-parameter"\n'
+        + generated
+        + "#pragma GCC diagnostic pop\n"
+        + head
+        + _DRIVER.read_text()
+    )
 
 
 class _Library:
@@ -116,15 +145,47 @@ class CompiledIteration:
     was solved and the plan moved, else a key of :data:`QP_STATUS` (the plan left as it came);
     ``info`` a dict of :data:`INFO_FIELDS`."""
 
-    def __init__(self, functions, N, Q, R, u_lower, u_upper, qp_tol=1e-6, soft=(1e4, 1e2), mode=1, warm_start=1,
-                 warm_min=1e-6, hot_iterations=8):
+    def __init__(
+        self,
+        functions,
+        N,
+        Q,
+        R,
+        u_lower,
+        u_upper,
+        qp_tol=1e-6,
+        soft=(1e4, 1e2),
+        mode=1,
+        warm_start=1,
+        warm_min=1e-6,
+        hot_iterations=8,
+    ):
         self.library = _library(functions)
         self.N = int(N)
         f = lambda a: np.ascontiguousarray(np.asarray(a, float).T)  # noqa: E731  (column-major)
-        self._keep = [f(Q), f(R), np.asarray(u_lower, float).copy(), np.asarray(u_upper, float).copy(),
-                      np.concatenate([functions.lower, [0.0]]), np.concatenate([functions.upper, [0.0]]),
-                      np.array([NEWTON_TOL, NEWTON_FLOOR, NEWTON_MAX, qp_tol, soft[0], soft[1], mode, warm_start, warm_min,
-                                hot_iterations], float)]
+        self._keep = [
+            f(Q),
+            f(R),
+            np.asarray(u_lower, float).copy(),
+            np.asarray(u_upper, float).copy(),
+            np.concatenate([functions.lower, [0.0]]),
+            np.concatenate([functions.upper, [0.0]]),
+            np.array(
+                [
+                    NEWTON_TOL,
+                    NEWTON_FLOOR,
+                    NEWTON_MAX,
+                    qp_tol,
+                    soft[0],
+                    soft[1],
+                    mode,
+                    warm_start,
+                    warm_min,
+                    hot_iterations,
+                ],
+                float,
+            ),
+        ]
         self.memory = self.library.create(self.N, *(_pointer(a) for a in self._keep))
         if not self.memory:
             raise MemoryError(f"the compiled MPC could not allocate its memory for a horizon of {N} steps")
@@ -137,7 +198,17 @@ class CompiledIteration:
 
     def iterate(self, X, U, W, Xref, Uref, P, h, extend, qp_iterations):
         P = np.ascontiguousarray(P, float)
-        status = self.library.iterate(self.memory, _pointer(X), _pointer(U), _pointer(W), _pointer(Xref),
-                                      _pointer(Uref), _pointer(P), float(h), int(bool(extend)),
-                                      int(qp_iterations), _pointer(self.info))
+        status = self.library.iterate(
+            self.memory,
+            _pointer(X),
+            _pointer(U),
+            _pointer(W),
+            _pointer(Xref),
+            _pointer(Uref),
+            _pointer(P),
+            float(h),
+            int(bool(extend)),
+            int(qp_iterations),
+            _pointer(self.info),
+        )
         return int(status), dict(zip(INFO_FIELDS, self.info.tolist()))

@@ -84,13 +84,19 @@ class ControllerStatistics:
     def summary(self) -> dict:
         """Median, 99th percentile and maximum of the wall and CPU seconds per call, the calls,
         the fallbacks by reason and the mean QP iterations."""
-        out = {"calls": self.calls, "fallbacks": self.fallbacks,
-               "missed_iteration_budget": self.reason.count("budget"), "missed_time_budget": self.reason.count("time")}
+        out = {
+            "calls": self.calls,
+            "fallbacks": self.fallbacks,
+            "missed_iteration_budget": self.reason.count("budget"),
+            "missed_time_budget": self.reason.count("time"),
+        }
         for name in ("seconds", "cpu_seconds"):
             x = np.asarray(getattr(self, name), float)
-            out[name] = {"p50": float(np.median(x)) if x.size else float("nan"),
-                         "p99": float(np.percentile(x, 99)) if x.size else float("nan"),
-                         "max": float(x.max()) if x.size else float("nan")}
+            out[name] = {
+                "p50": float(np.median(x)) if x.size else float("nan"),
+                "p99": float(np.percentile(x, 99)) if x.size else float("nan"),
+                "max": float(x.max()) if x.size else float("nan"),
+            }
         out["qp_iterations_mean"] = float(np.mean(self.qp_iterations)) if self.calls else float("nan")
         return out
 
@@ -161,11 +167,27 @@ class MPC:
     (:class:`ControllerStatistics`), ``plan`` (``(X, U)`` after the last call), ``solver``.
     """
 
-    def __init__(self, ocp, reference, horizon, h, method="midpoint", Q=None, R=None, solver="auto", *,
-                 iterations=1, qp_iterations=30, time_budget=None, fallback="plan", qp_tolerance=1e-6):
+    def __init__(
+        self,
+        ocp,
+        reference,
+        horizon,
+        h,
+        method="midpoint",
+        Q=None,
+        R=None,
+        solver="auto",
+        *,
+        iterations=1,
+        qp_iterations=30,
+        time_budget=None,
+        fallback="plan",
+        qp_tolerance=1e-6,
+    ):
         if not isinstance(ocp, OptimalControlProblem):
-            raise GeomechInputError(f"ocp must be an OptimalControlProblem (its system is the controller's model), "
-                                    f"got {type(ocp).__name__}")
+            raise GeomechInputError(
+                f"ocp must be an OptimalControlProblem (its system is the controller's model), got {type(ocp).__name__}"
+            )
         system = ocp.system
         ref = as_reference(reference, system)
         h = grid_step(ref, h)
@@ -177,12 +199,15 @@ class MPC:
             raise GeomechInputError(f"horizon must be a finite number of seconds > 0, got {horizon!r}")
         N = int(round(horizon / h))
         if N < 1 or abs(N * h - horizon) > 1e-9 * max(1.0, horizon):
-            raise GeomechInputError(f"horizon = {horizon:g} s is not a whole number of steps h = {h:g} s; give "
-                                    f"horizon = N h (e.g. {max(1, N) * h:g})")
+            raise GeomechInputError(
+                f"horizon = {horizon:g} s is not a whole number of steps h = {h:g} s; give "
+                f"horizon = N h (e.g. {max(1, N) * h:g})"
+            )
         if horizon > ref.duration * (1 + 1e-9):
             raise GeomechInputError(
                 f"the horizon ({horizon:g} s) is longer than the reference ({ref.source}, {ref.duration:g} s): "
-                "shorten the horizon to at most the reference's duration")
+                "shorten the horizon to at most the reference's duration"
+            )
         self.iterations = _positive_int(iterations, "iterations", "SQP iterations per call")
         self.qp_iterations = _positive_int(qp_iterations, "qp_iterations", "the QP's iteration budget per call")
         if time_budget is not None:
@@ -193,14 +218,16 @@ class MPC:
             if not (time_budget > 0):
                 raise GeomechInputError(f"time_budget must be None or a number of seconds > 0, got {time_budget!r}")
         if fallback not in ("plan", "lqr"):
-            raise GeomechInputError(f"fallback must be 'plan' (the previous plan's next control) or 'lqr', "
-                                    f"got {fallback!r}")
+            raise GeomechInputError(
+                f"fallback must be 'plan' (the previous plan's next control) or 'lqr', got {fallback!r}"
+            )
         if solver not in SOLVERS:
             raise GeomechInputError(f"solver must be one of {SOLVERS}, got {solver!r}")
         why = compiled.available()
         if why:
-            raise GeomechInputError(f"the MPC's solver (HPIPM through geomech's compiled real-time iteration) is "
-                                    f"not available: {why}")
+            raise GeomechInputError(
+                f"the MPC's solver (HPIPM through geomech's compiled real-time iteration) is not available: {why}"
+            )
         self.solver = "hpipm"
         self.ocp, self.system, self.reference, self.h, self.N = ocp, system, ref, h, N
         self.time_budget, self.fallback_mode = time_budget, fallback
@@ -208,12 +235,16 @@ class MPC:
         self.Q, self.R = self.lqr.Q, self.lqr.R
         full = self.lqr.functions
         steps = self.lqr.reference_steps
-        self.kept = [j for j in range(full.nx) if j not in ignorable(full, self.lqr.X[:steps + 1],
-                                                                      self.lqr.U[:steps], h, self.Q)]
+        self.kept = [
+            j
+            for j in range(full.nx)
+            if j not in ignorable(full, self.lqr.X[: steps + 1], self.lqr.U[:steps], h, self.Q)
+        ]
         self.functions = stage_functions(system, method, self.kept)
         self.lower, self.upper = system.limits.control_lower, system.limits.control_upper
-        self._iteration = compiled.CompiledIteration(self.functions, N, self.Q, self.R, self.lower, self.upper,
-                                                     qp_tol=qp_tolerance)
+        self._iteration = compiled.CompiledIteration(
+            self.functions, N, self.Q, self.R, self.lower, self.upper, qp_tol=qp_tolerance
+        )
         nxq = system.nq + system.k
         # the reference on the grid, past its end by the horizon: windows are contiguous views
         self._Xref = np.ascontiguousarray(self.lqr.X)
@@ -232,19 +263,20 @@ class MPC:
         i = t / self.h
         j = int(round(i))
         if abs(i - j) > 1e-6 or j < 0:
-            raise GeomechInputError(f"mpc.step is called at the grid times t = i h (h = {self.h:g} s, i >= 0); got "
-                                    f"t = {t!r}")
+            raise GeomechInputError(
+                f"mpc.step is called at the grid times t = i h (h = {self.h:g} s, i >= 0); got t = {t!r}"
+            )
         return min(j, len(self._Uref) - self.N)
 
     def _window(self, i):
-        return self._Xref[i:i + self.N + 1], self._Uref[i:i + self.N], self._P[i + self.N]
+        return self._Xref[i : i + self.N + 1], self._Uref[i : i + self.N], self._P[i + self.N]
 
     def _measured(self, q, v):
         s = self.system
         q = measured_configuration(s, q)
         v = np.ascontiguousarray(as_vector(v, s.nv, "v"))
         x = np.empty(s.nq + s.k)
-        x[:s.nq] = q
+        x[: s.nq] = q
         self._iteration.measure(np.ascontiguousarray(q), v, x)
         return x
 
@@ -281,8 +313,9 @@ class MPC:
         status, info, reason = 0, {}, None
         iterations = 0
         for it in range(self.iterations):
-            status, info = self._iteration.iterate(self.X, self.U, self.W, Xref, Uref, P, self.h,
-                                                   extend and it == 0, self.qp_iterations)
+            status, info = self._iteration.iterate(
+                self.X, self.U, self.W, Xref, Uref, P, self.h, extend and it == 0, self.qp_iterations
+            )
             iterations += int(info["qp_iterations"])
             if status:
                 reason = "budget"

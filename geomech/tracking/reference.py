@@ -43,12 +43,15 @@ class Reference:
         self.source = source
         nq, k, m = system.nq, system.k, system.m
         if self.t.ndim != 1 or self.t.size < 2 or not np.all(np.diff(self.t) > 0):
-            raise GeomechInputError(f"the reference ({source}) needs at least two samples at increasing times, "
-                                    f"got t of shape {self.t.shape}")
+            raise GeomechInputError(
+                f"the reference ({source}) needs at least two samples at increasing times, "
+                f"got t of shape {self.t.shape}"
+            )
         if self.X.shape != (self.t.size, nq + k) or self.U.shape != (self.t.size - 1, m):
             raise GeomechInputError(
                 f"the reference ({source}) has states {self.X.shape} and inputs {self.U.shape}; system "
-                f"'{system.name}' needs ({self.t.size}, nq + k = {nq + k}) and ({self.t.size - 1}, m = {m})")
+                f"'{system.name}' needs ({self.t.size}, nq + k = {nq + k}) and ({self.t.size - 1}, m = {m})"
+            )
         if not (np.all(np.isfinite(self.X)) and np.all(np.isfinite(self.U))):
             raise GeomechInputError(f"the reference ({source}) has non-finite states or inputs")
         self._hold = None
@@ -56,7 +59,7 @@ class Reference:
     @property
     def q(self) -> np.ndarray:
         """``(M+1, nq)`` the configurations (a replay's ``ghost``: ``gm.viz.replay_html(..., ghost=ref)``)."""
-        return self.X[:, :self.system.nq]
+        return self.X[:, : self.system.nq]
 
     @property
     def duration(self) -> float:
@@ -67,7 +70,7 @@ class Reference:
         """``(m,)`` the input that keeps the final ``y`` (least squares of ``B u = -F``)."""
         if self._hold is None:
             s = self.system
-            q, y = self.X[-1, :s.nq], self.X[-1, s.nq:]
+            q, y = self.X[-1, : s.nq], self.X[-1, s.nq :]
             drift = s.hamel(q, y)
             self._hold = np.linalg.lstsq(s.input_matrix(q), -drift, rcond=None)[0]
         return self._hold
@@ -79,8 +82,8 @@ class Reference:
         j = np.clip(np.searchsorted(self.t, times, side="right") - 1, 0, self.t.size - 2)
         frac = np.clip((times - self.t[j]) / (self.t[j + 1] - self.t[j]), 0.0, 1.0)
         a, b = self.X[j], self.X[j + 1]
-        y = a[:, s.nq:] + frac[:, None] * (b[:, s.nq:] - a[:, s.nq:])
-        q = np.array(_group_interpolation(s)(a[:, :s.nq].T, b[:, :s.nq].T, frac[None, :])).T
+        y = a[:, s.nq :] + frac[:, None] * (b[:, s.nq :] - a[:, s.nq :])
+        q = np.array(_group_interpolation(s)(a[:, : s.nq].T, b[:, : s.nq].T, frac[None, :])).T
         out = np.hstack([q, y])
         out[frac <= 0.0] = a[frac <= 0.0]  # the nodes themselves, not their round-off image
         out[frac >= 1.0] = b[frac >= 1.0]
@@ -97,8 +100,11 @@ class Reference:
             j = np.clip(np.searchsorted(self.t, tau, side="right") - 1, 0, self.t.size - 2)
             inside = np.clip(tau, self.t[0], self.t[-1])
             value = area[j] + (inside - self.t[j])[:, None] * self.U[j]
-            return value + np.clip(tau - self.t[-1], 0.0, None)[:, None] * self.u_hold \
+            return (
+                value
+                + np.clip(tau - self.t[-1], 0.0, None)[:, None] * self.u_hold
                 - np.clip(self.t[0] - tau, 0.0, None)[:, None] * self.U[0]
+            )
 
         starts = np.asarray(starts, float)
         return (integral(starts + h) - integral(starts)) / h
@@ -139,23 +145,31 @@ def as_reference(reference, system=None) -> Reference:
             raise GeomechInputError("a reference given as a mapping (t, z, u) needs the system it belongs to")
         missing = [key for key in ("t", "z", "u") if key not in reference]
         if missing:
-            raise GeomechInputError(f"a reference given as a mapping needs the keys t, z and u (a motion "
-                                    f"primitive's solve); {missing} are missing")
+            raise GeomechInputError(
+                f"a reference given as a mapping needs the keys t, z and u (a motion "
+                f"primitive's solve); {missing} are missing"
+            )
         z = np.asarray(reference["z"], float)
         u = np.asarray(reference["u"], float)
         if z.ndim != 2 or z.shape[1] < system.nq + system.k:
-            raise GeomechInputError(f"the reference's z must be (M+1, nz) with nz >= nq + k = {system.nq + system.k}, "
-                                    f"got shape {z.shape}")
+            raise GeomechInputError(
+                f"the reference's z must be (M+1, nz) with nz >= nq + k = {system.nq + system.k}, got shape {z.shape}"
+            )
         held = u if len(u) == len(z) - 1 else _held_from_nodes(u)
-        ref = Reference(system, reference["t"], z[:, :system.nq + system.k], held, "a motion primitive's solve")
+        ref = Reference(system, reference["t"], z[:, : system.nq + system.k], held, "a motion primitive's solve")
     elif isinstance(reference, Trajectory):
         owner = reference.ocp.system
         nxq = owner.nq + owner.k
         if reference.z.shape[1] == nxq and getattr(reference, "u", None) is not None:
             ref = Reference(owner, reference.t, reference.z, reference.u, "a simulation")
         else:
-            ref = Reference(owner, reference.t, reference.z[:, :nxq], _held_from_nodes(reference.controls()),
-                            f"a {reference.method} trajectory")
+            ref = Reference(
+                owner,
+                reference.t,
+                reference.z[:, :nxq],
+                _held_from_nodes(reference.controls()),
+                f"a {reference.method} trajectory",
+            )
     elif getattr(reference, "trajectory", None) is not None:
         ref = as_reference(reference.trajectory, system)
         name = type(reference).__name__
@@ -163,7 +177,8 @@ def as_reference(reference, system=None) -> Reference:
     else:
         raise GeomechInputError(
             f"reference must be a solution (gm.solve, gm.shoot), a Trajectory (gm.integrate, gm.simulate), a motion "
-            f"primitive's solve (a mapping with t, z, u) or a Reference, got {type(reference).__name__}")
+            f"primitive's solve (a mapping with t, z, u) or a Reference, got {type(reference).__name__}"
+        )
     if system is not None:
         if not isinstance(system, NonholonomicSystem):
             raise GeomechInputError(f"system must be a NonholonomicSystem, got {type(system).__name__}")
@@ -171,5 +186,6 @@ def as_reference(reference, system=None) -> Reference:
             raise GeomechInputError(
                 f"the reference ({ref.source}) was computed for the system '{ref.system.name}' ({ref.system!r}), "
                 f"not for the controller's '{system.name}' ({system!r}): track a reference of the controller's own "
-                "system object (the plant may differ, the controller's model may not)")
+                "system object (the plant may differ, the controller's model may not)"
+            )
     return ref

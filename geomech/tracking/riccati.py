@@ -35,8 +35,10 @@ def grid_step(reference: Reference, h=None) -> float:
     if h is None:
         dt = np.diff(reference.t)
         if np.abs(dt - dt.mean()).max() > 1e-9 * dt.mean():
-            raise GeomechInputError(f"the reference ({reference.source}) is not on a uniform grid (steps from "
-                                    f"{dt.min():.6g} to {dt.max():.6g}); give the controller's step h")
+            raise GeomechInputError(
+                f"the reference ({reference.source}) is not on a uniform grid (steps from "
+                f"{dt.min():.6g} to {dt.max():.6g}); give the controller's step h"
+            )
         return float(dt.mean())
     try:
         h = float(h)

@@ -36,8 +36,14 @@ from ..errors import GeomechInputError, GeomechWarning
 from ..forced import forced_kernels
 from ..integrators.base import NEWTON_FLOOR, NEWTON_MAX_ITER, NEWTON_TOL, NewtonFailure
 
-__all__ = ["StageFunctions", "stage_functions", "bounded_quantities", "linearize_along", "newton_along",
-           "measured_configuration"]
+__all__ = [
+    "StageFunctions",
+    "stage_functions",
+    "bounded_quantities",
+    "linearize_along",
+    "newton_along",
+    "measured_configuration",
+]
 
 
 def measured_configuration(system, q) -> np.ndarray:
@@ -130,8 +136,9 @@ def stage_functions(system, method="midpoint", keep=None) -> StageFunctions:
     if len(kernels) != 1:
         raise GeomechInputError(
             f"method {getattr(method, 'name', method)!r} is a composition of {len(kernels)} steps; the tracking "
-            "controllers linearise one step of one kernel: use a lifted map (midpoint, ...) or a Runge-Kutta method")
-    (kernel, fraction), = kernels
+            "controllers linearise one step of one kernel: use a lifted map (midpoint, ...) or a Runge-Kutta method"
+        )
+    ((kernel, fraction),) = kernels
     nx, nw, nxq = len(keep), kernel.nw, nq + k
     select = np.eye(n + k)[:, list(keep)]
     retract_q, local_q = _chart_maps(system)
@@ -157,27 +164,50 @@ def stage_functions(system, method="midpoint", keep=None) -> StageFunctions:
     r = kernel.newton(W, xd, u + du, hk)[0]
     x1 = kernel.output(W, xd, u + du, hk)
     Phi = local(xn, x1)
-    sens = ca.Function("sens", [W, x, u, h, xn], at_zero([Phi, ca.jacobian(Phi, W), ca.jacobian(Phi, p),
-                                                           ca.jacobian(r, p), x1]),
-                       ["W", "x", "u", "h", "xn"], ["Phi", "Phi_W", "Phi_p", "r_p", "x1"])
-    newton = ca.Function("newton", [W, x, u, h], list(kernel.newton(W, x, u, hk)), ["W", "x", "u", "h"],
-                         ["r", "r_W"])
+    sens = ca.Function(
+        "sens",
+        [W, x, u, h, xn],
+        at_zero([Phi, ca.jacobian(Phi, W), ca.jacobian(Phi, p), ca.jacobian(r, p), x1]),
+        ["W", "x", "u", "h", "xn"],
+        ["Phi", "Phi_W", "Phi_p", "r_p", "x1"],
+    )
+    newton = ca.Function("newton", [W, x, u, h], list(kernel.newton(W, x, u, hk)), ["W", "x", "u", "h"], ["r", "r_W"])
     guess = ca.Function("guess", [x, u, h], [kernel.guess(x, u, hk)], ["x", "u", "h"], ["W"])
 
     q, y = xd[:nq], xd[nq:]
     e = ca.vertcat(local_q(xref[:nq], q), rho(q) @ y - rho(xref[:nq]) @ xref[nq:])
     eps = local(xref, xd)
-    track = ca.Function("track", [x, xref], at_zero([e, ca.jacobian(e, d), eps, ca.jacobian(eps, d)]),
-                        ["x", "xref"], ["e", "E", "eps", "Eps"])
+    track = ca.Function(
+        "track",
+        [x, xref],
+        at_zero([e, ca.jacobian(e, d), eps, ca.jacobian(eps, d)]),
+        ["x", "xref"],
+        ["e", "E", "eps", "Eps"],
+    )
     vs = ca.SX.sym("v", system.nv)
     g, lower, upper, names = bounded_quantities(system)
     gx = ca.substitute(ca.substitute(g, system.robot.q, q), system.y, y)
     bounds = ca.Function("bounds", [x], at_zero([gx, ca.jacobian(gx, d)]), ["x"], ["g", "G"])
-    out = StageFunctions(newton, guess, sens, track, bounds,
-                         ca.Function("retract", [x, d], [retract(x, d)], ["x", "d"], ["x1"]),
-                         ca.Function("local", [x, xn], [local(x, xn)], ["x0", "x1"], ["d"]),
-                         ca.Function("velocity", [system.robot.q, vs], [system.distribution.Pi @ vs], ["q", "v"], ["y"]),
-                         nq, k, n, m, nw, nx, n + system.nv, lower, upper, names)
+    out = StageFunctions(
+        newton,
+        guess,
+        sens,
+        track,
+        bounds,
+        ca.Function("retract", [x, d], [retract(x, d)], ["x", "d"], ["x1"]),
+        ca.Function("local", [x, xn], [local(x, xn)], ["x0", "x1"], ["d"]),
+        ca.Function("velocity", [system.robot.q, vs], [system.distribution.Pi @ vs], ["q", "v"], ["y"]),
+        nq,
+        k,
+        n,
+        m,
+        nw,
+        nx,
+        n + system.nv,
+        lower,
+        upper,
+        names,
+    )
     cache[key] = out
     return out
 

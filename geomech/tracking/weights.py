@@ -31,7 +31,7 @@ def tracked_velocities(system) -> np.ndarray:
     base = set(system.base_joints) if system.has_planar_base else set()
     for j in system.robot.joints:
         if j.kind == "continuous" and j.name not in base:
-            mask[j.idx_v:j.idx_v + j.nv] = 0.0
+            mask[j.idx_v : j.idx_v + j.nv] = 0.0
     return mask
 
 
@@ -66,8 +66,9 @@ def _matrix(value, size, name, definite):
     if M.shape == (size,):
         M = np.diag(M)
     if M.shape != (size, size) or not np.all(np.isfinite(M)):
-        raise GeomechInputError(f"{name} must be {size} weights or a ({size}, {size}) symmetric {kind} matrix, "
-                                f"got {value!r}")
+        raise GeomechInputError(
+            f"{name} must be {size} weights or a ({size}, {size}) symmetric {kind} matrix, got {value!r}"
+        )
     if np.abs(M - M.T).max() > 1e-12 * max(1.0, np.abs(M).max()):
         raise GeomechInputError(f"{name} must be symmetric, got {M.tolist()}")
     M = 0.5 * (M + M.T)
@@ -85,7 +86,16 @@ def tracking_weights(system, Q=None, R=None, ocp=None):
     ``(m,)`` or ``(m, m)``, positive definite), the defaults of :func:`default_weights` where None."""
     Qd, Rd = default_weights(system, ocp)
     ne = system.n + system.nv
-    Q = Qd if Q is None else _matrix(Q, ne, f"Q (the weight of the tracking error: {system.n} configuration "
-                                            f"coordinates, then {system.nv} joint velocities)", definite=False)
+    Q = (
+        Qd
+        if Q is None
+        else _matrix(
+            Q,
+            ne,
+            f"Q (the weight of the tracking error: {system.n} configuration "
+            f"coordinates, then {system.nv} joint velocities)",
+            definite=False,
+        )
+    )
     R = Rd if R is None else _matrix(R, system.m, f"R (the weight of the {system.m} inputs)", definite=True)
     return Q, R

@@ -8,10 +8,15 @@ import numpy as np
 from ..io import atomic_path
 
 STYLES = {
-    "midpoint": dict(color="#1f77b4"), "projected-midpoint": dict(color="#17becf", ls="--"),
-    "stormer-verlet": dict(color="#d62728"), "stormer-verlet-reversed": dict(color="#7f7f7f", ls=":"),
-    "rk2": dict(color="#ff7f0e"), "rk4": dict(color="#2ca02c"), "gauss2": dict(color="#9467bd"),
-    "gauss3": dict(color="#8c564b"), "triple-jump": dict(color="#e377c2"),
+    "midpoint": dict(color="#1f77b4"),
+    "projected-midpoint": dict(color="#17becf", ls="--"),
+    "stormer-verlet": dict(color="#d62728"),
+    "stormer-verlet-reversed": dict(color="#7f7f7f", ls=":"),
+    "rk2": dict(color="#ff7f0e"),
+    "rk4": dict(color="#2ca02c"),
+    "gauss2": dict(color="#9467bd"),
+    "gauss3": dict(color="#8c564b"),
+    "triple-jump": dict(color="#e377c2"),
 }
 
 

@@ -37,16 +37,16 @@ AMBIGUOUS_TURN = np.pi / 2
 # and on the mismatch |difference(integrate(q[k], increments[k]), q[k + 1])| / (1 + |increments[k]|).
 _NORMALIZED_TOL = 1e-6
 # Rotational velocity coordinates of each Lie-group joint (offsets in its nv block).
-_ROTATIONS = {"JointModelPlanar": slice(2, 3), "JointModelSpherical": slice(0, 3),
-              "JointModelFreeFlyer": slice(3, 6)}
+_ROTATIONS = {"JointModelPlanar": slice(2, 3), "JointModelSpherical": slice(0, 3), "JointModelFreeFlyer": slice(3, 6)}
 
 
 def _numbers(trajectory, name, shape_text):
     try:
         return np.asarray(getattr(trajectory, name), dtype=float)
     except AttributeError as exc:
-        raise GeomechInputError(f"trajectory must have arrays trajectory.t (N+1,) and trajectory.q "
-                                f"(N+1, nq): {exc}") from None
+        raise GeomechInputError(
+            f"trajectory must have arrays trajectory.t (N+1,) and trajectory.q (N+1, nq): {exc}"
+        ) from None
     except (TypeError, ValueError) as exc:
         raise GeomechInputError(f"trajectory.{name} must be a numeric array {shape_text}: {exc}") from None
 
@@ -63,21 +63,21 @@ def samples(model, trajectory):
     if t.size < 1:
         raise GeomechInputError("trajectory has no samples: trajectory.t is empty (need >= 1)")
     if q.ndim != 2 or q.shape[0] != t.size:
-        raise GeomechInputError(f"trajectory.q must have shape (N+1, nq) = ({t.size}, {model.nq}) to match "
-                                f"trajectory.t, got {q.shape}")
+        raise GeomechInputError(
+            f"trajectory.q must have shape (N+1, nq) = ({t.size}, {model.nq}) to match trajectory.t, got {q.shape}"
+        )
     if q.shape[1] != model.nq:
-        raise GeomechInputError(f"trajectory.q has {q.shape[1]} columns but model '{model.name}' has "
-                                f"nq = {model.nq}")
+        raise GeomechInputError(f"trajectory.q has {q.shape[1]} columns but model '{model.name}' has nq = {model.nq}")
     if not np.all(np.isfinite(t)):
         raise GeomechInputError("trajectory.t contains non-finite values (nan or inf)")
     if np.any(np.diff(t) <= 0):
         k = int(np.argmax(np.diff(t) <= 0))
-        raise GeomechInputError(f"trajectory.t must be strictly increasing; t[{k}] = {t[k]} >= "
-                                f"t[{k + 1}] = {t[k + 1]}")
+        raise GeomechInputError(f"trajectory.t must be strictly increasing; t[{k}] = {t[k]} >= t[{k + 1}] = {t[k + 1]}")
     if not np.all(np.isfinite(q)):
         bad = np.argwhere(~np.isfinite(q))[0]
-        raise GeomechInputError(f"trajectory.q contains non-finite values (first at sample {bad[0]}, "
-                                f"coordinate {bad[1]}: {q[tuple(bad)]})")
+        raise GeomechInputError(
+            f"trajectory.q contains non-finite values (first at sample {bad[0]}, coordinate {bad[1]}: {q[tuple(bad)]})"
+        )
     q = _normalized(model, q)
     if getattr(trajectory, "increments", None) is None:
         return t, q, None
@@ -118,8 +118,10 @@ def _increments(model, q, w):
     """``w`` (N, nv) checked: finite, and ``integrate(q[k], w[k]) = q[k + 1]``."""
     steps = q.shape[0] - 1
     if w.shape != (steps, model.nv):
-        raise GeomechInputError(f"trajectory.increments must have shape (N, nv) = ({steps}, {model.nv}) "
-                                f"(one velocity-sized increment per step), got {w.shape}")
+        raise GeomechInputError(
+            f"trajectory.increments must have shape (N, nv) = ({steps}, {model.nv}) "
+            f"(one velocity-sized increment per step), got {w.shape}"
+        )
     if not np.all(np.isfinite(w)):
         k = int(np.argwhere(~np.isfinite(w))[0][0])
         raise GeomechInputError(f"trajectory.increments[{k}] contains non-finite values: {w[k].tolist()}")
@@ -129,7 +131,8 @@ def _increments(model, q, w):
             raise GeomechInputError(
                 f"trajectory.increments[{k}] does not lead from q[{k}] to q[{k + 1}]: integrate(q[{k}], "
                 f"increments[{k}]) misses q[{k + 1}] by {np.abs(miss).max():.3g}; increments[k] must be the "
-                "step's increment, q[k+1] = pinocchio.integrate(model, q[k], increments[k]) (or leave it None)")
+                "step's increment, q[k+1] = pinocchio.integrate(model, q[k], increments[k]) (or leave it None)"
+            )
     return w
 
 

@@ -36,11 +36,7 @@ def _check_stl(data: bytes) -> None:
         triangles = int.from_bytes(data[80:84], "little")
         if triangles > 0 and len(data) == 84 + 50 * triangles:
             return  # binary STL
-    if (
-        data.lstrip()[:5].lower() == b"solid"
-        and b"facet" in data
-        and b"endsolid" in data[-4096:].lower()
-    ):
+    if data.lstrip()[:5].lower() == b"solid" and b"facet" in data and b"endsolid" in data[-4096:].lower():
         return  # ASCII STL
     raise ValueError(
         f"not an STL file ({len(data)} bytes: neither a binary STL whose size is "
@@ -123,12 +119,10 @@ class MeshTable:
         if not self.failures:
             return None
         parts = [
-            f"{path!r} (geometry object{'s' if len(names) > 1 else ''} "
-            f"{', '.join(repr(n) for n in names)}): {reason}"
+            f"{path!r} (geometry object{'s' if len(names) > 1 else ''} {', '.join(repr(n) for n in names)}): {reason}"
             for path, (reason, names) in self.failures.items()
         ]
         return (
             f"replay_html could not read {len(parts)} mesh file{'s' if len(parts) > 1 else ''} "
-            f"and skipped the geometry objects that use {'them' if len(parts) > 1 else 'it'}: "
-            + "; ".join(parts)
+            f"and skipped the geometry objects that use {'them' if len(parts) > 1 else 'it'}: " + "; ".join(parts)
         )

@@ -77,9 +77,7 @@ _VIEWER_JS = _FsPath(mc_geom.__file__).resolve().parent / "viewer" / "dist" / "m
 
 # three.js builds cylinders and cones along their local y axis; coal / hpp-fcl (and URDF) along z.
 # This rotation about x by +90 degrees maps three.js +y onto +z (so a cone's apex stays at +z).
-_Y_TO_Z = np.array(
-    [[1.0, 0.0, 0.0, 0.0], [0.0, 0.0, -1.0, 0.0], [0.0, 1.0, 0.0, 0.0], [0.0, 0.0, 0.0, 1.0]]
-)
+_Y_TO_Z = np.array([[1.0, 0.0, 0.0, 0.0], [0.0, 0.0, -1.0, 0.0], [0.0, 1.0, 0.0, 0.0], [0.0, 0.0, 0.0, 1.0]])
 
 #: colour of the trail line (purple, distinct from the models' materials).
 TRAIL_COLOR = 0x8E44AD
@@ -112,9 +110,7 @@ def _meshcat_shape(geom):
     if kind == "Cylinder":
         return mc_geom.Cylinder(float(2 * geom.halfLength), float(geom.radius)), _Y_TO_Z
     if kind == "Cone":
-        cone = mc_geom.Cylinder(
-            float(2 * geom.halfLength), radiusTop=0.0, radiusBottom=float(geom.radius)
-        )
+        cone = mc_geom.Cylinder(float(2 * geom.halfLength), radiusTop=0.0, radiusBottom=float(geom.radius))
         return cone, _Y_TO_Z
     return None
 
@@ -169,9 +165,7 @@ def _validate(system, trajectory, fps, trail_frame):
     if not isinstance(model, pin.Model):
         raise GeomechInputError(f"system.robot.model must be a pinocchio.Model, got {type(model)}")
     if not isinstance(gmodel, pin.GeometryModel):
-        raise GeomechInputError(
-            f"system.robot.visual_model must be a pinocchio.GeometryModel, got {type(gmodel)}"
-        )
+        raise GeomechInputError(f"system.robot.visual_model must be a pinocchio.GeometryModel, got {type(gmodel)}")
 
     if isinstance(fps, bool) or not isinstance(fps, (int, float, np.integer, np.floating)):
         raise GeomechInputError(f"fps must be a positive number, got {fps!r}")
@@ -189,10 +183,7 @@ def _validate(system, trajectory, fps, trail_frame):
     if trail_frame is not None:
         if not isinstance(trail_frame, str) or not model.existFrame(trail_frame):
             names = [f.name for f in model.frames]
-            raise GeomechInputError(
-                f"{source} {trail_frame!r} is not a frame of model '{model.name}'; "
-                f"frames: {names}"
-            )
+            raise GeomechInputError(f"{source} {trail_frame!r} is not a frame of model '{model.name}'; frames: {names}")
         frame_id = model.getFrameId(trail_frame)
     return model, gmodel, t, q, increments, fps, frame_id
 
@@ -318,7 +309,7 @@ def _pack(cmd, mesh_index):
     cmd["object"]["geometries"][0]["data"] = marker
     raw, packed_marker = umsgpack.packb(cmd), umsgpack.packb(marker)
     at = raw.index(packed_marker)
-    return [b64(raw[:at]), mesh_index, b64(raw[at + len(packed_marker):])]
+    return [b64(raw[:at]), mesh_index, b64(raw[at + len(packed_marker) :])]
 
 
 def replay_html(system, trajectory, path, fps=30, trail_frame=None, title=None, ghost=None):
@@ -437,7 +428,10 @@ def replay_html(system, trajectory, path, fps=30, trail_frame=None, title=None, 
     drawn_models = len(drawn)
     if ghost_samples is not None:  # the same objects again, faint, at their own paths
         for i, p in list(drawn):
-            g = visual_path(gmodel.geometryObjects[i].name, GHOST_PATH) + p[len(visual_path(gmodel.geometryObjects[i].name)):]
+            g = (
+                visual_path(gmodel.geometryObjects[i].name, GHOST_PATH)
+                + p[len(visual_path(gmodel.geometryObjects[i].name)) :]
+            )
             drawn.append((i, g))
             commands.append(_set_object_command(gmodel.geometryObjects[i], g, meshes, opacity=GHOST_OPACITY))
     message = meshes.failure_message()
@@ -450,8 +444,13 @@ def replay_html(system, trajectory, path, fps=30, trail_frame=None, title=None, 
     motions = [(qs, slice(0, drawn_models), trail)]
     if ghost_samples is not None:
         tg, qg, incg = ghost_samples
-        motions.append((configurations(model, tg, qg, np.clip(times, tg[0], tg[-1]), incg),
-                        slice(drawn_models, len(drawn)), ghost_trail))
+        motions.append(
+            (
+                configurations(model, tg, qg, np.clip(times, tg[0], tg[-1]), incg),
+                slice(drawn_models, len(drawn)),
+                ghost_trail,
+            )
+        )
     for configs, objects, line in motions:
         for k, qk in enumerate(configs):
             pin.forwardKinematics(model, data, qk)
@@ -472,8 +471,10 @@ def replay_html(system, trajectory, path, fps=30, trail_frame=None, title=None, 
         )
         commands.append((mc_cmd.SetObject(line, path=_McPath().append(TRAIL_PATH)).lower(), None))
         if ghost_samples is not None:
-            faint = mc_geom.Line(mc_geom.PointsGeometry(ghost_trail.T.astype(np.float32)),
-                                 mc_geom.LineBasicMaterial(color=GHOST_TRAIL_COLOR, linewidth=1.0))
+            faint = mc_geom.Line(
+                mc_geom.PointsGeometry(ghost_trail.T.astype(np.float32)),
+                mc_geom.LineBasicMaterial(color=GHOST_TRAIL_COLOR, linewidth=1.0),
+            )
             commands.append((mc_cmd.SetObject(faint, path=_McPath().append(GHOST_TRAIL_PATH)).lower(), None))
     if drawn and times.size > 1:  # a one-key clip has duration 0, which three.js cannot loop
         commands.append((_animation(drawn, frames, placements, used_fps), None))
@@ -481,9 +482,7 @@ def replay_html(system, trajectory, path, fps=30, trail_frame=None, title=None, 
     framed = [placements[:, :, :3, 3].reshape(-1, 3)] + ([trail] if frame_id is not None else [])
     eye, target = _camera(np.vstack(framed) if drawn or frame_id is not None else np.zeros((1, 3)))
 
-    mesh_table = [
-        base64.b64encode(umsgpack.packb(m.contents)).decode("ascii") for m in meshes.entries
-    ]
+    mesh_table = [base64.b64encode(umsgpack.packb(m.contents)).decode("ascii") for m in meshes.entries]
     document = _HTML.format(
         title=html.escape(str(title)),
         viewer_js=_VIEWER_JS.read_text(encoding="utf-8"),
@@ -504,8 +503,10 @@ def _target(path):
     except TypeError:
         raise GeomechInputError(f"path must be a file path (str or os.PathLike), got {path!r}") from None
     if target.is_dir():
-        raise GeomechInputError(f"path {str(path)!r} is a folder; replay_html writes one HTML file: give a "
-                                f"file path such as {str(target / 'replay.html')!r}")
+        raise GeomechInputError(
+            f"path {str(path)!r} is a folder; replay_html writes one HTML file: give a "
+            f"file path such as {str(target / 'replay.html')!r}"
+        )
     directory = target.parent if str(target.parent) else _FsPath(".")
     if not directory.is_dir():
         raise GeomechInputError(f"path {str(path)!r}: directory {str(directory)!r} does not exist")
