@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import contextlib
 import os
+import queue
 import signal
 import threading
 import uuid
@@ -66,32 +67,53 @@ def run_solves(settings, order, parent, client, progress):
         done = 0
         if progress:
             progress(0, total)
-        pending = as_completed(list(futures.values()))
-        while not pending.is_empty():
+        finished = _relay(as_completed(list(futures.values())))
+        while done < total:
             if interrupted.is_set():
                 raise KeyboardInterrupt
-            batch = pending.next_batch(block=False)
-            if not batch:
-                interrupted.wait(POLL_SECONDS)
-            for future in batch:
-                results[back[future.key]] = future.result()
-                done += 1
-                if progress:
-                    progress(done, total)
+            try:
+                future = finished.get(timeout=POLL_SECONDS)
+            except queue.Empty:
+                continue
+            if isinstance(future, BaseException):
+                raise future
+            results[back[future.key]] = future.result()
+            done += 1
+            if progress:
+                progress(done, total)
     return results
 
 
-#: seconds between two looks at the finished solves (and at Ctrl-C) while dask runs them
+#: seconds between two looks at Ctrl-C while no solve finishes
 POLL_SECONDS = 0.05
+
+
+def _relay(iterator) -> queue.Queue:
+    """The finished futures of ``iterator`` (dask's ``as_completed``) put on a queue by a thread,
+    as they finish, then anything it raised: the main thread waits on the queue with a timeout,
+    so that it reads the Ctrl-C flag while no solve finishes."""
+    finished: queue.Queue = queue.Queue()
+
+    def relay():
+        try:
+            for future in iterator:
+                finished.put(future)
+        except BaseException as exc:  # handed to the main thread, which raises it
+            finished.put(exc)
+
+    threading.Thread(target=relay, name="geomech-solves", daemon=True).start()
+    return finished
 
 
 @contextlib.contextmanager
 def _interrupt_flag():
-    """Ctrl-C (SIGINT) while dask runs the solves as a flag the waiting loop reads, not as a
-    KeyboardInterrupt raised wherever the main thread is: raised inside one of dask's own
-    garbage-collection callbacks in this process (its scheduler runs here) the exception is
-    "ignored", two tracebacks are printed and the run goes on to the end with exit 0 (seen once in
-    a full test run). Outside the main thread nothing is installed."""
+    """Ctrl-C (SIGINT) while dask runs the solves, as a flag the submitting and waiting loops read
+    (after each submission; every ``POLL_SECONDS`` while waiting), which then raise
+    KeyboardInterrupt. Not raised by the handler itself, wherever the main thread is: raised inside
+    one of distributed's garbage-collection callbacks in this process (its scheduler runs here)
+    the exception is "ignored" with two tracebacks, and the library ran on to its end with exit 0
+    (about one run in five of the interrupt test on a warm cache). Outside the main thread nothing
+    is installed."""
     interrupted = threading.Event()
     if threading.current_thread() is not threading.main_thread():
         yield interrupted
