@@ -1,10 +1,13 @@
 """Shared fixtures: the ready-made systems and random chains with every supported joint type."""
 
+import subprocess
+
 import numpy as np
 import pinocchio as pin
 import pytest
 
 import geomech as gm
+from geomech import compiled
 
 
 def random_inertia(rng) -> pin.Inertia:
@@ -172,3 +175,14 @@ def ground_disk():
         [gm.RollingWheel("disk", axle="y", ground_contact=True)],
         root_joint="free-flyer",
     )
+
+
+def assert_compiles_without_warnings(units, cc, folder):
+    """Each ``(file name, C text, -O level)`` of a generated library (``MethodSource.units``)
+    compiles with ``cc`` under -Werror -Wall -Wextra, printing nothing."""
+    for unit, text, level in units:
+        path = folder / unit
+        path.write_text(text)
+        command = [*compiled.settings.compiler_command(cc), level, "-Werror", "-Wall", "-Wextra", "-fPIC", "-c"]
+        proc = subprocess.run([*command, str(path), "-o", str(path.with_suffix(".o"))], capture_output=True, text=True)
+        assert proc.returncode == 0 and not proc.stderr, proc.stderr[-3000:]

@@ -21,7 +21,7 @@ import geomech as gm
 from geomech import compiled, integrators
 from geomech.trailers import trailer_chain
 
-from conftest import PAPER_Z0
+from conftest import PAPER_Z0, assert_compiles_without_warnings
 
 METHODS = integrators.available()
 STEPS = 30
@@ -480,26 +480,7 @@ def test_the_shipped_c_compiles_without_warnings(tmp_path, monkeypatch, name, ja
     ocp = gm.OptimalControlProblem(gm.models.chaplygin_sleigh(root="planar"))
     source = compiled.method_source(ocp, name, "newton" if jacobian else "chord", jacobian=jacobian)
     assert len(source.units) > 1 or inline
-    for unit, text, level in source.units:
-        path = tmp_path / unit
-        path.write_text(text)
-        proc = subprocess.run(
-            [
-                *compiled.settings.compiler_command(cc),
-                level,
-                "-Werror",
-                "-Wall",
-                "-Wextra",
-                "-fPIC",
-                "-c",
-                str(path),
-                "-o",
-                str(path.with_suffix(".o")),
-            ],
-            capture_output=True,
-            text=True,
-        )
-        assert proc.returncode == 0 and not proc.stderr, proc.stderr[-3000:]
+    assert_compiles_without_warnings(source.units, cc, tmp_path)
 
 
 _RULE_HARNESS = r"""

@@ -4,7 +4,6 @@ SE(2) x R, a configuration manifold N), controllers, the backend vocabulary, fir
 the C gives up on, errors and the compiler's absence."""
 
 import logging
-import subprocess
 import warnings
 
 import numpy as np
@@ -15,6 +14,8 @@ from test_actuators import cart as make_cart
 import geomech as gm
 from geomech import compiled, integrators
 from geomech.forced import ForcedMethod, forced_problem
+
+from conftest import assert_compiles_without_warnings
 
 INPUT = np.array([200.0, 5.0])  # the car's propulsion (N) and steering torque (N m)
 WHEELS = ("rear_left_wheel", "rear_right_wheel", "front_left_wheel", "front_right_wheel")
@@ -267,23 +268,4 @@ def test_the_forced_c_compiles_without_warnings(tmp_path, monkeypatch, name, inl
         monkeypatch.setattr(compiled, "O2_LIMIT", 1000)
     source = compiled.method_source(forced_problem(make_car()), ForcedMethod(name), "chord")
     assert source.nu == 2 and (len(source.units) > 1 or inline)
-    for unit, text, level in source.units:
-        path = tmp_path / unit
-        path.write_text(text)
-        proc = subprocess.run(
-            [
-                *compiled.settings.compiler_command(cc),
-                level,
-                "-Werror",
-                "-Wall",
-                "-Wextra",
-                "-fPIC",
-                "-c",
-                str(path),
-                "-o",
-                str(path.with_suffix(".o")),
-            ],
-            capture_output=True,
-            text=True,
-        )
-        assert proc.returncode == 0 and not proc.stderr, proc.stderr[-3000:]
+    assert_compiles_without_warnings(source.units, cc, tmp_path)
