@@ -151,25 +151,31 @@ def shoot(
         cont = continue_in_T(horizons, x0, absolute, loose, max_iter, max_perturbations, 3 * max_iter)
         steps = cont.steps
         fall_back(cont, cont.status, cont.status)
-    iterations, evaluations, perturbations = spent["iterations"], spent["evaluations"], spent["perturbations"]
-    if solve.r is None:  # the flow of the initial guess itself failed, nothing better was found
+
+    def result(**outcome) -> ShootingResult:
+        """The result with what every outcome reports: the budget spent and the settings."""
         return ShootingResult(
             bvp=bvp,
+            iterations=spent["iterations"],
+            evaluations=spent["evaluations"],
+            method=integrator.name,
+            h=float(h),
+            segments=int(segments),
+            perturbations=spent["perturbations"],
+            continuation_steps=steps,
+            seconds=time.perf_counter() - clock,
+            history=history,
+            **outcome,
+        )
+
+    if solve.r is None:  # the flow of the initial guess itself failed, nothing better was found
+        return result(
             success=False,
             message=f"FAILED: {message}",
             p0=p0,
             trajectory=None,
             residual=float("inf"),
             boundary_residual=np.full(N, np.nan),
-            iterations=iterations,
-            evaluations=evaluations,
-            method=integrator.name,
-            h=float(h),
-            segments=int(segments),
-            perturbations=perturbations,
-            continuation_steps=steps,
-            seconds=time.perf_counter() - clock,
-            history=history,
         )
     W = problem.initial_states(solve.x)
     trajectory, residual, boundary = assemble(problem, W, newton_tol, newton_max_iter, problem.run_of(solve.x))
@@ -186,23 +192,13 @@ def shoot(
             message = f"{message}; but the integrated trajectory misses by {residual:.2e}"
         if not success:
             message += _failure_notes(bvp, trajectory, residual, tol)
-    return ShootingResult(
-        bvp=bvp,
+    return result(
         success=success,
         message=f"{'success' if success else 'FAILED'}: {warm}{message}",
         p0=W[0, -N:].copy(),
         trajectory=trajectory,
         residual=float(residual),
         boundary_residual=boundary,
-        iterations=iterations,
-        evaluations=evaluations,
-        method=integrator.name,
-        h=float(h),
-        segments=int(segments),
-        perturbations=perturbations,
-        continuation_steps=steps,
-        seconds=time.perf_counter() - clock,
-        history=history,
         tolerance=float(bound),
     )
 
