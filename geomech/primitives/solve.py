@@ -77,6 +77,8 @@ def run_solves(settings, order, parent, client, progress):
                 continue
             if isinstance(future, BaseException):
                 raise future
+            if future is None:  # as_completed yields every future once: this would be a bug, not a wait
+                raise RuntimeError(f"dask's as_completed ended after {done} of {total} solves")
             results[back[future.key]] = future.result()
             done += 1
             if progress:
@@ -90,14 +92,15 @@ POLL_SECONDS = 0.05
 
 def _relay(iterator) -> queue.Queue:
     """The finished futures of ``iterator`` (dask's ``as_completed``) put on a queue by a thread,
-    as they finish, then anything it raised: the main thread waits on the queue with a timeout,
-    so that it reads the Ctrl-C flag while no solve finishes."""
+    as they finish, then anything it raised, or None at its end: the main thread waits on the
+    queue with a timeout, so that it reads the Ctrl-C flag while no solve finishes."""
     finished: queue.Queue = queue.Queue()
 
     def relay():
         try:
             for future in iterator:
                 finished.put(future)
+            finished.put(None)
         except BaseException as exc:  # handed to the main thread, which raises it
             finished.put(exc)
 
